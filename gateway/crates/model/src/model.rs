@@ -1,0 +1,739 @@
+//! One servo tick of the force model: from the needle's pose and velocity to the tissue's force,
+//! the syringe's pressure, the angles and the events of that tick.
+//!
+//! What the tick must never do: allocate, fail, or return a non-finite force. Everything it needs
+//! is sized when the [`Model`] is built; bad input is flagged and answered with zero force.
+//!
+//! How the needle's motion is read (section 5.2.2): the first point where the tip crosses the skin
+//! (the plane `z = 0` of the patient frame, see [`crate::angles`]) is the entry, the needle's
+//! direction there is the insertion axis, and depth is the distance along that axis. A track is
+//! the cut the needle has made since it entered; it ends when the tip leaves the skin, so the next
+//! entry, here or elsewhere, is a fresh puncture.
+//!
+//! The axial force (positive resists insertion) in each situation:
+//! - advancing at the cutting front: the acting law, eq. (3) before the layer's puncture, eq. (4)
+//!   after, walked by the [`Cursor`];
+//! - backing off a layer not yet punctured: the tissue unloads elastically along eq. (3);
+//! - backing off a cut front by less than `retraction_zone_mm`: the front's force fades out;
+//! - anywhere else in the track (withdrawing, or re-advancing along it): only the shaft's friction,
+//!   opposing the motion, from table 18's punctured friction of every layer the shaft is in. No
+//!   layer is punctured twice and withdrawal never punctures one.
+//!
+//! Added to it: velocity damping (table 18's damping), and the needle's bending (eq. (5), relative
+//! to the needle the tables were measured with). Beside it: the restriction spring of section
+//! 5.2.3 that holds the punctured needle to its line, and friction on the skin before puncture.
+
+use nalgebra::Vector3;
+
+use crate::angles::NeedleAngles;
+use crate::needle::{Bending, Needle};
+use crate::params::{Params, PressureDynamics, Properties, Tuning};
+use crate::patient::ScaledStack;
+use crate::pressure::{FalseLor, Gauge, SessionPressures};
+use crate::profile::{Cursor, Naming, Profile, Stage, Transition};
+
+/// The influence of each tissue property on its force term, each in 0..1 (section 6.1's sliders).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Influences {
+    /// The restriction spring.
+    pub stiffness: f64,
+    /// The velocity damping.
+    pub damping: f64,
+    /// Friction on the skin before puncture, at rest.
+    pub static_friction: f64,
+    /// Friction on the skin before puncture, moving.
+    pub dynamic_friction: f64,
+    /// How much of each layer's pop (the fall from MSf to eq. (4)) is kept.
+    pub pop_through: f64,
+    /// Shaft friction in the track, slow.
+    pub punctured_static_friction: f64,
+    /// Shaft friction in the track, moving.
+    pub punctured_dynamic_friction: f64,
+    /// The bending term.
+    pub bending: f64,
+}
+
+impl Default for Influences {
+    fn default() -> Self {
+        Self {
+            stiffness: 1.0,
+            damping: 1.0,
+            static_friction: 1.0,
+            dynamic_friction: 1.0,
+            pop_through: 1.0,
+            punctured_static_friction: 1.0,
+            punctured_dynamic_friction: 1.0,
+            bending: 1.0,
+        }
+    }
+}
+
+impl Influences {
+    fn fields(&self) -> [(&'static str, f64); 8] {
+        [
+            ("stiffness", self.stiffness),
+            ("damping", self.damping),
+            ("static_friction", self.static_friction),
+            ("dynamic_friction", self.dynamic_friction),
+            ("pop_through", self.pop_through),
+            ("punctured_static_friction", self.punctured_static_friction),
+            (
+                "punctured_dynamic_friction",
+                self.punctured_dynamic_friction,
+            ),
+            ("bending", self.bending),
+        ]
+    }
+
+    /// The first influence outside 0..1, if any.
+    pub fn check(&self) -> Result<(), ModelError> {
+        match self
+            .fields()
+            .into_iter()
+            .find(|(_, v)| !(0.0..=1.0).contains(v))
+        {
+            Some((name, value)) => Err(ModelError::Influence { name, value }),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Which terms beyond eqs. (3)/(4) are on. The reference curve switches them all off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Terms {
+    /// Velocity damping.
+    pub damping: bool,
+    /// The bending term of eq. (5).
+    pub bending: bool,
+    /// The restriction spring and friction on the skin.
+    pub lateral: bool,
+    /// Shaft friction in the track.
+    pub shaft_friction: bool,
+}
+
+impl Terms {
+    /// Everything on: the trainer.
+    pub const ALL: Self = Self {
+        damping: true,
+        bending: true,
+        lateral: true,
+        shaft_friction: true,
+    };
+    /// Eqs. (3)/(4) alone: the thesis's reference curves.
+    pub const NONE: Self = Self {
+        damping: false,
+        bending: false,
+        lateral: false,
+        shaft_friction: false,
+    };
+}
+
+/// What a model is built with, besides its parameters and profile.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelConfig {
+    /// The needle in use.
+    pub needle: Needle,
+    /// The sliders.
+    pub influences: Influences,
+    /// Which terms are on.
+    pub terms: Terms,
+    /// The session's seed for the pressure draws.
+    pub seed: u64,
+    /// Whether the session has a false loss of resistance.
+    pub false_lor: bool,
+    /// The device's maximum stable stiffness; the restriction spring stays below it, N/mm.
+    pub max_stable_stiffness_n_per_mm: f64,
+}
+
+/// A model that cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// An influence is outside 0..1.
+    #[error("influence `{name}` is {value}; it must be within 0..1")]
+    Influence {
+        /// The influence's name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The device's stiffness is not a positive number.
+    #[error("maximum stable stiffness {0} N/mm must be a finite number above 0")]
+    Stiffness(f64),
+    /// More laws than the event mask can hold.
+    #[error("the profile has {0} laws; at most 32 are supported")]
+    TooManyLaws(usize),
+}
+
+/// One tick's input: the needle as the device reports it, in the patient frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelInput {
+    /// Time since the previous tick, s.
+    pub dt_s: f64,
+    /// The needle tip's position, mm.
+    pub tip_mm: Vector3<f64>,
+    /// The needle's direction from hub to tip (any length but zero).
+    pub direction: Vector3<f64>,
+    /// The tip's velocity, mm/s.
+    pub velocity_mm_s: Vector3<f64>,
+    /// Whether the saline syringe is on the needle.
+    pub syringe_fitted: bool,
+    /// Whether its plunger is pressed.
+    pub plunger_pressed: bool,
+}
+
+/// The axial force and its parts, N; positive resists insertion.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ForceComponents {
+    /// Eq. (3): the stiffness force of a layer not yet punctured.
+    pub stiffness_n: f64,
+    /// Eq. (4): friction and cutting at the front of a punctured layer.
+    pub cutting_friction_n: f64,
+    /// Friction of the shaft in the track (signed: opposes the motion).
+    pub shaft_friction_n: f64,
+    /// Velocity damping (signed).
+    pub damping_n: f64,
+    /// Eq. (5)'s bending term (opposes the motion).
+    pub bending_n: f64,
+    /// Their sum.
+    pub axial_n: f64,
+}
+
+/// Events of one tick, as bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Events(pub u32);
+
+impl Events {
+    /// The tip touched the skin: a new track began.
+    pub const CONTACT: u32 = 1 << 0;
+    /// A law was punctured (see [`ModelOutput::punctured_laws`]).
+    pub const PUNCTURE: u32 = 1 << 1;
+    /// The tip reached a layer it had not reached on this track.
+    pub const ENTERED_LAYER: u32 = 1 << 2;
+    /// The tip entered the epidural space: the loss of resistance.
+    pub const LOSS_OF_RESISTANCE: u32 = 1 << 3;
+    /// The dura was punctured.
+    pub const DURAL_PUNCTURE: u32 = 1 << 4;
+    /// The tip met bone.
+    pub const BONE_CONTACT: u32 = 1 << 5;
+    /// The tip entered the false loss-of-resistance pocket.
+    pub const FALSE_LOR: u32 = 1 << 6;
+    /// The tip left the skin: the track ended.
+    pub const EXIT: u32 = 1 << 7;
+
+    /// Whether `bit` is set.
+    pub fn has(self, bit: u32) -> bool {
+        self.0 & bit != 0
+    }
+}
+
+/// Problems the tick handled, as bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Flags(pub u32);
+
+impl Flags {
+    /// The input had a non-finite number or a zero direction: zero force, state kept.
+    pub const INVALID_INPUT: u32 = 1 << 0;
+    /// A force came out non-finite and was replaced by zero.
+    pub const NONFINITE_OUTPUT: u32 = 1 << 1;
+
+    /// Whether `bit` is set.
+    pub fn has(self, bit: u32) -> bool {
+        self.0 & bit != 0
+    }
+}
+
+/// One tick's result.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ModelOutput {
+    /// Model time: the sum of every valid tick's `dt_s`, s.
+    pub t_s: f64,
+    /// Whether the tip is under the skin (a track exists).
+    pub in_tissue: bool,
+    /// Depth along the insertion axis from the entry, mm (0 outside).
+    pub depth_mm: f64,
+    /// Velocity along the insertion axis, mm/s (positive inwards).
+    pub axial_velocity_mm_s: f64,
+    /// The deepest depth reached on this track, mm.
+    pub front_mm: f64,
+    /// The layer at the tip: an index for [`Model::layer_name`]; `None` outside.
+    pub layer: Option<usize>,
+    /// The acting law's stage at the tip.
+    pub stage: Stage,
+    /// Index of the law at the cutting front.
+    pub law: usize,
+    /// How many laws this track has punctured.
+    pub punctured_count: u32,
+    /// Laws punctured during this tick, one bit per law index.
+    pub punctured_laws: u32,
+    /// The axial force and its parts.
+    pub force: ForceComponents,
+    /// The restriction spring's force, N.
+    pub restriction_n: Vector3<f64>,
+    /// Friction of the tip on the skin before puncture, N.
+    pub skin_friction_n: Vector3<f64>,
+    /// The total force of the tissue on the needle, N, in the patient frame.
+    pub force_n: Vector3<f64>,
+    /// The saline pressure the tissue at the tip opposes, kPa.
+    pub tissue_pressure_kpa: f64,
+    /// The syringe gauge's reading, kPa.
+    pub pressure_kpa: f64,
+    /// The needle's angles.
+    pub angles: NeedleAngles,
+    /// This tick's events.
+    pub events: Events,
+    /// Problems handled this tick.
+    pub flags: Flags,
+}
+
+/// The state of one track, from entry to exit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Track {
+    entry_mm: Vector3<f64>,
+    axis: Vector3<f64>,
+    cursor: Cursor,
+    /// Needle depth where the acting law was first contacted.
+    contact_mm: f64,
+    /// Deepest needle depth reached.
+    front_mm: f64,
+    deepest_layer: Option<usize>,
+    skin_punctured: bool,
+    punctured_count: u32,
+    false_lor_entered_s: Option<f64>,
+}
+
+/// Per-layer values the tick reads, laid out once.
+#[derive(Debug, Clone, PartialEq)]
+struct LayerTable {
+    top_mm: Vec<f64>,
+    properties: Vec<Properties>,
+    /// Shaft friction at each layer's top, slow and moving, N.
+    friction_at_top_n: Vec<(f64, f64)>,
+    /// Shaft friction per mm inside each layer, slow and moving, N/mm.
+    friction_per_mm: Vec<(f64, f64)>,
+}
+
+/// The force model of one session: a patient, a profile, a needle, a seed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    profile: Profile,
+    stack: ScaledStack,
+    layers: LayerTable,
+    pressures: SessionPressures,
+    tuning: Tuning,
+    pressure_dynamics: PressureDynamics,
+    bending: Bending,
+    config: ModelConfig,
+    epidural_layer: Option<usize>,
+    dura_law: Option<usize>,
+    bone_law: Option<usize>,
+    restriction_max_n_per_mm: f64,
+    t_s: f64,
+    gauge: Gauge,
+    track: Option<Track>,
+}
+
+/// A smooth sign: `v / eps` clamped to -1..1.
+fn sat(v: f64, eps: f64) -> f64 {
+    (v / eps).clamp(-1.0, 1.0)
+}
+
+impl Model {
+    /// A model for `stack` with `profile`.
+    pub fn new(
+        params: &Params,
+        profile: Profile,
+        stack: ScaledStack,
+        config: ModelConfig,
+    ) -> Result<Self, ModelError> {
+        config.influences.check()?;
+        let k = config.max_stable_stiffness_n_per_mm;
+        if !(k.is_finite() && k > 0.0) {
+            return Err(ModelError::Stiffness(k));
+        }
+        if profile.laws.len() > 32 {
+            return Err(ModelError::TooManyLaws(profile.laws.len()));
+        }
+        let n = stack.layers.len();
+        let layers = LayerTable {
+            top_mm: stack.layers.iter().map(|l| l.top_mm).collect(),
+            properties: params.properties.iter().map(|r| r.properties).collect(),
+            friction_at_top_n: vec![(0.0, 0.0); n],
+            friction_per_mm: vec![(0.0, 0.0); n],
+        };
+        let pressures = SessionPressures::draw(params, &stack, config.seed, config.false_lor);
+        let mut model = Self {
+            epidural_layer: stack.index_of(crate::params::EPIDURAL_SPACE),
+            dura_law: profile.law_index("dura_mater"),
+            bone_law: profile.law_index("bone"),
+            restriction_max_n_per_mm: params.training.tuning.restriction_stiffness_fraction * k,
+            bending: Bending::new(&params.needles, &config.needle),
+            tuning: params.training.tuning,
+            pressure_dynamics: params.training.pressure,
+            profile,
+            stack,
+            layers,
+            pressures,
+            config,
+            t_s: 0.0,
+            gauge: Gauge::default(),
+            track: None,
+        };
+        model.lay_out_friction();
+        Ok(model)
+    }
+
+    /// The trainer's model for a patient's stack: the training profile, every term on.
+    pub fn training(
+        params: &Params,
+        stack: ScaledStack,
+        config: ModelConfig,
+    ) -> Result<Self, TrainingError> {
+        let profile = Profile::training(params, &stack)?;
+        Ok(Self::new(params, profile, stack, config)?)
+    }
+
+    /// Changes the sliders between ticks (no allocation).
+    pub fn set_influences(&mut self, influences: Influences) -> Result<(), ModelError> {
+        influences.check()?;
+        self.config.influences = influences;
+        self.lay_out_friction();
+        Ok(())
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// The patient's stack.
+    pub fn stack(&self) -> &ScaledStack {
+        &self.stack
+    }
+
+    /// The profile.
+    pub fn profile(&self) -> &Profile {
+        &self.profile
+    }
+
+    /// The session's drawn pressures.
+    pub fn pressures(&self) -> &SessionPressures {
+        &self.pressures
+    }
+
+    /// The name of a layer as [`ModelOutput::layer`] gives it.
+    pub fn layer_name(&self, layer: usize) -> &str {
+        match self.profile.naming {
+            Naming::ByLaw => self.profile.laws.get(layer).map_or("", |l| l.name.as_str()),
+            Naming::ByStack => self.stack.layers.get(layer).map_or("", |l| l.name.as_str()),
+        }
+    }
+
+    fn lay_out_friction(&mut self) {
+        let k = self.tuning.shaft_friction_n_per_mm;
+        let inf = &self.config.influences;
+        let mut at_top = (0.0, 0.0);
+        for (i, layer) in self.stack.layers.iter().enumerate() {
+            let p = &self.layers.properties[i];
+            let per_mm = (
+                k * p.punctured_static_friction * inf.punctured_static_friction,
+                k * p.punctured_dynamic_friction * inf.punctured_dynamic_friction,
+            );
+            self.layers.friction_at_top_n[i] = at_top;
+            self.layers.friction_per_mm[i] = per_mm;
+            at_top = (
+                at_top.0 + per_mm.0 * layer.thickness_mm,
+                at_top.1 + per_mm.1 * layer.thickness_mm,
+            );
+        }
+    }
+
+    /// The stack layer at `depth_mm`.
+    fn stack_layer(&self, depth_mm: f64) -> Option<usize> {
+        if depth_mm < 0.0 {
+            return None;
+        }
+        let below = self.layers.top_mm.partition_point(|top| *top <= depth_mm);
+        below.checked_sub(1)
+    }
+
+    /// The shaft's friction magnitude with the tip at `depth_mm` moving at `speed_mm_s`.
+    fn shaft_friction_n(&self, depth_mm: f64, speed_mm_s: f64) -> f64 {
+        let Some(i) = self.stack_layer(depth_mm) else {
+            return 0.0;
+        };
+        let inside = depth_mm - self.layers.top_mm[i];
+        let (s0, d0) = self.layers.friction_at_top_n[i];
+        let (s1, d1) = self.layers.friction_per_mm[i];
+        let (slow, moving) = (s0 + s1 * inside, d0 + d1 * inside);
+        let blend = (speed_mm_s / self.tuning.stribeck_velocity_mm_s).min(1.0);
+        slow + (moving - slow) * blend
+    }
+
+    /// One servo tick. Allocates nothing, never fails, always returns finite forces.
+    pub fn step(&mut self, input: &ModelInput) -> ModelOutput {
+        let valid = input.dt_s.is_finite()
+            && input.dt_s >= 0.0
+            && input.dt_s < 1.0
+            && input.tip_mm.iter().all(|v| v.is_finite())
+            && input.velocity_mm_s.iter().all(|v| v.is_finite())
+            && input.direction.iter().all(|v| v.is_finite())
+            && input.direction.norm() > 1e-9;
+        if !valid {
+            return ModelOutput {
+                t_s: self.t_s,
+                flags: Flags(Flags::INVALID_INPUT),
+                pressure_kpa: self.gauge.kpa,
+                ..ModelOutput::default()
+            };
+        }
+        self.t_s += input.dt_s;
+        let direction = input.direction.normalize();
+        let mut out = ModelOutput {
+            t_s: self.t_s,
+            angles: NeedleAngles::of(&direction),
+            ..ModelOutput::default()
+        };
+        let mut events = 0u32;
+
+        if self.track.is_none() && input.tip_mm.z <= 0.0 {
+            // First contact: the entry is where the needle's line crosses the skin.
+            let axis = if direction.z < -0.1 {
+                direction
+            } else {
+                Vector3::new(0.0, 0.0, -1.0)
+            };
+            let entry_mm = input.tip_mm - axis * (input.tip_mm.z / axis.z);
+            self.track = Some(Track {
+                entry_mm,
+                axis,
+                cursor: Cursor::default(),
+                contact_mm: 0.0,
+                front_mm: 0.0,
+                deepest_layer: None,
+                skin_punctured: false,
+                punctured_count: 0,
+                false_lor_entered_s: None,
+            });
+            events |= Events::CONTACT;
+        }
+        let Some(mut track) = self.track else {
+            self.gauge.step(
+                &self.pressure_dynamics,
+                input.dt_s,
+                input.syringe_fitted,
+                input.plunger_pressed,
+                0.0,
+            );
+            out.pressure_kpa = self.gauge.kpa;
+            return out;
+        };
+        let depth_mm = (input.tip_mm - track.entry_mm).dot(&track.axis);
+        if depth_mm < 0.0 {
+            self.track = None;
+            self.gauge.step(
+                &self.pressure_dynamics,
+                input.dt_s,
+                input.syringe_fitted,
+                input.plunger_pressed,
+                0.0,
+            );
+            out.pressure_kpa = self.gauge.kpa;
+            out.events = Events(events | Events::EXIT);
+            return out;
+        }
+        let v_axial = input.velocity_mm_s.dot(&track.axis);
+        let laws = &self.profile.laws;
+        let map = &self.profile.map;
+        let r_mm = map.to_reference(depth_mm);
+
+        // Cut forward.
+        let mut punctured = 0u32;
+        if depth_mm > track.front_mm {
+            let (dura, bone) = (self.dura_law, self.bone_law);
+            let mut contact_r = None;
+            track.cursor.advance(laws, r_mm, |t| match t {
+                Transition::Puncture { law, .. } => {
+                    punctured |= 1 << law;
+                    events |= Events::PUNCTURE;
+                    if Some(law) == dura {
+                        events |= Events::DURAL_PUNCTURE;
+                    }
+                }
+                Transition::End { law, r_mm } => {
+                    contact_r = Some(r_mm);
+                    if Some(law + 1) == bone {
+                        events |= Events::BONE_CONTACT;
+                    }
+                }
+            });
+            if let Some(r) = contact_r {
+                track.contact_mm = map.to_depth(r);
+            }
+            if punctured & 1 != 0 {
+                track.skin_punctured = true;
+            }
+            track.punctured_count += punctured.count_ones();
+            track.front_mm = depth_mm;
+        }
+
+        // The tissue's axial force.
+        let t = &self.tuning;
+        let cursor = track.cursor;
+        let law = &laws[cursor.law];
+        let shaft = if self.config.terms.shaft_friction {
+            self.shaft_friction_n(depth_mm, v_axial.abs()) * sat(v_axial, t.velocity_epsilon_mm_s)
+        } else {
+            0.0
+        };
+        let mut force = ForceComponents::default();
+        let at_tip_stage;
+        match cursor.stage {
+            Stage::Pre if depth_mm >= track.contact_mm => {
+                force.stiffness_n = cursor.force_n(laws, r_mm);
+                at_tip_stage = Stage::Pre;
+            }
+            Stage::Pre => {
+                let w =
+                    (1.0 - (track.contact_mm - depth_mm) / t.retraction_zone_mm).clamp(0.0, 1.0);
+                force.stiffness_n = w * cursor.force_n(laws, cursor.contact_r_mm);
+                force.shaft_friction_n = (1.0 - w) * shaft;
+                at_tip_stage = if w > 0.0 { Stage::Pre } else { Stage::Post };
+            }
+            Stage::Post => {
+                let w = (1.0 - (track.front_mm - depth_mm) / t.retraction_zone_mm).clamp(0.0, 1.0);
+                let post = cursor.force_n(laws, cursor.front_r_mm);
+                let pop = self.config.influences.pop_through;
+                let front = if law.penetrable() {
+                    law.max_stiffness_force_n - pop * (law.max_stiffness_force_n - post)
+                } else {
+                    post
+                };
+                force.cutting_friction_n = w * front.max(0.0);
+                force.shaft_friction_n = (1.0 - w) * shaft;
+                at_tip_stage = Stage::Post;
+            }
+        }
+        let layer = match self.profile.naming {
+            Naming::ByLaw => Some(cursor.law),
+            Naming::ByStack => self.stack_layer(depth_mm),
+        };
+        let stack_layer = self.stack_layer(depth_mm);
+        let props = stack_layer.map(|i| self.layers.properties[i]);
+        let inf = self.config.influences;
+        if self.config.terms.damping
+            && let Some(p) = props
+        {
+            force.damping_n = p.damping * inf.damping * t.damping_max_n_s_per_mm * v_axial;
+        }
+        if self.config.terms.bending {
+            force.bending_n = inf.bending
+                * self.bending.force_n(depth_mm)
+                * sat(v_axial, t.velocity_epsilon_mm_s);
+        }
+        force.axial_n = force.stiffness_n
+            + force.cutting_friction_n
+            + force.shaft_friction_n
+            + force.damping_n
+            + force.bending_n;
+
+        // Lateral forces.
+        let mut restriction = Vector3::zeros();
+        let mut skin_friction = Vector3::zeros();
+        if self.config.terms.lateral
+            && let Some(p) = props
+        {
+            if track.skin_punctured {
+                let proxy = track.entry_mm + track.axis * depth_mm;
+                let k = p.stiffness * inf.stiffness * self.restriction_max_n_per_mm;
+                restriction = -(input.tip_mm - proxy) * k;
+            } else {
+                let v_lat = input.velocity_mm_s - track.axis * v_axial;
+                let speed = v_lat.norm();
+                if speed > 1e-9 {
+                    let skin = &self.layers.properties[0];
+                    let blend = (speed / t.stribeck_velocity_mm_s).min(1.0);
+                    let mu = inf.static_friction * skin.static_friction
+                        + (inf.dynamic_friction * skin.dynamic_friction
+                            - inf.static_friction * skin.static_friction)
+                            * blend;
+                    skin_friction = -v_lat / speed
+                        * (mu * force.axial_n.max(0.0) * sat(speed, t.velocity_epsilon_mm_s));
+                }
+            }
+        }
+
+        // Layers reached, and the pressure at the tip.
+        if let Some(i) = stack_layer
+            && track.deepest_layer.is_none_or(|d| i > d)
+            && depth_mm >= track.front_mm
+        {
+            track.deepest_layer = Some(i);
+            events |= Events::ENTERED_LAYER;
+            if Some(i) == self.epidural_layer {
+                events |= Events::LOSS_OF_RESISTANCE;
+            }
+        }
+        let mut tissue_kpa = stack_layer.map_or(0.0, |i| self.pressures.layer_kpa[i]);
+        if let Some(f) = self.pressures.false_lor
+            && stack_layer == Some(f.layer)
+        {
+            if track.false_lor_entered_s.is_none()
+                && f.contains(depth_mm)
+                && depth_mm >= track.front_mm
+            {
+                track.false_lor_entered_s = Some(self.t_s);
+                events |= Events::FALSE_LOR;
+            }
+            if let Some(t0) = track.false_lor_entered_s {
+                tissue_kpa *= FalseLor::multiplier(&f, self.t_s - t0);
+            }
+        }
+        self.gauge.step(
+            &self.pressure_dynamics,
+            input.dt_s,
+            input.syringe_fitted,
+            input.plunger_pressed,
+            tissue_kpa,
+        );
+
+        let mut force_n = -track.axis * force.axial_n + restriction + skin_friction;
+        let mut flags = 0u32;
+        if !(force_n.iter().all(|v| v.is_finite()) && force.axial_n.is_finite()) {
+            force_n = Vector3::zeros();
+            restriction = Vector3::zeros();
+            skin_friction = Vector3::zeros();
+            force = ForceComponents::default();
+            flags |= Flags::NONFINITE_OUTPUT;
+        }
+        out.in_tissue = true;
+        out.depth_mm = depth_mm;
+        out.axial_velocity_mm_s = v_axial;
+        out.front_mm = track.front_mm;
+        out.layer = layer;
+        out.stage = at_tip_stage;
+        out.law = cursor.law;
+        out.punctured_count = track.punctured_count;
+        out.punctured_laws = punctured;
+        out.force = force;
+        out.restriction_n = restriction;
+        out.skin_friction_n = skin_friction;
+        out.force_n = force_n;
+        out.tissue_pressure_kpa = tissue_kpa;
+        out.pressure_kpa = self.gauge.kpa;
+        out.events = Events(events);
+        out.flags = Flags(flags);
+        self.track = Some(track);
+        out
+    }
+}
+
+/// Building the trainer's model failed: its profile or its configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrainingError {
+    /// The training map could not be applied to this stack.
+    #[error(transparent)]
+    Profile(#[from] crate::params::ParamError),
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ModelError),
+}
