@@ -277,12 +277,24 @@ pub struct ModelOutput {
     pub tissue_pressure_kpa: f64,
     /// The syringe gauge's reading, kPa.
     pub pressure_kpa: f64,
-    /// The needle's angles.
-    pub angles: NeedleAngles,
+    /// The needle's unit direction (hub to tip); [`ModelOutput::angles`] derives the angles.
+    pub direction: Vector3<f64>,
     /// This tick's events.
     pub events: Events,
     /// Problems handled this tick.
     pub flags: Flags,
+}
+
+impl ModelOutput {
+    /// The needle's vertical and horizontal angles (derived on demand: the tick itself has no
+    /// use for them).
+    pub fn angles(&self) -> NeedleAngles {
+        if self.direction == Vector3::zeros() {
+            NeedleAngles::default()
+        } else {
+            NeedleAngles::of(&self.direction)
+        }
+    }
 }
 
 /// The state of one track, from entry to exit.
@@ -456,9 +468,10 @@ impl Model {
         below.checked_sub(1)
     }
 
-    /// The shaft's friction magnitude with the tip at `depth_mm` moving at `speed_mm_s`.
-    fn shaft_friction_n(&self, depth_mm: f64, speed_mm_s: f64) -> f64 {
-        let Some(i) = self.stack_layer(depth_mm) else {
+    /// The shaft's friction magnitude with the tip at `depth_mm`, in stack layer `layer`, moving
+    /// at `speed_mm_s`.
+    fn shaft_friction_n(&self, depth_mm: f64, layer: Option<usize>, speed_mm_s: f64) -> f64 {
+        let Some(i) = layer else {
             return 0.0;
         };
         let inside = depth_mm - self.layers.top_mm[i];
@@ -490,7 +503,7 @@ impl Model {
         let direction = input.direction.normalize();
         let mut out = ModelOutput {
             t_s: self.t_s,
-            angles: NeedleAngles::of(&direction),
+            direction,
             ..ModelOutput::default()
         };
         let mut events = 0u32;
@@ -580,10 +593,14 @@ impl Model {
         let t = &self.tuning;
         let cursor = track.cursor;
         let law = &laws[cursor.law];
-        let shaft = if self.config.terms.shaft_friction {
-            self.shaft_friction_n(depth_mm, v_axial.abs()) * sat(v_axial, t.velocity_epsilon_mm_s)
-        } else {
-            0.0
+        let stack_layer = self.stack_layer(depth_mm);
+        let shaft = || {
+            if self.config.terms.shaft_friction {
+                self.shaft_friction_n(depth_mm, stack_layer, v_axial.abs())
+                    * sat(v_axial, t.velocity_epsilon_mm_s)
+            } else {
+                0.0
+            }
         };
         let mut force = ForceComponents::default();
         let at_tip_stage;
@@ -596,7 +613,7 @@ impl Model {
                 let w =
                     (1.0 - (track.contact_mm - depth_mm) / t.retraction_zone_mm).clamp(0.0, 1.0);
                 force.stiffness_n = w * cursor.force_n(laws, cursor.contact_r_mm);
-                force.shaft_friction_n = (1.0 - w) * shaft;
+                force.shaft_friction_n = if w < 1.0 { (1.0 - w) * shaft() } else { 0.0 };
                 at_tip_stage = if w > 0.0 { Stage::Pre } else { Stage::Post };
             }
             Stage::Post => {
@@ -609,15 +626,14 @@ impl Model {
                     post
                 };
                 force.cutting_friction_n = w * front.max(0.0);
-                force.shaft_friction_n = (1.0 - w) * shaft;
+                force.shaft_friction_n = if w < 1.0 { (1.0 - w) * shaft() } else { 0.0 };
                 at_tip_stage = Stage::Post;
             }
         }
         let layer = match self.profile.naming {
             Naming::ByLaw => Some(cursor.law),
-            Naming::ByStack => self.stack_layer(depth_mm),
+            Naming::ByStack => stack_layer,
         };
-        let stack_layer = self.stack_layer(depth_mm);
         let props = stack_layer.map(|i| self.layers.properties[i]);
         let inf = self.config.influences;
         if self.config.terms.damping

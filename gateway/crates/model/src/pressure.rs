@@ -94,6 +94,11 @@ impl SessionPressures {
 pub struct Gauge {
     /// The reading, kPa.
     pub kpa: f64,
+    /// The `dt_s` that `alpha` was computed for: ticks come at a steady rate, so the two
+    /// exponentials are computed again only when it changes.
+    alpha_dt_s: f64,
+    /// `1 - exp(-dt / tau)` for the rise and the release.
+    alpha: (f64, f64),
 }
 
 impl Gauge {
@@ -110,12 +115,19 @@ impl Gauge {
             self.kpa = 0.0;
             return;
         }
-        let (target, tau) = if pressed {
-            (tissue_kpa, dyn_.rise_time_constant_s)
+        if dt_s != self.alpha_dt_s {
+            self.alpha_dt_s = dt_s;
+            self.alpha = (
+                1.0 - (-dt_s / dyn_.rise_time_constant_s).exp(),
+                1.0 - (-dt_s / dyn_.release_time_constant_s).exp(),
+            );
+        }
+        let (target, alpha) = if pressed {
+            (tissue_kpa, self.alpha.0)
         } else {
-            (0.0, dyn_.release_time_constant_s)
+            (0.0, self.alpha.1)
         };
-        self.kpa += (target - self.kpa) * (1.0 - (-dt_s / tau).exp());
+        self.kpa += (target - self.kpa) * alpha;
     }
 }
 

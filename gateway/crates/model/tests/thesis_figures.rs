@@ -1,6 +1,8 @@
 //! Golden values from the thesis: figure 34 (tables 12/13), figure 61 (tables 16/17), and the
 //! trainer's profile keeping the loss of resistance while losing table 12's false one.
 
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
 mod common;
 
 use tuohy_model::curve::StraightInsertion;

@@ -1,5 +1,5 @@
 //! Shared by the model's integration tests: models and a scripted hand along the midline.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used)]
 
 use nalgebra::Vector3;
 use tuohy_model::{

@@ -1,0 +1,70 @@
+//! The tick allocates nothing: a counting allocator watches a whole scripted session.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use common::Hand;
+
+struct Counting;
+
+static WATCHING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if WATCHING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract is passed on as it is.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_full_insertion_withdrawal_and_reentry_allocates_nothing() {
+    let mut m = common::trainer(3, true);
+    let mut hand = Hand::new();
+    hand.syringe = true;
+    let bone = common::top_of(&m, "bone") + 2.0;
+    WATCHING.store(true, Ordering::SeqCst);
+    let mut n = 0;
+    for target in [bone, 20.0, bone - 10.0, -1.0, 30.0] {
+        hand.plunger = !hand.plunger;
+        let speed = 10.0;
+        let sign = if target >= hand.depth_mm { 1.0 } else { -1.0 };
+        while (target - hand.depth_mm) * sign > 1e-9 {
+            hand.depth_mm += sign * (speed * common::DT_S).min((target - hand.depth_mm).abs());
+            let input = tuohy_model::ModelInput {
+                dt_s: common::DT_S,
+                tip_mm: nalgebra::Vector3::new(0.2, 0.0, -hand.depth_mm),
+                direction: nalgebra::Vector3::new(0.0, 0.1, -1.0),
+                velocity_mm_s: nalgebra::Vector3::new(0.0, 0.0, -sign * speed),
+                syringe_fitted: true,
+                plunger_pressed: hand.plunger,
+            };
+            let o = m.step(&input);
+            n += usize::from(o.in_tissue);
+        }
+    }
+    WATCHING.store(false, Ordering::SeqCst);
+    assert!(n > 10_000, "the script ran {n} ticks in tissue");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations during {n} ticks"
+    );
+}
