@@ -67,7 +67,11 @@ fn main() -> ExitCode {
         Err(e) => {
             // clap's message is a paragraph, then usage and tips: keep the paragraph, on one line.
             let text = e.to_string();
-            let first: Vec<&str> = text.lines().take_while(|l| !l.trim().is_empty()).map(str::trim).collect();
+            let first: Vec<&str> = text
+                .lines()
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
             eprintln!("tuohy: {}", first.join(" ").trim_start_matches("error: "));
             return ExitCode::from(2);
         }

@@ -6,7 +6,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn tuohy(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tuohy")).args(args).env_remove("TUOHY_ASSETS").output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args(args)
+        .env_remove("TUOHY_ASSETS")
+        .output()
+        .unwrap()
 }
 
 fn stdout(o: &Output) -> String {
@@ -32,16 +36,37 @@ fn repo_assets() -> PathBuf {
 
 #[test]
 fn patient_prints_the_thesis_thin_patient() {
-    let o = tuohy(&["patient", "--weight-kg", "58.2", "--height-m", "1.72", "--age-years", "19"]);
+    let o = tuohy(&[
+        "patient",
+        "--weight-kg",
+        "58.2",
+        "--height-m",
+        "1.72",
+        "--age-years",
+        "19",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert!((v["scale_factor"].as_f64().unwrap() - 1.095).abs() < 0.0005);
     assert!((v["bmi"].as_f64().unwrap() - 19.67).abs() < 0.005);
     assert!((v["dse_mm"].as_f64().unwrap() - 46.0).abs() < 0.05);
-    let names: Vec<&str> = v["layers"].as_array().unwrap().iter().map(|l| l["name"].as_str().unwrap()).collect();
+    let names: Vec<&str> = v["layers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["name"].as_str().unwrap())
+        .collect();
     assert_eq!(
         names[..7],
-        ["skin", "fat", "supraspinous_ligament", "interspinous_ligament", "ligamentum_flavum", "epidural_space", "dura_mater"]
+        [
+            "skin",
+            "fat",
+            "supraspinous_ligament",
+            "interspinous_ligament",
+            "ligamentum_flavum",
+            "epidural_space",
+            "dura_mater"
+        ]
     );
     let isl = &v["layers"][3];
     assert!((isl["thickness_mm"].as_f64().unwrap() - 26.0 * 1.095).abs() < 0.02);
@@ -50,10 +75,34 @@ fn patient_prints_the_thesis_thin_patient() {
 
 #[test]
 fn patient_out_of_range_says_which_field_and_range() {
-    let o = tuohy(&["patient", "--weight-kg", "300", "--height-m", "1.72", "--age-years", "19"]);
-    fails(&o, 2, "weight_kg 300 is outside the plausible adult range 30-250 kg");
-    let o = tuohy(&["patient", "--weight-kg", "70", "--height-m", "1.72", "--age-years", "9"]);
-    fails(&o, 2, "age_years 9 is outside the plausible adult range 14-100 years");
+    let o = tuohy(&[
+        "patient",
+        "--weight-kg",
+        "300",
+        "--height-m",
+        "1.72",
+        "--age-years",
+        "19",
+    ]);
+    fails(
+        &o,
+        2,
+        "weight_kg 300 is outside the plausible adult range 30-250 kg",
+    );
+    let o = tuohy(&[
+        "patient",
+        "--weight-kg",
+        "70",
+        "--height-m",
+        "1.72",
+        "--age-years",
+        "9",
+    ]);
+    fails(
+        &o,
+        2,
+        "age_years 9 is outside the plausible adult range 14-100 years",
+    );
     let o = tuohy(&["patient", "--weight-kg", "70", "--height-m", "1.72"]);
     fails(&o, 2, "--age-years");
 }
@@ -68,17 +117,38 @@ fn reference_curve_is_figure_34() {
     let rows: Vec<(f64, f64, String, String)> = lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].to_owned(), f[3].to_owned())
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].to_owned(),
+                f[3].to_owned(),
+            )
         })
         .collect();
-    let layers: Vec<&str> = rows.iter().map(|r| r.2.as_str()).fold(Vec::new(), |mut v, l| {
-        if v.last() != Some(&l) {
-            v.push(l);
-        }
-        v
-    });
-    assert_eq!(layers, ["skin", "muscle", "interspinous_ligament", "ligamentum_flavum", "epidural_space", "bone"]);
-    let skin_pop = rows.iter().find(|r| r.2 == "skin" && r.3 == "post").unwrap();
+    let layers: Vec<&str> = rows
+        .iter()
+        .map(|r| r.2.as_str())
+        .fold(Vec::new(), |mut v, l| {
+            if v.last() != Some(&l) {
+                v.push(l);
+            }
+            v
+        });
+    assert_eq!(
+        layers,
+        [
+            "skin",
+            "muscle",
+            "interspinous_ligament",
+            "ligamentum_flavum",
+            "epidural_space",
+            "bone"
+        ]
+    );
+    let skin_pop = rows
+        .iter()
+        .find(|r| r.2 == "skin" && r.3 == "post")
+        .unwrap();
     assert!((13.85..=13.97).contains(&skin_pop.0), "{skin_pop:?}");
     let peak = rows.iter().map(|r| r.1).fold(0.0, f64::max);
     assert_eq!(peak, 50.0);
@@ -87,28 +157,88 @@ fn reference_curve_is_figure_34() {
 
 #[test]
 fn patient_curve_names_the_anatomy_and_loses_resistance_at_the_dse() {
-    let o = tuohy(&["force-curve", "--weight-kg", "119.5", "--height-m", "1.56", "--age-years", "34", "--step-mm", "0.05"]);
+    let o = tuohy(&[
+        "force-curve",
+        "--weight-kg",
+        "119.5",
+        "--height-m",
+        "1.56",
+        "--age-years",
+        "34",
+        "--step-mm",
+        "0.05",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    let es = text.lines().find(|l| l.contains(",epidural_space,")).unwrap();
+    let es = text
+        .lines()
+        .find(|l| l.contains(",epidural_space,"))
+        .unwrap();
     let depth: f64 = es.split(',').next().unwrap().parse().unwrap();
     // 42 mm x 1.830 = 76.9 mm.
     assert!((depth - 76.9).abs() < 0.1, "{es}");
-    for name in ["fat", "supraspinous_ligament", "dura_mater", "cerebrospinal_fluid", "spinal_cord", "bone"] {
+    for name in [
+        "fat",
+        "supraspinous_ligament",
+        "dura_mater",
+        "cerebrospinal_fluid",
+        "spinal_cord",
+        "bone",
+    ] {
         assert!(text.contains(&format!(",{name},")), "{name} missing");
     }
 }
 
 #[test]
 fn bad_flags_exit_2_with_one_line() {
-    fails(&tuohy(&["force-curve", "--speed-mm-s", "0"]), 2, "--speed-mm-s 0 must be above 0");
-    fails(&tuohy(&["force-curve", "--step-mm", "nan"]), 2, "--step-mm NaN must be above 0");
-    fails(&tuohy(&["force-curve", "--max-depth-mm", "1000"]), 2, "--max-depth-mm 1000");
-    fails(&tuohy(&["force-curve", "--reference", "--weight-kg", "70"]), 2, "cannot be used with");
-    fails(&tuohy(&["force-curve", "--params", "pig"]), 2, "invalid value 'pig'");
-    fails(&tuohy(&["force-curve", "--gauge", "22G"]), 2, "unknown gauge `22G`");
-    fails(&tuohy(&["force-curve", "--wat"]), 2, "unexpected argument '--wat'");
-    fails(&tuohy(&["patient", "--weight-kg", "heavy", "--height-m", "1.7", "--age-years", "30"]), 2, "invalid value 'heavy'");
+    fails(
+        &tuohy(&["force-curve", "--speed-mm-s", "0"]),
+        2,
+        "--speed-mm-s 0 must be above 0",
+    );
+    fails(
+        &tuohy(&["force-curve", "--step-mm", "nan"]),
+        2,
+        "--step-mm NaN must be above 0",
+    );
+    fails(
+        &tuohy(&["force-curve", "--max-depth-mm", "1000"]),
+        2,
+        "--max-depth-mm 1000",
+    );
+    fails(
+        &tuohy(&["force-curve", "--reference", "--weight-kg", "70"]),
+        2,
+        "cannot be used with",
+    );
+    fails(
+        &tuohy(&["force-curve", "--params", "pig"]),
+        2,
+        "invalid value 'pig'",
+    );
+    fails(
+        &tuohy(&["force-curve", "--gauge", "22G"]),
+        2,
+        "unknown gauge `22G`",
+    );
+    fails(
+        &tuohy(&["force-curve", "--wat"]),
+        2,
+        "unexpected argument '--wat'",
+    );
+    fails(
+        &tuohy(&[
+            "patient",
+            "--weight-kg",
+            "heavy",
+            "--height-m",
+            "1.7",
+            "--age-years",
+            "30",
+        ]),
+        2,
+        "invalid value 'heavy'",
+    );
 }
 
 fn copy_dir(from: &Path, to: &Path) {
@@ -129,12 +259,29 @@ fn a_malformed_parameter_file_is_named_with_its_field() {
     let dir = std::env::temp_dir().join(format!("tuohy-cli-assets-{}", std::process::id()));
     copy_dir(&repo_assets(), &dir);
     let file = dir.join("tissues/holton2001.toml");
-    let text = std::fs::read_to_string(&file).unwrap().replacen("cp0_n = 7.467", "cp0_n = \"7.467\"", 1);
+    let text =
+        std::fs::read_to_string(&file)
+            .unwrap()
+            .replacen("cp0_n = 7.467", "cp0_n = \"7.467\"", 1);
     std::fs::write(&file, text).unwrap();
-    let o = tuohy(&["--assets", dir.to_str().unwrap(), "force-curve", "--reference"]);
-    fails(&o, 2, "tissues/holton2001.toml: layers[2].cp0_n: invalid type: string \"7.467\", expected f64");
+    let o = tuohy(&[
+        "--assets",
+        dir.to_str().unwrap(),
+        "force-curve",
+        "--reference",
+    ]);
+    fails(
+        &o,
+        2,
+        "tissues/holton2001.toml: layers[2].cp0_n: invalid type: string \"7.467\", expected f64",
+    );
     std::fs::remove_file(&file).unwrap();
-    let o = tuohy(&["--assets", dir.to_str().unwrap(), "force-curve", "--reference"]);
+    let o = tuohy(&[
+        "--assets",
+        dir.to_str().unwrap(),
+        "force-curve",
+        "--reference",
+    ]);
     fails(&o, 1, "cannot read");
     std::fs::remove_dir_all(&dir).unwrap();
 }
