@@ -31,10 +31,11 @@ pub fn input_at(depth_mm: f64, speed_mm_s: f64, dt_s: f64) -> ModelInput {
 
 impl StraightInsertion {
     /// Runs the insertion through `model` from the skin (depth 0) to `max_depth_mm`, one output
-    /// per step.
+    /// per step. The tip starts one step above the skin, so that it crosses in.
     pub fn run(&self, model: &mut Model) -> Vec<ModelOutput> {
         let steps = (self.max_depth_mm / self.step_mm).round() as usize;
         let dt_s = self.step_mm / self.speed_mm_s;
+        model.step(&input_at(-self.step_mm, self.speed_mm_s, dt_s));
         (0..=steps)
             .map(|i| model.step(&input_at(i as f64 * self.step_mm, self.speed_mm_s, dt_s)))
             .collect()

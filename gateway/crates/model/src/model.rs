@@ -159,9 +159,21 @@ pub enum ModelError {
     /// The device's stiffness is not a positive number.
     #[error("maximum stable stiffness {0} N/mm must be a finite number above 0")]
     Stiffness(f64),
-    /// More laws than the event mask can hold.
-    #[error("the profile has {0} laws; at most 32 are supported")]
+    /// No law, or more laws than the event mask can hold.
+    #[error("the profile has {0} laws; 1 to 32 are supported")]
     TooManyLaws(usize),
+    /// The stack, properties and pressures do not describe the same layers.
+    #[error(
+        "the stack has {stack} layers but the properties {properties} and the pressures {pressures}"
+    )]
+    StackMismatch {
+        /// Layers in the stack.
+        stack: usize,
+        /// Rows of properties.
+        properties: usize,
+        /// Rows of pressures.
+        pressures: usize,
+    },
 }
 
 /// One tick's input: the needle as the device reports it, in the patient frame.
@@ -251,6 +263,8 @@ pub struct ModelOutput {
     pub in_tissue: bool,
     /// Depth along the insertion axis from the entry, mm (0 outside).
     pub depth_mm: f64,
+    /// The insertion axis (unit, into the body) the depth is measured along; zero outside.
+    pub axis: Vector3<f64>,
     /// Velocity along the insertion axis, mm/s (positive inwards).
     pub axial_velocity_mm_s: f64,
     /// The deepest depth reached on this track, mm.
@@ -307,11 +321,47 @@ struct Track {
     contact_mm: f64,
     /// Deepest needle depth reached.
     front_mm: f64,
+    /// Where the shaft's friction is anchored (stick-slip), needle depth.
+    stick_mm: f64,
     deepest_layer: Option<usize>,
-    skin_punctured: bool,
+    /// Needle depth of the skin's puncture, once punctured.
+    skin_puncture_mm: Option<f64>,
     punctured_count: u32,
     false_lor_entered_s: Option<f64>,
 }
+
+impl Track {
+    fn new(entry_mm: Vector3<f64>, axis: Vector3<f64>) -> Self {
+        Self {
+            entry_mm,
+            axis,
+            cursor: Cursor::default(),
+            contact_mm: 0.0,
+            front_mm: 0.0,
+            stick_mm: 0.0,
+            deepest_layer: None,
+            skin_puncture_mm: None,
+            punctured_count: 0,
+            false_lor_entered_s: None,
+        }
+    }
+}
+
+/// The needle must point into the body by more than this cosine to enter (about 84 degrees
+/// from the skin's normal at most).
+const MIN_ENTRY_COSINE: f64 = 0.1;
+/// The tip must come this far back out of the skin to end the track, mm (so that a tip resting
+/// on the surface does not flicker between entering and leaving).
+const EXIT_HYSTERESIS_MM: f64 = 0.3;
+/// The restriction spring engages over this depth past the skin's puncture, mm.
+const RESTRICTION_ENGAGE_MM: f64 = 1.0;
+/// The axial force's slope where the model itself shapes it (retraction, stick-slip) is kept at
+/// or below this multiple of the device's stable stiffness: the force map renders about half the
+/// model's force at small forces (its gain at zero is 0.5 on a Touch), so the rendered slope stays
+/// within the device's stable stiffness.
+const SLOPE_PER_STABLE_STIFFNESS: f64 = 2.0;
+/// Velocity damping never exceeds this, N (a flick of the stylus must not slam the hand).
+const MAX_DAMPING_N: f64 = 5.0;
 
 /// Per-layer values the tick reads, laid out once.
 #[derive(Debug, Clone, PartialEq)]
@@ -342,11 +392,9 @@ pub struct Model {
     t_s: f64,
     gauge: Gauge,
     track: Option<Track>,
-}
-
-/// A smooth sign: `v / eps` clamped to -1..1.
-fn sat(v: f64, eps: f64) -> f64 {
-    (v / eps).clamp(-1.0, 1.0)
+    /// Whether the tip was outside the skin at the last valid tick: a track begins only when it
+    /// crosses in.
+    tip_above_skin: bool,
 }
 
 impl Model {
@@ -362,10 +410,17 @@ impl Model {
         if !(k.is_finite() && k > 0.0) {
             return Err(ModelError::Stiffness(k));
         }
-        if profile.laws.len() > 32 {
+        if profile.laws.is_empty() || profile.laws.len() > 32 {
             return Err(ModelError::TooManyLaws(profile.laws.len()));
         }
         let n = stack.layers.len();
+        if n == 0 || params.properties.len() != n || params.pressures.len() != n {
+            return Err(ModelError::StackMismatch {
+                stack: n,
+                properties: params.properties.len(),
+                pressures: params.pressures.len(),
+            });
+        }
         let layers = LayerTable {
             top_mm: stack.layers.iter().map(|l| l.top_mm).collect(),
             properties: params.properties.iter().map(|r| r.properties).collect(),
@@ -389,6 +444,7 @@ impl Model {
             t_s: 0.0,
             gauge: Gauge::default(),
             track: None,
+            tip_above_skin: false,
         };
         model.lay_out_friction();
         Ok(model)
@@ -507,26 +563,17 @@ impl Model {
             ..ModelOutput::default()
         };
         let mut events = 0u32;
+        let was_above = std::mem::replace(&mut self.tip_above_skin, input.tip_mm.z > 0.0);
 
-        if self.track.is_none() && input.tip_mm.z <= 0.0 {
-            // First contact: the entry is where the needle's line crosses the skin.
-            let axis = if direction.z < -0.1 {
-                direction
-            } else {
-                Vector3::new(0.0, 0.0, -1.0)
-            };
-            let entry_mm = input.tip_mm - axis * (input.tip_mm.z / axis.z);
-            self.track = Some(Track {
-                entry_mm,
-                axis,
-                cursor: Cursor::default(),
-                contact_mm: 0.0,
-                front_mm: 0.0,
-                deepest_layer: None,
-                skin_punctured: false,
-                punctured_count: 0,
-                false_lor_entered_s: None,
-            });
+        // A track begins when the tip crosses the skin from outside, with the needle pointing
+        // into the body (a needle within about 6 degrees of the skin's plane glides over it).
+        if self.track.is_none()
+            && was_above
+            && input.tip_mm.z <= 0.0
+            && direction.z < -MIN_ENTRY_COSINE
+        {
+            let entry_mm = input.tip_mm - direction * (input.tip_mm.z / direction.z);
+            self.track = Some(Track::new(entry_mm, direction));
             events |= Events::CONTACT;
         }
         let Some(mut track) = self.track else {
@@ -540,8 +587,8 @@ impl Model {
             out.pressure_kpa = self.gauge.kpa;
             return out;
         };
-        let depth_mm = (input.tip_mm - track.entry_mm).dot(&track.axis);
-        if depth_mm < 0.0 {
+        let raw_depth_mm = (input.tip_mm - track.entry_mm).dot(&track.axis);
+        if raw_depth_mm < -EXIT_HYSTERESIS_MM {
             self.track = None;
             self.gauge.step(
                 &self.pressure_dynamics,
@@ -554,6 +601,8 @@ impl Model {
             out.events = Events(events | Events::EXIT);
             return out;
         }
+        // Just outside, within the hysteresis, the tip is taken to be at the skin.
+        let depth_mm = raw_depth_mm.max(0.0);
         let v_axial = input.velocity_mm_s.dot(&track.axis);
         let laws = &self.profile.laws;
         let map = &self.profile.map;
@@ -564,10 +613,14 @@ impl Model {
         if depth_mm > track.front_mm {
             let (dura, bone) = (self.dura_law, self.bone_law);
             let mut contact_r = None;
+            let mut skin_r = None;
             track.cursor.advance(laws, r_mm, |t| match t {
-                Transition::Puncture { law, .. } => {
+                Transition::Puncture { law, r_mm } => {
                     punctured |= 1 << law;
                     events |= Events::PUNCTURE;
+                    if law == 0 {
+                        skin_r = Some(r_mm);
+                    }
                     if Some(law) == dura {
                         events |= Events::DURAL_PUNCTURE;
                     }
@@ -582,42 +635,28 @@ impl Model {
             if let Some(r) = contact_r {
                 track.contact_mm = map.to_depth(r);
             }
-            if punctured & 1 != 0 {
-                track.skin_punctured = true;
+            if let Some(r) = skin_r {
+                track.skin_puncture_mm = Some(map.to_depth(r));
             }
             track.punctured_count += punctured.count_ones();
             track.front_mm = depth_mm;
         }
 
-        // The tissue's axial force.
+        // The tissue's axial force: the acting law near the front, the shaft's friction behind it.
         let t = &self.tuning;
         let cursor = track.cursor;
         let law = &laws[cursor.law];
         let stack_layer = self.stack_layer(depth_mm);
-        let shaft = || {
-            if self.config.terms.shaft_friction {
-                self.shaft_friction_n(depth_mm, stack_layer, v_axial.abs())
-                    * sat(v_axial, t.velocity_epsilon_mm_s)
-            } else {
-                0.0
-            }
-        };
+        let stiffness_limit =
+            SLOPE_PER_STABLE_STIFFNESS * self.config.max_stable_stiffness_n_per_mm;
         let mut force = ForceComponents::default();
-        let at_tip_stage;
-        match cursor.stage {
-            Stage::Pre if depth_mm >= track.contact_mm => {
-                force.stiffness_n = cursor.force_n(laws, r_mm);
-                at_tip_stage = Stage::Pre;
-            }
-            Stage::Pre => {
-                let w =
-                    (1.0 - (track.contact_mm - depth_mm) / t.retraction_zone_mm).clamp(0.0, 1.0);
-                force.stiffness_n = w * cursor.force_n(laws, cursor.contact_r_mm);
-                force.shaft_friction_n = if w < 1.0 { (1.0 - w) * shaft() } else { 0.0 };
-                at_tip_stage = if w > 0.0 { Stage::Pre } else { Stage::Post };
-            }
+        let (edge_mm, edge_n, at_edge_stage) = match cursor.stage {
+            Stage::Pre => (
+                track.contact_mm,
+                cursor.force_n(laws, cursor.contact_r_mm),
+                Stage::Pre,
+            ),
             Stage::Post => {
-                let w = (1.0 - (track.front_mm - depth_mm) / t.retraction_zone_mm).clamp(0.0, 1.0);
                 let post = cursor.force_n(laws, cursor.front_r_mm);
                 let pop = self.config.influences.pop_through;
                 let front = if law.penetrable() {
@@ -625,10 +664,40 @@ impl Model {
                 } else {
                     post
                 };
-                force.cutting_friction_n = w * front.max(0.0);
-                force.shaft_friction_n = if w < 1.0 { (1.0 - w) * shaft() } else { 0.0 };
-                at_tip_stage = Stage::Post;
+                (track.front_mm, front.max(0.0), Stage::Post)
             }
+        };
+        // Backing off the edge relieves its force over a distance long enough that the slope
+        // stays renderable on the device.
+        let zone_mm = t.retraction_zone_mm.max(edge_n / stiffness_limit);
+        let w = if cursor.stage == Stage::Pre && depth_mm >= track.contact_mm {
+            1.0
+        } else {
+            (1.0 - (edge_mm - depth_mm) / zone_mm).clamp(0.0, 1.0)
+        };
+        let front_n = if cursor.stage == Stage::Pre && depth_mm >= track.contact_mm {
+            cursor.force_n(laws, r_mm) // a layer not yet punctured unloads elastically
+        } else {
+            w * edge_n
+        };
+        match cursor.stage {
+            Stage::Pre => force.stiffness_n = front_n,
+            Stage::Post => force.cutting_friction_n = front_n,
+        }
+        let at_tip_stage = if w > 0.0 { at_edge_stage } else { Stage::Post };
+        // Shaft friction: position-based stick-slip (a spring to a stick point that slides once
+        // the friction limit is reached), so that holding still holds and velocity noise
+        // cannot make it chatter. At the front the stick point follows the tip.
+        if w >= 1.0 || !self.config.terms.shaft_friction {
+            track.stick_mm = depth_mm;
+        } else {
+            let limit = self.shaft_friction_n(depth_mm, stack_layer, v_axial.abs());
+            let spring = stiffness_limit * (depth_mm - track.stick_mm);
+            let f = spring.clamp(-limit, limit);
+            if spring.abs() > limit {
+                track.stick_mm = depth_mm - f / stiffness_limit;
+            }
+            force.shaft_friction_n = (1.0 - w) * f;
         }
         let layer = match self.profile.naming {
             Naming::ByLaw => Some(cursor.law),
@@ -639,12 +708,14 @@ impl Model {
         if self.config.terms.damping
             && let Some(p) = props
         {
-            force.damping_n = p.damping * inf.damping * t.damping_max_n_s_per_mm * v_axial;
+            let b = p.damping * inf.damping * t.damping_max_n_s_per_mm;
+            force.damping_n = (b * v_axial).clamp(-MAX_DAMPING_N, MAX_DAMPING_N);
         }
         if self.config.terms.bending {
-            force.bending_n = inf.bending
-                * self.bending.force_n(depth_mm)
-                * sat(v_axial, t.velocity_epsilon_mm_s);
+            // Bending acts where the tip cuts, like eq. (4); a needle that bends less than the
+            // reference one can relieve at most half of the front's force, never pull it in.
+            let b = inf.bending * self.bending.force_n(depth_mm);
+            force.bending_n = w * b.max(-0.5 * front_n);
         }
         force.axial_n = force.stiffness_n
             + force.cutting_friction_n
@@ -658,9 +729,11 @@ impl Model {
         if self.config.terms.lateral
             && let Some(p) = props
         {
-            if track.skin_punctured {
+            if let Some(skin_mm) = track.skin_puncture_mm {
+                // The spring engages over the first millimetre past the skin's puncture.
+                let engage = ((depth_mm - skin_mm) / RESTRICTION_ENGAGE_MM).clamp(0.0, 1.0);
                 let proxy = track.entry_mm + track.axis * depth_mm;
-                let k = p.stiffness * inf.stiffness * self.restriction_max_n_per_mm;
+                let k = engage * p.stiffness * inf.stiffness * self.restriction_max_n_per_mm;
                 restriction = -(input.tip_mm - proxy) * k;
             } else {
                 let v_lat = input.velocity_mm_s - track.axis * v_axial;
@@ -668,25 +741,30 @@ impl Model {
                 if speed > 1e-9 {
                     let skin = &self.layers.properties[0];
                     let blend = (speed / t.stribeck_velocity_mm_s).min(1.0);
-                    let mu = inf.static_friction * skin.static_friction
-                        + (inf.dynamic_friction * skin.dynamic_friction
-                            - inf.static_friction * skin.static_friction)
-                            * blend;
+                    let mu_s = inf.static_friction * skin.static_friction;
+                    let mu = mu_s + (inf.dynamic_friction * skin.dynamic_friction - mu_s) * blend;
                     skin_friction = -v_lat / speed
-                        * (mu * force.axial_n.max(0.0) * sat(speed, t.velocity_epsilon_mm_s));
+                        * (mu
+                            * force.axial_n.max(0.0)
+                            * (speed / t.velocity_epsilon_mm_s).min(1.0));
                 }
             }
         }
 
-        // Layers reached, and the pressure at the tip.
+        // Layers reached (every one passed this tick, in order), and the pressure at the tip.
         if let Some(i) = stack_layer
-            && track.deepest_layer.is_none_or(|d| i > d)
             && depth_mm >= track.front_mm
         {
-            track.deepest_layer = Some(i);
-            events |= Events::ENTERED_LAYER;
-            if Some(i) == self.epidural_layer {
-                events |= Events::LOSS_OF_RESISTANCE;
+            let first = track.deepest_layer.map_or(0, |d| d + 1);
+            if first <= i {
+                events |= Events::ENTERED_LAYER;
+                if self
+                    .epidural_layer
+                    .is_some_and(|e| (first..=i).contains(&e))
+                {
+                    events |= Events::LOSS_OF_RESISTANCE;
+                }
+                track.deepest_layer = Some(i);
             }
         }
         let mut tissue_kpa = stack_layer.map_or(0.0, |i| self.pressures.layer_kpa[i]);
@@ -723,6 +801,7 @@ impl Model {
         }
         out.in_tissue = true;
         out.depth_mm = depth_mm;
+        out.axis = track.axis;
         out.axial_velocity_mm_s = v_axial;
         out.front_mm = track.front_mm;
         out.layer = layer;

@@ -274,8 +274,19 @@ pub struct PressureRow {
     pub mean_kpa: f64,
     /// Its standard deviation, kPa; a session draws within mean +- sd.
     pub sd_kpa: f64,
+    /// A floor on the draw, kPa, where mean - sd would let the layer pass for the epidural space.
+    #[serde(default)]
+    pub min_kpa: Option<f64>,
     /// Where the value comes from.
     pub source: String,
+}
+
+impl PressureRow {
+    /// The range a session draws from, kPa.
+    pub fn range_kpa(&self) -> (f64, f64) {
+        let lo = (self.mean_kpa - self.sd_kpa).max(self.min_kpa.unwrap_or(f64::NEG_INFINITY));
+        (lo, self.mean_kpa + self.sd_kpa)
+    }
 }
 
 /// The pressure file (pressures-table14.toml).

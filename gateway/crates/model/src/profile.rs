@@ -92,6 +92,9 @@ fn first_crossing(lo: f64, hi: f64, hit: impl Fn(f64) -> bool) -> Option<f64> {
     let mut x = lo;
     while x < hi {
         let next = (x + SCAN_STEP_MM).min(hi);
+        if next <= x {
+            return None; // beyond f64's resolution at this depth: no crossing to find
+        }
         if hit(next) {
             let (mut a, mut b) = (x, next);
             for _ in 0..64 {

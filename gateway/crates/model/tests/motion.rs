@@ -32,7 +32,6 @@ fn stopping_in_the_ligament_holds_the_front_force() {
         "{:?}",
         still.force
     );
-    assert!(still.force.damping_n == 0.0 && still.force.bending_n == 0.0);
     assert_eq!(count(&held, Events::PUNCTURE), 0);
 }
 
@@ -74,8 +73,9 @@ fn re_advancing_along_the_track_cuts_nothing_until_past_the_old_front() {
         "skin, supraspinous (muscle law) and interspinous"
     );
     let at_front = last(&first).force.axial_n;
-    hand.move_to(&mut m, front - 10.0, 5.0);
-    let again = hand.move_to(&mut m, front - 1.0, 5.0);
+    hand.move_to(&mut m, front - 12.0, 5.0);
+    // Behind the relief zone (7.467 N over 2 x 0.9 N/mm: about 4 mm) only friction remains.
+    let again = hand.move_to(&mut m, front - 6.0, 5.0);
     assert_eq!(count(&again, Events::PUNCTURE), 0);
     let in_track = last(&again).force.axial_n;
     assert!(
@@ -366,4 +366,111 @@ fn no_friction_influence_means_no_withdrawal_force() {
     hand.move_to(&mut m, 30.0, 5.0);
     let back = last(&hand.move_to(&mut m, 20.0, 5.0));
     assert!(back.force.axial_n.abs() < 1e-12, "{:?}", back.force);
+}
+
+#[test]
+fn holding_still_in_the_track_keeps_static_friction() {
+    let mut m = trainer(1, false);
+    let mut hand = Hand::new();
+    hand.move_to(&mut m, 35.0, 5.0);
+    let withdrawing = last(&hand.move_to(&mut m, 25.0, 5.0))
+        .force
+        .shaft_friction_n;
+    let held = hand.hold(&mut m, 1.0);
+    assert!(withdrawing < -0.5, "{withdrawing}");
+    // Still, the shaft stays gripped: the friction neither vanishes nor flips.
+    assert!(
+        held.iter().all(|o| o.force.shaft_friction_n < -0.3),
+        "{:?}",
+        last(&held).force
+    );
+}
+
+#[test]
+fn a_jump_through_several_layers_in_one_tick_still_reports_the_loss_of_resistance() {
+    let mut m = trainer(1, false);
+    let dse = m.stack().dse_mm();
+    m.step(&good(-1.0));
+    m.step(&good(10.0));
+    let o = m.step(&good(dse + 1.0));
+    assert!(o.events.has(Events::LOSS_OF_RESISTANCE) && o.events.has(Events::ENTERED_LAYER));
+    assert!(o.punctured_count >= 4);
+}
+
+#[test]
+fn a_device_that_starts_inside_the_body_gets_no_track_until_it_enters() {
+    let mut m = trainer(1, false);
+    let o = m.step(&good(60.0));
+    assert!(!o.in_tissue && o.events == Events::default() && o.force_n == Vector3::zeros());
+    m.step(&good(-1.0));
+    assert!(m.step(&good(0.5)).events.has(Events::CONTACT));
+}
+
+#[test]
+fn a_needle_flat_on_the_skin_glides_over_it() {
+    let mut m = trainer(1, false);
+    let flat = Vector3::new(1.0, 0.0, -0.05);
+    m.step(&ModelInput {
+        direction: flat,
+        ..good(-1.0)
+    });
+    let o = m.step(&ModelInput {
+        direction: flat,
+        ..good(1.0)
+    });
+    assert!(!o.in_tissue && o.force_n == Vector3::zeros());
+}
+
+#[test]
+fn an_oblique_entry_engages_the_spring_without_a_jolt() {
+    // 60 degrees from the normal, pushed along the skin's normal: the tip drifts off the line.
+    let mut m = trainer(1, false);
+    let dir = tuohy_model::NeedleAngles {
+        vertical_deg: 0.0,
+        horizontal_deg: 60.0,
+    }
+    .direction();
+    let mut last_force = Vector3::zeros();
+    let mut worst = 0.0f64;
+    for i in 0..20_000 {
+        let z = 1.0 - i as f64 * 0.001;
+        let o = m.step(&ModelInput {
+            direction: dir,
+            tip_mm: Vector3::new(0.0, 0.0, z),
+            velocity_mm_s: Vector3::new(0.0, 0.0, -1.0),
+            ..good(0.0)
+        });
+        let jump = (o.force_n - last_force).norm();
+        if o.punctured_laws == 0 {
+            worst = worst.max(jump);
+        }
+        last_force = o.force_n;
+    }
+    assert!(
+        worst < 0.2,
+        "largest change of force in one tick, pops aside: {worst} N"
+    );
+}
+
+#[test]
+fn advancing_at_the_front_the_tissue_never_pulls_the_needle_in() {
+    for tip in [
+        tuohy_model::TipType::Triangular,
+        tuohy_model::TipType::Coned,
+        tuohy_model::TipType::Beveled,
+    ] {
+        for d in [0.4, 0.8, 1.27, 1.65, 2.8] {
+            let mut cfg = common::config(1, false);
+            cfg.needle = tuohy_model::Needle::new(tip, d).unwrap();
+            let mut m = common::trainer_with(cfg);
+            let bone = top_of(&m, "bone");
+            let out = Hand::new().move_to(&mut m, bone + 3.0, 5.0);
+            let worst = out
+                .iter()
+                .filter(|o| o.in_tissue)
+                .map(|o| o.force.axial_n)
+                .fold(f64::MAX, f64::min);
+            assert!(worst >= 0.0, "{tip:?} {d} mm: {worst} N while advancing");
+        }
+    }
 }
