@@ -1,0 +1,203 @@
+//! The servo loop at 1 kHz with the scripted simulated hand (an insertion to the epidural space
+//! and back, repeated), against a baseline measured in the same run: the same timer loop on the
+//! same CPU doing no work. Optionally with a CPU-burning process on the other core.
+//!
+//! `scripts/bench-servo [--seconds N] [--load]` runs it; the last lines are the figures.
+//! Without `--bench` (as `cargo test --benches` runs it) it is a one-second smoke run.
+
+use std::process::{Child, Command};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use nalgebra::Vector3;
+use tuohy_haptics::clock::MonotonicClock;
+use tuohy_haptics::rt;
+use tuohy_haptics::servo::{Servo, ServoConfig, ServoThread, ThreadOptions};
+use tuohy_haptics::sim::{HandParams, Script, SimDevice};
+use tuohy_haptics::stats::Histogram;
+use tuohy_model::{
+    Influences, Model, ModelConfig, Needle, NeedleAngles, Params, Patient, ScaledStack, Terms,
+    TipType,
+};
+
+const PERIOD_NS: u64 = 1_000_000;
+const LATE_NS: u64 = 1_500_000;
+const LOOP_CPU: usize = 1;
+const BURN_CPU: usize = 0;
+
+fn model() -> Model {
+    let p = Params::builtin();
+    let stack = ScaledStack::for_patient(
+        &p.stack,
+        &Patient::new(70.0, 1.70, 30.0).expect("valid patient"),
+    );
+    let config = ModelConfig {
+        needle: Needle::from_gauge(&p.needles, TipType::Beveled, "18G").expect("18G exists"),
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed: 7,
+        false_lor: true,
+        max_stable_stiffness_n_per_mm: SimDevice::touch_like_facts().max_stiffness_n_per_mm,
+    };
+    Model::training(&p, stack, config).expect("the builtin parameters build a model")
+}
+
+/// The same timer loop as the servo thread's, doing nothing: the baseline.
+fn baseline(seconds: f64) -> Histogram {
+    let periods = Histogram::new(1_000, 20_000);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            rt::pin_to_cpu(LOOP_CPU);
+            rt::try_realtime(80);
+            let ticks = (seconds * 1e9 / PERIOD_NS as f64) as u64;
+            let start = rt::monotonic_ns();
+            let mut last = start;
+            let mut n = 0;
+            while n < ticks {
+                n += 1;
+                rt::sleep_until(start + n * PERIOD_NS);
+                let now = rt::monotonic_ns();
+                periods.record(now - last);
+                last = now;
+                if now > start + (n + 1) * PERIOD_NS {
+                    n = (now - start) / PERIOD_NS;
+                }
+            }
+        });
+    });
+    periods
+}
+
+fn burner() -> Option<Child> {
+    let exe = std::env::current_exe().ok()?;
+    Command::new(exe).arg("--burn").spawn().ok()
+}
+
+fn burn() -> ! {
+    rt::pin_to_cpu(BURN_CPU);
+    let mut x: u64 = 1;
+    loop {
+        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+    }
+}
+
+fn us(ns: Option<u64>) -> f64 {
+    ns.unwrap_or(0) as f64 / 1000.0
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--burn") {
+        burn();
+    }
+    let benchmarking = args.iter().any(|a| a == "--bench");
+    let seconds: f64 = args
+        .iter()
+        .position(|a| a == "--seconds")
+        .and_then(|i| args.get(i + 1))
+        .map(|s| {
+            s.parse()
+                .unwrap_or_else(|_| panic!("--seconds takes a number, not `{s}`"))
+        })
+        .unwrap_or(if benchmarking { 60.0 } else { 1.0 });
+    let load = args.iter().any(|a| a == "--load");
+
+    let mut burn = if load { burner() } else { None };
+    if load && burn.is_none() {
+        eprintln!("warning: could not start the CPU burner");
+    }
+    std::thread::sleep(Duration::from_millis(200));
+
+    eprintln!("baseline: the timer loop alone for {seconds} s on CPU {LOOP_CPU}");
+    let base = baseline(seconds);
+
+    eprintln!("servo: the loop with the scripted hand for {seconds} s on CPU {LOOP_CPU}");
+    let m = model();
+    let depth = m.stack().dse_mm() + 4.0;
+    let script = Script::insertion(
+        Vector3::zeros(),
+        NeedleAngles {
+            vertical_deg: 12.0,
+            horizontal_deg: 0.0,
+        },
+        depth,
+        10.0,
+        0.5,
+    )
+    .repeated();
+    let device = SimDevice::scripted(HandParams::default(), script);
+    let (servo, mut ch) = Servo::new(MonotonicClock, m, device_facts(), ServoConfig::default());
+    let thread = ServoThread::spawn(
+        servo,
+        Box::new(device),
+        ThreadOptions {
+            realtime_priority: Some(80),
+            cpu: Some(LOOP_CPU),
+        },
+    )
+    .expect("spawn the servo thread");
+    eprintln!("servo thread: {}", thread.sched_class());
+    // The async side's consumer, as the server will have: it drains the ring every few ms.
+    let done = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&done);
+    let consumer = std::thread::spawn(move || {
+        let mut in_tissue = 0u64;
+        let mut lor = 0u64;
+        while !flag.load(Ordering::Relaxed) {
+            while let Ok(s) = ch.samples.pop() {
+                in_tissue += u64::from(s.model.in_tissue);
+                lor += u64::from(s.model.events.has(tuohy_model::Events::LOSS_OF_RESISTANCE));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        (in_tissue, lor, ch.stats)
+    });
+    std::thread::sleep(Duration::from_secs_f64(seconds));
+    let stop = thread.stop();
+    done.store(true, Ordering::Relaxed);
+    let (in_tissue, lor, stats) = consumer.join().expect("the consumer thread");
+    if let Some(child) = burn.as_mut() {
+        let _ = child.kill().and_then(|()| child.wait().map(|_| ()));
+    }
+
+    let s = stats.snapshot();
+    let late = stats.period.count_above(LATE_NS + 1);
+    let base_p99 = us(base.quantile_ns(0.99));
+    eprintln!(
+        "stopped: {stop:?}; {} ticks, {in_tissue} in tissue, {lor} losses of resistance",
+        s.ticks
+    );
+    println!(
+        "load: {}",
+        if load {
+            "burner on the other core"
+        } else {
+            "none"
+        }
+    );
+    println!("ticks: {}", s.ticks);
+    println!("baseline_period_p50_us: {:.1}", us(base.quantile_ns(0.5)));
+    println!(
+        "baseline_period_max_us: {:.1}",
+        base.max_ns() as f64 / 1000.0
+    );
+    println!("baseline_late_ticks: {}", base.count_above(LATE_NS + 1));
+    println!(
+        "p99_error_ratio: {:.2}",
+        (s.period_p99_us - 1000.0).abs() / (base_p99 - 1000.0).abs().max(1.0)
+    );
+    println!("period_p50_us: {:.1}", s.period_p50_us);
+    println!("period_p99_us: {:.1}", s.period_p99_us);
+    println!("period_p999_us: {:.1}", s.period_p999_us);
+    println!("period_max_us: {:.1}", s.period_max_us);
+    println!("late_ticks: {late}");
+    println!("dropped_samples: {}", s.dropped_samples);
+    println!("tick_compute_p99_us: {:.1}", s.compute_p99_us);
+    println!("baseline_period_p99_us: {base_p99:.1}");
+}
+
+fn device_facts() -> &'static tuohy_haptics::DeviceFacts {
+    static FACTS: std::sync::OnceLock<tuohy_haptics::DeviceFacts> = std::sync::OnceLock::new();
+    FACTS.get_or_init(SimDevice::touch_like_facts)
+}

@@ -1,0 +1,313 @@
+//! From the model's force to the device's: the mapping into the device's range, and the safety
+//! layer that decides how much of it reaches the hand.
+//!
+//! The mapping. The model reaches 12 N at the flavum and 50 N on bone; a Touch renders about
+//! 3.3 N peak and under 1 N continuously. The axial force is compressed by a smooth saturating
+//! curve, `rendered = peak * (1 - exp(-|f| / knee))` with the model force's sign, where `peak` is
+//! 90 % of the device's nominal maximum and `knee` 6 N. The curve is monotone, so every pop
+//! (a fall of the model force) is a fall of the rendered force and the order of the tissues'
+//! resistances is kept; its slope at zero is `peak / knee` (0.5 on a Touch, near the 0.32 linear
+//! factor of Davidor et al. 2023 but with more room for the small forces), and it flattens only
+//! above the flavum's 12 N, where bone must feel like a wall rather than a number. On a Touch the
+//! flavum's 12.1 N renders as 2.6 N and the epidural space's 2.4 N as 1.0 N: the loss of
+//! resistance keeps a 62 % drop. The lateral forces (the restriction spring, skin friction) are
+//! already within the device's stiffness and pass through. The total is then limited to the
+//! device's nominal maximum, derated towards its continuous maximum as its motors warm.
+//!
+//! The safety layer. The force ramps in over `ramp_ns` at start and after every fault; a fault
+//! (a non-finite force, a device force error, a streak of late ticks, a panic, disarming) gives
+//! zero at once, and the force re-engages only after the model's force has stayed below
+//! `rearm_force_n` for `rearm_hold_ns` (the user has let it fall), then ramps in again.
+
+use nalgebra::Vector3;
+
+use crate::device::DeviceFacts;
+
+/// The model-to-device force mapping.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceMap {
+    /// The axial curve's asymptote, N.
+    pub peak_n: f64,
+    /// The model force at which the curve reaches 63 % of its peak, N.
+    pub knee_n: f64,
+    /// The device's nominal maximum: never exceeded, N.
+    pub max_n: f64,
+    /// The device's continuous maximum, the limit once its motors are hot, N.
+    pub continuous_n: f64,
+}
+
+/// The axial curve's knee, N of model force.
+pub const KNEE_N: f64 = 6.0;
+/// The axial curve's peak as a fraction of the device's nominal maximum.
+pub const PEAK_FRACTION: f64 = 0.9;
+/// Motor temperature (0..1) at which derating begins, and at which it reaches the continuous limit.
+pub const DERATE_FROM: f64 = 0.5;
+/// See [`DERATE_FROM`].
+pub const DERATE_TO: f64 = 0.9;
+
+impl ForceMap {
+    /// The mapping for a device.
+    pub fn for_device(facts: &DeviceFacts) -> Self {
+        let max_n = facts.nominal_max_force_n.max(0.0);
+        Self {
+            peak_n: PEAK_FRACTION * max_n,
+            knee_n: KNEE_N,
+            max_n,
+            continuous_n: facts.max_continuous_force_n.clamp(0.0, max_n),
+        }
+    }
+
+    /// The rendered axial force for a model axial force (same sign).
+    pub fn axial_n(&self, model_n: f64) -> f64 {
+        model_n.signum() * self.peak_n * (1.0 - (-model_n.abs() / self.knee_n).exp())
+    }
+
+    /// The force limit at this motor temperature.
+    pub fn limit_n(&self, motor_temperature: Option<f64>) -> f64 {
+        let t = motor_temperature.filter(|t| t.is_finite()).unwrap_or(0.0);
+        let hot = ((t - DERATE_FROM) / (DERATE_TO - DERATE_FROM)).clamp(0.0, 1.0);
+        self.continuous_n + (self.max_n - self.continuous_n) * (1.0 - hot)
+    }
+
+    /// The rendered force (patient frame) for the model's axial force along `axis` (the insertion
+    /// axis, pointing into the body) and its lateral forces, limited to `limit_n`. Returns the
+    /// force and whether the limit cut it.
+    pub fn render(
+        &self,
+        axial_n: f64,
+        axis: &Vector3<f64>,
+        lateral_n: &Vector3<f64>,
+        limit_n: f64,
+    ) -> (Vector3<f64>, bool) {
+        let f = -axis * self.axial_n(axial_n) + lateral_n;
+        let norm = f.norm();
+        if norm > limit_n {
+            (f * (limit_n / norm), true)
+        } else {
+            (f, false)
+        }
+    }
+}
+
+/// Why the force was cut.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultCause {
+    /// A force came out non-finite.
+    NonFinite,
+    /// The device reported a force error.
+    DeviceForce,
+    /// Too many late ticks in a row.
+    LateStreak,
+    /// The tick panicked.
+    Panic,
+    /// The controlling client asked for no force (or left).
+    Disarmed,
+}
+
+/// Where the safety layer is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SafetyState {
+    /// The force is ramping in since `since_ns`.
+    Ramping {
+        /// When the ramp began.
+        since_ns: u64,
+    },
+    /// Full force.
+    Engaged,
+    /// Zero force since a fault; `quiet_since_ns` is when the model's force last fell below the
+    /// re-arming threshold.
+    Faulted {
+        /// Why.
+        cause: FaultCause,
+        /// When the force became small, if it is.
+        quiet_since_ns: Option<u64>,
+    },
+    /// Disarmed: zero until armed again.
+    Disarmed,
+}
+
+/// The safety layer's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyConfig {
+    /// How long the force takes to ramp in, ns.
+    pub ramp_ns: u64,
+    /// Below this model force the user is taken to have let go, N.
+    pub rearm_force_n: f64,
+    /// For this long, ns.
+    pub rearm_hold_ns: u64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            ramp_ns: 500_000_000,
+            rearm_force_n: 0.5,
+            rearm_hold_ns: 200_000_000,
+        }
+    }
+}
+
+/// The safety layer: a gain from 0 to 1 on the rendered force.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Safety {
+    /// Its settings.
+    pub config: SafetyConfig,
+    /// Its state.
+    pub state: SafetyState,
+}
+
+impl Safety {
+    /// Starts ramping in at `t_ns` (armed) or disarmed.
+    pub fn new(config: SafetyConfig, t_ns: u64, armed: bool) -> Self {
+        let state = if armed {
+            SafetyState::Ramping { since_ns: t_ns }
+        } else {
+            SafetyState::Disarmed
+        };
+        Self { config, state }
+    }
+
+    /// Cuts the force at once. Returns true if this is a new fault (not one already in force).
+    pub fn fault(&mut self, cause: FaultCause) -> bool {
+        let new = !matches!(
+            self.state,
+            SafetyState::Faulted { .. } | SafetyState::Disarmed
+        );
+        if cause == FaultCause::Disarmed {
+            self.state = SafetyState::Disarmed;
+        } else if new || matches!(self.state, SafetyState::Faulted { .. }) {
+            self.state = SafetyState::Faulted {
+                cause,
+                quiet_since_ns: None,
+            };
+        }
+        new
+    }
+
+    /// Arms a disarmed layer (it ramps in once the force is small, like after a fault).
+    pub fn arm(&mut self) {
+        if self.state == SafetyState::Disarmed {
+            self.state = SafetyState::Faulted {
+                cause: FaultCause::Disarmed,
+                quiet_since_ns: None,
+            };
+        }
+    }
+
+    /// The gain for this tick, given the model's force magnitude.
+    pub fn gain(&mut self, t_ns: u64, model_force_n: f64) -> f64 {
+        match self.state {
+            SafetyState::Engaged => 1.0,
+            SafetyState::Disarmed => 0.0,
+            SafetyState::Ramping { since_ns } => {
+                let g = t_ns.saturating_sub(since_ns) as f64 / self.config.ramp_ns.max(1) as f64;
+                if g >= 1.0 {
+                    self.state = SafetyState::Engaged;
+                    1.0
+                } else {
+                    g
+                }
+            }
+            SafetyState::Faulted {
+                cause,
+                quiet_since_ns,
+            } => {
+                let quiet = model_force_n.is_finite() && model_force_n < self.config.rearm_force_n;
+                let since = match (quiet, quiet_since_ns) {
+                    (false, _) => None,
+                    (true, None) => Some(t_ns),
+                    (true, s) => s,
+                };
+                match since {
+                    Some(s) if t_ns.saturating_sub(s) >= self.config.rearm_hold_ns => {
+                        self.state = SafetyState::Ramping { since_ns: t_ns }
+                    }
+                    _ => {
+                        self.state = SafetyState::Faulted {
+                            cause,
+                            quiet_since_ns: since,
+                        }
+                    }
+                }
+                0.0
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn touch() -> DeviceFacts {
+        crate::sim::SimDevice::touch_like_facts()
+    }
+
+    #[test]
+    fn the_mapping_keeps_pops_and_the_loss_of_resistance() {
+        let m = ForceMap::for_device(&touch());
+        let flavum = m.axial_n(12.133);
+        let epidural = m.axial_n(2.437);
+        assert!(flavum < m.max_n && m.axial_n(50.0) <= m.peak_n);
+        assert!(
+            1.0 - epidural / flavum > 0.6,
+            "LOR drop {flavum} -> {epidural}"
+        );
+        // Monotone: every fall of the model force is a fall of the rendered one.
+        let mut last = 0.0;
+        for i in 1..=600 {
+            let r = m.axial_n(i as f64 * 0.1);
+            assert!(r > last);
+            last = r;
+        }
+        assert_eq!(m.axial_n(-3.0), -m.axial_n(3.0));
+    }
+
+    #[test]
+    fn the_limit_derates_towards_the_continuous_force() {
+        let m = ForceMap::for_device(&touch());
+        assert_eq!(m.limit_n(None), m.max_n);
+        assert_eq!(m.limit_n(Some(0.3)), m.max_n);
+        assert_eq!(m.limit_n(Some(0.95)), m.continuous_n);
+        let mid = m.limit_n(Some(0.7));
+        assert!(mid < m.max_n && mid > m.continuous_n);
+        let (f, clamped) = m.render(
+            50.0,
+            &Vector3::new(0.0, 0.0, -1.0),
+            &Vector3::new(3.0, 0.0, 0.0),
+            m.max_n,
+        );
+        assert!(clamped && (f.norm() - m.max_n).abs() < 1e-12);
+    }
+
+    #[test]
+    fn faults_cut_at_once_and_rearm_after_the_force_falls() {
+        let cfg = SafetyConfig {
+            ramp_ns: 100,
+            rearm_force_n: 0.5,
+            rearm_hold_ns: 50,
+        };
+        let mut s = Safety::new(cfg, 0, true);
+        assert_eq!(s.gain(0, 5.0), 0.0);
+        assert_eq!(s.gain(50, 5.0), 0.5);
+        assert_eq!(s.gain(100, 5.0), 1.0);
+        assert_eq!(s.state, SafetyState::Engaged);
+        assert!(s.fault(FaultCause::DeviceForce));
+        assert!(!s.fault(FaultCause::DeviceForce));
+        assert_eq!(s.gain(101, 5.0), 0.0);
+        // The user keeps pushing: no re-arm however long.
+        assert_eq!(s.gain(10_000, 5.0), 0.0);
+        // Lets go: after the hold, it ramps in again.
+        assert_eq!(s.gain(10_001, 0.1), 0.0);
+        assert_eq!(s.gain(10_040, 0.1), 0.0);
+        assert_eq!(s.gain(10_051, 0.1), 0.0);
+        assert!(matches!(s.state, SafetyState::Ramping { .. }));
+        assert!(s.gain(10_101, 3.0) > 0.4);
+        s.fault(FaultCause::Disarmed);
+        assert_eq!(s.gain(20_000, 0.0), 0.0);
+        s.arm();
+        assert_eq!(s.gain(20_001, 0.0), 0.0);
+        assert_eq!(s.gain(20_060, 0.0), 0.0);
+        assert!(s.gain(20_160, 0.0) > 0.99);
+    }
+}

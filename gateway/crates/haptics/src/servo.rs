@@ -1,0 +1,482 @@
+//! The servo loop: one tick reads the device, advances the model, renders the force and
+//! publishes a sample; a dedicated thread runs it at 1 kHz on absolute deadlines (or
+//! OpenHaptics' scheduler does, for a Touch).
+//!
+//! What a tick must never do: allocate, lock, log, or make a system call beyond the device call
+//! and the clock. Everything it uses is built by [`Servo::new`]; it talks to the rest of the
+//! gateway only through bounded lock-free rings ([`ServoChannels`]): samples out (a full ring
+//! counts the sample as dropped, the tick never waits), commands in, and new models in (the old
+//! one goes back out, so that it is freed off the servo thread).
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+
+use nalgebra::{Similarity3, Vector3};
+use tuohy_model::{Influences, Model, ModelInput, ModelOutput};
+
+use crate::clock::Clock;
+use crate::device::{BUTTON_1, BUTTON_2, Device, DeviceCommand, DeviceError, DeviceState};
+use crate::render::{FaultCause, ForceMap, Safety, SafetyConfig, SafetyState};
+use crate::rt::{self, SchedClass};
+use crate::stats::LoopStats;
+
+/// One tick's record: everything the HUD, the recorder and the trainer need.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// The tick's number since the loop started.
+    pub tick: u64,
+    /// When the tick started, ns (the loop's clock).
+    pub t_ns: u64,
+    /// The stylus as the device reported it (device frame).
+    pub device: DeviceState,
+    /// The needle tip, patient frame, mm.
+    pub tip_mm: Vector3<f64>,
+    /// The model's output: depth, layer, stage, forces and their parts, pressure, events, flags.
+    pub model: ModelOutput,
+    /// The force sent to the device, device frame, N.
+    pub rendered_force_n: Vector3<f64>,
+    /// Whether the saline syringe is fitted.
+    pub syringe_fitted: bool,
+    /// Whether the plunger is pressed.
+    pub plunger_pressed: bool,
+    /// The safety layer's gain this tick (0 to 1).
+    pub safety_gain: f64,
+    /// Whether the safety layer is holding the force at zero.
+    pub force_cut: bool,
+    /// Whether the device's limit cut the force.
+    pub clamped: bool,
+}
+
+/// What the gateway can ask of the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// New slider positions (already checked with [`Influences::check`]).
+    SetInfluences(Influences),
+    /// Fits (true) or removes the saline syringe (the keyboard's equivalent of button 1).
+    SetSyringe(bool),
+    /// Presses or releases the plunger (the keyboard's equivalent of holding button 2).
+    SetPlunger(bool),
+    /// Allows force (a controlling client is present): it ramps in once the force is small.
+    Arm,
+    /// Zero force at once (the controlling client left, or asked).
+    Disarm,
+    /// For the device itself (the simulated hand's target).
+    Device(DeviceCommand),
+}
+
+/// Why the loop stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StopReason {
+    /// Asked to.
+    Requested,
+    /// The device's input ended (a replay or a script).
+    Ended,
+    /// The device failed.
+    DeviceFailed(String),
+    /// The tick panicked; force was zeroed.
+    Panicked,
+}
+
+/// The loop's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoConfig {
+    /// The tick period, ns.
+    pub period_ns: u64,
+    /// A tick later than this after the previous one is late, ns.
+    pub late_threshold_ns: u64,
+    /// This many late ticks in a row cut the force.
+    pub late_streak_limit: u32,
+    /// The device frame into the patient frame (rotation, translation and a motion scale:
+    /// patient mm per device mm).
+    pub patient_from_device: Similarity3<f64>,
+    /// The safety layer's settings.
+    pub safety: SafetyConfig,
+    /// Whether force is allowed from the start, or only after [`Command::Arm`].
+    pub start_armed: bool,
+    /// Capacity of the sample ring (samples).
+    pub sample_capacity: usize,
+    /// Capacity of the command ring.
+    pub command_capacity: usize,
+}
+
+impl Default for ServoConfig {
+    fn default() -> Self {
+        Self {
+            period_ns: 1_000_000,
+            late_threshold_ns: 1_500_000,
+            late_streak_limit: 3,
+            patient_from_device: Similarity3::identity(),
+            safety: SafetyConfig::default(),
+            start_armed: true,
+            sample_capacity: 8192,
+            command_capacity: 256,
+        }
+    }
+}
+
+impl ServoConfig {
+    /// The restriction spring's ceiling for the model, N per patient mm: the device's stable
+    /// stiffness seen through the motion scale.
+    pub fn model_stiffness_limit_n_per_mm(&self, device_max_stiffness_n_per_mm: f64) -> f64 {
+        device_max_stiffness_n_per_mm / self.patient_from_device.scaling()
+    }
+}
+
+/// The gateway's ends of the loop's rings.
+pub struct ServoChannels {
+    /// Every tick's sample, in order.
+    pub samples: rtrb::Consumer<Sample>,
+    /// Commands to the loop.
+    pub commands: rtrb::Producer<Command>,
+    /// A new model (a new patient or session); it takes effect at the next tick.
+    pub models: rtrb::Producer<Box<Model>>,
+    /// Models the loop has replaced, to be dropped here.
+    pub retired: rtrb::Consumer<Box<Model>>,
+    /// The loop's statistics.
+    pub stats: Arc<LoopStats>,
+}
+
+/// What the tick decided.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TickOutcome {
+    /// Go on.
+    Continue,
+    /// Stop the loop.
+    Stop(StopReason),
+}
+
+/// The servo tick's state.
+pub struct Servo<C: Clock> {
+    clock: C,
+    model: Box<Model>,
+    config: ServoConfig,
+    map: ForceMap,
+    safety: Safety,
+    samples: rtrb::Producer<Sample>,
+    commands: rtrb::Consumer<Command>,
+    models: rtrb::Consumer<Box<Model>>,
+    retired: rtrb::Producer<Box<Model>>,
+    stats: Arc<LoopStats>,
+    tick: u64,
+    last_start_ns: Option<u64>,
+    late_streak: u32,
+    syringe_fitted: bool,
+    plunger_command: bool,
+    last_buttons: u8,
+}
+
+/// The most commands a tick applies; the rest wait for the next tick.
+const COMMANDS_PER_TICK: usize = 16;
+
+impl<C: Clock> Servo<C> {
+    /// A loop for `model` on a device with these facts.
+    pub fn new(
+        clock: C,
+        model: Model,
+        facts: &crate::device::DeviceFacts,
+        config: ServoConfig,
+    ) -> (Self, ServoChannels) {
+        let (samples_tx, samples_rx) = rtrb::RingBuffer::new(config.sample_capacity.max(1));
+        let (commands_tx, commands_rx) = rtrb::RingBuffer::new(config.command_capacity.max(1));
+        let (models_tx, models_rx) = rtrb::RingBuffer::new(2);
+        let (retired_tx, retired_rx) = rtrb::RingBuffer::new(4);
+        let stats = Arc::new(LoopStats::default());
+        let now = clock.now_ns();
+        let servo = Self {
+            map: ForceMap::for_device(facts),
+            safety: Safety::new(config.safety, now, config.start_armed),
+            clock,
+            model: Box::new(model),
+            config,
+            samples: samples_tx,
+            commands: commands_rx,
+            models: models_rx,
+            retired: retired_tx,
+            stats: Arc::clone(&stats),
+            tick: 0,
+            last_start_ns: None,
+            late_streak: 0,
+            syringe_fitted: false,
+            plunger_command: false,
+            last_buttons: 0,
+        };
+        let channels = ServoChannels {
+            samples: samples_rx,
+            commands: commands_tx,
+            models: models_tx,
+            retired: retired_rx,
+            stats,
+        };
+        (servo, channels)
+    }
+
+    /// The loop's statistics.
+    pub fn stats(&self) -> &Arc<LoopStats> {
+        &self.stats
+    }
+
+    /// The safety layer's state.
+    pub fn safety_state(&self) -> SafetyState {
+        self.safety.state
+    }
+
+    fn cut(&mut self, cause: FaultCause) {
+        if self.safety.fault(cause) {
+            self.stats.faults.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn apply_commands(&mut self, device: &mut dyn Device) {
+        for _ in 0..COMMANDS_PER_TICK {
+            let Ok(command) = self.commands.pop() else {
+                break;
+            };
+            match command {
+                Command::SetInfluences(i) => {
+                    // Checked by the sender; a bad one is refused here too, never applied.
+                    let _refused = self.model.set_influences(i).is_err();
+                }
+                Command::SetSyringe(on) => self.syringe_fitted = on,
+                Command::SetPlunger(on) => self.plunger_command = on,
+                Command::Arm => self.safety.arm(),
+                Command::Disarm => self.cut(FaultCause::Disarmed),
+                Command::Device(c) => device.command(&c),
+            }
+        }
+        // A waiting model replaces the current one only if the old one can be handed back.
+        if self.retired.slots() > 0
+            && let Ok(new) = self.models.pop()
+        {
+            let old = std::mem::replace(&mut self.model, new);
+            if let Err(rtrb::PushError::Full(_old)) = self.retired.push(old) {
+                unreachable!("a slot was checked free just before");
+            }
+        }
+    }
+
+    /// One tick, on whatever thread drives the device. Writes exactly one force to the device
+    /// for every successful read.
+    pub fn tick(&mut self, device: &mut dyn Device) -> TickOutcome {
+        let start_ns = self.clock.now_ns();
+        let period_ns = self
+            .last_start_ns
+            .map_or(self.config.period_ns, |last| start_ns.saturating_sub(last));
+        self.last_start_ns = Some(start_ns);
+        if self.tick > 0 {
+            self.stats.period.record(period_ns);
+            if period_ns > self.config.late_threshold_ns {
+                self.stats.late_ticks.fetch_add(1, Ordering::Relaxed);
+                self.late_streak += 1;
+                if self.late_streak >= self.config.late_streak_limit {
+                    self.cut(FaultCause::LateStreak);
+                }
+            } else {
+                self.late_streak = 0;
+            }
+        }
+        self.apply_commands(device);
+
+        let state = match device.read(start_ns) {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = device.write(Vector3::zeros()).is_ok(); // the frame must end; the read's error is the one reported
+                return self.device_error(e);
+            }
+        };
+        let xf = self.config.patient_from_device;
+        let tip_mm = xf.transform_point(&state.position_mm.into()).coords;
+        let direction = xf.isometry.rotation * state.direction();
+        let velocity_mm_s = xf.isometry.rotation * state.velocity_mm_s * xf.scaling();
+        let pressed_1 = state.buttons & BUTTON_1 != 0 && self.last_buttons & BUTTON_1 == 0;
+        if pressed_1 {
+            self.syringe_fitted = !self.syringe_fitted;
+        }
+        self.last_buttons = state.buttons;
+        let plunger_pressed = self.plunger_command || state.buttons & BUTTON_2 != 0;
+        let dt_s = period_ns.min(100_000_000) as f64 * 1e-9;
+        let input = ModelInput {
+            dt_s,
+            tip_mm,
+            direction,
+            velocity_mm_s,
+            syringe_fitted: self.syringe_fitted,
+            plunger_pressed,
+        };
+        let out = self.model.step(&input);
+
+        let lateral = out.restriction_n + out.skin_friction_n;
+        let limit = self.map.limit_n(state.motor_temperature);
+        let (mut force_patient, clamped) =
+            self.map
+                .render(out.force.axial_n, &out.axis, &lateral, limit);
+        let model_force = out.force_n.norm();
+        if !force_patient.iter().all(|f| f.is_finite()) || !model_force.is_finite() {
+            self.cut(FaultCause::NonFinite);
+            force_patient = Vector3::zeros();
+        }
+        let gain = self.safety.gain(
+            start_ns,
+            if model_force.is_finite() {
+                model_force
+            } else {
+                f64::INFINITY
+            },
+        );
+        let force_device = xf.isometry.rotation.inverse() * force_patient * gain;
+        if clamped {
+            self.stats.clamped_ticks.fetch_add(1, Ordering::Relaxed);
+        }
+        let write = device.write(force_device);
+
+        let sample = Sample {
+            tick: self.tick,
+            t_ns: start_ns,
+            device: state,
+            tip_mm,
+            model: out,
+            rendered_force_n: force_device,
+            syringe_fitted: self.syringe_fitted,
+            plunger_pressed,
+            safety_gain: gain,
+            force_cut: gain == 0.0,
+            clamped,
+        };
+        if self.samples.push(sample).is_err() {
+            self.stats.dropped_samples.fetch_add(1, Ordering::Relaxed);
+        }
+        self.tick += 1;
+        self.stats.ticks.fetch_add(1, Ordering::Relaxed);
+        self.stats
+            .compute
+            .record(self.clock.now_ns().saturating_sub(start_ns));
+        match write {
+            Ok(()) => TickOutcome::Continue,
+            Err(e) => self.device_error(e),
+        }
+    }
+
+    fn device_error(&mut self, e: DeviceError) -> TickOutcome {
+        match e {
+            DeviceError::Force(_) => {
+                self.cut(FaultCause::DeviceForce);
+                TickOutcome::Continue
+            }
+            DeviceError::Fatal(message) => TickOutcome::Stop(StopReason::DeviceFailed(message)),
+            DeviceError::Ended => TickOutcome::Stop(StopReason::Ended),
+        }
+    }
+
+    /// Zero force, for shutdown and after a panic: one more frame with nothing in it.
+    pub fn zero(&mut self, device: &mut dyn Device) -> Result<(), DeviceError> {
+        self.cut(FaultCause::Disarmed);
+        device.read(self.clock.now_ns()).map(|_| ())?;
+        device.write(Vector3::zeros())
+    }
+}
+
+/// How to run the loop's thread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ThreadOptions {
+    /// Ask for SCHED_FIFO at this priority (falls back quietly).
+    pub realtime_priority: Option<i32>,
+    /// Pin the thread to this CPU.
+    pub cpu: Option<usize>,
+}
+
+impl Default for ThreadOptions {
+    fn default() -> Self {
+        Self {
+            realtime_priority: Some(80),
+            cpu: None,
+        }
+    }
+}
+
+/// A running loop thread.
+pub struct ServoThread {
+    stop: Arc<AtomicBool>,
+    handle: JoinHandle<StopReason>,
+    sched: SchedClass,
+    stats: Arc<LoopStats>,
+}
+
+impl ServoThread {
+    /// Starts the loop on its own thread, ticking `device` every `period_ns` on absolute
+    /// deadlines (start + n * period) of the monotonic clock. A tick that runs past the next
+    /// deadline does not make the loop burst: it re-anchors on the next deadline in the future.
+    pub fn spawn<C: Clock + 'static>(
+        mut servo: Servo<C>,
+        mut device: Box<dyn Device>,
+        options: ThreadOptions,
+    ) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let stats = Arc::clone(servo.stats());
+        let (sched_tx, sched_rx) = std::sync::mpsc::sync_channel(1);
+        let flag = Arc::clone(&stop);
+        let period = servo.config.period_ns;
+        let handle = std::thread::Builder::new()
+            .name("servo".into())
+            .spawn(move || {
+                if let Some(cpu) = options.cpu {
+                    rt::pin_to_cpu(cpu);
+                }
+                let sched = options
+                    .realtime_priority
+                    .map_or(SchedClass::Other, rt::try_realtime);
+                // The receiver waits for this before spawn returns; it cannot be gone.
+                let _sent = sched_tx.send(sched).is_ok();
+                let start = rt::monotonic_ns();
+                let mut n: u64 = 0;
+                let reason = loop {
+                    if flag.load(Ordering::Relaxed) {
+                        break StopReason::Requested;
+                    }
+                    n += 1;
+                    rt::sleep_until(start + n * period);
+                    match catch_unwind(AssertUnwindSafe(|| servo.tick(device.as_mut()))) {
+                        Ok(TickOutcome::Continue) => {}
+                        Ok(TickOutcome::Stop(reason)) => break reason,
+                        Err(_) => break StopReason::Panicked,
+                    }
+                    let now = rt::monotonic_ns();
+                    if now > start + (n + 1) * period {
+                        n = (now - start) / period;
+                    }
+                };
+                // Whatever stopped the loop, the last word to the device is zero force.
+                let _zeroed =
+                    catch_unwind(AssertUnwindSafe(|| servo.zero(device.as_mut()))).is_ok();
+                reason
+            })?;
+        let sched = sched_rx.recv().unwrap_or(SchedClass::Other);
+        Ok(Self {
+            stop,
+            handle,
+            sched,
+            stats,
+        })
+    }
+
+    /// The scheduling class the thread got.
+    pub fn sched_class(&self) -> SchedClass {
+        self.sched
+    }
+
+    /// The loop's statistics.
+    pub fn stats(&self) -> &Arc<LoopStats> {
+        &self.stats
+    }
+
+    /// Whether the loop has stopped by itself.
+    pub fn is_finished(&self) -> bool {
+        self.handle.is_finished()
+    }
+
+    /// Stops the loop (force zeroed first) and says why it stopped.
+    pub fn stop(self) -> StopReason {
+        self.stop.store(true, Ordering::Relaxed);
+        self.handle.join().unwrap_or(StopReason::Panicked)
+    }
+}
