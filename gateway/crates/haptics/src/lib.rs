@@ -12,7 +12,7 @@ pub mod rt;
 pub mod servo;
 pub mod sim;
 pub mod stats;
-
+pub mod touch;
 
 pub use device::{
     BUTTON_1, BUTTON_2, Device, DeviceCommand, DeviceError, DeviceFacts, DeviceState,

@@ -1,0 +1,1038 @@
+//! The OpenHaptics backend against a fake libHD (`tests/fake_hd/fake_hd.c`, compiled here with
+//! the system C compiler): call order, facts, the 1 kHz servo callback, forces, error classes,
+//! panics, retries, calibration, missing libraries and the doctor.
+//!
+//! Each test loads its own copy of the fake (a separate file, so a separate instance with its
+//! own state) and so the tests run in parallel.
+
+#![allow(unsafe_code)] // calling the fake's fake_hd_* control functions
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::collections::HashMap;
+use std::ffi::{CString, c_char, c_double, c_int, c_long, c_uint};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use libloading::Library;
+use nalgebra::Vector3;
+use tuohy_haptics::device::{BUTTON_1, BUTTON_2, Device, DeviceError, DeviceFacts, DeviceState};
+use tuohy_haptics::touch::ffi::*;
+use tuohy_haptics::touch::{CheckStatus, HdLibrary, TouchDevice, TouchError, TouchFrame, doctor};
+
+// ---------------------------------------------------------------------------------------------
+// Counting the servo thread's allocations
+
+thread_local! {
+    /// Set on a thread whose allocations are counted.
+    static WATCH: Cell<bool> = const { Cell::new(false) };
+}
+static WATCHED_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+struct Counting;
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if WATCH.try_with(Cell::get).unwrap_or(false) {
+            WATCHED_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract is passed on as it is.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+// ---------------------------------------------------------------------------------------------
+// Building and loading the fake
+
+/// Compiles the fake once per set of `defines`, returning the built library.
+fn build(defines: &[&str]) -> PathBuf {
+    static BUILT: OnceLock<Mutex<HashMap<String, PathBuf>>> = OnceLock::new();
+    let key = defines.join(" ");
+    let mut built = BUILT.get_or_init(Default::default).lock().unwrap();
+    if let Some(p) = built.get(&key) {
+        return p.clone();
+    }
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fake_hd/fake_hd.c");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("fake_hd")
+        .join(format!("build{}", key.replace(['-', '=', ' '], "_")));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("libHD.so");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let status = Command::new(&cc)
+        .args(["-shared", "-fPIC", "-O2", "-pthread", "-Wall"])
+        .args(defines)
+        .arg(&src)
+        .arg("-o")
+        .arg(&out)
+        .arg("-lm")
+        .status()
+        .unwrap_or_else(|e| {
+            panic!(
+                "the C compiler `{cc}` could not be run ({e}): the touch tests compile a fake \
+                 libHD from {}; install a C compiler (e.g. apt-get install gcc) or set CC",
+                src.display()
+            )
+        });
+    assert!(
+        status.success(),
+        "`{cc}` failed to compile {}",
+        src.display()
+    );
+    built.insert(key, out.clone());
+    out
+}
+
+/// One test's private copy of the fake libHD, with its control functions.
+struct Fake {
+    path: PathBuf,
+    lib: Library,
+}
+
+fn fake(test: &str) -> Fake {
+    fake_variant(test, &[])
+}
+
+fn fake_variant(test: &str, defines: &[&str]) -> Fake {
+    let built = build(defines);
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("fake_hd")
+        .join(test);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("libHD.so");
+    let _ = std::fs::remove_file(&path);
+    std::fs::copy(built, &path).unwrap();
+    // SAFETY: the fake is our own C library with no initialisers.
+    let lib = unsafe { Library::new(&path) }.unwrap();
+    Fake { path, lib }
+}
+
+macro_rules! control {
+    ($self:ident, $name:literal, fn($($t:ty),* $(,)?) $(-> $r:ty)?) => {{
+        // SAFETY: the fake exports `$name` with exactly this C signature (fake_hd.c).
+        let f = unsafe { $self.lib.get::<unsafe extern "C" fn($($t),*) $(-> $r)?>($name) }
+            .unwrap();
+        *f
+    }};
+}
+
+// SAFETY (for every `unsafe` call below): the control functions take plain values or pointers
+// to buffers of the documented size, which the callers provide.
+impl Fake {
+    fn hd(&self) -> HdLibrary {
+        HdLibrary::load(Some(&self.path)).unwrap()
+    }
+
+    fn open(&self) -> TouchDevice {
+        TouchDevice::open(self.hd(), None).unwrap()
+    }
+
+    fn call_log(&self) -> String {
+        let f = control!(self, "fake_hd_call_log", fn(*mut c_char, usize) -> usize);
+        let mut buf = vec![0u8; 1 << 16];
+        let n = unsafe { f(buf.as_mut_ptr().cast(), buf.len()) };
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn set_facts(
+        &self,
+        model: &str,
+        serial: &str,
+        max_force: f64,
+        max_continuous: f64,
+        stiffness: f64,
+        damping: f64,
+        workspace: [f64; 6],
+        dof: (c_int, c_int),
+    ) {
+        let f = control!(
+            self,
+            "fake_hd_set_facts",
+            fn(
+                *const c_char,
+                *const c_char,
+                c_double,
+                c_double,
+                c_double,
+                c_double,
+                *const c_double,
+                c_int,
+                c_int,
+            )
+        );
+        let (m, s) = (CString::new(model).unwrap(), CString::new(serial).unwrap());
+        unsafe {
+            f(
+                m.as_ptr(),
+                s.as_ptr(),
+                max_force,
+                max_continuous,
+                stiffness,
+                damping,
+                workspace.as_ptr(),
+                dof.0,
+                dof.1,
+            )
+        }
+    }
+
+    fn set_temperature(&self, t: [f64; 6], supported: bool) {
+        let f = control!(self, "fake_hd_set_temperature", fn(*const c_double, c_int));
+        unsafe { f(t.as_ptr(), c_int::from(supported)) }
+    }
+
+    fn set_poses(&self, poses: &[([f64; 16], [f64; 3], c_int)]) {
+        let f = control!(
+            self,
+            "fake_hd_set_poses",
+            fn(*const c_double, *const c_double, *const c_int, c_int)
+        );
+        let m: Vec<f64> = poses.iter().flat_map(|p| p.0).collect();
+        let v: Vec<f64> = poses.iter().flat_map(|p| p.1).collect();
+        let b: Vec<c_int> = poses.iter().map(|p| p.2).collect();
+        unsafe { f(m.as_ptr(), v.as_ptr(), b.as_ptr(), poses.len() as c_int) }
+    }
+
+    fn fail_init(&self, code: u32, times: c_int) {
+        let f = control!(self, "fake_hd_fail_init", fn(c_uint, c_int));
+        unsafe { f(code, times) }
+    }
+
+    fn set_calibration(&self, status: u32, after_update: u32, styles: c_int) {
+        let f = control!(self, "fake_hd_set_calibration", fn(c_uint, c_uint, c_int));
+        unsafe { f(status, after_update, styles) }
+    }
+
+    fn error_at_frame(&self, code: u32, frame: c_long) {
+        let f = control!(self, "fake_hd_error_at_frame", fn(c_uint, c_long));
+        unsafe { f(code, frame) }
+    }
+
+    fn fail_schedule(&self, code: u32) {
+        let f = control!(self, "fake_hd_fail_schedule", fn(c_uint));
+        unsafe { f(code) }
+    }
+
+    fn fail_start(&self, code: u32) {
+        let f = control!(self, "fake_hd_fail_start", fn(c_uint));
+        unsafe { f(code) }
+    }
+
+    fn int(&self, name: &str) -> c_int {
+        // SAFETY: every `fake_hd_*` queried through here is `int fake_hd_x(void)` (fake_hd.c).
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_int>(name) }.unwrap();
+        unsafe { f() }
+    }
+
+    fn long(&self, name: &str) -> c_long {
+        // SAFETY: every `fake_hd_*` queried through here is `long fake_hd_x(void)` (fake_hd.c).
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_long>(name) }.unwrap();
+        unsafe { f() }
+    }
+
+    fn double(&self, name: &str) -> f64 {
+        // SAFETY: every `fake_hd_*` queried through here is `double fake_hd_x(void)`.
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_double>(name) }.unwrap();
+        unsafe { f() }
+    }
+
+    fn is_enabled(&self, cap: u32) -> bool {
+        let f = control!(self, "fake_hd_is_enabled", fn(c_uint) -> c_int);
+        unsafe { f(cap) != 0 }
+    }
+
+    fn last_priority(&self) -> u32 {
+        let f = control!(self, "fake_hd_last_priority", fn() -> c_uint);
+        unsafe { f() }
+    }
+
+    fn frames(&self) -> c_long {
+        self.long("fake_hd_frames")
+    }
+
+    fn force_count(&self) -> c_long {
+        self.long("fake_hd_force_count")
+    }
+
+    /// The forces rendered in frames `first..first + n`.
+    fn forces(&self, first: c_long, n: c_long) -> Vec<Vector3<f64>> {
+        let f = control!(
+            self,
+            "fake_hd_forces",
+            fn(c_long, c_long, *mut c_double) -> c_long
+        );
+        let mut buf = vec![0.0; 3 * n as usize];
+        let got = unsafe { f(first, n, buf.as_mut_ptr()) };
+        buf.chunks(3)
+            .take(got as usize)
+            .map(|c| Vector3::new(c[0], c[1], c[2]))
+            .collect()
+    }
+}
+
+fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    cond()
+}
+
+/// Asserts that `lines` appear in `log` in this order (other lines may come between).
+fn assert_in_order(log: &str, lines: &[&str]) {
+    let mut rest = log.lines();
+    for want in lines {
+        assert!(
+            rest.any(|l| l == *want),
+            "`{want}` missing or out of order in the call log:\n{log}"
+        );
+    }
+}
+
+/// A tick that reads and writes zero force, forever.
+fn idle(frame: &mut TouchFrame<'_>) -> bool {
+    if frame.read(0).is_ok() {
+        let _ = frame.write(Vector3::zeros());
+    }
+    true
+}
+
+const IDENTITY: [f64; 16] = [
+    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+];
+
+// ---------------------------------------------------------------------------------------------
+// Tests
+
+#[test]
+fn open_start_stop_call_the_hd_api_in_order() {
+    let f = fake("call_order");
+    let device = f.open();
+    for cap in [
+        HD_FORCE_OUTPUT,
+        HD_MAX_FORCE_CLAMPING,
+        HD_FORCE_RAMPING,
+        HD_SOFTWARE_FORCE_LIMIT,
+    ] {
+        assert!(f.is_enabled(cap), "capability 0x{cap:04x} not enabled");
+    }
+    let running = device.start(idle).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || running.frames() >= 20));
+    assert!(running.is_running());
+    running.stop().unwrap();
+
+    assert_in_order(
+        &f.call_log(),
+        &[
+            "hdInitDevice(HD_DEFAULT_DEVICE)",
+            "hdEnable(HD_MAX_FORCE_CLAMPING)",
+            "hdEnable(HD_SOFTWARE_FORCE_LIMIT)",
+            "hdEnable(HD_FORCE_RAMPING)",
+            "hdEnable(HD_FORCE_OUTPUT)",
+            "hdCheckCalibration",
+            "hdScheduleAsynchronous(priority=65535)",
+            "hdStartScheduler",
+            "hdStopScheduler",
+            "hdUnschedule",
+            "hdDisable(HD_FORCE_OUTPUT)",
+            "hdDisableDevice",
+        ],
+    );
+    assert_eq!(f.last_priority(), u32::from(HD_MAX_SCHEDULER_PRIORITY));
+    assert_eq!(f.int("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+    assert_eq!(f.int("fake_hd_in_frame"), 0);
+    assert!(!f.is_enabled(HD_FORCE_OUTPUT));
+    assert_eq!(f.int("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+#[test]
+fn facts_are_the_devices_own() {
+    let f = fake("facts");
+    f.set_facts(
+        "Fake Touch 2.7",
+        "SN-31337",
+        2.7,
+        0.61,
+        0.93,
+        0.0041,
+        [-101.0, -52.0, -43.0, 99.0, 58.0, 47.0],
+        (6, 3),
+    );
+    let device = f.open();
+    let expected = DeviceFacts {
+        backend: "touch",
+        model: "Fake Touch 2.7".into(),
+        serial: "SN-31337".into(),
+        nominal_max_force_n: 2.7,
+        max_continuous_force_n: 0.61,
+        max_stiffness_n_per_mm: 0.93,
+        max_damping_n_s_per_mm: 0.0041,
+        workspace_min_mm: Vector3::new(-101.0, -52.0, -43.0),
+        workspace_max_mm: Vector3::new(99.0, 58.0, 47.0),
+        dof_in: 6,
+        dof_out: 3,
+        owns_clock: true,
+    };
+    assert_eq!(device.facts(), &expected);
+    let running = device.start(|frame| {
+        assert_eq!(Device::facts(frame).nominal_max_force_n, 2.7);
+        idle(frame)
+    });
+    let running = running.unwrap();
+    assert_eq!(running.facts(), &expected);
+    assert!(wait_until(Duration::from_secs(2), || running.frames() >= 3));
+    assert!(!running.panicked());
+    running.stop().unwrap();
+}
+
+#[test]
+fn servo_callback_runs_at_1_khz() {
+    let f = fake("rate");
+    let ticks = Arc::new(AtomicU64::new(0));
+    let counter = Arc::clone(&ticks);
+    let running = f
+        .open()
+        .start(move |frame| {
+            counter.fetch_add(1, Ordering::Relaxed);
+            idle(frame)
+        })
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let (t0, f0) = (ticks.load(Ordering::Relaxed), f.frames());
+    std::thread::sleep(Duration::from_millis(300));
+    let (t1, f1) = (ticks.load(Ordering::Relaxed), f.frames());
+    running.stop().unwrap();
+    let n = t1 - t0;
+    assert!((200..=400).contains(&n), "{n} ticks in 300 ms");
+    assert!(
+        (200..=400).contains(&(f1 - f0)),
+        "{} frames in 300 ms",
+        f1 - f0
+    );
+}
+
+#[test]
+fn forces_written_in_the_tick_are_rendered() {
+    let f = fake("forces");
+    let force = |i: u64| Vector3::new(0.01 * i as f64, -0.02 * i as f64, 0.5);
+    let running = f
+        .open()
+        .start(move |frame| {
+            let i = frame.tick_index();
+            frame.read(0).unwrap();
+            frame.write(force(i)).unwrap();
+            i < 99
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    assert_eq!(running.frames(), 100);
+    assert_eq!(f.force_count(), 100);
+    let rendered = f.forces(0, 100);
+    let expected: Vec<_> = (0..100).map(force).collect();
+    assert_eq!(rendered, expected);
+    assert!((f.double("fake_hd_max_force_norm") - force(99).norm()).abs() < 1e-12);
+    assert_eq!(
+        f.int("fake_hd_scheduled"),
+        0,
+        "DONE unschedules the callback"
+    );
+    assert!(!running.panicked());
+    running.stop().unwrap();
+}
+
+#[test]
+fn the_servo_path_allocates_nothing() {
+    let f = fake("no_allocation");
+    let running = f
+        .open()
+        .start(|frame| {
+            // Watch from the first tick on: read, write and the trampoline between ticks.
+            WATCH.with(|w| w.set(true));
+            let s = frame.read(0).unwrap();
+            frame.write(s.velocity_mm_s * -0.001).unwrap();
+            frame.tick_index() < 199
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    assert_eq!(f.force_count(), 200);
+    assert_eq!(WATCHED_ALLOCATIONS.load(Ordering::SeqCst), 0);
+}
+
+#[test]
+fn the_vendors_max_force_clamp_is_on() {
+    let f = fake("clamp");
+    f.set_facts(
+        "Fake",
+        "1",
+        2.7,
+        0.9,
+        1.0,
+        0.002,
+        [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0],
+        (6, 3),
+    );
+    let running = f
+        .open()
+        .start(|frame| {
+            frame.read(0).unwrap();
+            frame.write(Vector3::new(10.0, 0.0, 0.0)).unwrap();
+            frame.tick_index() < 4
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    assert_eq!(f.double("fake_hd_max_requested_force_norm"), 10.0);
+    assert!((f.double("fake_hd_max_force_norm") - 2.7).abs() < 1e-12);
+    assert!((f.forces(0, 1)[0] - Vector3::new(2.7, 0.0, 0.0)).norm() < 1e-12);
+}
+
+#[test]
+fn read_builds_the_stylus_state() {
+    let f = fake("read");
+    // 90 degrees about +X (y -> z, z -> -y), column-major, tip at (12, -34, 56) mm.
+    let rotated = [
+        1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 12.0, -34.0, 56.0, 1.0,
+    ];
+    let mut moved = IDENTITY;
+    moved[12..15].copy_from_slice(&[1.0, 2.0, 3.0]);
+    f.set_poses(&[
+        (
+            rotated,
+            [1.0, -2.0, 3.5],
+            HD_DEVICE_BUTTON_1 | HD_DEVICE_BUTTON_2,
+        ),
+        (moved, [0.0, 0.0, 0.0], HD_DEVICE_BUTTON_2),
+    ]);
+    f.set_temperature([0.1, 0.7, 0.2, 0.3, 0.0, 0.0], true);
+    let states: Arc<Mutex<Vec<DeviceState>>> = Arc::default();
+    let seen = Arc::clone(&states);
+    let running = f
+        .open()
+        .start(move |frame| {
+            let s = frame.read(0).unwrap();
+            frame.write(Vector3::zeros()).unwrap();
+            seen.lock().unwrap().push(s);
+            frame.tick_index() < 1
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    let states = states.lock().unwrap();
+    assert_eq!(states.len(), 2);
+    let s = &states[0];
+    assert_eq!(s.position_mm, Vector3::new(12.0, -34.0, 56.0));
+    assert!((s.rotation * Vector3::y() - Vector3::z()).norm() < 1e-12);
+    assert!(
+        (s.direction() - Vector3::y()).norm() < 1e-12,
+        "-Z maps to +Y"
+    );
+    assert_eq!(s.velocity_mm_s, Vector3::new(1.0, -2.0, 3.5));
+    assert_eq!(s.buttons, BUTTON_1 | BUTTON_2);
+    assert_eq!(s.motor_temperature, Some(0.7));
+    let s = &states[1];
+    assert_eq!(s.position_mm, Vector3::new(1.0, 2.0, 3.0));
+    assert!(s.rotation.angle() < 1e-12);
+    assert_eq!(s.buttons, BUTTON_2);
+}
+
+#[test]
+fn missing_motor_temperature_reads_none() {
+    let f = fake("no_temperature");
+    f.set_temperature([0.0; 6], false);
+    let states: Arc<Mutex<Vec<DeviceState>>> = Arc::default();
+    let seen = Arc::clone(&states);
+    let running = f
+        .open()
+        .start(move |frame| {
+            let s = frame.read(0).unwrap();
+            frame.write(Vector3::zeros()).unwrap();
+            seen.lock().unwrap().push(s);
+            frame.tick_index() < 2
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    let states = states.lock().unwrap();
+    assert_eq!(states.len(), 3);
+    assert!(states.iter().all(|s| s.motor_temperature.is_none()));
+}
+
+type Seen = Arc<Mutex<Vec<(u64, DeviceError)>>>;
+
+/// Starts a tick that records every read or write error with its tick, stopping on Fatal.
+fn record_errors(f: &Fake) -> (tuohy_haptics::touch::RunningTouch, Seen) {
+    let seen: Seen = Arc::default();
+    let errors = Arc::clone(&seen);
+    let running = f
+        .open()
+        .start(move |frame| {
+            let i = frame.tick_index();
+            let result = frame
+                .read(0)
+                .and_then(|_| frame.write(Vector3::new(0.0, 0.1, 0.0)));
+            match result {
+                Ok(()) => true,
+                Err(e) => {
+                    let fatal = matches!(e, DeviceError::Fatal(_));
+                    errors.lock().unwrap().push((i, e));
+                    !fatal
+                }
+            }
+        })
+        .unwrap();
+    (running, seen)
+}
+
+#[test]
+fn a_force_error_is_force_and_a_comm_error_is_fatal() {
+    let f = fake("error_classes");
+    f.error_at_frame(HD_EXCEEDED_MAX_FORCE, 20);
+    f.error_at_frame(HD_WARM_MOTORS, 25);
+    f.error_at_frame(HD_COMM_ERROR, 40);
+    let (running, seen) = record_errors(&f);
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    let seen = seen.lock().unwrap();
+    assert_eq!(seen.len(), 3, "{seen:?}");
+    let (i, DeviceError::Force(m)) = &seen[0] else {
+        panic!("{seen:?}")
+    };
+    assert_eq!(*i, 20);
+    assert!(m.contains("HD_EXCEEDED_MAX_FORCE") && m.contains("fake: exceeded max force"));
+    assert!(matches!(&seen[1], (25, DeviceError::Force(m)) if m.contains("HD_WARM_MOTORS")));
+    assert!(matches!(&seen[2], (40, DeviceError::Fatal(m)) if m.contains("HD_COMM_ERROR")));
+    assert_eq!(f.frames(), 41, "the tick stopped at the fatal error");
+}
+
+#[test]
+fn a_fatal_error_outranks_a_force_error_in_the_same_frame() {
+    let f = fake("fatal_outranks");
+    f.error_at_frame(HD_EXCEEDED_MAX_VELOCITY, 7);
+    f.error_at_frame(HD_DEVICE_FAULT, 7);
+    f.error_at_frame(HD_SCHEDULER_FULL, 300); // never reached
+    let (running, seen) = record_errors(&f);
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    let seen = seen.lock().unwrap();
+    assert_eq!(seen.len(), 1, "{seen:?}");
+    assert!(
+        matches!(&seen[0], (7, DeviceError::Fatal(m)) if m.contains("HD_DEVICE_FAULT") && m.contains("1 more")),
+        "{seen:?}"
+    );
+}
+
+#[test]
+fn a_panic_in_the_tick_is_caught_and_renders_zero_force() {
+    let f = fake("panic_after_read");
+    let running = f
+        .open()
+        .start(|frame| {
+            frame.read(0).unwrap();
+            if frame.tick_index() == 10 {
+                panic!("deliberate panic in the servo tick (expected by this test)");
+            }
+            frame.write(Vector3::new(0.3, 0.0, 0.0)).unwrap();
+            true
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    assert!(running.panicked());
+    std::thread::sleep(Duration::from_millis(20));
+    assert_eq!(f.frames(), 11, "the callback stopped after the panic");
+    assert_eq!(f.force_count(), 11);
+    let forces = f.forces(9, 2);
+    assert_eq!(forces, vec![Vector3::new(0.3, 0.0, 0.0), Vector3::zeros()]);
+    assert_eq!(f.int("fake_hd_in_frame"), 0, "the frame was ended");
+    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    running.stop().unwrap();
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+}
+
+#[test]
+fn a_panic_before_read_still_renders_zero_force() {
+    let f = fake("panic_before_read");
+    let running = f
+        .open()
+        .start(|frame| {
+            if frame.tick_index() == 5 {
+                panic!("deliberate panic before read (expected by this test)");
+            }
+            frame.read(0).unwrap();
+            frame.write(Vector3::new(0.0, 0.0, -0.4)).unwrap();
+            true
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    assert!(running.panicked());
+    assert_eq!(f.frames(), 6);
+    assert_eq!(f.forces(5, 1), vec![Vector3::zeros()]);
+    running.stop().unwrap();
+}
+
+#[test]
+fn already_initiated_is_retried() {
+    let f = fake("retry");
+    f.fail_init(HD_DEVICE_ALREADY_INITIATED, 2);
+    let device = f.open();
+    assert_eq!(f.int("fake_hd_init_calls"), 3);
+    drop(device);
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        0,
+        "dropping an unstarted device disables it"
+    );
+
+    let f = fake("retry_exhausted");
+    f.fail_init(HD_DEVICE_ALREADY_INITIATED, 100);
+    let e = TouchDevice::open(f.hd(), None).unwrap_err();
+    let TouchError::Init { code, message } = &e else {
+        panic!("{e}")
+    };
+    assert_eq!(*code, HD_DEVICE_ALREADY_INITIATED);
+    assert!(message.contains("5 attempts"), "{message}");
+    assert_eq!(f.int("fake_hd_init_calls"), 5);
+}
+
+#[test]
+fn init_errors_say_what_to_do() {
+    let f = fake("licence");
+    f.fail_init(HD_INVALID_LICENSE, 1);
+    let e = TouchDevice::open(f.hd(), Some("Left Touch")).unwrap_err();
+    assert!(matches!(e, TouchError::Init { code: 0x600, .. }), "{e}");
+    assert!(e.to_string().contains("licence"), "{e}");
+    assert!(f.call_log().contains("hdInitDevice(Left Touch)"));
+
+    let f = fake("no_config");
+    f.fail_init(HD_COMM_CONFIG_ERROR, 1);
+    let e = TouchDevice::open(f.hd(), None).unwrap_err().to_string();
+    for hint in [
+        "HD_COMM_CONFIG_ERROR",
+        "Touch_Setup",
+        "GTDD_HOME",
+        "/dev/ttyACM",
+        "dialout",
+    ] {
+        assert!(e.contains(hint), "`{hint}` missing from: {e}");
+    }
+}
+
+#[test]
+fn calibration_needing_the_inkwell_refuses_to_open() {
+    let f = fake("calibration_manual");
+    f.set_calibration(
+        HD_CALIBRATION_NEEDS_MANUAL_INPUT,
+        HD_CALIBRATION_OK,
+        HD_CALIBRATION_INKWELL,
+    );
+    let e = TouchDevice::open(f.hd(), None).unwrap_err();
+    assert!(
+        matches!(&e, TouchError::Calibration { status: HD_CALIBRATION_NEEDS_MANUAL_INPUT, message } if message.contains("inkwell")),
+        "{e}"
+    );
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        0,
+        "a refused device is disabled again"
+    );
+    assert!(!f.call_log().contains("hdScheduleAsynchronous"));
+}
+
+#[test]
+fn calibration_needing_an_update_is_updated_with_the_supported_style() {
+    let f = fake("calibration_update");
+    f.set_calibration(
+        HD_CALIBRATION_NEEDS_UPDATE,
+        HD_CALIBRATION_OK,
+        HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET,
+    );
+    let _device = f.open();
+    assert_eq!(f.int("fake_hd_last_update_style"), HD_CALIBRATION_INKWELL);
+    assert_in_order(
+        &f.call_log(),
+        &[
+            "hdCheckCalibration",
+            "hdUpdateCalibration(4)",
+            "hdCheckCalibration",
+        ],
+    );
+
+    let f = fake("calibration_update_fails");
+    f.set_calibration(
+        HD_CALIBRATION_NEEDS_UPDATE,
+        HD_CALIBRATION_NEEDS_MANUAL_INPUT,
+        HD_CALIBRATION_AUTO | HD_CALIBRATION_INKWELL,
+    );
+    let e = TouchDevice::open(f.hd(), None).unwrap_err();
+    assert_eq!(f.int("fake_hd_last_update_style"), HD_CALIBRATION_AUTO);
+    assert!(e.to_string().contains("inkwell"), "{e}");
+}
+
+#[test]
+fn a_missing_library_lists_what_was_tried() {
+    let missing = Path::new("/nonexistent/tuohy/libHD.so");
+    let e = HdLibrary::load(Some(missing)).unwrap_err();
+    let TouchError::LibraryNotFound { tried } = &e else {
+        panic!("{e}")
+    };
+    assert_eq!(tried.len(), 1);
+    assert!(
+        tried[0].contains("/nonexistent/tuohy/libHD.so"),
+        "{tried:?}"
+    );
+    assert!(e.to_string().contains("TUOHY_LIBHD"), "{e}");
+
+    // The search list, unless this machine has OpenHaptics or points TUOHY_LIBHD somewhere.
+    if std::env::var_os("TUOHY_LIBHD").is_none() {
+        match HdLibrary::load(None) {
+            Ok(lib) => eprintln!("a real libHD is installed at {}", lib.path()),
+            Err(TouchError::LibraryNotFound { tried }) => {
+                for want in [
+                    "libHD.so (",
+                    "libHD.so.3.4 (",
+                    "/usr/lib/libHD.so (",
+                    "/opt/OpenHaptics/Developer/3.4-0/lib64/libHD.so (",
+                ] {
+                    assert!(
+                        tried.iter().any(|t| t.starts_with(want)),
+                        "{want} not in {tried:?}"
+                    );
+                }
+            }
+            Err(e) => eprintln!("libHD found but unusable: {e}"),
+        }
+    }
+
+    // A file that is not a library.
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fake_hd/not_a_library");
+    std::fs::create_dir_all(&dir).unwrap();
+    let junk = dir.join("libHD.so");
+    std::fs::write(&junk, b"not an ELF file").unwrap();
+    let e = HdLibrary::load(Some(&junk)).unwrap_err();
+    assert!(
+        matches!(&e, TouchError::LibraryLoad { path, .. } if path == &junk),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_library_without_an_hd_function_is_refused() {
+    let f = fake_variant("missing_symbol", &["-DFAKE_HD_OMIT_END_FRAME"]);
+    let e = HdLibrary::load(Some(&f.path)).unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            TouchError::MissingSymbol {
+                symbol: "hdEndFrame",
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn scheduler_errors_fail_start_and_shut_the_device_down() {
+    let f = fake("schedule_full");
+    f.fail_schedule(HD_SCHEDULER_FULL);
+    let e = f.open().start(idle).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            TouchError::Scheduler {
+                code: HD_SCHEDULER_FULL,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+    assert_eq!(f.int("fake_hd_scheduled"), 0);
+
+    let f = fake("start_fails");
+    f.fail_start(HD_TIMER_ERROR);
+    let e = f.open().start(idle).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            TouchError::Scheduler {
+                code: HD_TIMER_ERROR,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!(
+        f.int("fake_hd_scheduled"),
+        0,
+        "unscheduled after the failed start"
+    );
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+    assert_eq!(f.frames(), 0);
+}
+
+#[test]
+fn dropping_the_running_loop_stops_it() {
+    let f = fake("drop_running");
+    let running = f.open().start(idle).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || running.frames() >= 5));
+    drop(running);
+    assert_eq!(f.int("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+    assert_in_order(
+        &f.call_log(),
+        &[
+            "hdStopScheduler",
+            "hdUnschedule",
+            "hdDisable(HD_FORCE_OUTPUT)",
+            "hdDisableDevice",
+        ],
+    );
+}
+
+#[test]
+fn doctor_passes_the_library_device_and_calibration() {
+    let f = fake("doctor");
+    f.set_facts(
+        "Doctor's Touch",
+        "D-1",
+        3.3,
+        0.88,
+        1.26,
+        0.0023,
+        [-80.0, -60.0, -35.0, 80.0, 60.0, 35.0],
+        (6, 3),
+    );
+    let checks = doctor(Some(&f.path));
+    let get = |name: &str| {
+        checks
+            .iter()
+            .find(|c| c.name == name)
+            .unwrap_or_else(|| panic!("no `{name}` check in {checks:?}"))
+    };
+    let lib = get("libHD");
+    assert_eq!(lib.status, CheckStatus::Ok, "{lib}");
+    assert!(lib.message.contains(&f.path.display().to_string()), "{lib}");
+    let init = get("device initialises");
+    assert_eq!(init.status, CheckStatus::Ok, "{init}");
+    assert!(
+        init.message.contains("Doctor's Touch") && init.message.contains("3.3 N"),
+        "{init}"
+    );
+    assert_eq!(get("calibration").status, CheckStatus::Ok);
+    for name in [
+        "device configuration",
+        "device permissions",
+        "Touch driver library",
+    ] {
+        assert!(!get(name).message.is_empty());
+    }
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        0,
+        "the doctor disables the device again"
+    );
+    assert!(
+        !f.call_log().contains("hdEnable(HD_FORCE_OUTPUT)"),
+        "no forces from the doctor"
+    );
+
+    let f = fake("doctor_inkwell");
+    f.set_calibration(
+        HD_CALIBRATION_NEEDS_MANUAL_INPUT,
+        HD_CALIBRATION_OK,
+        HD_CALIBRATION_INKWELL,
+    );
+    let checks = doctor(Some(&f.path));
+    let cal = checks.iter().find(|c| c.name == "calibration").unwrap();
+    assert_eq!(cal.status, CheckStatus::Fail);
+    assert!(cal.message.contains("inkwell"), "{cal}");
+
+    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")));
+    assert!(
+        checks
+            .iter()
+            .filter(|c| ["libHD", "device initialises", "calibration"].contains(&c.name))
+            .all(|c| c.status == CheckStatus::Fail),
+        "{checks:?}"
+    );
+}
+
+#[test]
+fn the_servo_loop_runs_in_the_scheduler_and_renders_within_the_devices_limit() {
+    use tuohy_haptics::clock::MonotonicClock;
+    use tuohy_haptics::servo::{Servo, ServoConfig};
+    use tuohy_model::{
+        Influences, Model, ModelConfig, Needle, Params, Patient, ScaledStack, Terms, TipType,
+    };
+
+    let f = fake("servo_loop");
+    // The stylus comes down through the skin along -z at 20 mm/s, 1 mm per 50 frames.
+    let poses: Vec<([f64; 16], [f64; 3], c_int)> = (0..1500)
+        .map(|i| {
+            let mut m = [0.0; 16];
+            m[0] = 1.0;
+            m[5] = 1.0;
+            m[10] = 1.0;
+            m[15] = 1.0;
+            m[14] = 5.0 - 0.02 * i as f64;
+            (m, [0.0, 0.0, -20.0], 0)
+        })
+        .collect();
+    f.set_poses(&poses);
+    let device = f.open();
+    let facts = device.facts().clone();
+    let p = Params::builtin();
+    let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.7, 30.0).unwrap());
+    let config = ModelConfig {
+        needle: Needle::from_gauge(&p.needles, TipType::Beveled, "18G").unwrap(),
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed: 1,
+        false_lor: false,
+        max_stable_stiffness_n_per_mm: facts.max_stiffness_n_per_mm,
+    };
+    let model = Model::training(&p, stack, config).unwrap();
+    let (servo, mut ch) = Servo::new(MonotonicClock, model, &facts, ServoConfig::default());
+    let running = device.run_servo(servo).unwrap();
+    std::thread::sleep(Duration::from_millis(1700));
+    running.stop().unwrap();
+    let mut samples = Vec::new();
+    while let Ok(s) = ch.samples.pop() {
+        samples.push(s);
+    }
+    assert!(samples.len() > 1200, "{} samples", samples.len());
+    let deepest = samples.iter().map(|s| s.model.depth_mm).fold(0.0, f64::max);
+    assert!(deepest > 24.0, "{deepest}");
+    let rendered = f.forces(0, f.force_count().min(4096));
+    let max = rendered.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    assert!(
+        max > 0.5 && max <= facts.nominal_max_force_n + 1e-9,
+        "max rendered {max} N, limit {}",
+        facts.nominal_max_force_n
+    );
+    assert!(
+        samples
+            .iter()
+            .any(|s| s.model.events.has(tuohy_model::Events::PUNCTURE))
+    );
+}
