@@ -4,6 +4,7 @@
 //! command line or bad input, 1 for anything else.
 
 mod assets;
+mod doctor;
 mod force_curve;
 mod patient;
 
@@ -31,6 +32,9 @@ enum Command {
     /// Simulate a straight midline insertion at constant speed and print force against depth (CSV).
     #[command(allow_negative_numbers = true)]
     ForceCurve(force_curve::ForceCurveArgs),
+    /// Check a Touch station's set-up (OpenHaptics library, driver, configuration, permissions,
+    /// calibration) and say what to fix.
+    Doctor(doctor::DoctorArgs),
 }
 
 /// A patient's body measures.
@@ -96,9 +100,13 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    let params = assets::load(cli.assets.as_deref())?;
     let mut out = std::io::stdout().lock();
+    if let Command::Doctor(args) = &cli.command {
+        return doctor::run(args, &mut out);
+    }
+    let params = assets::load(cli.assets.as_deref())?;
     match cli.command {
+        Command::Doctor(_) => unreachable!("handled above"),
         Command::Patient(p) => patient::run(&params, p, &mut out),
         Command::ForceCurve(args) => force_curve::run(&params, &args, &mut out),
     }

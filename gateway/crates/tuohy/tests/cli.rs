@@ -285,3 +285,23 @@ fn a_malformed_parameter_file_is_named_with_its_field() {
     fails(&o, 1, "cannot read");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn doctor_without_openhaptics_says_what_to_install() {
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args(["doctor", "--libhd", "/nonexistent/libHD.so"])
+        .env_remove("TUOHY_LIBHD")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let out = stdout(&o);
+    assert!(
+        out.lines().next().unwrap().starts_with("[FAIL] libHD: "),
+        "{out}"
+    );
+    assert!(out.contains("/nonexistent/libHD.so"), "{out}");
+    assert!(out.contains("calibration"));
+    let err = stderr(&o);
+    assert_eq!(err.lines().count(), 1);
+    assert!(err.contains("checks failed"), "{err}");
+}
