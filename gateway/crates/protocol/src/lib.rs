@@ -1,0 +1,548 @@
+//! The live WebSocket's messages (`/api/live`): the one contract between the gateway and the web
+//! app. These Rust types are the source of truth; `shared-schema/` holds the JSON Schema and the
+//! TypeScript types generated from them ([`generate`]), and one example of every message.
+//!
+//! Rules every message keeps: JSON with a `type` tag; no 64-bit integers (JavaScript's numbers
+//! cannot hold them): times are [`Time`] (seconds and nanoseconds, as Foxglove's), counters are
+//! `u32`; units in field names.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use ts_rs::TS;
+
+/// The protocol's version. A client that speaks another is refused with a reason.
+pub const VERSION: u32 = 1;
+
+/// A time: seconds and nanoseconds since the loop's clock origin (Foxglove's form).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Default,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    TS,
+)]
+pub struct Time {
+    /// Whole seconds.
+    pub sec: u32,
+    /// Nanoseconds within the second, 0 to 999,999,999.
+    pub nsec: u32,
+}
+
+impl Time {
+    /// From nanoseconds (saturating at `u32::MAX` seconds, 136 years).
+    pub fn from_ns(ns: u64) -> Self {
+        let sec = (ns / 1_000_000_000).min(u64::from(u32::MAX)) as u32;
+        Self {
+            sec,
+            nsec: (ns % 1_000_000_000) as u32,
+        }
+    }
+
+    /// To nanoseconds.
+    pub fn as_ns(&self) -> u64 {
+        u64::from(self.sec) * 1_000_000_000 + u64::from(self.nsec)
+    }
+
+    /// To seconds.
+    pub fn as_secs_f64(&self) -> f64 {
+        f64::from(self.sec) + f64::from(self.nsec) * 1e-9
+    }
+}
+
+/// A 3-vector: `[x, y, z]` in the patient frame unless a field says otherwise.
+pub type Vec3 = [f64; 3];
+
+/// What a client wants to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Drives the station: one at a time, only from the station itself.
+    Control,
+    /// Watches: any number, from anywhere allowed.
+    Watch,
+}
+
+/// The instrument in the trainee's hand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum Tool {
+    /// The Tuohy epidural needle.
+    #[default]
+    Tuohy,
+    /// The local anaesthetic's syringe and needle.
+    AnaestheticSyringe,
+}
+
+/// A patient's body measures.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct PatientSpec {
+    /// Weight, kg (30-250).
+    pub weight_kg: f64,
+    /// Height, m (1.2-2.2).
+    pub height_m: f64,
+    /// Age, years (14-100).
+    pub age_years: f64,
+}
+
+/// The needle's tip type (table 7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum Tip {
+    /// The Tuohy's.
+    #[default]
+    Beveled,
+    /// Conical.
+    Coned,
+    /// Three-edged.
+    Triangular,
+}
+
+/// A session's options.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct SessionOptions {
+    /// A false loss of resistance somewhere before the epidural space.
+    #[serde(default)]
+    pub false_lor: bool,
+    /// The needle's gauge: `16G`, `17G` or `18G`.
+    #[serde(default = "default_gauge")]
+    pub gauge: String,
+    /// The needle's tip.
+    #[serde(default)]
+    pub tip: Tip,
+    /// The seed of the session's pressure draws; the server picks one when absent.
+    #[serde(default)]
+    pub seed: Option<u32>,
+}
+
+fn default_gauge() -> String {
+    "18G".to_owned()
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self {
+            false_lor: false,
+            gauge: default_gauge(),
+            tip: Tip::Beveled,
+            seed: None,
+        }
+    }
+}
+
+/// The influence of each tissue property, each 0..1 (the sliders of section 6.1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct InfluencesMsg {
+    /// The restriction spring.
+    pub stiffness: f64,
+    /// Velocity damping.
+    pub damping: f64,
+    /// Friction on the skin at rest.
+    pub static_friction: f64,
+    /// Friction on the skin, moving.
+    pub dynamic_friction: f64,
+    /// How much of each layer's pop is kept.
+    pub pop_through: f64,
+    /// Shaft friction in the track, slow.
+    pub punctured_static_friction: f64,
+    /// Shaft friction in the track, moving.
+    pub punctured_dynamic_friction: f64,
+    /// The needle's bending term.
+    pub bending: f64,
+}
+
+/// Everything a client may send.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMessage {
+    /// The first message: the protocol version the client speaks, what it wants to be, and how
+    /// often it wants state frames.
+    Hello {
+        /// Must be [`VERSION`].
+        version: u32,
+        /// Control or watch.
+        role: Role,
+        /// State frames per second, 30 to 240 (default 120).
+        #[serde(default)]
+        rate_hz: Option<u32>,
+    },
+    /// Starts a session with a new patient (controller only).
+    StartSession {
+        /// The trainee's name or alias.
+        trainee: String,
+        /// The patient.
+        patient: PatientSpec,
+        /// The mode, such as `needle_insertion` (the trainer issue defines them).
+        mode: String,
+        /// Options.
+        #[serde(default)]
+        options: SessionOptions,
+    },
+    /// Ends the session (controller only).
+    EndSession {},
+    /// Changes the instrument.
+    SetTool {
+        /// The new one.
+        tool: Tool,
+    },
+    /// Fits or removes the saline syringe (button 1's equivalent).
+    SetSyringe {
+        /// Fitted or not.
+        fitted: bool,
+    },
+    /// Presses or releases the plunger (holding button 2's equivalent).
+    SetPlunger {
+        /// Pressed or not.
+        pressed: bool,
+    },
+    /// Moves the sliders.
+    SetInfluences {
+        /// The new influences.
+        influences: InfluencesMsg,
+    },
+    /// Where the simulated hand should hold the needle (keyboard, mouse, gamepad).
+    HandTarget {
+        /// Tip position, mm, patient frame.
+        position_mm: Vec3,
+        /// The needle's vertical angle, degrees.
+        vertical_deg: f64,
+        /// The needle's horizontal angle, degrees.
+        horizontal_deg: f64,
+        /// Buttons held: bit 0 button 1, bit 1 button 2.
+        #[serde(default)]
+        buttons: u8,
+    },
+}
+
+/// The axial force and its parts, N (positive resists insertion).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema, TS)]
+pub struct ForceParts {
+    /// Their sum.
+    pub axial_n: f64,
+    /// Eq. (3), before a layer's puncture.
+    pub stiffness_n: f64,
+    /// Eq. (4), friction and cutting at a punctured front.
+    pub cutting_friction_n: f64,
+    /// The shaft's friction in the track.
+    pub shaft_friction_n: f64,
+    /// Velocity damping.
+    pub damping_n: f64,
+    /// Eq. (5)'s bending term.
+    pub bending_n: f64,
+}
+
+/// The layer's stage at the tip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum StageMsg {
+    /// Before the layer's puncture.
+    Pre,
+    /// After it.
+    Post,
+}
+
+/// One servo sample, as the HUD needs it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct LiveSample {
+    /// The servo tick (wraps after 49 days).
+    pub tick: u32,
+    /// When.
+    pub time: Time,
+    /// Whether the tip is under the skin.
+    pub in_tissue: bool,
+    /// The needle tip, mm.
+    pub tip_mm: Vec3,
+    /// The needle's direction (unit, hub to tip).
+    pub direction: Vec3,
+    /// Depth along the insertion axis, mm.
+    pub depth_mm: f64,
+    /// The deepest depth on this track, mm.
+    pub front_mm: f64,
+    /// The tissue at the tip (snake_case), or null outside.
+    pub layer: Option<String>,
+    /// Its stage.
+    pub stage: StageMsg,
+    /// The model's axial force and its parts.
+    pub force: ForceParts,
+    /// The model's force on the needle, N.
+    pub model_force_n: Vec3,
+    /// The force the device renders, N, device frame.
+    pub rendered_force_n: Vec3,
+    /// The needle's vertical angle, degrees (target 10-15).
+    pub vertical_deg: f64,
+    /// The needle's horizontal angle, degrees (target about 0).
+    pub horizontal_deg: f64,
+    /// The saline gauge, kPa, while the plunger is held; null otherwise.
+    pub pressure_kpa: Option<f64>,
+    /// Buttons held.
+    pub buttons: u8,
+    /// Whether the saline syringe is fitted.
+    pub syringe_fitted: bool,
+    /// Whether the plunger is pressed.
+    pub plunger_pressed: bool,
+    /// The instrument in hand.
+    pub tool: Tool,
+    /// The safety layer's gain (0 to 1).
+    pub safety_gain: f64,
+}
+
+/// The samples since the previous frame, one column per quantity (for plots).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema, TS)]
+pub struct SampleColumns {
+    /// The first sample's time.
+    pub t0: Time,
+    /// Each sample's time after `t0`, ms.
+    pub dt_ms: Vec<f32>,
+    /// Depth, mm.
+    pub depth_mm: Vec<f32>,
+    /// Axial model force, N.
+    pub force_n: Vec<f32>,
+    /// Saline gauge, kPa (0 when the plunger is not held).
+    pub pressure_kpa: Vec<f32>,
+}
+
+/// The servo loop's health.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema, TS)]
+pub struct Health {
+    /// Ticks since start.
+    pub ticks: u32,
+    /// Ticks later than 1.5 ms.
+    pub late_ticks: u32,
+    /// Samples the server had no room for.
+    pub dropped_samples: u32,
+    /// The tick period's 99th percentile, us.
+    pub period_p99_us: f64,
+    /// Events this client missed because it was slow (it then gets a fresh snapshot).
+    pub events_lagged: u32,
+}
+
+/// What happened.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The needle touched the skin.
+    Contact,
+    /// A layer was punctured.
+    Puncture,
+    /// The tip reached a layer.
+    EnteredLayer,
+    /// The tip entered the epidural space.
+    LossOfResistance,
+    /// The dura was punctured.
+    DuralPuncture,
+    /// The tip met bone.
+    BoneContact,
+    /// A false loss of resistance.
+    FalseLossOfResistance,
+    /// The needle left the skin.
+    Exit,
+    /// A session began.
+    SessionStarted,
+    /// A session ended.
+    SessionEnded,
+}
+
+/// An event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct Event {
+    /// What.
+    pub kind: EventKind,
+    /// When.
+    pub time: Time,
+    /// The depth, mm.
+    pub depth_mm: f64,
+    /// The layer concerned, if any.
+    pub layer: Option<String>,
+    /// A sentence for the log and the HUD.
+    pub detail: String,
+}
+
+/// One layer of the patient's stack.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct LayerMsg {
+    /// snake_case name.
+    pub name: String,
+    /// Depth of its top, mm.
+    pub top_mm: f64,
+    /// Thickness, mm.
+    pub thickness_mm: f64,
+}
+
+/// A patient as the model sees it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct PatientView {
+    /// The measures.
+    pub patient: PatientSpec,
+    /// Eq. (2)'s scale factor.
+    pub scale_factor: f64,
+    /// Body-mass index, kg/m^2.
+    pub bmi: f64,
+    /// The scaled stack.
+    pub layers: Vec<LayerMsg>,
+    /// Skin to epidural space, mm.
+    pub dse_mm: f64,
+}
+
+/// How a session ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Still running.
+    Running,
+    /// Ended by the trainee.
+    Ended,
+    /// Ended by a lost controller or a shutdown.
+    Interrupted,
+}
+
+/// The session in progress.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct SessionView {
+    /// The session's number on this station.
+    pub id: u32,
+    /// Trainee.
+    pub trainee: String,
+    /// Mode.
+    pub mode: String,
+    /// Options.
+    pub options: SessionOptions,
+    /// The patient.
+    pub patient: PatientView,
+    /// When it started.
+    pub started: Time,
+    /// Where it stands.
+    pub outcome: Outcome,
+}
+
+/// The device, as the welcome describes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct DeviceView {
+    /// `sim`, `touch` or `replay`.
+    pub backend: String,
+    /// Model name.
+    pub model: String,
+    /// Serial number.
+    pub serial: String,
+    /// Nominal maximum force, N.
+    pub nominal_max_force_n: f64,
+    /// Continuous maximum force, N.
+    pub max_continuous_force_n: f64,
+    /// Maximum stable stiffness, N/mm.
+    pub max_stiffness_n_per_mm: f64,
+}
+
+/// Everything the server sends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMessage {
+    /// The answer to a hello.
+    Welcome {
+        /// The protocol version.
+        version: u32,
+        /// The role granted.
+        role: Role,
+        /// The state frame rate granted, Hz.
+        rate_hz: u32,
+        /// The device.
+        device: DeviceView,
+    },
+    /// The session so far, for a client that arrives mid-session (or after missing events).
+    Snapshot {
+        /// The session, if one is running.
+        session: Option<SessionView>,
+        /// Its events so far (the most recent 500).
+        events: Vec<Event>,
+    },
+    /// A state frame.
+    State {
+        /// The latest sample.
+        sample: LiveSample,
+        /// The samples since the previous frame.
+        recent: SampleColumns,
+        /// The loop's health.
+        health: Health,
+    },
+    /// Something happened.
+    Event {
+        /// What.
+        event: Event,
+    },
+    /// A message was refused; the connection stays open.
+    Error {
+        /// A stable code: `bad_message`, `not_controller`, `bad_value`, `rate_limited`.
+        code: String,
+        /// What was wrong, in a sentence.
+        message: String,
+    },
+}
+
+/// WebSocket close codes the server uses, with their reasons.
+pub mod close {
+    /// The client speaks another protocol version.
+    pub const UNSUPPORTED_VERSION: u16 = 4000;
+    /// The first message was not a hello.
+    pub const HELLO_EXPECTED: u16 = 4001;
+    /// Control was asked for while another client has it.
+    pub const CONTROL_TAKEN: u16 = 4002;
+    /// Control was asked for from another machine.
+    pub const CONTROL_NOT_LOCAL: u16 = 4003;
+    /// Too many messages, or messages too large.
+    pub const LIMIT: u16 = 4004;
+    /// The server is shutting down.
+    pub const SHUTDOWN: u16 = 4005;
+}
+
+/// The generated files: `(path under shared-schema/, content)`.
+pub fn generate() -> Vec<(&'static str, String)> {
+    let schema = |s: schemars::Schema| serde_json::to_string_pretty(&s).unwrap_or_default() + "\n";
+    let cfg = ts_rs::Config::default();
+    let mut ts = String::from(
+        "// Generated from gateway/crates/protocol by scripts/gen-schema. Do not edit.\n\n",
+    );
+    let decls = [
+        Time::decl(&cfg),
+        Role::decl(&cfg),
+        Tool::decl(&cfg),
+        PatientSpec::decl(&cfg),
+        Tip::decl(&cfg),
+        SessionOptions::decl(&cfg),
+        InfluencesMsg::decl(&cfg),
+        ClientMessage::decl(&cfg),
+        ForceParts::decl(&cfg),
+        StageMsg::decl(&cfg),
+        LiveSample::decl(&cfg),
+        SampleColumns::decl(&cfg),
+        Health::decl(&cfg),
+        EventKind::decl(&cfg),
+        Event::decl(&cfg),
+        LayerMsg::decl(&cfg),
+        PatientView::decl(&cfg),
+        Outcome::decl(&cfg),
+        SessionView::decl(&cfg),
+        DeviceView::decl(&cfg),
+        ServerMessage::decl(&cfg),
+    ];
+    for d in decls {
+        ts.push_str("export ");
+        ts.push_str(&d);
+        ts.push_str("\n\n");
+    }
+    ts.push_str(&format!("export const PROTOCOL_VERSION = {VERSION};\n"));
+    vec![
+        (
+            "client-message.schema.json",
+            schema(schemars::schema_for!(ClientMessage)),
+        ),
+        (
+            "server-message.schema.json",
+            schema(schemars::schema_for!(ServerMessage)),
+        ),
+        ("ts/protocol.ts", ts),
+    ]
+}
