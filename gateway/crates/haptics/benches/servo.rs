@@ -127,7 +127,8 @@ fn main() {
     )
     .repeated();
     let device = SimDevice::scripted(HandParams::default(), script);
-    let (servo, mut ch) = Servo::new(MonotonicClock, m, device_facts(), ServoConfig::default());
+    let (servo, mut ch) = Servo::new(MonotonicClock, m, device_facts(), ServoConfig::default())
+        .expect("a valid loop");
     let thread = ServoThread::spawn(
         servo,
         Box::new(device),

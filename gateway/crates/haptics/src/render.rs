@@ -48,12 +48,14 @@ pub const DERATE_TO: f64 = 0.9;
 impl ForceMap {
     /// The mapping for a device.
     pub fn for_device(facts: &DeviceFacts) -> Self {
-        let max_n = facts.nominal_max_force_n.max(0.0);
+        // A device that reports nonsense gets no force at all rather than an unlimited one.
+        let sane = |v: f64| if v.is_finite() { v.max(0.0) } else { 0.0 };
+        let max_n = sane(facts.nominal_max_force_n);
         Self {
             peak_n: PEAK_FRACTION * max_n,
             knee_n: KNEE_N,
             max_n,
-            continuous_n: facts.max_continuous_force_n.clamp(0.0, max_n),
+            continuous_n: sane(facts.max_continuous_force_n).min(max_n),
         }
     }
 
@@ -147,6 +149,10 @@ impl Default for SafetyConfig {
     }
 }
 
+/// A ramp that starts at the first tick that asks for a gain (however long the device took to
+/// open after the loop was built).
+const RAMP_FROM_FIRST_TICK: u64 = u64::MAX;
+
 /// The safety layer: a gain from 0 to 1 on the rendered force.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Safety {
@@ -157,10 +163,12 @@ pub struct Safety {
 }
 
 impl Safety {
-    /// Starts ramping in at `t_ns` (armed) or disarmed.
-    pub fn new(config: SafetyConfig, t_ns: u64, armed: bool) -> Self {
+    /// Armed (ramping in from the first tick's time) or disarmed.
+    pub fn new(config: SafetyConfig, armed: bool) -> Self {
         let state = if armed {
-            SafetyState::Ramping { since_ns: t_ns }
+            SafetyState::Ramping {
+                since_ns: RAMP_FROM_FIRST_TICK,
+            }
         } else {
             SafetyState::Disarmed
         };
@@ -199,6 +207,12 @@ impl Safety {
         match self.state {
             SafetyState::Engaged => 1.0,
             SafetyState::Disarmed => 0.0,
+            SafetyState::Ramping {
+                since_ns: RAMP_FROM_FIRST_TICK,
+            } => {
+                self.state = SafetyState::Ramping { since_ns: t_ns };
+                0.0
+            }
             SafetyState::Ramping { since_ns } => {
                 let g = t_ns.saturating_sub(since_ns) as f64 / self.config.ramp_ns.max(1) as f64;
                 if g >= 1.0 {
@@ -287,7 +301,7 @@ mod tests {
             rearm_force_n: 0.5,
             rearm_hold_ns: 50,
         };
-        let mut s = Safety::new(cfg, 0, true);
+        let mut s = Safety::new(cfg, true);
         assert_eq!(s.gain(0, 5.0), 0.0);
         assert_eq!(s.gain(50, 5.0), 0.5);
         assert_eq!(s.gain(100, 5.0), 1.0);

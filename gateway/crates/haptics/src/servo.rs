@@ -58,10 +58,6 @@ pub enum Command {
     SetSyringe(bool),
     /// Presses or releases the plunger (the keyboard's equivalent of holding button 2).
     SetPlunger(bool),
-    /// Allows force (a controlling client is present): it ramps in once the force is small.
-    Arm,
-    /// Zero force at once (the controlling client left, or asked).
-    Disarm,
     /// For the device itself (the simulated hand's target).
     Device(DeviceCommand),
 }
@@ -93,7 +89,7 @@ pub struct ServoConfig {
     pub patient_from_device: Similarity3<f64>,
     /// The safety layer's settings.
     pub safety: SafetyConfig,
-    /// Whether force is allowed from the start, or only after [`Command::Arm`].
+    /// Whether force is allowed from the start, or only after [`ArmSwitch::arm`].
     pub start_armed: bool,
     /// Capacity of the sample ring (samples).
     pub sample_capacity: usize,
@@ -124,8 +120,50 @@ impl ServoConfig {
     }
 }
 
+/// Allows or forbids force, read by every tick (one atomic: a disarm never waits behind queued
+/// commands). Cloneable; the server holds one per station.
+#[derive(Debug, Clone)]
+pub struct ArmSwitch(Arc<AtomicBool>);
+
+impl ArmSwitch {
+    /// Allows force: it ramps in once the model's force is small.
+    pub fn arm(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    /// Zero force from the next tick on (the controlling client left, or asked).
+    pub fn disarm(&self) {
+        self.0.store(false, Ordering::SeqCst);
+    }
+
+    /// Whether force is allowed.
+    pub fn is_armed(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+/// A loop that cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ServoError {
+    /// The period is not 0.1 to 100 ms.
+    #[error("servo period {0} ns must be 100,000 to 100,000,000 ns")]
+    Period(u64),
+    /// The model's restriction spring could exceed what the device renders stably.
+    #[error(
+        "the model allows a restriction stiffness of {model} N/mm, above the device's {device} N/mm at this motion scale"
+    )]
+    Stiffness {
+        /// The model's ceiling.
+        model: f64,
+        /// The device's, through the motion scale.
+        device: f64,
+    },
+}
+
 /// The gateway's ends of the loop's rings.
 pub struct ServoChannels {
+    /// Allows or forbids force.
+    pub arm: ArmSwitch,
     /// Every tick's sample, in order.
     pub samples: rtrb::Consumer<Sample>,
     /// Commands to the loop.
@@ -159,6 +197,8 @@ pub struct Servo<C: Clock> {
     models: rtrb::Consumer<Box<Model>>,
     retired: rtrb::Producer<Box<Model>>,
     stats: Arc<LoopStats>,
+    armed: ArmSwitch,
+    last_in_tissue: bool,
     tick: u64,
     last_start_ns: Option<u64>,
     late_streak: u32,
@@ -177,16 +217,29 @@ impl<C: Clock> Servo<C> {
         model: Model,
         facts: &crate::device::DeviceFacts,
         config: ServoConfig,
-    ) -> (Self, ServoChannels) {
+    ) -> Result<(Self, ServoChannels), ServoError> {
+        if !(100_000..=100_000_000).contains(&config.period_ns) {
+            return Err(ServoError::Period(config.period_ns));
+        }
+        let device = config.model_stiffness_limit_n_per_mm(facts.max_stiffness_n_per_mm);
+        let asked = model.config().max_stable_stiffness_n_per_mm;
+        if asked.is_nan() || asked > device * (1.0 + 1e-9) {
+            return Err(ServoError::Stiffness {
+                model: asked,
+                device,
+            });
+        }
         let (samples_tx, samples_rx) = rtrb::RingBuffer::new(config.sample_capacity.max(1));
         let (commands_tx, commands_rx) = rtrb::RingBuffer::new(config.command_capacity.max(1));
         let (models_tx, models_rx) = rtrb::RingBuffer::new(2);
         let (retired_tx, retired_rx) = rtrb::RingBuffer::new(4);
         let stats = Arc::new(LoopStats::default());
-        let now = clock.now_ns();
+        let armed = ArmSwitch(Arc::new(AtomicBool::new(config.start_armed)));
         let servo = Self {
             map: ForceMap::for_device(facts),
-            safety: Safety::new(config.safety, now, config.start_armed),
+            safety: Safety::new(config.safety, config.start_armed),
+            armed: armed.clone(),
+            last_in_tissue: false,
             clock,
             model: Box::new(model),
             config,
@@ -203,13 +256,14 @@ impl<C: Clock> Servo<C> {
             last_buttons: 0,
         };
         let channels = ServoChannels {
+            arm: armed,
             samples: samples_rx,
             commands: commands_tx,
             models: models_tx,
             retired: retired_rx,
             stats,
         };
-        (servo, channels)
+        Ok((servo, channels))
     }
 
     /// The loop's statistics.
@@ -229,6 +283,18 @@ impl<C: Clock> Servo<C> {
     }
 
     fn apply_commands(&mut self, device: &mut dyn Device) {
+        // The arm switch first: a disarm never waits behind queued commands. A gateway that has
+        // gone (the command ring abandoned) leaves no force on.
+        if self.commands.is_abandoned() {
+            self.armed.disarm();
+        }
+        let armed = self.armed.is_armed();
+        let disarmed = self.safety.state == SafetyState::Disarmed;
+        if !armed && !disarmed {
+            let _not_a_fault = self.safety.fault(FaultCause::Disarmed);
+        } else if armed && disarmed {
+            self.safety.arm();
+        }
         for _ in 0..COMMANDS_PER_TICK {
             let Ok(command) = self.commands.pop() else {
                 break;
@@ -240,18 +306,20 @@ impl<C: Clock> Servo<C> {
                 }
                 Command::SetSyringe(on) => self.syringe_fitted = on,
                 Command::SetPlunger(on) => self.plunger_command = on,
-                Command::Arm => self.safety.arm(),
-                Command::Disarm => self.cut(FaultCause::Disarmed),
                 Command::Device(c) => device.command(&c),
             }
         }
-        // A waiting model replaces the current one only if the old one can be handed back.
-        if self.retired.slots() > 0
+        // A waiting model replaces the current one only with the needle out of the tissue (a
+        // swap mid-insertion would drop the force, a false loss of resistance), and only if the
+        // old one can be handed back to be freed off this thread.
+        if !self.last_in_tissue
+            && self.retired.slots() > 0
             && let Ok(new) = self.models.pop()
         {
             let old = std::mem::replace(&mut self.model, new);
-            if let Err(rtrb::PushError::Full(_old)) = self.retired.push(old) {
-                unreachable!("a slot was checked free just before");
+            if let Err(rtrb::PushError::Full(old)) = self.retired.push(old) {
+                // Cannot happen (a slot was free); never free a model here: leak it instead.
+                std::mem::forget(old);
             }
         }
     }
@@ -268,7 +336,7 @@ impl<C: Clock> Servo<C> {
             self.stats.period.record(period_ns);
             if period_ns > self.config.late_threshold_ns {
                 self.stats.late_ticks.fetch_add(1, Ordering::Relaxed);
-                self.late_streak += 1;
+                self.late_streak = self.late_streak.saturating_add(1);
                 if self.late_streak >= self.config.late_streak_limit {
                     self.cut(FaultCause::LateStreak);
                 }
@@ -305,6 +373,11 @@ impl<C: Clock> Servo<C> {
             plunger_pressed,
         };
         let out = self.model.step(&input);
+        self.last_in_tissue = out.in_tissue;
+        if out.flags.0 != 0 {
+            // Bad input or a quarantined model force: cut, and re-engage only once it is small.
+            self.cut(FaultCause::NonFinite);
+        }
 
         let lateral = out.restriction_n + out.skin_friction_n;
         let limit = self.map.limit_n(state.motor_temperature);
@@ -368,11 +441,18 @@ impl<C: Clock> Servo<C> {
         }
     }
 
-    /// Zero force, for shutdown and after a panic: one more frame with nothing in it.
+    /// Zero force, for shutdown and after a panic: one more frame with nothing in it, written
+    /// even if the read fails.
     pub fn zero(&mut self, device: &mut dyn Device) -> Result<(), DeviceError> {
-        self.cut(FaultCause::Disarmed);
-        device.read(self.clock.now_ns()).map(|_| ())?;
-        device.write(Vector3::zeros())
+        self.armed.disarm();
+        let _not_a_fault = self.safety.fault(FaultCause::Disarmed);
+        let read = device.read(self.clock.now_ns()).map(|_| ());
+        device.write(Vector3::zeros()).and(read)
+    }
+
+    /// Marks a panic (the thread's boundary caught it): the force is cut.
+    pub fn panicked(&mut self) {
+        self.cut(FaultCause::Panic);
     }
 }
 
@@ -438,7 +518,13 @@ impl ServoThread {
                     match catch_unwind(AssertUnwindSafe(|| servo.tick(device.as_mut()))) {
                         Ok(TickOutcome::Continue) => {}
                         Ok(TickOutcome::Stop(reason)) => break reason,
-                        Err(_) => break StopReason::Panicked,
+                        Err(payload) => {
+                            // A payload's destructor may panic too; it must not skip the zeroing.
+                            let _dropped =
+                                catch_unwind(AssertUnwindSafe(move || drop(payload))).is_ok();
+                            servo.panicked();
+                            break StopReason::Panicked;
+                        }
                     }
                     let now = rt::monotonic_ns();
                     if now > start + (n + 1) * period {

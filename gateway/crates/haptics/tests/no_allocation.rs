@@ -59,7 +59,8 @@ fn ten_thousand_ticks_allocate_nothing() {
         model,
         &SimDevice::touch_like_facts(),
         ServoConfig::default(),
-    );
+    )
+    .unwrap();
     let script = Script::insertion(
         Vector3::zeros(),
         NeedleAngles {

@@ -54,7 +54,8 @@ fn servo(config: ServoConfig) -> (Servo<FakeClock>, ServoChannels, FakeClock) {
         model(),
         &SimDevice::touch_like_facts(),
         config,
-    );
+    )
+    .unwrap();
     (s, ch, clock)
 }
 
@@ -205,19 +206,103 @@ fn pushing_hand() -> SimDevice {
 }
 
 #[test]
-fn a_nan_from_the_device_gives_zero_force_that_tick() {
+fn a_nan_from_the_device_cuts_the_force_until_the_user_lets_go() {
     let (mut s, mut ch, clock) = servo(ServoConfig::default());
     let mut dev = Faulty::new(pushing_hand());
     dev.nan_at = Some(4000);
     let samples = run(&mut s, &mut ch, &clock, &mut dev, 4100);
     assert!(samples[3998].rendered_force_n.norm() > 0.5);
-    assert_eq!(samples[3999].rendered_force_n, Vector3::zeros());
     assert!(
         samples[3999]
             .model
             .flags
             .has(tuohy_model::Flags::INVALID_INPUT)
     );
+    // Not one tick of zero and back: latched, while the hand still pushes.
+    assert!(
+        samples[3999..]
+            .iter()
+            .all(|x| x.rendered_force_n == Vector3::zeros())
+    );
+    assert!(matches!(
+        s.safety_state(),
+        SafetyState::Faulted {
+            cause: FaultCause::NonFinite,
+            ..
+        }
+    ));
+}
+
+#[test]
+fn a_gateway_that_goes_away_leaves_no_force() {
+    let (mut s, ch, clock) = servo(ServoConfig::default());
+    let mut dev = pushing_hand();
+    for _ in 0..4000 {
+        clock.advance(1_000_000);
+        s.tick(&mut dev);
+    }
+    assert!(dev.last_force_n().norm() > 0.5);
+    drop(ch);
+    clock.advance(1_000_000);
+    s.tick(&mut dev);
+    assert_eq!(dev.last_force_n(), Vector3::zeros());
+}
+
+#[test]
+fn a_new_model_waits_until_the_needle_is_out_of_the_tissue() {
+    let (mut s, mut ch, clock) = servo(ServoConfig::default());
+    let script = Script::insertion(Vector3::zeros(), NeedleAngles::default(), 30.0, 20.0, 1.0);
+    let mut dev = SimDevice::scripted(HandParams::default(), script);
+    let inside = run(&mut s, &mut ch, &clock, &mut dev, 2500);
+    assert!(inside.last().unwrap().model.in_tissue);
+    ch.models.push(Box::new(model())).unwrap();
+    let during = run(&mut s, &mut ch, &clock, &mut dev, 500);
+    assert!(
+        ch.retired.pop().is_err(),
+        "not swapped while the needle is in"
+    );
+    assert!(
+        during
+            .iter()
+            .all(|x| x.model.in_tissue && x.rendered_force_n.norm() > 0.5),
+        "no drop of the force"
+    );
+    let after = run(&mut s, &mut ch, &clock, &mut dev, 3000);
+    assert!(!after.last().unwrap().model.in_tissue);
+    assert!(ch.retired.pop().is_ok(), "swapped once the needle was out");
+}
+
+#[test]
+fn the_ramp_starts_at_the_first_tick_however_late() {
+    let (mut s, mut ch, clock) = servo(ServoConfig::default());
+    clock.advance(2_000_000_000); // the device took two seconds to open
+    let mut dev = pushing_hand();
+    let samples = run(&mut s, &mut ch, &clock, &mut dev, 300);
+    assert!(samples[0].safety_gain == 0.0 && samples[299].safety_gain < 0.7);
+}
+
+#[test]
+fn a_model_stiffer_than_the_device_is_refused() {
+    let facts = SimDevice::touch_like_facts();
+    let scaled = ServoConfig {
+        patient_from_device: nalgebra::Similarity3::from_scaling(2.0),
+        ..ServoConfig::default()
+    };
+    let err = Servo::new(FakeClock::at(0), model(), &facts, scaled)
+        .err()
+        .unwrap();
+    assert!(
+        err.to_string().contains("above the device's 0.5 N/mm"),
+        "{err}"
+    );
+    let zero = ServoConfig {
+        period_ns: 0,
+        ..ServoConfig::default()
+    };
+    let err = Servo::new(FakeClock::at(0), model(), &facts, zero)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("servo period 0 ns"));
 }
 
 #[test]
@@ -274,13 +359,23 @@ fn a_streak_of_late_ticks_cuts_the_force_at_once() {
     let mut dev = pushing_hand();
     let samples = run(&mut s, &mut ch, &clock, &mut dev, 4000);
     assert!(samples.last().unwrap().rendered_force_n.norm() > 0.5);
+    // Two late ticks are tolerated.
+    for _ in 0..2 {
+        clock.advance(2_000_000);
+        s.tick(&mut dev);
+    }
+    let x = run(&mut s, &mut ch, &clock, &mut dev, 1);
+    assert!(
+        x[0].rendered_force_n.norm() > 0.5,
+        "two late ticks do not cut"
+    );
     for _ in 0..3 {
         clock.advance(2_000_000);
         s.tick(&mut dev);
     }
     let sample = std::iter::from_fn(|| ch.samples.pop().ok()).last().unwrap();
     assert_eq!(sample.rendered_force_n, Vector3::zeros());
-    assert_eq!(ch.stats.snapshot().late_ticks, 3);
+    assert_eq!(ch.stats.snapshot().late_ticks, 5);
     assert!(matches!(
         s.safety_state(),
         SafetyState::Faulted {
@@ -295,10 +390,12 @@ fn disarm_zeroes_at_once_and_arm_waits_for_a_small_force() {
     let (mut s, mut ch, clock) = servo(ServoConfig::default());
     let mut dev = pushing_hand();
     run(&mut s, &mut ch, &clock, &mut dev, 4000);
-    ch.commands.push(Command::Disarm).unwrap();
+    // Even behind a full queue of commands, the disarm takes effect at the next tick.
+    while ch.commands.push(Command::SetPlunger(false)).is_ok() {}
+    ch.arm.disarm();
     let after = run(&mut s, &mut ch, &clock, &mut dev, 10);
     assert!(after.iter().all(|x| x.rendered_force_n == Vector3::zeros()));
-    ch.commands.push(Command::Arm).unwrap();
+    ch.arm.arm();
     let still = run(&mut s, &mut ch, &clock, &mut dev, 500);
     assert!(
         still.iter().all(|x| x.safety_gain == 0.0),
@@ -378,7 +475,8 @@ fn the_thread_ticks_at_1_khz_and_stops_with_zero_force() {
         model(),
         &SimDevice::touch_like_facts(),
         ServoConfig::default(),
-    );
+    )
+    .unwrap();
     let dev = Faulty::new(pushing_hand());
     let written = Arc::clone(&dev.written);
     let t = ServoThread::spawn(s, Box::new(dev), ThreadOptions::default()).unwrap();
@@ -405,7 +503,8 @@ fn a_panic_in_the_tick_stops_the_thread_with_zero_force() {
         model(),
         &SimDevice::touch_like_facts(),
         ServoConfig::default(),
-    );
+    )
+    .unwrap();
     let mut dev = Faulty::new(pushing_hand());
     dev.panic_at = Some(200);
     let written = Arc::clone(&dev.written);

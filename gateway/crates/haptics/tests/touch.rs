@@ -445,9 +445,11 @@ fn forces_written_in_the_tick_are_rendered() {
         .unwrap();
     assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
     assert_eq!(running.frames(), 100);
-    assert_eq!(f.force_count(), 100);
-    let rendered = f.forces(0, 100);
-    let expected: Vec<_> = (0..100).map(force).collect();
+    // The 100 forces the tick wrote, then the zero frame that always ends a stop.
+    assert_eq!(f.force_count(), 101);
+    let rendered = f.forces(0, 101);
+    let mut expected: Vec<_> = (0..100).map(force).collect();
+    expected.push(Vector3::zeros());
     assert_eq!(rendered, expected);
     assert!((f.double("fake_hd_max_force_norm") - force(99).norm()).abs() < 1e-12);
     assert_eq!(
@@ -474,7 +476,7 @@ fn the_servo_path_allocates_nothing() {
         .unwrap();
     assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
     running.stop().unwrap();
-    assert_eq!(f.force_count(), 200);
+    assert_eq!(f.force_count(), 201, "200 ticks and the closing zero frame");
     assert_eq!(WATCHED_ALLOCATIONS.load(Ordering::SeqCst), 0);
 }
 
@@ -621,7 +623,8 @@ fn a_force_error_is_force_and_a_comm_error_is_fatal() {
     assert!(m.contains("HD_EXCEEDED_MAX_FORCE") && m.contains("fake: exceeded max force"));
     assert!(matches!(&seen[1], (25, DeviceError::Force(m)) if m.contains("HD_WARM_MOTORS")));
     assert!(matches!(&seen[2], (40, DeviceError::Fatal(m)) if m.contains("HD_COMM_ERROR")));
-    assert_eq!(f.frames(), 41, "the tick stopped at the fatal error");
+    assert_eq!(f.frames(), 42, "the tick stopped at the fatal error, then one zero frame");
+    assert_eq!(f.forces(f.force_count() - 1, 1)[0], Vector3::zeros());
 }
 
 #[test]
@@ -1012,10 +1015,12 @@ fn the_servo_loop_runs_in_the_scheduler_and_renders_within_the_devices_limit() {
         max_stable_stiffness_n_per_mm: facts.max_stiffness_n_per_mm,
     };
     let model = Model::training(&p, stack, config).unwrap();
-    let (servo, mut ch) = Servo::new(MonotonicClock, model, &facts, ServoConfig::default());
-    let running = device.run_servo(servo).unwrap();
+    let (servo, mut ch) =
+        Servo::new(MonotonicClock, model, &facts, ServoConfig::default()).unwrap();
+    let (running, reason) = device.run_servo(servo).unwrap();
     std::thread::sleep(Duration::from_millis(1700));
     running.stop().unwrap();
+    assert!(reason.get().is_none(), "stopped by us, not by the tick");
     let mut samples = Vec::new();
     while let Ok(s) = ch.samples.pop() {
         samples.push(s);
@@ -1035,4 +1040,44 @@ fn the_servo_loop_runs_in_the_scheduler_and_renders_within_the_devices_limit() {
             .iter()
             .any(|s| s.model.events.has(tuohy_model::Events::PUNCTURE))
     );
+}
+
+#[test]
+fn a_fatal_error_in_the_servo_loop_is_reported_and_ends_on_zero_force() {
+    use tuohy_haptics::clock::MonotonicClock;
+    use tuohy_haptics::servo::{Servo, ServoConfig, StopReason};
+    use tuohy_model::{
+        Influences, Model, ModelConfig, Needle, Params, Patient, ScaledStack, Terms, TipType,
+    };
+
+    let f = fake("servo_fatal");
+    f.error_at_frame(HD_COMM_ERROR, 30);
+    let device = f.open();
+    let facts = device.facts().clone();
+    let p = Params::builtin();
+    let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.7, 30.0).unwrap());
+    let config = ModelConfig {
+        needle: Needle::from_gauge(&p.needles, TipType::Beveled, "18G").unwrap(),
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed: 1,
+        false_lor: false,
+        max_stable_stiffness_n_per_mm: facts.max_stiffness_n_per_mm,
+    };
+    let model = Model::training(&p, stack, config).unwrap();
+    let (servo, _ch) = Servo::new(MonotonicClock, model, &facts, ServoConfig::default()).unwrap();
+    let (running, reason) = device.run_servo(servo).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    assert!(
+        matches!(reason.get(), Some(StopReason::DeviceFailed(m)) if m.contains("HD_COMM_ERROR")),
+        "{:?}",
+        reason.get()
+    );
+    let n = f.force_count();
+    assert_eq!(
+        f.forces(n - 1, 1)[0],
+        Vector3::zeros(),
+        "the last frame renders zero"
+    );
+    running.stop().unwrap();
 }

@@ -20,8 +20,8 @@ pub mod ffi;
 use std::ffi::{CStr, CString, c_void};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use libloading::Library;
@@ -29,7 +29,7 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::clock::Clock;
 use crate::device::{Device, DeviceError, DeviceFacts, DeviceState};
-use crate::servo::{Servo, TickOutcome};
+use crate::servo::{Servo, StopReason, TickOutcome};
 pub use doctor::{Check, CheckStatus, doctor};
 use ffi::*;
 
@@ -488,13 +488,22 @@ impl TouchDevice {
     }
 
     /// Runs the servo loop inside OpenHaptics' scheduler: one [`Servo::tick`] per servo frame,
-    /// the device's clock driving it. The loop stops when the tick says so (a fatal device error)
-    /// or when the returned handle is stopped.
+    /// the device's clock driving it. The loop stops when the tick says so (a fatal device error:
+    /// the returned cell then holds why, set once) or when the handle is stopped.
     pub fn run_servo<C: Clock + 'static>(
         self,
         mut servo: Servo<C>,
-    ) -> Result<RunningTouch, TouchError> {
-        self.start(move |frame| servo.tick(frame) == TickOutcome::Continue)
+    ) -> Result<(RunningTouch, Arc<OnceLock<StopReason>>), TouchError> {
+        let reason = Arc::new(OnceLock::new());
+        let cell = Arc::clone(&reason);
+        let running = self.start(move |frame| match servo.tick(frame) {
+            TickOutcome::Continue => true,
+            TickOutcome::Stop(why) => {
+                let _first = cell.set(why).is_ok();
+                false
+            }
+        })?;
+        Ok((running, reason))
     }
 
     /// Schedules `tick` at `HD_MAX_SCHEDULER_PRIORITY` and starts the scheduler. `tick` runs once
@@ -1027,6 +1036,8 @@ where
             if go_on {
                 return HD_CALLBACK_CONTINUE;
             }
+            // Stopping: whatever the last frame rendered, one more frame of zero force.
+            zero_force_frame(fns, frame);
         }
         Err(payload) => {
             zero_force_frame(fns, frame);
