@@ -12,6 +12,7 @@ pub struct Histogram {
     overflow: AtomicU64,
     max_ns: AtomicU64,
     count: AtomicU64,
+    sum_ns: AtomicU64,
 }
 
 impl Histogram {
@@ -23,6 +24,7 @@ impl Histogram {
             overflow: AtomicU64::new(0),
             max_ns: AtomicU64::new(0),
             count: AtomicU64::new(0),
+            sum_ns: AtomicU64::new(0),
         }
     }
 
@@ -35,11 +37,28 @@ impl Histogram {
         };
         self.max_ns.fetch_max(ns, Ordering::Relaxed);
         self.count.fetch_add(1, Ordering::Relaxed);
+        self.sum_ns.fetch_add(ns, Ordering::Relaxed);
     }
 
     /// How many durations were recorded.
     pub fn count(&self) -> u64 {
         self.count.load(Ordering::Relaxed)
+    }
+
+    /// The sum of every duration recorded, ns.
+    pub fn sum_ns(&self) -> u64 {
+        self.sum_ns.load(Ordering::Relaxed)
+    }
+
+    /// How many durations were at most `ns`, to the histogram's resolution (whole buckets whose
+    /// upper edge is at or below `ns`).
+    pub fn count_at_most(&self, ns: u64) -> u64 {
+        let buckets = (ns / self.bucket_ns) as usize;
+        self.buckets
+            .iter()
+            .take(buckets)
+            .map(|b| b.load(Ordering::Relaxed))
+            .sum()
     }
 
     /// The longest duration recorded, ns.

@@ -623,7 +623,11 @@ fn a_force_error_is_force_and_a_comm_error_is_fatal() {
     assert!(m.contains("HD_EXCEEDED_MAX_FORCE") && m.contains("fake: exceeded max force"));
     assert!(matches!(&seen[1], (25, DeviceError::Force(m)) if m.contains("HD_WARM_MOTORS")));
     assert!(matches!(&seen[2], (40, DeviceError::Fatal(m)) if m.contains("HD_COMM_ERROR")));
-    assert_eq!(f.frames(), 42, "the tick stopped at the fatal error, then one zero frame");
+    assert_eq!(
+        f.frames(),
+        42,
+        "the tick stopped at the fatal error, then one zero frame"
+    );
     assert_eq!(f.forces(f.force_count() - 1, 1)[0], Vector3::zeros());
 }
 

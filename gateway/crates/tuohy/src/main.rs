@@ -7,6 +7,7 @@ mod assets;
 mod doctor;
 mod force_curve;
 mod patient;
+mod serve;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,6 +33,8 @@ enum Command {
     /// Simulate a straight midline insertion at constant speed and print force against depth (CSV).
     #[command(allow_negative_numbers = true)]
     ForceCurve(force_curve::ForceCurveArgs),
+    /// Run the trainer: the servo loop, the live WebSocket, the HTTP API and the web app.
+    Serve(serve::ServeArgs),
     /// Check a Touch station's set-up (OpenHaptics library, driver, configuration, permissions,
     /// calibration) and say what to fix.
     Doctor(doctor::DoctorArgs),
@@ -100,13 +103,17 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    let mut out = std::io::stdout().lock();
     if let Command::Doctor(args) = &cli.command {
-        return doctor::run(args, &mut out);
+        return doctor::run(args, &mut std::io::stdout().lock());
     }
     let params = assets::load(cli.assets.as_deref())?;
+    // The server logs to stderr and must not hold stdout's lock while it runs.
+    if let Command::Serve(args) = &cli.command {
+        return serve::run(params, args);
+    }
+    let mut out = std::io::stdout().lock();
     match cli.command {
-        Command::Doctor(_) => unreachable!("handled above"),
+        Command::Doctor(_) | Command::Serve(_) => unreachable!("handled above"),
         Command::Patient(p) => patient::run(&params, p, &mut out),
         Command::ForceCurve(args) => force_curve::run(&params, &args, &mut out),
     }

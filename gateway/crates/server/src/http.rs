@@ -1,0 +1,290 @@
+//! The HTTP side: the router, its handlers, one error type that renders as a status with a
+//! message, and the checks every request passes (a Host that names this station).
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::net::SocketAddr;
+
+use axum::Json;
+use axum::Router;
+use axum::extract::ws::WebSocketUpgrade;
+use axum::extract::{ConnectInfo, Query, Request, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use serde::Serialize;
+use tower_http::services::{ServeDir, ServeFile};
+use tuohy_model::Patient;
+
+use crate::App;
+use crate::station::patient_view;
+
+/// An API error: a status and a sentence, as JSON `{"error": "..."}`.
+#[derive(Debug)]
+pub struct ApiError {
+    status: StatusCode,
+    message: String,
+}
+
+impl ApiError {
+    fn new(status: StatusCode, message: impl Into<String>) -> Self {
+        Self {
+            status,
+            message: message.into(),
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (
+            self.status,
+            Json(serde_json::json!({ "error": self.message })),
+        )
+            .into_response()
+    }
+}
+
+/// Every route of the server.
+pub fn router(app: App) -> Router {
+    let web = app.config().server.web_dir.clone();
+    let web = if web.is_relative() {
+        repo_root().join(web)
+    } else {
+        web
+    };
+    let index = web.join("index.html");
+    let api = Router::new()
+        .route("/api/health", get(health))
+        .route("/api/device", get(device))
+        .route("/api/patient", get(patient))
+        .route("/api/live", get(live))
+        .route("/metrics", get(metrics));
+    let api = if index.is_file() {
+        api.fallback_service(ServeDir::new(&web).fallback(ServeFile::new(&index)))
+    } else {
+        api.fallback(move || async move {
+            ApiError::new(StatusCode::NOT_FOUND, format!("no such route; the web app is not built ({} is missing), the API is under /api", index.display()))
+        })
+    };
+    api.layer(middleware::from_fn_with_state(app.clone(), check_host))
+        .with_state(app)
+}
+
+/// The repository's root (where relative paths in the configuration start).
+pub fn repo_root() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..")
+}
+
+/// Refuses a request whose Host is not this station's (a DNS-rebinding page).
+async fn check_host(State(app): State<App>, request: Request, next: Next) -> Response {
+    let host = request
+        .headers()
+        .get(header::HOST)
+        .and_then(|h| h.to_str().ok())
+        .or_else(|| request.uri().authority().map(|a| a.as_str()));
+    match host {
+        Some(h) if app.host_allowed(h) => next.run(request).await,
+        Some(h) => ApiError::new(
+            StatusCode::FORBIDDEN,
+            format!("Host `{h}` is not this station; add it to server.allowed_hosts to serve it"),
+        )
+        .into_response(),
+        None => ApiError::new(StatusCode::BAD_REQUEST, "a Host header is required").into_response(),
+    }
+}
+
+#[derive(Serialize)]
+struct HealthBody {
+    status: &'static str,
+    version: &'static str,
+    protocol: u32,
+    device: &'static str,
+    uptime_s: f64,
+    clients: usize,
+}
+
+async fn health(State(app): State<App>) -> Json<HealthBody> {
+    let s = app.station();
+    Json(HealthBody {
+        status: "ok",
+        version: env!("CARGO_PKG_VERSION"),
+        protocol: tuohy_protocol::VERSION,
+        device: s.facts().backend,
+        uptime_s: s.uptime_s(),
+        clients: app.clients(),
+    })
+}
+
+#[derive(Serialize)]
+struct DeviceBody {
+    device: tuohy_protocol::DeviceView,
+    workspace_min_mm: [f64; 3],
+    workspace_max_mm: [f64; 3],
+    owns_clock: bool,
+    ticks: u64,
+    period_p50_us: f64,
+    period_p99_us: f64,
+    period_p999_us: f64,
+    period_max_us: f64,
+    compute_p99_us: f64,
+    late_ticks: u64,
+    dropped_samples: u64,
+    faults: u64,
+}
+
+async fn device(State(app): State<App>) -> Json<DeviceBody> {
+    let s = app.station();
+    let f = s.facts();
+    let st = s.stats().snapshot();
+    Json(DeviceBody {
+        device: s.device_view(),
+        workspace_min_mm: f.workspace_min_mm.into(),
+        workspace_max_mm: f.workspace_max_mm.into(),
+        owns_clock: f.owns_clock,
+        ticks: st.ticks,
+        period_p50_us: st.period_p50_us,
+        period_p99_us: st.period_p99_us,
+        period_p999_us: st.period_p999_us,
+        period_max_us: st.period_max_us,
+        compute_p99_us: st.compute_p99_us,
+        late_ticks: st.late_ticks,
+        dropped_samples: st.dropped_samples,
+        faults: st.faults,
+    })
+}
+
+fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
+    let raw = q.get(key).ok_or_else(|| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("{key} is required"),
+        )
+    })?;
+    raw.parse::<f64>().map_err(|_| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("{key} `{raw}` is not a number"),
+        )
+    })
+}
+
+async fn patient(
+    State(app): State<App>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Result<Json<tuohy_protocol::PatientView>, ApiError> {
+    let p = Patient::new(
+        number(&q, "weight_kg")?,
+        number(&q, "height_m")?,
+        number(&q, "age_years")?,
+    )
+    .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string()))?;
+    Ok(Json(patient_view(app.station().params(), &p)))
+}
+
+async fn live(
+    ws: WebSocketUpgrade,
+    State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+) -> Response {
+    match headers
+        .get(header::ORIGIN)
+        .map(|o| o.to_str().unwrap_or(""))
+    {
+        Some(origin) if !app.origin_allowed(origin) => {
+            return ApiError::new(StatusCode::FORBIDDEN, format!("origin `{origin}` may not open the live socket; add it to server.allowed_origins if it should")).into_response();
+        }
+        None if !peer.ip().is_loopback() => {
+            return ApiError::new(
+                StatusCode::FORBIDDEN,
+                "an Origin header is required from another machine",
+            )
+            .into_response();
+        }
+        _ => {}
+    }
+    let Some(slot) = app.admit() else {
+        return ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!(
+                "the station has its {} clients already; try again later",
+                app.config().server.max_clients
+            ),
+        )
+        .into_response();
+    };
+    let max = app.config().server.max_message_bytes;
+    ws.max_message_size(max)
+        .max_frame_size(max)
+        .on_upgrade(move |socket| async move {
+            crate::live::client(app, socket, peer).await;
+            drop(slot);
+        })
+}
+
+/// Prometheus' text format.
+async fn metrics(State(app): State<App>) -> impl IntoResponse {
+    let s = app.station();
+    let st = s.stats();
+    let mut out = String::new();
+    let p = &st.period;
+    out.push_str("# HELP tuohy_servo_period_seconds Time between consecutive servo ticks.\n# TYPE tuohy_servo_period_seconds histogram\n");
+    for le_us in [
+        900u64, 950, 990, 1000, 1010, 1050, 1100, 1200, 1500, 2000, 5000,
+    ] {
+        let _ = writeln!(
+            out,
+            "tuohy_servo_period_seconds_bucket{{le=\"{}\"}} {}",
+            le_us as f64 * 1e-6,
+            p.count_at_most(le_us * 1000)
+        );
+    }
+    let _ = writeln!(
+        out,
+        "tuohy_servo_period_seconds_bucket{{le=\"+Inf\"}} {}",
+        p.count()
+    );
+    let _ = writeln!(
+        out,
+        "tuohy_servo_period_seconds_sum {}",
+        p.sum_ns() as f64 * 1e-9
+    );
+    let _ = writeln!(out, "tuohy_servo_period_seconds_count {}", p.count());
+    let snap = st.snapshot();
+    for (name, help, value) in [
+        ("tuohy_servo_ticks_total", "Servo ticks run.", snap.ticks),
+        (
+            "tuohy_servo_late_ticks_total",
+            "Servo ticks later than 1.5 ms.",
+            snap.late_ticks,
+        ),
+        (
+            "tuohy_servo_dropped_samples_total",
+            "Samples the server had no room for.",
+            snap.dropped_samples,
+        ),
+        (
+            "tuohy_servo_faults_total",
+            "Times the safety layer cut the force.",
+            snap.faults,
+        ),
+        (
+            "tuohy_sessions_started_total",
+            "Sessions started.",
+            u64::from(s.sessions_started()),
+        ),
+    ] {
+        let _ = writeln!(
+            out,
+            "# HELP {name} {help}\n# TYPE {name} counter\n{name} {value}"
+        );
+    }
+    let _ = writeln!(
+        out,
+        "# HELP tuohy_live_clients Live WebSocket clients.\n# TYPE tuohy_live_clients gauge\ntuohy_live_clients {}",
+        app.clients()
+    );
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out)
+}

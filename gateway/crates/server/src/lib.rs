@@ -1,0 +1,158 @@
+//! The trainer's server: the station (device and servo loop), the live WebSocket, the HTTP API
+//! and the web app's files, on axum and tokio.
+//!
+//! [`router`] builds the whole `Router` (tests call it without a network); [`serve`] runs it on
+//! a listener the caller binds (tests bind port 0) until the shutdown future resolves, then
+//! closes every socket with a reason.
+
+pub mod config;
+mod http;
+pub mod live;
+pub mod station;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+use tokio_util::sync::CancellationToken;
+use tuohy_model::Params;
+
+pub use config::Config;
+pub use http::router;
+pub use station::Station;
+
+/// The application's shared state: cheap to clone.
+#[derive(Clone)]
+pub struct App(Arc<Inner>);
+
+struct Inner {
+    config: Config,
+    station: Arc<Station>,
+    cancel: CancellationToken,
+    clients: AtomicUsize,
+    next_client: AtomicU64,
+    port: u16,
+}
+
+impl App {
+    /// Starts the station and prepares the application for a server on `port`.
+    pub fn start(
+        config: Config,
+        params: Arc<Params>,
+        port: u16,
+    ) -> Result<Self, station::anyhow_like::Error> {
+        let station = Station::start(params, &config)?;
+        Ok(Self(Arc::new(Inner {
+            config,
+            station,
+            cancel: CancellationToken::new(),
+            clients: AtomicUsize::new(0),
+            next_client: AtomicU64::new(1),
+            port,
+        })))
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.0.config
+    }
+
+    /// The station.
+    pub fn station(&self) -> &Arc<Station> {
+        &self.0.station
+    }
+
+    /// The token every socket watches for shutdown.
+    pub fn cancel_token(&self) -> CancellationToken {
+        self.0.cancel.clone()
+    }
+
+    /// Live clients connected now.
+    pub fn clients(&self) -> usize {
+        self.0.clients.load(Ordering::Relaxed)
+    }
+
+    fn next_client_id(&self) -> u64 {
+        self.0.next_client.fetch_add(1, Ordering::Relaxed)
+    }
+
+    /// Counts a client in; `None` when the limit is reached. The guard counts it out.
+    fn admit(&self) -> Option<ClientSlot> {
+        let max = self.0.config.server.max_clients;
+        let admitted = self
+            .0
+            .clients
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| {
+                (n < max).then_some(n + 1)
+            })
+            .is_ok();
+        admitted.then(|| ClientSlot(self.clone()))
+    }
+
+    /// Whether a browser page from `origin` may open the live socket.
+    pub fn origin_allowed(&self, origin: &str) -> bool {
+        let port = self.0.port;
+        let own = [
+            format!("http://127.0.0.1:{port}"),
+            format!("http://localhost:{port}"),
+            format!("http://[::1]:{port}"),
+        ];
+        own.iter().any(|o| o == origin)
+            || self
+                .0
+                .config
+                .server
+                .allowed_origins
+                .iter()
+                .any(|o| o == origin)
+    }
+
+    /// Whether a request's Host names this station (loopback names, or configured ones).
+    pub fn host_allowed(&self, host: &str) -> bool {
+        let name = match host.strip_prefix('[') {
+            Some(rest) => rest.split(']').next().unwrap_or(""),
+            None => host.rsplit_once(':').map_or(host, |(n, _port)| n),
+        };
+        matches!(name, "localhost" | "127.0.0.1" | "::1")
+            || self.0.config.server.allowed_hosts.iter().any(|h| h == name)
+    }
+}
+
+/// A live client's place, given back when dropped.
+struct ClientSlot(App);
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.0.0.clients.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// Serves `app` on `listener` until `shutdown` resolves; then, in order: force to zero, the open
+/// session closed, every socket closed with a reason, the listener, and the servo loop stopped.
+pub async fn serve(
+    app: App,
+    listener: tokio::net::TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let local = listener.local_addr()?;
+    if !local.ip().is_loopback() {
+        tracing::warn!(%local, "listening beyond loopback: make sure this is deliberate (the control socket still accepts only the station itself)");
+    }
+    tracing::info!(%local, "serving");
+    let router = router(app.clone()).into_make_service_with_connect_info::<SocketAddr>();
+    let station = Arc::clone(app.station());
+    let cancel = app.cancel_token();
+    let graceful = async move {
+        shutdown.await;
+        tracing::info!("shutting down: force to zero first");
+        let st = Arc::clone(&station);
+        let _stopped = tokio::task::spawn_blocking(move || st.shutdown())
+            .await
+            .is_ok();
+        cancel.cancel();
+    };
+    axum::serve(listener, router)
+        .with_graceful_shutdown(graceful)
+        .await
+}

@@ -1,0 +1,802 @@
+//! The station: the device, the servo loop, and the async side's view of them.
+//!
+//! The loop's rings are drained by a pump thread every 2 ms: each sample goes into a short ring
+//! of recent samples (for the plots), its events into a broadcast channel and the session's
+//! event log, and the newest sample into a latest-value channel (a slow client skips to the
+//! newest state). Commands from the controlling client reach the loop through its command ring.
+//! Nothing here ever waits on the servo thread, and the servo thread never waits on anything here.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Duration;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use tokio::sync::{broadcast, watch};
+use tuohy_haptics::device::{DeviceCommand, DeviceFacts};
+use tuohy_haptics::servo::{
+    ArmSwitch, Command, Sample, Servo, ServoChannels, ServoConfig, ServoThread, StopReason,
+    ThreadOptions,
+};
+use tuohy_haptics::sim::{HandParams, SimDevice};
+use tuohy_haptics::stats::LoopStats;
+use tuohy_haptics::{Device, clock::MonotonicClock};
+use tuohy_model::{
+    Events, Influences, Model, ModelConfig, Needle, NeedleAngles, Params, Patient, ScaledStack,
+    Stage, Terms, TipType,
+};
+use tuohy_protocol as proto;
+
+use crate::config::{Config, DeviceChoice};
+
+/// How many recent samples are kept for the plots (2 s at 1 kHz).
+const RECENT: usize = 2000;
+/// How many of a session's events are kept for a late client's snapshot.
+const SNAPSHOT_EVENTS: usize = 500;
+
+/// A sample's plot values, with its sequence number.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    seq: u64,
+    t_ns: u64,
+    depth_mm: f32,
+    force_n: f32,
+    pressure_kpa: f32,
+}
+
+/// The session in progress and its events.
+#[derive(Debug, Default)]
+struct Sessions {
+    current: Option<proto::SessionView>,
+    events: VecDeque<proto::Event>,
+    next_id: u32,
+}
+
+/// A refusal of a client's request, with a stable code.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct Refusal {
+    /// `bad_value`, `busy`, `no_session`.
+    pub code: &'static str,
+    /// A sentence.
+    pub message: String,
+}
+
+impl Refusal {
+    fn bad(message: impl Into<String>) -> Self {
+        Self {
+            code: "bad_value",
+            message: message.into(),
+        }
+    }
+}
+
+/// Where the station's loop runs.
+enum Runner {
+    Thread(ServoThread),
+}
+
+/// The station, shared by every connection.
+pub struct Station {
+    params: Arc<Params>,
+    facts: DeviceFacts,
+    commands: Mutex<rtrb::Producer<Command>>,
+    arm: ArmSwitch,
+    models: Mutex<rtrb::Producer<Box<Model>>>,
+    stats: Arc<LoopStats>,
+    latest: watch::Sender<Option<Arc<proto::LiveSample>>>,
+    events: broadcast::Sender<proto::Event>,
+    recent: RwLock<VecDeque<Point>>,
+    sessions: Mutex<Sessions>,
+    /// The controlling client's id (0: none).
+    controller: Mutex<u64>,
+    tool: AtomicU8,
+    layer_names: Vec<String>,
+    servo_config: ServoConfig,
+    pump_stop: Arc<AtomicBool>,
+    runner: Mutex<Option<Runner>>,
+    pump: Mutex<Option<std::thread::JoinHandle<()>>>,
+    started_ns: u64,
+    sessions_started: AtomicU32,
+}
+
+fn model_for(
+    params: &Params,
+    patient: &Patient,
+    needle: Needle,
+    seed: u64,
+    false_lor: bool,
+    stiffness: f64,
+) -> Result<Model, Refusal> {
+    let stack = ScaledStack::for_patient(&params.stack, patient);
+    let config = ModelConfig {
+        needle,
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed,
+        false_lor,
+        max_stable_stiffness_n_per_mm: stiffness,
+    };
+    Model::training(params, stack, config).map_err(|e| Refusal::bad(e.to_string()))
+}
+
+/// The model's view of a patient, for the wire.
+pub fn patient_view(params: &Params, patient: &Patient) -> proto::PatientView {
+    let stack = ScaledStack::for_patient(&params.stack, patient);
+    proto::PatientView {
+        patient: proto::PatientSpec {
+            weight_kg: patient.weight_kg(),
+            height_m: patient.height_m(),
+            age_years: patient.age_years(),
+        },
+        scale_factor: stack.scale_factor,
+        bmi: patient.bmi(),
+        layers: stack
+            .layers
+            .iter()
+            .map(|l| proto::LayerMsg {
+                name: l.name.clone(),
+                top_mm: l.top_mm,
+                thickness_mm: l.thickness_mm,
+            })
+            .collect(),
+        dse_mm: stack.dse_mm(),
+    }
+}
+
+fn tool_code(t: proto::Tool) -> u8 {
+    match t {
+        proto::Tool::Tuohy => 0,
+        proto::Tool::AnaestheticSyringe => 1,
+    }
+}
+
+fn tool_of(code: u8) -> proto::Tool {
+    if code == 1 {
+        proto::Tool::AnaestheticSyringe
+    } else {
+        proto::Tool::Tuohy
+    }
+}
+
+impl Station {
+    /// Opens the device, builds the idle patient's model and starts the loop and the pump.
+    pub fn start(params: Arc<Params>, config: &Config) -> anyhow_like::Result<Arc<Self>> {
+        let device: Box<dyn Device> = match config
+            .device()
+            .map_err(|e| anyhow_like::msg(e.to_string()))?
+        {
+            DeviceChoice::Sim => Box::new(SimDevice::new(HandParams::default())),
+            DeviceChoice::Touch => {
+                return Err(anyhow_like::msg("the touch device is driven by OpenHaptics' scheduler; run `tuohy doctor` to check the station, then use --device touch once the server supports it".to_owned()));
+            }
+            DeviceChoice::Replay(path) => {
+                return Err(anyhow_like::msg(format!(
+                    "replay of {} needs the sessions' recording format (the sessions issue)",
+                    path.display()
+                )));
+            }
+        };
+        let facts = device.facts().clone();
+        let scale = config.servo.motion_scale;
+        let servo_config = ServoConfig {
+            patient_from_device: nalgebra::Similarity3::from_scaling(scale),
+            start_armed: false,
+            ..ServoConfig::default()
+        };
+        let p = &config.idle_patient;
+        let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)
+            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let needle = Needle::from_gauge(&params.needles, TipType::Beveled, "18G")
+            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let stiffness = servo_config.model_stiffness_limit_n_per_mm(facts.max_stiffness_n_per_mm);
+        let model = model_for(&params, &idle, needle, 1, false, stiffness)
+            .map_err(|e| anyhow_like::msg(e.message))?;
+        let (servo, channels) = Servo::new(MonotonicClock, model, &facts, servo_config)
+            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let ServoChannels {
+            arm,
+            samples,
+            commands,
+            models,
+            retired,
+            stats,
+        } = channels;
+        let options = ThreadOptions {
+            realtime_priority: (config.servo.realtime_priority > 0)
+                .then_some(config.servo.realtime_priority),
+            cpu: usize::try_from(config.servo.cpu).ok(),
+        };
+        let thread = ServoThread::spawn(servo, device, options)
+            .map_err(|e| anyhow_like::msg(format!("cannot start the servo thread: {e}")))?;
+        tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
+        let (latest, _) = watch::channel(None);
+        let (events, _) = broadcast::channel(1024);
+        let station = Arc::new(Self {
+            layer_names: params.stack.layers.iter().map(|l| l.name.clone()).collect(),
+            params,
+            facts,
+            commands: Mutex::new(commands),
+            arm,
+            models: Mutex::new(models),
+            stats,
+            latest,
+            events,
+            recent: RwLock::new(VecDeque::with_capacity(RECENT)),
+            sessions: Mutex::new(Sessions {
+                next_id: 1,
+                ..Sessions::default()
+            }),
+            controller: Mutex::new(0),
+            tool: AtomicU8::new(0),
+            servo_config,
+            pump_stop: Arc::new(AtomicBool::new(false)),
+            runner: Mutex::new(Some(Runner::Thread(thread))),
+            pump: Mutex::new(None),
+            started_ns: tuohy_haptics::rt::monotonic_ns(),
+            sessions_started: AtomicU32::new(0),
+        });
+        let pump = {
+            let station = Arc::clone(&station);
+            std::thread::Builder::new()
+                .name("pump".into())
+                .spawn(move || station.pump(samples, retired))
+                .map_err(|e| anyhow_like::msg(format!("cannot start the pump thread: {e}")))?
+        };
+        if let Ok(mut slot) = station.pump.lock() {
+            *slot = Some(pump);
+        }
+        Ok(station)
+    }
+
+    /// The device's facts.
+    pub fn facts(&self) -> &DeviceFacts {
+        &self.facts
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The loop's statistics.
+    pub fn stats(&self) -> &LoopStats {
+        &self.stats
+    }
+
+    /// Seconds since the station started.
+    pub fn uptime_s(&self) -> f64 {
+        tuohy_haptics::rt::monotonic_ns().saturating_sub(self.started_ns) as f64 * 1e-9
+    }
+
+    /// Sessions started since the station did.
+    pub fn sessions_started(&self) -> u32 {
+        self.sessions_started.load(Ordering::Relaxed)
+    }
+
+    /// The newest sample, as a receiver that wakes on each new one.
+    pub fn latest(&self) -> watch::Receiver<Option<Arc<proto::LiveSample>>> {
+        self.latest.subscribe()
+    }
+
+    /// The events, as they happen.
+    pub fn events(&self) -> broadcast::Receiver<proto::Event> {
+        self.events.subscribe()
+    }
+
+    /// The device as the welcome describes it.
+    pub fn device_view(&self) -> proto::DeviceView {
+        let f = &self.facts;
+        proto::DeviceView {
+            backend: f.backend.to_owned(),
+            model: f.model.clone(),
+            serial: f.serial.clone(),
+            nominal_max_force_n: f.nominal_max_force_n,
+            max_continuous_force_n: f.max_continuous_force_n,
+            max_stiffness_n_per_mm: f.max_stiffness_n_per_mm,
+        }
+    }
+
+    /// The loop's health for a client that has missed `events_lagged` events.
+    pub fn health(&self, events_lagged: u32) -> proto::Health {
+        let s = self.stats.snapshot();
+        let c = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
+        proto::Health {
+            ticks: c(s.ticks),
+            late_ticks: c(s.late_ticks),
+            dropped_samples: c(s.dropped_samples),
+            period_p99_us: s.period_p99_us,
+            events_lagged,
+        }
+    }
+
+    /// The session so far.
+    pub fn snapshot(&self) -> proto::ServerMessage {
+        let (session, events) = match self.sessions.lock() {
+            Ok(s) => (s.current.clone(), s.events.iter().cloned().collect()),
+            Err(_) => (None, Vec::new()),
+        };
+        proto::ServerMessage::Snapshot { session, events }
+    }
+
+    /// The recent samples after `after_seq` (at most `RECENT`), and the newest sequence number.
+    pub fn recent_since(&self, after_seq: u64) -> (proto::SampleColumns, u64) {
+        let mut cols = proto::SampleColumns::default();
+        let Ok(recent) = self.recent.read() else {
+            return (cols, after_seq);
+        };
+        let first = recent.partition_point(|p| p.seq <= after_seq);
+        let mut last = after_seq;
+        if let Some(p0) = recent.get(first) {
+            cols.t0 = proto::Time::from_ns(p0.t_ns);
+            for p in recent.range(first..) {
+                cols.dt_ms.push(((p.t_ns - p0.t_ns) as f64 * 1e-6) as f32);
+                cols.depth_mm.push(p.depth_mm);
+                cols.force_n.push(p.force_n);
+                cols.pressure_kpa.push(p.pressure_kpa);
+                last = p.seq;
+            }
+        }
+        (cols, last)
+    }
+
+    /// Claims control for client `id`; false if another client has it.
+    pub fn claim_control(&self, id: u64) -> bool {
+        let Ok(mut c) = self.controller.lock() else {
+            return false;
+        };
+        if *c != 0 && *c != id {
+            return false;
+        }
+        *c = id;
+        drop(c);
+        self.arm.arm();
+        tracing::info!(client = id, "controller connected; force armed");
+        true
+    }
+
+    /// Releases control held by `id`: zero force at once, and the session ends as interrupted.
+    pub fn release_control(&self, id: u64) {
+        let Ok(mut c) = self.controller.lock() else {
+            return;
+        };
+        if *c != id {
+            return;
+        }
+        *c = 0;
+        drop(c);
+        self.arm.disarm();
+        self.command(Command::SetPlunger(false));
+        tracing::info!(client = id, "controller left; force zeroed");
+        self.finish_session(proto::Outcome::Interrupted);
+    }
+
+    /// Whether `id` controls the station.
+    pub fn is_controller(&self, id: u64) -> bool {
+        self.controller.lock().is_ok_and(|c| *c == id)
+    }
+
+    fn command(&self, command: Command) -> bool {
+        match self.commands.lock() {
+            Ok(mut q) => q.push(command).is_ok(),
+            Err(_) => false,
+        }
+    }
+
+    /// Applies a controller's message (other than hello).
+    pub fn control(&self, message: proto::ClientMessage) -> Result<(), Refusal> {
+        use proto::ClientMessage as M;
+        let sent = match message {
+            M::Hello { .. } => return Err(Refusal::bad("hello is only the first message")),
+            M::StartSession {
+                trainee,
+                patient,
+                mode,
+                options,
+            } => return self.start_session(trainee, patient, mode, options),
+            M::EndSession {} => {
+                if !self.finish_session(proto::Outcome::Ended) {
+                    return Err(Refusal {
+                        code: "no_session",
+                        message: "no session is running".into(),
+                    });
+                }
+                true
+            }
+            M::SetTool { tool } => {
+                self.tool.store(tool_code(tool), Ordering::Relaxed);
+                true
+            }
+            M::SetSyringe { fitted } => self.command(Command::SetSyringe(fitted)),
+            M::SetPlunger { pressed } => self.command(Command::SetPlunger(pressed)),
+            M::SetInfluences { influences: i } => {
+                let inf = Influences {
+                    stiffness: i.stiffness,
+                    damping: i.damping,
+                    static_friction: i.static_friction,
+                    dynamic_friction: i.dynamic_friction,
+                    pop_through: i.pop_through,
+                    punctured_static_friction: i.punctured_static_friction,
+                    punctured_dynamic_friction: i.punctured_dynamic_friction,
+                    bending: i.bending,
+                };
+                inf.check().map_err(|e| Refusal::bad(e.to_string()))?;
+                self.command(Command::SetInfluences(inf))
+            }
+            M::HandTarget {
+                position_mm,
+                vertical_deg,
+                horizontal_deg,
+                buttons,
+            } => {
+                let p =
+                    Vector3::from(position_mm) / self.servo_config.patient_from_device.scaling();
+                if !p.iter().all(|v| v.is_finite() && v.abs() <= 300.0) {
+                    return Err(Refusal::bad(
+                        "position_mm must be finite and within 300 mm of the insertion site",
+                    ));
+                }
+                if !(vertical_deg.is_finite()
+                    && horizontal_deg.is_finite()
+                    && vertical_deg.abs() <= 80.0
+                    && horizontal_deg.abs() <= 80.0)
+                {
+                    return Err(Refusal::bad(
+                        "vertical_deg and horizontal_deg must be within -80..80",
+                    ));
+                }
+                if buttons > 3 {
+                    return Err(Refusal::bad(
+                        "buttons takes bit 0 (button 1) and bit 1 (button 2) only",
+                    ));
+                }
+                let dir = NeedleAngles {
+                    vertical_deg,
+                    horizontal_deg,
+                }
+                .direction();
+                let rotation =
+                    UnitQuaternion::rotation_between(&Vector3::new(0.0, 0.0, -1.0), &dir)
+                        .unwrap_or_else(UnitQuaternion::identity);
+                self.command(Command::Device(DeviceCommand::HandTarget {
+                    position_mm: p,
+                    rotation,
+                    buttons,
+                }))
+            }
+        };
+        if sent {
+            Ok(())
+        } else {
+            Err(Refusal {
+                code: "busy",
+                message: "the servo loop's command queue is full; try again".into(),
+            })
+        }
+    }
+
+    fn start_session(
+        &self,
+        trainee: String,
+        patient: proto::PatientSpec,
+        mode: String,
+        options: proto::SessionOptions,
+    ) -> Result<(), Refusal> {
+        let trainee = trainee.trim().to_owned();
+        if trainee.is_empty()
+            || trainee.chars().count() > 64
+            || trainee.chars().any(char::is_control)
+        {
+            return Err(Refusal::bad("trainee must be 1 to 64 printable characters"));
+        }
+        if mode.is_empty()
+            || mode.len() > 32
+            || !mode.bytes().all(|b| b.is_ascii_lowercase() || b == b'_')
+        {
+            return Err(Refusal::bad(
+                "mode must be a snake_case name such as needle_insertion",
+            ));
+        }
+        let p = Patient::new(patient.weight_kg, patient.height_m, patient.age_years)
+            .map_err(|e| Refusal::bad(e.to_string()))?;
+        let tip = match options.tip {
+            proto::Tip::Beveled => TipType::Beveled,
+            proto::Tip::Coned => TipType::Coned,
+            proto::Tip::Triangular => TipType::Triangular,
+        };
+        let needle = Needle::from_gauge(&self.params.needles, tip, &options.gauge)
+            .map_err(|e| Refusal::bad(e.to_string()))?;
+        let seed = options
+            .seed
+            .unwrap_or_else(|| (tuohy_haptics::rt::monotonic_ns() % u64::from(u32::MAX)) as u32);
+        let stiffness = self
+            .servo_config
+            .model_stiffness_limit_n_per_mm(self.facts.max_stiffness_n_per_mm);
+        let model = model_for(
+            &self.params,
+            &p,
+            needle,
+            u64::from(seed),
+            options.false_lor,
+            stiffness,
+        )?;
+        self.finish_session(proto::Outcome::Interrupted);
+        let pushed = self
+            .models
+            .lock()
+            .map(|mut q| q.push(Box::new(model)).is_ok())
+            .unwrap_or(false);
+        if !pushed {
+            return Err(Refusal {
+                code: "busy",
+                message: "a new patient is still being loaded; try again".into(),
+            });
+        }
+        let started = proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns());
+        let view = {
+            let Ok(mut s) = self.sessions.lock() else {
+                return Err(Refusal::bad("the session store is unavailable"));
+            };
+            let id = s.next_id;
+            s.next_id += 1;
+            let view = proto::SessionView {
+                id,
+                trainee: trainee.clone(),
+                mode,
+                options: proto::SessionOptions {
+                    seed: Some(seed),
+                    ..options
+                },
+                patient: patient_view(&self.params, &p),
+                started,
+                outcome: proto::Outcome::Running,
+            };
+            s.current = Some(view.clone());
+            s.events.clear();
+            view
+        };
+        self.sessions_started.fetch_add(1, Ordering::Relaxed);
+        tracing::info!(session = view.id, trainee = %trainee, mode = %view.mode, seed, "session started");
+        self.publish(proto::Event {
+            kind: proto::EventKind::SessionStarted,
+            time: started,
+            depth_mm: 0.0,
+            layer: None,
+            detail: format!("session {} started for {trainee}", view.id),
+        });
+        Ok(())
+    }
+
+    /// Ends the running session, if any; true if one was running.
+    fn finish_session(&self, outcome: proto::Outcome) -> bool {
+        let ended = {
+            let Ok(mut s) = self.sessions.lock() else {
+                return false;
+            };
+            match s.current.as_mut() {
+                Some(view) if view.outcome == proto::Outcome::Running => {
+                    view.outcome = outcome;
+                    Some(view.id)
+                }
+                _ => None,
+            }
+        };
+        let Some(id) = ended else { return false };
+        tracing::info!(session = id, ?outcome, "session ended");
+        self.publish(proto::Event {
+            kind: proto::EventKind::SessionEnded,
+            time: proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns()),
+            depth_mm: 0.0,
+            layer: None,
+            detail: match outcome {
+                proto::Outcome::Interrupted => format!("session {id} interrupted"),
+                _ => format!("session {id} ended"),
+            },
+        });
+        true
+    }
+
+    fn publish(&self, event: proto::Event) {
+        if let Ok(mut s) = self.sessions.lock()
+            && s.current.is_some()
+        {
+            if s.events.len() == SNAPSHOT_EVENTS {
+                s.events.pop_front();
+            }
+            s.events.push_back(event.clone());
+        }
+        // No receiver is not an error: nobody is watching.
+        let _nobody = self.events.send(event).is_err();
+    }
+
+    fn layer_name(&self, layer: Option<usize>) -> Option<String> {
+        layer.and_then(|i| self.layer_names.get(i)).cloned()
+    }
+
+    fn live_sample(&self, s: &Sample) -> proto::LiveSample {
+        let m = &s.model;
+        let a = m.angles();
+        let f = &m.force;
+        proto::LiveSample {
+            tick: (s.tick % (1u64 << 32)) as u32,
+            time: proto::Time::from_ns(s.t_ns),
+            in_tissue: m.in_tissue,
+            tip_mm: s.tip_mm.into(),
+            direction: m.direction.into(),
+            depth_mm: m.depth_mm,
+            front_mm: m.front_mm,
+            layer: self.layer_name(m.layer),
+            stage: if m.stage == Stage::Pre {
+                proto::StageMsg::Pre
+            } else {
+                proto::StageMsg::Post
+            },
+            force: proto::ForceParts {
+                axial_n: f.axial_n,
+                stiffness_n: f.stiffness_n,
+                cutting_friction_n: f.cutting_friction_n,
+                shaft_friction_n: f.shaft_friction_n,
+                damping_n: f.damping_n,
+                bending_n: f.bending_n,
+            },
+            model_force_n: m.force_n.into(),
+            rendered_force_n: s.rendered_force_n.into(),
+            vertical_deg: a.vertical_deg,
+            horizontal_deg: a.horizontal_deg,
+            pressure_kpa: s.plunger_pressed.then_some(m.pressure_kpa),
+            buttons: s.device.buttons,
+            syringe_fitted: s.syringe_fitted,
+            plunger_pressed: s.plunger_pressed,
+            tool: tool_of(self.tool.load(Ordering::Relaxed)),
+            safety_gain: s.safety_gain,
+        }
+    }
+
+    fn sample_events(&self, s: &Sample) {
+        let m = &s.model;
+        let kinds = [
+            (
+                Events::CONTACT,
+                proto::EventKind::Contact,
+                "the needle touched the skin",
+            ),
+            (
+                Events::PUNCTURE,
+                proto::EventKind::Puncture,
+                "a layer was punctured",
+            ),
+            (
+                Events::ENTERED_LAYER,
+                proto::EventKind::EnteredLayer,
+                "the tip reached a new layer",
+            ),
+            (
+                Events::LOSS_OF_RESISTANCE,
+                proto::EventKind::LossOfResistance,
+                "the tip entered the epidural space",
+            ),
+            (
+                Events::DURAL_PUNCTURE,
+                proto::EventKind::DuralPuncture,
+                "the dura was punctured",
+            ),
+            (
+                Events::BONE_CONTACT,
+                proto::EventKind::BoneContact,
+                "the tip met bone",
+            ),
+            (
+                Events::FALSE_LOR,
+                proto::EventKind::FalseLossOfResistance,
+                "a false loss of resistance",
+            ),
+            (
+                Events::EXIT,
+                proto::EventKind::Exit,
+                "the needle left the skin",
+            ),
+        ];
+        for (bit, kind, detail) in kinds {
+            if m.events.has(bit) {
+                let layer = self.layer_name(m.layer);
+                let detail = match &layer {
+                    Some(l) => format!("{detail} ({}, {:.1} mm)", l.replace('_', " "), m.depth_mm),
+                    None => detail.to_owned(),
+                };
+                self.publish(proto::Event {
+                    kind,
+                    time: proto::Time::from_ns(s.t_ns),
+                    depth_mm: m.depth_mm,
+                    layer,
+                    detail,
+                });
+            }
+        }
+    }
+
+    /// The pump: drains the loop's rings every 2 ms until stopped.
+    fn pump(&self, mut samples: rtrb::Consumer<Sample>, mut retired: rtrb::Consumer<Box<Model>>) {
+        let mut seq: u64 = 0;
+        while !self.pump_stop.load(Ordering::Relaxed) {
+            let mut newest = None;
+            while let Ok(s) = samples.pop() {
+                seq += 1;
+                if s.model.events.0 != 0 {
+                    self.sample_events(&s);
+                }
+                if let Ok(mut r) = self.recent.write() {
+                    if r.len() == RECENT {
+                        r.pop_front();
+                    }
+                    r.push_back(Point {
+                        seq,
+                        t_ns: s.t_ns,
+                        depth_mm: s.model.depth_mm as f32,
+                        force_n: s.model.force.axial_n as f32,
+                        pressure_kpa: if s.plunger_pressed {
+                            s.model.pressure_kpa as f32
+                        } else {
+                            0.0
+                        },
+                    });
+                }
+                newest = Some(s);
+            }
+            if let Some(s) = newest {
+                self.latest
+                    .send_replace(Some(Arc::new(self.live_sample(&s))));
+            }
+            while let Ok(old) = retired.pop() {
+                drop(old); // freed here, off the servo thread
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// The newest sample's sequence number.
+    pub fn newest_seq(&self) -> u64 {
+        self.recent
+            .read()
+            .ok()
+            .and_then(|r| r.back().map(|p| p.seq))
+            .unwrap_or(0)
+    }
+
+    /// Shuts the station down: force to zero first, the session closed, then the loop and the
+    /// pump stopped. Returns why the loop stopped.
+    pub fn shutdown(&self) -> Option<StopReason> {
+        self.arm.disarm();
+        std::thread::sleep(Duration::from_millis(5)); // a few ticks: the disarm has been applied
+        self.finish_session(proto::Outcome::Interrupted);
+        let reason = self
+            .runner
+            .lock()
+            .ok()
+            .and_then(|mut r| r.take())
+            .map(|r| match r {
+                Runner::Thread(t) => t.stop(),
+            });
+        self.pump_stop.store(true, Ordering::Relaxed);
+        if let Some(p) = self.pump.lock().ok().and_then(|mut p| p.take()) {
+            let _joined = p.join().is_ok();
+        }
+        tracing::info!(?reason, "servo loop stopped with zero force");
+        reason
+    }
+}
+
+/// A small stand-in for anyhow inside the library: errors as sentences.
+pub mod anyhow_like {
+    /// A failure, as a sentence.
+    #[derive(Debug, thiserror::Error)]
+    #[error("{0}")]
+    pub struct Error(pub String);
+
+    /// The result type.
+    pub type Result<T> = std::result::Result<T, Error>;
+
+    /// An error from a sentence.
+    pub fn msg(s: String) -> Error {
+        Error(s)
+    }
+}

@@ -1,0 +1,110 @@
+//! The HTTP routes without a network (tower's oneshot), and the command decoder's robustness.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use proptest::prelude::*;
+use tower::ServiceExt;
+
+async fn get(uri: &str, host: &str) -> (StatusCode, String) {
+    let server = common::Server::start().await;
+    let app = tuohy_server::router(server.app.clone());
+    let resp = app
+        .oneshot(
+            Request::get(uri)
+                .header("Host", host)
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .unwrap();
+    let status = resp.status();
+    let body = axum::body::to_bytes(resp.into_body(), 1 << 20)
+        .await
+        .unwrap();
+    server.stop().await;
+    (status, String::from_utf8(body.to_vec()).unwrap())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_device_and_metrics_answer() {
+    let (s, body) = get("/api/health", "127.0.0.1:8080").await;
+    assert_eq!(s, StatusCode::OK);
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(v["status"], "ok");
+    assert_eq!(v["protocol"], 1);
+    assert_eq!(v["device"], "sim");
+    let (s, body) = get("/api/device", "localhost").await;
+    assert_eq!(s, StatusCode::OK);
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(v["device"]["nominal_max_force_n"], 3.3);
+    let (s, body) = get("/metrics", "localhost:8080").await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(body.contains("# TYPE tuohy_servo_period_seconds histogram"));
+    assert!(body.contains("tuohy_servo_late_ticks_total "));
+    assert!(body.contains("tuohy_live_clients 0"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_patient_preview_and_its_422s() {
+    let (s, body) = get(
+        "/api/patient?weight_kg=58.2&height_m=1.72&age_years=19",
+        "localhost",
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK);
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert!((v["scale_factor"].as_f64().unwrap() - 1.095).abs() < 0.0005);
+    assert!((v["dse_mm"].as_f64().unwrap() - 46.0).abs() < 0.05);
+    let (s, body) = get(
+        "/api/patient?weight_kg=20&height_m=1.72&age_years=19",
+        "localhost",
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(
+        body,
+        r#"{"error":"weight_kg 20 is outside the plausible adult range 30-250 kg"}"#
+    );
+    let (s, body) = get(
+        "/api/patient?weight_kg=heavy&height_m=1.72&age_years=19",
+        "localhost",
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(body.contains("weight_kg `heavy` is not a number"));
+    let (s, body) = get("/api/patient?weight_kg=70", "localhost").await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(body.contains("height_m is required"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_foreign_host_is_refused() {
+    let (s, body) = get("/api/health", "evil.example").await;
+    assert_eq!(s, StatusCode::FORBIDDEN);
+    assert!(body.contains("Host `evil.example` is not this station"));
+    let (s, _) = get("/api/health", "[::1]:8080").await;
+    assert_eq!(s, StatusCode::OK);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    #[test]
+    fn the_decoder_never_panics_on_any_text(text in ".{0,300}") {
+        let _ = tuohy_server::live::decode(&text);
+    }
+
+    #[test]
+    fn the_decoder_refuses_wrong_types_with_a_sentence(field in "(fitted|pressed|version|role|tool)", value in prop_oneof![Just("1".to_string()), Just("\"x\"".to_string()), Just("null".to_string()), Just("[]".to_string())]) {
+        for ty in ["set_syringe", "set_plunger", "hello", "set_tool"] {
+            let text = format!("{{\"type\":\"{ty}\",\"{field}\":{value}}}");
+            if let Err(e) = tuohy_server::live::decode(&text) {
+                prop_assert!(e.starts_with("not a valid message: "));
+            }
+        }
+    }
+}
