@@ -45,6 +45,21 @@ impl Histogram {
         self.count.load(Ordering::Relaxed)
     }
 
+    /// Every bucket's count now (the last entry is the overflow), for differences between two
+    /// moments ([`quantile_of_counts`]).
+    pub fn counts(&self) -> Vec<u64> {
+        self.buckets
+            .iter()
+            .chain(std::iter::once(&self.overflow))
+            .map(|b| b.load(Ordering::Relaxed))
+            .collect()
+    }
+
+    /// The bucket width, ns.
+    pub fn bucket_ns(&self) -> u64 {
+        self.bucket_ns
+    }
+
     /// The sum of every duration recorded, ns.
     pub fn sum_ns(&self) -> u64 {
         self.sum_ns.load(Ordering::Relaxed)
@@ -99,6 +114,25 @@ impl Histogram {
             .sum::<u64>()
             + self.overflow.load(Ordering::Relaxed)
     }
+}
+
+/// The `q` quantile, ns (bucket middles), of counts taken with [`Histogram::counts`] (or the
+/// difference of two such readings); `None` if they are all zero. The overflow bucket reads as
+/// the end of the range.
+pub fn quantile_of_counts(counts: &[u64], bucket_ns: u64, q: f64) -> Option<u64> {
+    let total: u64 = counts.iter().sum();
+    if total == 0 {
+        return None;
+    }
+    let rank = ((q.clamp(0.0, 1.0) * total as f64).ceil() as u64).max(1);
+    let mut seen = 0;
+    for (i, c) in counts.iter().enumerate() {
+        seen += c;
+        if seen >= rank {
+            return Some(i as u64 * bucket_ns + bucket_ns / 2);
+        }
+    }
+    None
 }
 
 /// Everything the loop counts, shared between the servo thread and its readers.

@@ -81,8 +81,11 @@ pub struct IdlePatient {
 /// Which device to drive.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum DeviceChoice {
-    /// The simulated hand.
+    /// The simulated hand, driven by the controlling client.
     Sim,
+    /// The simulated hand inserting to the epidural space and back, over and over (a
+    /// demonstration, and the load of the live benchmark).
+    SimDemo,
     /// A Touch through OpenHaptics.
     Touch,
     /// A recording's device input.
@@ -210,12 +213,13 @@ impl Config {
     pub fn device(&self) -> Result<DeviceChoice, ConfigError> {
         match self.station.device.as_str() {
             "sim" => Ok(DeviceChoice::Sim),
+            "sim-demo" => Ok(DeviceChoice::SimDemo),
             "touch" => Ok(DeviceChoice::Touch),
             other => match other.strip_prefix("replay:") {
                 Some(file) if !file.is_empty() => Ok(DeviceChoice::Replay(PathBuf::from(file))),
                 _ => Err(ConfigError::Value {
                     key: "station.device",
-                    message: format!("`{other}` is not sim, touch or replay:FILE"),
+                    message: format!("`{other}` is not sim, sim-demo, touch or replay:FILE"),
                 }),
             },
         }
@@ -246,7 +250,7 @@ mod tests {
             Config::parse("x.toml", &text)
                 .unwrap_err()
                 .to_string()
-                .contains("`joystick` is not sim, touch or replay:FILE")
+                .contains("`joystick` is not sim, sim-demo, touch or replay:FILE")
         );
         let text = DEFAULT_TOML.replace("max_clients = 256", "max_clients = 256\ncolour = 1");
         assert!(

@@ -29,6 +29,19 @@ fn encode(msg: &ServerMessage) -> Message {
     ))
 }
 
+/// A [`ServerMessage::State`] around a sample encoded once by the pump.
+fn state_frame(
+    sample_json: &str,
+    recent: &proto::SampleColumns,
+    health: &proto::Health,
+) -> Message {
+    let recent = serde_json::to_string(recent).unwrap_or_default();
+    let health = serde_json::to_string(health).unwrap_or_default();
+    Message::Text(Utf8Bytes::from(format!(
+        r#"{{"type":"state","sample":{sample_json},"recent":{recent},"health":{health}}}"#
+    )))
+}
+
 fn error(code: &str, message: impl Into<String>) -> Message {
     encode(&ServerMessage::Error {
         code: code.to_owned(),
@@ -176,7 +189,7 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
 
     let mut frames = tokio::time::interval(Duration::from_secs_f64(1.0 / f64::from(rate_hz)));
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut last_seq = station.newest_seq();
+    let mut last_seq = latest.borrow().as_ref().map_or(0, |l| l.seq);
     let mut last_tick = None;
     let mut lagged: u32 = 0;
     let mut bucket = Bucket::new(app.config().server.max_messages_per_second);
@@ -194,10 +207,9 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                     continue;
                 }
                 last_tick = Some(sample.tick);
-                let (recent, seq) = station.recent_since(last_seq);
+                let (recent, seq) = sample.recent_since(last_seq);
                 last_seq = seq;
-                let state = ServerMessage::State { sample: (*sample).clone(), recent, health: station.health(lagged) };
-                ok = tx.send(encode(&state)).await.is_ok();
+                ok = tx.send(state_frame(&sample.json, &recent, &station.health(lagged))).await.is_ok();
             }
             event = events.recv() => match event {
                 Ok(event) => ok = tx.send(encode(&ServerMessage::Event { event })).await.is_ok(),

@@ -1,6 +1,6 @@
 //! The station: the device, the servo loop, and the async side's view of them.
 //!
-//! The loop's rings are drained by a pump thread every 2 ms: each sample goes into a short ring
+//! The loop's rings are drained by a pump thread every millisecond: each sample goes into a short ring
 //! of recent samples (for the plots), its events into a broadcast channel and the session's
 //! event log, and the newest sample into a latest-value channel (a slow client skips to the
 //! newest state). Commands from the controlling client reach the loop through its command ring.
@@ -18,7 +18,7 @@ use tuohy_haptics::servo::{
     ArmSwitch, Command, Sample, Servo, ServoChannels, ServoConfig, ServoThread, StopReason,
     ThreadOptions,
 };
-use tuohy_haptics::sim::{HandParams, SimDevice};
+use tuohy_haptics::sim::{HandParams, Script, SimDevice};
 use tuohy_haptics::stats::LoopStats;
 use tuohy_haptics::{Device, clock::MonotonicClock};
 use tuohy_model::{
@@ -29,8 +29,9 @@ use tuohy_protocol as proto;
 
 use crate::config::{Config, DeviceChoice};
 
-/// How many recent samples are kept for the plots (2 s at 1 kHz).
-const RECENT: usize = 2000;
+/// How many recent samples each published snapshot carries for the plots (250 ms at 1 kHz:
+/// a client at 30 Hz needs 34).
+const WINDOW: usize = 250;
 /// How many of a session's events are kept for a late client's snapshot.
 const SNAPSHOT_EVENTS: usize = 500;
 
@@ -42,6 +43,39 @@ struct Point {
     depth_mm: f32,
     force_n: f32,
     pressure_kpa: f32,
+}
+
+/// The newest sample, already encoded for the wire, and the samples just before it.
+#[derive(Debug)]
+pub struct Latest {
+    /// Its tick.
+    pub tick: u32,
+    /// The sample as JSON ([`proto::LiveSample`]).
+    pub json: String,
+    /// Its sequence number (every sample the pump has seen, counted).
+    pub seq: u64,
+    /// The last [`WINDOW`] samples' plot values, oldest first, ending with this one.
+    recent: Arc<[Point]>,
+}
+
+impl Latest {
+    /// The samples after `after_seq` (those still in the window), as columns, and the newest
+    /// sequence number. Lock-free: the window is this snapshot's own.
+    pub fn recent_since(&self, after_seq: u64) -> (proto::SampleColumns, u64) {
+        let mut cols = proto::SampleColumns::default();
+        let first = self.recent.partition_point(|p| p.seq <= after_seq);
+        let Some(p0) = self.recent.get(first) else {
+            return (cols, after_seq.max(self.seq));
+        };
+        cols.t0 = proto::Time::from_ns(p0.t_ns);
+        for p in &self.recent[first..] {
+            cols.dt_ms.push(((p.t_ns - p0.t_ns) as f64 * 1e-6) as f32);
+            cols.depth_mm.push(p.depth_mm);
+            cols.force_n.push(p.force_n);
+            cols.pressure_kpa.push(p.pressure_kpa);
+        }
+        (cols, self.seq)
+    }
 }
 
 /// The session in progress and its events.
@@ -84,9 +118,9 @@ pub struct Station {
     arm: ArmSwitch,
     models: Mutex<rtrb::Producer<Box<Model>>>,
     stats: Arc<LoopStats>,
-    latest: watch::Sender<Option<Arc<proto::LiveSample>>>,
+    latest: watch::Sender<Option<Arc<Latest>>>,
+    health: RwLock<proto::Health>,
     events: broadcast::Sender<proto::Event>,
-    recent: RwLock<VecDeque<Point>>,
     sessions: Mutex<Sessions>,
     /// The controlling client's id (0: none).
     controller: Mutex<u64>,
@@ -167,6 +201,20 @@ impl Station {
             .map_err(|e| anyhow_like::msg(e.to_string()))?
         {
             DeviceChoice::Sim => Box::new(SimDevice::new(HandParams::default())),
+            DeviceChoice::SimDemo => {
+                let p = &config.idle_patient;
+                let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)
+                    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+                let depth = ScaledStack::for_patient(&params.stack, &idle).dse_mm() + 4.0;
+                let angles = NeedleAngles {
+                    vertical_deg: 12.0,
+                    horizontal_deg: 0.0,
+                };
+                Box::new(SimDevice::scripted(
+                    HandParams::default(),
+                    Script::insertion(Vector3::zeros(), angles, depth, 10.0, 0.5).repeated(),
+                ))
+            }
             DeviceChoice::Touch => {
                 return Err(anyhow_like::msg("the touch device is driven by OpenHaptics' scheduler; run `tuohy doctor` to check the station, then use --device touch once the server supports it".to_owned()));
             }
@@ -221,8 +269,8 @@ impl Station {
             models: Mutex::new(models),
             stats,
             latest,
+            health: RwLock::new(proto::Health::default()),
             events,
-            recent: RwLock::new(VecDeque::with_capacity(RECENT)),
             sessions: Mutex::new(Sessions {
                 next_id: 1,
                 ..Sessions::default()
@@ -238,9 +286,18 @@ impl Station {
         });
         let pump = {
             let station = Arc::clone(&station);
+            // Below the servo loop, above the web side: the newest sample must not wait for a CPU
+            // busy encoding frames.
+            let priority = (config.servo.realtime_priority > 10)
+                .then_some(config.servo.realtime_priority - 10);
             std::thread::Builder::new()
                 .name("pump".into())
-                .spawn(move || station.pump(samples, retired))
+                .spawn(move || {
+                    if let Some(p) = priority {
+                        tuohy_haptics::rt::try_realtime(p);
+                    }
+                    station.pump(samples, retired)
+                })
                 .map_err(|e| anyhow_like::msg(format!("cannot start the pump thread: {e}")))?
         };
         if let Ok(mut slot) = station.pump.lock() {
@@ -275,7 +332,7 @@ impl Station {
     }
 
     /// The newest sample, as a receiver that wakes on each new one.
-    pub fn latest(&self) -> watch::Receiver<Option<Arc<proto::LiveSample>>> {
+    pub fn latest(&self) -> watch::Receiver<Option<Arc<Latest>>> {
         self.latest.subscribe()
     }
 
@@ -299,6 +356,16 @@ impl Station {
 
     /// The loop's health for a client that has missed `events_lagged` events.
     pub fn health(&self, events_lagged: u32) -> proto::Health {
+        let cached = self.health.read().map(|h| *h).unwrap_or_default();
+        proto::Health {
+            events_lagged,
+            ..cached
+        }
+    }
+
+    /// Reads the loop's statistics (their quantiles scan the histograms: the pump does it ten
+    /// times a second, not every client every frame).
+    fn read_health(&self) -> proto::Health {
         let s = self.stats.snapshot();
         let c = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
         proto::Health {
@@ -306,7 +373,7 @@ impl Station {
             late_ticks: c(s.late_ticks),
             dropped_samples: c(s.dropped_samples),
             period_p99_us: s.period_p99_us,
-            events_lagged,
+            events_lagged: 0,
         }
     }
 
@@ -317,27 +384,6 @@ impl Station {
             Err(_) => (None, Vec::new()),
         };
         proto::ServerMessage::Snapshot { session, events }
-    }
-
-    /// The recent samples after `after_seq` (at most `RECENT`), and the newest sequence number.
-    pub fn recent_since(&self, after_seq: u64) -> (proto::SampleColumns, u64) {
-        let mut cols = proto::SampleColumns::default();
-        let Ok(recent) = self.recent.read() else {
-            return (cols, after_seq);
-        };
-        let first = recent.partition_point(|p| p.seq <= after_seq);
-        let mut last = after_seq;
-        if let Some(p0) = recent.get(first) {
-            cols.t0 = proto::Time::from_ns(p0.t_ns);
-            for p in recent.range(first..) {
-                cols.dt_ms.push(((p.t_ns - p0.t_ns) as f64 * 1e-6) as f32);
-                cols.depth_mm.push(p.depth_mm);
-                cols.force_n.push(p.force_n);
-                cols.pressure_kpa.push(p.pressure_kpa);
-                last = p.seq;
-            }
-        }
-        (cols, last)
     }
 
     /// Claims control for client `id`; false if another client has it.
@@ -717,49 +763,58 @@ impl Station {
     /// The pump: drains the loop's rings every 2 ms until stopped.
     fn pump(&self, mut samples: rtrb::Consumer<Sample>, mut retired: rtrb::Consumer<Box<Model>>) {
         let mut seq: u64 = 0;
+        let mut passes: u64 = 0;
+        let mut window: VecDeque<Point> = VecDeque::with_capacity(WINDOW);
         while !self.pump_stop.load(Ordering::Relaxed) {
+            // Never wait for a reader here: a reader preempted while holding the lock would stall
+            // the newest sample for everyone.
+            if passes.is_multiple_of(100) {
+                let health = self.read_health();
+                if let Ok(mut h) = self.health.try_write() {
+                    *h = health;
+                }
+            }
+            passes += 1;
             let mut newest = None;
             while let Ok(s) = samples.pop() {
                 seq += 1;
                 if s.model.events.0 != 0 {
                     self.sample_events(&s);
                 }
-                if let Ok(mut r) = self.recent.write() {
-                    if r.len() == RECENT {
-                        r.pop_front();
-                    }
-                    r.push_back(Point {
-                        seq,
-                        t_ns: s.t_ns,
-                        depth_mm: s.model.depth_mm as f32,
-                        force_n: s.model.force.axial_n as f32,
-                        pressure_kpa: if s.plunger_pressed {
-                            s.model.pressure_kpa as f32
-                        } else {
-                            0.0
-                        },
-                    });
+                if window.len() == WINDOW {
+                    window.pop_front();
                 }
+                window.push_back(Point {
+                    seq,
+                    t_ns: s.t_ns,
+                    depth_mm: s.model.depth_mm as f32,
+                    force_n: s.model.force.axial_n as f32,
+                    pressure_kpa: if s.plunger_pressed {
+                        s.model.pressure_kpa as f32
+                    } else {
+                        0.0
+                    },
+                });
                 newest = Some(s);
             }
             if let Some(s) = newest {
-                self.latest
-                    .send_replace(Some(Arc::new(self.live_sample(&s))));
+                let sample = self.live_sample(&s);
+                // Encoded once here rather than once per client; the window is the snapshot's
+                // own, so no client ever holds a lock the pump needs.
+                let json = serde_json::to_string(&sample).unwrap_or_default();
+                let recent: Arc<[Point]> = window.iter().copied().collect();
+                self.latest.send_replace(Some(Arc::new(Latest {
+                    tick: sample.tick,
+                    json,
+                    seq,
+                    recent,
+                })));
             }
             while let Ok(old) = retired.pop() {
                 drop(old); // freed here, off the servo thread
             }
-            std::thread::sleep(Duration::from_millis(2));
+            std::thread::sleep(Duration::from_millis(1));
         }
-    }
-
-    /// The newest sample's sequence number.
-    pub fn newest_seq(&self) -> u64 {
-        self.recent
-            .read()
-            .ok()
-            .and_then(|r| r.back().map(|p| p.seq))
-            .unwrap_or(0)
     }
 
     /// Shuts the station down: force to zero first, the session closed, then the loop and the
