@@ -107,7 +107,19 @@ impl Refusal {
 
 /// Where the station's loop runs.
 enum Runner {
+    /// Our own thread (sim, replay).
     Thread(ServoThread),
+    /// OpenHaptics' scheduler (touch), and why the tick stopped it, if it did.
+    Touch(
+        tuohy_haptics::touch::RunningTouch,
+        Arc<std::sync::OnceLock<StopReason>>,
+    ),
+}
+
+/// A device, opened.
+enum Opened {
+    Own(Box<dyn Device>),
+    Touch(tuohy_haptics::touch::TouchDevice),
 }
 
 /// The station, shared by every connection.
@@ -196,11 +208,11 @@ fn tool_of(code: u8) -> proto::Tool {
 impl Station {
     /// Opens the device, builds the idle patient's model and starts the loop and the pump.
     pub fn start(params: Arc<Params>, config: &Config) -> anyhow_like::Result<Arc<Self>> {
-        let device: Box<dyn Device> = match config
+        let device = match config
             .device()
             .map_err(|e| anyhow_like::msg(e.to_string()))?
         {
-            DeviceChoice::Sim => Box::new(SimDevice::new(HandParams::default())),
+            DeviceChoice::Sim => Opened::Own(Box::new(SimDevice::new(HandParams::default()))),
             DeviceChoice::SimDemo => {
                 let p = &config.idle_patient;
                 let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)
@@ -210,13 +222,20 @@ impl Station {
                     vertical_deg: 12.0,
                     horizontal_deg: 0.0,
                 };
-                Box::new(SimDevice::scripted(
+                Opened::Own(Box::new(SimDevice::scripted(
                     HandParams::default(),
                     Script::insertion(Vector3::zeros(), angles, depth, 10.0, 0.5).repeated(),
-                ))
+                )))
             }
             DeviceChoice::Touch => {
-                return Err(anyhow_like::msg("the touch device is driven by OpenHaptics' scheduler; run `tuohy doctor` to check the station, then use --device touch once the server supports it".to_owned()));
+                let path = (!config.station.libhd.is_empty())
+                    .then(|| std::path::PathBuf::from(&config.station.libhd));
+                let fix = "run `tuohy doctor` to see what to fix";
+                let lib = tuohy_haptics::touch::HdLibrary::load(path.as_deref())
+                    .map_err(|e| anyhow_like::msg(format!("{e}; {fix}")))?;
+                let dev = tuohy_haptics::touch::TouchDevice::open(lib, None)
+                    .map_err(|e| anyhow_like::msg(format!("{e}; {fix}")))?;
+                Opened::Touch(dev)
             }
             DeviceChoice::Replay(path) => {
                 return Err(anyhow_like::msg(format!(
@@ -225,7 +244,10 @@ impl Station {
                 )));
             }
         };
-        let facts = device.facts().clone();
+        let facts = match &device {
+            Opened::Own(d) => d.facts().clone(),
+            Opened::Touch(d) => d.facts().clone(),
+        };
         let scale = config.servo.motion_scale;
         let servo_config = ServoConfig {
             patient_from_device: nalgebra::Similarity3::from_scaling(scale),
@@ -255,9 +277,21 @@ impl Station {
                 .then_some(config.servo.realtime_priority),
             cpu: usize::try_from(config.servo.cpu).ok(),
         };
-        let thread = ServoThread::spawn(servo, device, options)
-            .map_err(|e| anyhow_like::msg(format!("cannot start the servo thread: {e}")))?;
-        tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
+        let runner = match device {
+            Opened::Own(device) => {
+                let thread = ServoThread::spawn(servo, device, options)
+                    .map_err(|e| anyhow_like::msg(format!("cannot start the servo thread: {e}")))?;
+                tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
+                Runner::Thread(thread)
+            }
+            Opened::Touch(device) => {
+                let (running, reason) = device
+                    .run_servo(servo)
+                    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+                tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, "device opened, servo loop running in OpenHaptics' scheduler");
+                Runner::Touch(running, reason)
+            }
+        };
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
         let station = Arc::new(Self {
@@ -279,7 +313,7 @@ impl Station {
             tool: AtomicU8::new(0),
             servo_config,
             pump_stop: Arc::new(AtomicBool::new(false)),
-            runner: Mutex::new(Some(Runner::Thread(thread))),
+            runner: Mutex::new(Some(runner)),
             pump: Mutex::new(None),
             started_ns: tuohy_haptics::rt::monotonic_ns(),
             sessions_started: AtomicU32::new(0),
@@ -830,6 +864,14 @@ impl Station {
             .and_then(|mut r| r.take())
             .map(|r| match r {
                 Runner::Thread(t) => t.stop(),
+                Runner::Touch(t, why) => {
+                    let stopped = t.stop();
+                    match (why.get(), stopped) {
+                        (Some(reason), _) => reason.clone(),
+                        (None, Ok(())) => StopReason::Requested,
+                        (None, Err(e)) => StopReason::DeviceFailed(e.to_string()),
+                    }
+                }
             });
         self.pump_stop.store(true, Ordering::Relaxed);
         if let Some(p) = self.pump.lock().ok().and_then(|mut p| p.take()) {

@@ -1,0 +1,69 @@
+//! `tuohy serve --device touch` against the fake libHD that the haptics tests use
+//! (crates/haptics/tests/fake_hd/fake_hd.c, compiled here with the system C compiler).
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+fn fake_libhd() -> String {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../haptics/tests/fake_hd/fake_hd.c");
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("server-fake-hd");
+    std::fs::create_dir_all(&out).unwrap();
+    let lib = out.join("libHD.so");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let ok = Command::new(&cc)
+        .args(["-shared", "-fPIC", "-O2", "-pthread"])
+        .arg(&src)
+        .arg("-o")
+        .arg(&lib)
+        .arg("-lm")
+        .status();
+    assert!(
+        ok.is_ok_and(|s| s.success()),
+        "`{cc}` could not compile {} (install gcc)",
+        src.display()
+    );
+    lib.display().to_string()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_station_runs_a_touch_in_openhaptics_scheduler() {
+    let lib = fake_libhd();
+    let server = common::Server::start_with(|c| {
+        c.station.device = "touch".into();
+        c.station.libhd = lib;
+    })
+    .await;
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let s = server.app.station();
+    assert_eq!(s.facts().backend, "touch");
+    assert!(s.facts().owns_clock);
+    let ticks = s.stats().snapshot().ticks;
+    assert!(
+        (200..=400).contains(&ticks),
+        "{ticks} ticks in about 300 ms"
+    );
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missing_libhd_is_a_clear_refusal() {
+    let mut config = tuohy_server::Config::defaults();
+    config.station.device = "touch".into();
+    config.station.libhd = "/nonexistent/libHD.so".into();
+    let err = tuohy_server::App::start(
+        config,
+        std::sync::Arc::new(tuohy_model::Params::builtin()),
+        0,
+    )
+    .err()
+    .unwrap();
+    let text = err.to_string();
+    assert!(
+        text.contains("/nonexistent/libHD.so") && text.contains("tuohy doctor"),
+        "{text}"
+    );
+}
