@@ -557,6 +557,30 @@ pub struct Sources<'a> {
     pub training: (&'a str, &'a str),
 }
 
+macro_rules! embedded {
+    ($path:literal) => {
+        (
+            concat!("assets/", $path),
+            include_str!(concat!("../../../../assets/", $path)),
+        )
+    };
+}
+
+impl Sources<'static> {
+    /// The repository's own files, embedded at compile time.
+    pub fn builtin() -> Self {
+        Sources {
+            holton: embedded!("tissues/holton2001.toml"),
+            okamura: embedded!("tissues/okamura2004-bovine-liver.toml"),
+            stack: embedded!("tissues/lumbar-stack.toml"),
+            pressures: embedded!("tissues/pressures-table14.toml"),
+            properties: embedded!("tissues/properties-table18.toml"),
+            needles: embedded!("needles/bending-table7.toml"),
+            training: embedded!("tissues/training.toml"),
+        }
+    }
+}
+
 /// The parameter files' paths under `assets/`, as [`Sources`] names them.
 pub const ASSET_FILES: [&str; 7] = [
     "tissues/holton2001.toml",
@@ -568,29 +592,11 @@ pub const ASSET_FILES: [&str; 7] = [
     "tissues/training.toml",
 ];
 
-macro_rules! embedded {
-    ($path:literal) => {
-        (
-            concat!("assets/", $path),
-            include_str!(concat!("../../../../assets/", $path)),
-        )
-    };
-}
-
 impl Params {
     /// The repository's own parameter files, embedded at compile time.
     pub fn builtin() -> Self {
-        let sources = Sources {
-            holton: embedded!("tissues/holton2001.toml"),
-            okamura: embedded!("tissues/okamura2004-bovine-liver.toml"),
-            stack: embedded!("tissues/lumbar-stack.toml"),
-            pressures: embedded!("tissues/pressures-table14.toml"),
-            properties: embedded!("tissues/properties-table18.toml"),
-            needles: embedded!("needles/bending-table7.toml"),
-            training: embedded!("tissues/training.toml"),
-        };
         #[allow(clippy::expect_used)]
-        Self::parse(&sources).expect("the embedded parameter files are valid (tested)")
+        Self::parse(&Sources::builtin()).expect("the embedded parameter files are valid (tested)")
     }
 
     /// Parses and validates every file, then checks that they agree with each other.
@@ -983,15 +989,7 @@ mod tests {
     }
 
     fn builtin_sources() -> Sources<'static> {
-        Sources {
-            holton: embedded!("tissues/holton2001.toml"),
-            okamura: embedded!("tissues/okamura2004-bovine-liver.toml"),
-            stack: embedded!("tissues/lumbar-stack.toml"),
-            pressures: embedded!("tissues/pressures-table14.toml"),
-            properties: embedded!("tissues/properties-table18.toml"),
-            needles: embedded!("needles/bending-table7.toml"),
-            training: embedded!("tissues/training.toml"),
-        }
+        Sources::builtin()
     }
 
     #[test]

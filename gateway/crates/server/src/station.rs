@@ -78,6 +78,50 @@ impl Latest {
     }
 }
 
+/// How the model's event bits read on the wire.
+const EVENT_KINDS: [(u32, proto::EventKind, &str); 8] = [
+    (
+        Events::CONTACT,
+        proto::EventKind::Contact,
+        "the needle touched the skin",
+    ),
+    (
+        Events::PUNCTURE,
+        proto::EventKind::Puncture,
+        "a layer was punctured",
+    ),
+    (
+        Events::ENTERED_LAYER,
+        proto::EventKind::EnteredLayer,
+        "the tip reached a new layer",
+    ),
+    (
+        Events::LOSS_OF_RESISTANCE,
+        proto::EventKind::LossOfResistance,
+        "the tip entered the epidural space",
+    ),
+    (
+        Events::DURAL_PUNCTURE,
+        proto::EventKind::DuralPuncture,
+        "the dura was punctured",
+    ),
+    (
+        Events::BONE_CONTACT,
+        proto::EventKind::BoneContact,
+        "the tip met bone",
+    ),
+    (
+        Events::FALSE_LOR,
+        proto::EventKind::FalseLossOfResistance,
+        "a false loss of resistance",
+    ),
+    (
+        Events::EXIT,
+        proto::EventKind::Exit,
+        "the needle left the skin",
+    ),
+];
+
 /// The session in progress and its events.
 #[derive(Debug, Default)]
 struct Sessions {
@@ -734,49 +778,7 @@ impl Station {
 
     fn sample_events(&self, s: &Sample) {
         let m = &s.model;
-        let kinds = [
-            (
-                Events::CONTACT,
-                proto::EventKind::Contact,
-                "the needle touched the skin",
-            ),
-            (
-                Events::PUNCTURE,
-                proto::EventKind::Puncture,
-                "a layer was punctured",
-            ),
-            (
-                Events::ENTERED_LAYER,
-                proto::EventKind::EnteredLayer,
-                "the tip reached a new layer",
-            ),
-            (
-                Events::LOSS_OF_RESISTANCE,
-                proto::EventKind::LossOfResistance,
-                "the tip entered the epidural space",
-            ),
-            (
-                Events::DURAL_PUNCTURE,
-                proto::EventKind::DuralPuncture,
-                "the dura was punctured",
-            ),
-            (
-                Events::BONE_CONTACT,
-                proto::EventKind::BoneContact,
-                "the tip met bone",
-            ),
-            (
-                Events::FALSE_LOR,
-                proto::EventKind::FalseLossOfResistance,
-                "a false loss of resistance",
-            ),
-            (
-                Events::EXIT,
-                proto::EventKind::Exit,
-                "the needle left the skin",
-            ),
-        ];
-        for (bit, kind, detail) in kinds {
+        for &(bit, kind, detail) in &EVENT_KINDS {
             if m.events.has(bit) {
                 let layer = self.layer_name(m.layer);
                 let detail = match &layer {
