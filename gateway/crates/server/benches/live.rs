@@ -145,6 +145,25 @@ fn main() {
         }));
         tokio::time::sleep(Duration::from_millis(500)).await;
 
+        // How old the newest sample is when a client could read it (the pump's freshness), for
+        // telling a stale sample from a late delivery.
+        let probe_app = app.clone();
+        let probe = tokio::spawn(async move {
+            let rx = probe_app.station().latest();
+            let mut ages = Vec::new();
+            for _ in 0..3000 {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+                let json = rx.borrow().as_ref().map(|l| l.json.clone());
+                if let Some(j) = json {
+                    let v: serde_json::Value = serde_json::from_str(&j).expect("json");
+                    let ns = v["time"]["sec"].as_u64().unwrap_or(0) * 1_000_000_000
+                        + v["time"]["nsec"].as_u64().unwrap_or(0);
+                    ages.push(tuohy_haptics::rt::monotonic_ns().saturating_sub(ns) / 1000);
+                }
+            }
+            ages.sort_unstable();
+            ages.get(ages.len() * 99 / 100).copied().unwrap_or(0) as f64 / 1000.0
+        });
         eprintln!("the loop without clients for {seconds} s");
         let without = period_p99_us(&app, seconds).await;
 
@@ -159,6 +178,7 @@ fn main() {
         for t in tasks {
             results.push(t.await.expect("client task"));
         }
+        let staleness_p99_ms = probe.await.unwrap_or(0.0);
         let _ = stop.send(());
         let _ = server.await;
 
@@ -181,6 +201,7 @@ fn main() {
         println!("sample_to_client_p50_ms: {:.2}", p(0.5));
         println!("sample_to_client_p90_ms: {:.2}", p(0.9));
         println!("sample_to_client_p999_ms: {:.2}", p(0.999));
+        println!("newest_sample_age_p99_ms: {staleness_p99_ms:.2}");
         println!("dropped_samples: {}", s.dropped_samples);
         println!("late_ticks: {}", s.late_ticks);
         println!("clients: {clients}");
