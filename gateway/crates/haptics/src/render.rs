@@ -81,12 +81,20 @@ impl ForceMap {
         lateral_n: &Vector3<f64>,
         limit_n: f64,
     ) -> (Vector3<f64>, bool) {
+        // A NaN or oversized limit never lifts the cap; a non-finite force renders as nothing.
+        let limit_n = if limit_n.is_finite() {
+            limit_n.clamp(0.0, self.max_n)
+        } else {
+            0.0
+        };
         let f = -axis * self.axial_n(axial_n) + lateral_n;
         let norm = f.norm();
-        if norm > limit_n {
+        if norm <= limit_n {
+            (f, false)
+        } else if norm.is_finite() {
             (f * (limit_n / norm), true)
         } else {
-            (f, false)
+            (Vector3::zeros(), true)
         }
     }
 }
@@ -292,6 +300,20 @@ mod tests {
             m.max_n,
         );
         assert!(clamped && (f.norm() - m.max_n).abs() < 1e-12);
+        // A NaN or oversized limit never lifts the cap; NaN facts give no force at all.
+        let axis = Vector3::new(0.0, 0.0, -1.0);
+        assert_eq!(
+            m.render(50.0, &axis, &Vector3::zeros(), f64::NAN).0,
+            Vector3::zeros()
+        );
+        let (capped, _) = m.render(50.0, &axis, &Vector3::new(9.0, 0.0, 0.0), 99.0);
+        assert!((capped.norm() - m.max_n).abs() < 1e-12);
+        let mut bad = touch();
+        bad.max_continuous_force_n = f64::NAN;
+        bad.nominal_max_force_n = f64::INFINITY;
+        let m = ForceMap::for_device(&bad);
+        let (f, _) = m.render(12.0, &axis, &Vector3::zeros(), m.limit_n(Some(0.99)));
+        assert_eq!(f, Vector3::zeros());
     }
 
     #[test]

@@ -152,6 +152,12 @@ pub async fn serve(
             .is_ok();
         cancel.cancel();
     };
+    // Frames are small and latency matters: no Nagle delay (it holds frames up to 40 ms).
+    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::warn!(error = %e, "cannot disable Nagle's algorithm on a connection");
+        }
+    });
     axum::serve(listener, router)
         .with_graceful_shutdown(graceful)
         .await
