@@ -81,7 +81,9 @@ pub enum Tool {
 }
 
 /// A patient's body measures.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema, TS, utoipa::ToSchema,
+)]
 pub struct PatientSpec {
     /// Weight, kg (30-250).
     pub weight_kg: f64,
@@ -364,7 +366,7 @@ pub struct Event {
 }
 
 /// One layer of the patient's stack.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS, utoipa::ToSchema)]
 pub struct LayerMsg {
     /// snake_case name.
     pub name: String,
@@ -375,7 +377,7 @@ pub struct LayerMsg {
 }
 
 /// A patient as the model sees it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS, utoipa::ToSchema)]
 pub struct PatientView {
     /// The measures.
     pub patient: PatientSpec,
@@ -421,7 +423,7 @@ pub struct SessionView {
 }
 
 /// The device, as the welcome describes it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS, utoipa::ToSchema)]
 pub struct DeviceView {
     /// `sim`, `touch` or `replay`.
     pub backend: String,

@@ -40,7 +40,9 @@ impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         (
             self.status,
-            Json(serde_json::json!({ "error": self.message })),
+            Json(ErrorBody {
+                error: self.message,
+            }),
         )
             .into_response()
     }
@@ -60,7 +62,8 @@ pub fn router(app: App) -> Router {
         .route("/api/device", get(device))
         .route("/api/patient", get(patient))
         .route("/api/live", get(live))
-        .route("/metrics", get(metrics));
+        .route("/metrics", get(metrics))
+        .route("/api/openapi.json", get(openapi));
     let api = if index.is_file() {
         api.fallback_service(ServeDir::new(&web).fallback(ServeFile::new(&index)))
     } else {
@@ -95,7 +98,15 @@ async fn check_host(State(app): State<App>, request: Request, next: Next) -> Res
     }
 }
 
-#[derive(Serialize)]
+/// The error body of every failed request.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// What went wrong, in a sentence.
+    error: String,
+}
+
+/// `/api/health`'s answer.
+#[derive(Serialize, utoipa::ToSchema)]
 struct HealthBody {
     status: &'static str,
     version: &'static str,
@@ -105,6 +116,8 @@ struct HealthBody {
     clients: usize,
 }
 
+/// The server is up.
+#[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = HealthBody)))]
 async fn health(State(app): State<App>) -> Json<HealthBody> {
     let s = app.station();
     Json(HealthBody {
@@ -117,7 +130,8 @@ async fn health(State(app): State<App>) -> Json<HealthBody> {
     })
 }
 
-#[derive(Serialize)]
+/// `/api/device`'s answer: the device's facts and the loop's statistics.
+#[derive(Serialize, utoipa::ToSchema)]
 struct DeviceBody {
     device: tuohy_protocol::DeviceView,
     workspace_min_mm: [f64; 3],
@@ -134,6 +148,8 @@ struct DeviceBody {
     faults: u64,
 }
 
+/// The device's facts and the servo loop's statistics.
+#[utoipa::path(get, path = "/api/device", responses((status = 200, description = "Facts and statistics", body = DeviceBody)))]
 async fn device(State(app): State<App>) -> Json<DeviceBody> {
     let s = app.station();
     let f = s.facts();
@@ -170,6 +186,20 @@ fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
     })
 }
 
+/// The model's view of a patient: scale factor, BMI, layers, skin-to-epidural distance.
+#[utoipa::path(
+    get,
+    path = "/api/patient",
+    params(
+        ("weight_kg" = f64, Query, description = "Weight, kg (30-250)"),
+        ("height_m" = f64, Query, description = "Height, m (1.2-2.2)"),
+        ("age_years" = f64, Query, description = "Age, years (14-100)"),
+    ),
+    responses(
+        (status = 200, description = "The patient as the model sees it", body = tuohy_protocol::PatientView),
+        (status = 422, description = "A measure is missing, not a number, or out of range", body = ErrorBody),
+    )
+)]
 async fn patient(
     State(app): State<App>,
     Query(q): Query<HashMap<String, String>>,
@@ -225,6 +255,7 @@ async fn live(
 }
 
 /// Prometheus' text format.
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain", body = String)))]
 async fn metrics(State(app): State<App>) -> impl IntoResponse {
     let s = app.station();
     let st = s.stats();
@@ -287,4 +318,27 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         app.clients()
     );
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out)
+}
+
+/// The HTTP API's OpenAPI document, generated from the handlers and their types. (The live
+/// socket's messages are described by shared-schema/.)
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "Tuohy epidural trainer",
+        description = "The station's HTTP API. The live WebSocket at /api/live speaks the messages of shared-schema/."
+    ),
+    paths(health, device, patient, metrics),
+    components(schemas(
+        HealthBody,
+        DeviceBody,
+        ErrorBody,
+        tuohy_protocol::PatientView,
+        tuohy_protocol::DeviceView
+    ))
+)]
+struct ApiDoc;
+
+async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(<ApiDoc as utoipa::OpenApi>::openapi())
 }

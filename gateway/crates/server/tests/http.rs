@@ -108,3 +108,23 @@ proptest! {
         }
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_document_describes_every_route() {
+    let (s, body) = get("/api/openapi.json", "localhost").await;
+    assert_eq!(s, StatusCode::OK);
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert!(v["openapi"].as_str().unwrap().starts_with("3."));
+    for path in ["/api/health", "/api/device", "/api/patient", "/metrics"] {
+        assert!(v["paths"][path]["get"].is_object(), "{path} missing");
+    }
+    let params: Vec<&str> = v["paths"]["/api/patient"]["get"]["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(params, ["weight_kg", "height_m", "age_years"]);
+    assert!(v["paths"]["/api/patient"]["get"]["responses"]["422"].is_object());
+    assert!(v["components"]["schemas"]["PatientView"]["properties"]["dse_mm"].is_object());
+}
