@@ -66,6 +66,8 @@ pub fn router(app: App) -> Router {
         .route("/api/openapi.json", get(openapi));
     let api = if index.is_file() {
         api.fallback_service(ServeDir::new(&web).fallback(ServeFile::new(&index)))
+    } else if WebApp::get("index.html").is_some() {
+        api.fallback(embedded)
     } else {
         api.fallback(move || async move {
             ApiError::new(StatusCode::NOT_FOUND, format!("no such route; the web app is not built ({} is missing), the API is under /api", index.display()))
@@ -73,6 +75,30 @@ pub fn router(app: App) -> Router {
     };
     api.layer(middleware::from_fn_with_state(app.clone(), check_host))
         .with_state(app)
+}
+
+/// The web app built into the binary: a release build embeds `web/dist` as it was when the binary
+/// was built (`scripts/run` builds the web app first); a debug build reads the folder at run time.
+#[derive(rust_embed::RustEmbed)]
+#[folder = "../../../web/dist"]
+#[allow_missing = true]
+struct WebApp;
+
+/// Serves the embedded web app; unknown paths get `index.html` (the app routes them itself).
+async fn embedded(uri: axum::http::Uri) -> Response {
+    let path = uri.path().trim_start_matches('/');
+    let file = WebApp::get(if path.is_empty() { "index.html" } else { path })
+        .or_else(|| WebApp::get("index.html"));
+    match file {
+        Some(f) => (
+            [(header::CONTENT_TYPE, f.metadata.mimetype().to_owned())],
+            f.data,
+        )
+            .into_response(),
+        None => {
+            ApiError::new(StatusCode::NOT_FOUND, "the web app is not in this build").into_response()
+        }
+    }
 }
 
 /// The repository's root (where relative paths in the configuration start).

@@ -128,3 +128,57 @@ async fn the_openapi_document_describes_every_route() {
     assert!(v["paths"]["/api/patient"]["get"]["responses"]["422"].is_object());
     assert!(v["components"]["schemas"]["PatientView"]["properties"]["dse_mm"].is_object());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_web_app_is_served_with_its_routes_falling_back_to_index() {
+    let dir = std::env::temp_dir().join(format!("tuohy-web-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("assets")).unwrap();
+    std::fs::write(
+        dir.join("index.html"),
+        "<!doctype html><title>Tuohy</title>",
+    )
+    .unwrap();
+    std::fs::write(dir.join("assets/app.js"), "console.log(1)").unwrap();
+    let web = dir.clone();
+    let server = common::Server::start_with(move |c| c.server.web_dir = web).await;
+    let fetch = |uri: &'static str| {
+        let app = tuohy_server::router(server.app.clone());
+        async move {
+            let resp = app
+                .oneshot(
+                    Request::get(uri)
+                        .header("Host", "localhost")
+                        .body(Body::empty())
+                        .unwrap(),
+                )
+                .await
+                .unwrap();
+            let status = resp.status();
+            let ctype = resp
+                .headers()
+                .get("content-type")
+                .map(|v| v.to_str().unwrap().to_owned())
+                .unwrap_or_default();
+            let body = axum::body::to_bytes(resp.into_body(), 1 << 20)
+                .await
+                .unwrap();
+            (status, ctype, String::from_utf8(body.to_vec()).unwrap())
+        }
+    };
+    let (s, ct, body) = fetch("/").await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(ct.starts_with("text/html") && body.contains("<title>Tuohy</title>"));
+    let (s, ct, _) = fetch("/assets/app.js").await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(ct.contains("javascript"), "{ct}");
+    let (s, _, body) = fetch("/review/sessions/3").await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(
+        body.contains("<title>Tuohy</title>"),
+        "the app's own routes get index.html"
+    );
+    let (s, _, _) = fetch("/api/health").await;
+    assert_eq!(s, StatusCode::OK);
+    server.stop().await;
+    std::fs::remove_dir_all(&dir).unwrap();
+}
