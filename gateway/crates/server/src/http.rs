@@ -103,7 +103,8 @@ async fn embedded(uri: axum::http::Uri) -> Response {
 
 /// The repository's root (where relative paths in the configuration start).
 pub fn repo_root() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..")
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..");
+    root.canonicalize().unwrap_or(root)
 }
 
 /// Refuses a request whose Host is not this station's (a DNS-rebinding page).
