@@ -80,7 +80,9 @@ pub enum DeviceError {
     /// The force could not be rendered (too large, or the device's safety tripped): zero force,
     /// re-engage once the user has let the force fall.
     #[error("force error: {0}")]
-    Force(String),
+    /// The payload is static (the error's name): a force error can repeat every frame while
+    /// it lasts, and the servo thread must not allocate for it.
+    Force(&'static str),
     /// Communication or scheduler failure: stop and report.
     #[error("device failure: {0}")]
     Fatal(String),

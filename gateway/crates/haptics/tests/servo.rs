@@ -191,7 +191,7 @@ impl Device for Faulty {
         self.written.lock().unwrap().push(force_n);
         self.inner.write(force_n)?;
         if self.force_error_at == Some(self.tick) {
-            return Err(DeviceError::Force("injected: exceeded max force".into()));
+            return Err(DeviceError::Force("injected: exceeded max force"));
         }
         Ok(())
     }

@@ -464,13 +464,18 @@ fn forces_written_in_the_tick_are_rendered() {
 #[test]
 fn the_servo_path_allocates_nothing() {
     let f = fake("no_allocation");
+    // A force error in the middle: its path must not allocate either.
+    f.error_at_frame(HD_WARM_MOTORS, 100);
     let running = f
         .open()
         .start(|frame| {
             // Watch from the first tick on: read, write and the trampoline between ticks.
             WATCH.with(|w| w.set(true));
             let s = frame.read(0).unwrap();
-            frame.write(s.velocity_mm_s * -0.001).unwrap();
+            let written = frame.write(s.velocity_mm_s * -0.001);
+            assert!(
+                written.is_ok() || matches!(written, Err(DeviceError::Force("HD_WARM_MOTORS")))
+            );
             frame.tick_index() < 199
         })
         .unwrap();
@@ -620,7 +625,7 @@ fn a_force_error_is_force_and_a_comm_error_is_fatal() {
         panic!("{seen:?}")
     };
     assert_eq!(*i, 20);
-    assert!(m.contains("HD_EXCEEDED_MAX_FORCE") && m.contains("fake: exceeded max force"));
+    assert_eq!(*m, "HD_EXCEEDED_MAX_FORCE");
     assert!(matches!(&seen[1], (25, DeviceError::Force(m)) if m.contains("HD_WARM_MOTORS")));
     assert!(matches!(&seen[2], (40, DeviceError::Fatal(m)) if m.contains("HD_COMM_ERROR")));
     assert_eq!(

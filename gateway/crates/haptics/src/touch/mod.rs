@@ -238,15 +238,17 @@ impl HdFns {
                 worst = e;
             }
         }
+        if !fatal {
+            // Named, not described: no allocation on the servo thread for an error that may
+            // repeat every frame while the motors stay warm.
+            return Err(DeviceError::Force(error_name(worst.error_code)));
+        }
+        // Fatal: the loop stops here, once; a full description is worth its allocation.
         let mut message = self.describe(&worst);
         if more > 0 {
             message.push_str(&format!(" (and {more} more error(s) this frame)"));
         }
-        Err(if fatal {
-            DeviceError::Fatal(message)
-        } else {
-            DeviceError::Force(message)
-        })
+        Err(DeviceError::Fatal(message))
     }
 
     fn enable_cap(&self, cap: HdEnum) {
@@ -1131,10 +1133,7 @@ impl Device for TouchFrame<'_> {
         if finite {
             Ok(())
         } else {
-            Err(DeviceError::Force(format!(
-                "non-finite force {:?} N; rendered zero",
-                force_n.as_slice()
-            )))
+            Err(DeviceError::Force("non-finite force; rendered zero"))
         }
     }
 }
