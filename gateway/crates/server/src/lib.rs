@@ -8,6 +8,7 @@
 pub mod config;
 mod http;
 pub mod live;
+pub mod recording;
 pub mod station;
 
 use std::future::Future;
