@@ -536,6 +536,8 @@ pub struct Params {
     pub needles: NeedleFile,
     /// Our mapping and tuning.
     pub training: TrainingFile,
+    /// Every file's name and text as it was parsed, so that a recording can carry them.
+    pub files: Vec<(String, String)>,
 }
 
 /// The text of each parameter file, with the name to report it by.
@@ -665,6 +667,18 @@ impl Params {
             properties,
             needles,
             training,
+            files: [
+                src.holton,
+                src.okamura,
+                src.stack,
+                src.pressures,
+                src.properties,
+                src.needles,
+                src.training,
+            ]
+            .iter()
+            .map(|(name, text)| ((*name).to_owned(), (*text).to_owned()))
+            .collect(),
         })
     }
 }

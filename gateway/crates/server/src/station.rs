@@ -149,6 +149,21 @@ impl Refusal {
     }
 }
 
+/// The recording of the session in progress: its thread and the channel that feeds it.
+struct Recording {
+    tx: std::sync::mpsc::SyncSender<RecMsg>,
+    thread: std::thread::JoinHandle<Result<std::path::PathBuf, crate::recording::RecordError>>,
+}
+
+/// What the recorder thread is given.
+enum RecMsg {
+    Sample(Box<Sample>),
+    Event(proto::Event),
+}
+
+/// How many messages may wait for the recorder (4 s of samples).
+const RECORDER_QUEUE: usize = 4096;
+
 /// Where the station's loop runs.
 enum Runner {
     /// Our own thread (sim, replay).
@@ -188,6 +203,17 @@ pub struct Station {
     pump: Mutex<Option<std::thread::JoinHandle<()>>>,
     started_ns: u64,
     sessions_started: AtomicU32,
+    /// Where recordings go.
+    recordings_dir: std::path::PathBuf,
+    /// The feed of the recording in progress (read by the pump once a pass).
+    recording_tx: RwLock<Option<std::sync::mpsc::SyncSender<RecMsg>>>,
+    recording: Mutex<Option<Recording>>,
+    /// Recorder threads finishing their files; joined at shutdown.
+    finishing: Mutex<Vec<std::thread::JoinHandle<()>>>,
+    /// Samples the recorder had no room for (must stay 0).
+    recorder_dropped: std::sync::atomic::AtomicU64,
+    /// This station, for the threads it starts.
+    this: std::sync::OnceLock<std::sync::Weak<Station>>,
 }
 
 fn model_for(
@@ -361,7 +387,14 @@ impl Station {
             pump: Mutex::new(None),
             started_ns: tuohy_haptics::rt::monotonic_ns(),
             sessions_started: AtomicU32::new(0),
+            recordings_dir: config.station.data_dir.join("recordings"),
+            recording_tx: RwLock::new(None),
+            recording: Mutex::new(None),
+            finishing: Mutex::new(Vec::new()),
+            recorder_dropped: std::sync::atomic::AtomicU64::new(0),
+            this: std::sync::OnceLock::new(),
         });
+        let _set = station.this.set(Arc::downgrade(&station)).is_ok();
         let pump = {
             let station = Arc::clone(&station);
             // Below the servo loop, above the web side: the newest sample must not wait for a CPU
@@ -402,6 +435,11 @@ impl Station {
     /// Seconds since the station started.
     pub fn uptime_s(&self) -> f64 {
         tuohy_haptics::rt::monotonic_ns().saturating_sub(self.started_ns) as f64 * 1e-9
+    }
+
+    /// Samples the recorder had no room for since the station started (must stay 0).
+    pub fn recorder_dropped(&self) -> u64 {
+        self.recorder_dropped.load(Ordering::Relaxed)
     }
 
     /// Sessions started since the station did.
@@ -679,6 +717,7 @@ impl Station {
             s.events.clear();
             view
         };
+        self.start_recording(&view)?;
         self.sessions_started.fetch_add(1, Ordering::Relaxed);
         tracing::info!(session = view.id, trainee = %trainee, mode = %view.mode, seed, "session started");
         self.publish(proto::Event {
@@ -717,7 +756,94 @@ impl Station {
                 _ => format!("session {id} ended"),
             },
         });
+        self.finish_recording();
         true
+    }
+
+    /// Opens the session's MCAP file and starts its recorder thread.
+    fn start_recording(&self, view: &proto::SessionView) -> Result<(), Refusal> {
+        let refuse = |e: String| Refusal {
+            code: "recording",
+            message: format!("cannot record the session: {e}"),
+        };
+        std::fs::create_dir_all(&self.recordings_dir)
+            .map_err(|e| refuse(format!("{}: {e}", self.recordings_dir.display())))?;
+        let path = self
+            .recordings_dir
+            .join(format!("session-{}-{}.mcap", view.id, view.started.sec));
+        let setup = crate::recording::Setup {
+            session: view.clone(),
+            device: self.device_view(),
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+            parameter_files: self.params.files.clone(),
+        };
+        let mut recorder = crate::recording::Recorder::create(&path, &setup, view.started.as_ns())
+            .map_err(|e| refuse(e.to_string()))?;
+        let station = self
+            .this
+            .get()
+            .and_then(std::sync::Weak::upgrade)
+            .ok_or_else(|| refuse("the station is shutting down".into()))?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RecMsg>(RECORDER_QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                for msg in rx {
+                    match msg {
+                        RecMsg::Sample(s) => {
+                            let json =
+                                serde_json::to_string(&station.live_sample(&s)).unwrap_or_default();
+                            let q = UnitQuaternion::rotation_between(
+                                &Vector3::new(0.0, 0.0, -1.0),
+                                &s.model.direction,
+                            )
+                            .unwrap_or_else(UnitQuaternion::identity);
+                            let c = q.coords;
+                            recorder.sample(
+                                s.t_ns,
+                                &json,
+                                s.tip_mm.into(),
+                                [c.x, c.y, c.z, c.w],
+                            )?;
+                        }
+                        RecMsg::Event(e) => recorder.event(&e)?,
+                    }
+                }
+                recorder.finish()
+            })
+            .map_err(|e| refuse(e.to_string()))?;
+        if let Ok(mut slot) = self.recording_tx.write() {
+            *slot = Some(tx.clone());
+        }
+        if let Ok(mut slot) = self.recording.lock() {
+            *slot = Some(Recording { tx, thread });
+        }
+        tracing::info!(session = view.id, path = %path.display(), "recording");
+        Ok(())
+    }
+
+    /// Closes the recording's feed; its thread writes what is queued, finishes the file and
+    /// says so in the log (joined at shutdown, never on the async side).
+    fn finish_recording(&self) {
+        if let Ok(mut slot) = self.recording_tx.write() {
+            *slot = None;
+        }
+        let Some(Recording { tx, thread }) = self.recording.lock().ok().and_then(|mut r| r.take())
+        else {
+            return;
+        };
+        drop(tx);
+        let dropped = self.recorder_dropped.load(Ordering::Relaxed);
+        let waiter = std::thread::spawn(move || match thread.join() {
+            Ok(Ok(path)) => {
+                tracing::info!(path = %path.display(), dropped_samples = dropped, "session saved")
+            }
+            Ok(Err(e)) => tracing::error!(error = %e, "the session's recording failed"),
+            Err(_) => tracing::error!("the recorder thread panicked"),
+        });
+        if let Ok(mut f) = self.finishing.lock() {
+            f.push(waiter);
+        }
     }
 
     fn publish(&self, event: proto::Event) {
@@ -728,6 +854,9 @@ impl Station {
                 s.events.pop_front();
             }
             s.events.push_back(event.clone());
+        }
+        if let Some(tx) = self.recording_tx.read().ok().and_then(|t| t.clone()) {
+            let _full = tx.try_send(RecMsg::Event(event.clone())).is_err();
         }
         // No receiver is not an error: nobody is watching.
         let _nobody = self.events.send(event).is_err();
@@ -812,8 +941,14 @@ impl Station {
             }
             passes += 1;
             let mut newest = None;
+            let recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
             while let Ok(s) = samples.pop() {
                 seq += 1;
+                if let Some(tx) = &recorder
+                    && tx.try_send(RecMsg::Sample(Box::new(s))).is_err()
+                {
+                    self.recorder_dropped.fetch_add(1, Ordering::Relaxed);
+                }
                 if s.model.events.0 != 0 {
                     self.sample_events(&s);
                 }
@@ -876,6 +1011,14 @@ impl Station {
                 }
             });
         self.pump_stop.store(true, Ordering::Relaxed);
+        for f in self
+            .finishing
+            .lock()
+            .map(|mut f| std::mem::take(&mut *f))
+            .unwrap_or_default()
+        {
+            let _joined = f.join().is_ok();
+        }
         if let Some(p) = self.pump.lock().ok().and_then(|mut p| p.take()) {
             let _joined = p.join().is_ok();
         }

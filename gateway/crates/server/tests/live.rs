@@ -346,3 +346,75 @@ async fn shutdown_closes_every_socket_with_a_reason() {
     }
     stopping.await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_is_recorded_to_an_mcap_file() {
+    let dir = std::env::temp_dir().join(format!("tuohy-data-{}", std::process::id()));
+    let data = dir.clone();
+    let server = Server::start_with(move |c| c.station.data_dir = data).await;
+    let mut ws = connect(&server.url()).await;
+    welcomed(&mut ws, Role::Control).await;
+    send(&mut ws, &start_session()).await;
+    wait_for(
+        &mut ws,
+        3.0,
+        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionStarted),
+    )
+    .await;
+    for i in 0..150 {
+        send(&mut ws, &target(-5.0 + i as f64 * 0.1)).await;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    send(&mut ws, &ClientMessage::EndSession {}).await;
+    wait_for(
+        &mut ws,
+        3.0,
+        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionEnded),
+    )
+    .await;
+    assert_eq!(
+        server.app.station().recorder_dropped(),
+        0,
+        "the recorder kept up"
+    );
+    server.stop().await; // joins the recorder: the file is finished
+    let files: Vec<_> = std::fs::read_dir(dir.join("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let mut samples = 0;
+    let mut kinds = Vec::new();
+    let mut setup = None;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/tuohy/sample" => samples += 1,
+            "/tuohy/event" => kinds.push(
+                serde_json::from_slice::<tuohy_protocol::Event>(&m.data)
+                    .unwrap()
+                    .kind,
+            ),
+            "/tuohy/setup" => {
+                setup = Some(serde_json::from_slice::<serde_json::Value>(&m.data).unwrap())
+            }
+            _ => {}
+        }
+    }
+    assert!(samples > 1200, "{samples} samples for about 1.5 s");
+    assert_eq!(kinds.first(), Some(&EventKind::SessionStarted));
+    assert_eq!(kinds.last(), Some(&EventKind::SessionEnded));
+    assert!(kinds.contains(&EventKind::Contact), "{kinds:?}");
+    let setup = setup.unwrap();
+    assert_eq!(setup["session"]["trainee"], "resident-07");
+    assert_eq!(setup["session"]["options"]["seed"], 3);
+    assert!(
+        setup["parameter_files"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f[0].as_str().unwrap().ends_with("holton2001.toml"))
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
