@@ -128,6 +128,8 @@ fn main() {
     runtime.block_on(async move {
         let mut config = Config::defaults();
         config.station.device = "sim-demo".into();
+        config.station.data_dir =
+            std::env::temp_dir().join(format!("tuohy-bench-live-{}", std::process::id()));
         config.server.max_clients = clients + 8;
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await

@@ -63,7 +63,10 @@ pub fn router(app: App) -> Router {
         .route("/api/patient", get(patient))
         .route("/api/live", get(live))
         .route("/metrics", get(metrics))
-        .route("/api/openapi.json", get(openapi));
+        .route("/api/openapi.json", get(openapi))
+        .route("/api/sessions", get(sessions))
+        .route("/api/sessions/{id}", get(session))
+        .route("/api/sessions/{id}/recording", get(recording));
     let api = if index.is_file() {
         api.fallback_service(ServeDir::new(&web).fallback(ServeFile::new(&index)))
     } else if WebApp::get("index.html").is_some() {
@@ -281,6 +284,115 @@ async fn live(
         })
 }
 
+/// The most recent sessions, newest first.
+#[utoipa::path(
+    get,
+    path = "/api/sessions",
+    params(("limit" = Option<u32>, Query, description = "At most this many (1-1000, default 100)")),
+    responses(
+        (status = 200, description = "The sessions", body = Vec<crate::store::SessionRow>),
+        (status = 422, description = "A bad limit", body = ErrorBody),
+    )
+)]
+async fn sessions(
+    State(app): State<App>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Result<Json<Vec<crate::store::SessionRow>>, ApiError> {
+    let limit = match q.get("limit") {
+        None => 100,
+        Some(raw) => raw
+            .parse::<u32>()
+            .ok()
+            .filter(|l| (1..=1000).contains(l))
+            .ok_or_else(|| {
+                ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    format!("limit `{raw}` must be a whole number from 1 to 1000"),
+                )
+            })?,
+    };
+    let store = app.station().store();
+    store
+        .list_sessions(limit)
+        .map(Json)
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
+}
+
+fn session_id(raw: &str) -> Result<i64, ApiError> {
+    raw.parse::<i64>().ok().filter(|id| *id > 0).ok_or_else(|| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            format!("session id `{raw}` is not a positive whole number"),
+        )
+    })
+}
+
+fn find_session(app: &App, raw: &str) -> Result<crate::store::SessionDetail, ApiError> {
+    let id = session_id(raw)?;
+    app.station()
+        .store()
+        .session(id)
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, format!("no session {id}")))
+}
+
+/// One session with its events.
+#[utoipa::path(
+    get,
+    path = "/api/sessions/{id}",
+    params(("id" = i64, Path, description = "The session's id")),
+    responses(
+        (status = 200, description = "The session and its events", body = crate::store::SessionDetail),
+        (status = 400, description = "Not an id", body = ErrorBody),
+        (status = 404, description = "No such session", body = ErrorBody),
+    )
+)]
+async fn session(
+    State(app): State<App>,
+    axum::extract::Path(id): axum::extract::Path<String>,
+) -> Result<Json<crate::store::SessionDetail>, ApiError> {
+    find_session(&app, &id).map(Json)
+}
+
+/// A session's MCAP recording (HTTP Range requests work, for the browser's player).
+#[utoipa::path(
+    get,
+    path = "/api/sessions/{id}/recording",
+    params(("id" = i64, Path, description = "The session's id")),
+    responses(
+        (status = 200, description = "The MCAP file", content_type = "application/octet-stream"),
+        (status = 404, description = "No such session, or its file is gone", body = ErrorBody),
+    )
+)]
+async fn recording(
+    State(app): State<App>,
+    axum::extract::Path(id): axum::extract::Path<String>,
+    request: Request,
+) -> Response {
+    let detail = match find_session(&app, &id) {
+        Ok(d) => d,
+        Err(e) => return e.into_response(),
+    };
+    let path = app
+        .station()
+        .recordings_dir()
+        .join(&detail.session.recording);
+    if !path.is_file() {
+        return ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!(
+                "session {id}'s recording {} is missing",
+                detail.session.recording
+            ),
+        )
+        .into_response();
+    }
+    match tower::ServiceExt::oneshot(ServeFile::new(path), request).await {
+        Ok(r) => r.into_response(),
+        Err(e) => ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).into_response(),
+    }
+}
+
 /// Prometheus' text format.
 #[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain", body = String)))]
 async fn metrics(State(app): State<App>) -> impl IntoResponse {
@@ -355,13 +467,15 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         title = "Tuohy epidural trainer",
         description = "The station's HTTP API. The live WebSocket at /api/live speaks the messages of shared-schema/."
     ),
-    paths(health, device, patient, metrics),
+    paths(health, device, patient, metrics, sessions, session, recording),
     components(schemas(
         HealthBody,
         DeviceBody,
         ErrorBody,
         tuohy_protocol::PatientView,
-        tuohy_protocol::DeviceView
+        tuohy_protocol::DeviceView,
+        crate::store::SessionRow,
+        crate::store::SessionDetail
     ))
 )]
 struct ApiDoc;

@@ -10,6 +10,7 @@ mod http;
 pub mod live;
 pub mod recording;
 pub mod station;
+pub mod store;
 
 use std::future::Future;
 use std::net::SocketAddr;

@@ -127,7 +127,6 @@ const EVENT_KINDS: [(u32, proto::EventKind, &str); 8] = [
 struct Sessions {
     current: Option<proto::SessionView>,
     events: VecDeque<proto::Event>,
-    next_id: u32,
 }
 
 /// A refusal of a client's request, with a stable code.
@@ -205,6 +204,8 @@ pub struct Station {
     sessions_started: AtomicU32,
     /// Where recordings go.
     recordings_dir: std::path::PathBuf,
+    /// The session store.
+    store: crate::store::Store,
     /// The feed of the recording in progress (read by the pump once a pass).
     recording_tx: RwLock<Option<std::sync::mpsc::SyncSender<RecMsg>>>,
     recording: Mutex<Option<Recording>>,
@@ -362,6 +363,21 @@ impl Station {
                 Runner::Touch(running, reason)
             }
         };
+        std::fs::create_dir_all(&config.station.data_dir).map_err(|e| {
+            anyhow_like::msg(format!(
+                "cannot create the data directory {}: {e}",
+                config.station.data_dir.display()
+            ))
+        })?;
+        let db = config.station.data_dir.join("tuohy.db");
+        let (store, recovered) = crate::store::Store::open(&db)
+            .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?;
+        if recovered > 0 {
+            tracing::warn!(
+                sessions = recovered,
+                "sessions left running by a server that stopped abruptly are marked interrupted"
+            );
+        }
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
         let station = Arc::new(Self {
@@ -375,10 +391,7 @@ impl Station {
             latest,
             health: RwLock::new(proto::Health::default()),
             events,
-            sessions: Mutex::new(Sessions {
-                next_id: 1,
-                ..Sessions::default()
-            }),
+            sessions: Mutex::new(Sessions::default()),
             controller: Mutex::new(0),
             tool: AtomicU8::new(0),
             servo_config,
@@ -388,6 +401,7 @@ impl Station {
             started_ns: tuohy_haptics::rt::monotonic_ns(),
             sessions_started: AtomicU32::new(0),
             recordings_dir: config.station.data_dir.join("recordings"),
+            store,
             recording_tx: RwLock::new(None),
             recording: Mutex::new(None),
             finishing: Mutex::new(Vec::new()),
@@ -695,21 +709,33 @@ impl Station {
             });
         }
         let started = proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns());
+        let recording = format!("session-{}.mcap", (crate::store::now_s() * 1000.0) as u64);
+        let options = proto::SessionOptions {
+            seed: Some(seed),
+            ..options
+        };
+        let pview = patient_view(&self.params, &p);
+        let stored = self
+            .store
+            .begin_session(&trainee, &mode, &pview, &options, &recording)
+            .map_err(|e| Refusal {
+                code: "store",
+                message: e.to_string(),
+            })?;
+        let id = u32::try_from(stored).map_err(|_| Refusal {
+            code: "store",
+            message: format!("session id {stored} does not fit the protocol"),
+        })?;
         let view = {
             let Ok(mut s) = self.sessions.lock() else {
                 return Err(Refusal::bad("the session store is unavailable"));
             };
-            let id = s.next_id;
-            s.next_id += 1;
             let view = proto::SessionView {
                 id,
                 trainee: trainee.clone(),
                 mode,
-                options: proto::SessionOptions {
-                    seed: Some(seed),
-                    ..options
-                },
-                patient: patient_view(&self.params, &p),
+                options,
+                patient: pview,
                 started,
                 outcome: proto::Outcome::Running,
             };
@@ -717,7 +743,7 @@ impl Station {
             s.events.clear();
             view
         };
-        self.start_recording(&view)?;
+        self.start_recording(&view, &recording)?;
         self.sessions_started.fetch_add(1, Ordering::Relaxed);
         tracing::info!(session = view.id, trainee = %trainee, mode = %view.mode, seed, "session started");
         self.publish(proto::Event {
@@ -757,20 +783,36 @@ impl Station {
             },
         });
         self.finish_recording();
+        let events: Vec<proto::Event> = self
+            .sessions
+            .lock()
+            .map(|s| s.events.iter().cloned().collect())
+            .unwrap_or_default();
+        if let Err(e) = self.store.end_session(i64::from(id), outcome, &events) {
+            tracing::error!(session = id, error = %e, "the session's end could not be stored");
+        }
         true
     }
 
+    /// The session store.
+    pub fn store(&self) -> &crate::store::Store {
+        &self.store
+    }
+
+    /// Where recordings are.
+    pub fn recordings_dir(&self) -> &std::path::Path {
+        &self.recordings_dir
+    }
+
     /// Opens the session's MCAP file and starts its recorder thread.
-    fn start_recording(&self, view: &proto::SessionView) -> Result<(), Refusal> {
+    fn start_recording(&self, view: &proto::SessionView, file: &str) -> Result<(), Refusal> {
         let refuse = |e: String| Refusal {
             code: "recording",
             message: format!("cannot record the session: {e}"),
         };
         std::fs::create_dir_all(&self.recordings_dir)
             .map_err(|e| refuse(format!("{}: {e}", self.recordings_dir.display())))?;
-        let path = self
-            .recordings_dir
-            .join(format!("session-{}-{}.mcap", view.id, view.started.sec));
+        let path = self.recordings_dir.join(file);
         let setup = crate::recording::Setup {
             session: view.clone(),
             device: self.device_view(),

@@ -377,7 +377,58 @@ async fn a_session_is_recorded_to_an_mcap_file() {
         0,
         "the recorder kept up"
     );
+    // The store has it, as ended, and serves its recording with Range support.
+    let get = |uri: String, range: Option<&'static str>| {
+        let app = tuohy_server::router(server.app.clone());
+        async move {
+            let mut req = axum::http::Request::get(uri).header("Host", "localhost");
+            if let Some(r) = range {
+                req = req.header("Range", r);
+            }
+            let resp =
+                tower::ServiceExt::oneshot(app, req.body(axum::body::Body::empty()).unwrap())
+                    .await
+                    .unwrap();
+            let status = resp.status();
+            (
+                status,
+                axum::body::to_bytes(resp.into_body(), 1 << 26)
+                    .await
+                    .unwrap(),
+            )
+        }
+    };
+    let (status, body) = get("/api/sessions".into(), None).await;
+    assert_eq!(status, 200);
+    let list: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(list[0]["trainee"], "resident-07");
+    assert_eq!(list[0]["outcome"], "ended");
+    let id = list[0]["id"].as_i64().unwrap();
+    let (status, body) = get(format!("/api/sessions/{id}"), None).await;
+    assert_eq!(status, 200);
+    let detail: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(detail["events"][0]["kind"], "session_started");
+    assert_eq!(get("/api/sessions/999999".into(), None).await.0, 404);
+    assert_eq!(get("/api/sessions/abc".into(), None).await.0, 400);
+    assert_eq!(get("/api/sessions?limit=0".into(), None).await.0, 422);
     server.stop().await; // joins the recorder: the file is finished
+    // After the file is finished: the first 8 bytes are MCAP's magic.
+    let restarted = Server::start_with({
+        let data = dir.clone();
+        move |c| c.station.data_dir = data
+    })
+    .await;
+    let app = tuohy_server::router(restarted.app.clone());
+    let req = axum::http::Request::get(format!("/api/sessions/{id}/recording"))
+        .header("Host", "localhost")
+        .header("Range", "bytes=0-7")
+        .body(axum::body::Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(app, req).await.unwrap();
+    assert_eq!(resp.status(), 206);
+    let magic = axum::body::to_bytes(resp.into_body(), 64).await.unwrap();
+    assert_eq!(&magic[..], b"\x89MCAP0\r\n");
+    restarted.stop().await;
     let files: Vec<_> = std::fs::read_dir(dir.join("recordings"))
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -25,8 +25,13 @@ impl Server {
     }
 
     pub async fn start_with(edit: impl FnOnce(&mut Config)) -> Self {
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let mut config = Config::defaults();
         config.servo.realtime_priority = 0;
+        // Each server its own data directory: its own database and recordings.
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        config.station.data_dir =
+            std::env::temp_dir().join(format!("tuohy-test-{}-{n}", std::process::id()));
         edit(&mut config);
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();

@@ -1,0 +1,365 @@
+//! The session store: SQLite in the data directory (WAL, foreign keys, a busy timeout, writes in
+//! `BEGIN IMMEDIATE` transactions, migrations applied on open, bound parameters only).
+//!
+//! The rest of the server sees only [`Store`]'s methods, never SQL or the connection, so a
+//! PostgreSQL backend can take its place for sites that outgrow one station. A session's row is
+//! written when it starts (as `running`) and completed when it ends; a row still `running` when
+//! the store opens belongs to a server that died, and is marked `interrupted` with its data.
+
+use std::path::Path;
+use std::sync::Mutex;
+
+use rusqlite::{Connection, OptionalExtension, params};
+use serde::Serialize;
+use tuohy_protocol as proto;
+
+/// The migrations, in order; each runs once, recorded in `schema_version`.
+const MIGRATIONS: &[&str] = &[r#"
+CREATE TABLE trainees (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    created_at_s REAL NOT NULL
+);
+CREATE TABLE sessions (
+    id INTEGER PRIMARY KEY,
+    trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+    mode TEXT NOT NULL,
+    patient_json TEXT NOT NULL,
+    options_json TEXT NOT NULL,
+    started_at_s REAL NOT NULL,
+    ended_at_s REAL,
+    outcome TEXT NOT NULL CHECK (outcome IN ('running', 'ended', 'interrupted')),
+    score INTEGER,
+    metrics_json TEXT,
+    recording TEXT NOT NULL
+);
+CREATE INDEX sessions_by_trainee ON sessions(trainee_id, started_at_s);
+CREATE TABLE events (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    t_s REAL NOT NULL,
+    kind TEXT NOT NULL,
+    depth_mm REAL NOT NULL,
+    layer TEXT,
+    detail TEXT NOT NULL
+);
+CREATE INDEX events_by_session ON events(session_id, t_s);
+"#];
+
+/// A store that cannot do what was asked.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The database failed.
+    #[error("session store: {0}")]
+    Db(#[from] rusqlite::Error),
+    /// The store's lock was poisoned by a panic.
+    #[error("session store: unavailable after a panic")]
+    Poisoned,
+}
+
+/// A session as listed.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SessionRow {
+    /// The session's id.
+    pub id: i64,
+    /// Trainee.
+    pub trainee: String,
+    /// Mode.
+    pub mode: String,
+    /// `running`, `ended` or `interrupted`.
+    pub outcome: String,
+    /// Start, seconds of wall-clock time since 1970.
+    pub started_at_s: f64,
+    /// End, if it ended.
+    pub ended_at_s: Option<f64>,
+    /// The patient, as the session had it.
+    #[schema(value_type = Object)]
+    pub patient: serde_json::Value,
+    /// The session's options.
+    #[schema(value_type = Object)]
+    pub options: serde_json::Value,
+    /// The recording's file name.
+    pub recording: String,
+}
+
+/// A session with its events.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SessionDetail {
+    /// The session.
+    pub session: SessionRow,
+    /// Its events in order.
+    #[schema(value_type = Vec<Object>)]
+    pub events: Vec<proto::Event>,
+}
+
+/// The session store.
+pub struct Store {
+    conn: Mutex<Connection>,
+}
+
+fn outcome_name(o: proto::Outcome) -> &'static str {
+    match o {
+        proto::Outcome::Running => "running",
+        proto::Outcome::Ended => "ended",
+        proto::Outcome::Interrupted => "interrupted",
+    }
+}
+
+/// Wall-clock seconds now.
+pub fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+impl Store {
+    /// Opens (or creates) the database at `path`, applies the migrations, and marks sessions
+    /// left running by a dead server as interrupted. Returns the store and how many it marked.
+    pub fn open(path: &Path) -> Result<(Self, usize), StoreError> {
+        let conn = Connection::open(path)?;
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "foreign_keys", "ON")?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        // One immediate transaction: two servers opening the same file at once migrate it once.
+        let mut conn = conn;
+        let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+        tx.execute_batch("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")?;
+        let version: i64 = tx.query_row(
+            "SELECT COALESCE(MAX(version), 0) FROM schema_version",
+            [],
+            |r| r.get(0),
+        )?;
+        for (i, sql) in MIGRATIONS
+            .iter()
+            .enumerate()
+            .skip(usize::try_from(version).unwrap_or(0))
+        {
+            tx.execute_batch(sql)?;
+            tx.execute(
+                "INSERT INTO schema_version (version) VALUES (?1)",
+                params![i as i64 + 1],
+            )?;
+        }
+        let recovered = tx.execute(
+            "UPDATE sessions SET outcome = 'interrupted' WHERE outcome = 'running'",
+            [],
+        )?;
+        tx.commit()?;
+        Ok((
+            Self {
+                conn: Mutex::new(conn),
+            },
+            recovered,
+        ))
+    }
+
+    fn with<T>(
+        &self,
+        f: impl FnOnce(&mut Connection) -> Result<T, rusqlite::Error>,
+    ) -> Result<T, StoreError> {
+        let mut conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
+        Ok(f(&mut conn)?)
+    }
+
+    /// Writes a starting session (outcome `running`) and returns its id.
+    pub fn begin_session(
+        &self,
+        trainee: &str,
+        mode: &str,
+        patient: &proto::PatientView,
+        options: &proto::SessionOptions,
+        recording: &str,
+    ) -> Result<i64, StoreError> {
+        let patient = serde_json::to_string(patient).unwrap_or_default();
+        let options = serde_json::to_string(options).unwrap_or_default();
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            tx.execute("INSERT INTO trainees (name, created_at_s) VALUES (?1, ?2) ON CONFLICT(name) DO NOTHING", params![trainee, now_s()])?;
+            let trainee_id: i64 = tx.query_row("SELECT id FROM trainees WHERE name = ?1", params![trainee], |r| r.get(0))?;
+            tx.execute(
+                "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, outcome, recording) VALUES (?1, ?2, ?3, ?4, ?5, 'running', ?6)",
+                params![trainee_id, mode, patient, options, now_s(), recording],
+            )?;
+            let id = tx.last_insert_rowid();
+            tx.commit()?;
+            Ok(id)
+        })
+    }
+
+    /// Completes a session: its outcome, its end, its events.
+    pub fn end_session(
+        &self,
+        id: i64,
+        outcome: proto::Outcome,
+        events: &[proto::Event],
+    ) -> Result<(), StoreError> {
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            tx.execute("UPDATE sessions SET outcome = ?1, ended_at_s = ?2 WHERE id = ?3", params![outcome_name(outcome), now_s(), id])?;
+            {
+                let mut insert = tx.prepare("INSERT INTO events (session_id, t_s, kind, depth_mm, layer, detail) VALUES (?1, ?2, ?3, ?4, ?5, ?6)")?;
+                for e in events {
+                    let kind = serde_json::to_value(e.kind).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default();
+                    insert.execute(params![id, e.time.as_secs_f64(), kind, e.depth_mm, e.layer, e.detail])?;
+                }
+            }
+            tx.commit()
+        })
+    }
+
+    fn row(r: &rusqlite::Row<'_>) -> Result<SessionRow, rusqlite::Error> {
+        let json = |s: String| serde_json::from_str(&s).unwrap_or(serde_json::Value::Null);
+        Ok(SessionRow {
+            id: r.get(0)?,
+            trainee: r.get(1)?,
+            mode: r.get(2)?,
+            outcome: r.get(3)?,
+            started_at_s: r.get(4)?,
+            ended_at_s: r.get(5)?,
+            patient: json(r.get(6)?),
+            options: json(r.get(7)?),
+            recording: r.get(8)?,
+        })
+    }
+
+    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
+
+    /// The most recent sessions first, at most `limit`.
+    pub fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError> {
+        self.with(|c| {
+            let mut q = c.prepare(&format!(
+                "{} ORDER BY s.started_at_s DESC, s.id DESC LIMIT ?1",
+                Self::SELECT
+            ))?;
+            let rows = q.query_map(params![limit], Self::row)?;
+            rows.collect()
+        })
+    }
+
+    /// One session and its events.
+    pub fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError> {
+        self.with(|c| {
+            let Some(session) = c.query_row(&format!("{} WHERE s.id = ?1", Self::SELECT), params![id], Self::row).optional()? else {
+                return Ok(None);
+            };
+            let mut q = c.prepare("SELECT t_s, kind, depth_mm, layer, detail FROM events WHERE session_id = ?1 ORDER BY t_s, id")?;
+            let events = q
+                .query_map(params![id], |r| {
+                    let kind: String = r.get(1)?;
+                    Ok(proto::Event {
+                        time: proto::Time::from_ns((r.get::<_, f64>(0)? * 1e9) as u64),
+                        kind: serde_json::from_value(serde_json::Value::String(kind)).unwrap_or(proto::EventKind::Contact),
+                        depth_mm: r.get(2)?,
+                        layer: r.get(3)?,
+                        detail: r.get(4)?,
+                    })
+                })?
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(Some(SessionDetail { session, events }))
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn view() -> proto::PatientView {
+        proto::PatientView {
+            patient: proto::PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.7,
+                age_years: 30.0,
+            },
+            scale_factor: 1.188,
+            bmi: 24.2,
+            layers: vec![],
+            dse_mm: 49.9,
+        }
+    }
+
+    fn event(kind: proto::EventKind, t: u64) -> proto::Event {
+        proto::Event {
+            kind,
+            time: proto::Time::from_ns(t),
+            depth_mm: 49.9,
+            layer: Some("epidural_space".into()),
+            detail: "x".into(),
+        }
+    }
+
+    #[test]
+    fn a_session_round_trips_and_a_dead_servers_session_is_recovered() {
+        let dir = std::env::temp_dir().join(format!("tuohy-store-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let db = dir.join("tuohy.db");
+        let (store, recovered) = Store::open(&db).unwrap();
+        assert_eq!(recovered, 0);
+        let a = store
+            .begin_session(
+                "resident-07",
+                "needle_insertion",
+                &view(),
+                &proto::SessionOptions::default(),
+                "session-1.mcap",
+            )
+            .unwrap();
+        store
+            .end_session(
+                a,
+                proto::Outcome::Ended,
+                &[
+                    event(proto::EventKind::Contact, 1_000_000_000),
+                    event(proto::EventKind::LossOfResistance, 9_000_000_000),
+                ],
+            )
+            .unwrap();
+        let b = store
+            .begin_session(
+                "resident-07",
+                "needle_insertion",
+                &view(),
+                &proto::SessionOptions::default(),
+                "session-2.mcap",
+            )
+            .unwrap();
+        drop(store); // the server dies with session b running
+        let (store, recovered) = Store::open(&db).unwrap();
+        assert_eq!(
+            recovered, 1,
+            "migrations ran once; the running session is recovered"
+        );
+        let list = store.list_sessions(10).unwrap();
+        assert_eq!(
+            list.iter()
+                .map(|s| (s.id, s.outcome.as_str()))
+                .collect::<Vec<_>>(),
+            [(b, "interrupted"), (a, "ended")]
+        );
+        let detail = store.session(a).unwrap().unwrap();
+        assert_eq!(detail.session.trainee, "resident-07");
+        assert_eq!(detail.session.patient["dse_mm"], 49.9);
+        assert_eq!(
+            detail.events.iter().map(|e| e.kind).collect::<Vec<_>>(),
+            [
+                proto::EventKind::Contact,
+                proto::EventKind::LossOfResistance
+            ]
+        );
+        assert!((detail.events[1].time.as_secs_f64() - 9.0).abs() < 1e-6);
+        assert!(store.session(999).unwrap().is_none());
+        // A trainee's name with SQL in it is only a name.
+        let evil = "x'); DROP TABLE sessions; --";
+        let c = store
+            .begin_session(
+                evil,
+                "needle_insertion",
+                &view(),
+                &proto::SessionOptions::default(),
+                "s.mcap",
+            )
+            .unwrap();
+        assert_eq!(store.session(c).unwrap().unwrap().session.trainee, evil);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
