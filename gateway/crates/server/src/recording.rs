@@ -57,6 +57,22 @@ pub struct Setup {
 /// `foxglove.PoseInFrame`'s JSON Schema (Foxglove's published schema, the fields we write).
 const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
 
+/// A recorded time as it reads back (`{sec, nsec}`).
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+pub struct TimeIn {
+    /// Whole seconds.
+    pub sec: u32,
+    /// Nanoseconds.
+    pub nsec: u32,
+}
+
+impl TimeIn {
+    /// Seconds.
+    pub fn secs(&self) -> f64 {
+        f64::from(self.sec) + f64::from(self.nsec) * 1e-9
+    }
+}
+
 /// An MCAP recording being written.
 pub struct Recorder {
     writer: mcap::Writer<BufWriter<File>>,

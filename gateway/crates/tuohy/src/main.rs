@@ -5,6 +5,7 @@
 
 mod assets;
 mod doctor;
+mod export;
 mod force_curve;
 mod patient;
 mod serve;
@@ -33,6 +34,8 @@ enum Command {
     /// Simulate a straight midline insertion at constant speed and print force against depth (CSV).
     #[command(allow_negative_numbers = true)]
     ForceCurve(force_curve::ForceCurveArgs),
+    /// Export a recorded session: the thesis's CSV logs (per second, per mm) and a JSON summary.
+    Export(export::ExportArgs),
     /// Run the trainer: the servo loop, the live WebSocket, the HTTP API and the web app.
     Serve(serve::ServeArgs),
     /// Check a Touch station's set-up (OpenHaptics library, driver, configuration, permissions,
@@ -114,6 +117,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     match cli.command {
         Command::Doctor(_) | Command::Serve(_) => unreachable!("handled above"),
+        Command::Export(args) => export::run(&params, &args, &mut out),
         Command::Patient(p) => patient::run(&params, p, &mut out),
         Command::ForceCurve(args) => force_curve::run(&params, &args, &mut out),
     }

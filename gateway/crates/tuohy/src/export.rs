@@ -1,0 +1,145 @@
+//! `tuohy export SESSION`: a recorded session as the thesis's two logs (section 5.1.2: one row a
+//! second and one row a millimetre of depth, `;`-separated, with a header row) and as a JSON
+//! summary, read from the store and the session's MCAP file.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::Args;
+use serde::Deserialize;
+use tuohy_model::Params;
+
+use crate::UsageError;
+
+/// `tuohy export` flags.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The session's id (see /api/sessions).
+    session: i64,
+    /// Write `session-ID-per-second.csv` and `session-ID-per-mm.csv` into this directory.
+    #[arg(long, value_name = "DIR")]
+    csv: Option<PathBuf>,
+    /// Print the session's summary (the store's row and events) as JSON.
+    #[arg(long)]
+    json: bool,
+    /// The data directory (default: the configuration's, `data`).
+    #[arg(long, value_name = "DIR", default_value = "data")]
+    data: PathBuf,
+}
+
+/// The fields of a recorded sample the logs need.
+#[derive(Deserialize)]
+struct Recorded {
+    time: tuohy_server::recording::TimeIn,
+    depth_mm: f64,
+    tip_mm: [f64; 3],
+    direction: [f64; 3],
+    model_force_n: [f64; 3],
+    layer: Option<String>,
+    pressure_kpa: Option<f64>,
+    vertical_deg: f64,
+    horizontal_deg: f64,
+}
+
+const HEADER: &str = "time_s;depth_mm;force_x_n;force_y_n;force_z_n;position_x_mm;position_y_mm;position_z_mm;direction_x;direction_y;direction_z;torque_x_nm;torque_y_nm;torque_z_nm;layer;stiffness;damping;static_friction;dynamic_friction;pop_through;punctured_static_friction;punctured_dynamic_friction;tissue_pressure_kpa;gauge_pressure_kpa;vertical_deg;horizontal_deg";
+
+fn row(params: &Params, t0: f64, s: &Recorded) -> String {
+    let layer = s.layer.as_deref().unwrap_or("");
+    let props = params
+        .properties
+        .iter()
+        .find(|p| p.name == layer)
+        .map(|p| p.properties);
+    let pressure = params
+        .pressures
+        .iter()
+        .find(|p| p.name == layer)
+        .map_or(0.0, |p| p.mean_kpa);
+    let p = |f: fn(&tuohy_model::params::Properties) -> f64| props.as_ref().map_or(0.0, f);
+    format!(
+        "{:.3};{:.3};{:.4};{:.4};{:.4};{:.3};{:.3};{:.3};{:.5};{:.5};{:.5};0;0;0;{layer};{};{};{};{};{};{};{};{pressure};{};{:.2};{:.2}",
+        s.time.secs() - t0,
+        s.depth_mm,
+        s.model_force_n[0],
+        s.model_force_n[1],
+        s.model_force_n[2],
+        s.tip_mm[0],
+        s.tip_mm[1],
+        s.tip_mm[2],
+        s.direction[0],
+        s.direction[1],
+        s.direction[2],
+        p(|x| x.stiffness),
+        p(|x| x.damping),
+        p(|x| x.static_friction),
+        p(|x| x.dynamic_friction),
+        p(|x| x.pop_through),
+        p(|x| x.punctured_static_friction),
+        p(|x| x.punctured_dynamic_friction),
+        s.pressure_kpa.map_or(String::new(), |v| format!("{v:.2}")),
+        s.vertical_deg,
+        s.horizontal_deg,
+    )
+}
+
+/// Writes the logs and/or the summary.
+pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    if a.csv.is_none() && !a.json {
+        return Err(UsageError("say what to export: --csv DIR and/or --json".into()).into());
+    }
+    let db = a.data.join("tuohy.db");
+    if !db.is_file() {
+        return Err(UsageError(format!(
+            "no session store at {} (pass --data DIR)",
+            db.display()
+        ))
+        .into());
+    }
+    let (store, _) = tuohy_server::store::Store::open(&db)?;
+    let detail = store
+        .session(a.session)?
+        .ok_or_else(|| UsageError(format!("no session {} in {}", a.session, db.display())))?;
+    if a.json {
+        serde_json::to_writer_pretty(&mut *out, &detail)?;
+        writeln!(out)?;
+    }
+    let Some(dir) = &a.csv else { return Ok(()) };
+    let file = a.data.join("recordings").join(&detail.session.recording);
+    let bytes = std::fs::read(&file)
+        .with_context(|| format!("cannot read the recording {}", file.display()))?;
+    let mut samples = Vec::new();
+    for m in mcap::MessageStream::new(&bytes)
+        .with_context(|| format!("{} is not an MCAP file", file.display()))?
+    {
+        let Ok(m) = m else { break }; // a torn end (a crashed session): keep what is there
+        if m.channel.topic == "/tuohy/sample" {
+            samples.push(
+                serde_json::from_slice::<Recorded>(&m.data)
+                    .with_context(|| format!("a bad sample in {}", file.display()))?,
+            );
+        }
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let t0 = samples.first().map_or(0.0, |s| s.time.secs());
+    let mut per_second = vec![HEADER.to_owned()];
+    let mut per_mm = vec![HEADER.to_owned()];
+    let (mut next_s, mut next_mm) = (0.0, 0.0);
+    for s in &samples {
+        if s.time.secs() - t0 >= next_s {
+            per_second.push(row(params, t0, s));
+            next_s += 1.0;
+        }
+        if s.depth_mm >= next_mm {
+            per_mm.push(row(params, t0, s));
+            next_mm = s.depth_mm.floor() + 1.0;
+        }
+    }
+    for (name, rows) in [("per-second", &per_second), ("per-mm", &per_mm)] {
+        let path = dir.join(format!("session-{}-{name}.csv", a.session));
+        std::fs::write(&path, rows.join("\n") + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        writeln!(out, "wrote {} ({} rows)", path.display(), rows.len() - 1)?;
+    }
+    Ok(())
+}

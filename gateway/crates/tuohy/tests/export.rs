@@ -1,0 +1,153 @@
+//! `tuohy export` on a session written by the server's own store and recorder.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+use std::process::Command;
+
+use tuohy_protocol as proto;
+use tuohy_server::recording::{Recorder, Setup};
+use tuohy_server::store::Store;
+
+fn sample(i: u64) -> proto::LiveSample {
+    let depth = i as f64 * 0.01; // 10 mm/s
+    proto::LiveSample {
+        tick: i as u32,
+        time: proto::Time::from_ns(1_000_000_000 + i * 1_000_000),
+        in_tissue: true,
+        tip_mm: [0.0, 0.0, -depth],
+        direction: [0.0, 0.0, -1.0],
+        depth_mm: depth,
+        front_mm: depth,
+        layer: Some(if depth < 3.0 { "skin" } else { "fat" }.into()),
+        stage: proto::StageMsg::Pre,
+        force: proto::ForceParts {
+            axial_n: 1.0 + depth,
+            ..proto::ForceParts::default()
+        },
+        model_force_n: [0.0, 0.0, 1.0 + depth],
+        rendered_force_n: [0.0, 0.0, 0.5],
+        vertical_deg: 0.0,
+        horizontal_deg: 0.0,
+        pressure_kpa: Some(6.0),
+        buttons: 2,
+        syringe_fitted: true,
+        plunger_pressed: true,
+        tool: proto::Tool::Tuohy,
+        safety_gain: 1.0,
+    }
+}
+
+#[test]
+fn export_writes_the_thesis_logs_and_the_summary() {
+    let data = std::env::temp_dir().join(format!("tuohy-export-{}", std::process::id()));
+    std::fs::create_dir_all(data.join("recordings")).unwrap();
+    let (store, _) = Store::open(&data.join("tuohy.db")).unwrap();
+    let patient = proto::PatientView {
+        patient: proto::PatientSpec {
+            weight_kg: 70.0,
+            height_m: 1.7,
+            age_years: 30.0,
+        },
+        scale_factor: 1.188,
+        bmi: 24.2,
+        layers: vec![],
+        dse_mm: 49.9,
+    };
+    let id = store
+        .begin_session(
+            "resident-07",
+            "needle_insertion",
+            &patient,
+            &proto::SessionOptions::default(),
+            "s.mcap",
+        )
+        .unwrap();
+    let setup = Setup {
+        session: proto::SessionView {
+            id: id as u32,
+            trainee: "resident-07".into(),
+            mode: "needle_insertion".into(),
+            options: proto::SessionOptions::default(),
+            patient,
+            started: proto::Time::from_ns(1_000_000_000),
+            outcome: proto::Outcome::Running,
+        },
+        device: proto::DeviceView {
+            backend: "sim".into(),
+            model: "m".into(),
+            serial: "s".into(),
+            nominal_max_force_n: 3.3,
+            max_continuous_force_n: 0.88,
+            max_stiffness_n_per_mm: 1.0,
+        },
+        software_version: "0.1.0".into(),
+        parameter_files: vec![],
+    };
+    let mut rec = Recorder::create(&data.join("recordings/s.mcap"), &setup, 1_000_000_000).unwrap();
+    for i in 0..2500 {
+        let s = sample(i);
+        rec.sample(
+            s.time.as_ns(),
+            &serde_json::to_string(&s).unwrap(),
+            s.tip_mm,
+            [0.0, 0.0, 0.0, 1.0],
+        )
+        .unwrap();
+    }
+    rec.finish().unwrap();
+    store.end_session(id, proto::Outcome::Ended, &[]).unwrap();
+    drop(store);
+
+    let csv = data.join("csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args([
+            "export",
+            &id.to_string(),
+            "--csv",
+            csv.to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let per_second =
+        std::fs::read_to_string(csv.join(format!("session-{id}-per-second.csv"))).unwrap();
+    let per_mm = std::fs::read_to_string(csv.join(format!("session-{id}-per-mm.csv"))).unwrap();
+    let header = per_second.lines().next().unwrap();
+    assert!(header.starts_with("time_s;depth_mm;force_x_n;force_y_n;force_z_n;position_x_mm"));
+    assert!(
+        header.contains(";stiffness;damping;") && header.ends_with(";vertical_deg;horizontal_deg")
+    );
+    // 2.5 s of samples: rows at 0, 1 and 2 s; 25 mm of depth: rows at 0, 1, ..., 24 mm.
+    assert_eq!(per_second.lines().count(), 1 + 3);
+    assert_eq!(per_mm.lines().count(), 1 + 25);
+    let second: Vec<&str> = per_second.lines().nth(2).unwrap().split(';').collect();
+    assert_eq!(second[0], "1.000");
+    assert_eq!(second[1], "10.000");
+    assert_eq!(second[14], "fat");
+    assert_eq!(second[15], "0.2", "fat's stiffness from table 18");
+    assert_eq!(second.len(), header.split(';').count());
+
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args([
+            "export",
+            &id.to_string(),
+            "--json",
+            "--data",
+            data.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["session"]["outcome"], "ended");
+
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args(["export", "999", "--json", "--data", data.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no session 999"));
+    std::fs::remove_dir_all(&data).unwrap();
+}
