@@ -130,6 +130,9 @@ impl Drop for ClientSlot {
     }
 }
 
+/// How long open connections may keep the server alive once it is shutting down.
+const DRAIN_DEADLINE: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// Serves `app` on `listener` until `shutdown` resolves; then, in order: force to zero, the open
 /// session closed, every socket closed with a reason, the listener, and the servo loop stopped.
 pub async fn serve(
@@ -145,6 +148,7 @@ pub async fn serve(
     let router = router(app.clone()).into_make_service_with_connect_info::<SocketAddr>();
     let station = Arc::clone(app.station());
     let cancel = app.cancel_token();
+    let (drain_tx, drain_rx) = tokio::sync::oneshot::channel::<()>();
     let graceful = async move {
         shutdown.await;
         tracing::info!("shutting down: force to zero first");
@@ -153,6 +157,7 @@ pub async fn serve(
             .await
             .is_ok();
         cancel.cancel();
+        let _draining = drain_tx.send(()).is_ok();
     };
     // Frames are small and latency matters: no Nagle delay (it holds frames up to 40 ms).
     let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
@@ -160,7 +165,19 @@ pub async fn serve(
             tracing::warn!(error = %e, "cannot disable Nagle's algorithm on a connection");
         }
     });
-    axum::serve(listener, router)
-        .with_graceful_shutdown(graceful)
-        .await
+    let server = axum::serve(listener, router).with_graceful_shutdown(graceful);
+    // A connection that never finishes (a half-sent request) must not keep the server alive.
+    tokio::select! {
+        result = server.into_future() => result,
+        () = async {
+            if drain_rx.await.is_ok() {
+                tokio::time::sleep(DRAIN_DEADLINE).await;
+            } else {
+                std::future::pending::<()>().await;
+            }
+        } => {
+            tracing::warn!("connections still open {} s after shutdown began; closing anyway", DRAIN_DEADLINE.as_secs());
+            Ok(())
+        }
+    }
 }

@@ -15,6 +15,21 @@ use tuohy_protocol::{self as proto, ClientMessage, Role, ServerMessage, close};
 
 use crate::App;
 
+/// How long one frame may take to leave: a client that stops reading is dropped (and, if it
+/// controls the station, released: force off) rather than stalling its task.
+const SEND_DEADLINE: Duration = Duration::from_secs(1);
+
+/// Sends one message within [`SEND_DEADLINE`]; false if the client is gone or stuck.
+async fn put(
+    tx: &mut futures_util::stream::SplitSink<WebSocket, Message>,
+    message: Message,
+) -> bool {
+    matches!(
+        tokio::time::timeout(SEND_DEADLINE, tx.send(message)).await,
+        Ok(Ok(()))
+    )
+}
+
 /// How long a client has to say hello.
 const HELLO_TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -184,8 +199,8 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
     };
     let mut events = station.events();
     let mut latest = station.latest();
-    let mut ok = tx.send(encode(&welcome)).await.is_ok()
-        && tx.send(encode(&station.snapshot())).await.is_ok();
+    let mut ok =
+        put(&mut tx, encode(&welcome)).await && put(&mut tx, encode(&station.snapshot())).await;
 
     let mut frames = tokio::time::interval(Duration::from_secs_f64(1.0 / f64::from(rate_hz)));
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -197,7 +212,7 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
     while ok {
         tokio::select! {
             () = cancel.cancelled() => {
-                let _gone = tx.send(close_frame(close::SHUTDOWN, "the server is shutting down")).await.is_err();
+                let _gone = !put(&mut tx, close_frame(close::SHUTDOWN, "the server is shutting down")).await;
                 break;
             }
             _ = frames.tick() => {
@@ -209,14 +224,14 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                 last_tick = Some(sample.tick);
                 let (recent, seq) = sample.recent_since(last_seq);
                 last_seq = seq;
-                ok = tx.send(state_frame(&sample.json, &recent, &station.health(lagged))).await.is_ok();
+                ok = put(&mut tx, state_frame(&sample.json, &recent, &station.health(lagged))).await;
             }
             event = events.recv() => match event {
-                Ok(event) => ok = tx.send(encode(&ServerMessage::Event { event })).await.is_ok(),
+                Ok(event) => ok = put(&mut tx, encode(&ServerMessage::Event { event })).await,
                 Err(RecvError::Lagged(n)) => {
                     lagged = lagged.saturating_add(u32::try_from(n).unwrap_or(u32::MAX));
                     tracing::warn!(client = id, missed = n, "slow client missed events; sending a snapshot");
-                    ok = tx.send(encode(&station.snapshot())).await.is_ok();
+                    ok = put(&mut tx, encode(&station.snapshot())).await;
                 }
                 Err(RecvError::Closed) => break,
             },
@@ -224,10 +239,10 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                 Some(Ok(Message::Text(text))) => {
                     if !bucket.take() {
                         if bucket.refused > app.config().server.max_messages_per_second {
-                            let _gone = tx.send(close_frame(close::LIMIT, "too many messages")).await.is_err();
+                            let _gone = !put(&mut tx, close_frame(close::LIMIT, "too many messages")).await;
                             break;
                         }
-                        ok = tx.send(error("rate_limited", format!("at most {} messages a second", app.config().server.max_messages_per_second))).await.is_ok();
+                        ok = put(&mut tx, error("rate_limited", format!("at most {} messages a second", app.config().server.max_messages_per_second))).await;
                         continue;
                     }
                     let reply = match decode(&text) {
@@ -237,14 +252,20 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                         Ok(m) => station.control(m).err().map(|r| error(r.code, r.message)),
                     };
                     if let Some(reply) = reply {
-                        ok = tx.send(reply).await.is_ok();
+                        ok = put(&mut tx, reply).await;
                     }
                 }
-                Some(Ok(Message::Binary(_))) => ok = tx.send(error("bad_message", "binary frames are not accepted; send JSON text")).await.is_ok(),
+                Some(Ok(Message::Binary(_))) => {
+                    if !bucket.take() && bucket.refused > app.config().server.max_messages_per_second {
+                        let _gone = !put(&mut tx, close_frame(close::LIMIT, "too many messages")).await;
+                        break;
+                    }
+                    ok = put(&mut tx, error("bad_message", "binary frames are not accepted; send JSON text")).await;
+                }
                 Some(Ok(Message::Close(_))) | None => break,
                 Some(Ok(_)) => {} // ping and pong are answered by the socket itself
                 Some(Err(e)) => {
-                    let _gone = tx.send(close_frame(close::LIMIT, &format!("bad frame: {e}"))).await.is_err();
+                    let _gone = !put(&mut tx, close_frame(close::LIMIT, &format!("bad frame: {e}"))).await;
                     break;
                 }
             },

@@ -54,6 +54,8 @@ pub struct Latest {
     pub json: String,
     /// Its sequence number (every sample the pump has seen, counted).
     pub seq: u64,
+    /// Whether the needle was in the patient.
+    pub in_tissue: bool,
     /// The last [`WINDOW`] samples' plot values, oldest first, ending with this one.
     recent: Arc<[Point]>,
 }
@@ -524,9 +526,11 @@ impl Station {
         if *c != 0 && *c != id {
             return false;
         }
+        // Armed under the lock: a release racing with this claim cannot disarm the new
+        // controller after it has armed.
         *c = id;
-        drop(c);
         self.arm.arm();
+        drop(c);
         tracing::info!(client = id, "controller connected; force armed");
         true
     }
@@ -540,11 +544,13 @@ impl Station {
             return;
         }
         *c = 0;
-        drop(c);
         self.arm.disarm();
         self.command(Command::SetPlunger(false));
-        tracing::info!(client = id, "controller left; force zeroed");
+        // The session ends under the lock too, so a new controller's session is never the one
+        // interrupted.
         self.finish_session(proto::Outcome::Interrupted);
+        drop(c);
+        tracing::info!(client = id, "controller left; force zeroed");
     }
 
     /// Whether `id` controls the station.
@@ -696,7 +702,9 @@ impl Station {
             options.false_lor,
             stiffness,
         )?;
-        self.finish_session(proto::Outcome::Interrupted);
+        if self.latest.borrow().as_ref().is_some_and(|l| l.in_tissue) {
+            return Err(Refusal { code: "needle_in_patient", message: "withdraw the needle from the patient first: a new patient can only be loaded with the needle out".into() });
+        }
         let pushed = self
             .models
             .lock()
@@ -708,6 +716,7 @@ impl Station {
                 message: "a new patient is still being loaded; try again".into(),
             });
         }
+        self.finish_session(proto::Outcome::Interrupted);
         let started = proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns());
         let recording = format!("session-{}.mcap", (crate::store::now_s() * 1000.0) as u64);
         let options = proto::SessionOptions {
@@ -889,8 +898,11 @@ impl Station {
     }
 
     fn publish(&self, event: proto::Event) {
+        // Only a running session logs events (and its own end).
         if let Ok(mut s) = self.sessions.lock()
-            && s.current.is_some()
+            && s.current.as_ref().is_some_and(|v| {
+                v.outcome == proto::Outcome::Running || event.kind == proto::EventKind::SessionEnded
+            })
         {
             if s.events.len() == SNAPSHOT_EVENTS {
                 s.events.pop_front();
@@ -1021,6 +1033,7 @@ impl Station {
                     json,
                     seq,
                     recent,
+                    in_tissue: s.model.in_tissue,
                 })));
             }
             while let Ok(old) = retired.pop() {

@@ -216,6 +216,13 @@ async fn losing_the_controller_zeroes_the_force_and_interrupts_the_session() {
     };
     wait_for(&mut watch, 3.0, |m| matches!(m, ServerMessage::State { sample, .. } if sample.safety_gain == 1.0 && sample.in_tissue && force(sample) > 0.3)).await;
 
+    // A new patient cannot be loaded with the needle in this one.
+    send(&mut ctl, &start_session()).await;
+    let e = wait_for(&mut ctl, 2.0, |m| matches!(m, ServerMessage::Error { .. })).await;
+    assert!(
+        matches!(&e, ServerMessage::Error { code, .. } if code == "needle_in_patient"),
+        "{e:?}"
+    );
     drop(ctl); // the controller's browser closes, without a word
     let ended = wait_for(
         &mut watch,
