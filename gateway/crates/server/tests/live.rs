@@ -7,7 +7,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{Next, Server, connect, hello, next, next_msg, send, wait_for};
+use common::{Next, Server, connect, hello, next, next_msg, send, wait_event, wait_for};
 use futures_util::SinkExt;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -59,12 +59,7 @@ async fn a_session_shows_the_layers_in_order_the_loss_of_resistance_and_its_end(
     let mut ws = connect(&server.url()).await;
     welcomed(&mut ws, Role::Control).await;
     send(&mut ws, &start_session()).await;
-    wait_for(
-        &mut ws,
-        3.0,
-        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionStarted),
-    )
-    .await;
+    wait_event(&mut ws, 3.0, EventKind::SessionStarted).await;
 
     // The hand comes down through the skin along the midline at 10 mm/s, past the epidural space.
     let dse = 42.0 * (0.625 + (1.1 * 70.0 / (1.7 * 1.7) - 0.1 * 30.0) / 42.0);
@@ -123,15 +118,7 @@ async fn a_session_shows_the_layers_in_order_the_loss_of_resistance_and_its_end(
     assert!(states > 300, "{states} state frames in about 6 s at 120 Hz");
 
     send(&mut ws, &ClientMessage::EndSession {}).await;
-    let ended = wait_for(
-        &mut ws,
-        3.0,
-        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionEnded),
-    )
-    .await;
-    let ServerMessage::Event { event } = ended else {
-        unreachable!()
-    };
+    let event = wait_event(&mut ws, 3.0, EventKind::SessionEnded).await;
     assert!(event.detail.ends_with("ended"), "{}", event.detail);
     server.stop().await;
 }
@@ -196,12 +183,7 @@ async fn losing_the_controller_zeroes_the_force_and_interrupts_the_session() {
     let mut watch = connect(&server.url()).await;
     welcomed(&mut watch, Role::Watch).await;
     send(&mut ctl, &start_session()).await;
-    wait_for(
-        &mut watch,
-        3.0,
-        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionStarted),
-    )
-    .await;
+    wait_event(&mut watch, 3.0, EventKind::SessionStarted).await;
     // Into the interspinous ligament and hold there, pushing.
     for i in 0..300 {
         send(&mut ctl, &target(-5.0 + i as f64 * 0.1)).await;
@@ -224,15 +206,7 @@ async fn losing_the_controller_zeroes_the_force_and_interrupts_the_session() {
         "{e:?}"
     );
     drop(ctl); // the controller's browser closes, without a word
-    let ended = wait_for(
-        &mut watch,
-        3.0,
-        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionEnded),
-    )
-    .await;
-    let ServerMessage::Event { event } = ended else {
-        unreachable!()
-    };
+    let event = wait_event(&mut watch, 3.0, EventKind::SessionEnded).await;
     assert!(event.detail.contains("interrupted"), "{}", event.detail);
     // Every sample from one tick after the session ended renders nothing.
     let after = event.time.as_ns() + 1_500_000;
@@ -362,23 +336,13 @@ async fn a_session_is_recorded_to_an_mcap_file() {
     let mut ws = connect(&server.url()).await;
     welcomed(&mut ws, Role::Control).await;
     send(&mut ws, &start_session()).await;
-    wait_for(
-        &mut ws,
-        3.0,
-        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionStarted),
-    )
-    .await;
+    wait_event(&mut ws, 3.0, EventKind::SessionStarted).await;
     for i in 0..150 {
         send(&mut ws, &target(-5.0 + i as f64 * 0.1)).await;
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     send(&mut ws, &ClientMessage::EndSession {}).await;
-    wait_for(
-        &mut ws,
-        3.0,
-        |m| matches!(m, ServerMessage::Event { event } if event.kind == EventKind::SessionEnded),
-    )
-    .await;
+    wait_event(&mut ws, 3.0, EventKind::SessionEnded).await;
     assert_eq!(
         server.app.station().recorder_dropped(),
         0,

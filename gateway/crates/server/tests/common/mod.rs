@@ -137,3 +137,21 @@ pub async fn wait_for(
         }
     }
 }
+
+/// Waits for the next event of `kind`, up to `secs`, and returns it.
+pub async fn wait_event(
+    ws: &mut Ws,
+    secs: f64,
+    kind: tuohy_protocol::EventKind,
+) -> tuohy_protocol::Event {
+    match wait_for(
+        ws,
+        secs,
+        |m| matches!(m, ServerMessage::Event { event } if event.kind == kind),
+    )
+    .await
+    {
+        ServerMessage::Event { event } => event,
+        _ => unreachable!("wait_for returned what it waited for"),
+    }
+}
