@@ -34,6 +34,11 @@ impl FakeClock {
     pub fn advance(&self, dt_ns: u64) {
         self.0.fetch_add(dt_ns, Ordering::SeqCst);
     }
+
+    /// Sets the clock to `t_ns`.
+    pub fn set(&self, t_ns: u64) {
+        self.0.store(t_ns, Ordering::SeqCst);
+    }
 }
 
 impl Clock for FakeClock {

@@ -32,6 +32,30 @@ impl DeviceState {
         self.rotation * Vector3::new(0.0, 0.0, -1.0)
     }
 
+    /// The state at the resolution the loop works and records at: position to 0.1 um,
+    /// velocity to 1 um/s, the rotation's coordinates to 1e-7 and the temperature to 1e-4.
+    ///
+    /// Far below what any Touch resolves (about 55 um), and it lets a recording hold every frame
+    /// exactly in a few decimal digits, so that a replay is bit for bit the session it records
+    /// and a minute of recording stays small. Idempotent: a quantized state quantizes to itself.
+    pub fn quantized(&self) -> Self {
+        fn q(v: f64, step: f64) -> f64 {
+            let r = (v / step).round() * step;
+            if r.is_finite() { r } else { v }
+        }
+        let c = self.rotation.coords;
+        let quat =
+            nalgebra::Quaternion::new(q(c.w, 1e-7), q(c.x, 1e-7), q(c.y, 1e-7), q(c.z, 1e-7));
+        Self {
+            position_mm: self.position_mm.map(|v| q(v, 1e-4)),
+            // Off the unit sphere by at most 2e-7: the model normalizes the direction it is given.
+            rotation: UnitQuaternion::new_unchecked(quat),
+            velocity_mm_s: self.velocity_mm_s.map(|v| q(v, 1e-3)),
+            buttons: self.buttons,
+            motor_temperature: self.motor_temperature.map(|t| q(t, 1e-4)),
+        }
+    }
+
     /// A stylus at rest at `position_mm`, pointing along `rotation`'s -Z.
     pub fn at_rest(position_mm: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Self {
         Self {
@@ -105,6 +129,24 @@ pub trait Device: Send {
 
     /// A command for the device itself (the simulated hand's target); others ignore it.
     fn command(&mut self, _command: &DeviceCommand) {}
+
+    /// For a recording played back: the loop's own state as it was at the frame just read
+    /// (syringe, plunger, sliders), which the loop takes instead of its own. Live devices have
+    /// none.
+    fn recorded_inputs(&self) -> RecordedInputs {
+        RecordedInputs::default()
+    }
+}
+
+/// The loop's state at a recorded frame, as [`Device::recorded_inputs`] gives it back.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RecordedInputs {
+    /// Whether the saline syringe was fitted.
+    pub syringe_fitted: Option<bool>,
+    /// Whether the plunger was pressed.
+    pub plunger_pressed: Option<bool>,
+    /// The sliders, when they changed at this frame.
+    pub influences: Option<tuohy_model::Influences>,
 }
 
 /// Commands that only some backends act on.

@@ -16,4 +16,5 @@ pub mod touch;
 
 pub use device::{
     BUTTON_1, BUTTON_2, Device, DeviceCommand, DeviceError, DeviceFacts, DeviceState,
+    RecordedInputs,
 };

@@ -29,7 +29,15 @@ pub struct Sample {
     pub tick: u64,
     /// When the tick started, ns (the loop's clock).
     pub t_ns: u64,
-    /// The stylus as the device reported it (device frame).
+    /// The time since the previous tick that the model was stepped by, ns.
+    pub dt_ns: u64,
+    /// Which model stepped: 0 for the one the loop started with, then one more for every model
+    /// swapped in (so a session's samples are told from the previous patient's).
+    pub model_generation: u32,
+    /// The sliders in force.
+    pub influences: Influences,
+    /// The stylus as the device reported it (device frame), at the loop's resolution
+    /// ([`DeviceState::quantized`]).
     pub device: DeviceState,
     /// The needle tip, patient frame, mm.
     pub tip_mm: Vector3<f64>,
@@ -205,6 +213,7 @@ pub struct Servo<C: Clock> {
     syringe_fitted: bool,
     plunger_command: bool,
     last_buttons: u8,
+    model_generation: u32,
 }
 
 /// The most commands a tick applies; the rest wait for the next tick.
@@ -254,6 +263,7 @@ impl<C: Clock> Servo<C> {
             syringe_fitted: false,
             plunger_command: false,
             last_buttons: 0,
+            model_generation: 0,
         };
         let channels = ServoChannels {
             arm: armed,
@@ -269,6 +279,12 @@ impl<C: Clock> Servo<C> {
     /// The loop's statistics.
     pub fn stats(&self) -> &Arc<LoopStats> {
         &self.stats
+    }
+
+    /// Takes the previous tick to have started at `t_ns`, so that the first tick's period (the
+    /// model's first step) is a recorded one rather than the nominal period: for a replay.
+    pub fn continue_from(&mut self, t_ns: u64) {
+        self.last_start_ns = Some(t_ns);
     }
 
     /// The safety layer's state.
@@ -317,6 +333,7 @@ impl<C: Clock> Servo<C> {
             && let Ok(new) = self.models.pop()
         {
             let old = std::mem::replace(&mut self.model, new);
+            self.model_generation = self.model_generation.wrapping_add(1);
             if let Err(rtrb::PushError::Full(old)) = self.retired.push(old) {
                 // Cannot happen (a slot was free); never free a model here: leak it instead.
                 std::mem::forget(old);
@@ -347,7 +364,7 @@ impl<C: Clock> Servo<C> {
         self.apply_commands(device);
 
         let state = match device.read(start_ns) {
-            Ok(s) => s,
+            Ok(s) => s.quantized(),
             Err(e) => {
                 let _ = device.write(Vector3::zeros()).is_ok(); // the frame must end; the read's error is the one reported
                 return self.device_error(e);
@@ -362,7 +379,17 @@ impl<C: Clock> Servo<C> {
             self.syringe_fitted = !self.syringe_fitted;
         }
         self.last_buttons = state.buttons;
-        let plunger_pressed = self.plunger_command || state.buttons & BUTTON_2 != 0;
+        let mut plunger_pressed = self.plunger_command || state.buttons & BUTTON_2 != 0;
+        let recorded = device.recorded_inputs();
+        if let Some(fitted) = recorded.syringe_fitted {
+            self.syringe_fitted = fitted;
+        }
+        if let Some(pressed) = recorded.plunger_pressed {
+            plunger_pressed = pressed;
+        }
+        if let Some(influences) = recorded.influences {
+            let _refused = self.model.set_influences(influences).is_err();
+        }
         let dt_s = period_ns.min(100_000_000) as f64 * 1e-9;
         let input = ModelInput {
             dt_s,
@@ -406,6 +433,9 @@ impl<C: Clock> Servo<C> {
         let sample = Sample {
             tick: self.tick,
             t_ns: start_ns,
+            dt_ns: period_ns,
+            model_generation: self.model_generation,
+            influences: self.model.config().influences,
             device: state,
             tip_mm,
             model: out,
