@@ -296,7 +296,12 @@ period_p99_us: number,
 /**
  * Events this client missed because it was slow (it then gets a fresh snapshot).
  */
-events_lagged: number, };
+events_lagged: number, 
+/**
+ * Whether the servo loop is running; false once it has stopped (the device failed, or a
+ * replay reached the recording's end).
+ */
+loop_running: boolean, };
 
 export type EventKind = "contact" | "puncture" | "entered_layer" | "loss_of_resistance" | "dural_puncture" | "bone_contact" | "false_loss_of_resistance" | "exit" | "session_started" | "session_ended";
 

@@ -60,9 +60,11 @@ fn live_session() -> Vec<Sample> {
         match i {
             10 => ch.models.push(Box::new(model(77))).unwrap(),
             2000 => {
-                let mut inf = Influences::default();
-                inf.damping = 0.4;
-                inf.bending = 0.0;
+                let inf = Influences {
+                    damping: 0.4,
+                    bending: 0.0,
+                    ..Influences::default()
+                };
                 ch.commands.push(Command::SetInfluences(inf)).unwrap();
             }
             3000 => ch.commands.push(Command::SetSyringe(true)).unwrap(),

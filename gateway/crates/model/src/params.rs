@@ -601,6 +601,33 @@ impl Params {
         Self::parse(&Sources::builtin()).expect("the embedded parameter files are valid (tested)")
     }
 
+    /// Parses the files as [`Params::files`] holds them (a recording carries them so): the seven
+    /// files in [`ASSET_FILES`]' order, each with the name it was read by.
+    pub fn from_files(files: &[(String, String)]) -> Result<Self, ParamError> {
+        if files.len() != ASSET_FILES.len() {
+            return Err(ParamError::new(
+                "parameter files",
+                "files",
+                format!(
+                    "{} files where {} are needed ({})",
+                    files.len(),
+                    ASSET_FILES.len(),
+                    ASSET_FILES.join(", ")
+                ),
+            ));
+        }
+        let t = |i: usize| (files[i].0.as_str(), files[i].1.as_str());
+        Self::parse(&Sources {
+            holton: t(0),
+            okamura: t(1),
+            stack: t(2),
+            pressures: t(3),
+            properties: t(4),
+            needles: t(5),
+            training: t(6),
+        })
+    }
+
     /// Parses and validates every file, then checks that they agree with each other.
     pub fn parse(src: &Sources<'_>) -> Result<Self, ParamError> {
         let holton: ForceLawSet = parse_toml(src.holton)?;

@@ -322,6 +322,9 @@ pub struct Health {
     pub period_p99_us: f64,
     /// Events this client missed because it was slow (it then gets a fresh snapshot).
     pub events_lagged: u32,
+    /// Whether the servo loop is running; false once it has stopped (the device failed, or a
+    /// replay reached the recording's end).
+    pub loop_running: bool,
 }
 
 /// What happened.

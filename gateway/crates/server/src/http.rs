@@ -176,6 +176,11 @@ struct DeviceBody {
     late_ticks: u64,
     dropped_samples: u64,
     faults: u64,
+    /// Samples the session recorder had no room for since the server started (must stay 0).
+    recorder_dropped_samples: u64,
+    /// With `--device replay:FILE`: the replay's progress and its tick-by-tick agreement with
+    /// the recording.
+    replay: Option<crate::station::ReplayStatus>,
 }
 
 /// The device's facts and the servo loop's statistics.
@@ -198,6 +203,8 @@ async fn device(State(app): State<App>) -> Json<DeviceBody> {
         late_ticks: st.late_ticks,
         dropped_samples: st.dropped_samples,
         faults: st.faults,
+        recorder_dropped_samples: s.recorder_dropped(),
+        replay: s.replay_status(),
     })
 }
 

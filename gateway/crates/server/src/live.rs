@@ -206,6 +206,7 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_seq = latest.borrow().as_ref().map_or(0, |l| l.seq);
     let mut last_tick = None;
+    let mut last_sent = tokio::time::Instant::now();
     let mut lagged: u32 = 0;
     let mut bucket = Bucket::new(app.config().server.max_messages_per_second);
     let cancel = app.cancel_token();
@@ -218,10 +219,13 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
             _ = frames.tick() => {
                 let sample = latest.borrow_and_update().clone();
                 let Some(sample) = sample else { continue };
-                if last_tick == Some(sample.tick) {
+                // A loop that has stopped sends no new samples: the same one goes out once a
+                // second with the health that says so, so that no HUD freezes unexplained.
+                if last_tick == Some(sample.tick) && last_sent.elapsed() < Duration::from_secs(1) {
                     continue;
                 }
                 last_tick = Some(sample.tick);
+                last_sent = tokio::time::Instant::now();
                 let (recent, seq) = sample.recent_since(last_seq);
                 last_seq = seq;
                 ok = put(&mut tx, state_frame(&sample.json, &recent, &station.health(lagged))).await;
@@ -249,7 +253,7 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                         Err(e) => Some(error("bad_message", e)),
                         Ok(ClientMessage::Hello { .. }) => Some(error("bad_message", "hello is only the first message")),
                         Ok(_) if !controller => Some(error("not_controller", "this client watches; only the controlling client may send commands")),
-                        Ok(m) => station.control(m).err().map(|r| error(r.code, r.message)),
+                        Ok(m) => station.control(id, m).err().map(|r| error(r.code, r.message)),
                     };
                     if let Some(reply) = reply {
                         ok = put(&mut tx, reply).await;

@@ -160,6 +160,7 @@ struct Recording {
 enum RecMsg {
     Sample(Box<Sample>),
     Event(proto::Event),
+    Command(crate::recording::CommandRecord),
 }
 
 /// How many messages may wait for the recorder (4 s of samples).
@@ -180,6 +181,183 @@ enum Runner {
 enum Opened {
     Own(Box<dyn Device>),
     Touch(tuohy_haptics::touch::TouchDevice),
+    Replay(Box<tuohy_haptics::replay::ReplayDevice>),
+}
+
+/// What a replay plays: the recorded session, its parameters and its device input.
+struct Replaying {
+    setup: crate::recording::Setup,
+    params: Arc<Params>,
+    frames: Vec<tuohy_haptics::replay::ReplayFrame>,
+    /// Every recorded tick's model force, gauge pressure and depth, as recorded, to compare the
+    /// replay against.
+    expected: Vec<Expected>,
+}
+
+/// What a replayed tick must reproduce.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+struct Expected {
+    model_force_n: [f64; 3],
+    pressure_kpa: Option<f64>,
+    depth_mm: f64,
+}
+
+/// A replay's progress and its agreement with the recording, tick by tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+pub struct ReplayStatus {
+    /// The recording's session.
+    pub session: u32,
+    /// Ticks the recording holds.
+    pub recorded_ticks: u64,
+    /// Ticks replayed so far.
+    pub replayed_ticks: u64,
+    /// Replayed ticks whose model force, gauge pressure or depth differs from the recorded one
+    /// (0 unless the model or its parameters changed since the recording).
+    pub mismatched_ticks: u64,
+    /// The first of them, if any.
+    pub first_mismatch: Option<u64>,
+}
+
+/// The replay's check, shared with the pump.
+struct ReplayCheck {
+    session: u32,
+    expected: Vec<Expected>,
+    replayed: std::sync::atomic::AtomicU64,
+    mismatched: std::sync::atomic::AtomicU64,
+    first_mismatch: std::sync::atomic::AtomicU64,
+}
+
+impl ReplayCheck {
+    /// Compares the next replayed sample with the recorded one (the pump, in order).
+    fn check(&self, s: &Sample) {
+        let i = self.replayed.fetch_add(1, Ordering::Relaxed);
+        let f = s.model.force_n;
+        let got = Expected {
+            model_force_n: [f.x, f.y, f.z].map(|v| round_to(v, FORCE_STEP_N)),
+            pressure_kpa: s
+                .plunger_pressed
+                .then(|| round_to(s.model.pressure_kpa, PRESSURE_STEP_KPA)),
+            depth_mm: round_to(s.model.depth_mm, LENGTH_STEP_MM),
+        };
+        if usize::try_from(i).ok().and_then(|i| self.expected.get(i)) != Some(&got) {
+            self.mismatched.fetch_add(1, Ordering::Relaxed);
+            let _first = self.first_mismatch.compare_exchange(
+                u64::MAX,
+                i,
+                Ordering::Relaxed,
+                Ordering::Relaxed,
+            );
+        }
+    }
+
+    fn status(&self) -> ReplayStatus {
+        let first = self.first_mismatch.load(Ordering::Relaxed);
+        ReplayStatus {
+            session: self.session,
+            recorded_ticks: self.expected.len() as u64,
+            replayed_ticks: self.replayed.load(Ordering::Relaxed),
+            mismatched_ticks: self.mismatched.load(Ordering::Relaxed),
+            first_mismatch: (first != u64::MAX).then_some(first),
+        }
+    }
+}
+
+/// The resolution of forces in samples, N.
+const FORCE_STEP_N: f64 = 1e-5;
+/// The resolution of lengths in samples, mm.
+const LENGTH_STEP_MM: f64 = 1e-4;
+/// The resolution of pressures in samples, kPa.
+const PRESSURE_STEP_KPA: f64 = 1e-4;
+
+impl Replaying {
+    fn load(path: &std::path::Path) -> anyhow_like::Result<Self> {
+        let rec = crate::recording::read(path).map_err(|e| anyhow_like::msg(e.to_string()))?;
+        if rec.inputs.is_empty() {
+            return Err(anyhow_like::msg(format!(
+                "{} has no device input to replay (no /tuohy/input messages)",
+                path.display()
+            )));
+        }
+        if !rec.finished {
+            tracing::warn!(path = %path.display(), ticks = rec.inputs.len(), "the recording was not finished (a crashed session): replaying what it holds");
+        }
+        let params = Params::from_files(&rec.setup.parameter_files).map_err(|e| {
+            anyhow_like::msg(format!(
+                "{}: the recorded parameter files do not parse: {e}",
+                path.display()
+            ))
+        })?;
+        let mut expected = Vec::with_capacity(rec.samples.len());
+        for (i, data) in rec.samples.iter().enumerate() {
+            let f: Expected = serde_json::from_slice(data).map_err(|e| {
+                anyhow_like::msg(format!(
+                    "{}: sample {i} does not decode: {e}",
+                    path.display()
+                ))
+            })?;
+            expected.push(f);
+        }
+        let ticks = rec.inputs.len().min(expected.len());
+        expected.truncate(ticks);
+        let frames = rec.inputs[..ticks]
+            .iter()
+            .map(crate::recording::DeviceInput::frame)
+            .collect();
+        Ok(Self {
+            setup: rec.setup,
+            params: Arc::new(params),
+            frames,
+            expected,
+        })
+    }
+
+    /// The recorded device's facts (the limits the session ran with).
+    fn facts(&self) -> DeviceFacts {
+        let d = &self.setup.device;
+        DeviceFacts {
+            model: d.model.clone(),
+            serial: d.serial.clone(),
+            nominal_max_force_n: d.nominal_max_force_n,
+            max_continuous_force_n: d.max_continuous_force_n,
+            max_stiffness_n_per_mm: d.max_stiffness_n_per_mm,
+            ..SimDevice::touch_like_facts()
+        }
+    }
+
+    /// The session's model, built as the session built it.
+    fn model(&self, stiffness: f64) -> anyhow_like::Result<Model> {
+        let s = &self.setup.session;
+        let p = &s.patient.patient;
+        let patient = Patient::new(p.weight_kg, p.height_m, p.age_years)
+            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let needle = Needle::from_gauge(
+            &self.params.needles,
+            tip_type(s.options.tip),
+            &s.options.gauge,
+        )
+        .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let seed = s
+            .options
+            .seed
+            .ok_or_else(|| anyhow_like::msg("the recording has no pressure seed".into()))?;
+        model_for(
+            &self.params,
+            &patient,
+            needle,
+            u64::from(seed),
+            s.options.false_lor,
+            stiffness,
+        )
+        .map_err(|e| anyhow_like::msg(e.message))
+    }
+}
+
+fn tip_type(t: proto::Tip) -> TipType {
+    match t {
+        proto::Tip::Beveled => TipType::Beveled,
+        proto::Tip::Coned => TipType::Coned,
+        proto::Tip::Triangular => TipType::Triangular,
+    }
 }
 
 /// The station, shared by every connection.
@@ -204,6 +382,12 @@ pub struct Station {
     pump: Mutex<Option<std::thread::JoinHandle<()>>>,
     started_ns: u64,
     sessions_started: AtomicU32,
+    /// The recorded session a replay station plays (it takes no commands).
+    replaying: Option<proto::SessionView>,
+    /// The replay's tick-by-tick comparison with the recording.
+    replay_check: Option<ReplayCheck>,
+    /// Models sent to the loop: the generation the next session's samples carry.
+    models_pushed: AtomicU32,
     /// Where recordings go.
     recordings_dir: std::path::PathBuf,
     /// The session store.
@@ -281,6 +465,7 @@ fn tool_of(code: u8) -> proto::Tool {
 impl Station {
     /// Opens the device, builds the idle patient's model and starts the loop and the pump.
     pub fn start(params: Arc<Params>, config: &Config) -> anyhow_like::Result<Arc<Self>> {
+        let mut replaying = None;
         let device = match config
             .device()
             .map_err(|e| anyhow_like::msg(e.to_string()))?
@@ -311,17 +496,23 @@ impl Station {
                 Opened::Touch(dev)
             }
             DeviceChoice::Replay(path) => {
-                return Err(anyhow_like::msg(format!(
-                    "replay of {} needs the sessions' recording format (the sessions issue)",
-                    path.display()
-                )));
+                let r = Replaying::load(&path)?;
+                let frames = r.frames.clone();
+                let device = tuohy_haptics::replay::ReplayDevice::new(r.facts(), frames);
+                replaying = Some(r);
+                Opened::Replay(Box::new(device))
             }
         };
         let facts = match &device {
             Opened::Own(d) => d.facts().clone(),
             Opened::Touch(d) => d.facts().clone(),
+            Opened::Replay(d) => d.facts().clone(),
         };
-        let scale = config.servo.motion_scale;
+        // A replay runs with the recorded parameters and motion scale.
+        let params = replaying.as_ref().map_or(params, |r| Arc::clone(&r.params));
+        let scale = replaying
+            .as_ref()
+            .map_or(config.servo.motion_scale, |r| r.setup.motion_scale);
         let servo_config = ServoConfig {
             patient_from_device: nalgebra::Similarity3::from_scaling(scale),
             start_armed: false,
@@ -333,10 +524,48 @@ impl Station {
         let needle = Needle::from_gauge(&params.needles, TipType::Beveled, "18G")
             .map_err(|e| anyhow_like::msg(e.to_string()))?;
         let stiffness = servo_config.model_stiffness_limit_n_per_mm(facts.max_stiffness_n_per_mm);
-        let model = model_for(&params, &idle, needle, 1, false, stiffness)
-            .map_err(|e| anyhow_like::msg(e.message))?;
-        let (servo, channels) = Servo::new(MonotonicClock, model, &facts, servo_config)
-            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let model = match &replaying {
+            Some(r) => r.model(stiffness)?,
+            None => model_for(&params, &idle, needle, 1, false, stiffness)
+                .map_err(|e| anyhow_like::msg(e.message))?,
+        };
+        let options = ThreadOptions {
+            realtime_priority: (config.servo.realtime_priority > 0)
+                .then_some(config.servo.realtime_priority),
+            cpu: usize::try_from(config.servo.cpu).ok(),
+        };
+        let servo_error = |e: tuohy_haptics::servo::ServoError| anyhow_like::msg(e.to_string());
+        let thread_error =
+            |e: std::io::Error| anyhow_like::msg(format!("cannot start the servo thread: {e}"));
+        let (runner, channels) = match device {
+            Opened::Replay(device) => {
+                // The replay's clock is the recording's: the model steps by the recorded periods.
+                let (mut servo, channels) =
+                    Servo::new(device.clock(), model, &facts, servo_config).map_err(servo_error)?;
+                if let Some(t) = device.previous_tick_ns() {
+                    servo.continue_from(t);
+                }
+                let thread = ServoThread::spawn(servo, device, options).map_err(thread_error)?;
+                tracing::info!(backend = facts.backend, path = %config.station.device, "replaying a recording");
+                (Runner::Thread(thread), channels)
+            }
+            Opened::Own(device) => {
+                let (servo, channels) =
+                    Servo::new(MonotonicClock, model, &facts, servo_config).map_err(servo_error)?;
+                let thread = ServoThread::spawn(servo, device, options).map_err(thread_error)?;
+                tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
+                (Runner::Thread(thread), channels)
+            }
+            Opened::Touch(device) => {
+                let (servo, channels) =
+                    Servo::new(MonotonicClock, model, &facts, servo_config).map_err(servo_error)?;
+                let (running, reason) = device
+                    .run_servo(servo)
+                    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+                tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, "device opened, servo loop running in OpenHaptics' scheduler");
+                (Runner::Touch(running, reason), channels)
+            }
+        };
         let ServoChannels {
             arm,
             samples,
@@ -345,26 +574,6 @@ impl Station {
             retired,
             stats,
         } = channels;
-        let options = ThreadOptions {
-            realtime_priority: (config.servo.realtime_priority > 0)
-                .then_some(config.servo.realtime_priority),
-            cpu: usize::try_from(config.servo.cpu).ok(),
-        };
-        let runner = match device {
-            Opened::Own(device) => {
-                let thread = ServoThread::spawn(servo, device, options)
-                    .map_err(|e| anyhow_like::msg(format!("cannot start the servo thread: {e}")))?;
-                tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
-                Runner::Thread(thread)
-            }
-            Opened::Touch(device) => {
-                let (running, reason) = device
-                    .run_servo(servo)
-                    .map_err(|e| anyhow_like::msg(e.to_string()))?;
-                tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, "device opened, servo loop running in OpenHaptics' scheduler");
-                Runner::Touch(running, reason)
-            }
-        };
         std::fs::create_dir_all(&config.station.data_dir).map_err(|e| {
             anyhow_like::msg(format!(
                 "cannot create the data directory {}: {e}",
@@ -391,7 +600,10 @@ impl Station {
             models: Mutex::new(models),
             stats,
             latest,
-            health: RwLock::new(proto::Health::default()),
+            health: RwLock::new(proto::Health {
+                loop_running: true,
+                ..proto::Health::default()
+            }),
             events,
             sessions: Mutex::new(Sessions::default()),
             controller: Mutex::new(0),
@@ -402,6 +614,15 @@ impl Station {
             pump: Mutex::new(None),
             started_ns: tuohy_haptics::rt::monotonic_ns(),
             sessions_started: AtomicU32::new(0),
+            models_pushed: AtomicU32::new(0),
+            replay_check: replaying.as_ref().map(|r| ReplayCheck {
+                session: r.setup.session.id,
+                expected: r.expected.clone(),
+                replayed: std::sync::atomic::AtomicU64::new(0),
+                mismatched: std::sync::atomic::AtomicU64::new(0),
+                first_mismatch: std::sync::atomic::AtomicU64::new(u64::MAX),
+            }),
+            replaying: replaying.map(|r| r.setup.session),
             recordings_dir: config.station.data_dir.join("recordings"),
             store,
             recording_tx: RwLock::new(None),
@@ -506,6 +727,25 @@ impl Station {
             dropped_samples: c(s.dropped_samples),
             period_p99_us: s.period_p99_us,
             events_lagged: 0,
+            loop_running: self.loop_running(),
+        }
+    }
+
+    /// A replay's progress and agreement with its recording; `None` unless replaying.
+    pub fn replay_status(&self) -> Option<ReplayStatus> {
+        self.replay_check.as_ref().map(ReplayCheck::status)
+    }
+
+    /// Whether the servo loop is still running (a busy lock counts as running: the answer is
+    /// refreshed ten times a second).
+    fn loop_running(&self) -> bool {
+        match self.runner.try_lock() {
+            Ok(r) => match r.as_ref() {
+                Some(Runner::Thread(t)) => !t.is_finished(),
+                Some(Runner::Touch(_, why)) => why.get().is_none(),
+                None => false,
+            },
+            Err(_) => true,
         }
     }
 
@@ -565,9 +805,53 @@ impl Station {
         }
     }
 
-    /// Applies a controller's message (other than hello).
-    pub fn control(&self, message: proto::ClientMessage) -> Result<(), Refusal> {
+    /// Applies a controller's message (other than hello) from connection `client`, and
+    /// records it in the session's recording, refused or not.
+    pub fn control(&self, client: u64, message: proto::ClientMessage) -> Result<(), Refusal> {
+        let started = matches!(message, proto::ClientMessage::StartSession { .. });
+        let record = crate::recording::CommandRecord {
+            time: proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns()),
+            client,
+            command: message.clone(),
+            refused: None,
+        };
+        // A session's end is its recording's last command, its start its first; anything else
+        // goes to the recording in progress.
+        if matches!(message, proto::ClientMessage::EndSession {}) {
+            self.record(RecMsg::Command(record.clone()));
+        }
+        let result = self.apply(message);
+        let ended = matches!(record.command, proto::ClientMessage::EndSession {});
+        if !ended && (!started || result.is_ok()) {
+            let refused = result
+                .as_ref()
+                .err()
+                .map(|r| format!("{}: {}", r.code, r.message));
+            self.record(RecMsg::Command(crate::recording::CommandRecord {
+                refused,
+                ..record
+            }));
+        }
+        result
+    }
+
+    fn record(&self, msg: RecMsg) {
+        if let Some(tx) = self.recording_tx.read().ok().and_then(|t| t.clone()) {
+            let _full = tx.try_send(msg).is_err();
+        }
+    }
+
+    fn apply(&self, message: proto::ClientMessage) -> Result<(), Refusal> {
         use proto::ClientMessage as M;
+        if let Some(r) = &self.replaying {
+            return Err(Refusal {
+                code: "replay",
+                message: format!(
+                    "this station is replaying session {} of {}: it takes no commands",
+                    r.id, r.trainee
+                ),
+            });
+        }
         let sent = match message {
             M::Hello { .. } => return Err(Refusal::bad("hello is only the first message")),
             M::StartSession {
@@ -681,13 +965,9 @@ impl Station {
         }
         let p = Patient::new(patient.weight_kg, patient.height_m, patient.age_years)
             .map_err(|e| Refusal::bad(e.to_string()))?;
-        let tip = match options.tip {
-            proto::Tip::Beveled => TipType::Beveled,
-            proto::Tip::Coned => TipType::Coned,
-            proto::Tip::Triangular => TipType::Triangular,
-        };
-        let needle = Needle::from_gauge(&self.params.needles, tip, &options.gauge)
-            .map_err(|e| Refusal::bad(e.to_string()))?;
+        let needle =
+            Needle::from_gauge(&self.params.needles, tip_type(options.tip), &options.gauge)
+                .map_err(|e| Refusal::bad(e.to_string()))?;
         let seed = options
             .seed
             .unwrap_or_else(|| (tuohy_haptics::rt::monotonic_ns() % u64::from(u32::MAX)) as u32);
@@ -708,7 +988,13 @@ impl Station {
         let pushed = self
             .models
             .lock()
-            .map(|mut q| q.push(Box::new(model)).is_ok())
+            .map(|mut q| {
+                let ok = q.push(Box::new(model)).is_ok();
+                if ok {
+                    self.models_pushed.fetch_add(1, Ordering::SeqCst);
+                }
+                ok
+            })
             .unwrap_or(false);
         if !pushed {
             return Err(Refusal {
@@ -825,6 +1111,7 @@ impl Station {
         let setup = crate::recording::Setup {
             session: view.clone(),
             device: self.device_view(),
+            motion_scale: self.servo_config.patient_from_device.scaling(),
             software_version: env!("CARGO_PKG_VERSION").to_owned(),
             parameter_files: self.params.files.clone(),
         };
@@ -835,29 +1122,21 @@ impl Station {
             .get()
             .and_then(std::sync::Weak::upgrade)
             .ok_or_else(|| refuse("the station is shutting down".into()))?;
+        // The session's samples are those of its own model, which the loop swaps in at the next
+        // tick with the needle out: the previous patient's last ticks are not this session's.
+        let generation = self.models_pushed.load(Ordering::SeqCst);
         let (tx, rx) = std::sync::mpsc::sync_channel::<RecMsg>(RECORDER_QUEUE);
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 for msg in rx {
                     match msg {
-                        RecMsg::Sample(s) => {
-                            let json =
-                                serde_json::to_string(&station.live_sample(&s)).unwrap_or_default();
-                            let q = UnitQuaternion::rotation_between(
-                                &Vector3::new(0.0, 0.0, -1.0),
-                                &s.model.direction,
-                            )
-                            .unwrap_or_else(UnitQuaternion::identity);
-                            let c = q.coords;
-                            recorder.sample(
-                                s.t_ns,
-                                &json,
-                                s.tip_mm.into(),
-                                [c.x, c.y, c.z, c.w],
-                            )?;
+                        RecMsg::Sample(s) if s.model_generation == generation => {
+                            recorder.tick(&s, &station.live_sample(&s))?;
                         }
+                        RecMsg::Sample(_) => {}
                         RecMsg::Event(e) => recorder.event(&e)?,
+                        RecMsg::Command(c) => recorder.command(&c)?,
                     }
                 }
                 recorder.finish()
@@ -909,9 +1188,7 @@ impl Station {
             }
             s.events.push_back(event.clone());
         }
-        if let Some(tx) = self.recording_tx.read().ok().and_then(|t| t.clone()) {
-            let _full = tx.try_send(RecMsg::Event(event.clone())).is_err();
-        }
+        self.record(RecMsg::Event(event.clone()));
         // No receiver is not an error: nobody is watching.
         let _nobody = self.events.send(event).is_err();
     }
@@ -921,42 +1198,11 @@ impl Station {
     }
 
     fn live_sample(&self, s: &Sample) -> proto::LiveSample {
-        let m = &s.model;
-        let a = m.angles();
-        let f = &m.force;
-        proto::LiveSample {
-            tick: (s.tick % (1u64 << 32)) as u32,
-            time: proto::Time::from_ns(s.t_ns),
-            in_tissue: m.in_tissue,
-            tip_mm: s.tip_mm.into(),
-            direction: m.direction.into(),
-            depth_mm: m.depth_mm,
-            front_mm: m.front_mm,
-            layer: self.layer_name(m.layer),
-            stage: if m.stage == Stage::Pre {
-                proto::StageMsg::Pre
-            } else {
-                proto::StageMsg::Post
-            },
-            force: proto::ForceParts {
-                axial_n: f.axial_n,
-                stiffness_n: f.stiffness_n,
-                cutting_friction_n: f.cutting_friction_n,
-                shaft_friction_n: f.shaft_friction_n,
-                damping_n: f.damping_n,
-                bending_n: f.bending_n,
-            },
-            model_force_n: m.force_n.into(),
-            rendered_force_n: s.rendered_force_n.into(),
-            vertical_deg: a.vertical_deg,
-            horizontal_deg: a.horizontal_deg,
-            pressure_kpa: s.plunger_pressed.then_some(m.pressure_kpa),
-            buttons: s.device.buttons,
-            syringe_fitted: s.syringe_fitted,
-            plunger_pressed: s.plunger_pressed,
-            tool: tool_of(self.tool.load(Ordering::Relaxed)),
-            safety_gain: s.safety_gain,
-        }
+        live_sample(
+            s,
+            &self.layer_names,
+            tool_of(self.tool.load(Ordering::Relaxed)),
+        )
     }
 
     fn sample_events(&self, s: &Sample) {
@@ -998,6 +1244,9 @@ impl Station {
             let recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
             while let Ok(s) = samples.pop() {
                 seq += 1;
+                if let Some(check) = &self.replay_check {
+                    check.check(&s);
+                }
                 if let Some(tx) = &recorder
                     && tx.try_send(RecMsg::Sample(Box::new(s))).is_err()
                 {
@@ -1079,6 +1328,59 @@ impl Station {
         }
         tracing::info!(?reason, "servo loop stopped with zero force");
         reason
+    }
+}
+
+/// Rounds `v` to a multiple of `step` (a power of ten): the resolution samples are sent and
+/// recorded at. Far finer than anything shown or felt, and short in JSON.
+fn round_to(v: f64, step: f64) -> f64 {
+    let r = (v / step).round() * step;
+    if r.is_finite() { r } else { v }
+}
+
+/// A servo sample as the HUD and the recording see it: millimetres to 0.1 um, forces to 10 uN,
+/// angles to 1e-4 degree, pressures to 0.1 Pa, directions to 1e-7.
+pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> proto::LiveSample {
+    let m = &s.model;
+    let a = m.angles();
+    let f = &m.force;
+    let mm = |v: f64| round_to(v, LENGTH_STEP_MM);
+    let n = |v: f64| round_to(v, FORCE_STEP_N);
+    let v3 = |v: &Vector3<f64>, r: &dyn Fn(f64) -> f64| [r(v.x), r(v.y), r(v.z)];
+    proto::LiveSample {
+        tick: (s.tick % (1u64 << 32)) as u32,
+        time: proto::Time::from_ns(s.t_ns),
+        in_tissue: m.in_tissue,
+        tip_mm: v3(&s.tip_mm, &mm),
+        direction: v3(&m.direction, &|v| round_to(v, 1e-7)),
+        depth_mm: mm(m.depth_mm),
+        front_mm: mm(m.front_mm),
+        layer: m.layer.and_then(|i| layer_names.get(i)).cloned(),
+        stage: if m.stage == Stage::Pre {
+            proto::StageMsg::Pre
+        } else {
+            proto::StageMsg::Post
+        },
+        force: proto::ForceParts {
+            axial_n: n(f.axial_n),
+            stiffness_n: n(f.stiffness_n),
+            cutting_friction_n: n(f.cutting_friction_n),
+            shaft_friction_n: n(f.shaft_friction_n),
+            damping_n: n(f.damping_n),
+            bending_n: n(f.bending_n),
+        },
+        model_force_n: v3(&m.force_n, &n),
+        rendered_force_n: v3(&s.rendered_force_n, &n),
+        vertical_deg: round_to(a.vertical_deg, 1e-4),
+        horizontal_deg: round_to(a.horizontal_deg, 1e-4),
+        pressure_kpa: s
+            .plunger_pressed
+            .then_some(round_to(m.pressure_kpa, PRESSURE_STEP_KPA)),
+        buttons: s.device.buttons,
+        syringe_fitted: s.syringe_fitted,
+        plunger_pressed: s.plunger_pressed,
+        tool,
+        safety_gain: round_to(s.safety_gain, 1e-4),
     }
 }
 

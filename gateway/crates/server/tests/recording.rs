@@ -38,6 +38,7 @@ fn setup() -> Setup {
             max_continuous_force_n: 0.88,
             max_stiffness_n_per_mm: 1.0,
         },
+        motion_scale: 1.0,
         software_version: "0.1.0".into(),
         parameter_files: vec![("tissues/holton2001.toml".into(), "source = \"...\"".into())],
     }
@@ -52,13 +53,10 @@ fn record(path: &std::path::Path, ms: u64) -> Recorder {
     let t0 = 1_000_000_000;
     let mut r = Recorder::create(path, &setup(), t0).unwrap();
     for i in 0..ms {
-        r.sample(
-            t0 + i * 1_000_000,
-            &sample_json(i),
-            [0.0, 0.0, -(i as f64) * 0.01],
-            [0.0, 0.0, 0.0, 1.0],
-        )
-        .unwrap();
+        let t = t0 + i * 1_000_000;
+        r.raw_sample(t, sample_json(i).as_bytes()).unwrap();
+        r.pose(t, [0.0, 0.0, -(i as f64) * 0.01], [0.0, 0.0, 0.0, 1.0])
+            .unwrap();
         if i % 1000 == 500 {
             let event = proto::Event {
                 kind: proto::EventKind::Puncture,

@@ -106,19 +106,43 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
     }
     let Some(dir) = &a.csv else { return Ok(()) };
     let file = a.data.join("recordings").join(&detail.session.recording);
-    let bytes = std::fs::read(&file)
-        .with_context(|| format!("cannot read the recording {}", file.display()))?;
-    let mut samples = Vec::new();
-    for m in mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{} is not an MCAP file", file.display()))?
-    {
-        let Ok(m) = m else { break }; // a torn end (a crashed session): keep what is there
-        if m.channel.topic == "/tuohy/sample" {
-            samples.push(
-                serde_json::from_slice::<Recorded>(&m.data)
-                    .with_context(|| format!("a bad sample in {}", file.display()))?,
-            );
-        }
+    if !file.is_file() {
+        anyhow::bail!(
+            "session {}'s recording {} is missing",
+            a.session,
+            file.display()
+        );
+    }
+    let rec = tuohy_server::recording::read(&file).map_err(|e| UsageError(e.to_string()))?;
+    // The parameters the session ran with, as its recording carries them.
+    let recorded;
+    let params = if rec.setup.parameter_files.is_empty() {
+        params
+    } else {
+        recorded = Params::from_files(&rec.setup.parameter_files).map_err(|e| {
+            UsageError(format!(
+                "{}: its parameter files do not parse: {e}",
+                file.display()
+            ))
+        })?;
+        &recorded
+    };
+    let mut samples = Vec::with_capacity(rec.samples.len());
+    for (i, data) in rec.samples.iter().enumerate() {
+        samples.push(serde_json::from_slice::<Recorded>(data).map_err(|e| {
+            UsageError(format!(
+                "{}: sample {i} does not decode: {e}",
+                file.display()
+            ))
+        })?);
+    }
+    if !rec.finished {
+        writeln!(
+            out,
+            "note: {} was not finished (a crashed session); exported the {} samples it holds",
+            file.display(),
+            samples.len()
+        )?;
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let t0 = samples.first().map_or(0.0, |s| s.time.secs());

@@ -80,19 +80,15 @@ fn export_writes_the_thesis_logs_and_the_summary() {
             max_continuous_force_n: 0.88,
             max_stiffness_n_per_mm: 1.0,
         },
+        motion_scale: 1.0,
         software_version: "0.1.0".into(),
-        parameter_files: vec![],
+        parameter_files: tuohy_model::Params::builtin().files,
     };
     let mut rec = Recorder::create(&data.join("recordings/s.mcap"), &setup, 1_000_000_000).unwrap();
     for i in 0..2500 {
         let s = sample(i);
-        rec.sample(
-            s.time.as_ns(),
-            &serde_json::to_string(&s).unwrap(),
-            s.tip_mm,
-            [0.0, 0.0, 0.0, 1.0],
-        )
-        .unwrap();
+        rec.raw_sample(s.time.as_ns(), &serde_json::to_vec(&s).unwrap())
+            .unwrap();
     }
     rec.finish().unwrap();
     store.end_session(id, proto::Outcome::Ended, &[]).unwrap();
