@@ -581,13 +581,19 @@ impl Station {
             ))
         })?;
         let db = config.station.data_dir.join("tuohy.db");
-        let (store, recovered) = crate::store::Store::open(&db)
+        let store = crate::store::Store::open(&db)
             .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?;
-        if recovered > 0 {
-            tracing::warn!(
-                sessions = recovered,
-                "sessions left running by a server that stopped abruptly are marked interrupted"
-            );
+        // Only a live station owns the store's running sessions (a replay may run beside one).
+        let recovered = if replaying.is_none() {
+            store
+                .interrupt_running()
+                .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?
+        } else {
+            Vec::new()
+        };
+        let recordings_dir = config.station.data_dir.join("recordings");
+        for (id, file) in &recovered {
+            recover(&store, &recordings_dir, *id, file);
         }
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
@@ -623,7 +629,7 @@ impl Station {
                 first_mismatch: std::sync::atomic::AtomicU64::new(u64::MAX),
             }),
             replaying: replaying.map(|r| r.setup.session),
-            recordings_dir: config.station.data_dir.join("recordings"),
+            recordings_dir,
             store,
             recording_tx: RwLock::new(None),
             recording: Mutex::new(None),
@@ -1328,6 +1334,39 @@ impl Station {
         }
         tracing::info!(?reason, "servo loop stopped with zero force");
         reason
+    }
+}
+
+/// A session left running by a server that died (`kill -9`, power loss): its recording is
+/// rewritten as a finished, indexed file with everything that reached the disk, and its events
+/// go into the store. The session stays `interrupted`, with its data.
+fn recover(store: &crate::store::Store, dir: &std::path::Path, id: i64, file: &str) {
+    let path = dir.join(file);
+    if !path.is_file() {
+        tracing::warn!(session = id, path = %path.display(), "an interrupted session has no recording");
+        return;
+    }
+    match crate::recording::repair(&path) {
+        Ok(r) => {
+            tracing::warn!(session = id, path = %path.display(), repair = ?r, "a session left running by a server that stopped abruptly is marked interrupted; its recording is recovered")
+        }
+        Err(e) => {
+            tracing::error!(session = id, error = %e, "an interrupted session's recording cannot be repaired");
+            return;
+        }
+    }
+    match crate::recording::read(&path) {
+        Ok(rec) => {
+            let first = rec.inputs.first().map_or(0, |i| i.t_ns);
+            let last = rec.inputs.last().map_or(0, |i| i.t_ns);
+            let duration_s = last.saturating_sub(first) as f64 * 1e-9;
+            if let Err(e) = store.recover_session(id, duration_s, &rec.events) {
+                tracing::error!(session = id, error = %e, "an interrupted session's events cannot be stored");
+            }
+        }
+        Err(e) => {
+            tracing::error!(session = id, error = %e, "an interrupted session's recording cannot be read")
+        }
     }
 }
 

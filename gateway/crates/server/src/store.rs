@@ -113,9 +113,8 @@ pub fn now_s() -> f64 {
 }
 
 impl Store {
-    /// Opens (or creates) the database at `path`, applies the migrations, and marks sessions
-    /// left running by a dead server as interrupted. Returns the store and how many it marked.
-    pub fn open(path: &Path) -> Result<(Self, usize), StoreError> {
+    /// Opens (or creates) the database at `path` and applies the migrations.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
         let conn = Connection::open(path)?;
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "foreign_keys", "ON")?;
@@ -140,17 +139,32 @@ impl Store {
                 params![i as i64 + 1],
             )?;
         }
-        let recovered = tx.execute(
-            "UPDATE sessions SET outcome = 'interrupted' WHERE outcome = 'running'",
-            [],
-        )?;
         tx.commit()?;
-        Ok((
-            Self {
-                conn: Mutex::new(conn),
-            },
-            recovered,
-        ))
+        Ok(Self {
+            conn: Mutex::new(conn),
+        })
+    }
+
+    /// Marks every session still `running` as `interrupted`: for the station's server at its
+    /// start, when a running session can only be one whose server died (never for a tool that
+    /// opens the store beside a live server). Returns them (id and recording file), whose
+    /// recordings the caller repairs and whose events it adds with [`Store::recover_session`].
+    pub fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError> {
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            let running = {
+                let mut q =
+                    tx.prepare("SELECT id, recording FROM sessions WHERE outcome = 'running'")?;
+                let rows = q.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
+                rows.collect::<Result<Vec<(i64, String)>, _>>()?
+            };
+            tx.execute(
+                "UPDATE sessions SET outcome = 'interrupted' WHERE outcome = 'running'",
+                [],
+            )?;
+            tx.commit()?;
+            Ok(running)
+        })
     }
 
     fn with<T>(
@@ -195,16 +209,53 @@ impl Store {
     ) -> Result<(), StoreError> {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
-            tx.execute("UPDATE sessions SET outcome = ?1, ended_at_s = ?2 WHERE id = ?3", params![outcome_name(outcome), now_s(), id])?;
-            {
-                let mut insert = tx.prepare("INSERT INTO events (session_id, t_s, kind, depth_mm, layer, detail) VALUES (?1, ?2, ?3, ?4, ?5, ?6)")?;
-                for e in events {
-                    let kind = serde_json::to_value(e.kind).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default();
-                    insert.execute(params![id, e.time.as_secs_f64(), kind, e.depth_mm, e.layer, e.detail])?;
-                }
-            }
+            tx.execute(
+                "UPDATE sessions SET outcome = ?1, ended_at_s = ?2 WHERE id = ?3",
+                params![outcome_name(outcome), now_s(), id],
+            )?;
+            Self::insert_events(&tx, id, events)?;
             tx.commit()
         })
+    }
+
+    /// Completes a session recovered after a crash from its recording: the events it holds, and
+    /// its end `duration_s` after its start. Its outcome stays `interrupted`.
+    pub fn recover_session(
+        &self,
+        id: i64,
+        duration_s: f64,
+        events: &[proto::Event],
+    ) -> Result<(), StoreError> {
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            tx.execute("UPDATE sessions SET ended_at_s = started_at_s + ?1 WHERE id = ?2 AND outcome = 'interrupted'", params![duration_s, id])?;
+            tx.execute("DELETE FROM events WHERE session_id = ?1", params![id])?;
+            Self::insert_events(&tx, id, events)?;
+            tx.commit()
+        })
+    }
+
+    fn insert_events(
+        tx: &rusqlite::Transaction<'_>,
+        id: i64,
+        events: &[proto::Event],
+    ) -> Result<(), rusqlite::Error> {
+        let mut insert = tx.prepare("INSERT INTO events (session_id, t_s, kind, depth_mm, layer, detail) VALUES (?1, ?2, ?3, ?4, ?5, ?6)")?;
+        for e in events {
+            let kind = serde_json::to_value(e.kind)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default();
+            insert.execute(params![
+                id,
+                e.time.as_secs_f64(),
+                kind,
+                e.depth_mm,
+                e.layer,
+                e.detail
+            ])?;
+        }
+        Ok(())
     }
 
     fn row(r: &rusqlite::Row<'_>) -> Result<SessionRow, rusqlite::Error> {
@@ -293,8 +344,8 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tuohy-store-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let db = dir.join("tuohy.db");
-        let (store, recovered) = Store::open(&db).unwrap();
-        assert_eq!(recovered, 0);
+        let store = Store::open(&db).unwrap();
+        assert!(store.interrupt_running().unwrap().is_empty());
         let a = store
             .begin_session(
                 "resident-07",
@@ -324,9 +375,11 @@ mod tests {
             )
             .unwrap();
         drop(store); // the server dies with session b running
-        let (store, recovered) = Store::open(&db).unwrap();
+        let store = Store::open(&db).unwrap();
+        let recovered = store.interrupt_running().unwrap();
         assert_eq!(
-            recovered, 1,
+            recovered.len(),
+            1,
             "migrations ran once; the running session is recovered"
         );
         let list = store.list_sessions(10).unwrap();

@@ -96,7 +96,7 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
         ))
         .into());
     }
-    let (store, _) = tuohy_server::store::Store::open(&db)?;
+    let store = tuohy_server::store::Store::open(&db)?;
     let detail = store
         .session(a.session)?
         .ok_or_else(|| UsageError(format!("no session {} in {}", a.session, db.display())))?;

@@ -1,0 +1,172 @@
+//! `kill -9` of a real `tuohy serve` process in the middle of a session: at most the last second
+//! of samples is lost, the torn recording reads, and the next start recovers it (a finished,
+//! indexed file) and lists the session as interrupted, with its events.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use tokio_tungstenite::tungstenite::Message;
+use tuohy_protocol::{ClientMessage, EventKind, PatientSpec, Role, ServerMessage, SessionOptions};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn serve(port: u16, data: &std::path::Path) -> Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args(["serve", "--device", "sim", "--listen"])
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--data")
+        .arg(data)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    while get(port, "/api/health").is_none() {
+        assert!(Instant::now() < until, "the server came up");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child
+}
+
+/// A GET's status and body, or `None` if nothing listens.
+fn get(port: u16, path: &str) -> Option<(u16, String)> {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut bytes = Vec::new();
+    s.read_to_end(&mut bytes).ok()?;
+    let text = String::from_utf8_lossy(&bytes); // a recording's body is binary
+    let status = text.split(' ').nth(1)?.parse().ok()?;
+    let body = text.split_once("\r\n\r\n")?.1.to_owned();
+    Some((status, body))
+}
+
+fn json(port: u16, path: &str) -> serde_json::Value {
+    let (status, body) = get(port, path).unwrap();
+    assert_eq!(status, 200, "{path}: {body}");
+    serde_json::from_str(&body).unwrap()
+}
+
+/// Drives a session for `ms` milliseconds, then returns how long it had been running when
+/// this returned (the kill follows at once).
+async fn drive_session(port: u16, ms: u64) -> Duration {
+    let url = format!("ws://127.0.0.1:{port}/api/live");
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let send = |m: ClientMessage| Message::Text(serde_json::to_string(&m).unwrap().into());
+    ws.send(send(ClientMessage::Hello {
+        version: tuohy_protocol::VERSION,
+        role: Role::Control,
+        rate_hz: Some(30),
+    }))
+    .await
+    .unwrap();
+    ws.send(send(ClientMessage::StartSession {
+        trainee: "resident-03".into(),
+        patient: PatientSpec {
+            weight_kg: 70.0,
+            height_m: 1.70,
+            age_years: 30.0,
+        },
+        mode: "needle_insertion".into(),
+        options: SessionOptions::default(),
+    }))
+    .await
+    .unwrap();
+    // Wait for the session's start, then push the needle in.
+    let started = loop {
+        let Some(Ok(Message::Text(t))) = ws.next().await else {
+            panic!("the socket closed")
+        };
+        if let Ok(ServerMessage::Event { event }) = serde_json::from_str(&t)
+            && event.kind == EventKind::SessionStarted
+        {
+            break Instant::now();
+        }
+    };
+    let mut i = 0.0;
+    while started.elapsed() < Duration::from_millis(ms) {
+        ws.send(send(ClientMessage::HandTarget {
+            position_mm: [0.0, 0.0, 3.0 - i * 0.1],
+            vertical_deg: 10.0,
+            horizontal_deg: 0.0,
+            buttons: 0,
+        }))
+        .await
+        .unwrap();
+        i += 1.0;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    started.elapsed()
+}
+
+#[test]
+fn kill_9_mid_session_loses_at_most_a_second_and_the_session_is_recovered() {
+    let data = std::env::temp_dir().join(format!("tuohy-crash-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let port = free_port();
+    let mut server = serve(port, &data);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let ran = rt.block_on(drive_session(port, 3500));
+    server.kill().unwrap(); // SIGKILL: no shutdown, no flush, no finish
+    server.wait().unwrap();
+
+    let dir = data.join("recordings");
+    let files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let torn = tuohy_server::recording::read(&files[0]).unwrap();
+    assert!(
+        !torn.finished,
+        "the killed server could not finish its file"
+    );
+    let kept_ms = torn.inputs.len() as f64; // one tick a millisecond
+    let ran_ms = ran.as_secs_f64() * 1e3;
+    eprintln!("{kept_ms} ms of the session's {ran_ms:.0} ms survived the kill");
+    assert!(
+        kept_ms >= ran_ms - 1000.0 - 50.0,
+        "{kept_ms} ms of {ran_ms:.0} ms survived"
+    );
+    // A chunk may end between a tick's sample and its input.
+    assert!(torn.samples.len().abs_diff(torn.inputs.len()) <= 1);
+
+    // The next start recovers it.
+    let port = free_port();
+    let mut server = serve(port, &data);
+    let list = json(port, "/api/sessions");
+    assert_eq!(list[0]["outcome"], "interrupted", "{list}");
+    let id = list[0]["id"].as_i64().unwrap();
+    let detail = json(port, &format!("/api/sessions/{id}"));
+    let kinds: Vec<&str> = detail["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds.first(), Some(&"session_started"), "{kinds:?}");
+    assert!(kinds.contains(&"puncture"), "{kinds:?}");
+    assert!(detail["session"]["ended_at_s"].as_f64().is_some());
+    let repaired = tuohy_server::recording::read(&files[0]).unwrap();
+    assert!(repaired.finished, "recovered as a finished, indexed file");
+    assert_eq!(repaired.inputs.len(), torn.inputs.len());
+    let (status, _) = get(port, &format!("/api/sessions/{id}/recording")).unwrap();
+    assert_eq!(status, 200);
+    let _ = Command::new("kill").arg(server.id().to_string()).status();
+    server.wait().unwrap();
+    std::fs::remove_dir_all(&data).unwrap();
+}
