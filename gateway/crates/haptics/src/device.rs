@@ -33,14 +33,17 @@ impl DeviceState {
     }
 
     /// The state at the resolution the loop works and records at: position to 0.1 um,
-    /// velocity to 1 um/s, the rotation's coordinates to 1e-7 and the temperature to 1e-4.
+    /// velocity to 10 um/s, the rotation's coordinates to 1e-7 and the temperature to 1e-4.
     ///
     /// Far below what any Touch resolves (about 55 um), and it lets a recording hold every frame
     /// exactly in a few decimal digits, so that a replay is bit for bit the session it records
     /// and a minute of recording stays small. Idempotent: a quantized state quantizes to itself.
     pub fn quantized(&self) -> Self {
         fn q(v: f64, step: f64) -> f64 {
-            let r = (v / step).round() * step;
+            // Scaled to an integer and divided by the exact power of ten: the double nearest the
+            // decimal, which prints as that decimal's few digits.
+            let per_unit = (1.0 / step).round();
+            let r = (v * per_unit).round() / per_unit;
             if r.is_finite() { r } else { v }
         }
         let c = self.rotation.coords;
@@ -50,7 +53,7 @@ impl DeviceState {
             position_mm: self.position_mm.map(|v| q(v, 1e-4)),
             // Off the unit sphere by at most 2e-7: the model normalizes the direction it is given.
             rotation: UnitQuaternion::new_unchecked(quat),
-            velocity_mm_s: self.velocity_mm_s.map(|v| q(v, 1e-3)),
+            velocity_mm_s: self.velocity_mm_s.map(|v| q(v, 1e-2)),
             buttons: self.buttons,
             motor_temperature: self.motor_temperature.map(|t| q(t, 1e-4)),
         }

@@ -344,7 +344,9 @@ impl<C: Clock> Servo<C> {
     /// One tick, on whatever thread drives the device. Writes exactly one force to the device
     /// for every successful read.
     pub fn tick(&mut self, device: &mut dyn Device) -> TickOutcome {
-        let start_ns = self.clock.now_ns();
+        // The loop keeps time in whole microseconds: far finer than its jitter, and a recording
+        // holds each tick's time in a few digits.
+        let start_ns = self.clock.now_ns() / 1000 * 1000;
         let period_ns = self
             .last_start_ns
             .map_or(self.config.period_ns, |last| start_ns.saturating_sub(last));

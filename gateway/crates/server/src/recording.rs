@@ -3,10 +3,12 @@
 //!
 //! Channels: `/tuohy/setup` (once: the session, the device, the loop's motion scale, the
 //! software version and the parameter files' text, so that a recording alone explains the
-//! session), `/tuohy/sample` (every servo sample, as the HUD sees it), `/tuohy/input` (every
-//! tick's device input and the loop's own inputs, exactly: what `--device replay:FILE` plays),
+//! session), `/tuohy/sample` (every servo tick: the sample as the HUD sees it, and in its `input`
+//! field the tick's device input exactly, which is what `--device replay:FILE` plays),
 //! `/tuohy/command` (every command a client sent: sliders, tool, buttons, session),
-//! `/tuohy/event`, and `/tuohy/needle_pose` as `foxglove.PoseInFrame`. The current chunk is cut
+//! `/tuohy/event`, and `/tuohy/needle_pose` as `foxglove.PoseInFrame` at 50 Hz (Foxglove's 3D
+//! panel needs no more; one message a tick is the sample's, and each costs the file 16 bytes of
+//! index). The current chunk is cut
 //! about once a second, so a crash loses at most the last second; the writer is finished
 //! explicitly and its result returned (dropping it would swallow errors).
 //!
@@ -28,6 +30,9 @@ use tuohy_protocol as proto;
 
 /// How often the current chunk is written out, ns: the most a crash can lose.
 pub const CHUNK_EVERY_NS: u64 = 1_000_000_000;
+
+/// The needle's pose goes out every this many ticks (50 Hz).
+pub const POSE_EVERY_TICKS: u64 = 20;
 
 /// A recording that cannot be written.
 #[derive(Debug, thiserror::Error)]
@@ -75,6 +80,14 @@ pub enum ReadError {
         /// Where.
         path: String,
     },
+    /// The first sample does not say its period.
+    #[error("{path}: sample message {index} has no dt_ns and no sample before it")]
+    NoPeriod {
+        /// Where.
+        path: String,
+        /// Its place in the file.
+        index: usize,
+    },
     /// A message does not decode.
     #[error("{path}: message {index} on {topic} does not decode: {source}")]
     BadMessage {
@@ -104,55 +117,158 @@ pub struct Setup {
     pub parameter_files: Vec<(String, String)>,
 }
 
-/// One tick's input, exactly as the loop took it (the device's state at the loop's resolution,
-/// the loop's period and its own inputs): what a replay plays back.
+/// The `input` field of every recorded sample: the tick's device input at the loop's resolution
+/// and its period, exactly as the loop took them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct DeviceInput {
-    /// The servo tick.
-    pub tick: u64,
-    /// When the tick started, ns (the loop's clock).
-    pub t_ns: u64,
-    /// The period the model was stepped by, ns.
-    pub dt_ns: u64,
+pub struct TickInput {
+    /// The period the model was stepped by, ns: only where it is not the time since the previous
+    /// sample (the first).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt_ns: Option<u64>,
     /// The stylus tip, mm, device frame.
     pub position_mm: [f64; 3],
     /// The gimbal's rotation, `[x, y, z, w]`.
     pub rotation_xyzw: [f64; 4],
     /// The tip's velocity, mm/s, device frame.
     pub velocity_mm_s: [f64; 3],
-    /// Buttons held.
-    pub buttons: u8,
     /// The hottest motor's temperature (0..1), if the device reports it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motor_temperature: Option<f64>,
-    /// Whether the saline syringe was fitted.
-    pub syringe_fitted: bool,
-    /// Whether the plunger was pressed.
-    pub plunger_pressed: bool,
     /// The sliders, in the first tick and whenever they changed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub influences: Option<proto::InfluencesMsg>,
 }
 
+/// A `/tuohy/sample` message: what the HUD and the player show of a tick, and the tick's input.
+///
+/// Its time is the message's log time. What follows from the rest (the needle's direction and
+/// angles, from the input's rotation: [`RecordedSample::direction`]) or what a replay recomputes
+/// exactly (the force's parts, the force rendered from the model's force and the safety gain,
+/// the deepest point of the track) is left out: at 1 kHz every field costs a recording's size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct RecordedSample {
+    /// The servo tick (wraps after 49 days).
+    pub tick: u32,
+    /// Whether the tip is under the skin.
+    pub in_tissue: bool,
+    /// The needle tip, mm, patient frame.
+    pub tip_mm: proto::Vec3,
+    /// Depth along the insertion axis, mm.
+    pub depth_mm: f64,
+    /// The tissue at the tip, or null outside.
+    pub layer: Option<String>,
+    /// Its stage.
+    pub stage: proto::StageMsg,
+    /// The model's axial force, N (positive resists insertion).
+    pub axial_n: f64,
+    /// The model's force on the needle, N, patient frame.
+    pub model_force_n: proto::Vec3,
+    /// The saline gauge, kPa, while the plunger is held.
+    pub pressure_kpa: Option<f64>,
+    /// Buttons held.
+    pub buttons: u8,
+    /// Whether the saline syringe is fitted.
+    pub syringe_fitted: bool,
+    /// Whether the plunger is pressed.
+    pub plunger_pressed: bool,
+    /// The instrument in hand.
+    pub tool: proto::Tool,
+    /// The safety layer's gain (0 to 1).
+    pub safety_gain: f64,
+    /// The tick's input.
+    pub input: TickInput,
+}
+
+impl RecordedSample {
+    /// The recorded form of a live sample and its tick's input.
+    pub fn of(live: proto::LiveSample, input: TickInput) -> Self {
+        Self {
+            tick: live.tick,
+            in_tissue: live.in_tissue,
+            tip_mm: live.tip_mm,
+            depth_mm: live.depth_mm,
+            layer: live.layer,
+            stage: live.stage,
+            axial_n: live.force.axial_n,
+            model_force_n: live.model_force_n,
+            pressure_kpa: live.pressure_kpa,
+            buttons: live.buttons,
+            syringe_fitted: live.syringe_fitted,
+            plunger_pressed: live.plunger_pressed,
+            tool: live.tool,
+            safety_gain: live.safety_gain,
+            input,
+        }
+    }
+
+    /// The needle's direction (unit, hub to tip): the stylus's -Z through the input's rotation
+    /// (the loop's device-to-patient map is a pure scale, so the frames' directions agree).
+    pub fn direction(&self) -> [f64; 3] {
+        let [x, y, z, w] = self.input.rotation_xyzw;
+        let q = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z));
+        (q * nalgebra::Vector3::new(0.0, 0.0, -1.0)).into()
+    }
+}
+
+/// A recorded sample as read back: its time (the message's log time) and its JSON.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleData {
+    /// When, ns (the loop's clock).
+    pub t_ns: u64,
+    /// A [`RecordedSample`] as JSON.
+    pub json: Vec<u8>,
+}
+
+/// One tick's input as a replay needs it, read from a recorded sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeviceInput {
+    /// The servo tick (as recorded: it wraps at 2^32).
+    pub tick: u32,
+    /// When the tick started, ns (the loop's clock).
+    pub t_ns: u64,
+    /// Buttons held.
+    pub buttons: u8,
+    /// Whether the saline syringe was fitted.
+    pub syringe_fitted: bool,
+    /// Whether the plunger was pressed.
+    pub plunger_pressed: bool,
+    /// The period the model was stepped by, ns.
+    pub dt_ns: u64,
+    /// The rest of the tick's input.
+    pub input: TickInput,
+}
+
+/// The fields of a recorded sample that make its [`DeviceInput`].
+#[derive(Deserialize)]
+struct InputFields {
+    tick: u32,
+    buttons: u8,
+    syringe_fitted: bool,
+    plunger_pressed: bool,
+    input: TickInput,
+}
+
 impl DeviceInput {
     /// The frame a replay gives the loop.
     pub fn frame(&self) -> ReplayFrame {
-        let [x, y, z, w] = self.rotation_xyzw;
+        let i = &self.input;
+        let [x, y, z, w] = i.rotation_xyzw;
         ReplayFrame {
             t_ns: self.t_ns,
             dt_ns: self.dt_ns,
             state: DeviceState {
-                position_mm: self.position_mm.into(),
+                position_mm: i.position_mm.into(),
                 rotation: nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
                     w, x, y, z,
                 )),
-                velocity_mm_s: self.velocity_mm_s.into(),
+                velocity_mm_s: i.velocity_mm_s.into(),
                 buttons: self.buttons,
-                motor_temperature: self.motor_temperature,
+                motor_temperature: i.motor_temperature,
             },
             inputs: RecordedInputs {
                 syringe_fitted: Some(self.syringe_fitted),
                 plunger_pressed: Some(self.plunger_pressed),
-                influences: self.influences.map(influences_of),
+                influences: i.influences.map(influences_of),
             },
         }
     }
@@ -213,6 +329,11 @@ pub struct TimeIn {
 }
 
 impl TimeIn {
+    /// Nanoseconds.
+    pub fn as_ns(&self) -> u64 {
+        u64::from(self.sec) * 1_000_000_000 + u64::from(self.nsec)
+    }
+
     /// Seconds.
     pub fn secs(&self) -> f64 {
         f64::from(self.sec) + f64::from(self.nsec) * 1e-9
@@ -224,13 +345,13 @@ pub struct Recorder {
     writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
     sample: u16,
-    input: u16,
     command: u16,
     event: u16,
     pose: u16,
     sequence: u32,
     last_chunk_ns: u64,
     last_influences: Option<Influences>,
+    last_tick_ns: Option<u64>,
     buffer: Vec<u8>,
 }
 
@@ -252,6 +373,11 @@ impl Recorder {
         };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // One thread: the recorder's CPU is its own thread's, and nothing else competes
+            // with the servo loop for the cores.
+            .compression_threads(0)
+            // zstd level 9: about a sixth smaller than the default 3 for ~2 % of a core.
+            .compression_level(9)
             .profile("")
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
@@ -272,15 +398,9 @@ impl Recorder {
         )?;
         let sample = channel(
             &mut writer,
-            "tuohy.LiveSample",
-            &schema_json::<proto::LiveSample>(),
+            "tuohy.Sample",
+            &schema_json::<RecordedSample>(),
             "/tuohy/sample",
-        )?;
-        let input = channel(
-            &mut writer,
-            "tuohy.DeviceInput",
-            &schema_json::<DeviceInput>(),
-            "/tuohy/input",
         )?;
         let command = channel(
             &mut writer,
@@ -304,13 +424,13 @@ impl Recorder {
             writer,
             path: path.to_path_buf(),
             sample,
-            input,
             command,
             event,
             pose,
             sequence: 0,
             last_chunk_ns: t_ns,
             last_influences: None,
+            last_tick_ns: None,
             buffer: Vec::with_capacity(1024),
         };
         let data = serde_json::to_vec(setup).unwrap_or_default();
@@ -344,33 +464,36 @@ impl Recorder {
         Ok(())
     }
 
-    /// Records one servo tick: its sample as the HUD sees it (`live`), its device input, and the
-    /// needle's pose.
-    pub fn tick(&mut self, s: &Sample, live: &proto::LiveSample) -> Result<(), RecordError> {
-        let mut buf = std::mem::take(&mut self.buffer);
-        buf.clear();
-        let _ = serde_json::to_writer(&mut buf, live).is_ok(); // plain data: cannot fail
-        self.write(self.sample, s.t_ns, &buf)?;
+    /// Records one servo tick: its sample as the HUD sees it (`live`) with the tick's device
+    /// input, and every tenth tick the needle's pose.
+    pub fn tick(&mut self, s: &Sample, live: proto::LiveSample) -> Result<(), RecordError> {
         let changed = (self.last_influences != Some(s.influences)).then_some(s.influences);
         self.last_influences = Some(s.influences);
         let c = s.device.rotation.coords;
-        let input = DeviceInput {
-            tick: s.tick,
-            t_ns: s.t_ns,
-            dt_ns: s.dt_ns,
-            position_mm: s.device.position_mm.into(),
-            rotation_xyzw: [c.x, c.y, c.z, c.w],
-            velocity_mm_s: s.device.velocity_mm_s.into(),
-            buttons: s.device.buttons,
-            motor_temperature: s.device.motor_temperature,
-            syringe_fitted: s.syringe_fitted,
-            plunger_pressed: s.plunger_pressed,
-            influences: changed.as_ref().map(influences_msg),
-        };
+        let follows = self
+            .last_tick_ns
+            .is_some_and(|t| s.t_ns.checked_sub(t) == Some(s.dt_ns));
+        self.last_tick_ns = Some(s.t_ns);
+        let record = RecordedSample::of(
+            live,
+            TickInput {
+                dt_ns: (!follows).then_some(s.dt_ns),
+                position_mm: s.device.position_mm.into(),
+                rotation_xyzw: [c.x, c.y, c.z, c.w],
+                velocity_mm_s: s.device.velocity_mm_s.into(),
+                motor_temperature: s.device.motor_temperature,
+                influences: changed.as_ref().map(influences_msg),
+            },
+        );
+        let mut buf = std::mem::take(&mut self.buffer);
         buf.clear();
-        let _ = serde_json::to_writer(&mut buf, &input).is_ok();
-        self.write(self.input, s.t_ns, &buf)?;
+        let _ = serde_json::to_writer(&mut buf, &record).is_ok(); // plain data: cannot fail
+        let written = self.write(self.sample, s.t_ns, &buf);
         self.buffer = buf;
+        written?;
+        if !s.tick.is_multiple_of(POSE_EVERY_TICKS) {
+            return Ok(());
+        }
         let q = nalgebra::UnitQuaternion::rotation_between(
             &nalgebra::Vector3::new(0.0, 0.0, -1.0),
             &s.model.direction,
@@ -378,7 +501,7 @@ impl Recorder {
         .unwrap_or_else(nalgebra::UnitQuaternion::identity)
         .coords;
         let round = |v: f64| (v * 1e7).round() / 1e7;
-        self.pose(s.t_ns, live.tip_mm, [q.x, q.y, q.z, q.w].map(round))
+        self.pose(s.t_ns, record.tip_mm, [q.x, q.y, q.z, q.w].map(round))
     }
 
     /// Records a command a client sent.
@@ -396,7 +519,7 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         let time = proto::Time::from_ns(t_ns);
         // Foxglove's poses are in metres; 0.1 um is the loop's own resolution.
-        let [x, y, z] = tip_mm.map(|v| (v * 1e4).round() / 1e7);
+        let [x, y, z] = tip_mm.map(|v| v / 1e3);
         let [qx, qy, qz, qw] = orientation_xyzw;
         let pose = format!(
             r#"{{"timestamp":{{"sec":{},"nsec":{}}},"frame_id":"patient","pose":{{"position":{{"x":{x},"y":{y},"z":{z}}},"orientation":{{"x":{qx},"y":{qy},"z":{qz},"w":{qw}}}}}}}"#,
@@ -411,9 +534,10 @@ impl Recorder {
         self.write(self.event, event.time.as_ns(), &data)
     }
 
-    /// Records a sample already encoded as JSON (for tools that make recordings).
-    pub fn raw_sample(&mut self, t_ns: u64, json: &[u8]) -> Result<(), RecordError> {
-        self.write(self.sample, t_ns, json)
+    /// Records a sample made elsewhere (for tools and tests that make recordings).
+    pub fn recorded_sample(&mut self, t_ns: u64, s: &RecordedSample) -> Result<(), RecordError> {
+        let data = serde_json::to_vec(s).unwrap_or_default();
+        self.write(self.sample, t_ns, &data)
     }
 
     /// Finishes the file (summary, indexes) and says where it is.
@@ -428,10 +552,10 @@ impl Recorder {
 pub struct ReadBack {
     /// The set-up.
     pub setup: Setup,
-    /// Every tick's input, in order.
+    /// Every tick's input, in order (one per sample).
     pub inputs: Vec<DeviceInput>,
-    /// Every sample, as recorded (JSON; decode the fields you need).
-    pub samples: Vec<Vec<u8>>,
+    /// Every sample, as recorded (decode the fields you need).
+    pub samples: Vec<SampleData>,
     /// Every event.
     pub events: Vec<proto::Event>,
     /// Every command.
@@ -479,8 +603,31 @@ pub fn read_bytes(bytes: &[u8], name: &str) -> Result<ReadBack, ReadError> {
         };
         match m.channel.topic.as_str() {
             "/tuohy/setup" => setup = Some(serde_json::from_slice(&m.data).map_err(bad)?),
-            "/tuohy/input" => inputs.push(serde_json::from_slice(&m.data).map_err(bad)?),
-            "/tuohy/sample" => samples.push(m.data.into_owned()),
+            "/tuohy/sample" => {
+                let f: InputFields = serde_json::from_slice(&m.data).map_err(bad)?;
+                let after = inputs.last().map(|i: &DeviceInput| i.t_ns);
+                let dt_ns = f
+                    .input
+                    .dt_ns
+                    .or_else(|| after.and_then(|t| m.log_time.checked_sub(t)))
+                    .ok_or_else(|| ReadError::NoPeriod {
+                        path: path(),
+                        index,
+                    })?;
+                inputs.push(DeviceInput {
+                    tick: f.tick,
+                    t_ns: m.log_time,
+                    dt_ns,
+                    buttons: f.buttons,
+                    syringe_fitted: f.syringe_fitted,
+                    plunger_pressed: f.plunger_pressed,
+                    input: f.input,
+                });
+                samples.push(SampleData {
+                    t_ns: m.log_time,
+                    json: m.data.into_owned(),
+                });
+            }
             "/tuohy/event" => events.push(serde_json::from_slice(&m.data).map_err(bad)?),
             "/tuohy/command" => commands.push(serde_json::from_slice(&m.data).map_err(bad)?),
             _ => {}

@@ -262,12 +262,12 @@ impl ReplayCheck {
     }
 }
 
-/// The resolution of forces in samples, N.
-const FORCE_STEP_N: f64 = 1e-5;
-/// The resolution of lengths in samples, mm.
-const LENGTH_STEP_MM: f64 = 1e-4;
+/// The resolution of forces in samples, N (the Touch renders about 1 mN: its force's DAC steps).
+const FORCE_STEP_N: f64 = 1e-3;
+/// The resolution of lengths in samples, mm (the Touch resolves about 55 um).
+const LENGTH_STEP_MM: f64 = 1e-3;
 /// The resolution of pressures in samples, kPa.
-const PRESSURE_STEP_KPA: f64 = 1e-4;
+const PRESSURE_STEP_KPA: f64 = 1e-3;
 
 impl Replaying {
     fn load(path: &std::path::Path) -> anyhow_like::Result<Self> {
@@ -289,7 +289,7 @@ impl Replaying {
         })?;
         let mut expected = Vec::with_capacity(rec.samples.len());
         for (i, data) in rec.samples.iter().enumerate() {
-            let f: Expected = serde_json::from_slice(data).map_err(|e| {
+            let f: Expected = serde_json::from_slice(&data.json).map_err(|e| {
                 anyhow_like::msg(format!(
                     "{}: sample {i} does not decode: {e}",
                     path.display()
@@ -1138,7 +1138,7 @@ impl Station {
                 for msg in rx {
                     match msg {
                         RecMsg::Sample(s) if s.model_generation == generation => {
-                            recorder.tick(&s, &station.live_sample(&s))?;
+                            recorder.tick(&s, station.live_sample(&s))?;
                         }
                         RecMsg::Sample(_) => {}
                         RecMsg::Event(e) => recorder.event(&e)?,
@@ -1373,12 +1373,15 @@ fn recover(store: &crate::store::Store, dir: &std::path::Path, id: i64, file: &s
 /// Rounds `v` to a multiple of `step` (a power of ten): the resolution samples are sent and
 /// recorded at. Far finer than anything shown or felt, and short in JSON.
 fn round_to(v: f64, step: f64) -> f64 {
-    let r = (v / step).round() * step;
+    // Scaled to an integer and divided by the exact power of ten: the double nearest the
+    // decimal, which prints as that decimal's few digits.
+    let per_unit = (1.0 / step).round();
+    let r = (v * per_unit).round() / per_unit;
     if r.is_finite() { r } else { v }
 }
 
-/// A servo sample as the HUD and the recording see it: millimetres to 0.1 um, forces to 10 uN,
-/// angles to 1e-4 degree, pressures to 0.1 Pa, directions to 1e-7.
+/// A servo sample as the HUD and the recording see it: millimetres to 1 um, forces to 1 mN,
+/// angles to 1e-3 degree, pressures to 1 Pa, directions to 1e-6.
 pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> proto::LiveSample {
     let m = &s.model;
     let a = m.angles();
@@ -1390,8 +1393,10 @@ pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> pro
         tick: (s.tick % (1u64 << 32)) as u32,
         time: proto::Time::from_ns(s.t_ns),
         in_tissue: m.in_tissue,
-        tip_mm: v3(&s.tip_mm, &mm),
-        direction: v3(&m.direction, &|v| round_to(v, 1e-7)),
+        // The tip at the device input's own resolution: with a motion scale of 1 it is the input's
+        // position digit for digit, which a recording's compression then stores once.
+        tip_mm: v3(&s.tip_mm, &|v| round_to(v, 1e-4)),
+        direction: v3(&m.direction, &|v| round_to(v, 1e-6)),
         depth_mm: mm(m.depth_mm),
         front_mm: mm(m.front_mm),
         layer: m.layer.and_then(|i| layer_names.get(i)).cloned(),
@@ -1410,8 +1415,8 @@ pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> pro
         },
         model_force_n: v3(&m.force_n, &n),
         rendered_force_n: v3(&s.rendered_force_n, &n),
-        vertical_deg: round_to(a.vertical_deg, 1e-4),
-        horizontal_deg: round_to(a.horizontal_deg, 1e-4),
+        vertical_deg: round_to(a.vertical_deg, 1e-3),
+        horizontal_deg: round_to(a.horizontal_deg, 1e-3),
         pressure_kpa: s
             .plunger_pressed
             .then_some(round_to(m.pressure_kpa, PRESSURE_STEP_KPA)),

@@ -14,7 +14,8 @@ use serde::Serialize;
 use tuohy_protocol as proto;
 
 /// The migrations, in order; each runs once, recorded in `schema_version`.
-const MIGRATIONS: &[&str] = &[r#"
+const MIGRATIONS: &[&str] = &[
+    r#"
 CREATE TABLE trainees (
     id INTEGER PRIMARY KEY,
     name TEXT NOT NULL UNIQUE,
@@ -44,7 +45,11 @@ CREATE TABLE events (
     detail TEXT NOT NULL
 );
 CREATE INDEX events_by_session ON events(session_id, t_s);
-"#];
+"#,
+    r#"
+CREATE INDEX sessions_by_mode_trainee_score ON sessions(mode, outcome, trainee_id, score);
+"#,
+];
 
 /// A store that cannot do what was asked.
 #[derive(Debug, thiserror::Error)]
@@ -90,6 +95,34 @@ pub struct SessionDetail {
     /// Its events in order.
     #[schema(value_type = Vec<Object>)]
     pub events: Vec<proto::Event>,
+}
+
+/// A trainee's best attempt in a mode, for a board.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BoardRow {
+    /// The trainee.
+    pub trainee: String,
+    /// Their best score in the mode.
+    pub best_score: i64,
+    /// How many scored attempts they made in it.
+    pub attempts: i64,
+}
+
+/// A finished session written in one go (imports, and the benchmark's generated store).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FinishedSession {
+    /// Trainee.
+    pub trainee: String,
+    /// Mode.
+    pub mode: String,
+    /// Start, wall-clock seconds since 1970.
+    pub started_at_s: f64,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// Its score.
+    pub score: i64,
+    /// Recording file.
+    pub recording: String,
 }
 
 /// The session store.
@@ -256,6 +289,47 @@ impl Store {
             ])?;
         }
         Ok(())
+    }
+
+    /// The board of `mode`: each trainee's best score over their ended sessions, best first
+    /// (ties by name), at most `limit` rows.
+    pub fn best_per_trainee(&self, mode: &str, limit: u32) -> Result<Vec<BoardRow>, StoreError> {
+        self.with(|c| {
+            let mut q = c.prepare_cached(
+                "SELECT t.name, MAX(s.score) AS best, COUNT(*) FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
+                 WHERE s.mode = ?1 AND s.outcome = 'ended' AND s.score IS NOT NULL \
+                 GROUP BY s.trainee_id ORDER BY best DESC, t.name LIMIT ?2",
+            )?;
+            let rows = q.query_map(params![mode, limit], |r| {
+                Ok(BoardRow {
+                    trainee: r.get(0)?,
+                    best_score: r.get(1)?,
+                    attempts: r.get(2)?,
+                })
+            })?;
+            rows.collect()
+        })
+    }
+
+    /// Writes finished sessions (outcome `ended`) in one transaction.
+    pub fn import_finished(&self, sessions: &[FinishedSession]) -> Result<(), StoreError> {
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            {
+                let mut trainee = tx.prepare_cached("INSERT INTO trainees (name, created_at_s) VALUES (?1, ?2) ON CONFLICT(name) DO NOTHING")?;
+                let mut id_of = tx.prepare_cached("SELECT id FROM trainees WHERE name = ?1")?;
+                let mut insert = tx.prepare_cached(
+                    "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, ended_at_s, outcome, score, recording) \
+                     VALUES (?1, ?2, 'null', 'null', ?3, ?4, 'ended', ?5, ?6)",
+                )?;
+                for s in sessions {
+                    trainee.execute(params![s.trainee, s.started_at_s])?;
+                    let id: i64 = id_of.query_row(params![s.trainee], |r| r.get(0))?;
+                    insert.execute(params![id, s.mode, s.started_at_s, s.started_at_s + s.duration_s, s.score, s.recording])?;
+                }
+            }
+            tx.commit()
+        })
     }
 
     fn row(r: &rusqlite::Row<'_>) -> Result<SessionRow, rusqlite::Error> {

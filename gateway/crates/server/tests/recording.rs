@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 
 use tuohy_protocol as proto;
-use tuohy_server::recording::{Recorder, Setup};
+use tuohy_server::recording::{RecordedSample, Recorder, Setup, TickInput};
 
 fn setup() -> Setup {
     let patient = proto::PatientView {
@@ -44,8 +44,39 @@ fn setup() -> Setup {
     }
 }
 
-fn sample_json(i: u64) -> String {
-    format!(r#"{{"tick":{i},"depth_mm":{}}}"#, i as f64 * 0.01)
+fn sample(i: u64, t_ns: u64) -> RecordedSample {
+    let depth = i as f64 * 0.01;
+    let live = proto::LiveSample {
+        tick: i as u32,
+        time: proto::Time::from_ns(t_ns),
+        in_tissue: true,
+        tip_mm: [0.0, 0.0, -depth],
+        direction: [0.0, 0.0, -1.0],
+        depth_mm: depth,
+        front_mm: depth,
+        layer: Some("skin".into()),
+        stage: proto::StageMsg::Pre,
+        force: proto::ForceParts::default(),
+        model_force_n: [0.0, 0.0, 1.0],
+        rendered_force_n: [0.0, 0.0, 1.0],
+        vertical_deg: 0.0,
+        horizontal_deg: 0.0,
+        pressure_kpa: None,
+        buttons: 0,
+        syringe_fitted: false,
+        plunger_pressed: false,
+        tool: proto::Tool::Tuohy,
+        safety_gain: 1.0,
+    };
+    let input = TickInput {
+        dt_ns: Some(1_000_000),
+        position_mm: [0.0, 0.0, -depth],
+        rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        velocity_mm_s: [0.0, 0.0, -10.0],
+        motor_temperature: None,
+        influences: None,
+    };
+    RecordedSample::of(live, input)
 }
 
 /// Records `ms` milliseconds of 1 kHz samples and three events.
@@ -54,7 +85,7 @@ fn record(path: &std::path::Path, ms: u64) -> Recorder {
     let mut r = Recorder::create(path, &setup(), t0).unwrap();
     for i in 0..ms {
         let t = t0 + i * 1_000_000;
-        r.raw_sample(t, sample_json(i).as_bytes()).unwrap();
+        r.recorded_sample(t, &sample(i, t)).unwrap();
         r.pose(t, [0.0, 0.0, -(i as f64) * 0.01], [0.0, 0.0, 0.0, 1.0])
             .unwrap();
         if i % 1000 == 500 {

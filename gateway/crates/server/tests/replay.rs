@@ -116,14 +116,14 @@ async fn a_replay_steps_the_model_exactly_as_the_recorded_session() {
             .all(|w| w[1].tick == w[0].tick + 1 && w[1].t_ns > w[0].t_ns)
     );
     assert!(
-        rec.inputs[0].influences.is_some(),
+        rec.inputs[0].input.influences.is_some(),
         "the first tick carries the sliders"
     );
     assert!(
         rec.inputs
             .iter()
             .skip(1)
-            .any(|i| i.influences.map(|s| s.bending) == Some(0.5))
+            .any(|i| i.input.influences.map(|s| s.bending) == Some(0.5))
     );
     assert!(rec.inputs.iter().any(|i| i.plunger_pressed));
     let commands: Vec<String> = rec
@@ -153,7 +153,7 @@ async fn a_replay_steps_the_model_exactly_as_the_recorded_session() {
         .samples
         .iter()
         .filter_map(|s| {
-            serde_json::from_slice::<serde_json::Value>(s).unwrap()["layer"]
+            serde_json::from_slice::<serde_json::Value>(&s.json).unwrap()["layer"]
                 .as_str()
                 .map(str::to_owned)
         })

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Args;
-use serde::Deserialize;
 use tuohy_model::Params;
 
 use crate::UsageError;
@@ -28,10 +27,10 @@ pub struct ExportArgs {
     data: PathBuf,
 }
 
-/// The fields of a recorded sample the logs need.
-#[derive(Deserialize)]
+/// What the logs show of a recorded sample.
 struct Recorded {
-    time: tuohy_server::recording::TimeIn,
+    /// The message's log time, s.
+    t_s: f64,
     depth_mm: f64,
     tip_mm: [f64; 3],
     direction: [f64; 3],
@@ -40,6 +39,24 @@ struct Recorded {
     pressure_kpa: Option<f64>,
     vertical_deg: f64,
     horizontal_deg: f64,
+}
+
+impl Recorded {
+    fn of(t_ns: u64, s: tuohy_server::recording::RecordedSample) -> Self {
+        let direction = s.direction();
+        let angles = tuohy_model::NeedleAngles::of(&direction.into());
+        Self {
+            t_s: t_ns as f64 * 1e-9,
+            depth_mm: s.depth_mm,
+            tip_mm: s.tip_mm,
+            direction,
+            model_force_n: s.model_force_n,
+            layer: s.layer,
+            pressure_kpa: s.pressure_kpa,
+            vertical_deg: angles.vertical_deg,
+            horizontal_deg: angles.horizontal_deg,
+        }
+    }
 }
 
 const HEADER: &str = "time_s;depth_mm;force_x_n;force_y_n;force_z_n;position_x_mm;position_y_mm;position_z_mm;direction_x;direction_y;direction_z;torque_x_nm;torque_y_nm;torque_z_nm;layer;stiffness;damping;static_friction;dynamic_friction;pop_through;punctured_static_friction;punctured_dynamic_friction;tissue_pressure_kpa;gauge_pressure_kpa;vertical_deg;horizontal_deg";
@@ -59,7 +76,7 @@ fn row(params: &Params, t0: f64, s: &Recorded) -> String {
     let p = |f: fn(&tuohy_model::params::Properties) -> f64| props.as_ref().map_or(0.0, f);
     format!(
         "{:.3};{:.3};{:.4};{:.4};{:.4};{:.3};{:.3};{:.3};{:.5};{:.5};{:.5};0;0;0;{layer};{};{};{};{};{};{};{};{pressure};{};{:.2};{:.2}",
-        s.time.secs() - t0,
+        s.t_s - t0,
         s.depth_mm,
         s.model_force_n[0],
         s.model_force_n[1],
@@ -129,12 +146,13 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
     };
     let mut samples = Vec::with_capacity(rec.samples.len());
     for (i, data) in rec.samples.iter().enumerate() {
-        samples.push(serde_json::from_slice::<Recorded>(data).map_err(|e| {
+        let s = serde_json::from_slice(&data.json).map_err(|e| {
             UsageError(format!(
                 "{}: sample {i} does not decode: {e}",
                 file.display()
             ))
-        })?);
+        })?;
+        samples.push(Recorded::of(data.t_ns, s));
     }
     if !rec.finished {
         writeln!(
@@ -145,12 +163,12 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
         )?;
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let t0 = samples.first().map_or(0.0, |s| s.time.secs());
+    let t0 = samples.first().map_or(0.0, |s| s.t_s);
     let mut per_second = vec![HEADER.to_owned()];
     let mut per_mm = vec![HEADER.to_owned()];
     let (mut next_s, mut next_mm) = (0.0, 0.0);
     for s in &samples {
-        if s.time.secs() - t0 >= next_s {
+        if s.t_s - t0 >= next_s {
             per_second.push(row(params, t0, s));
             next_s += 1.0;
         }

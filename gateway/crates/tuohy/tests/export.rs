@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use tuohy_protocol as proto;
-use tuohy_server::recording::{Recorder, Setup};
+use tuohy_server::recording::{RecordedSample, Recorder, Setup, TickInput};
 use tuohy_server::store::Store;
 
 fn sample(i: u64) -> proto::LiveSample {
@@ -87,7 +87,16 @@ fn export_writes_the_thesis_logs_and_the_summary() {
     let mut rec = Recorder::create(&data.join("recordings/s.mcap"), &setup, 1_000_000_000).unwrap();
     for i in 0..2500 {
         let s = sample(i);
-        rec.raw_sample(s.time.as_ns(), &serde_json::to_vec(&s).unwrap())
+        let t = s.time.as_ns();
+        let input = TickInput {
+            dt_ns: Some(1_000_000),
+            position_mm: s.tip_mm,
+            rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            velocity_mm_s: [0.0, 0.0, -10.0],
+            motor_temperature: None,
+            influences: None,
+        };
+        rec.recorded_sample(t, &RecordedSample::of(s, input))
             .unwrap();
     }
     rec.finish().unwrap();
