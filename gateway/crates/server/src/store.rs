@@ -49,7 +49,25 @@ CREATE INDEX events_by_session ON events(session_id, t_s);
     r#"
 CREATE INDEX sessions_by_mode_trainee_score ON sessions(mode, outcome, trainee_id, score);
 "#,
+    r#"
+CREATE TABLE bests (
+    trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+    mode TEXT NOT NULL,
+    best_score INTEGER NOT NULL,
+    attempts INTEGER NOT NULL,
+    PRIMARY KEY (trainee_id, mode)
+);
+CREATE INDEX bests_by_mode ON bests(mode, best_score DESC);
+INSERT INTO bests (trainee_id, mode, best_score, attempts)
+    SELECT trainee_id, mode, MAX(score), COUNT(*) FROM sessions
+    WHERE outcome = 'ended' AND score IS NOT NULL GROUP BY trainee_id, mode;
+"#,
 ];
+
+/// Keeps `bests` (each trainee's best score per mode, the board) up to date with one more scored
+/// session, in the session's own transaction.
+const UPSERT_BEST: &str = "INSERT INTO bests (trainee_id, mode, best_score, attempts) VALUES (?1, ?2, ?3, 1) \
+    ON CONFLICT (trainee_id, mode) DO UPDATE SET best_score = MAX(best_score, excluded.best_score), attempts = attempts + 1";
 
 /// A store that cannot do what was asked.
 #[derive(Debug, thiserror::Error)]
@@ -291,14 +309,14 @@ impl Store {
         Ok(())
     }
 
-    /// The board of `mode`: each trainee's best score over their ended sessions, best first
-    /// (ties by name), at most `limit` rows.
+    /// The board of `mode`: each trainee's best score over their ended, scored sessions, best
+    /// first (ties by name), at most `limit` rows. Read from `bests`, which every scored session
+    /// updates as it is written: the board costs the same over a hundred sessions or a million.
     pub fn best_per_trainee(&self, mode: &str, limit: u32) -> Result<Vec<BoardRow>, StoreError> {
         self.with(|c| {
             let mut q = c.prepare_cached(
-                "SELECT t.name, MAX(s.score) AS best, COUNT(*) FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
-                 WHERE s.mode = ?1 AND s.outcome = 'ended' AND s.score IS NOT NULL \
-                 GROUP BY s.trainee_id ORDER BY best DESC, t.name LIMIT ?2",
+                "SELECT t.name, b.best_score, b.attempts FROM bests b JOIN trainees t ON t.id = b.trainee_id \
+                 WHERE b.mode = ?1 ORDER BY b.best_score DESC, t.name LIMIT ?2",
             )?;
             let rows = q.query_map(params![mode, limit], |r| {
                 Ok(BoardRow {
@@ -322,10 +340,12 @@ impl Store {
                     "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, ended_at_s, outcome, score, recording) \
                      VALUES (?1, ?2, 'null', 'null', ?3, ?4, 'ended', ?5, ?6)",
                 )?;
+                let mut best = tx.prepare_cached(UPSERT_BEST)?;
                 for s in sessions {
                     trainee.execute(params![s.trainee, s.started_at_s])?;
                     let id: i64 = id_of.query_row(params![s.trainee], |r| r.get(0))?;
                     insert.execute(params![id, s.mode, s.started_at_s, s.started_at_s + s.duration_s, s.score, s.recording])?;
+                    best.execute(params![id, s.mode, s.score])?;
                 }
             }
             tx.commit()
@@ -487,6 +507,48 @@ mod tests {
             )
             .unwrap();
         assert_eq!(store.session(c).unwrap().unwrap().session.trainee, evil);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_board_keeps_each_trainees_best_per_mode_ties_by_name() {
+        let dir = std::env::temp_dir().join(format!("tuohy-board-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(&dir.join("tuohy.db")).unwrap();
+        let s = |trainee: &str, mode: &str, score: i64| FinishedSession {
+            trainee: trainee.into(),
+            mode: mode.into(),
+            started_at_s: 1.7e9,
+            duration_s: 60.0,
+            score,
+            recording: "r.mcap".into(),
+        };
+        store
+            .import_finished(&[
+                s("ana", "needle_insertion", 700),
+                s("ana", "needle_insertion", 0), // a dural puncture scores zero
+                s("bo", "needle_insertion", 900),
+                s("cy", "needle_insertion", 700),
+                s("cy", "tutorial", 1500),
+            ])
+            .unwrap();
+        store
+            .import_finished(&[s("ana", "needle_insertion", 650)])
+            .unwrap();
+        let board = store.best_per_trainee("needle_insertion", 10).unwrap();
+        let rows: Vec<(&str, i64, i64)> = board
+            .iter()
+            .map(|r| (r.trainee.as_str(), r.best_score, r.attempts))
+            .collect();
+        assert_eq!(rows, [("bo", 900, 1), ("ana", 700, 3), ("cy", 700, 1)]);
+        assert_eq!(
+            store.best_per_trainee("needle_insertion", 1).unwrap().len(),
+            1
+        );
+        assert_eq!(
+            store.best_per_trainee("tutorial", 10).unwrap()[0].best_score,
+            1500
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
