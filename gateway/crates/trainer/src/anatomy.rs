@@ -1,0 +1,410 @@
+//! The lumbar spine in the patient frame: interspaces, spinous processes, the tutorial's vertebra
+//! markers, the bone volumes the trainer detects contact with, and the back's surface for
+//! palpation. Pure geometry; [`Anatomy`] serialises so that the browser draws the same spine.
+//!
+//! The patient frame (as the model's, `tuohy_model::angles`): `x` to the patient's left, `y`
+//! towards the head, `z` out of the back; the skin at the insertion site is `z = 0`, mm.
+//!
+//! Our choices where the thesis is silent:
+//! - The L3-L4 interspace is at `y = 0` on the midline; the lumbar interspaces are 36 mm apart
+//!   (an adult lumbar vertebra's height with its disc); each spinous process is centred between
+//!   its two interspaces (L3 at +18, L4 at -18).
+//! - A process's tip lies at the depth of the supraspinous ligament's top (below skin and fat of
+//!   the patient's scaled stack); the process reaches down to the ligamentum flavum's top, where
+//!   the laminae begin; the laminae span the flavum's depth except for the interlaminar window.
+//! - The soft gap between two processes (the interspinous ligament's width along `y`) is
+//!   10 mm at no flexion and 18 mm at full flexion (a flexed spine opens the interspaces).
+//! - The gap is a channel tilted cephalad by [`GAP_TILT_DEG`] (the middle of the 10-15 degree
+//!   target of section 5.2.4): lumbar processes slope, and a needle entering the interspace at the
+//!   target angle stays in the channel; a perpendicular needle strikes the lower process near the
+//!   flavum. Bone is tested at the tip's position (`-z` as depth), the layers at the model's axial
+//!   depth; the two agree within 2.5 % at the target angle.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+use tuohy_model::ScaledStack;
+
+use crate::error::TrainerError;
+
+/// The distance between neighbouring lumbar interspaces along `y`, mm.
+pub const INTERSPACE_PITCH_MM: f64 = 36.0;
+/// The cephalad tilt of the channel between two spinous processes, degrees.
+pub const GAP_TILT_DEG: f64 = 12.5;
+/// The gap between processes at no flexion and at full flexion, mm.
+pub const GAP_MM: (f64, f64) = (10.0, 18.0);
+/// A spinous process's half width along `x`, mm.
+pub const PROCESS_HALF_WIDTH_MM: f64 = 4.0;
+/// The interlaminar window's half width along `x`, mm.
+pub const INTERLAMINAR_HALF_WIDTH_MM: f64 = 10.0;
+/// The laminae's half span along `x`: no bone beyond it at the flavum's depth, mm.
+pub const LAMINA_HALF_SPAN_MM: f64 = 25.0;
+/// How far the processes raise the skin of a patient of scale factor 1, mm (fat hides them:
+/// the height is divided by the scale factor).
+pub const BUMP_HEIGHT_MM: f64 = 4.0;
+/// The palpation surface's stiffness, N/mm (below a Touch's stable 1 N/mm).
+pub const PALPATION_STIFFNESS_N_PER_MM: f64 = 0.5;
+/// The palpation surface's largest force, N (a Touch's continuous force, about).
+pub const PALPATION_MAX_FORCE_N: f64 = 0.9;
+
+/// The vertebrae whose processes are modelled, cephalad first, with their `y`, mm.
+const VERTEBRAE: [(&str, f64); 5] = [
+    ("L1", 90.0),
+    ("L2", 54.0),
+    ("L3", 18.0),
+    ("L4", -18.0),
+    ("L5", -54.0),
+];
+/// The interspaces, cephalad first, with their `y`, mm.
+const INTERSPACES: [(&str, f64); 5] = [
+    ("L1-L2", 72.0),
+    ("L2-L3", 36.0),
+    ("L3-L4", 0.0),
+    ("L4-L5", -36.0),
+    ("L5-S1", -72.0),
+];
+
+/// An interspace on the midline.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Interspace {
+    /// Such as `L3-L4`.
+    pub name: String,
+    /// Its centre on the skin, `y`, mm.
+    pub y_mm: f64,
+}
+
+/// A spinous process: a box along the tilted channel, from its tip down to the laminae.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SpinousProcess {
+    /// `L1` to `L5`.
+    pub vertebra: String,
+    /// Its centre's `y` at the skin's depth (the box shifts cephalad with depth), mm.
+    pub y_mm: f64,
+    /// Half its length along `y`, mm.
+    pub half_length_mm: f64,
+    /// Half its width along `x`, mm.
+    pub half_width_mm: f64,
+    /// Depth of its tip under the skin, mm.
+    pub tip_depth_mm: f64,
+    /// Depth where it joins the laminae, mm.
+    pub base_depth_mm: f64,
+}
+
+/// A marker on the skin for the tutorial's "identify the vertebra".
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Marker {
+    /// `L3` or `L4`.
+    pub vertebra: String,
+    /// Where, on the skin over the process, mm.
+    pub position_mm: [f64; 3],
+}
+
+/// What bone a point is in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Bone {
+    /// A spinous process (index into [`Anatomy::spinous_processes`]).
+    SpinousProcess(usize),
+    /// A lamina, outside the interlaminar window.
+    Lamina,
+}
+
+/// The spine of one patient, at one flexion.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Anatomy {
+    /// The patient's scale factor (eq. (2)).
+    pub scale_factor: f64,
+    /// The spine's flexion, 0 (straight) to 1 (fully flexed).
+    pub flexion: f64,
+    /// The interspace the procedure aims at.
+    pub target_interspace: String,
+    /// The channel's cephalad tilt, degrees.
+    pub gap_tilt_deg: f64,
+    /// The gap between two processes along `y`, mm.
+    pub gap_mm: f64,
+    /// The interspaces, cephalad first.
+    pub interspaces: Vec<Interspace>,
+    /// The spinous processes, cephalad first.
+    pub spinous_processes: Vec<SpinousProcess>,
+    /// The tutorial's markers.
+    pub markers: Vec<Marker>,
+    /// The laminae's depth band (the flavum's), mm.
+    pub lamina_depth_mm: (f64, f64),
+    /// The interlaminar window's half width along `x`, mm.
+    pub interlaminar_half_width_mm: f64,
+    /// The laminae's half span along `x`, mm.
+    pub lamina_half_span_mm: f64,
+    /// How far the processes raise the skin, mm.
+    pub bump_height_mm: f64,
+    /// The bumps' spread along `y` and `x` (Gaussian sigmas), mm.
+    pub bump_sigma_mm: (f64, f64),
+    /// The back's surface height at the target interspace, subtracted so that it is at `z = 0`.
+    #[serde(skip)]
+    surface_offset_mm: f64,
+}
+
+fn top_of(stack: &ScaledStack, name: &str) -> Result<f64, TrainerError> {
+    stack
+        .index_of(name)
+        .map(|i| stack.layers[i].top_mm)
+        .ok_or_else(|| TrainerError::MissingLayer(name.to_owned()))
+}
+
+impl Anatomy {
+    /// The spine under a patient's scaled stack, at `flexion` (0 to 1).
+    pub fn new(stack: &ScaledStack, flexion: f64) -> Result<Self, TrainerError> {
+        if !(0.0..=1.0).contains(&flexion) {
+            return Err(TrainerError::OutOfRange {
+                field: "spine_flexion",
+                value: flexion,
+                min: 0.0,
+                max: 1.0,
+            });
+        }
+        let tip_depth_mm = top_of(stack, "supraspinous_ligament")?;
+        let flavum_mm = top_of(stack, "ligamentum_flavum")?;
+        let epidural_mm = top_of(stack, "epidural_space")?;
+        let gap_mm = GAP_MM.0 + flexion * (GAP_MM.1 - GAP_MM.0);
+        let half_length_mm = 0.5 * (INTERSPACE_PITCH_MM - gap_mm);
+        let spinous_processes = VERTEBRAE
+            .iter()
+            .map(|(v, y)| SpinousProcess {
+                vertebra: (*v).to_owned(),
+                y_mm: *y,
+                half_length_mm,
+                half_width_mm: PROCESS_HALF_WIDTH_MM,
+                tip_depth_mm,
+                base_depth_mm: flavum_mm,
+            })
+            .collect();
+        let interspaces = INTERSPACES
+            .iter()
+            .map(|(n, y)| Interspace {
+                name: (*n).to_owned(),
+                y_mm: *y,
+            })
+            .collect();
+        let scale = stack.scale_factor.max(0.1);
+        let mut a = Self {
+            scale_factor: stack.scale_factor,
+            flexion,
+            target_interspace: "L3-L4".to_owned(),
+            gap_tilt_deg: GAP_TILT_DEG,
+            gap_mm,
+            interspaces,
+            spinous_processes,
+            markers: Vec::new(),
+            lamina_depth_mm: (flavum_mm, epidural_mm),
+            interlaminar_half_width_mm: INTERLAMINAR_HALF_WIDTH_MM,
+            lamina_half_span_mm: LAMINA_HALF_SPAN_MM,
+            bump_height_mm: BUMP_HEIGHT_MM / scale,
+            bump_sigma_mm: (half_length_mm / 1.5, 6.0),
+            surface_offset_mm: 0.0,
+        };
+        a.surface_offset_mm = a.bumps_mm(0.0, 0.0);
+        a.markers = ["L3", "L4"]
+            .iter()
+            .filter_map(|v| a.process(v))
+            .map(|p| Marker {
+                vertebra: p.vertebra.clone(),
+                position_mm: [0.0, p.y_mm, a.surface_z_mm(0.0, p.y_mm)],
+            })
+            .collect();
+        Ok(a)
+    }
+
+    /// The spinous process of a vertebra.
+    pub fn process(&self, vertebra: &str) -> Option<&SpinousProcess> {
+        self.spinous_processes
+            .iter()
+            .find(|p| p.vertebra == vertebra)
+    }
+
+    /// An interspace by name.
+    pub fn interspace(&self, name: &str) -> Option<&Interspace> {
+        self.interspaces.iter().find(|i| i.name == name)
+    }
+
+    /// A marker by vertebra.
+    pub fn marker(&self, vertebra: &str) -> Option<&Marker> {
+        self.markers.iter().find(|m| m.vertebra == vertebra)
+    }
+
+    /// The target interspace's `y`, mm.
+    pub fn target_y_mm(&self) -> f64 {
+        self.interspace(&self.target_interspace)
+            .map_or(0.0, |i| i.y_mm)
+    }
+
+    /// How far the channel has shifted cephalad at `depth_mm`, mm.
+    fn shift_mm(&self, depth_mm: f64) -> f64 {
+        depth_mm * self.gap_tilt_deg.to_radians().tan()
+    }
+
+    /// The bone at `p` (patient frame), if any. Allocation-free.
+    pub fn bone_at(&self, p: &Vector3<f64>) -> Option<Bone> {
+        let depth = -p.z;
+        if depth <= 0.0 {
+            return None;
+        }
+        let shift = self.shift_mm(depth);
+        for (i, s) in self.spinous_processes.iter().enumerate() {
+            if (s.tip_depth_mm..=s.base_depth_mm).contains(&depth)
+                && p.x.abs() <= s.half_width_mm
+                && (p.y - (s.y_mm + shift)).abs() <= s.half_length_mm
+            {
+                return Some(Bone::SpinousProcess(i));
+            }
+        }
+        let (top, bottom) = self.lamina_depth_mm;
+        if (top..=bottom).contains(&depth) && p.x.abs() <= self.lamina_half_span_mm {
+            let in_window = p.x.abs() <= self.interlaminar_half_width_mm
+                && self
+                    .interspaces
+                    .iter()
+                    .any(|is| (p.y - (is.y_mm + shift)).abs() <= 0.5 * self.gap_mm);
+            if !in_window {
+                return Some(Bone::Lamina);
+            }
+        }
+        None
+    }
+
+    /// The processes' raise of the skin at (`x`, `y`) before the offset, mm.
+    fn bumps_mm(&self, x: f64, y: f64) -> f64 {
+        let (sy, sx) = self.bump_sigma_mm;
+        let ex = (-(x * x) / (2.0 * sx * sx)).exp();
+        self.spinous_processes
+            .iter()
+            .map(|s| {
+                let dy = y - s.y_mm;
+                self.bump_height_mm * ex * (-(dy * dy) / (2.0 * sy * sy)).exp()
+            })
+            .sum()
+    }
+
+    /// The back's surface height at (`x`, `y`): 0 at the target interspace, raised over the
+    /// processes, mm. Allocation-free.
+    pub fn surface_z_mm(&self, x: f64, y: f64) -> f64 {
+        self.bumps_mm(x, y) - self.surface_offset_mm
+    }
+
+    /// The force of the back's surface on a stylus tip at `p` (patient frame): zero above the
+    /// surface, a spring along the surface's normal below it, limited to
+    /// [`PALPATION_MAX_FORCE_N`]. For the palpation tool; allocation-free, a few dozen flops per
+    /// process.
+    pub fn palpation_force_n(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        let (sy, sx) = self.bump_sigma_mm;
+        let ex = (-(p.x * p.x) / (2.0 * sx * sx)).exp();
+        let (mut z, mut dzdx, mut dzdy) = (-self.surface_offset_mm, 0.0, 0.0);
+        for s in &self.spinous_processes {
+            let dy = p.y - s.y_mm;
+            let h = self.bump_height_mm * ex * (-(dy * dy) / (2.0 * sy * sy)).exp();
+            z += h;
+            dzdx += -h * p.x / (sx * sx);
+            dzdy += -h * dy / (sy * sy);
+        }
+        let penetration = z - p.z;
+        if penetration.is_nan() || penetration <= 0.0 {
+            return Vector3::zeros();
+        }
+        let normal = Vector3::new(-dzdx, -dzdy, 1.0).normalize();
+        normal * (PALPATION_STIFFNESS_N_PER_MM * penetration).min(PALPATION_MAX_FORCE_N)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use tuohy_model::{Params, Patient};
+
+    fn anatomy(flexion: f64) -> Anatomy {
+        let p = Params::builtin();
+        let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
+        Anatomy::new(&stack, flexion).unwrap()
+    }
+
+    #[test]
+    fn the_spine_is_laid_out_as_specified() {
+        let a = anatomy(0.5);
+        assert_eq!(a.interspace("L3-L4").unwrap().y_mm, 0.0);
+        assert_eq!(a.interspace("L2-L3").unwrap().y_mm, 36.0);
+        assert_eq!(a.interspace("L4-L5").unwrap().y_mm, -36.0);
+        assert_eq!(a.interspace("L1-L2").unwrap().y_mm, 72.0);
+        assert_eq!(a.interspace("L5-S1").unwrap().y_mm, -72.0);
+        assert_eq!(a.process("L3").unwrap().y_mm, 18.0);
+        assert_eq!(a.process("L4").unwrap().y_mm, -18.0);
+        assert_eq!(a.gap_mm, 14.0);
+        // Skin 3 + fat 6 at the average patient's scale factor.
+        let s = a.scale_factor;
+        assert!((a.process("L3").unwrap().tip_depth_mm - 9.0 * s).abs() < 1e-9);
+        let m = a.marker("L3").unwrap().position_mm;
+        assert_eq!((m[0], m[1]), (0.0, 18.0));
+        assert!(m[2] > 0.5, "the marker sits on the raised skin: {}", m[2]);
+        assert!(a.surface_z_mm(0.0, 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bone_where_the_processes_and_laminae_are() {
+        let a = anatomy(0.5);
+        let tip = a.process("L3").unwrap().tip_depth_mm;
+        // Straight down onto L3's process, just below its tip.
+        assert_eq!(
+            a.bone_at(&Vector3::new(0.0, 18.0, -(tip + 1.0))),
+            Some(Bone::SpinousProcess(2))
+        );
+        assert_eq!(a.bone_at(&Vector3::new(0.0, 18.0, -(tip - 1.0))), None);
+        // Along the tilted channel from the interspace: no bone all the way to the space.
+        let dir = tuohy_model::NeedleAngles {
+            vertical_deg: GAP_TILT_DEG,
+            horizontal_deg: 0.0,
+        }
+        .direction();
+        for d in 0..50 {
+            assert_eq!(a.bone_at(&(dir * d as f64)), None, "at {d} mm");
+        }
+        // A perpendicular needle meets L4's process before the flavum.
+        let hit = (0..60).find(|d| a.bone_at(&Vector3::new(0.0, 0.0, -(*d as f64))).is_some());
+        assert!(hit.is_some_and(|d| (25..45).contains(&d)), "{hit:?}");
+        // Off the window at the flavum's depth: a lamina.
+        let flavum = a.lamina_depth_mm.0 + 1.0;
+        assert_eq!(
+            a.bone_at(&Vector3::new(15.0, 0.0, -flavum)),
+            Some(Bone::Lamina)
+        );
+    }
+
+    #[test]
+    fn flexion_opens_the_gap() {
+        assert_eq!(anatomy(0.0).gap_mm, 10.0);
+        assert_eq!(anatomy(1.0).gap_mm, 18.0);
+        let p = Params::builtin();
+        let stack = ScaledStack::new(&p.stack, 1.0);
+        assert!(Anatomy::new(&stack, 1.5).is_err());
+    }
+
+    #[test]
+    fn palpation_pushes_out_of_the_back_and_the_processes_stand_out() {
+        let a = anatomy(0.5);
+        assert_eq!(
+            a.palpation_force_n(&Vector3::new(0.0, 0.0, 1.0)),
+            Vector3::zeros()
+        );
+        // 1 mm into the surface at the interspace: 0.5 N straight out (the slope is zero there
+        // by symmetry, within the neighbours' small asymmetry).
+        let f = a.palpation_force_n(&Vector3::new(0.0, 0.0, -1.0));
+        assert!((f.norm() - 0.5).abs() < 1e-9, "{f}");
+        assert!(f.z > 0.49);
+        // At the same height the process pushes harder: the skin is raised there.
+        let over = a.palpation_force_n(&Vector3::new(0.0, 18.0, -1.0));
+        assert!(over.norm() > f.norm() + 0.3, "{over} vs {f}");
+        // On the process's cephalad flank the surface pushes the stylus further cephalad.
+        let flank = a.palpation_force_n(&Vector3::new(0.0, 24.0, 0.0));
+        assert!(flank.y > 0.0 && flank.z > 0.0, "{flank}");
+        // Capped.
+        assert!(
+            a.palpation_force_n(&Vector3::new(0.0, 0.0, -50.0)).norm()
+                <= PALPATION_MAX_FORCE_N + 1e-12
+        );
+    }
+}

@@ -1,0 +1,195 @@
+//! Difficulty: the patient preset, the spine's flexion, the visual aids, false losses of
+//! resistance and the blood-in-catheter complication's probability; and the score multiplier
+//! that rewards fewer aids.
+
+use serde::{Deserialize, Serialize};
+use tuohy_model::Patient;
+use tuohy_model::patient::PatientError;
+
+use crate::catalogue::MultiplierSpec;
+
+/// A small deterministic generator (SplitMix64): the trainer's only randomness, from a seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct SplitMix64(u64);
+
+impl SplitMix64 {
+    pub(crate) fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `[0, 1)`.
+    pub(crate) fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The population the random patient is drawn from, uniformly in each measure.
+pub const RANDOM_WEIGHT_KG: (f64, f64) = (50.0, 120.0);
+/// See [`RANDOM_WEIGHT_KG`].
+pub const RANDOM_HEIGHT_M: (f64, f64) = (1.50, 1.90);
+/// See [`RANDOM_WEIGHT_KG`].
+pub const RANDOM_AGE_YEARS: (f64, f64) = (18.0, 65.0);
+
+/// Which patient.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "preset", rename_all = "snake_case")]
+pub enum PatientPreset {
+    /// The thesis's thin patient (section 4.1): 58.2 kg, 1.72 m, 19 years (S = 1.095).
+    Thin,
+    /// 70 kg, 1.70 m, 30 years.
+    Average,
+    /// The thesis's obese patient: 119.5 kg, 1.56 m, 34 years (S = 1.830).
+    Obese,
+    /// Drawn uniformly within the `RANDOM_*` ranges from a seed.
+    Random {
+        /// The draw's seed.
+        seed: u64,
+    },
+}
+
+impl PatientPreset {
+    /// The patient's measures.
+    pub fn patient(&self) -> Result<Patient, PatientError> {
+        match *self {
+            Self::Thin => Patient::new(58.2, 1.72, 19.0),
+            Self::Average => Patient::new(70.0, 1.70, 30.0),
+            Self::Obese => Patient::new(119.5, 1.56, 34.0),
+            Self::Random { seed } => {
+                let mut rng = SplitMix64::new(seed);
+                let mut draw = |(lo, hi): (f64, f64)| lo + (hi - lo) * rng.unit();
+                let w = draw(RANDOM_WEIGHT_KG);
+                let h = draw(RANDOM_HEIGHT_M);
+                let a = draw(RANDOM_AGE_YEARS);
+                Patient::new(w, h, a)
+            }
+        }
+    }
+}
+
+/// The HUD's aids, each switchable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct VisualAids {
+    /// The needle's depth readout.
+    pub depth: bool,
+    /// The tissue layers drawn.
+    pub layers_visible: bool,
+    /// The needle's angle readout.
+    pub angles: bool,
+    /// The force readout and plot.
+    pub force_readout: bool,
+}
+
+impl VisualAids {
+    /// Every aid on.
+    pub const ALL: Self = Self {
+        depth: true,
+        layers_visible: true,
+        angles: true,
+        force_readout: true,
+    };
+    /// Every aid off.
+    pub const NONE: Self = Self {
+        depth: false,
+        layers_visible: false,
+        angles: false,
+        force_readout: false,
+    };
+}
+
+impl Default for VisualAids {
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
+/// How hard an attempt is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Difficulty {
+    /// The patient.
+    pub patient: PatientPreset,
+    /// The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
+    pub spine_flexion: f64,
+    /// The aids on.
+    pub aids: VisualAids,
+    /// Whether the model has a false loss of resistance (the server builds the model with it).
+    pub false_lor: bool,
+    /// The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
+    pub blood_probability: f64,
+}
+
+impl Default for Difficulty {
+    fn default() -> Self {
+        Self {
+            patient: PatientPreset::Average,
+            spine_flexion: 0.5,
+            aids: VisualAids::ALL,
+            false_lor: false,
+            blood_probability: 0.1,
+        }
+    }
+}
+
+impl Difficulty {
+    /// The score multiplier: 1 plus the bonus of every aid off and of false losses on.
+    pub fn multiplier(&self, spec: &MultiplierSpec) -> f64 {
+        let a = &self.aids;
+        let bonus = |on: bool, b: f64| if on { 0.0 } else { b };
+        1.0 + bonus(a.depth, spec.depth_off)
+            + bonus(a.layers_visible, spec.layers_hidden)
+            + bonus(a.angles, spec.angles_off)
+            + bonus(a.force_readout, spec.force_readout_off)
+            + if self.false_lor {
+                spec.false_lor_on
+            } else {
+                0.0
+            }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::catalogue::Catalogue;
+
+    #[test]
+    fn the_multiplier_rewards_fewer_aids() {
+        let spec = Catalogue::builtin().multiplier;
+        let mut d = Difficulty::default();
+        assert_eq!(d.multiplier(&spec), 1.0);
+        d.aids.depth = false;
+        assert_eq!(d.multiplier(&spec), 1.25);
+        d.aids = VisualAids::NONE;
+        assert!((d.multiplier(&spec) - 1.75).abs() < 1e-12);
+        d.false_lor = true;
+        assert!((d.multiplier(&spec) - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn presets_are_the_thesis_patients_and_random_is_seeded_and_in_range() {
+        let thin = PatientPreset::Thin.patient().unwrap();
+        assert_eq!(
+            (thin.weight_kg(), thin.height_m(), thin.age_years()),
+            (58.2, 1.72, 19.0)
+        );
+        let a = PatientPreset::Random { seed: 7 }.patient().unwrap();
+        let b = PatientPreset::Random { seed: 7 }.patient().unwrap();
+        let c = PatientPreset::Random { seed: 8 }.patient().unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        for seed in 0..200 {
+            let p = PatientPreset::Random { seed }.patient().unwrap();
+            assert!((RANDOM_WEIGHT_KG.0..RANDOM_WEIGHT_KG.1).contains(&p.weight_kg()));
+            assert!((RANDOM_HEIGHT_M.0..RANDOM_HEIGHT_M.1).contains(&p.height_m()));
+            assert!((RANDOM_AGE_YEARS.0..RANDOM_AGE_YEARS.1).contains(&p.age_years()));
+        }
+    }
+}
