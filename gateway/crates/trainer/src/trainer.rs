@@ -283,8 +283,10 @@ impl Trainer {
         })?;
         let mut slots = Vec::new();
         for (i, c) in catalogue.challenges.iter().enumerate() {
+            // Every challenge is resolved, so that a bad name is found whatever the mode.
+            let slot = Slot::compile(&catalogue.file, i, c, stack, &anatomy)?;
             if mode.steps.contains(&c.step) {
-                slots.push(Slot::compile(&catalogue.file, i, c, stack, &anatomy)?);
+                slots.push(slot);
             }
         }
         let drag_speed_mm_s = catalogue
