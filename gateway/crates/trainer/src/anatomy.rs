@@ -342,6 +342,11 @@ mod tests {
         assert_eq!((m[0], m[1]), (0.0, 18.0));
         assert!(m[2] > 0.5, "the marker sits on the raised skin: {}", m[2]);
         assert!(a.surface_z_mm(0.0, 0.0).abs() < 1e-12);
+        // What the browser draws the same spine from.
+        let json = serde_json::to_value(&a).unwrap();
+        assert_eq!(json["spinous_processes"][2]["vertebra"], "L3");
+        assert_eq!(json["interspaces"][2]["y_mm"], 0.0);
+        assert_eq!(json["markers"][1]["vertebra"], "L4");
     }
 
     #[test]

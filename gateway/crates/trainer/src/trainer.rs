@@ -827,3 +827,36 @@ impl Trainer {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn commands_and_events_have_the_wire_shape_the_server_forwards() {
+        let c: Command =
+            serde_json::from_str(r#"{"command":"advance_catheter","mm":5.0}"#).unwrap();
+        assert_eq!(c, Command::AdvanceCatheter { mm: 5.0 });
+        let c: Command =
+            serde_json::from_str(r#"{"command":"set_tool","tool":"anaesthetic_syringe"}"#).unwrap();
+        assert_eq!(
+            c,
+            Command::SetTool {
+                tool: Tool::AnaestheticSyringe
+            }
+        );
+        let e = TrainerEvent::ChallengeCompleted {
+            t_ns: 7,
+            id: "reach_bone".into(),
+            name: "Reach bone".into(),
+            points: -250,
+        };
+        assert_eq!(
+            serde_json::to_string(&e).unwrap(),
+            r#"{"type":"challenge_completed","t_ns":7,"id":"reach_bone","name":"Reach bone","points":-250}"#
+        );
+        assert_eq!(wrap_deg(270.0), -90.0);
+        assert_eq!(wrap_deg(-190.0), 170.0);
+    }
+}
