@@ -1,0 +1,171 @@
+//! The lumbar anatomy the scene and the cross-section draw, in the patient frame (x to the
+//! patient's left, y towards the head, z out of the back; skin at the insertion site is z = 0;
+//! millimetres). One module so these constants can later come from the server. Pure data and
+//! arithmetic: no DOM, no three.js.
+
+import type { LayerMsg, PatientView } from "./net/protocol";
+
+/** The L3-L4 interspace, where the needle goes in: y of its centre on the midline (x = 0). */
+export const INSERTION_INTERSPACE_Y_MM = 0;
+/** Distance between neighbouring lumbar interspaces (and vertebrae), mm. */
+export const INTERSPACE_SPACING_MM = 36;
+/** The lumbar vertebrae drawn, top to bottom. */
+export const LUMBAR = ["L1", "L2", "L3", "L4", "L5"] as const;
+export type Vertebra = (typeof LUMBAR)[number];
+/** The vertebrae the tutorial asks the trainee to identify. */
+export const MARKED: readonly Vertebra[] = ["L3", "L4"];
+
+/** y of a vertebra's spinous process at the skin: L3 at +18, L4 at -18, 36 mm apart. */
+export function vertebraY(v: Vertebra): number {
+  const i = LUMBAR.indexOf(v); // L1 = 0 ... L5 = 4; L3 = 2
+  return INSERTION_INTERSPACE_Y_MM + INTERSPACE_SPACING_MM / 2 + (2 - i) * INTERSPACE_SPACING_MM;
+}
+
+/** y of the interspace below a vertebra (L3 gives L3-L4 at 0). */
+export function interspaceBelowY(v: Vertebra): number {
+  return vertebraY(v) - INTERSPACE_SPACING_MM / 2;
+}
+
+/**
+ * Spinous processes slope down (caudally) from lamina to tip, which is why the needle is aimed
+ * 10-15 degrees towards the head: per mm of depth, the process's centre moves this far towards
+ * the head (tan 12 degrees), so a needle at 12 degrees runs down the middle of the interspace.
+ */
+export const SPINOUS_SLOPE = Math.tan((12 * Math.PI) / 180);
+/** A spinous process's extent along y, mm (the interspace is 36 minus this: 14 mm). */
+export const SPINOUS_HEIGHT_MM = 22;
+/** Its width along x, mm. */
+export const SPINOUS_WIDTH_MM = 8;
+
+/** The layers in the order a midline needle meets them (the server's snake_case names). */
+export const LAYER_ORDER = [
+  "skin",
+  "fat",
+  "supraspinous_ligament",
+  "interspinous_ligament",
+  "ligamentum_flavum",
+  "epidural_space",
+  "dura_mater",
+  "cerebrospinal_fluid",
+  "spinal_cord",
+  "bone",
+] as const;
+
+/** How each layer reads and looks; unknown names get a neutral style. */
+export interface LayerStyle {
+  label: string;
+  /** sRGB colour as 0xRRGGBB. */
+  color: number;
+  /** Table 18's stiffness (0..1), for the skin dimple of eq. (23). */
+  stiffness: number;
+}
+
+const STYLES: Record<string, LayerStyle> = {
+  skin: { label: "Skin", color: 0xd9a384, stiffness: 0.8 },
+  fat: { label: "Subcutaneous fat", color: 0xf2d16b, stiffness: 0.2 },
+  supraspinous_ligament: { label: "Supraspinous ligament", color: 0xc98f8f, stiffness: 0.8 },
+  interspinous_ligament: { label: "Interspinous ligament", color: 0xb8b0c8, stiffness: 0.8 },
+  ligamentum_flavum: { label: "Ligamentum flavum", color: 0xe8c547, stiffness: 0.9 },
+  epidural_space: { label: "Epidural space", color: 0x6fcf97, stiffness: 0.1 },
+  dura_mater: { label: "Dura mater", color: 0x8fa9d8, stiffness: 0.6 },
+  cerebrospinal_fluid: { label: "Cerebrospinal fluid", color: 0x9fd8f0, stiffness: 0.05 },
+  spinal_cord: { label: "Spinal cord", color: 0xf0e6d2, stiffness: 0.3 },
+  bone: { label: "Bone", color: 0xe9e4d4, stiffness: 1 },
+};
+
+export function layerStyle(name: string | null | undefined): LayerStyle {
+  if (!name) return { label: "Outside the patient", color: 0x888888, stiffness: 1 };
+  return (
+    STYLES[name] ?? {
+      label: name.replace(/_/g, " ").replace(/^./, (c) => c.toUpperCase()),
+      color: 0xaaaaaa,
+      stiffness: 0.5,
+    }
+  );
+}
+
+/** One layer of the insertion site, in depth along the insertion axis. */
+export interface LayerSpan {
+  name: string;
+  label: string;
+  color: number;
+  top_mm: number;
+  bottom_mm: number;
+  thickness_mm: number;
+}
+
+/** The layer spans of a patient, in order, checked: tops ascending, thicknesses positive. */
+export function layerSpans(layers: readonly LayerMsg[]): LayerSpan[] {
+  let last = -Infinity;
+  return layers.map((l) => {
+    if (!(Number.isFinite(l.top_mm) && Number.isFinite(l.thickness_mm) && l.thickness_mm > 0)) {
+      throw new Error(`layer ${l.name}: top ${l.top_mm} mm, thickness ${l.thickness_mm} mm is not a layer`);
+    }
+    if (l.top_mm < last) throw new Error(`layer ${l.name} starts above the layer before it`);
+    last = l.top_mm;
+    const s = layerStyle(l.name);
+    return {
+      name: l.name,
+      label: s.label,
+      color: s.color,
+      top_mm: l.top_mm,
+      bottom_mm: l.top_mm + l.thickness_mm,
+      thickness_mm: l.thickness_mm,
+    };
+  });
+}
+
+/** The depth of a named layer's top (e.g. where the spine's bones sit); NaN if absent. */
+export function layerTop(spans: readonly LayerSpan[], name: string): number {
+  return spans.find((s) => s.name === name)?.top_mm ?? Number.NaN;
+}
+
+/** The layer at a depth along the insertion axis, or null outside the stack. */
+export function layerAt(spans: readonly LayerSpan[], depth_mm: number): LayerSpan | null {
+  if (depth_mm < 0) return null;
+  for (const s of spans) if (depth_mm < s.bottom_mm) return s;
+  return spans.length ? spans[spans.length - 1]! : null;
+}
+
+/** Torso dimensions from height and weight (mm): an obese patient is wider and deeper. */
+export interface TorsoShape {
+  /** Half the width across the waist, mm. */
+  halfWidth_mm: number;
+  /** Half the depth front to back at the waist, mm. */
+  halfDepth_mm: number;
+  /** From the sacrum's bottom to the shoulders' top, mm. */
+  length_mm: number;
+}
+
+export function torsoShape(p: PatientView): TorsoShape {
+  const { height_m } = p.patient;
+  // Waist circumference grows about 2.2 cm per BMI point around 85 cm at BMI 24 (adults).
+  const waist_mm = Math.max(600, 850 + (p.bmi - 24) * 22);
+  // An ellipse whose width/depth ratio falls from 1.45 (lean) to 1.2 (obese: rounder).
+  const ratio = Math.min(1.5, Math.max(1.15, 1.45 - (p.bmi - 22) * 0.015));
+  // Ramanujan's perimeter, solved for the semi-axes with b = a / ratio.
+  const k = (1 + 1 / ratio) * Math.PI;
+  const a = waist_mm / k;
+  return { halfWidth_mm: a * 1.05, halfDepth_mm: a / ratio, length_mm: height_m * 1000 * 0.36 };
+}
+
+/** The insertion axis's unit direction (hub to tip) for the needle's angles, as the server's. */
+export function directionOf(vertical_deg: number, horizontal_deg: number): [number, number, number] {
+  const x = Math.tan((horizontal_deg * Math.PI) / 180);
+  const y = Math.tan((vertical_deg * Math.PI) / 180);
+  const n = Math.hypot(x, y, 1);
+  return [x / n, y / n, -1 / n];
+}
+
+/** The needle's angles for a direction (the server's NeedleAngles::of). */
+export function anglesOf(d: readonly [number, number, number]): { vertical_deg: number; horizontal_deg: number } {
+  const inward = -d[2];
+  return {
+    vertical_deg: (Math.atan2(d[1], inward) * 180) / Math.PI,
+    horizontal_deg: (Math.atan2(d[0], inward) * 180) / Math.PI,
+  };
+}
+
+/** The midline target angles (section 6.6). */
+export const TARGET_VERTICAL_DEG: readonly [number, number] = [10, 15];
+export const TARGET_HORIZONTAL_DEG: readonly [number, number] = [-3, 3];

@@ -1,0 +1,94 @@
+//! The properties panel (table 18's influence sliders, live: section 5.2 "sliders scale each
+//! property's influence from 0 to 1") and the details panel (depth, forces x/y/z, position,
+//! direction, angles, pressure, the loop's health).
+
+import type { InfluencesMsg } from "../net/protocol";
+import type { Store } from "../state/store";
+import { el, h, setText } from "./dom";
+import * as fmt from "./format";
+
+export const INFLUENCES: Array<{ key: keyof InfluencesMsg; label: string }> = [
+  { key: "stiffness", label: "Stiffness (restriction spring)" },
+  { key: "damping", label: "Damping" },
+  { key: "static_friction", label: "Static friction (skin)" },
+  { key: "dynamic_friction", label: "Dynamic friction (skin)" },
+  { key: "pop_through", label: "Pop-through" },
+  { key: "punctured_static_friction", label: "Punctured static friction" },
+  { key: "punctured_dynamic_friction", label: "Punctured dynamic friction" },
+  { key: "bending", label: "Needle bending" },
+];
+
+export const defaultInfluences = (): InfluencesMsg => ({
+  stiffness: 1,
+  damping: 1,
+  static_friction: 1,
+  dynamic_friction: 1,
+  pop_through: 1,
+  punctured_static_friction: 1,
+  punctured_dynamic_friction: 1,
+  bending: 1,
+});
+
+export class PropertiesPanel {
+  readonly values = defaultInfluences();
+  private timer: ReturnType<typeof setTimeout> | null = null;
+
+  constructor(send: (v: InfluencesMsg) => boolean) {
+    const host = el("sliders");
+    for (const { key, label } of INFLUENCES) {
+      const out = h("output", {}, "1.00");
+      const input = h("input", { type: "range", min: "0", max: "1", step: "0.05", value: "1", "aria-label": label, "data-influence": key });
+      input.addEventListener("input", () => {
+        this.values[key] = Number(input.value);
+        out.textContent = this.values[key].toFixed(2);
+        // Coalesce a drag into a few messages a second.
+        if (this.timer) return;
+        this.timer = setTimeout(() => {
+          this.timer = null;
+          send({ ...this.values });
+        }, 80);
+      });
+      const row = h("label", { class: "slider" });
+      row.append(h("span", {}, label), input, out);
+      host.append(row);
+    }
+  }
+}
+
+export class DetailsPanel {
+  private readonly cells = new Map<string, HTMLElement>();
+
+  constructor() {
+    const host = el("dt");
+    for (const k of ["Depth", "Front", "Model force", "Rendered force", "Tip", "Direction", "Angles", "Pressure", "Stage", "Safety gain", "Loop", "Ticks"]) {
+      const dd = h("dd", {}, "—");
+      host.append(h("dt", {}, k), dd);
+      this.cells.set(k, dd);
+    }
+  }
+
+  private set(k: string, v: string): void {
+    const c = this.cells.get(k);
+    if (c) setText(c, v);
+  }
+
+  update(store: Store): void {
+    const s = store.sample;
+    const hl = store.health;
+    if (hl) {
+      this.set("Loop", `p99 ${hl.period_p99_us.toFixed(0)} µs · late ${hl.late_ticks} · dropped ${hl.dropped_samples}`);
+      this.set("Ticks", String(hl.ticks));
+    }
+    if (!s) return;
+    this.set("Depth", fmt.depth(s.depth_mm));
+    this.set("Front", fmt.depth(s.front_mm));
+    this.set("Model force", fmt.vec3(s.model_force_n, "N"));
+    this.set("Rendered force", fmt.vec3(s.rendered_force_n, "N"));
+    this.set("Tip", fmt.vec3(s.tip_mm, "mm", 1));
+    this.set("Direction", fmt.vec3(s.direction, "", 3));
+    this.set("Angles", `${fmt.angle(s.vertical_deg)} vertical, ${fmt.angle(s.horizontal_deg)} horizontal`);
+    this.set("Pressure", s.pressure_kpa === null ? "plunger up" : fmt.pressure(s.pressure_kpa));
+    this.set("Stage", s.in_tissue ? `${s.layer ?? "—"}, ${s.stage === "pre" ? "before puncture" : "punctured"}` : "outside");
+    this.set("Safety gain", `${Math.round(s.safety_gain * 100)} %`);
+  }
+}

@@ -1,0 +1,103 @@
+//! The live plots: force against depth for the current insertion, with the layer boundaries
+//! marked, and the saline pressure against time for the plunger checks (the trace a
+//! pressure-sensing syringe shows). uPlot: small and fast; redrawn a few times a second.
+
+import uPlot from "uplot";
+import "uplot/dist/uPlot.min.css";
+import type { LayerSpan } from "../anatomy";
+import type { Store } from "../state/store";
+
+const AXIS = { stroke: "#8b949e", grid: { stroke: "#21262d", width: 1 }, ticks: { stroke: "#30363d", width: 1 } };
+
+function size(host: HTMLElement): { width: number; height: number } {
+  return { width: Math.max(120, host.clientWidth), height: Math.max(80, host.clientHeight - 6) };
+}
+
+export class Plots {
+  private readonly force: uPlot;
+  private readonly pressure: uPlot;
+  private spans: readonly LayerSpan[] = [];
+  private readonly fd: number[][] = [[], []];
+  private readonly pt: number[][] = [[], []];
+  private lastLen = [-1, -1];
+
+  constructor(
+    private readonly forceHost: HTMLElement,
+    private readonly pressureHost: HTMLElement,
+  ) {
+    this.force = new uPlot(
+      {
+        ...size(forceHost),
+        legend: { show: false },
+        cursor: { show: false },
+        scales: { x: { time: false, range: (_u, _min, max) => [0, Math.max(20, Math.ceil((max || 0) / 10) * 10 + 5)] }, y: { range: (_u, _min, max) => [0, Math.max(4, Math.ceil(max || 0) + 1)] } },
+        axes: [{ ...AXIS, label: "depth, mm", labelSize: 14, size: 30 }, { ...AXIS, label: "N", labelSize: 14, size: 36 }],
+        series: [{}, { stroke: "#ff7b72", width: 1.5, points: { show: false } }],
+        hooks: { drawClear: [(u) => this.drawBoundaries(u)] },
+      },
+      [[], []],
+      forceHost,
+    );
+    this.pressure = new uPlot(
+      {
+        ...size(pressureHost),
+        legend: { show: false },
+        cursor: { show: false },
+        scales: { x: { time: false }, y: { range: (_u, _min, max) => [0, Math.max(30, Math.ceil((max || 0) / 10) * 10)] } },
+        axes: [{ ...AXIS, label: "session time, s", labelSize: 14, size: 30 }, { ...AXIS, label: "kPa", labelSize: 14, size: 36 }],
+        series: [{}, { stroke: "#3fb950", width: 2, points: { show: false }, spanGaps: false }],
+      },
+      [[], []],
+      pressureHost,
+    );
+  }
+
+  /** The layer boundaries, drawn under the curve, with each layer's colour as a band. */
+  private drawBoundaries(u: uPlot): void {
+    const ctx = u.ctx;
+    const { top, height } = u.bbox;
+    ctx.save();
+    for (const s of this.spans) {
+      const x0 = u.valToPos(s.top_mm, "x", true);
+      const x1 = u.valToPos(s.bottom_mm, "x", true);
+      if (x0 > u.bbox.left + u.bbox.width) break;
+      ctx.fillStyle = `#${s.color.toString(16).padStart(6, "0")}22`;
+      ctx.fillRect(x0, top, Math.max(0, x1 - x0), height);
+      ctx.strokeStyle = "#30363d";
+      ctx.beginPath();
+      ctx.moveTo(x0, top);
+      ctx.lineTo(x0, top + height);
+      ctx.stroke();
+    }
+    ctx.restore();
+  }
+
+  resize(): void {
+    this.force.setSize(size(this.forceHost));
+    this.pressure.setSize(size(this.pressureHost));
+  }
+
+  update(store: Store): void {
+    if (store.spans !== this.spans) {
+      this.spans = store.spans;
+      this.lastLen[0] = -1;
+    }
+    if (store.forceDepth.length !== this.lastLen[0]) {
+      this.lastLen[0] = store.forceDepth.length;
+      const [d, f] = store.forceDepth.columns(this.fd) as [number[], number[]];
+      // uPlot wants ascending x; a withdrawal goes back: sort a copy of the pairs by depth.
+      const idx = d.map((_, i) => i).sort((a, b) => d[a]! - d[b]!);
+      this.force.setData([idx.map((i) => d[i]!), idx.map((i) => f[i]!)]);
+    }
+    if (store.pressureTime.length !== this.lastLen[1]) {
+      this.lastLen[1] = store.pressureTime.length;
+      const [t, p] = store.pressureTime.columns(this.pt) as [number[], number[]];
+      this.pressure.setData([t.slice(), p.map((v) => (Number.isNaN(v) ? null : v)) as unknown as number[]]);
+    }
+  }
+
+  dispose(): void {
+    this.force.destroy();
+    this.pressure.destroy();
+  }
+}

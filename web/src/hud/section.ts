@@ -1,0 +1,163 @@
+//! The 2D cross-section (the anaesthetists' request): the sagittal plane at the midline, the head
+//! to the right, with the layers along the track, the spinous processes and laminae, the skin
+//! (dimpled while pressed) and the needle with its 1 cm marks. Canvas 2D; reads the frame only.
+
+import { LUMBAR, SPINOUS_HEIGHT_MM, SPINOUS_SLOPE, layerStyle, vertebraY, type LayerSpan } from "../anatomy";
+import type { LiveSample } from "../net/protocol";
+import { dimpleMm } from "../scene/dimple";
+import { spineDepths } from "../scene/spine";
+import { SHAFT_MM } from "../scene/needle";
+import type { TrackPose } from "../state/track";
+
+const hex = (c: number) => `#${c.toString(16).padStart(6, "0")}`;
+
+export class SectionView {
+  private readonly g: CanvasRenderingContext2D | null;
+  private w = 0;
+  private h = 0;
+  /** Pixels per mm and the pixel of (y = 0, z = 0). */
+  private k = 1;
+  private ox = 0;
+  private oy = 0;
+
+  constructor(readonly canvas: HTMLCanvasElement) {
+    this.g = canvas.getContext("2d");
+  }
+
+  private fit(spans: readonly LayerSpan[]): void {
+    const dpr = Math.min(2, window.devicePixelRatio || 1);
+    const cw = Math.round(this.canvas.clientWidth * dpr);
+    const ch = Math.round(this.canvas.clientHeight * dpr);
+    if (cw !== this.canvas.width || ch !== this.canvas.height) {
+      this.canvas.width = cw;
+      this.canvas.height = ch;
+    }
+    this.w = cw;
+    this.h = ch;
+    const last = spans[spans.length - 1];
+    const deepest = Math.max(60, (last ? last.top_mm : 60) + 10);
+    this.k = Math.min(ch / (deepest + 14), cw / 90);
+    this.ox = cw * 0.42;
+    this.oy = 10 * this.k;
+  }
+
+  /** Patient (y, z) to canvas pixels. */
+  private px(y: number, z: number): [number, number] {
+    return [this.ox + y * this.k, this.oy - z * this.k];
+  }
+
+  draw(sample: LiveSample | null, spans: readonly LayerSpan[], track: TrackPose | null): void {
+    const g = this.g;
+    if (!g) return;
+    this.fit(spans);
+    g.clearRect(0, 0, this.w, this.h);
+    g.fillStyle = "#0d1117";
+    g.fillRect(0, 0, this.w, this.h);
+    const entry = track?.entry ?? [0, 0, 0];
+    const dir = track?.dir ?? [0, 0, -1];
+    const [dy, dz] = [dir[1], dir[2]];
+    const n = Math.hypot(dy, dz) || 1;
+    const ay = dy / n;
+    const az = dz / n;
+    const py = -az; // perpendicular to the axis in the sagittal plane
+    const pz = ay;
+    const half = 80;
+    const front = sample && track ? sample.front_mm : 0;
+    // The layers as bands across the track.
+    for (const s of spans) {
+      const top = s.top_mm;
+      const bot = s.name === "bone" ? s.top_mm + 30 : s.bottom_mm;
+      const c = (d: number, side: number): [number, number] =>
+        this.px(entry[1] + ay * d + py * half * side, entry[2] + az * d + pz * half * side);
+      g.beginPath();
+      g.moveTo(...c(top, -1));
+      g.lineTo(...c(top, 1));
+      g.lineTo(...c(bot, 1));
+      g.lineTo(...c(bot, -1));
+      g.closePath();
+      g.globalAlpha = front >= s.bottom_mm ? 0.35 : 0.85;
+      g.fillStyle = hex(s.color);
+      g.fill();
+      g.globalAlpha = 1;
+      if (s.thickness_mm * this.k > 11 || s.name === "epidural_space" || s.name === "ligamentum_flavum") {
+        const [lx, ly] = c(top + Math.min(s.thickness_mm, 30) / 2, 1);
+        g.fillStyle = "#0d1117";
+        g.font = `${Math.round(10 * Math.min(2, window.devicePixelRatio || 1))}px system-ui, sans-serif`;
+        g.textAlign = "right";
+        g.textBaseline = "middle";
+        g.fillText(s.label, Math.min(lx, this.w - 4), ly);
+      }
+    }
+    // The spinous processes and laminae (as spine.ts builds them).
+    const d = spineDepths(spans);
+    g.fillStyle = "#e6dfcc";
+    g.strokeStyle = "#8b8577";
+    for (const v of LUMBAR) {
+      const y0 = vertebraY(v);
+      const poly = (z0: number, z1: number, hh: number) => {
+        const pts: Array<[number, number]> = [
+          [y0 + SPINOUS_SLOPE * z0 - hh / 2, -z0],
+          [y0 + SPINOUS_SLOPE * z0 + hh / 2, -z0],
+          [y0 + SPINOUS_SLOPE * z1 + hh / 2, -z1],
+          [y0 + SPINOUS_SLOPE * z1 - hh / 2, -z1],
+        ];
+        g.beginPath();
+        pts.forEach(([y, z], i) => (i ? g.lineTo(...this.px(y, z)) : g.moveTo(...this.px(y, z))));
+        g.closePath();
+        g.fill();
+        g.stroke();
+      };
+      poly(d.processTip, d.laminaTop, SPINOUS_HEIGHT_MM);
+      poly(d.laminaTop, d.canalTop + 2, SPINOUS_HEIGHT_MM + 2);
+      poly(d.bodyTop, d.bodyTop + 33, 27);
+      const [tx, ty] = this.px(y0 + SPINOUS_SLOPE * d.processTip, -d.processTip + 2);
+      g.fillStyle = v === "L3" || v === "L4" ? "#9cc7ff" : "#c9c3b3";
+      g.font = `bold ${Math.round(11 * Math.min(2, window.devicePixelRatio || 1))}px system-ui, sans-serif`;
+      g.textAlign = "center";
+      g.textBaseline = "bottom";
+      g.fillText(v, tx, ty);
+      g.fillStyle = "#e6dfcc";
+    }
+    // The skin line, dimpled while the skin is pressed and not yet punctured (eqs. 22-23).
+    const press = sample && sample.in_tissue && sample.layer === "skin" && sample.stage === "pre" ? sample.depth_mm : 0;
+    g.strokeStyle = hex(layerStyle("skin").color);
+    g.lineWidth = 2 * Math.min(2, window.devicePixelRatio || 1);
+    g.beginPath();
+    for (let y = -60; y <= 60; y += 0.5) {
+      const dz0 = dimpleMm(press, Math.abs(y - entry[1]), layerStyle("skin").stiffness, 4);
+      const [x1, y1] = this.px(y, -dz0);
+      if (y === -60) g.moveTo(x1, y1);
+      else g.lineTo(x1, y1);
+    }
+    g.stroke();
+    // The needle.
+    if (sample) {
+      const [ty, tz] = [sample.tip_mm[1], sample.tip_mm[2]];
+      const [sy, sz] = [sample.direction[1], sample.direction[2]];
+      const [x0, y0] = this.px(ty, tz);
+      const [x1, y1] = this.px(ty - sy * SHAFT_MM, tz - sz * SHAFT_MM);
+      g.strokeStyle = "#d0d7de";
+      g.lineWidth = 2.5 * Math.min(2, window.devicePixelRatio || 1);
+      g.beginPath();
+      g.moveTo(x0, y0);
+      g.lineTo(x1, y1);
+      g.stroke();
+      g.fillStyle = "#161b22";
+      for (let m = 10; m < SHAFT_MM; m += 10) {
+        const [mx, my] = this.px(ty - sy * m, tz - sz * m);
+        g.beginPath();
+        g.arc(mx, my, 2 * Math.min(2, window.devicePixelRatio || 1), 0, Math.PI * 2);
+        g.fill();
+      }
+      g.fillStyle = sample.layer === "epidural_space" ? "#3fb950" : "#ff7b72";
+      g.beginPath();
+      g.arc(x0, y0, 3.5 * Math.min(2, window.devicePixelRatio || 1), 0, Math.PI * 2);
+      g.fill();
+    }
+    g.fillStyle = "#8b949e";
+    g.font = `${Math.round(10 * Math.min(2, window.devicePixelRatio || 1))}px system-ui, sans-serif`;
+    g.textAlign = "right";
+    g.textBaseline = "top";
+    g.fillText("head →", this.w - 6, 4);
+  }
+}

@@ -1,0 +1,409 @@
+//! Wires the app: the live client feeds the store; one coalesced animation frame reads the store,
+//! drives the simulated stylus, updates the HUD, the panels, the plots, the cross-section and the
+//! 3D view. Two screens: the set-up and the trainer, with the summary over the trainer.
+
+import "./style.css";
+import type { LayerSpan } from "./anatomy";
+import { Sounds } from "./audio";
+import { el, h, setAttr, setText } from "./hud/dom";
+import * as fmt from "./hud/format";
+import { Hud } from "./hud/hud";
+import { DetailsPanel, PropertiesPanel } from "./hud/panels";
+import { Plots } from "./hud/plots";
+import { SectionView } from "./hud/section";
+import { showSummary } from "./hud/summary";
+import { Stylus } from "./input/stylus";
+import { fetchDevice, fetchSession, sessionViewOf } from "./net/api";
+import { LiveClient, liveUrl } from "./net/live";
+import type { PatientView } from "./net/protocol";
+import { FramePerf } from "./perf";
+import type { Aids, Frame } from "./scene/layer";
+import { SceneView, type CameraPreset } from "./scene/view";
+import { Setup, type Choice } from "./setup";
+import { Store, type News } from "./state/store";
+import { Track } from "./state/track";
+
+const params = new URLSearchParams(location.search);
+const perf = new FramePerf(params.has("perf"));
+if (perf.enabled) (window as unknown as { __tuohyPerf: FramePerf }).__tuohyPerf = perf;
+
+let storage: Storage | null = null;
+try {
+  storage = window.localStorage;
+} catch {
+  storage = null;
+}
+
+const store = new Store();
+const sounds = new Sounds(storage);
+const stylus = new Stylus();
+const track = new Track();
+const hud = new Hud();
+const details = new DetailsPanel();
+const section = new SectionView(el<HTMLCanvasElement>("section"));
+let plots: Plots | null = null;
+let view: SceneView | null = null;
+let aids: Aids & { tissueName: boolean } = { seeThrough: true, layers: true, labels: true, trail: true, tissueName: true };
+let previewPatient: PatientView | null = null;
+let geometryBuilt = -1;
+let screen: "setup" | "trainer" = "setup";
+let awaitingStart = false;
+let summaryShownFor: number | null = null;
+
+try {
+  view = new SceneView(el<HTMLCanvasElement>("scene"));
+} catch (e) {
+  el("scene").hidden = true;
+  const msg = el("no3d");
+  msg.hidden = false;
+  msg.textContent = `The 3D view is not available in this browser (${(e as Error).message}); the HUD, the plots and the cross-section work without it.`;
+}
+try {
+  plots = new Plots(el("p-force"), el("p-pressure"));
+} catch (e) {
+  el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
+}
+
+const live = new LiveClient(
+  { url: liveUrl(location), rateHz: 120, wantControl: !params.has("watch") },
+  {
+    message: (m) =>
+      perf.time(() => {
+        store.apply(m);
+        if (m.type === "welcome") void setup.refreshStation();
+      }),
+    unknown: (m) => perf.time(() => store.applyUnknown(m)),
+    link: (s) => store.setLink(s),
+    bad: (e) => {
+      store.lastProblem = `a message from the server did not decode: ${e}`;
+      console.warn(store.lastProblem);
+    },
+  },
+);
+
+new PropertiesPanel((v) => live.send({ type: "set_influences", influences: v }));
+
+const setup = new Setup(
+  (p: PatientView, spans: LayerSpan[]) => {
+    previewPatient = p;
+    store.setPreviewLayers(spans);
+  },
+  (c: Choice) => {
+    aids = c.aids;
+    hud.showTissue = c.aids.tissueName;
+    view?.setPosture(c.posture);
+    if (!live.controlling) {
+      setup.showError(live.state.kind === "open" ? "This browser watches: another client controls the station." : "Not connected to the station yet.");
+      return;
+    }
+    awaitingStart = true;
+    stylus.reset();
+    live.send(c.start);
+  },
+  storage,
+);
+
+function show(s: "setup" | "trainer"): void {
+  screen = s;
+  el("setup").hidden = s !== "setup";
+  el("trainer").hidden = s !== "trainer";
+  if (s === "trainer") {
+    requestAnimationFrame(() => {
+      plots?.resize();
+      view?.invalidate();
+    });
+  } else {
+    el("summary").hidden = true;
+    void setup.refreshStation();
+  }
+}
+
+function aidsOn(): string[] {
+  const names: string[] = [];
+  if (aids.seeThrough) names.push("see-through skin");
+  if (aids.layers) names.push("layers at the site");
+  if (aids.labels) names.push("vertebra labels");
+  if (aids.trail) names.push("tip trail");
+  if (aids.tissueName) names.push("tissue name");
+  return names;
+}
+
+// ---- Toasts and sounds -------------------------------------------------------------------
+
+function toast(text: string, tone: "ok" | "bad" | "warn" | "info" = "info"): void {
+  const t = h("div", { class: "toast", "data-tone": tone }, text);
+  const host = el("toasts");
+  host.append(t);
+  while (host.children.length > 4) host.firstElementChild?.remove();
+  setTimeout(() => (t.style.opacity = "0"), 3200);
+  setTimeout(() => t.remove(), 4000);
+}
+
+function onNews(n: News): void {
+  if (n.kind === "error") {
+    if (awaitingStart || screen === "setup") {
+      awaitingStart = false;
+      setup.showError(n.message);
+    } else toast(n.message, "bad");
+    return;
+  }
+  if (n.kind === "trainer") {
+    if (n.news.kind === "challenge") {
+      const c = n.news.challenge;
+      const pts = c.points !== null ? ` ${c.points > 0 ? "+" : ""}${c.points}` : "";
+      toast(`${c.status === "done" ? "✓" : c.status === "failed" ? "✗" : "○"} ${c.name}${pts}`, c.status === "done" ? "ok" : "bad");
+      if (c.status === "done") sounds.play("chime");
+    }
+    return;
+  }
+  const e = n.event;
+  switch (e.kind) {
+    case "session_started": {
+      // The event names the session; its view (patient, layers) is fetched (see Store.adoptSession).
+      const id = Number(/session (\d+)/.exec(e.detail)?.[1]);
+      if (Number.isFinite(id)) {
+        fetchSession(id)
+          .then((d) => store.adoptSession(sessionViewOf(d, e.time)))
+          .catch((err: Error) => toast(`Session ${id}'s details could not be read: ${err.message}`, "bad"));
+      }
+      awaitingStart = false;
+      el("summary").hidden = true;
+      show("trainer");
+      break;
+    }
+    case "session_ended":
+      break;
+    case "puncture":
+      sounds.play("click");
+      break;
+    case "dural_puncture":
+      sounds.play("dural");
+      toast("Dural puncture", "bad");
+      break;
+    case "bone_contact":
+      sounds.play("bone");
+      toast("Bone", "warn");
+      break;
+    case "loss_of_resistance":
+      if (aids.tissueName) toast(`Epidural space at ${fmt.depth(e.depth_mm)}`, "ok");
+      break;
+  }
+}
+
+// ---- The status bar and the banner ---------------------------------------------------------
+
+let deviceFaults: number | null = null;
+setInterval(() => {
+  if (store.link.kind !== "open") return;
+  fetchDevice()
+    .then((d) => (deviceFaults = d.faults))
+    .catch(() => (deviceFaults = null));
+}, 3000);
+
+function status(now: number): void {
+  const link = el("link");
+  const banner = el("banner");
+  let message: string | null = null;
+  let tone = "bad";
+  const l = store.link;
+  if (l.kind === "connecting") {
+    setText(link, l.attempt > 1 ? `Connecting to the station (attempt ${l.attempt})…` : "Connecting to the station…");
+    setAttr(link, "data-state", "connecting");
+  } else if (l.kind === "closed") {
+    const wait = Math.max(0, Math.ceil((l.retryAt - Date.now()) / 1000));
+    setText(link, "Not connected");
+    setAttr(link, "data-state", "bad");
+    message = l.fatal ? `Disconnected: ${l.reason}. Reload the page after updating it.` : `Disconnected: ${l.reason}. Retrying${wait ? ` in ${wait} s` : "…"}`;
+  } else {
+    const stale = store.staleFor();
+    setText(link, l.role === "control" ? "Connected · controlling" : "Connected · watching");
+    setAttr(link, "data-state", stale === null ? "ok" : "warn");
+    if (stale !== null) {
+      message = `No data from the station for ${stale.toFixed(1)} s: the servo loop or the device may have stopped.`;
+    } else if (l.role === "watch") {
+      tone = "warn";
+      message = "Another client controls the station: this browser follows it and cannot drive the needle.";
+    }
+  }
+  const dev = el("device");
+  if (store.device) {
+    dev.hidden = false;
+    const fault = deviceFaults !== null && deviceFaults > 0;
+    setText(dev, fault ? `${store.device.model}: ${deviceFaults} faults` : store.device.backend === "sim" ? "Simulated stylus" : `${store.device.model} ${store.device.serial}`);
+    setAttr(dev, "data-state", fault ? "bad" : l.kind === "open" ? "ok" : "warn");
+  }
+  const loop = el("loop");
+  const problem = l.kind === "open" ? store.loopProblem() : null;
+  loop.hidden = !store.health;
+  setText(loop, problem ? `Loop unhealthy: ${problem}` : "Servo loop OK");
+  setAttr(loop, "data-state", problem ? "bad" : "ok");
+  if (!message && problem) {
+    tone = "warn";
+    message = `The servo loop is unhealthy: ${problem}. Forces may feel wrong.`;
+  }
+  const s = store.session;
+  if (!message && s?.outcome === "interrupted" && screen === "trainer") {
+    tone = "warn";
+    message = `Session ${s.id} was interrupted (the controlling client left or a new session replaced it).`;
+  }
+  setText(el("session-label"), s ? `Session ${s.id} · ${s.trainee} · ${s.mode.replace(/_/g, " ")}${s.outcome !== "running" ? ` (${s.outcome})` : ""}` : "");
+  banner.hidden = !message;
+  if (message) {
+    setText(banner, message);
+    setAttr(banner, "data-tone", tone);
+  }
+  void now;
+}
+
+// ---- Input -------------------------------------------------------------------------------
+
+const typing = (t: EventTarget | null) => t instanceof HTMLInputElement || t instanceof HTMLSelectElement || t instanceof HTMLTextAreaElement;
+
+window.addEventListener("keydown", (e) =>
+  perf.time(() => {
+    sounds.unlock();
+    if (screen !== "trainer" || typing(e.target)) return;
+    const k = e.key.toLowerCase();
+    if (k === "escape") {
+      if (store.running) live.send({ type: "end_session" });
+      else if (!el("summary").hidden) show("setup");
+      return;
+    }
+    if (k === "c" && !e.repeat) {
+      const order: CameraPreset[] = ["trainee", "lateral", "section"];
+      const next = order[(order.indexOf(view?.preset ?? "trainee") + 1) % order.length]!;
+      setCamera(next);
+      return;
+    }
+    if (k === "m" && !e.repeat) {
+      toggleMute();
+      return;
+    }
+    if (stylus.keyDown(e.key, e.shiftKey, e.repeat)) e.preventDefault();
+  }),
+);
+window.addEventListener("keyup", (e) => perf.time(() => stylus.keyUp(e.key, e.shiftKey)));
+window.addEventListener("blur", () => stylus.releaseAll());
+document.addEventListener("visibilitychange", () => {
+  if (document.hidden) stylus.releaseAll();
+});
+window.addEventListener("pointerdown", () => sounds.unlock(), { passive: true });
+
+const sectionCanvas = el<HTMLCanvasElement>("section");
+sectionCanvas.addEventListener(
+  "wheel",
+  (e) => {
+    e.preventDefault();
+    stylus.wheelBy(-e.deltaY * 0.02);
+  },
+  { passive: false },
+);
+let dragY: number | null = null;
+sectionCanvas.addEventListener("pointerdown", (e) => {
+  dragY = e.clientY;
+  sectionCanvas.setPointerCapture(e.pointerId);
+});
+sectionCanvas.addEventListener("pointermove", (e) => {
+  if (dragY === null) return;
+  stylus.tiltBy((dragY - e.clientY) * 0.1);
+  dragY = e.clientY;
+});
+sectionCanvas.addEventListener("pointerup", () => (dragY = null));
+
+function setCamera(p: CameraPreset): void {
+  view?.setPreset(p);
+  for (const b of document.querySelectorAll<HTMLButtonElement>("[data-cam]")) b.setAttribute("aria-pressed", String(b.dataset.cam === p));
+}
+for (const b of document.querySelectorAll<HTMLButtonElement>("[data-cam]")) b.addEventListener("click", () => setCamera(b.dataset.cam as CameraPreset));
+setCamera("trainee");
+
+function toggleMute(): void {
+  sounds.setMuted(!sounds.muted);
+  const b = el("mute");
+  b.setAttribute("aria-pressed", String(sounds.muted));
+  b.textContent = sounds.muted ? "🔇 Muted" : "🔊 Sound";
+}
+el("mute").addEventListener("click", () => {
+  sounds.unlock();
+  toggleMute();
+});
+if (sounds.muted) {
+  el("mute").setAttribute("aria-pressed", "true");
+  el("mute").textContent = "🔇 Muted";
+}
+el("end").addEventListener("click", () => {
+  if (!live.send({ type: "end_session" })) toast("Not connected: the attempt cannot be ended from here.", "bad");
+});
+el("again").addEventListener("click", () => show("setup"));
+window.addEventListener("resize", () => plots?.resize());
+
+// ---- The frame loop ----------------------------------------------------------------------
+
+let lastPlots = 0;
+let lastSection = 0;
+let lastStatus = 0;
+let scheduled = false;
+
+function frame(now: number): void {
+  scheduled = false;
+  perf.frame(() => {
+    for (const n of store.takeNews()) onNews(n);
+    const s = store.sample;
+    if (store.geometryVersion !== geometryBuilt) {
+      geometryBuilt = store.geometryVersion;
+      view?.rebuild(store.session?.patient ?? previewPatient, store.spans);
+    }
+    const pose = track.update(s);
+    // The session ended: the summary, once.
+    const sess = store.session;
+    if (sess && sess.outcome !== "running" && summaryShownFor !== sess.id && screen === "trainer") {
+      summaryShownFor = sess.id;
+      showSummary(store, aidsOn());
+    }
+    if (screen === "trainer") {
+      hud.update(store);
+      const f: Frame = { sample: s, spans: store.spans, track: pose, aids, t: now / 1000 };
+      view?.render(f, live.state.kind === "open");
+      if (now - lastPlots > 100) {
+        lastPlots = now;
+        plots?.update(store);
+        details.update(store);
+      }
+      if (now - lastSection > 33) {
+        lastSection = now;
+        section.draw(s, store.spans, pose);
+      }
+    }
+    if (now - lastStatus > 250) {
+      lastStatus = now;
+      status(now);
+    }
+  });
+  schedule();
+}
+
+// The stylus runs on its own clock, 100 times a second, whatever the frame rate: the hand moves
+// at the speed the keys say even when drawing is slow.
+let lastStylus = performance.now();
+setInterval(() => {
+  perf.time(() => {
+    const now = performance.now();
+    const dt = Math.min(0.5, Math.max(0, (now - lastStylus) / 1000));
+    lastStylus = now;
+    stylus.sample = store.sample;
+    stylus.enabled = screen === "trainer" && live.controlling;
+    for (const m of stylus.tick(dt, now)) live.send(m);
+  });
+}, 10);
+
+function schedule(): void {
+  if (scheduled) return;
+  scheduled = true;
+  // Live: every frame. Otherwise a few times a second (the retry countdown, the banner).
+  if (live.state.kind === "open" || screen === "trainer") requestAnimationFrame(frame);
+  else setTimeout(() => requestAnimationFrame(frame), 200);
+}
+
+show("setup");
+live.start();
+schedule();

@@ -1,0 +1,36 @@
+//! One visual feature of the scene: built from the patient, updated per frame, disposed by its
+//! owner (the lichtblick pattern, STYLE.md).
+
+import type { Object3D } from "three";
+import type { LayerSpan } from "../anatomy";
+import type { LiveSample, PatientView } from "../net/protocol";
+
+/** What every scene layer sees each frame. */
+export interface Frame {
+  sample: LiveSample | null;
+  spans: readonly LayerSpan[];
+  /** Where the current track met the skin, and its direction (patient frame); null off track. */
+  track: { entry: [number, number, number]; dir: [number, number, number] } | null;
+  aids: Aids;
+  /** Seconds, for gentle animation. */
+  t: number;
+}
+
+export interface Aids {
+  /** Skin drawn see-through, the spine and the layers visible. */
+  seeThrough: boolean;
+  /** The layers at the site shown. */
+  layers: boolean;
+  /** The tip's trail. */
+  trail: boolean;
+  /** Vertebra labels and the L3-L4 site marker. */
+  labels: boolean;
+}
+
+export interface SceneLayer {
+  readonly object: Object3D;
+  /** The patient or the stack changed: rebuild what depends on them. */
+  rebuild?(patient: PatientView | null, spans: readonly LayerSpan[]): void;
+  update(f: Frame): void;
+  dispose(): void;
+}

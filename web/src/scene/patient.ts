@@ -1,0 +1,137 @@
+//! The patient: a procedurally built torso (shaped by height and weight: an obese patient is wider
+//! and rounder), a neck and head, with a skin material that dimples where the needle presses
+//! (dimple.ts) and can be drawn see-through or cut open for the cross-section view.
+
+import {
+  BufferAttribute,
+  BufferGeometry,
+  Color,
+  DoubleSide,
+  Group,
+  Mesh,
+  MeshStandardMaterial,
+  SphereGeometry,
+  CylinderGeometry,
+  type Plane,
+} from "three";
+import { layerStyle, torsoShape, type LayerSpan } from "../anatomy";
+import type { PatientView } from "../net/protocol";
+import { dimpleUniforms, injectDimple, type DimpleUniforms } from "./dimple";
+import type { Frame, SceneLayer } from "./layer";
+
+/** t in [-1, 1] to [-1, 1], dense near 0: fine vertices where the needle meets the skin. */
+const warp = (t: number, a: number) => a * t + (1 - a) * t * t * t;
+
+/** The torso's surface: a stack of superellipse rings along y whose backs lie in the plane z = 0. */
+export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120): BufferGeometry {
+  const shape = p ? torsoShape(p) : { halfWidth_mm: 160, halfDepth_mm: 110, length_mm: 610 };
+  const yBottom = -0.38 * shape.length_mm;
+  const yTop = 0.62 * shape.length_mm;
+  const pos = new Float32Array((nu + 1) * (nv + 1) * 3);
+  const idx: number[] = [];
+  const n = 2.6; // superellipse exponent: a flatter back and flanks than an ellipse
+  let k = 0;
+  for (let j = 0; j <= nv; j++) {
+    // y dense around the insertion site (y = 0).
+    const tv = (j / nv) * 2 - 1;
+    const y = tv < 0 ? -warp(-tv, 0.12) * -yBottom : warp(tv, 0.12) * yTop;
+    const f = (y - yBottom) / (yTop - yBottom); // 0 bottom .. 1 top
+    // Hips, waist, chest, shoulders; the ends round off.
+    const widthProfile = 1.12 - 0.16 * Math.exp(-(((f - 0.42) / 0.16) ** 2)) + 0.14 * Math.exp(-(((f - 0.9) / 0.12) ** 2));
+    const endRound = Math.sqrt(Math.max(0, 1 - ((f - 0.5) / 0.5) ** 8));
+    const w = shape.halfWidth_mm * widthProfile * endRound;
+    const d = shape.halfDepth_mm * (0.95 + 0.1 * Math.exp(-(((f - 0.35) / 0.2) ** 2))) * endRound;
+    for (let i = 0; i <= nu; i++) {
+      const tu = (i / nu) * 2 - 1;
+      const th = Math.PI * warp(tu, 0.1);
+      const s = Math.sin(th);
+      const c = Math.cos(th);
+      const x = w * Math.sign(s) * Math.abs(s) ** (2 / n);
+      const z = -d + d * Math.sign(c) * Math.abs(c) ** (2 / n);
+      pos[k++] = x;
+      pos[k++] = y;
+      pos[k++] = z;
+    }
+  }
+  for (let j = 0; j < nv; j++) {
+    for (let i = 0; i < nu; i++) {
+      const a = j * (nu + 1) + i;
+      const b = a + nu + 1;
+      idx.push(a, a + 1, b, b, a + 1, b + 1);
+    }
+  }
+  const g = new BufferGeometry();
+  g.setAttribute("position", new BufferAttribute(pos, 3));
+  g.setIndex(idx);
+  g.computeVertexNormals();
+  return g;
+}
+
+export class PatientLayer implements SceneLayer {
+  readonly object = new Group();
+  private torso: Mesh<BufferGeometry, MeshStandardMaterial>;
+  private readonly head: Mesh;
+  private readonly neck: Mesh;
+  readonly dimple: DimpleUniforms = dimpleUniforms();
+  private readonly skin: MeshStandardMaterial;
+
+  constructor(clip: Plane[]) {
+    this.skin = new MeshStandardMaterial({
+      color: new Color(0xe0ac8f),
+      roughness: 0.62,
+      metalness: 0,
+      side: DoubleSide,
+      clippingPlanes: clip,
+    });
+    injectDimple(this.skin, this.dimple);
+    this.torso = new Mesh(torsoGeometry(null), this.skin);
+    this.torso.renderOrder = 10;
+    this.head = new Mesh(new SphereGeometry(95, 32, 24), this.skin);
+    this.neck = new Mesh(new CylinderGeometry(50, 58, 110, 24), this.skin);
+    this.object.add(this.torso, this.head, this.neck);
+    this.place(null);
+  }
+
+  private place(p: PatientView | null): void {
+    const shape = p ? torsoShape(p) : { halfDepth_mm: 110, length_mm: 610, halfWidth_mm: 160 };
+    const top = 0.62 * shape.length_mm;
+    this.neck.position.set(0, top + 30, -shape.halfDepth_mm * 1.05);
+    this.head.position.set(0, top + 150, -shape.halfDepth_mm * 1.15);
+  }
+
+  rebuild(p: PatientView | null, _spans: readonly LayerSpan[]): void {
+    this.torso.geometry.dispose();
+    this.torso.geometry = torsoGeometry(p);
+    this.place(p);
+  }
+
+  update(f: Frame): void {
+    const see = f.aids.seeThrough;
+    if (this.skin.transparent !== see) {
+      this.skin.transparent = see;
+      this.skin.depthWrite = !see;
+      this.skin.needsUpdate = true;
+    }
+    this.skin.opacity = see ? 0.4 : 1;
+    // The dimple: while the skin is pressed but not yet punctured.
+    const s = f.sample;
+    const pressing = !!s && s.in_tissue && s.layer === "skin" && s.stage === "pre" && s.depth_mm > 0;
+    const u = this.dimple;
+    if (pressing && s) {
+      const entry = f.track?.entry ?? [s.tip_mm[0], s.tip_mm[1], 0];
+      u.uDimpleContact.value.set(entry[0], entry[1], entry[2]);
+      u.uDimpleDir.value.set(s.direction[0], s.direction[1], s.direction[2]);
+      u.uDimplePress.value = s.depth_mm;
+      u.uDimpleStiffness.value = layerStyle("skin").stiffness;
+    } else {
+      u.uDimplePress.value = 0;
+    }
+  }
+
+  dispose(): void {
+    this.torso.geometry.dispose();
+    this.head.geometry.dispose();
+    this.neck.geometry.dispose();
+    this.skin.dispose();
+  }
+}

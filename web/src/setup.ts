@@ -1,0 +1,171 @@
+//! The set-up screen: the trainee (picked from past sessions or new), the patient (presets and
+//! measures, with a live preview from /api/patient: scale factor, BMI, layers, depth to the
+//! epidural space), mode, difficulty and visual aids, and the station's device and loop.
+
+import { layerSpans, type LayerSpan } from "./anatomy";
+import { el, h, setText } from "./hud/dom";
+import * as fmt from "./hud/format";
+import { ApiError, fetchDevice, fetchPatient, fetchSessions } from "./net/api";
+import type { ClientMessage, PatientSpec, PatientView, Tip } from "./net/protocol";
+import type { Aids } from "./scene/layer";
+import type { Posture } from "./scene/view";
+
+export const PRESETS: Record<string, PatientSpec> = {
+  thin: { weight_kg: 52, height_m: 1.75, age_years: 24 },
+  average: { weight_kg: 70, height_m: 1.7, age_years: 30 },
+  obese: { weight_kg: 120, height_m: 1.62, age_years: 45 },
+};
+
+export interface Choice {
+  start: Extract<ClientMessage, { type: "start_session" }>;
+  aids: Aids & { tissueName: boolean };
+  posture: Posture;
+}
+
+export class Setup {
+  private readonly form = el<HTMLFormElement>("setup-form");
+  private readonly trainee = el<HTMLInputElement>("trainee");
+  private readonly height = el<HTMLInputElement>("height");
+  private readonly weight = el<HTMLInputElement>("weight");
+  private readonly age = el<HTMLInputElement>("age");
+  private readonly error = el("setup-error");
+  private abort: AbortController | null = null;
+  private debounce: ReturnType<typeof setTimeout> | null = null;
+  /** The previewed patient (null while it is being fetched or is invalid). */
+  preview: PatientView | null = null;
+
+  constructor(
+    private readonly onPreview: (p: PatientView, spans: LayerSpan[]) => void,
+    private readonly onStart: (c: Choice) => void,
+    private readonly storage: Storage | null,
+  ) {
+    this.trainee.value = storage?.getItem("tuohy.trainee") ?? "";
+    for (const b of this.form.querySelectorAll<HTMLButtonElement>("[data-preset]")) {
+      b.addEventListener("click", () => this.applyPreset(b.dataset.preset ?? "average"));
+    }
+    for (const i of [this.height, this.weight, this.age]) i.addEventListener("input", () => this.schedulePreview());
+    this.form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      this.submit();
+    });
+    this.applyPreset("average");
+    void this.loadTrainees();
+  }
+
+  private applyPreset(name: string): void {
+    const p = PRESETS[name] ?? PRESETS.average!;
+    this.height.value = p.height_m.toFixed(2);
+    this.weight.value = String(p.weight_kg);
+    this.age.value = String(p.age_years);
+    for (const b of this.form.querySelectorAll<HTMLButtonElement>("[data-preset]")) b.setAttribute("aria-pressed", String(b.dataset.preset === name));
+    this.schedulePreview(0);
+  }
+
+  patient(): PatientSpec {
+    return { height_m: Number(this.height.value), weight_kg: Number(this.weight.value), age_years: Number(this.age.value) };
+  }
+
+  private schedulePreview(delay = 150): void {
+    for (const b of this.form.querySelectorAll<HTMLButtonElement>("[data-preset]")) {
+      const p = PRESETS[b.dataset.preset ?? ""];
+      const cur = this.patient();
+      b.setAttribute("aria-pressed", String(!!p && p.height_m === cur.height_m && p.weight_kg === cur.weight_kg && p.age_years === cur.age_years));
+    }
+    if (this.debounce) clearTimeout(this.debounce);
+    this.debounce = setTimeout(() => void this.refreshPreview(), delay);
+  }
+
+  async refreshPreview(): Promise<void> {
+    this.abort?.abort();
+    const ac = new AbortController();
+    this.abort = ac;
+    const err = el("pv-error");
+    try {
+      const v = await fetchPatient(this.patient(), ac.signal);
+      if (ac.signal.aborted) return;
+      const spans = layerSpans(v.layers);
+      this.preview = v;
+      setText(err, "");
+      setText(el("pv-scale"), v.scale_factor.toFixed(3));
+      setText(el("pv-bmi"), `${v.bmi.toFixed(1)} kg/m²`);
+      setText(el("pv-dse"), `${v.dse_mm.toFixed(1)} mm`);
+      const body = el("pv-layers").querySelector("tbody")!;
+      body.replaceChildren(
+        ...spans.map((s) => {
+          const tr = h("tr");
+          const name = h("td");
+          const sw = h("span", { class: "swatch" });
+          sw.style.background = `#${s.color.toString(16).padStart(6, "0")}`;
+          name.append(sw, document.createTextNode(s.label));
+          tr.append(name, h("td", {}, `${s.thickness_mm.toFixed(1)} mm`), h("td", {}, fmt.depth(s.top_mm)));
+          return tr;
+        }),
+      );
+      this.onPreview(v, spans);
+    } catch (e) {
+      if ((e as Error).name === "AbortError") return;
+      this.preview = null;
+      setText(err, e instanceof ApiError ? e.message : `the preview failed: ${(e as Error).message}`);
+    }
+  }
+
+  private async loadTrainees(): Promise<void> {
+    try {
+      const rows = await fetchSessions();
+      const names = [...new Set(rows.map((r) => r.trainee))].sort();
+      el("trainees").replaceChildren(...names.map((n) => h("option", { value: n })));
+    } catch {
+      /* no past sessions to offer: the field still takes a new name */
+    }
+  }
+
+  async refreshStation(): Promise<void> {
+    try {
+      const d = await fetchDevice();
+      setText(el("st-device"), `${d.device.model} (${d.device.backend}, ${d.device.serial}), up to ${d.device.nominal_max_force_n} N`);
+      setText(el("st-loop"), `p99 ${d.period_p99_us.toFixed(0)} µs, ${d.late_ticks} late ticks, ${d.dropped_samples} dropped, ${d.faults} faults`);
+    } catch (e) {
+      setText(el("st-device"), `unknown: ${(e as Error).message}`);
+      setText(el("st-loop"), "—");
+    }
+  }
+
+  showError(message: string): void {
+    setText(this.error, message);
+  }
+
+  private checked(id: string): boolean {
+    return el<HTMLInputElement>(id).checked;
+  }
+
+  private submit(): void {
+    const trainee = this.trainee.value.trim();
+    if (!trainee) return this.showError("Enter the trainee's name or alias.");
+    const p = this.patient();
+    if (!this.preview) return this.showError("The patient's measures are not valid yet (see the preview).");
+    this.storage?.setItem("tuohy.trainee", trainee);
+    this.showError("");
+    this.onStart({
+      start: {
+        type: "start_session",
+        trainee,
+        patient: p,
+        mode: el<HTMLSelectElement>("mode").value,
+        options: {
+          false_lor: this.checked("false-lor"),
+          gauge: el<HTMLSelectElement>("gauge").value,
+          tip: el<HTMLSelectElement>("tip").value as Tip,
+          seed: null,
+        },
+      },
+      aids: {
+        seeThrough: this.checked("aid-see"),
+        layers: this.checked("aid-layers"),
+        labels: this.checked("aid-labels"),
+        trail: this.checked("aid-trail"),
+        tissueName: this.checked("aid-tissue"),
+      },
+      posture: el<HTMLSelectElement>("posture").value as Posture,
+    });
+  }
+}

@@ -1,0 +1,248 @@
+//! The app's live state, in plain TypeScript: the newest sample, the session and its layers,
+//! the events, the rings the plots read, the link's and the loop's health, and the trainer's
+//! progress. Network callbacks call `apply`; the frame loop reads. No DOM, no three.js.
+
+import { layerSpans, type LayerSpan } from "../anatomy";
+import type { DeviceView, Event, Health, LiveSample, ServerMessage, SessionView, Time, UnknownMessage } from "../net/protocol";
+import type { LinkState } from "../net/live";
+import { emptyTrainer, readTrainer, readTrainerField, type TrainerNews, type TrainerState } from "../trainer";
+import { Ring } from "./ring";
+
+/** No state frame for this long while connected: the HUD says the data is stale. */
+export const STALE_MS = 500;
+/** The loop is called unhealthy above this many late ticks in a second (5 %), or any dropped sample. */
+export const LATE_TICKS_PER_S = 50;
+/** A drop of the saline pressure to this fraction of the track's peak reads as a loss of resistance. */
+export const LOR_FRACTION = 0.5;
+/** ... provided the peak was at least this (a ligament's pressure, table 14's floor). */
+export const LOR_MIN_PEAK_KPA = 14;
+
+export const timeS = (t: Time): number => t.sec + t.nsec * 1e-9;
+
+/** Something the frame loop shows once: a toast and, maybe, a sound. */
+export type News =
+  | { kind: "event"; event: Event }
+  | { kind: "trainer"; news: NonNullable<TrainerNews> }
+  | { kind: "error"; code: string; message: string };
+
+export class Store {
+  link: LinkState = { kind: "connecting", attempt: 0 };
+  device: DeviceView | null = null;
+  rateHz = 0;
+  session: SessionView | null = null;
+  spans: LayerSpan[] = [];
+  sample: LiveSample | null = null;
+  health: Health | null = null;
+  /** performance.now() of the newest state frame. */
+  lastStateAt = Number.NEGATIVE_INFINITY;
+  events: Event[] = [];
+  /** The layers entered on this track, in order (from entered_layer events). */
+  entered: string[] = [];
+  trainer: TrainerState = emptyTrainer();
+  /** The last bad frame or server error, for the status line. */
+  lastProblem: string | null = null;
+  news: News[] = [];
+  /** Depth (mm) and axial force (N) of the current insertion, thinned. */
+  readonly forceDepth = new Ring(6000, 2);
+  /** Session time (s) and saline pressure (kPa) while the plunger is held; NaN between checks. */
+  readonly pressureTime = new Ring(6000, 2);
+  /** The deepest the tip went on this track (mm), and the deepest point of the plot. */
+  private peakPressure = 0;
+  private wasPressed = false;
+  private lateWindow: Array<{ at: number; late: number; dropped: number }> = [];
+  /** Set whenever something the scene's geometry depends on changed (patient, session). */
+  geometryVersion = 0;
+  /** Whether the tip has been in tissue on this track (the trail and the plot reset on exit). */
+  private inTrack = false;
+  /** This session's deepest tip (mm) and its plunger checks, for the summary. */
+  deepest_mm = 0;
+  pressureChecks = 0;
+
+  constructor(private readonly now: () => number = () => performance.now()) {}
+
+  setLink(s: LinkState): void {
+    this.link = s;
+  }
+
+  /** Layers to draw before a session (the set-up's preview patient). */
+  setPreviewLayers(spans: LayerSpan[]): void {
+    if (this.session && this.session.outcome === "running") return;
+    this.spans = spans;
+    this.geometryVersion++;
+  }
+
+  /**
+   * A session the server announced only by its session_started event (the protocol sends the
+   * view in snapshots only): the app fetches it from /api/sessions/{id} and hands it here.
+   */
+  adoptSession(s: SessionView): void {
+    if (this.session && this.session.id === s.id && this.session.outcome !== "running") return;
+    this.setSession(s);
+  }
+
+  private setSession(s: SessionView | null): void {
+    const changed = s?.id !== this.session?.id;
+    this.session = s;
+    if (s) {
+      this.spans = layerSpans(s.patient.layers);
+      readTrainerField(this.trainer, s);
+    }
+    if (changed) {
+      this.geometryVersion++;
+      this.resetTrack();
+      this.pressureTime.clear();
+      this.trainer = emptyTrainer();
+      this.deepest_mm = 0;
+      this.pressureChecks = 0;
+      if (s) readTrainerField(this.trainer, s);
+    }
+  }
+
+  private resetTrack(): void {
+    this.forceDepth.clear();
+    this.entered = [];
+    this.peakPressure = 0;
+    this.inTrack = false;
+  }
+
+  apply(m: ServerMessage): void {
+    switch (m.type) {
+      case "welcome":
+        this.device = m.device;
+        this.rateHz = m.rate_hz;
+        this.lastStateAt = this.now();
+        break;
+      case "snapshot":
+        this.setSession(m.session);
+        this.events = m.events.slice(-200);
+        this.entered = [];
+        for (const e of m.events) if (e.kind === "entered_layer" && e.layer) this.entered.push(e.layer);
+        readTrainerField(this.trainer, m);
+        break;
+      case "state":
+        this.applyState(m.sample, m.recent, m.health);
+        break;
+      case "event":
+        this.applyEvent(m.event);
+        break;
+      case "error":
+        this.lastProblem = `${m.code}: ${m.message}`;
+        this.news.push({ kind: "error", code: m.code, message: m.message });
+        break;
+    }
+  }
+
+  /** A message of a type the protocol does not list yet (the trainer's, issue 6). */
+  applyUnknown(m: UnknownMessage): void {
+    const news = readTrainer(this.trainer, m);
+    if (news) this.news.push({ kind: "trainer", news });
+  }
+
+  private applyEvent(e: Event): void {
+    if (e.kind === "session_started") {
+      this.events = [];
+      this.entered = [];
+    }
+    this.events.push(e);
+    if (this.events.length > 400) this.events.splice(0, this.events.length - 200);
+    switch (e.kind) {
+      case "session_started":
+      case "session_ended":
+        // The session view comes with the next snapshot; mark the outcome now so the HUD is honest.
+        if (e.kind === "session_ended" && this.session) {
+          this.session = { ...this.session, outcome: /interrupted/.test(e.detail) ? "interrupted" : "ended" };
+        }
+        break;
+      case "entered_layer":
+        if (e.layer) this.entered.push(e.layer);
+        break;
+      case "exit":
+        this.inTrack = false;
+        break;
+      case "contact":
+        if (!this.inTrack) this.resetTrack();
+        this.inTrack = true;
+        break;
+      default: {
+        const known = ["puncture", "loss_of_resistance", "dural_puncture", "bone_contact", "false_loss_of_resistance"];
+        if (!known.includes(e.kind)) {
+          const news = readTrainer(this.trainer, e);
+          if (news) this.news.push({ kind: "trainer", news });
+          return;
+        }
+      }
+    }
+    this.news.push({ kind: "event", event: e });
+  }
+
+  private applyState(s: LiveSample, recent: { t0: Time; dt_ms: number[]; depth_mm: number[]; force_n: number[]; pressure_kpa: number[] }, h: Health): void {
+    const now = this.now();
+    this.sample = s;
+    this.health = h;
+    this.lastStateAt = now;
+    const t0 = timeS(recent.t0);
+    const n = recent.dt_ms.length;
+    for (let i = 0; i < n; i++) {
+      const d = recent.depth_mm[i]!;
+      const f = recent.force_n[i]!;
+      if (d > 0 || this.inTrack) {
+        const lastD = this.forceDepth.last(0);
+        const lastF = this.forceDepth.last(1);
+        if (!(Math.abs(d - lastD) < 0.05 && Math.abs(f - lastF) < 0.05)) this.forceDepth.push(d, f);
+      }
+    }
+    // The pressure trace: the plunger's checks, with a gap between them.
+    if (s.plunger_pressed && s.pressure_kpa !== null) {
+      for (let i = 0; i < n; i += 4) this.pressureTime.push(t0 + recent.dt_ms[i]! * 1e-3, recent.pressure_kpa[i]!);
+      if (s.in_tissue) this.peakPressure = Math.max(this.peakPressure, s.pressure_kpa);
+      if (!this.wasPressed && this.running) this.pressureChecks++;
+      this.wasPressed = true;
+    } else if (this.wasPressed) {
+      this.pressureTime.push(timeS(s.time), Number.NaN);
+      this.wasPressed = false;
+    }
+    if (s.in_tissue && this.running) this.deepest_mm = Math.max(this.deepest_mm, s.front_mm);
+    this.lateWindow.push({ at: now, late: h.late_ticks, dropped: h.dropped_samples });
+    while (this.lateWindow.length > 2 && this.lateWindow[0]!.at < now - 1000) this.lateWindow.shift();
+  }
+
+  /** Seconds since the last state frame, when it is late enough to say so; null when fresh. */
+  staleFor(): number | null {
+    if (this.link.kind !== "open") return null;
+    const age = this.now() - this.lastStateAt;
+    return age > STALE_MS ? age / 1000 : null;
+  }
+
+  /** Why the servo loop looks unwell, or null. */
+  loopProblem(): string | null {
+    const w = this.lateWindow;
+    if (w.length < 2) return null;
+    const a = w[0]!;
+    const b = w[w.length - 1]!;
+    const span = Math.max(0.001, (b.at - a.at) / 1000);
+    const late = (b.late - a.late) / span;
+    if (b.dropped > a.dropped) return `the server dropped ${b.dropped - a.dropped} samples`;
+    if (late > LATE_TICKS_PER_S) return `${Math.round(late)} late servo ticks a second`;
+    if (this.sample && this.sample.safety_gain < 1 && this.sample.in_tissue) return `the safety layer holds the force at ${Math.round(this.sample.safety_gain * 100)} %`;
+    return null;
+  }
+
+  /** The saline gauge's reading: null while the plunger is up. */
+  gauge(): { kpa: number; peak: number; lor: boolean } | null {
+    const s = this.sample;
+    if (!s || !s.plunger_pressed || s.pressure_kpa === null) return null;
+    const lor = this.peakPressure >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= this.peakPressure * LOR_FRACTION && s.in_tissue;
+    return { kpa: s.pressure_kpa, peak: this.peakPressure, lor };
+  }
+
+  /** Whether a session is running. */
+  get running(): boolean {
+    return this.session?.outcome === "running";
+  }
+
+  takeNews(): News[] {
+    const n = this.news;
+    this.news = [];
+    return n;
+  }
+}
