@@ -55,6 +55,7 @@ export class Hud {
     const s = store.sample;
     setAttr(this.root, "data-stale", store.staleFor() !== null || store.link.kind !== "open" ? "true" : "false");
     const t = store.trainer;
+    setAttr(this.root, "data-trainer", t.seen ? "seen" : "absent");
     setText(this.score, t.seen ? fmt.score(t.score) : "—");
     setText(this.step, t.step ?? (store.running ? layerStepHint(store) : "No attempt running"));
     setText(this.next, t.next ?? (t.seen ? "—" : "Challenges come from the server's trainer"));

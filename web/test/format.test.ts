@@ -1,0 +1,35 @@
+import { describe, expect, it } from "vitest";
+import * as fmt from "../src/hud/format";
+
+describe("the HUD's formatting", () => {
+  it("writes depths, forces and pressures with units and fixed decimals", () => {
+    expect(fmt.depth(23.456)).toBe("23.5 mm");
+    expect(fmt.depth(-2)).toBe("0.0 mm");
+    expect(fmt.depth(Number.NaN)).toBe("—");
+    expect(fmt.force(7.6)).toBe("7.60 N");
+    expect(fmt.force(12.13)).toBe("12.1 N");
+    expect(fmt.pressure(18.24)).toBe("18.2 kPa");
+    expect(fmt.pressure(null)).toBe("—");
+  });
+
+  it("signs angles and judges them against the target", () => {
+    expect(fmt.angle(12)).toBe("+12.0°");
+    expect(fmt.angle(-3.26)).toBe("−3.3°");
+    expect(fmt.angle(0.01)).toBe("0.0°");
+    expect(fmt.verdict(12, [10, 15])).toBe("on");
+    expect(fmt.verdict(8, [10, 15])).toBe("near");
+    expect(fmt.verdict(20, [10, 15])).toBe("off");
+    expect(fmt.targetRange([10, 15])).toBe("target 10–15°");
+  });
+
+  it("names the tissue, the time, the score and vectors", () => {
+    expect(fmt.tissue("ligamentum_flavum", true)).toBe("Ligamentum flavum");
+    expect(fmt.tissue("ligamentum_flavum", false)).toBe("Outside the patient");
+    expect(fmt.tissue("new_layer", true)).toBe("New layer");
+    expect(fmt.clock(65.31)).toBe("1:05.3");
+    expect(fmt.score(1250)).toBe("1,250");
+    expect(fmt.score(null)).toBe("—");
+    expect(fmt.vec3([0, -1.58, 7.43], "N")).toBe("(0.00, −1.58, 7.43) N");
+    expect(fmt.vec3([-0.001, 0, 0], "N")).toBe("(0.00, 0.00, 0.00) N");
+  });
+});

@@ -1,0 +1,72 @@
+import { readFileSync, readdirSync } from "node:fs";
+import { join } from "node:path";
+import { describe, expect, it } from "vitest";
+import { decodeServer, encodeClient, type ServerMessage } from "../src/net/protocol";
+import { handTarget, START } from "../src/input/stylus";
+import { defaultInfluences } from "../src/hud/panels";
+
+const dir = join(__dirname, "../../shared-schema/examples");
+const files = readdirSync(dir).filter((f) => f.endsWith(".json"));
+const read = (f: string) => readFileSync(join(dir, f), "utf8");
+
+describe("the shared examples", () => {
+  it("are all there (one per message type)", () => {
+    expect(files.filter((f) => f.startsWith("server-")).length).toBe(5);
+    expect(files.filter((f) => f.startsWith("client-")).length).toBe(8);
+  });
+
+  for (const f of files.filter((f) => f.startsWith("server-"))) {
+    it(`${f} decodes as a known message of its type`, () => {
+      const d = decodeServer(read(f));
+      if (!d.ok) throw new Error(d.error);
+      expect(d.known).toBe(true);
+      expect(d.message.type).toBe(f.replace(/^server-|\.json$/g, ""));
+    });
+  }
+
+  for (const f of files.filter((f) => f.startsWith("client-"))) {
+    it(`${f} survives the app's encoder unchanged`, () => {
+      const m = JSON.parse(read(f));
+      expect(JSON.parse(encodeClient(m))).toEqual(m);
+    });
+  }
+
+  it("the stylus's hand_target has exactly the example's fields", () => {
+    const ex = JSON.parse(read("client-hand_target.json"));
+    const m = handTarget({ ...START, depth: 10 });
+    expect(Object.keys(m).sort()).toEqual(Object.keys(ex).sort());
+  });
+
+  it("the properties panel's influences have exactly the example's fields", () => {
+    const ex = JSON.parse(read("client-set_influences.json"));
+    expect(Object.keys(defaultInfluences()).sort()).toEqual(Object.keys(ex.influences).sort());
+  });
+});
+
+describe("decoding bad frames", () => {
+  it("says what is wrong", () => {
+    expect(decodeServer("{oops")).toMatchObject({ ok: false, error: expect.stringMatching(/^not JSON/) });
+    expect(decodeServer("[1]")).toMatchObject({ ok: false, error: "a message must be an object with a type" });
+    const state = JSON.parse(read("server-state.json"));
+    delete state.sample.tip_mm;
+    expect(decodeServer(JSON.stringify(state))).toMatchObject({ ok: false, error: "state: sample needs tip_mm and direction as [x, y, z]" });
+    state.sample.tip_mm = [0, 0, 0];
+    state.recent.force_n.pop();
+    expect(decodeServer(JSON.stringify(state))).toMatchObject({ ok: false, error: "state: recent.force_n has 2 values, dt_ms has 3" });
+    const ev = JSON.parse(read("server-event.json"));
+    ev.event.depth_mm = "deep";
+    expect(decodeServer(JSON.stringify(ev))).toMatchObject({ ok: false, error: "event: event needs time and depth_mm" });
+  });
+
+  it("keeps a message of a type it does not know, for the trainer", () => {
+    const d = decodeServer('{"type":"challenge","challenge":{"id":"reach_epidural_space","points":100}}');
+    expect(d).toMatchObject({ ok: true, known: false, message: { type: "challenge" } });
+  });
+
+  it("accepts a newer server's extra fields", () => {
+    const w = JSON.parse(read("server-welcome.json"));
+    w.trainer = { version: 1 };
+    const d = decodeServer(JSON.stringify(w));
+    expect(d.ok && d.known && (d.message as ServerMessage).type).toBe("welcome");
+  });
+});
