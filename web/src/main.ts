@@ -48,6 +48,7 @@ let previewPatient: PatientView | null = null;
 let geometryBuilt = -1;
 let screen: "setup" | "trainer" = "setup";
 let awaitingStart = false;
+let pendingStart: { start: Choice["start"]; since: number } | null = null;
 let summaryShownFor: number | null = null;
 
 try {
@@ -96,9 +97,11 @@ const setup = new Setup(
       setup.showError(live.state.kind === "open" ? "This browser watches: another client controls the station." : "Not connected to the station yet.");
       return;
     }
-    awaitingStart = true;
+    // A new patient loads only with the needle out: the simulated hand withdraws first (a Touch's
+    // user is asked to), then the session starts.
     stylus.reset();
-    live.send(c.start);
+    pendingStart = { start: c.start, since: performance.now() };
+    setup.showError(store.sample?.in_tissue ? "Withdrawing the needle…" : "");
   },
   storage,
 );
@@ -114,6 +117,8 @@ function show(s: "setup" | "trainer"): void {
     });
   } else {
     el("summary").hidden = true;
+    stylus.releaseAll();
+    stylus.reset();
     void setup.refreshStation();
   }
 }
@@ -349,6 +354,16 @@ function frame(now: number): void {
   perf.frame(() => {
     for (const n of store.takeNews()) onNews(n);
     const s = store.sample;
+    if (pendingStart && live.controlling) {
+      if (!s?.in_tissue) {
+        awaitingStart = true;
+        live.send(pendingStart.start);
+        pendingStart = null;
+      } else if (now - pendingStart.since > 5000) {
+        pendingStart = null;
+        setup.showError("Withdraw the needle from the patient first: a new patient loads only with the needle out.");
+      }
+    }
     if (store.geometryVersion !== geometryBuilt) {
       geometryBuilt = store.geometryVersion;
       view?.rebuild(store.session?.patient ?? previewPatient, store.spans);
@@ -391,7 +406,8 @@ setInterval(() => {
     const dt = Math.min(0.5, Math.max(0, (now - lastStylus) / 1000));
     lastStylus = now;
     stylus.sample = store.sample;
-    stylus.enabled = screen === "trainer" && live.controlling;
+    // On the set-up screen the simulated hand rests above the skin (the keys act only on the trainer).
+    stylus.enabled = live.controlling;
     for (const m of stylus.tick(dt, now)) live.send(m);
   });
 }, 10);

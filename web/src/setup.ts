@@ -153,7 +153,7 @@ export class Setup {
         mode: el<HTMLSelectElement>("mode").value,
         options: {
           false_lor: this.checked("false-lor"),
-          gauge: el<HTMLSelectElement>("gauge").value,
+          gauge: el<HTMLSelectElement>("needle-gauge").value,
           tip: el<HTMLSelectElement>("tip").value as Tip,
           seed: null,
         },

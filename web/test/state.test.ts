@@ -47,6 +47,13 @@ describe("the store", () => {
     expect(s.gauge()).toBeNull();
   });
 
+  it("does not call a softer ligament after a harder one a loss", () => {
+    const s = new Store(() => 0);
+    s.apply(state({ plunger_pressed: true, pressure_kpa: 38, layer: "supraspinous_ligament" }));
+    s.apply(state({ plunger_pressed: true, pressure_kpa: 15, layer: "interspinous_ligament" }));
+    expect(s.gauge()?.lor).toBe(false);
+  });
+
   it("does not call fat's low pressure a loss (no ligament peak yet)", () => {
     const s = new Store(() => 0);
     s.apply(state({ plunger_pressed: true, pressure_kpa: 6, layer: "fat" }));

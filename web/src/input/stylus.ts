@@ -13,7 +13,7 @@ export const FAST_ADVANCE_MM_S = 12;
 export const TILT_DEG_S = 10;
 export const SLIDE_MM_S = 10;
 /** The hand's target never gets further than this ahead of the tip (a hand does not push 50 N). */
-export const MAX_LEAD_MM = 6;
+export const MAX_LEAD_MM = 4;
 /** Where the hand starts: above the L3-L4 interspace, aimed 12 degrees towards the head. */
 export const START = { x: 0, y: 0, vertical: 12, horizontal: 0, depth: -15 };
 
@@ -64,6 +64,8 @@ export class Stylus {
     this.held.shift = shift;
     if (!Stylus.KEYS.has(k)) return k === "shift";
     this.held[k] = false;
+    // Letting go of W holds the needle still: the hand stops pushing rather than catching up.
+    if (k === "w" && this.sample?.in_tissue) this.pose.depth = Math.min(this.pose.depth, this.sample.depth_mm + 0.5);
     if ((k === "2" || k === " ") && this.plungerKeys && !this.held["2"] && !this.held[" "]) {
       this.plungerKeys = false;
       this.out.push({ type: "set_plunger", pressed: this.padPlunger });

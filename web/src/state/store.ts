@@ -16,6 +16,12 @@ export const LATE_TICKS_PER_S = 50;
 export const LOR_FRACTION = 0.5;
 /** ... provided the peak was at least this (a ligament's pressure, table 14's floor). */
 export const LOR_MIN_PEAK_KPA = 14;
+/**
+ * ... and the pressure itself is under this: the epidural space is 8.5 +- 1.2 kPa (table 14) and
+ * the ligaments are drawn no lower than 14.6 kPa (pressures-table14.toml), so a drop from one
+ * ligament to a softer one is not called a loss.
+ */
+export const LOR_MAX_KPA = 12;
 
 export const timeS = (t: Time): number => t.sec + t.nsec * 1e-9;
 
@@ -231,7 +237,7 @@ export class Store {
   gauge(): { kpa: number; peak: number; lor: boolean } | null {
     const s = this.sample;
     if (!s || !s.plunger_pressed || s.pressure_kpa === null) return null;
-    const lor = this.peakPressure >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= this.peakPressure * LOR_FRACTION && s.in_tissue;
+    const lor = this.peakPressure >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= this.peakPressure * LOR_FRACTION && s.pressure_kpa < LOR_MAX_KPA && s.in_tissue;
     return { kpa: s.pressure_kpa, peak: this.peakPressure, lor };
   }
 

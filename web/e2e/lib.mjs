@@ -1,0 +1,69 @@
+// Shared by the browser tests and the bench: Debian's chromium through playwright-core (never a
+// downloaded browser), and a tuohy server of our own when a test needs one.
+import { chromium } from "playwright-core";
+import { spawn } from "node:child_process";
+import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
+import { createServer } from "node:net";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
+
+export const CHROMIUM = process.env.CHROMIUM ?? "/usr/bin/chromium";
+export const ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"];
+
+export function launch() {
+  return chromium.launch({ executablePath: CHROMIUM, args: ARGS, headless: true });
+}
+
+export function freePort() {
+  return new Promise((resolve, reject) => {
+    const s = createServer();
+    s.once("error", reject);
+    s.listen(0, "127.0.0.1", () => {
+      const { port } = s.address();
+      s.close(() => resolve(port));
+    });
+  });
+}
+
+/** Starts `tuohy serve --device sim` on a free port with a temp data dir; resolves once healthy. */
+export async function startServer({ bin, config, webDir }) {
+  const port = await freePort();
+  const dir = mkdtempSync(join(tmpdir(), "tuohy-e2e-"));
+  const cfg = readFileSync(config, "utf8").replace(/^web_dir = .*$/m, `web_dir = "${webDir}"`);
+  writeFileSync(join(dir, "tuohy.toml"), cfg);
+  const child = spawn(bin, ["serve", "--device", "sim", "--listen", `127.0.0.1:${port}`, "--data", dir, "--config", join(dir, "tuohy.toml")], { stdio: ["ignore", "ignore", "pipe"] });
+  let log = "";
+  child.stderr.on("data", (d) => (log += d));
+  const url = `http://127.0.0.1:${port}`;
+  for (let i = 0; i < 100; i++) {
+    if (child.exitCode !== null) throw new Error(`tuohy serve exited: ${log}`);
+    try {
+      if ((await fetch(`${url}/api/health`)).ok) return { url, child, dir, stop: () => stop(child) };
+    } catch {
+      /* not up yet */
+    }
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  stop(child);
+  throw new Error(`tuohy serve did not answer on ${url}: ${log}`);
+}
+
+function stop(child) {
+  return new Promise((resolve) => {
+    if (child.exitCode !== null) return resolve();
+    child.once("exit", () => resolve());
+    child.kill("SIGTERM");
+    setTimeout(() => child.exitCode === null && child.kill("SIGKILL"), 3000);
+  });
+}
+
+/** Polls `f` every 20 ms until it returns something truthy, or fails after `ms` saying `what`. */
+export async function until(f, ms, what) {
+  const end = Date.now() + ms;
+  for (;;) {
+    const v = await f();
+    if (v) return v;
+    if (Date.now() > end) throw new Error(`timed out after ${ms} ms waiting for ${what}`);
+    await new Promise((r) => setTimeout(r, 20));
+  }
+}
