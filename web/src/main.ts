@@ -165,8 +165,8 @@ function onNews(n: News): void {
   switch (e.kind) {
     case "session_started": {
       // The event names the session; its view (patient, layers) is fetched (see Store.adoptSession).
-      const id = Number(/session (\d+)/.exec(e.detail)?.[1]);
-      if (Number.isFinite(id)) {
+      const id = store.startedId;
+      if (id !== null) {
         fetchSession(id)
           .then((d) => store.adoptSession(sessionViewOf(d, e.time)))
           .catch((err: Error) => toast(`Session ${id}'s details could not be read: ${err.message}`, "bad"));
@@ -371,7 +371,7 @@ function frame(now: number): void {
     const pose = track.update(s);
     // The session ended: the summary, once.
     const sess = store.session;
-    if (sess && sess.outcome !== "running" && summaryShownFor !== sess.id && screen === "trainer") {
+    if (sess && store.current && sess.outcome !== "running" && summaryShownFor !== sess.id && screen === "trainer") {
       summaryShownFor = sess.id;
       showSummary(store, aidsOn());
     }

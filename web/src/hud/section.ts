@@ -34,10 +34,12 @@ export class SectionView {
     }
     this.w = cw;
     this.h = ch;
+    // Down to the dura's far side: what the needle should never pass.
+    const dura = spans.find((s) => s.name === "dura_mater");
     const last = spans[spans.length - 1];
-    const deepest = Math.max(60, (last ? last.top_mm : 60) + 10);
-    this.k = Math.min(ch / (deepest + 14), cw / 90);
-    this.ox = cw * 0.42;
+    const deepest = dura ? dura.bottom_mm + 4 : Math.max(60, (last ? last.top_mm : 60) + 10);
+    this.k = Math.min(ch / (deepest + 12), cw / 70);
+    this.ox = cw * 0.4;
     this.oy = 10 * this.k;
   }
 
@@ -90,7 +92,7 @@ export class SectionView {
     }
     // The spinous processes and laminae (as spine.ts builds them).
     const d = spineDepths(spans);
-    g.fillStyle = "#e6dfcc";
+    g.fillStyle = "rgba(230, 223, 204, 0.85)";
     g.strokeStyle = "#8b8577";
     for (const v of LUMBAR) {
       const y0 = vertebraY(v);
@@ -109,14 +111,13 @@ export class SectionView {
       };
       poly(d.processTip, d.laminaTop, SPINOUS_HEIGHT_MM);
       poly(d.laminaTop, d.canalTop + 2, SPINOUS_HEIGHT_MM + 2);
-      poly(d.bodyTop, d.bodyTop + 33, 27);
       const [tx, ty] = this.px(y0 + SPINOUS_SLOPE * d.processTip, -d.processTip + 2);
       g.fillStyle = v === "L3" || v === "L4" ? "#9cc7ff" : "#c9c3b3";
       g.font = `bold ${Math.round(11 * Math.min(2, window.devicePixelRatio || 1))}px system-ui, sans-serif`;
       g.textAlign = "center";
       g.textBaseline = "bottom";
       g.fillText(v, tx, ty);
-      g.fillStyle = "#e6dfcc";
+      g.fillStyle = "rgba(230, 223, 204, 0.85)";
     }
     // The skin line, dimpled while the skin is pressed and not yet punctured (eqs. 22-23).
     const press = sample && sample.in_tissue && sample.layer === "skin" && sample.stage === "pre" ? sample.depth_mm : 0;

@@ -7,6 +7,7 @@ import {
   BoxGeometry,
   CanvasTexture,
   CylinderGeometry,
+  DoubleSide,
   Group,
   Matrix4,
   Mesh,
@@ -77,8 +78,8 @@ export class SpineLayer implements SceneLayer {
   private owned: Array<BufferGeometry | Material> = [];
 
   constructor(clip: Plane[]) {
-    this.bone = new MeshStandardMaterial({ color: 0xe6dfcc, roughness: 0.8, clippingPlanes: clip });
-    this.marked = new MeshStandardMaterial({ color: 0xd6e4f5, emissive: 0x1d3b66, emissiveIntensity: 0.45, roughness: 0.7, clippingPlanes: clip });
+    this.bone = new MeshStandardMaterial({ color: 0xe6dfcc, roughness: 0.8, clippingPlanes: clip, side: DoubleSide });
+    this.marked = new MeshStandardMaterial({ color: 0xd6e4f5, emissive: 0x1d3b66, emissiveIntensity: 0.45, roughness: 0.7, clippingPlanes: clip, side: DoubleSide });
     this.disc = new MeshStandardMaterial({ color: 0x9fb8c8, roughness: 0.9, clippingPlanes: clip });
     this.object.add(this.labels);
   }

@@ -5,6 +5,7 @@
 
 import {
   CylinderGeometry,
+  DoubleSide,
   Group,
   Mesh,
   MeshStandardMaterial,
@@ -56,6 +57,7 @@ export class TissueLayer implements SceneLayer {
         emissiveIntensity: 0,
         clippingPlanes: this.clip,
         depthWrite: true,
+        side: DoubleSide,
       });
       const mesh = new Mesh(geo, mat);
       mesh.renderOrder = 5;

@@ -104,12 +104,12 @@ export class SceneView {
     let eye: Vector3;
     this.clip.length = 0;
     if (p === "trainee") {
-      eye = this.world(-60, 70, 210);
+      eye = this.world(-80, 120, 310);
     } else if (p === "lateral") {
-      eye = this.world(-280, 15, -25);
+      eye = this.world(-620, 20, -30);
     } else {
       // The sagittal cut: the patient's right half clipped away, seen from that side.
-      eye = this.world(-240, 10, -35);
+      eye = this.world(-560, 10, -35);
       const n = this.world(-1, 0, 0).sub(this.world(0, 0, 0)).normalize();
       this.cut.setFromNormalAndCoplanarPoint(n.negate(), this.world(0.5, 0, 0));
       this.clip.push(this.cut);

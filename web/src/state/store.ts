@@ -60,6 +60,8 @@ export class Store {
   geometryVersion = 0;
   /** Whether the tip has been in tissue on this track (the trail and the plot reset on exit). */
   private inTrack = false;
+  /** The session's start on the server's clock (s): the pressure trace's zero. */
+  private t0_s: number | null = null;
   /** This session's deepest tip (mm) and its plunger checks, for the summary. */
   deepest_mm = 0;
   pressureChecks = 0;
@@ -100,6 +102,7 @@ export class Store {
       this.trainer = emptyTrainer();
       this.deepest_mm = 0;
       this.pressureChecks = 0;
+      this.t0_s = s ? timeS(s.started) : null;
       if (s) readTrainerField(this.trainer, s);
     }
   }
@@ -144,10 +147,20 @@ export class Store {
     if (news) this.news.push({ kind: "trainer", news });
   }
 
+  /** The id of the newest session_started event (the session view follows from the HTTP API). */
+  startedId: number | null = null;
+
+  /** Whether `session` is the newest one started (not an older one still shown). */
+  get current(): boolean {
+    return !!this.session && (this.startedId === null || this.session.id === this.startedId);
+  }
+
   private applyEvent(e: Event): void {
     if (e.kind === "session_started") {
       this.events = [];
       this.entered = [];
+      const id = Number(/session (\d+)/.exec(e.detail)?.[1]);
+      this.startedId = Number.isFinite(id) ? id : null;
     }
     this.events.push(e);
     if (this.events.length > 400) this.events.splice(0, this.events.length - 200);
@@ -186,7 +199,8 @@ export class Store {
     this.sample = s;
     this.health = h;
     this.lastStateAt = now;
-    const t0 = timeS(recent.t0);
+    this.t0_s ??= timeS(s.time);
+    const t0 = timeS(recent.t0) - this.t0_s;
     const n = recent.dt_ms.length;
     for (let i = 0; i < n; i++) {
       const d = recent.depth_mm[i]!;
@@ -204,7 +218,7 @@ export class Store {
       if (!this.wasPressed && this.running) this.pressureChecks++;
       this.wasPressed = true;
     } else if (this.wasPressed) {
-      this.pressureTime.push(timeS(s.time), Number.NaN);
+      this.pressureTime.push(timeS(s.time) - this.t0_s, Number.NaN);
       this.wasPressed = false;
     }
     if (s.in_tissue && this.running) this.deepest_mm = Math.max(this.deepest_mm, s.front_mm);
