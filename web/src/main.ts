@@ -72,7 +72,7 @@ const live = new LiveClient(
       perf.time(() => {
         store.apply(m);
         if (m.type === "welcome") void setup.refreshStation();
-      }),
+      }, "socket"),
     unknown: (m) => perf.time(() => store.applyUnknown(m)),
     link: (s) => store.setLink(s),
     bad: (e) => {
@@ -376,17 +376,19 @@ function frame(now: number): void {
       showSummary(store, aidsOn());
     }
     if (screen === "trainer") {
-      hud.update(store);
+      perf.part("hud", () => hud.update(store));
       const f: Frame = { sample: s, spans: store.spans, track: pose, aids, t: now / 1000 };
-      view?.render(f, live.state.kind === "open");
+      perf.part("3d", () => view?.render(f, live.state.kind === "open"));
       if (now - lastPlots > 100) {
         lastPlots = now;
-        plots?.update(store);
-        details.update(store);
+        perf.part("plots", () => {
+          plots?.update(store);
+          details.update(store);
+        });
       }
       if (now - lastSection > 33) {
         lastSection = now;
-        section.draw(s, store.spans, pose);
+        perf.part("section", () => section.draw(s, store.spans, pose));
       }
     }
     if (now - lastStatus > 250) {
@@ -409,7 +411,7 @@ setInterval(() => {
     // On the set-up screen the simulated hand rests above the skin (the keys act only on the trainer).
     stylus.enabled = live.controlling;
     for (const m of stylus.tick(dt, now)) live.send(m);
-  });
+  }, "stylus");
 }, 10);
 
 function schedule(): void {

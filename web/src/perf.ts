@@ -4,19 +4,31 @@
 
 export class FramePerf {
   readonly frames: number[] = [];
+  /** Total ms per entry point, to see where the time goes. */
+  readonly totals: Record<string, number> = {};
   private pending = 0;
 
   constructor(readonly enabled: boolean) {}
 
   /** Times `f` as script work belonging to the next frame. */
-  time<T>(f: () => T): T {
+  time<T>(f: () => T, label = "other"): T {
     if (!this.enabled) return f();
     const t0 = performance.now();
     try {
       return f();
     } finally {
-      this.pending += performance.now() - t0;
+      const d = performance.now() - t0;
+      this.pending += d;
+      this.totals[label] = (this.totals[label] ?? 0) + d;
     }
+  }
+
+  /** Times a part of the frame callback (counted in the frame already; only the totals). */
+  part(label: string, f: () => void): void {
+    if (!this.enabled) return f();
+    const t0 = performance.now();
+    f();
+    this.totals[label] = (this.totals[label] ?? 0) + performance.now() - t0;
   }
 
   /** Times the frame callback itself and closes the frame. */
@@ -26,7 +38,9 @@ export class FramePerf {
     try {
       f();
     } finally {
-      this.frames.push(this.pending + performance.now() - t0);
+      const d = performance.now() - t0;
+      this.totals.frame = (this.totals.frame ?? 0) + d;
+      this.frames.push(this.pending + d);
       this.pending = 0;
       if (this.frames.length > 100_000) this.frames.splice(0, 50_000);
     }

@@ -30,6 +30,7 @@ import {
   type LayerSpan,
 } from "../anatomy";
 import type { PatientView } from "../net/protocol";
+import { mergeGeometries } from "three/examples/jsm/utils/BufferGeometryUtils.js";
 import type { Frame, SceneLayer } from "./layer";
 
 /** The depths (mm, positive inwards) the spine is built at, from a stack. */
@@ -154,6 +155,34 @@ export class SpineLayer implements SceneLayer {
     sm.rotation.x = -0.5;
     this.object.add(sm);
     this.owned.push(sac);
+    this.merge();
+  }
+
+  /** One mesh per material instead of ~45: the spine is static, draw calls are what cost. */
+  private merge(): void {
+    this.object.updateMatrixWorld(true);
+    const inv = new Matrix4().copy(this.object.matrixWorld).invert();
+    const byMat = new Map<Material, BufferGeometry[]>();
+    const meshes: Mesh[] = [];
+    this.object.traverse((o) => {
+      if (o instanceof Mesh) meshes.push(o);
+    });
+    for (const m of meshes) {
+      const g = (m.geometry as BufferGeometry).clone().applyMatrix4(new Matrix4().multiplyMatrices(inv, m.matrixWorld));
+      const mat = m.material as Material;
+      (byMat.get(mat) ?? byMat.set(mat, []).get(mat)!).push(g.index ? g.toNonIndexed() : g);
+      if (g.index) g.dispose();
+    }
+    for (const c of [...this.object.children]) if (c !== this.labels) this.object.remove(c);
+    for (const o of this.owned) o.dispose();
+    this.owned = [];
+    for (const [mat, geos] of byMat) {
+      const merged = mergeGeometries(geos, false);
+      for (const g of geos) g.dispose();
+      if (!merged) continue;
+      this.owned.push(merged);
+      this.object.add(new Mesh(merged, mat));
+    }
   }
 
   update(f: Frame): void {

@@ -54,7 +54,7 @@ export class SceneView {
   constructor(private readonly canvas: HTMLCanvasElement) {
     this.software = softwareGl();
     this.renderer = new WebGLRenderer({ canvas, antialias: !this.software, powerPreference: "high-performance" });
-    this.renderer.setPixelRatio(this.software ? 0.6 : Math.min(2, window.devicePixelRatio || 1));
+    this.renderer.setPixelRatio(this.software ? 0.5 : Math.min(2, window.devicePixelRatio || 1));
     this.renderer.localClippingEnabled = true;
     this.scene.background = new Color(0x11161c);
     this.scene.add(new HemisphereLight(0xdfe9f5, 0x2a2218, 1.1));
