@@ -280,6 +280,10 @@ window.addEventListener("keydown", (e) =>
       setCamera(next);
       return;
     }
+    if (k === "t" && !e.repeat) {
+      live.send({ type: "set_tool", tool: store.sample?.tool === "anaesthetic_syringe" ? "tuohy" : "anaesthetic_syringe" });
+      return;
+    }
     if (k === "m" && !e.repeat) {
       toggleMute();
       return;
