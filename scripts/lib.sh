@@ -16,3 +16,14 @@ ensure_rust() {
     rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy rustfmt >&2
   fi
 }
+
+# A Python virtual environment at $1 with the PyPI packages named after it.
+ensure_python_venv() {
+  local dir="$1"
+  shift
+  command -v python3 >/dev/null 2>&1 || die "python3 is not installed"
+  if [ ! -x "$dir/bin/python" ]; then
+    python3 -m venv "$dir" >&2 || die "cannot create a Python virtual environment (install python3-venv)"
+  fi
+  "$dir/bin/pip" install --quiet --disable-pip-version-check "$@" >&2 || die "cannot install $* from PyPI"
+}

@@ -12,7 +12,477 @@ nsec: number, };
 
 export type Role = "control" | "watch";
 
-export type Tool = "tuohy" | "anaesthetic_syringe";
+export type Tool = "tuohy" | "anaesthetic_syringe" | "swab" | "palpation" | "catheter";
+
+export type VisualAids = { 
+/**
+ * The needle's depth readout.
+ */
+depth: boolean, 
+/**
+ * The tissue layers drawn.
+ */
+layers_visible: boolean, 
+/**
+ * The needle's angle readout.
+ */
+angles: boolean, 
+/**
+ * The force readout and plot.
+ */
+force_readout: boolean, };
+
+export type Mode = "tutorial" | "local_anaesthesia" | "needle_insertion" | "full_procedure";
+
+export type ProcedureStep = "tutorial" | "local_anaesthesia" | "epidural_insertion" | "catheter";
+
+export type ChallengeView = { 
+/**
+ * Its id.
+ */
+id: string, 
+/**
+ * Its name.
+ */
+name: string, 
+/**
+ * What to do.
+ */
+description: string, 
+/**
+ * Its points.
+ */
+points: number, };
+
+export type CatheterView = { 
+/**
+ * Length threaded past the needle's tip, mm.
+ */
+beyond_tip_mm: number, 
+/**
+ * Length in the epidural space, mm.
+ */
+in_space_mm: number, 
+/**
+ * Blood is in it.
+ */
+blood: boolean, 
+/**
+ * The needle is out.
+ */
+needle_removed: boolean, 
+/**
+ * It is fixed.
+ */
+fixed: boolean, };
+
+export type TrainerState = { 
+/**
+ * The mode.
+ */
+mode: Mode, 
+/**
+ * The current step; `None` once every step is done.
+ */
+step: ProcedureStep | null, 
+/**
+ * The first pending challenge of the step.
+ */
+next_challenge: ChallengeView | null, 
+/**
+ * Points earned so far (penalties included).
+ */
+points: number, 
+/**
+ * The score so far: points times the multiplier, 0 after a dural puncture penalty.
+ */
+score: bigint, 
+/**
+ * The tool in hand.
+ */
+tool: Tool, 
+/**
+ * The mark on the skin, mm.
+ */
+mark_mm: [number, number] | null, 
+/**
+ * The bevel's signed angle from cephalad about the needle's axis, degrees.
+ */
+bevel_deg: number, 
+/**
+ * The swab's coverage of its disc, 0 to 1.
+ */
+swab_coverage: number, 
+/**
+ * The catheter.
+ */
+catheter: CatheterView, };
+
+export type Warning = "dural_puncture" | "bone_contact" | "blood_in_catheter";
+
+export type TrainerEvent = { "type": "challenge_completed", 
+/**
+ * When, ns (the servo's clock).
+ */
+t_ns: bigint, 
+/**
+ * The challenge's id.
+ */
+id: string, 
+/**
+ * Its name.
+ */
+name: string, 
+/**
+ * Its points.
+ */
+points: number, } | { "type": "challenge_failed", 
+/**
+ * When, ns.
+ */
+t_ns: bigint, 
+/**
+ * The challenge's id.
+ */
+id: string, 
+/**
+ * Its name.
+ */
+name: string, 
+/**
+ * Why, in a sentence.
+ */
+reason: string, } | { "type": "step_changed", 
+/**
+ * When, ns.
+ */
+t_ns: bigint, 
+/**
+ * The step.
+ */
+step: ProcedureStep | null, } | { "type": "message", 
+/**
+ * When, ns.
+ */
+t_ns: bigint, 
+/**
+ * What to say.
+ */
+text: string, } | { "type": "warning", 
+/**
+ * When, ns.
+ */
+t_ns: bigint, 
+/**
+ * What.
+ */
+warning: Warning, 
+/**
+ * What to say.
+ */
+text: string, };
+
+export type AttemptOutcome = "success" | "failed" | "dural_puncture";
+
+export type ChallengeResult = { 
+/**
+ * Its id.
+ */
+id: string, 
+/**
+ * Its name.
+ */
+name: string, 
+/**
+ * Its step.
+ */
+step: ProcedureStep, 
+/**
+ * Its points.
+ */
+points: number, 
+/**
+ * When it completed or failed, s from the attempt's first sample.
+ */
+t_s: number | null, 
+/**
+ * Why it failed.
+ */
+reason: string | null, };
+
+export type PatientPreset = { "preset": "thin" } | { "preset": "average" } | { "preset": "obese" } | { "preset": "random", 
+/**
+ * The draw's seed.
+ */
+seed: bigint, };
+
+export type Difficulty = { 
+/**
+ * The patient.
+ */
+patient: PatientPreset, 
+/**
+ * The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
+ */
+spine_flexion: number, 
+/**
+ * The aids on.
+ */
+aids: VisualAids, 
+/**
+ * Whether the model has a false loss of resistance (the server builds the model with it).
+ */
+false_lor: boolean, 
+/**
+ * The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
+ */
+blood_probability: number, };
+
+export type Probing = "none" | "intermittent" | "continuous";
+
+export type Metrics = { 
+/**
+ * From the first skin entry to the epidural space, s.
+ */
+time_to_epidural_s: number | null, 
+/**
+ * Plunger presses with the syringe fitted, in the tissue.
+ */
+pressure_checks: number, 
+/**
+ * Continuous or intermittent.
+ */
+probing: Probing, 
+/**
+ * Past the epidural space's top, mm.
+ */
+overshoot_mm: number | null, 
+/**
+ * Entries into bone.
+ */
+bone_contacts: number, 
+/**
+ * Withdraw-and-re-advance on one track.
+ */
+redirections: number, 
+/**
+ * Skin entries after the first.
+ */
+reinsertions: number, 
+/**
+ * Whether the dura was punctured.
+ */
+dural_puncture: boolean, 
+/**
+ * The entry point on the skin's plane, mm.
+ */
+entry_mm: [number, number, number] | null, 
+/**
+ * Its distance from the midline, mm.
+ */
+entry_from_midline_mm: number | null, 
+/**
+ * Its distance from the target interspace along the spine, mm.
+ */
+entry_from_interspace_mm: number | null, 
+/**
+ * The vertical angle at the skin, degrees.
+ */
+vertical_deg: number | null, 
+/**
+ * The horizontal angle at the skin, degrees.
+ */
+horizontal_deg: number | null, 
+/**
+ * How far the vertical angle was outside 10-15 degrees.
+ */
+vertical_deviation_deg: number | null, 
+/**
+ * How far the horizontal angle was from 0.
+ */
+horizontal_deviation_deg: number | null, 
+/**
+ * The largest model force on a needle, N.
+ */
+peak_force_n: number, 
+/**
+ * The attempt's length, s.
+ */
+duration_s: number, };
+
+export type Summary = { 
+/**
+ * The mode.
+ */
+mode: Mode, 
+/**
+ * How it ended.
+ */
+outcome: AttemptOutcome, 
+/**
+ * The points earned, penalties included.
+ */
+points: number, 
+/**
+ * The difficulty's multiplier.
+ */
+multiplier: number, 
+/**
+ * `max(points, 0) * multiplier`, rounded; 0 after a dural puncture.
+ */
+score: bigint, 
+/**
+ * Challenges completed (penalties that happened included), in the file's order.
+ */
+completed: Array<ChallengeResult>, 
+/**
+ * Challenges failed, with why.
+ */
+failed: Array<ChallengeResult>, 
+/**
+ * Challenges neither completed nor failed (penalties that did not happen are not listed).
+ */
+missed: Array<ChallengeResult>, 
+/**
+ * The aids that were on.
+ */
+aids: VisualAids, 
+/**
+ * The whole difficulty.
+ */
+difficulty: Difficulty, 
+/**
+ * Whether the catheter met a vein.
+ */
+blood_in_catheter: boolean, 
+/**
+ * The metrics.
+ */
+metrics: Metrics, };
+
+export type Badge = "first_success" | "first_epidural_without_bone" | "ten_clean_in_a_row";
+
+export type Status = { 
+/**
+ * The sum of every attempt's score.
+ */
+total_score: bigint, 
+/**
+ * The title of that total.
+ */
+title: string, 
+/**
+ * The next title and the total it needs.
+ */
+next_title: [string, bigint] | null, 
+/**
+ * Badges earned, in the order earned.
+ */
+badges: Array<Earned>, 
+/**
+ * Clean attempts at the end of the history, in a row.
+ */
+clean_streak: number, };
+
+export type Interspace = { 
+/**
+ * Such as `L3-L4`.
+ */
+name: string, 
+/**
+ * Its centre on the skin, `y`, mm.
+ */
+y_mm: number, };
+
+export type SpinousProcess = { 
+/**
+ * `L1` to `L5`.
+ */
+vertebra: string, 
+/**
+ * Its centre's `y` at the skin's depth (the box shifts cephalad with depth), mm.
+ */
+y_mm: number, 
+/**
+ * Half its length along `y`, mm.
+ */
+half_length_mm: number, 
+/**
+ * Half its width along `x`, mm.
+ */
+half_width_mm: number, 
+/**
+ * Depth of its tip under the skin, mm.
+ */
+tip_depth_mm: number, 
+/**
+ * Depth where it joins the laminae, mm.
+ */
+base_depth_mm: number, };
+
+export type Marker = { 
+/**
+ * `L3` or `L4`.
+ */
+vertebra: string, 
+/**
+ * Where, on the skin over the process, mm.
+ */
+position_mm: [number, number, number], };
+
+export type Anatomy = { 
+/**
+ * The patient's scale factor (eq. (2)).
+ */
+scale_factor: number, 
+/**
+ * The spine's flexion, 0 (straight) to 1 (fully flexed).
+ */
+flexion: number, 
+/**
+ * The interspace the procedure aims at.
+ */
+target_interspace: string, 
+/**
+ * The channel's cephalad tilt, degrees.
+ */
+gap_tilt_deg: number, 
+/**
+ * The gap between two processes along `y`, mm.
+ */
+gap_mm: number, 
+/**
+ * The interspaces, cephalad first.
+ */
+interspaces: Array<Interspace>, 
+/**
+ * The spinous processes, cephalad first.
+ */
+spinous_processes: Array<SpinousProcess>, 
+/**
+ * The tutorial's markers.
+ */
+markers: Array<Marker>, 
+/**
+ * The laminae's depth band (the flavum's), mm.
+ */
+lamina_depth_mm: [number, number], 
+/**
+ * The interlaminar window's half width along `x`, mm.
+ */
+interlaminar_half_width_mm: number, 
+/**
+ * The laminae's half span along `x`, mm.
+ */
+lamina_half_span_mm: number, 
+/**
+ * How far the processes raise the skin, mm.
+ */
+bump_height_mm: number, 
+/**
+ * The bumps' spread along `y` and `x` (Gaussian sigmas), mm.
+ */
+bump_sigma_mm: [number, number], };
 
 export type PatientSpec = { 
 /**
@@ -46,7 +516,19 @@ tip: Tip,
 /**
  * The seed of the session's pressure draws; the server picks one when absent.
  */
-seed: number | null, };
+seed: number | null, 
+/**
+ * The visual aids on (fewer aids, a higher score multiplier).
+ */
+aids: VisualAids, 
+/**
+ * The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
+ */
+spine_flexion: number, 
+/**
+ * The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
+ */
+blood_probability: number, };
 
 export type InfluencesMsg = { 
 /**
@@ -126,7 +608,19 @@ pressed: boolean, } | { "type": "set_influences",
 /**
  * The new influences.
  */
-influences: InfluencesMsg, } | { "type": "hand_target", 
+influences: InfluencesMsg, } | { "type": "mark", } | { "type": "rotate_bevel", 
+/**
+ * Signed, degrees (-180 to 180).
+ */
+deg: number, } | { "type": "advance_catheter", 
+/**
+ * How far, mm (0 to 50).
+ */
+mm: number, } | { "type": "withdraw_catheter", 
+/**
+ * How far, mm (0 to 50).
+ */
+mm: number, } | { "type": "remove_needle", } | { "type": "fix_catheter", } | { "type": "hand_target", 
 /**
  * Tip position, mm, patient frame.
  */
@@ -445,7 +939,43 @@ session: SessionView | null,
 /**
  * Its events so far (the most recent 500).
  */
-events: Array<Event>, } | { "type": "state", 
+events: Array<Event>, 
+/**
+ * The trainer's state in the running session.
+ */
+trainer: TrainerState | null, 
+/**
+ * The patient's spine and markers in the running session.
+ */
+anatomy: Anatomy | null, } | { "type": "session", 
+/**
+ * The session.
+ */
+session: SessionView, 
+/**
+ * The patient's spine and markers.
+ */
+anatomy: Anatomy | null, } | { "type": "trainer", 
+/**
+ * A challenge completed or failed, a new step, guidance or a warning.
+ */
+event: TrainerEvent, 
+/**
+ * The trainer's state.
+ */
+state: TrainerState, } | { "type": "summary", 
+/**
+ * The session.
+ */
+session: number, 
+/**
+ * Score, challenges, metrics, and the aids that were on.
+ */
+summary: Summary, 
+/**
+ * The trainee's titles and badges, this attempt included.
+ */
+status: Status, } | { "type": "state", 
 /**
  * The latest sample.
  */

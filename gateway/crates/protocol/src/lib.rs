@@ -69,16 +69,7 @@ pub enum Role {
     Watch,
 }
 
-/// The instrument in the trainee's hand.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema, TS)]
-#[serde(rename_all = "snake_case")]
-pub enum Tool {
-    /// The Tuohy epidural needle.
-    #[default]
-    Tuohy,
-    /// The local anaesthetic's syringe and needle.
-    AnaestheticSyringe,
-}
+pub use tuohy_trainer::Tool;
 
 /// A patient's body measures.
 #[derive(
@@ -121,6 +112,27 @@ pub struct SessionOptions {
     /// The seed of the session's pressure draws; the server picks one when absent.
     #[serde(default)]
     pub seed: Option<u32>,
+    /// The visual aids on (fewer aids, a higher score multiplier).
+    #[serde(default = "all_aids")]
+    pub aids: tuohy_trainer::VisualAids,
+    /// The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
+    #[serde(default = "default_flexion")]
+    pub spine_flexion: f64,
+    /// The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
+    #[serde(default = "default_blood")]
+    pub blood_probability: f64,
+}
+
+fn all_aids() -> tuohy_trainer::VisualAids {
+    tuohy_trainer::VisualAids::ALL
+}
+
+fn default_flexion() -> f64 {
+    0.5
+}
+
+fn default_blood() -> f64 {
+    0.1
 }
 
 fn default_gauge() -> String {
@@ -134,6 +146,9 @@ impl Default for SessionOptions {
             gauge: default_gauge(),
             tip: Tip::Beveled,
             seed: None,
+            aids: all_aids(),
+            spine_flexion: default_flexion(),
+            blood_probability: default_blood(),
         }
     }
 }
@@ -208,6 +223,27 @@ pub enum ClientMessage {
         /// The new influences.
         influences: InfluencesMsg,
     },
+    /// Marks the skin under the palpating finger (locating the L3-L4 interspace).
+    Mark {},
+    /// Turns the needle about its axis by this much, degrees, on top of the stylus's roll.
+    RotateBevel {
+        /// Signed, degrees (-180 to 180).
+        deg: f64,
+    },
+    /// Pushes the catheter on through the needle.
+    AdvanceCatheter {
+        /// How far, mm (0 to 50).
+        mm: f64,
+    },
+    /// Pulls the catheter back.
+    WithdrawCatheter {
+        /// How far, mm (0 to 50).
+        mm: f64,
+    },
+    /// Removes the Tuohy needle over the catheter.
+    RemoveNeedle {},
+    /// Fixes the catheter to the skin.
+    FixCatheter {},
     /// Where the simulated hand should hold the needle (keyboard, mouse, gamepad).
     HandTarget {
         /// Tip position, mm, patient frame.
@@ -463,6 +499,33 @@ pub enum ServerMessage {
         session: Option<SessionView>,
         /// Its events so far (the most recent 500).
         events: Vec<Event>,
+        /// The trainer's state in the running session.
+        trainer: Option<tuohy_trainer::TrainerState>,
+        /// The patient's spine and markers in the running session.
+        anatomy: Option<tuohy_trainer::Anatomy>,
+    },
+    /// A session started or ended (its outcome says which), sent to every client.
+    Session {
+        /// The session.
+        session: SessionView,
+        /// The patient's spine and markers.
+        anatomy: Option<tuohy_trainer::Anatomy>,
+    },
+    /// What the trainer decided, with its state after it.
+    Trainer {
+        /// A challenge completed or failed, a new step, guidance or a warning.
+        event: tuohy_trainer::TrainerEvent,
+        /// The trainer's state.
+        state: tuohy_trainer::TrainerState,
+    },
+    /// The attempt's summary, when its session ends.
+    Summary {
+        /// The session.
+        session: u32,
+        /// Score, challenges, metrics, and the aids that were on.
+        summary: tuohy_trainer::Summary,
+        /// The trainee's titles and badges, this attempt included.
+        status: tuohy_trainer::Status,
     },
     /// A state frame.
     State {
@@ -514,6 +577,27 @@ pub fn generate() -> Vec<(&'static str, String)> {
         Time::decl(&cfg),
         Role::decl(&cfg),
         Tool::decl(&cfg),
+        tuohy_trainer::VisualAids::decl(&cfg),
+        tuohy_trainer::Mode::decl(&cfg),
+        tuohy_trainer::ProcedureStep::decl(&cfg),
+        tuohy_trainer::ChallengeView::decl(&cfg),
+        tuohy_trainer::CatheterView::decl(&cfg),
+        tuohy_trainer::TrainerState::decl(&cfg),
+        tuohy_trainer::Warning::decl(&cfg),
+        tuohy_trainer::TrainerEvent::decl(&cfg),
+        tuohy_trainer::Outcome::decl(&cfg),
+        tuohy_trainer::ChallengeResult::decl(&cfg),
+        tuohy_trainer::PatientPreset::decl(&cfg),
+        tuohy_trainer::Difficulty::decl(&cfg),
+        tuohy_trainer::Probing::decl(&cfg),
+        tuohy_trainer::Metrics::decl(&cfg),
+        tuohy_trainer::Summary::decl(&cfg),
+        tuohy_trainer::Badge::decl(&cfg),
+        tuohy_trainer::Status::decl(&cfg),
+        tuohy_trainer::anatomy::Interspace::decl(&cfg),
+        tuohy_trainer::anatomy::SpinousProcess::decl(&cfg),
+        tuohy_trainer::anatomy::Marker::decl(&cfg),
+        tuohy_trainer::Anatomy::decl(&cfg),
         PatientSpec::decl(&cfg),
         Tip::decl(&cfg),
         SessionOptions::decl(&cfg),

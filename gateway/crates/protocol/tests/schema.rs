@@ -22,7 +22,7 @@ fn the_checked_in_files_are_freshly_generated() {
     }
 }
 
-const CLIENT: [&str; 8] = [
+const CLIENT: [&str; 14] = [
     "hello",
     "start_session",
     "end_session",
@@ -31,8 +31,16 @@ const CLIENT: [&str; 8] = [
     "set_plunger",
     "set_influences",
     "hand_target",
+    "mark",
+    "rotate_bevel",
+    "advance_catheter",
+    "withdraw_catheter",
+    "remove_needle",
+    "fix_catheter",
 ];
-const SERVER: [&str; 5] = ["welcome", "snapshot", "state", "event", "error"];
+const SERVER: [&str; 8] = [
+    "welcome", "snapshot", "state", "event", "error", "session", "trainer", "summary",
+];
 
 fn validator(schema_file: &str) -> jsonschema::Validator {
     let schema: serde_json::Value =

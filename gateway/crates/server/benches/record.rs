@@ -11,7 +11,8 @@
 //! trainees and four modes and times the board query (best score per trainee for a mode), 500
 //! times round the modes, reporting p50 and p99.
 //!
-//! `--keep FILE` copies the recording there (for `scripts/test`'s independent MCAP check).
+//! `--keep FILE` copies the recording there. Without `--bench` (`cargo test --benches`) it is a
+//! smoke run of 3 s and 2,000 sessions.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a benchmark that cannot unwrap has failed
 
@@ -29,10 +30,13 @@ struct Args {
 }
 
 fn args() -> Args {
+    // Without `--bench` (as `cargo test --benches` runs it) it is a short smoke run, which keeps
+    // its recording where $TUOHY_KEEP_RECORDING says (scripts/test checks it with PyPI's mcap).
+    let benchmarking = std::env::args().any(|a| a == "--bench");
     let mut a = Args {
-        seconds: 600.0,
-        sessions: 100_000,
-        keep: None,
+        seconds: if benchmarking { 600.0 } else { 3.0 },
+        sessions: if benchmarking { 100_000 } else { 2_000 },
+        keep: std::env::var_os("TUOHY_KEEP_RECORDING").map(Into::into),
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {

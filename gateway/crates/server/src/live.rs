@@ -198,6 +198,7 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
         device: station.device_view(),
     };
     let mut events = station.events();
+    let mut notices = station.notices();
     let mut latest = station.latest();
     let mut ok =
         put(&mut tx, encode(&welcome)).await && put(&mut tx, encode(&station.snapshot())).await;
@@ -230,6 +231,11 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                 last_seq = seq;
                 ok = put(&mut tx, state_frame(&sample.json, &recent, &station.health(lagged))).await;
             }
+            notice = notices.recv() => match notice {
+                Ok(json) => ok = put(&mut tx, Message::Text(json.as_ref().into())).await,
+                Err(RecvError::Lagged(_)) => ok = put(&mut tx, encode(&station.snapshot())).await,
+                Err(RecvError::Closed) => break,
+            },
             event = events.recv() => match event {
                 Ok(event) => ok = put(&mut tx, encode(&ServerMessage::Event { event })).await,
                 Err(RecvError::Lagged(n)) => {

@@ -5,7 +5,9 @@
 //! software version and the parameter files' text, so that a recording alone explains the
 //! session), `/tuohy/sample` (every servo tick: the sample as the HUD sees it, and in its `input`
 //! field the tick's device input exactly, which is what `--device replay:FILE` plays),
-//! `/tuohy/command` (every command a client sent: sliders, tool, buttons, session),
+//! `/tuohy/command` (every command a client sent: sliders, tool, buttons, session; the trainer's
+//! at the sample before which the trainer applied them), `/tuohy/trainer` (what the trainer
+//! decided: challenges, steps, messages, warnings),
 //! `/tuohy/event`, and `/tuohy/needle_pose` as `foxglove.PoseInFrame` at 50 Hz (Foxglove's 3D
 //! panel needs no more; one message a tick is the sample's, and each costs the file 16 bytes of
 //! index). The current chunk is cut
@@ -346,6 +348,7 @@ pub struct Recorder {
     path: PathBuf,
     sample: u16,
     command: u16,
+    trainer: u16,
     event: u16,
     pose: u16,
     sequence: u32,
@@ -408,6 +411,12 @@ impl Recorder {
             &schema_json::<CommandRecord>(),
             "/tuohy/command",
         )?;
+        let trainer = channel(
+            &mut writer,
+            "tuohy.TrainerEvent",
+            &schema_json::<tuohy_trainer::TrainerEvent>(),
+            "/tuohy/trainer",
+        )?;
         let event = channel(
             &mut writer,
             "tuohy.Event",
@@ -425,6 +434,7 @@ impl Recorder {
             path: path.to_path_buf(),
             sample,
             command,
+            trainer,
             event,
             pose,
             sequence: 0,
@@ -504,6 +514,16 @@ impl Recorder {
         self.pose(s.t_ns, record.tip_mm, [q.x, q.y, q.z, q.w].map(round))
     }
 
+    /// Records what the trainer decided.
+    pub fn trainer(
+        &mut self,
+        t_ns: u64,
+        e: &tuohy_trainer::TrainerEvent,
+    ) -> Result<(), RecordError> {
+        let data = serde_json::to_vec(e).unwrap_or_default();
+        self.write(self.trainer, t_ns, &data)
+    }
+
     /// Records a command a client sent.
     pub fn command(&mut self, c: &CommandRecord) -> Result<(), RecordError> {
         let data = serde_json::to_vec(c).unwrap_or_default();
@@ -560,6 +580,8 @@ pub struct ReadBack {
     pub events: Vec<proto::Event>,
     /// Every command.
     pub commands: Vec<CommandRecord>,
+    /// What the trainer decided.
+    pub trainer: Vec<tuohy_trainer::TrainerEvent>,
     /// Whether the file was finished (its summary and index written); false for a recording
     /// torn by a crash, read up to the tear.
     pub finished: bool,
@@ -581,8 +603,8 @@ pub fn read_bytes(bytes: &[u8], name: &str) -> Result<ReadBack, ReadError> {
     })?;
     let finished = matches!(mcap::Summary::read(bytes), Ok(Some(_)));
     let mut setup = None;
-    let (mut inputs, mut samples, mut events, mut commands) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut inputs, mut samples, mut events, mut commands, mut trainer) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (index, m) in stream.enumerate() {
         let m = match m {
             Ok(m) => m,
@@ -630,6 +652,7 @@ pub fn read_bytes(bytes: &[u8], name: &str) -> Result<ReadBack, ReadError> {
             }
             "/tuohy/event" => events.push(serde_json::from_slice(&m.data).map_err(bad)?),
             "/tuohy/command" => commands.push(serde_json::from_slice(&m.data).map_err(bad)?),
+            "/tuohy/trainer" => trainer.push(serde_json::from_slice(&m.data).map_err(bad)?),
             _ => {}
         }
     }
@@ -640,6 +663,7 @@ pub fn read_bytes(bytes: &[u8], name: &str) -> Result<ReadBack, ReadError> {
         samples,
         events,
         commands,
+        trainer,
         finished,
     })
 }

@@ -161,6 +161,54 @@ enum RecMsg {
     Sample(Box<Sample>),
     Event(proto::Event),
     Command(crate::recording::CommandRecord),
+    Trainer(u64, tuohy_trainer::TrainerEvent),
+    /// The attempt has ended: no more samples belong to this recording.
+    EndOfSamples,
+}
+
+/// What the pump's trainer is told. The trainer lives on the pump thread and sees the samples
+/// and the trainee's commands in one order, which the recording keeps: a replay gives the same
+/// events, score and metrics.
+enum TrainerMsg {
+    /// A new attempt, for the samples of model `generation`.
+    Start {
+        trainer: Box<tuohy_trainer::Trainer>,
+        session: u32,
+        generation: u32,
+    },
+    /// A trainee's command: applied before the next sample (live), or before the first sample
+    /// at or after `at_ns` (a replay, at the recorded point).
+    Command {
+        command: tuohy_trainer::Command,
+        record: crate::recording::CommandRecord,
+        at_ns: Option<u64>,
+    },
+    /// The attempt of `session` ends: its summary, once the samples so far are in.
+    Finish {
+        session: u32,
+        reply: std::sync::mpsc::SyncSender<Option<tuohy_trainer::Summary>>,
+    },
+}
+
+/// The attempt the pump is following.
+struct Attempt {
+    trainer: Box<tuohy_trainer::Trainer>,
+    session: u32,
+    generation: u32,
+    pending: Vec<(
+        tuohy_trainer::Command,
+        crate::recording::CommandRecord,
+        Option<u64>,
+    )>,
+    events: Vec<tuohy_trainer::TrainerEvent>,
+}
+
+/// The trainer's view for late clients: its state and the patient's anatomy.
+#[derive(Debug, Clone)]
+struct TrainerView {
+    session: u32,
+    state: tuohy_trainer::TrainerState,
+    anatomy: tuohy_trainer::Anatomy,
 }
 
 /// How many messages may wait for the recorder (4 s of samples).
@@ -192,6 +240,8 @@ struct Replaying {
     /// Every recorded tick's model force, gauge pressure and depth, as recorded, to compare the
     /// replay against.
     expected: Vec<Expected>,
+    /// The recorded commands.
+    commands: Vec<crate::recording::CommandRecord>,
 }
 
 /// What a replayed tick must reproduce.
@@ -308,6 +358,7 @@ impl Replaying {
             params: Arc::new(params),
             frames,
             expected,
+            commands: rec.commands,
         })
     }
 
@@ -352,6 +403,58 @@ impl Replaying {
     }
 }
 
+/// The trainer's mode from a session's `mode`.
+fn parse_mode(mode: &str) -> Result<tuohy_trainer::Mode, Refusal> {
+    serde_json::from_value(serde_json::Value::String(mode.to_owned())).map_err(|_| {
+        Refusal::bad(format!(
+            "mode `{mode}` is not one of tutorial, local_anaesthesia, needle_insertion, full_procedure"
+        ))
+    })
+}
+
+fn patient_of(p: &proto::PatientSpec) -> anyhow_like::Result<Patient> {
+    Patient::new(p.weight_kg, p.height_m, p.age_years).map_err(|e| anyhow_like::msg(e.to_string()))
+}
+
+/// The trainer's set-up from a session's options.
+fn trainer_config(
+    mode: tuohy_trainer::Mode,
+    o: &proto::SessionOptions,
+    patient_from_device: UnitQuaternion<f64>,
+) -> tuohy_trainer::TrainerConfig {
+    tuohy_trainer::TrainerConfig {
+        mode,
+        difficulty: tuohy_trainer::Difficulty {
+            // The patient itself is the session's; the preset only names a drawn one.
+            patient: tuohy_trainer::PatientPreset::Average,
+            spine_flexion: o.spine_flexion,
+            aids: o.aids,
+            false_lor: o.false_lor,
+            blood_probability: o.blood_probability,
+        },
+        seed: u64::from(o.seed.unwrap_or(0)),
+        patient_from_device,
+    }
+}
+
+/// The trainer's part of a client's message, if it has one.
+fn trainer_command(m: &proto::ClientMessage) -> Option<tuohy_trainer::Command> {
+    use proto::ClientMessage as M;
+    use tuohy_trainer::Command as C;
+    Some(match *m {
+        M::SetTool { tool } => C::SetTool { tool },
+        M::SetSyringe { fitted } => C::SetSyringe { fitted },
+        M::SetPlunger { pressed } => C::SetPlunger { pressed },
+        M::Mark {} => C::Mark,
+        M::RotateBevel { deg } => C::RotateBevel { deg },
+        M::AdvanceCatheter { mm } => C::AdvanceCatheter { mm },
+        M::WithdrawCatheter { mm } => C::WithdrawCatheter { mm },
+        M::RemoveNeedle {} => C::RemoveNeedle,
+        M::FixCatheter {} => C::FixCatheter,
+        _ => return None,
+    })
+}
+
 fn tip_type(t: proto::Tip) -> TipType {
     match t {
         proto::Tip::Beveled => TipType::Beveled,
@@ -382,6 +485,18 @@ pub struct Station {
     pump: Mutex<Option<std::thread::JoinHandle<()>>>,
     started_ns: u64,
     sessions_started: AtomicU32,
+    /// Table 15's challenges and the modes.
+    catalogue: tuohy_trainer::Catalogue,
+    /// To the pump's trainer.
+    trainer_tx: std::sync::mpsc::Sender<TrainerMsg>,
+    /// The pump's end, until the pump takes it.
+    trainer_rx: Mutex<Option<std::sync::mpsc::Receiver<TrainerMsg>>>,
+    /// The running attempt's trainer state and anatomy (for snapshots).
+    trainer_view: RwLock<Option<TrainerView>>,
+    /// Messages for every client besides samples and events (session, trainer, summary), as JSON.
+    notices: broadcast::Sender<Arc<str>>,
+    /// The replay's own attempt summary, once the recording has been played to its end.
+    replay_summary: Mutex<Option<tuohy_trainer::Summary>>,
     /// The recorded session a replay station plays (it takes no commands).
     replaying: Option<proto::SessionView>,
     /// The replay's tick-by-tick comparison with the recording.
@@ -447,19 +562,20 @@ pub fn patient_view(params: &Params, patient: &Patient) -> proto::PatientView {
     }
 }
 
+const TOOLS: [proto::Tool; 5] = [
+    proto::Tool::Tuohy,
+    proto::Tool::AnaestheticSyringe,
+    proto::Tool::Swab,
+    proto::Tool::Palpation,
+    proto::Tool::Catheter,
+];
+
 fn tool_code(t: proto::Tool) -> u8 {
-    match t {
-        proto::Tool::Tuohy => 0,
-        proto::Tool::AnaestheticSyringe => 1,
-    }
+    TOOLS.iter().position(|x| *x == t).unwrap_or(0) as u8
 }
 
 fn tool_of(code: u8) -> proto::Tool {
-    if code == 1 {
-        proto::Tool::AnaestheticSyringe
-    } else {
-        proto::Tool::Tuohy
-    }
+    TOOLS.get(usize::from(code)).copied().unwrap_or_default()
 }
 
 impl Station {
@@ -597,6 +713,8 @@ impl Station {
         }
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
+        let (notices, _) = broadcast::channel(256);
+        let (trainer_tx, trainer_rx) = std::sync::mpsc::channel();
         let station = Arc::new(Self {
             layer_names: params.stack.layers.iter().map(|l| l.name.clone()).collect(),
             params,
@@ -628,7 +746,13 @@ impl Station {
                 mismatched: std::sync::atomic::AtomicU64::new(0),
                 first_mismatch: std::sync::atomic::AtomicU64::new(u64::MAX),
             }),
-            replaying: replaying.map(|r| r.setup.session),
+            catalogue: tuohy_trainer::Catalogue::builtin(),
+            trainer_tx,
+            trainer_rx: Mutex::new(Some(trainer_rx)),
+            trainer_view: RwLock::new(None),
+            notices,
+            replay_summary: Mutex::new(None),
+            replaying: replaying.as_ref().map(|r| r.setup.session.clone()),
             recordings_dir,
             store,
             recording_tx: RwLock::new(None),
@@ -638,6 +762,9 @@ impl Station {
             this: std::sync::OnceLock::new(),
         });
         let _set = station.this.set(Arc::downgrade(&station)).is_ok();
+        if let Some(r) = &replaying {
+            station.start_replay_attempt(r)?;
+        }
         let pump = {
             let station = Arc::clone(&station);
             // Below the servo loop, above the web side: the newest sample must not wait for a CPU
@@ -650,7 +777,8 @@ impl Station {
                     if let Some(p) = priority {
                         tuohy_haptics::rt::try_realtime(p);
                     }
-                    station.pump(samples, retired)
+                    let trainer = station.trainer_rx.lock().ok().and_then(|mut r| r.take());
+                    station.pump(samples, retired, trainer)
                 })
                 .map_err(|e| anyhow_like::msg(format!("cannot start the pump thread: {e}")))?
         };
@@ -761,7 +889,71 @@ impl Station {
             Ok(s) => (s.current.clone(), s.events.iter().cloned().collect()),
             Err(_) => (None, Vec::new()),
         };
-        proto::ServerMessage::Snapshot { session, events }
+        let view = self.trainer_view.read().ok().and_then(|v| v.clone());
+        let view = view.filter(|v| session.as_ref().is_some_and(|s| s.id == v.session));
+        proto::ServerMessage::Snapshot {
+            session,
+            events,
+            trainer: view.as_ref().map(|v| v.state.clone()),
+            anatomy: view.map(|v| v.anatomy),
+        }
+    }
+
+    /// Messages for every client besides samples and events (session, trainer, summary).
+    pub fn notices(&self) -> broadcast::Receiver<Arc<str>> {
+        self.notices.subscribe()
+    }
+
+    fn notify(&self, message: &proto::ServerMessage) {
+        if let Ok(json) = serde_json::to_string(message) {
+            let _nobody = self.notices.send(Arc::from(json)).is_err();
+        }
+    }
+
+    /// The replay's attempt summary, once the recording has been played to its end.
+    pub fn replay_summary(&self) -> Option<tuohy_trainer::Summary> {
+        self.replay_summary.lock().ok().and_then(|s| s.clone())
+    }
+
+    /// A replay's attempt: the recorded session's trainer, fed the recorded commands at their
+    /// recorded points.
+    fn start_replay_attempt(&self, r: &Replaying) -> anyhow_like::Result<()> {
+        let s = &r.setup.session;
+        let Ok(mode) = parse_mode(&s.mode) else {
+            return Ok(()); // a mode the trainer does not know: replay the loop alone
+        };
+        let stack = ScaledStack::for_patient(&r.params.stack, &patient_of(&s.patient.patient)?);
+        let trainer = tuohy_trainer::Trainer::new(
+            trainer_config(
+                mode,
+                &s.options,
+                self.servo_config.patient_from_device.isometry.rotation,
+            ),
+            &self.catalogue,
+            &stack,
+        )
+        .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let _sent = self
+            .trainer_tx
+            .send(TrainerMsg::Start {
+                trainer: Box::new(trainer),
+                session: s.id,
+                generation: 0,
+            })
+            .is_ok();
+        for record in &r.commands {
+            if let Some(command) = trainer_command(&record.command) {
+                let _sent = self
+                    .trainer_tx
+                    .send(TrainerMsg::Command {
+                        command,
+                        record: record.clone(),
+                        at_ns: Some(record.time.as_ns()),
+                    })
+                    .is_ok();
+            }
+        }
+        Ok(())
     }
 
     /// Claims control for client `id`; false if another client has it.
@@ -826,7 +1018,20 @@ impl Station {
         if matches!(message, proto::ClientMessage::EndSession {}) {
             self.record(RecMsg::Command(record.clone()));
         }
+        let trainer = trainer_command(&message);
         let result = self.apply(message);
+        if let (Some(command), Ok(())) = (trainer, &result) {
+            // The trainer's commands are recorded where the pump's trainer applies them.
+            let _gone = self
+                .trainer_tx
+                .send(TrainerMsg::Command {
+                    command,
+                    record,
+                    at_ns: None,
+                })
+                .is_err();
+            return result;
+        }
         let ended = matches!(record.command, proto::ClientMessage::EndSession {});
         if !ended && (!started || result.is_ok()) {
             let refused = result
@@ -839,6 +1044,23 @@ impl Station {
             }));
         }
         result
+    }
+
+    /// Ok(true) if a session is running (the trainer's commands need one).
+    fn attempt_running(&self) -> Result<bool, Refusal> {
+        let running = self.sessions.lock().is_ok_and(|s| {
+            s.current
+                .as_ref()
+                .is_some_and(|v| v.outcome == proto::Outcome::Running)
+        });
+        if running {
+            Ok(true)
+        } else {
+            Err(Refusal {
+                code: "no_session",
+                message: "no session is running: start one first".into(),
+            })
+        }
     }
 
     fn record(&self, msg: RecMsg) {
@@ -878,6 +1100,19 @@ impl Station {
             M::SetTool { tool } => {
                 self.tool.store(tool_code(tool), Ordering::Relaxed);
                 true
+            }
+            M::Mark {} | M::RemoveNeedle {} | M::FixCatheter {} => self.attempt_running()?,
+            M::RotateBevel { deg } => {
+                if !(deg.is_finite() && deg.abs() <= 180.0) {
+                    return Err(Refusal::bad("deg must be within -180..180"));
+                }
+                self.attempt_running()?
+            }
+            M::AdvanceCatheter { mm } | M::WithdrawCatheter { mm } => {
+                if !(mm.is_finite() && (0.0..=50.0).contains(&mm)) {
+                    return Err(Refusal::bad("mm must be within 0..50"));
+                }
+                self.attempt_running()?
             }
             M::SetSyringe { fitted } => self.command(Command::SetSyringe(fitted)),
             M::SetPlunger { pressed } => self.command(Command::SetPlunger(pressed)),
@@ -988,21 +1223,29 @@ impl Station {
             options.false_lor,
             stiffness,
         )?;
+        let trainer_mode = parse_mode(&mode)?;
+        let options = proto::SessionOptions {
+            seed: Some(seed),
+            ..options
+        };
+        let trainer = tuohy_trainer::Trainer::new(
+            trainer_config(
+                trainer_mode,
+                &options,
+                self.servo_config.patient_from_device.isometry.rotation,
+            ),
+            &self.catalogue,
+            model.stack(),
+        )
+        .map_err(|e| Refusal::bad(e.to_string()))?;
         if self.latest.borrow().as_ref().is_some_and(|l| l.in_tissue) {
             return Err(Refusal { code: "needle_in_patient", message: "withdraw the needle from the patient first: a new patient can only be loaded with the needle out".into() });
         }
-        let pushed = self
-            .models
-            .lock()
-            .map(|mut q| {
-                let ok = q.push(Box::new(model)).is_ok();
-                if ok {
-                    self.models_pushed.fetch_add(1, Ordering::SeqCst);
-                }
-                ok
-            })
-            .unwrap_or(false);
-        if !pushed {
+        // The model ring is held from here to the push: a free slot seen now is still free then.
+        let Ok(mut models) = self.models.lock() else {
+            return Err(Refusal::bad("the station is unavailable"));
+        };
+        if models.slots() == 0 {
             return Err(Refusal {
                 code: "busy",
                 message: "a new patient is still being loaded; try again".into(),
@@ -1011,10 +1254,6 @@ impl Station {
         self.finish_session(proto::Outcome::Interrupted);
         let started = proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns());
         let recording = format!("session-{}.mcap", (crate::store::now_s() * 1000.0) as u64);
-        let options = proto::SessionOptions {
-            seed: Some(seed),
-            ..options
-        };
         let pview = patient_view(&self.params, &p);
         let stored = self
             .store
@@ -1027,6 +1266,14 @@ impl Station {
             code: "store",
             message: format!("session id {stored} does not fit the protocol"),
         })?;
+        let anatomy = trainer.anatomy().clone();
+        if let Ok(mut v) = self.trainer_view.write() {
+            *v = Some(TrainerView {
+                session: id,
+                state: trainer.state(),
+                anatomy: anatomy.clone(),
+            });
+        }
         let view = {
             let Ok(mut s) = self.sessions.lock() else {
                 return Err(Refusal::bad("the session store is unavailable"));
@@ -1044,8 +1291,27 @@ impl Station {
             s.events.clear();
             view
         };
-        self.start_recording(&view, &recording)?;
+        // The recorder and the trainer before the model: both must have its very first sample.
+        let generation = self.models_pushed.load(Ordering::SeqCst).wrapping_add(1);
+        self.start_recording(&view, &recording, generation)?;
+        let _sent = self
+            .trainer_tx
+            .send(TrainerMsg::Start {
+                trainer: Box::new(trainer),
+                session: id,
+                generation,
+            })
+            .is_ok();
+        if models.push(Box::new(model)).is_err() {
+            return Err(Refusal::bad("the new patient could not be loaded"));
+        }
+        self.models_pushed.store(generation, Ordering::SeqCst);
+        drop(models);
         self.sessions_started.fetch_add(1, Ordering::Relaxed);
+        self.notify(&proto::ServerMessage::Session {
+            session: view.clone(),
+            anatomy: Some(anatomy),
+        });
         tracing::info!(session = view.id, trainee = %trainee, mode = %view.mode, seed, "session started");
         self.publish(proto::Event {
             kind: proto::EventKind::SessionStarted,
@@ -1083,14 +1349,46 @@ impl Station {
                 _ => format!("session {id} ended"),
             },
         });
+        // The trainer's summary, once the pump has given it every sample so far.
+        let (reply, summary) = std::sync::mpsc::sync_channel(1);
+        let summary = self
+            .trainer_tx
+            .send(TrainerMsg::Finish { session: id, reply })
+            .ok()
+            .and_then(|()| summary.recv_timeout(Duration::from_secs(2)).ok())
+            .flatten();
         self.finish_recording();
-        let events: Vec<proto::Event> = self
+        let (events, view): (Vec<proto::Event>, Option<proto::SessionView>) = self
             .sessions
             .lock()
-            .map(|s| s.events.iter().cloned().collect())
+            .map(|s| (s.events.iter().cloned().collect(), s.current.clone()))
             .unwrap_or_default();
-        if let Err(e) = self.store.end_session(i64::from(id), outcome, &events) {
+        if let Err(e) = self
+            .store
+            .end_session(i64::from(id), outcome, &events, summary.as_ref())
+        {
             tracing::error!(session = id, error = %e, "the session's end could not be stored");
+        }
+        let anatomy = self
+            .trainer_view
+            .write()
+            .ok()
+            .and_then(|mut v| v.take())
+            .map(|v| v.anatomy);
+        if let Some(view) = view {
+            self.notify(&proto::ServerMessage::Session {
+                session: view.clone(),
+                anatomy,
+            });
+            if let Some(summary) = summary {
+                let history = self.store.summaries_of(&view.trainee).unwrap_or_default();
+                tracing::info!(session = id, score = summary.score, outcome = ?summary.outcome, "attempt summed up");
+                self.notify(&proto::ServerMessage::Summary {
+                    session: id,
+                    status: tuohy_trainer::status(&history),
+                    summary,
+                });
+            }
         }
         true
     }
@@ -1106,7 +1404,12 @@ impl Station {
     }
 
     /// Opens the session's MCAP file and starts its recorder thread.
-    fn start_recording(&self, view: &proto::SessionView, file: &str) -> Result<(), Refusal> {
+    fn start_recording(
+        &self,
+        view: &proto::SessionView,
+        file: &str,
+        generation: u32,
+    ) -> Result<(), Refusal> {
         let refuse = |e: String| Refusal {
             code: "recording",
             message: format!("cannot record the session: {e}"),
@@ -1130,19 +1433,21 @@ impl Station {
             .ok_or_else(|| refuse("the station is shutting down".into()))?;
         // The session's samples are those of its own model, which the loop swaps in at the next
         // tick with the needle out: the previous patient's last ticks are not this session's.
-        let generation = self.models_pushed.load(Ordering::SeqCst);
         let (tx, rx) = std::sync::mpsc::sync_channel::<RecMsg>(RECORDER_QUEUE);
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
+                let mut samples_ended = false;
                 for msg in rx {
                     match msg {
-                        RecMsg::Sample(s) if s.model_generation == generation => {
+                        RecMsg::Sample(s) if s.model_generation == generation && !samples_ended => {
                             recorder.tick(&s, station.live_sample(&s))?;
                         }
                         RecMsg::Sample(_) => {}
+                        RecMsg::EndOfSamples => samples_ended = true,
                         RecMsg::Event(e) => recorder.event(&e)?,
                         RecMsg::Command(c) => recorder.command(&c)?,
+                        RecMsg::Trainer(t_ns, e) => recorder.trainer(t_ns, &e)?,
                     }
                 }
                 recorder.finish()
@@ -1232,7 +1537,13 @@ impl Station {
     }
 
     /// The pump: drains the loop's rings every 2 ms until stopped.
-    fn pump(&self, mut samples: rtrb::Consumer<Sample>, mut retired: rtrb::Consumer<Box<Model>>) {
+    fn pump(
+        &self,
+        mut samples: rtrb::Consumer<Sample>,
+        mut retired: rtrb::Consumer<Box<Model>>,
+        trainer: Option<std::sync::mpsc::Receiver<TrainerMsg>>,
+    ) {
+        let mut attempt: Option<Attempt> = None;
         let mut seq: u64 = 0;
         let mut passes: u64 = 0;
         let mut window: VecDeque<Point> = VecDeque::with_capacity(WINDOW);
@@ -1247,11 +1558,30 @@ impl Station {
             }
             passes += 1;
             let mut newest = None;
-            let recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
+            let mut recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
+            if let Some(rx) = &trainer {
+                self.trainer_messages(rx, &mut attempt, recorder.as_ref());
+            }
             while let Ok(s) = samples.pop() {
                 seq += 1;
                 if let Some(check) = &self.replay_check {
                     check.check(&s);
+                }
+                // A sample of a newer model: its attempt's start is already sent.
+                if let Some(rx) = &trainer
+                    && attempt
+                        .as_ref()
+                        .is_none_or(|a| a.generation != s.model_generation)
+                {
+                    self.trainer_messages(rx, &mut attempt, recorder.as_ref());
+                    // Its recording was opened before its model went to the loop.
+                    recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
+                }
+                if let Some(a) = attempt
+                    .as_mut()
+                    .filter(|a| a.generation == s.model_generation)
+                {
+                    self.attempt_sample(a, &s, recorder.as_ref());
                 }
                 if let Some(tx) = &recorder
                     && tx.try_send(RecMsg::Sample(Box::new(s))).is_err()
@@ -1294,7 +1624,103 @@ impl Station {
             while let Ok(old) = retired.pop() {
                 drop(old); // freed here, off the servo thread
             }
+            // A replay played to its end: its attempt is summed up.
+            if let Some(check) = &self.replay_check
+                && check.replayed.load(Ordering::Relaxed) >= check.expected.len() as u64
+                && let Some(a) = attempt.take()
+                && let Ok(mut s) = self.replay_summary.lock()
+            {
+                *s = Some(a.trainer.finish());
+            }
             std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Takes the trainer's messages waiting for the pump.
+    fn trainer_messages(
+        &self,
+        rx: &std::sync::mpsc::Receiver<TrainerMsg>,
+        attempt: &mut Option<Attempt>,
+        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
+    ) {
+        while let Ok(m) = rx.try_recv() {
+            match m {
+                TrainerMsg::Start {
+                    trainer,
+                    session,
+                    generation,
+                } => {
+                    *attempt = Some(Attempt {
+                        trainer,
+                        session,
+                        generation,
+                        pending: Vec::new(),
+                        events: Vec::new(),
+                    });
+                }
+                TrainerMsg::Command {
+                    command,
+                    record,
+                    at_ns,
+                } => {
+                    if let Some(a) = attempt.as_mut() {
+                        a.pending.push((command, record, at_ns));
+                    }
+                }
+                TrainerMsg::Finish { session, reply } => {
+                    let summary = attempt
+                        .take_if(|a| a.session == session)
+                        .map(|a| a.trainer.finish());
+                    // The recording ends where the trainer's attempt ended: a replay of it sums
+                    // up the same samples.
+                    if let Some(tx) = recorder {
+                        let _gone = tx.try_send(RecMsg::EndOfSamples).is_err();
+                    }
+                    let _gone = reply.try_send(summary).is_err();
+                }
+            }
+        }
+    }
+
+    /// One sample of the running attempt: the commands due before it, then the sample; the
+    /// trainer's events go to every client and into the recording.
+    fn attempt_sample(
+        &self,
+        a: &mut Attempt,
+        s: &Sample,
+        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
+    ) {
+        let mut k = 0;
+        while k < a.pending.len() {
+            if a.pending[k].2.is_none_or(|t| t <= s.t_ns) {
+                let (command, mut record, _) = a.pending.remove(k);
+                a.trainer.on_command(command, &mut a.events);
+                record.time = proto::Time::from_ns(s.t_ns);
+                if let Some(tx) = recorder {
+                    let _full = tx.try_send(RecMsg::Command(record)).is_err();
+                }
+            } else {
+                k += 1;
+            }
+        }
+        a.trainer.on_sample(s, &mut a.events);
+        if a.events.is_empty() {
+            return;
+        }
+        let state = a.trainer.state();
+        if let Ok(mut v) = self.trainer_view.try_write()
+            && let Some(v) = v.as_mut().filter(|v| v.session == a.session)
+        {
+            v.state = state.clone();
+        }
+        for event in a.events.drain(..) {
+            if let Some(tx) = recorder {
+                let _full = tx.try_send(RecMsg::Trainer(s.t_ns, event.clone())).is_err();
+            }
+            self.notify(&proto::ServerMessage::Trainer {
+                event,
+                state: state.clone(),
+            });
         }
     }
 

@@ -62,6 +62,20 @@ INSERT INTO bests (trainee_id, mode, best_score, attempts)
     SELECT trainee_id, mode, MAX(score), COUNT(*) FROM sessions
     WHERE outcome = 'ended' AND score IS NOT NULL GROUP BY trainee_id, mode;
 "#,
+    r#"
+CREATE TABLE challenges (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    challenge TEXT NOT NULL,
+    name TEXT NOT NULL,
+    step TEXT NOT NULL,
+    points INTEGER NOT NULL,
+    status TEXT NOT NULL CHECK (status IN ('completed', 'failed', 'missed')),
+    detail TEXT
+);
+CREATE INDEX challenges_by_session ON challenges(session_id);
+ALTER TABLE sessions ADD COLUMN attempt_outcome TEXT;
+"#,
 ];
 
 /// Keeps `bests` (each trainee's best score per mode, the board) up to date with one more scored
@@ -103,6 +117,27 @@ pub struct SessionRow {
     pub options: serde_json::Value,
     /// The recording's file name.
     pub recording: String,
+    /// The attempt's score (0 after a dural puncture), once summed up by the trainer.
+    pub score: Option<i64>,
+    /// The attempt's outcome: `success`, `failed` or `dural_puncture`.
+    pub attempt_outcome: Option<String>,
+}
+
+/// A challenge's result in a session.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct ChallengeRow {
+    /// The challenge's id (assets/trainer/challenges.toml).
+    pub challenge: String,
+    /// Its name.
+    pub name: String,
+    /// Its step.
+    pub step: String,
+    /// Its points (table 15).
+    pub points: i64,
+    /// `completed`, `failed` or `missed`.
+    pub status: String,
+    /// Why it failed.
+    pub detail: Option<String>,
 }
 
 /// A session with its events.
@@ -113,6 +148,11 @@ pub struct SessionDetail {
     /// Its events in order.
     #[schema(value_type = Vec<Object>)]
     pub events: Vec<proto::Event>,
+    /// Its challenges: completed, failed and missed.
+    pub challenges: Vec<ChallengeRow>,
+    /// The trainer's summary of the attempt (score, challenges, metrics, aids), if it has one.
+    #[schema(value_type = Object)]
+    pub summary: Option<serde_json::Value>,
 }
 
 /// A trainee's best attempt in a mode, for a board.
@@ -251,21 +291,56 @@ impl Store {
         })
     }
 
-    /// Completes a session: its outcome, its end, its events.
+    /// Completes a session: its outcome, its end, its events, and the trainer's summary of the
+    /// attempt (score, metrics, challenges) when it has one. An ended session's score goes on
+    /// the board; an interrupted one's does not.
     pub fn end_session(
         &self,
         id: i64,
         outcome: proto::Outcome,
         events: &[proto::Event],
+        summary: Option<&tuohy_trainer::Summary>,
     ) -> Result<(), StoreError> {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
-            tx.execute(
-                "UPDATE sessions SET outcome = ?1, ended_at_s = ?2 WHERE id = ?3",
-                params![outcome_name(outcome), now_s(), id],
-            )?;
+            tx.execute("UPDATE sessions SET outcome = ?1, ended_at_s = ?2 WHERE id = ?3", params![outcome_name(outcome), now_s(), id])?;
             Self::insert_events(&tx, id, events)?;
+            if let Some(s) = summary {
+                let json = serde_json::to_string(s).unwrap_or_default();
+                let attempt = serde_json::to_value(s.outcome).ok().and_then(|v| v.as_str().map(str::to_owned));
+                tx.execute("UPDATE sessions SET score = ?1, metrics_json = ?2, attempt_outcome = ?3 WHERE id = ?4", params![s.score, json, attempt, id])?;
+                let mut insert = tx.prepare("INSERT INTO challenges (session_id, challenge, name, step, points, status, detail) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)")?;
+                for (status, list) in [("completed", &s.completed), ("failed", &s.failed), ("missed", &s.missed)] {
+                    for ch in list {
+                        let step = serde_json::to_value(ch.step).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default();
+                        insert.execute(params![id, ch.id, ch.name, step, ch.points, status, ch.reason])?;
+                    }
+                }
+                if outcome == proto::Outcome::Ended {
+                    let (trainee, mode): (i64, String) = tx.query_row("SELECT trainee_id, mode FROM sessions WHERE id = ?1", params![id], |r| Ok((r.get(0)?, r.get(1)?)))?;
+                    tx.execute(UPSERT_BEST, params![trainee, mode, s.score])?;
+                }
+            }
             tx.commit()
+        })
+    }
+
+    /// A trainee's attempt summaries, oldest first (for titles and badges).
+    pub fn summaries_of(&self, trainee: &str) -> Result<Vec<tuohy_trainer::Summary>, StoreError> {
+        self.with(|c| {
+            let mut q = c.prepare_cached(
+                "SELECT s.metrics_json FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
+                 WHERE t.name = ?1 AND s.metrics_json IS NOT NULL ORDER BY s.started_at_s, s.id",
+            )?;
+            let rows = q.query_map(params![trainee], |r| r.get::<_, String>(0))?;
+            let mut out = Vec::new();
+            for json in rows {
+                // A row written by an older trainer that no longer decodes is left out.
+                if let Ok(s) = serde_json::from_str(&json?) {
+                    out.push(s);
+                }
+            }
+            Ok(out)
         })
     }
 
@@ -364,10 +439,12 @@ impl Store {
             patient: json(r.get(6)?),
             options: json(r.get(7)?),
             recording: r.get(8)?,
+            score: r.get(9)?,
+            attempt_outcome: r.get(10)?,
         })
     }
 
-    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
+    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
 
     /// The most recent sessions first, at most `limit`.
     pub fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError> {
@@ -400,7 +477,22 @@ impl Store {
                     })
                 })?
                 .collect::<Result<Vec<_>, _>>()?;
-            Ok(Some(SessionDetail { session, events }))
+            let mut q = c.prepare("SELECT challenge, name, step, points, status, detail FROM challenges WHERE session_id = ?1 ORDER BY id")?;
+            let challenges = q
+                .query_map(params![id], |r| {
+                    Ok(ChallengeRow {
+                        challenge: r.get(0)?,
+                        name: r.get(1)?,
+                        step: r.get(2)?,
+                        points: r.get(3)?,
+                        status: r.get(4)?,
+                        detail: r.get(5)?,
+                    })
+                })?
+                .collect::<Result<Vec<_>, _>>()?;
+            let summary: Option<String> = c.query_row("SELECT metrics_json FROM sessions WHERE id = ?1", params![id], |r| r.get(0))?;
+            let summary = summary.and_then(|j| serde_json::from_str(&j).ok());
+            Ok(Some(SessionDetail { session, events, challenges, summary }))
         })
     }
 }
@@ -457,6 +549,7 @@ mod tests {
                     event(proto::EventKind::Contact, 1_000_000_000),
                     event(proto::EventKind::LossOfResistance, 9_000_000_000),
                 ],
+                None,
             )
             .unwrap();
         let b = store

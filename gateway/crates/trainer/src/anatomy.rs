@@ -21,7 +21,7 @@
 //!   depth; the two agree within 2.5 % at the target angle.
 
 use nalgebra::Vector3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tuohy_model::ScaledStack;
 
 use crate::error::TrainerError;
@@ -64,7 +64,7 @@ const INTERSPACES: [(&str, f64); 5] = [
 ];
 
 /// An interspace on the midline.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct Interspace {
     /// Such as `L3-L4`.
     pub name: String,
@@ -73,7 +73,7 @@ pub struct Interspace {
 }
 
 /// A spinous process: a box along the tilted channel, from its tip down to the laminae.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct SpinousProcess {
     /// `L1` to `L5`.
     pub vertebra: String,
@@ -90,7 +90,7 @@ pub struct SpinousProcess {
 }
 
 /// A marker on the skin for the tutorial's "identify the vertebra".
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct Marker {
     /// `L3` or `L4`.
     pub vertebra: String,
@@ -99,7 +99,9 @@ pub struct Marker {
 }
 
 /// What bone a point is in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Bone {
     /// A spinous process (index into [`Anatomy::spinous_processes`]).
@@ -109,7 +111,7 @@ pub enum Bone {
 }
 
 /// The spine of one patient, at one flexion.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct Anatomy {
     /// The patient's scale factor (eq. (2)).
     pub scale_factor: f64,

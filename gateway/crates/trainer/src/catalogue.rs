@@ -36,7 +36,9 @@ impl CatalogueError {
 }
 
 /// A step of the procedure (table 15's main steps; the tutorial is its own).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ProcedureStep {
     /// Vertebrae, the epidural space and the dura, with everything visible.
@@ -62,7 +64,9 @@ impl ProcedureStep {
 }
 
 /// What the trainee practises in one attempt.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// The tutorial step alone.
@@ -87,7 +91,7 @@ impl Mode {
 
 /// How a challenge completes (or fails): a closed set the engine interprets. Each variant's
 /// behaviour is documented in [`crate::rules`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Rule {
     /// The needle's tip within `radius_mm` of a vertebra marker.
@@ -251,7 +255,7 @@ impl Rule {
 }
 
 /// One challenge of table 15.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 #[serde(deny_unknown_fields)]
 pub struct Challenge {
     /// A stable snake_case identifier (stored with sessions).
@@ -276,7 +280,7 @@ impl Challenge {
 }
 
 /// A mode's steps and goal.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 #[serde(deny_unknown_fields)]
 pub struct ModeSpec {
     /// Which mode.
@@ -288,7 +292,9 @@ pub struct ModeSpec {
 }
 
 /// The score multiplier's bonuses (see the data file for the numbers and why).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(deny_unknown_fields)]
 pub struct MultiplierSpec {
     /// Added with the depth readout off.

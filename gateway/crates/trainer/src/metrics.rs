@@ -35,7 +35,9 @@ pub const REDIRECT_ADVANCE_MM: f64 = 2.0;
 pub const VERTICAL_TARGET_DEG: (f64, f64) = (10.0, 15.0);
 
 /// How the trainee tested for the loss of resistance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Probing {
     /// No pressure check.
@@ -47,7 +49,7 @@ pub enum Probing {
 }
 
 /// One attempt's metrics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct Metrics {
     /// From the first skin entry to the epidural space, s.
     pub time_to_epidural_s: Option<f64>,

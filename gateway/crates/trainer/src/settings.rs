@@ -39,7 +39,9 @@ pub const RANDOM_HEIGHT_M: (f64, f64) = (1.50, 1.90);
 pub const RANDOM_AGE_YEARS: (f64, f64) = (18.0, 65.0);
 
 /// Which patient.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(tag = "preset", rename_all = "snake_case")]
 pub enum PatientPreset {
     /// The thesis's thin patient (section 4.1): 58.2 kg, 1.72 m, 19 years (S = 1.095).
@@ -75,7 +77,9 @@ impl PatientPreset {
 }
 
 /// The HUD's aids, each switchable.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 pub struct VisualAids {
     /// The needle's depth readout.
     pub depth: bool,
@@ -111,7 +115,9 @@ impl Default for VisualAids {
 }
 
 /// How hard an attempt is.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 pub struct Difficulty {
     /// The patient.
     pub patient: PatientPreset,

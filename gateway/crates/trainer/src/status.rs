@@ -22,7 +22,9 @@ pub const TITLES: [(i64, &str); 5] = [
 pub const CLEAN_STREAK: usize = 10;
 
 /// A milestone.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Badge {
     /// The first attempt that reached its goal.
@@ -34,7 +36,9 @@ pub enum Badge {
 }
 
 /// A badge and the attempt that earned it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 pub struct Earned {
     /// The badge.
     pub badge: Badge,
@@ -43,7 +47,7 @@ pub struct Earned {
 }
 
 /// A trainee's standing.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct Status {
     /// The sum of every attempt's score.
     pub total_score: i64,

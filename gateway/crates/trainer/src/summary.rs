@@ -8,8 +8,12 @@ use crate::metrics::Metrics;
 use crate::settings::{Difficulty, VisualAids};
 
 /// How the attempt ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
+#[schemars(rename = "AttemptOutcome")]
+#[ts(rename = "AttemptOutcome")]
 pub enum Outcome {
     /// The mode's goal was reached without a dural puncture.
     Success,
@@ -20,7 +24,7 @@ pub enum Outcome {
 }
 
 /// One challenge's result.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct ChallengeResult {
     /// Its id.
     pub id: String,
@@ -37,7 +41,7 @@ pub struct ChallengeResult {
 }
 
 /// One attempt, summed up.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct Summary {
     /// The mode.
     pub mode: Mode,

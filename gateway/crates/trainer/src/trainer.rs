@@ -28,10 +28,23 @@ pub const DEFAULT_DRAG_SPEED_MM_S: f64 = 20.0;
 pub const MAX_CATHETER_STEP_MM: f64 = 100.0;
 
 /// What the trainee holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+    ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Tool {
     /// The Tuohy epidural needle.
+    #[default]
     Tuohy,
     /// The local anaesthetic's syringe and needle.
     AnaestheticSyringe,
@@ -44,8 +57,12 @@ pub enum Tool {
 }
 
 /// What the trainee (or the server for the trainee) asks.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(tag = "command", rename_all = "snake_case")]
+#[schemars(rename = "TrainerCommand")]
+#[ts(rename = "TrainerCommand")]
 pub enum Command {
     /// Takes another tool.
     SetTool {
@@ -87,7 +104,9 @@ pub enum Command {
 }
 
 /// A warning the browser should make heard.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Warning {
     /// The dura was punctured.
@@ -99,7 +118,7 @@ pub enum Warning {
 }
 
 /// What happened, for the WebSocket and the recording.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum TrainerEvent {
     /// A challenge completed (a penalty's negative points included).
@@ -150,7 +169,7 @@ pub enum TrainerEvent {
 }
 
 /// A challenge as the HUD shows it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct ChallengeView {
     /// Its id.
     pub id: String,
@@ -163,7 +182,9 @@ pub struct ChallengeView {
 }
 
 /// The catheter's state.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
+)]
 pub struct CatheterView {
     /// Length threaded past the needle's tip, mm.
     pub beyond_tip_mm: f64,
@@ -178,7 +199,7 @@ pub struct CatheterView {
 }
 
 /// Where the attempt stands.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
 pub struct TrainerState {
     /// The mode.
     pub mode: Mode,

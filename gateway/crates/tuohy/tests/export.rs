@@ -100,7 +100,9 @@ fn export_writes_the_thesis_logs_and_the_summary() {
             .unwrap();
     }
     rec.finish().unwrap();
-    store.end_session(id, proto::Outcome::Ended, &[]).unwrap();
+    store
+        .end_session(id, proto::Outcome::Ended, &[], None)
+        .unwrap();
     drop(store);
 
     let csv = data.join("csv");

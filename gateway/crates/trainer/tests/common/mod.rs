@@ -127,6 +127,9 @@ impl Rig {
         let sample = Sample {
             tick: self.tick,
             t_ns: self.t_ns,
+            dt_ns: DT_NS,
+            model_generation: 0,
+            influences: Influences::default(),
             device: DeviceState {
                 position_mm: tip,
                 rotation: self.rotation,

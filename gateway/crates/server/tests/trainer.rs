@@ -1,0 +1,260 @@
+//! The trainer in the real server: a needle insertion driven over the live socket, closed-loop on
+//! the samples it streams, with pressure checks in each layer; the trainer's messages, the
+//! summary at the end, what the store keeps of it, and a replay of its recording that sums the
+//! attempt up exactly as the live session did.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use std::time::Duration;
+
+use common::{Server, Ws, connect, hello, next_msg, send, wait_for};
+use tuohy_protocol::{ClientMessage, PatientSpec, Role, ServerMessage, SessionOptions, Tool};
+use tuohy_trainer::{Outcome, TrainerEvent};
+
+/// The needle's angles: 12.5 degrees cephalad on the midline (the interspace's channel).
+const VERTICAL: f64 = 12.5;
+
+fn target(depth_mm: f64) -> ClientMessage {
+    let a = tuohy_model::NeedleAngles {
+        vertical_deg: VERTICAL,
+        horizontal_deg: 0.0,
+    };
+    let p = a.direction() * depth_mm;
+    ClientMessage::HandTarget {
+        position_mm: [p.x, p.y, p.z],
+        vertical_deg: VERTICAL,
+        horizontal_deg: 0.0,
+        buttons: 0,
+    }
+}
+
+/// What the script has seen.
+#[derive(Default)]
+struct Seen {
+    layer: Option<String>,
+    completed: Vec<String>,
+    summary: Option<(tuohy_trainer::Summary, tuohy_trainer::Status)>,
+}
+
+fn note(seen: &mut Seen, m: &ServerMessage) {
+    match m {
+        ServerMessage::State { sample, .. } => seen.layer = sample.layer.clone(),
+        ServerMessage::Trainer {
+            event: TrainerEvent::ChallengeCompleted { id, .. },
+            ..
+        } => seen.completed.push(id.clone()),
+        ServerMessage::Summary {
+            summary, status, ..
+        } => seen.summary = Some((summary.clone(), status.clone())),
+        _ => {}
+    }
+}
+
+/// Pushes the hand on until the tip is in `layer`, reading the stream meanwhile.
+async fn advance_into(ws: &mut Ws, seen: &mut Seen, depth: &mut f64, layer: &str) {
+    let until = tokio::time::Instant::now() + Duration::from_secs(20);
+    while seen.layer.as_deref() != Some(layer) {
+        assert!(tokio::time::Instant::now() < until, "reached {layer}");
+        *depth += 0.05;
+        send(ws, &target(*depth)).await;
+        let deadline = tokio::time::Instant::now() + Duration::from_millis(10);
+        while let Ok(m) = tokio::time::timeout_at(deadline, next_msg(ws)).await {
+            note(seen, &m);
+        }
+    }
+}
+
+/// Holds still for `ms`, reading the stream.
+async fn hold(ws: &mut Ws, seen: &mut Seen, ms: u64) {
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(ms);
+    while let Ok(m) = tokio::time::timeout_at(deadline, next_msg(ws)).await {
+        note(seen, &m);
+    }
+}
+
+async fn pressure_check(ws: &mut Ws, seen: &mut Seen) {
+    send(ws, &ClientMessage::SetPlunger { pressed: true }).await;
+    hold(ws, seen, 800).await;
+    send(ws, &ClientMessage::SetPlunger { pressed: false }).await;
+    hold(ws, seen, 100).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
+    let base = std::env::temp_dir().join(format!("tuohy-trainer-{}", std::process::id()));
+    let data = base.join("live");
+    let server = Server::start_with({
+        let data = data.clone();
+        move |c| c.station.data_dir = data
+    })
+    .await;
+    let mut ws = connect(&server.url()).await;
+    send(&mut ws, &hello(Role::Control)).await;
+    next_msg(&mut ws).await;
+    next_msg(&mut ws).await;
+    // An unknown mode is refused with the modes there are.
+    send(
+        &mut ws,
+        &ClientMessage::StartSession {
+            trainee: "resident-05".into(),
+            patient: PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.70,
+                age_years: 30.0,
+            },
+            mode: "free_play".into(),
+            options: SessionOptions::default(),
+        },
+    )
+    .await;
+    match wait_for(&mut ws, 3.0, |m| matches!(m, ServerMessage::Error { .. })).await {
+        ServerMessage::Error { message, .. } => {
+            assert!(message.contains("needle_insertion"), "{message}")
+        }
+        _ => unreachable!(),
+    }
+    send(&mut ws, &target(-8.0)).await;
+    send(
+        &mut ws,
+        &ClientMessage::StartSession {
+            trainee: "resident-05".into(),
+            patient: PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.70,
+                age_years: 30.0,
+            },
+            mode: "needle_insertion".into(),
+            options: SessionOptions {
+                seed: Some(9),
+                ..SessionOptions::default()
+            },
+        },
+    )
+    .await;
+    let session = match wait_for(&mut ws, 3.0, |m| matches!(m, ServerMessage::Session { .. })).await
+    {
+        ServerMessage::Session { session, anatomy } => {
+            assert!(anatomy.is_some(), "the spine comes with the session");
+            session
+        }
+        _ => unreachable!(),
+    };
+    let mut seen = Seen::default();
+    send(&mut ws, &ClientMessage::SetTool { tool: Tool::Tuohy }).await;
+    send(&mut ws, &ClientMessage::SetSyringe { fitted: true }).await;
+    let mut depth = -4.0;
+    for layer in [
+        "supraspinous_ligament",
+        "interspinous_ligament",
+        "ligamentum_flavum",
+        "epidural_space",
+    ] {
+        advance_into(&mut ws, &mut seen, &mut depth, layer).await;
+        hold(&mut ws, &mut seen, 150).await;
+        pressure_check(&mut ws, &mut seen).await;
+    }
+    send(&mut ws, &ClientMessage::EndSession {}).await;
+    let until = tokio::time::Instant::now() + Duration::from_secs(5);
+    while seen.summary.is_none() {
+        assert!(tokio::time::Instant::now() < until, "a summary came");
+        note(&mut seen, &next_msg(&mut ws).await);
+    }
+    let (summary, status) = seen.summary.take().unwrap();
+    // The simulated hand pops through thin layers at its own pace: the checks in the ligaments
+    // may land a layer on, but the space is reached and tested.
+    for id in [
+        "reach_skin",
+        "reach_interspinous",
+        "achieve_epidural_space",
+        "pressure_epidural",
+    ] {
+        assert!(
+            seen.completed.iter().any(|c| c == id),
+            "{id} completed live: {:?}",
+            seen.completed
+        );
+        assert!(
+            summary.completed.iter().any(|c| c.id == id),
+            "{id} in the summary"
+        );
+    }
+    assert_eq!(summary.outcome, Outcome::Success);
+    assert!(summary.score > 0);
+    assert!(
+        summary.metrics.pressure_checks >= 4,
+        "{:?}",
+        summary.metrics
+    );
+    assert!(status.total_score >= summary.score);
+
+    // The store keeps the score, the challenges and the summary.
+    let detail = server
+        .app
+        .station()
+        .store()
+        .session(i64::from(session.id))
+        .unwrap()
+        .unwrap();
+    assert_eq!(detail.session.score, Some(summary.score));
+    assert_eq!(detail.session.attempt_outcome.as_deref(), Some("success"));
+    assert!(
+        detail
+            .challenges
+            .iter()
+            .any(|c| c.challenge == "achieve_epidural_space"
+                && c.status == "completed"
+                && c.points == 500)
+    );
+    assert_eq!(
+        detail.summary,
+        Some(serde_json::to_value(&summary).unwrap())
+    );
+    let board = server
+        .app
+        .station()
+        .store()
+        .best_per_trainee("needle_insertion", 10)
+        .unwrap();
+    assert_eq!(board[0].trainee, "resident-05");
+    assert_eq!(board[0].best_score, summary.score);
+    let recording = server
+        .app
+        .station()
+        .recordings_dir()
+        .join(&detail.session.recording);
+    server.stop().await;
+
+    // The recording, replayed, sums the attempt up the same: events, score and metrics.
+    let rec = tuohy_server::recording::read(&recording).unwrap();
+    assert!(rec.trainer.iter().any(|e| matches!(e, TrainerEvent::ChallengeCompleted { id, .. } if id == "achieve_epidural_space")));
+    let device = format!("replay:{}", recording.display());
+    let replay = Server::start_with(move |c| {
+        c.station.data_dir = base.join("replay");
+        c.station.device = device;
+    })
+    .await;
+    let until = tokio::time::Instant::now() + Duration::from_secs(60);
+    let replayed = loop {
+        if let Some(s) = replay.app.station().replay_summary() {
+            break s;
+        }
+        assert!(tokio::time::Instant::now() < until, "the replay ended");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(
+        replay
+            .app
+            .station()
+            .replay_status()
+            .unwrap()
+            .mismatched_ticks,
+        0
+    );
+    assert_eq!(
+        serde_json::to_value(&replayed).unwrap(),
+        serde_json::to_value(&summary).unwrap()
+    );
+    replay.stop().await;
+}
