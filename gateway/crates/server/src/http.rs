@@ -394,8 +394,25 @@ async fn recording(
         )
         .into_response();
     }
+    // A session still being recorded is served as far as it is written (its chunks reach the
+    // disk about once a second; MCAP's streaming reader reads such a file), and says so.
+    let running = detail.session.outcome == "running";
     match tower::ServiceExt::oneshot(ServeFile::new(path), request).await {
-        Ok(r) => r.into_response(),
+        Ok(r) => {
+            let mut r = r.into_response();
+            let h = r.headers_mut();
+            h.insert(
+                "x-tuohy-recording",
+                header::HeaderValue::from_static(if running { "in-progress" } else { "finished" }),
+            );
+            if running {
+                h.insert(
+                    header::CACHE_CONTROL,
+                    header::HeaderValue::from_static("no-store"),
+                );
+            }
+            r
+        }
         Err(e) => ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).into_response(),
     }
 }
@@ -482,7 +499,8 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         tuohy_protocol::PatientView,
         tuohy_protocol::DeviceView,
         crate::store::SessionRow,
-        crate::store::SessionDetail
+        crate::store::SessionDetail,
+        crate::store::ChallengeRow
     ))
 )]
 struct ApiDoc;

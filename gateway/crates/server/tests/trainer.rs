@@ -155,6 +155,20 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         hold(&mut ws, &mut seen, 150).await;
         pressure_check(&mut ws, &mut seen).await;
     }
+    // Its recording, asked for while it is still being written, is served as far as it goes.
+    let req = axum::http::Request::get(format!("/api/sessions/{}/recording", session.id))
+        .header("Host", "localhost")
+        .body(axum::body::Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(tuohy_server::router(server.app.clone()), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    assert_eq!(resp.headers()["x-tuohy-recording"], "in-progress");
+    let partial = axum::body::to_bytes(resp.into_body(), 1 << 28)
+        .await
+        .unwrap();
+    assert_eq!(&partial[..8], b"\x89MCAP0\r\n");
     send(&mut ws, &ClientMessage::EndSession {}).await;
     let until = tokio::time::Instant::now() + Duration::from_secs(5);
     while seen.summary.is_none() {
