@@ -1117,16 +1117,7 @@ impl Station {
             M::SetSyringe { fitted } => self.command(Command::SetSyringe(fitted)),
             M::SetPlunger { pressed } => self.command(Command::SetPlunger(pressed)),
             M::SetInfluences { influences: i } => {
-                let inf = Influences {
-                    stiffness: i.stiffness,
-                    damping: i.damping,
-                    static_friction: i.static_friction,
-                    dynamic_friction: i.dynamic_friction,
-                    pop_through: i.pop_through,
-                    punctured_static_friction: i.punctured_static_friction,
-                    punctured_dynamic_friction: i.punctured_dynamic_friction,
-                    bending: i.bending,
-                };
+                let inf = crate::recording::influences_of(i);
                 inf.check().map_err(|e| Refusal::bad(e.to_string()))?;
                 self.command(Command::SetInfluences(inf))
             }
