@@ -20,7 +20,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use tuohy_protocol as proto;
-use tuohy_server::store::{FinishedSession, Store};
+use tuohy_server::store::{FinishedSession, SessionStore, SqliteStore};
 use tuohy_server::{App, Config};
 
 struct Args {
@@ -139,7 +139,7 @@ fn record(a: &Args, dir: &std::path::Path) {
 }
 
 fn board(a: &Args, dir: &std::path::Path) {
-    let store = Store::open(&dir.join("board.db")).unwrap();
+    let store = SqliteStore::open(&dir.join("board.db")).unwrap();
     let modes = [
         "tutorial",
         "local_anaesthesia",

@@ -506,7 +506,7 @@ pub struct Station {
     /// Where recordings go.
     recordings_dir: std::path::PathBuf,
     /// The session store.
-    store: crate::store::Store,
+    store: Box<dyn crate::store::SessionStore>,
     /// The feed of the recording in progress (read by the pump once a pass).
     recording_tx: RwLock<Option<std::sync::mpsc::SyncSender<RecMsg>>>,
     recording: Mutex<Option<Recording>>,
@@ -697,8 +697,10 @@ impl Station {
             ))
         })?;
         let db = config.station.data_dir.join("tuohy.db");
-        let store = crate::store::Store::open(&db)
-            .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?;
+        let store: Box<dyn crate::store::SessionStore> = Box::new(
+            crate::store::SqliteStore::open(&db)
+                .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?,
+        );
         // Only a live station owns the store's running sessions (a replay may run beside one).
         let recovered = if replaying.is_none() {
             store
@@ -709,7 +711,7 @@ impl Station {
         };
         let recordings_dir = config.station.data_dir.join("recordings");
         for (id, file) in &recovered {
-            recover(&store, &recordings_dir, *id, file);
+            recover(store.as_ref(), &recordings_dir, *id, file);
         }
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
@@ -1385,8 +1387,8 @@ impl Station {
     }
 
     /// The session store.
-    pub fn store(&self) -> &crate::store::Store {
-        &self.store
+    pub fn store(&self) -> &dyn crate::store::SessionStore {
+        self.store.as_ref()
     }
 
     /// Where recordings are.
@@ -1757,7 +1759,7 @@ impl Station {
 /// A session left running by a server that died (`kill -9`, power loss): its recording is
 /// rewritten as a finished, indexed file with everything that reached the disk, and its events
 /// go into the store. The session stays `interrupted`, with its data.
-fn recover(store: &crate::store::Store, dir: &std::path::Path, id: i64, file: &str) {
+fn recover(store: &dyn crate::store::SessionStore, dir: &std::path::Path, id: i64, file: &str) {
     let path = dir.join(file);
     if !path.is_file() {
         tracing::warn!(session = id, path = %path.display(), "an interrupted session has no recording");

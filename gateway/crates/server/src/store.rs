@@ -183,8 +183,8 @@ pub struct FinishedSession {
     pub recording: String,
 }
 
-/// The session store.
-pub struct Store {
+/// The session store on SQLite.
+pub struct SqliteStore {
     conn: Mutex<Connection>,
 }
 
@@ -203,7 +203,52 @@ pub fn now_s() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
-impl Store {
+/// What the server needs of a session store, whatever the database: SQLite here
+/// ([`SqliteStore`]); a PostgreSQL backend for sites that outgrow one station implements the same
+/// trait, and nothing outside this module knows which it is.
+pub trait SessionStore: Send + Sync {
+    /// Marks every session still `running` as `interrupted` (the station's server at its start:
+    /// a running session can only be one whose server died) and returns them (id and recording
+    /// file), whose recordings the caller repairs and whose events it adds with
+    /// [`SessionStore::recover_session`].
+    fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError>;
+    /// Writes a starting session (outcome `running`) and returns its id.
+    fn begin_session(
+        &self,
+        trainee: &str,
+        mode: &str,
+        patient: &proto::PatientView,
+        options: &proto::SessionOptions,
+        recording: &str,
+    ) -> Result<i64, StoreError>;
+    /// Completes a session: its outcome, end, events, and the trainer's summary if it has one.
+    fn end_session(
+        &self,
+        id: i64,
+        outcome: proto::Outcome,
+        events: &[proto::Event],
+        summary: Option<&tuohy_trainer::Summary>,
+    ) -> Result<(), StoreError>;
+    /// A trainee's attempt summaries, oldest first.
+    fn summaries_of(&self, trainee: &str) -> Result<Vec<tuohy_trainer::Summary>, StoreError>;
+    /// Completes a session recovered after a crash from its recording.
+    fn recover_session(
+        &self,
+        id: i64,
+        duration_s: f64,
+        events: &[proto::Event],
+    ) -> Result<(), StoreError>;
+    /// The board of `mode`: each trainee's best score, best first, ties by name.
+    fn best_per_trainee(&self, mode: &str, limit: u32) -> Result<Vec<BoardRow>, StoreError>;
+    /// Writes finished sessions in one transaction.
+    fn import_finished(&self, sessions: &[FinishedSession]) -> Result<(), StoreError>;
+    /// The most recent sessions first, at most `limit`.
+    fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError>;
+    /// One session with its events, challenges and summary.
+    fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError>;
+}
+
+impl SqliteStore {
     /// Opens (or creates) the database at `path` and applies the migrations.
     pub fn open(path: &Path) -> Result<Self, StoreError> {
         let conn = Connection::open(path)?;
@@ -236,11 +281,63 @@ impl Store {
         })
     }
 
+    fn with<T>(
+        &self,
+        f: impl FnOnce(&mut Connection) -> Result<T, rusqlite::Error>,
+    ) -> Result<T, StoreError> {
+        let mut conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
+        Ok(f(&mut conn)?)
+    }
+
+    fn insert_events(
+        tx: &rusqlite::Transaction<'_>,
+        id: i64,
+        events: &[proto::Event],
+    ) -> Result<(), rusqlite::Error> {
+        let mut insert = tx.prepare("INSERT INTO events (session_id, t_s, kind, depth_mm, layer, detail) VALUES (?1, ?2, ?3, ?4, ?5, ?6)")?;
+        for e in events {
+            let kind = serde_json::to_value(e.kind)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default();
+            insert.execute(params![
+                id,
+                e.time.as_secs_f64(),
+                kind,
+                e.depth_mm,
+                e.layer,
+                e.detail
+            ])?;
+        }
+        Ok(())
+    }
+
+    fn row(r: &rusqlite::Row<'_>) -> Result<SessionRow, rusqlite::Error> {
+        let json = |s: String| serde_json::from_str(&s).unwrap_or(serde_json::Value::Null);
+        Ok(SessionRow {
+            id: r.get(0)?,
+            trainee: r.get(1)?,
+            mode: r.get(2)?,
+            outcome: r.get(3)?,
+            started_at_s: r.get(4)?,
+            ended_at_s: r.get(5)?,
+            patient: json(r.get(6)?),
+            options: json(r.get(7)?),
+            recording: r.get(8)?,
+            score: r.get(9)?,
+            attempt_outcome: r.get(10)?,
+        })
+    }
+
+    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
+}
+
+impl SessionStore for SqliteStore {
     /// Marks every session still `running` as `interrupted`: for the station's server at its
     /// start, when a running session can only be one whose server died (never for a tool that
     /// opens the store beside a live server). Returns them (id and recording file), whose
     /// recordings the caller repairs and whose events it adds with [`Store::recover_session`].
-    pub fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError> {
+    fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError> {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             let running = {
@@ -258,16 +355,8 @@ impl Store {
         })
     }
 
-    fn with<T>(
-        &self,
-        f: impl FnOnce(&mut Connection) -> Result<T, rusqlite::Error>,
-    ) -> Result<T, StoreError> {
-        let mut conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
-        Ok(f(&mut conn)?)
-    }
-
     /// Writes a starting session (outcome `running`) and returns its id.
-    pub fn begin_session(
+    fn begin_session(
         &self,
         trainee: &str,
         mode: &str,
@@ -294,7 +383,7 @@ impl Store {
     /// Completes a session: its outcome, its end, its events, and the trainer's summary of the
     /// attempt (score, metrics, challenges) when it has one. An ended session's score goes on
     /// the board; an interrupted one's does not.
-    pub fn end_session(
+    fn end_session(
         &self,
         id: i64,
         outcome: proto::Outcome,
@@ -326,7 +415,7 @@ impl Store {
     }
 
     /// A trainee's attempt summaries, oldest first (for titles and badges).
-    pub fn summaries_of(&self, trainee: &str) -> Result<Vec<tuohy_trainer::Summary>, StoreError> {
+    fn summaries_of(&self, trainee: &str) -> Result<Vec<tuohy_trainer::Summary>, StoreError> {
         self.with(|c| {
             let mut q = c.prepare_cached(
                 "SELECT s.metrics_json FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
@@ -346,7 +435,7 @@ impl Store {
 
     /// Completes a session recovered after a crash from its recording: the events it holds, and
     /// its end `duration_s` after its start. Its outcome stays `interrupted`.
-    pub fn recover_session(
+    fn recover_session(
         &self,
         id: i64,
         duration_s: f64,
@@ -361,33 +450,10 @@ impl Store {
         })
     }
 
-    fn insert_events(
-        tx: &rusqlite::Transaction<'_>,
-        id: i64,
-        events: &[proto::Event],
-    ) -> Result<(), rusqlite::Error> {
-        let mut insert = tx.prepare("INSERT INTO events (session_id, t_s, kind, depth_mm, layer, detail) VALUES (?1, ?2, ?3, ?4, ?5, ?6)")?;
-        for e in events {
-            let kind = serde_json::to_value(e.kind)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default();
-            insert.execute(params![
-                id,
-                e.time.as_secs_f64(),
-                kind,
-                e.depth_mm,
-                e.layer,
-                e.detail
-            ])?;
-        }
-        Ok(())
-    }
-
     /// The board of `mode`: each trainee's best score over their ended, scored sessions, best
     /// first (ties by name), at most `limit` rows. Read from `bests`, which every scored session
     /// updates as it is written: the board costs the same over a hundred sessions or a million.
-    pub fn best_per_trainee(&self, mode: &str, limit: u32) -> Result<Vec<BoardRow>, StoreError> {
+    fn best_per_trainee(&self, mode: &str, limit: u32) -> Result<Vec<BoardRow>, StoreError> {
         self.with(|c| {
             let mut q = c.prepare_cached(
                 "SELECT t.name, b.best_score, b.attempts FROM bests b JOIN trainees t ON t.id = b.trainee_id \
@@ -405,7 +471,7 @@ impl Store {
     }
 
     /// Writes finished sessions (outcome `ended`) in one transaction.
-    pub fn import_finished(&self, sessions: &[FinishedSession]) -> Result<(), StoreError> {
+    fn import_finished(&self, sessions: &[FinishedSession]) -> Result<(), StoreError> {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             {
@@ -427,27 +493,8 @@ impl Store {
         })
     }
 
-    fn row(r: &rusqlite::Row<'_>) -> Result<SessionRow, rusqlite::Error> {
-        let json = |s: String| serde_json::from_str(&s).unwrap_or(serde_json::Value::Null);
-        Ok(SessionRow {
-            id: r.get(0)?,
-            trainee: r.get(1)?,
-            mode: r.get(2)?,
-            outcome: r.get(3)?,
-            started_at_s: r.get(4)?,
-            ended_at_s: r.get(5)?,
-            patient: json(r.get(6)?),
-            options: json(r.get(7)?),
-            recording: r.get(8)?,
-            score: r.get(9)?,
-            attempt_outcome: r.get(10)?,
-        })
-    }
-
-    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
-
     /// The most recent sessions first, at most `limit`.
-    pub fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError> {
+    fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError> {
         self.with(|c| {
             let mut q = c.prepare(&format!(
                 "{} ORDER BY s.started_at_s DESC, s.id DESC LIMIT ?1",
@@ -459,7 +506,7 @@ impl Store {
     }
 
     /// One session and its events.
-    pub fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError> {
+    fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError> {
         self.with(|c| {
             let Some(session) = c.query_row(&format!("{} WHERE s.id = ?1", Self::SELECT), params![id], Self::row).optional()? else {
                 return Ok(None);
@@ -530,7 +577,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tuohy-store-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let db = dir.join("tuohy.db");
-        let store = Store::open(&db).unwrap();
+        let store = SqliteStore::open(&db).unwrap();
         assert!(store.interrupt_running().unwrap().is_empty());
         let a = store
             .begin_session(
@@ -562,7 +609,7 @@ mod tests {
             )
             .unwrap();
         drop(store); // the server dies with session b running
-        let store = Store::open(&db).unwrap();
+        let store = SqliteStore::open(&db).unwrap();
         let recovered = store.interrupt_running().unwrap();
         assert_eq!(
             recovered.len(),
@@ -607,7 +654,7 @@ mod tests {
     fn the_board_keeps_each_trainees_best_per_mode_ties_by_name() {
         let dir = std::env::temp_dir().join(format!("tuohy-board-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let store = Store::open(&dir.join("tuohy.db")).unwrap();
+        let store = SqliteStore::open(&dir.join("tuohy.db")).unwrap();
         let s = |trainee: &str, mode: &str, score: i64| FinishedSession {
             trainee: trainee.into(),
             mode: mode.into(),

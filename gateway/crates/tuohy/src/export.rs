@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Args;
 use tuohy_model::Params;
+use tuohy_server::store::SessionStore as _;
 
 use crate::UsageError;
 
@@ -113,7 +114,7 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
         ))
         .into());
     }
-    let store = tuohy_server::store::Store::open(&db)?;
+    let store = tuohy_server::store::SqliteStore::open(&db)?;
     let detail = store
         .session(a.session)?
         .ok_or_else(|| UsageError(format!("no session {} in {}", a.session, db.display())))?;

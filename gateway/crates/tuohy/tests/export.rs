@@ -6,7 +6,7 @@ use std::process::Command;
 
 use tuohy_protocol as proto;
 use tuohy_server::recording::{RecordedSample, Recorder, Setup, TickInput};
-use tuohy_server::store::Store;
+use tuohy_server::store::{SessionStore, SqliteStore};
 
 fn sample(i: u64) -> proto::LiveSample {
     let depth = i as f64 * 0.01; // 10 mm/s
@@ -41,7 +41,7 @@ fn sample(i: u64) -> proto::LiveSample {
 fn export_writes_the_thesis_logs_and_the_summary() {
     let data = std::env::temp_dir().join(format!("tuohy-export-{}", std::process::id()));
     std::fs::create_dir_all(data.join("recordings")).unwrap();
-    let store = Store::open(&data.join("tuohy.db")).unwrap();
+    let store = SqliteStore::open(&data.join("tuohy.db")).unwrap();
     let patient = proto::PatientView {
         patient: proto::PatientSpec {
             weight_kg: 70.0,
