@@ -1,7 +1,7 @@
 //! The session store: SQLite in the data directory (WAL, foreign keys, a busy timeout, writes in
 //! `BEGIN IMMEDIATE` transactions, migrations applied on open, bound parameters only).
 //!
-//! The rest of the server sees only [`Store`]'s methods, never SQL or the connection, so a
+//! The rest of the server sees only [`SessionStore`]'s methods, never SQL or the connection, so a
 //! PostgreSQL backend can take its place for sites that outgrow one station. A session's row is
 //! written when it starts (as `running`) and completed when it ends; a row still `running` when
 //! the store opens belongs to a server that died, and is marked `interrupted` with its data.
@@ -336,7 +336,7 @@ impl SessionStore for SqliteStore {
     /// Marks every session still `running` as `interrupted`: for the station's server at its
     /// start, when a running session can only be one whose server died (never for a tool that
     /// opens the store beside a live server). Returns them (id and recording file), whose
-    /// recordings the caller repairs and whose events it adds with [`Store::recover_session`].
+    /// recordings the caller repairs and whose events it adds with [`SessionStore::recover_session`].
     fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError> {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
