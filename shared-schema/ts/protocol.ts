@@ -362,6 +362,16 @@ metrics: Metrics, };
 
 export type Badge = "first_success" | "first_epidural_without_bone" | "ten_clean_in_a_row";
 
+export type Earned = { 
+/**
+ * The badge.
+ */
+badge: Badge, 
+/**
+ * The index in the history of the attempt that earned it.
+ */
+attempt: number, };
+
 export type Status = { 
 /**
  * The sum of every attempt's score.

@@ -593,6 +593,7 @@ pub fn generate() -> Vec<(&'static str, String)> {
         tuohy_trainer::Metrics::decl(&cfg),
         tuohy_trainer::Summary::decl(&cfg),
         tuohy_trainer::Badge::decl(&cfg),
+        tuohy_trainer::status::Earned::decl(&cfg),
         tuohy_trainer::Status::decl(&cfg),
         tuohy_trainer::anatomy::Interspace::decl(&cfg),
         tuohy_trainer::anatomy::SpinousProcess::decl(&cfg),
