@@ -96,7 +96,7 @@ points: number,
 /**
  * The score so far: points times the multiplier, 0 after a dural puncture penalty.
  */
-score: bigint, 
+score: number, 
 /**
  * The tool in hand.
  */
@@ -124,7 +124,7 @@ export type TrainerEvent = { "type": "challenge_completed",
 /**
  * When, ns (the servo's clock).
  */
-t_ns: bigint, 
+t_ns: number, 
 /**
  * The challenge's id.
  */
@@ -140,7 +140,7 @@ points: number, } | { "type": "challenge_failed",
 /**
  * When, ns.
  */
-t_ns: bigint, 
+t_ns: number, 
 /**
  * The challenge's id.
  */
@@ -156,7 +156,7 @@ reason: string, } | { "type": "step_changed",
 /**
  * When, ns.
  */
-t_ns: bigint, 
+t_ns: number, 
 /**
  * The step.
  */
@@ -164,7 +164,7 @@ step: ProcedureStep | null, } | { "type": "message",
 /**
  * When, ns.
  */
-t_ns: bigint, 
+t_ns: number, 
 /**
  * What to say.
  */
@@ -172,7 +172,7 @@ text: string, } | { "type": "warning",
 /**
  * When, ns.
  */
-t_ns: bigint, 
+t_ns: number, 
 /**
  * What.
  */
@@ -214,7 +214,7 @@ export type PatientPreset = { "preset": "thin" } | { "preset": "average" } | { "
 /**
  * The draw's seed.
  */
-seed: bigint, };
+seed: number, };
 
 export type Difficulty = { 
 /**
@@ -330,7 +330,7 @@ multiplier: number,
 /**
  * `max(points, 0) * multiplier`, rounded; 0 after a dural puncture.
  */
-score: bigint, 
+score: number, 
 /**
  * Challenges completed (penalties that happened included), in the file's order.
  */
@@ -376,7 +376,7 @@ export type Status = {
 /**
  * The sum of every attempt's score.
  */
-total_score: bigint, 
+total_score: number, 
 /**
  * The title of that total.
  */
@@ -384,7 +384,7 @@ title: string,
 /**
  * The next title and the total it needs.
  */
-next_title: [string, bigint] | null, 
+next_title: [string, number] | null, 
 /**
  * Badges earned, in the order earned.
  */
@@ -970,6 +970,10 @@ anatomy: Anatomy | null, } | { "type": "trainer",
  * A challenge completed or failed, a new step, guidance or a warning.
  */
 event: TrainerEvent, 
+/**
+ * The trainer's state.
+ */
+state: TrainerState, } | { "type": "trainer_state", 
 /**
  * The trainer's state.
  */

@@ -518,6 +518,12 @@ pub enum ServerMessage {
         /// The trainer's state.
         state: tuohy_trainer::TrainerState,
     },
+    /// The trainer's state after a command that changed it without an event (a tool taken, a
+    /// mark made, the bevel turned, the catheter moved).
+    TrainerState {
+        /// The trainer's state.
+        state: tuohy_trainer::TrainerState,
+    },
     /// The attempt's summary, when its session ends.
     Summary {
         /// The session.
@@ -569,7 +575,9 @@ pub mod close {
 /// The generated files: `(path under shared-schema/, content)`.
 pub fn generate() -> Vec<(&'static str, String)> {
     let schema = |s: schemars::Schema| serde_json::to_string_pretty(&s).unwrap_or_default() + "\n";
-    let cfg = ts_rs::Config::default();
+    // JSON numbers: 64-bit integers arrive as numbers (exact up to 2^53: scores, nanoseconds
+    // for 104 days), not as the BigInts ts-rs assumes by default.
+    let cfg = ts_rs::Config::default().with_large_int("number");
     let mut ts = String::from(
         "// Generated from gateway/crates/protocol by scripts/gen-schema. Do not edit.\n\n",
     );

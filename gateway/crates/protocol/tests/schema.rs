@@ -38,8 +38,16 @@ const CLIENT: [&str; 14] = [
     "remove_needle",
     "fix_catheter",
 ];
-const SERVER: [&str; 8] = [
-    "welcome", "snapshot", "state", "event", "error", "session", "trainer", "summary",
+const SERVER: [&str; 9] = [
+    "welcome",
+    "snapshot",
+    "state",
+    "event",
+    "error",
+    "session",
+    "trainer",
+    "trainer_state",
+    "summary",
 ];
 
 fn validator(schema_file: &str) -> jsonschema::Validator {

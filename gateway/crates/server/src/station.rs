@@ -1295,6 +1295,11 @@ impl Station {
                 generation,
             })
             .is_ok();
+        // A new attempt starts with the needle bare in hand: no syringe left on from the last.
+        let _sent =
+            self.command(Command::SetSyringe(false)) && self.command(Command::SetPlunger(false));
+        self.tool
+            .store(tool_code(proto::Tool::Tuohy), Ordering::Relaxed);
         if models.push(Box::new(model)).is_err() {
             return Err(Refusal::bad("the new patient could not be loaded"));
         }
@@ -1684,8 +1689,10 @@ impl Station {
         recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
     ) {
         let mut k = 0;
+        let mut commanded = false;
         while k < a.pending.len() {
             if a.pending[k].2.is_none_or(|t| t <= s.t_ns) {
+                commanded = true;
                 let (command, mut record, _) = a.pending.remove(k);
                 a.trainer.on_command(command, &mut a.events);
                 record.time = proto::Time::from_ns(s.t_ns);
@@ -1697,7 +1704,7 @@ impl Station {
             }
         }
         a.trainer.on_sample(s, &mut a.events);
-        if a.events.is_empty() {
+        if a.events.is_empty() && !commanded {
             return;
         }
         let state = a.trainer.state();
@@ -1705,6 +1712,10 @@ impl Station {
             && let Some(v) = v.as_mut().filter(|v| v.session == a.session)
         {
             v.state = state.clone();
+        }
+        if a.events.is_empty() {
+            self.notify(&proto::ServerMessage::TrainerState { state });
+            return;
         }
         for event in a.events.drain(..) {
             if let Some(tx) = recorder {
