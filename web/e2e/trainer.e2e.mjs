@@ -1,7 +1,9 @@
 // The web trainer against a real `tuohy serve --device sim` in Debian's chromium: set up a
 // patient, insert the needle with the keyboard (the app's own control path), check the HUD's
-// layers and the saline gauge's loss of resistance, end the attempt and read the summary;
-// screenshots of the set-up, mid-insertion, the loss of resistance and the summary.
+// layers and the saline gauge's loss of resistance, end the attempt and read the summary; a
+// needle_insertion session with the server's trainer (tools, bevel, pressure checks, the epidural
+// challenge's message, the summary's challenges and metrics); visual aids switched off.
+// Screenshots: set-up, mid-insertion, loss of resistance, summary, and the trainer's.
 // Run by scripts/test-web, which starts the server and sets TUOHY_URL and SHOTS_DIR.
 import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
@@ -117,8 +119,9 @@ describe("the web trainer", () => {
     // End the attempt: the summary.
     await p.keyboard.press("Escape");
     await until(() => p.isVisible("#summary"), 5000, "the summary");
+    await until(() => p.$("#s-challenges li[data-status]"), 5000, "the trainer's summary");
     const metrics = await p.textContent("#s-metrics");
-    assert.match(metrics, /Loss of resistance\s*at (\d+\.\d) mm/);
+    assert.match(metrics, /Time to the epidural space\d+\.\d s/);
     assert.match(metrics, /Dural punctureno/);
     const events = await p.textContent("#s-events");
     assert.match(events, /loss of resistance — Epidural space/);
@@ -127,31 +130,122 @@ describe("the web trainer", () => {
     assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
   });
 
-  it("lists the epidural challenge in the summary when the server runs the trainer", async (t) => {
-    const { p } = await page();
+  it("runs a needle_insertion session with the trainer: challenges, the epidural space's, and the summary", async (t) => {
+    const { p, errors } = await page();
     t.after(() => p.close());
-    await until(() => p.textContent("#link").then((x) => x.startsWith("Connected")), 5000, "a connection");
+    await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
+    // Every toast the page shows, as it shows it (they fade after a few seconds).
+    await p.evaluate(() => {
+      window.__toasts = [];
+      new MutationObserver((ms) => {
+        for (const m of ms) for (const n of m.addedNodes) window.__toasts.push([n.dataset?.tone ?? "", n.textContent ?? ""]);
+      }).observe(document.getElementById("toasts"), { childList: true });
+    });
     await p.fill("#trainee", "e2e-trainer");
+    await p.selectOption("#mode", "needle_insertion");
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
-    await p.keyboard.down("Shift");
+    await until(() => p.textContent("#session-label").then((x) => /Session \d+ · e2e-trainer · Epidural needle insertion/.test(x)), 5000, "the session label");
+    // The HUD's step and next challenge come from the server's trainer state.
+    await until(() => p.getAttribute("#hud", "data-trainer").then((x) => x === "seen"), 5000, "the trainer's first state");
+    assert.equal(await p.textContent("#h-step"), "Epidural needle insertion");
+    assert.match(await p.textContent("#h-next"), /\(\+\d+\)$/, "the next challenge with its points");
+    assert.equal(await p.textContent("#h-tool"), "Tuohy needle");
+
+    // A tool by its key goes to the server and back.
+    await p.keyboard.press("6");
+    await until(() => p.textContent("#h-tool").then((x) => x === "Palpation (fingers)"), 3000, "palpation in hand");
+    assert.equal(await p.getAttribute("#tools [data-tool=palpation]", "aria-pressed"), "true");
+    await p.keyboard.press("3");
+    await until(() => p.textContent("#h-tool").then((x) => x === "Tuohy needle"), 3000, "the Tuohy back in hand");
+    // The bevel turns by E (the server's state shows it with its next event: see below).
+    const bevel0 = parseFloat(await p.textContent("#h-bevel"));
+    await p.keyboard.press("e");
+
+    // Fit the syringe, advance, and check the pressure in each layer (intermittent probing), as a
+    // clinician does, until the loss of resistance.
+    // (The station keeps the syringe from the attempt before: 1 toggles it, so fit it only if off.)
+    await p.waitForTimeout(300);
+    if ((await p.textContent("#g-syringe")).startsWith("not fitted")) await p.keyboard.press("1");
+    await until(() => p.textContent("#g-syringe").then((x) => x.startsWith("fitted")), 3000, "the syringe fitted");
+    const layer = () => p.getAttribute("#hud", "data-layer");
+    const check = async () => {
+      await p.keyboard.down("2");
+      await until(() => p.getAttribute("#gauge", "data-state").then((x) => x !== "idle"), 3000, "the gauge to read");
+      // Held about a second (the trainer asks for half a second at least).
+      await p.waitForTimeout(900);
+      await p.keyboard.up("2");
+    };
+    const checked = new Set();
+    let shot = false;
     await p.keyboard.down("w");
-    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "epidural_space" || l === "dura_mater"), 30000, "the epidural space");
+    await until(async () => {
+      const l = await layer();
+      if (l && l !== "skin" && l !== "fat" && !checked.has(l)) {
+        checked.add(l);
+        // A little further in (about a millimetre), so the check is well inside the layer.
+        if (l !== "epidural_space") await p.waitForTimeout(250);
+        await p.keyboard.up("w");
+        await p.waitForTimeout(100);
+        await check();
+        if (l === "interspinous_ligament" && !shot) {
+          shot = true;
+          await p.screenshot({ path: join(SHOTS, "5-trainer-mid-insertion.png") });
+        }
+        if (l !== "epidural_space") await p.keyboard.down("w");
+      }
+      return l === "epidural_space";
+    }, 60000, "the epidural space");
     await p.keyboard.up("w");
-    await p.keyboard.up("Shift");
-    await p.waitForTimeout(500);
-    if ((await p.getAttribute("#hud", "data-trainer")) !== "seen") {
-      t.skip("the server sent no trainer messages (issue 6, the trainer, is not in this server yet)");
-      console.log("# SKIPPED: the epidural challenge's message and summary need the trainer (issue 6); this server sends no trainer messages");
-      await p.keyboard.press("Escape");
-      return;
-    }
-    const toasts = await p.textContent("#toasts");
-    assert.match(toasts, /epidural/i, "a challenge message names the epidural space");
+    // The epidural challenge: the server's event, shown as a toast with its points.
+    const toasts = await until(async () => {
+      const ts = await p.evaluate(() => window.__toasts);
+      return ts.some(([tone, text]) => tone === "ok" && /^✓ .*epidural space.* \+\d+/i.test(text)) ? ts : null;
+    }, 5000, "the epidural challenge's toast");
+    console.log(`# toasts: ${toasts.map(([, x]) => x).join(" | ")}`);
+    assert.ok(Number((await p.textContent("#h-score")).replace(/,/g, "")) > 0, "the score grew");
+    const bevel = parseFloat(await p.textContent("#h-bevel"));
+    assert.ok(Math.abs(((bevel - bevel0 - 90 + 540) % 360) - 180) < 1, `the bevel turned 90° from ${bevel0}° to ${bevel}°`);
+    await p.screenshot({ path: join(SHOTS, "6-trainer-epidural.png") });
+
     await p.keyboard.press("Escape");
     await until(() => p.isVisible("#summary"), 5000, "the summary");
-    const items = await p.$$eval("#s-challenges li", (lis) => lis.map((li) => [li.dataset.status, li.textContent]));
-    assert.ok(items.some(([s, name]) => s === "done" && /epidural/i.test(name)), `the summary's challenges: ${JSON.stringify(items)}`);
+    await until(() => p.$("#s-challenges li[data-status]"), 5000, "the trainer's summary");
+    const items = await p.$$eval("#s-challenges li", (lis) => lis.map((li) => [li.dataset.status, li.dataset.challenge, li.textContent]));
+    assert.ok(items.some(([s, id, text]) => s === "done" && id === "achieve_epidural_space" && /\(\+\d+\)/.test(text)), `the summary's challenges: ${JSON.stringify(items)}`);
+    const metrics = await p.textContent("#s-metrics");
+    const checks = Number(/Pressure checks(\d+)/.exec(metrics)?.[1]);
+    assert.ok(checks >= 3, `pressure checks in the summary: ${metrics}`);
+    assert.match(metrics, /Time to the epidural space\d+\.\d s/);
+    assert.match(metrics, /Dural punctureno/);
+    assert.match(await p.textContent("#s-calc"), /points × \d\.\d\d = /);
+    assert.match(await p.textContent("#s-aids"), /Visual aids on: depth readout, tissue layers drawn, angle readout, force readout and plot/);
+    assert.notEqual(await p.textContent("#s-score"), "—");
+    await p.screenshot({ path: join(SHOTS, "7-trainer-summary.png") });
+    assert.deepEqual(errors, []);
+  });
+
+  it("hides what a visual aid switched off hides, and the summary says which were on", async (t) => {
+    const { p } = await page();
+    t.after(() => p.close());
+    await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
+    await p.fill("#trainee", "e2e-no-aids");
+    await p.uncheck("#aid-depth");
+    await p.uncheck("#aid-force");
+    await p.uncheck("#aid-angles");
+    await p.click("#start");
+    await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
+    await p.keyboard.down("w");
+    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "fat"), 20000, "the fat");
+    await p.keyboard.up("w");
+    for (const id of ["#h-depth", "#h-force", "#h-vert", "#h-horiz"]) assert.equal(await p.textContent(id), "off (aid)", id);
+    assert.equal(await p.isVisible("#p-force"), false, "the force plot is hidden");
+    assert.equal(await p.isVisible("#p-force-off"), true);
+    assert.match(await p.textContent("#h-tissue"), /^(Subcutaneous fat|Supraspinous ligament)$/, "the layers aid is still on");
+    await p.screenshot({ path: join(SHOTS, "8-aids-off.png") });
+    await p.keyboard.press("Escape");
+    await until(() => p.textContent("#s-aids").then((x) => x.startsWith("Visual aids on:")), 5000, "the summary's aids");
+    assert.match(await p.textContent("#s-aids"), /^Visual aids on: tissue layers drawn \(/);
   });
 
   it("a second browser follows as a watcher and says so", async (t) => {

@@ -1,9 +1,10 @@
 //! The lumbar anatomy the scene and the cross-section draw, in the patient frame (x to the
 //! patient's left, y towards the head, z out of the back; skin at the insertion site is z = 0;
-//! millimetres). One module so these constants can later come from the server. Pure data and
-//! arithmetic: no DOM, no three.js.
+//! millimetres). The session's `anatomy` from the server (interspaces, spinous processes, the
+//! tutorial's markers, the gap's tilt) replaces the constants below through `spineGeometry`; the
+//! constants are the fallback before a session. Pure data and arithmetic: no DOM, no three.js.
 
-import type { LayerMsg, PatientView } from "./net/protocol";
+import type { Anatomy, LayerMsg, PatientView } from "./net/protocol";
 
 /** The L3-L4 interspace, where the needle goes in: y of its centre on the midline (x = 0). */
 export const INSERTION_INTERSPACE_Y_MM = 0;
@@ -169,3 +170,69 @@ export function anglesOf(d: readonly [number, number, number]): { vertical_deg: 
 /** The midline target angles (section 6.6). */
 export const TARGET_VERTICAL_DEG: readonly [number, number] = [10, 15];
 export const TARGET_HORIZONTAL_DEG: readonly [number, number] = [-3, 3];
+
+/** One vertebra's spinous process as the scene draws it. */
+export interface ProcessGeometry {
+  vertebra: string;
+  /** Its centre's y at the skin's depth, mm (the box shifts cephalad with depth by `slope`). */
+  y_mm: number;
+  /** Its extent along y and x, mm. */
+  height_mm: number;
+  width_mm: number;
+  /** Its tip's and base's depth under the skin, mm; null: take them from the layers. */
+  tip_depth_mm: number | null;
+  base_depth_mm: number | null;
+  /** One the tutorial asks for (tinted, labelled). */
+  marked: boolean;
+}
+
+/** The spine the scene, the cross-section and the site marker draw. */
+export interface SpineGeometry {
+  /** From the session's anatomy (true) or the constants above (false). */
+  fromServer: boolean;
+  processes: ProcessGeometry[];
+  interspaces: Array<{ name: string; y_mm: number }>;
+  /** The target interspace and its y. */
+  target: string;
+  target_y_mm: number;
+  /** Per mm of depth, how far a process's centre moves towards the head (tan of the gap's tilt). */
+  slope: number;
+  /** The tutorial's markers on the skin (L3, L4). */
+  markers: Array<{ vertebra: string; position_mm: [number, number, number] }>;
+}
+
+/** The spine of a session's anatomy, or the constants' when there is none. */
+export function spineGeometry(a: Anatomy | null): SpineGeometry {
+  if (!a || a.spinous_processes.length === 0) {
+    return {
+      fromServer: false,
+      processes: LUMBAR.map((v) => ({ vertebra: v, y_mm: vertebraY(v), height_mm: SPINOUS_HEIGHT_MM, width_mm: SPINOUS_WIDTH_MM, tip_depth_mm: null, base_depth_mm: null, marked: MARKED.includes(v) })),
+      interspaces: LUMBAR.map((v) => ({ name: `${v}-${v === "L5" ? "S1" : `L${Number(v.slice(1)) + 1}`}`, y_mm: interspaceBelowY(v) })),
+      target: "L3-L4",
+      target_y_mm: INSERTION_INTERSPACE_Y_MM,
+      slope: SPINOUS_SLOPE,
+      markers: MARKED.map((v) => ({ vertebra: v, position_mm: [0, vertebraY(v), 0] as [number, number, number] })),
+    };
+  }
+  const marked = new Set(a.markers.map((m) => m.vertebra));
+  const target = a.interspaces.find((i) => i.name === a.target_interspace);
+  return {
+    fromServer: true,
+    processes: a.spinous_processes.map((p) => ({
+      vertebra: p.vertebra,
+      y_mm: p.y_mm,
+      height_mm: 2 * p.half_length_mm,
+      width_mm: 2 * p.half_width_mm,
+      tip_depth_mm: p.tip_depth_mm,
+      base_depth_mm: p.base_depth_mm,
+      marked: marked.has(p.vertebra),
+    })),
+    interspaces: a.interspaces.map((i) => ({ name: i.name, y_mm: i.y_mm })),
+    target: a.target_interspace,
+    target_y_mm: target ? target.y_mm : INSERTION_INTERSPACE_Y_MM,
+    slope: Math.tan((a.gap_tilt_deg * Math.PI) / 180),
+    markers: a.markers.map((m) => ({ vertebra: m.vertebra, position_mm: m.position_mm })),
+  };
+}
+
+export const DEFAULT_SPINE: SpineGeometry = spineGeometry(null);

@@ -13,15 +13,17 @@ import { Plots } from "./hud/plots";
 import { SectionView } from "./hud/section";
 import { showSummary } from "./hud/summary";
 import { Stylus } from "./input/stylus";
-import { fetchDevice, fetchSession, sessionViewOf } from "./net/api";
+import { fetchDevice } from "./net/api";
 import { LiveClient, liveUrl } from "./net/live";
-import type { PatientView } from "./net/protocol";
+import type { ClientMessage, PatientView, Tool, VisualAids } from "./net/protocol";
 import { FramePerf } from "./perf";
-import type { Aids, Frame } from "./scene/layer";
+import type { Aids, Frame, TrainerDraw } from "./scene/layer";
+import { eventToast, modeLabel } from "./trainer";
 import { SceneView, type CameraPreset } from "./scene/view";
 import { Setup, type Choice } from "./setup";
 import { Store, type News } from "./state/store";
 import { Track } from "./state/track";
+import { CatheterTrack } from "./state/catheter";
 
 const params = new URLSearchParams(location.search);
 const perf = new FramePerf(params.has("perf"));
@@ -38,12 +40,21 @@ const store = new Store();
 const sounds = new Sounds(storage);
 const stylus = new Stylus();
 const track = new Track();
+const catheter = new CatheterTrack();
 const hud = new Hud();
 const details = new DetailsPanel();
 const section = new SectionView(el<HTMLCanvasElement>("section"));
 let plots: Plots | null = null;
 let view: SceneView | null = null;
-let aids: Aids & { tissueName: boolean } = { seeThrough: true, layers: true, labels: true, trail: true, tissueName: true };
+/** The scored aids chosen on the set-up (the session's own, from the server, win once it runs). */
+let chosenAids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true };
+/** The page's own display choices (not scored). */
+let display = { labels: true, trail: true };
+const visualAids = (): VisualAids => store.aids ?? chosenAids;
+function sceneAids(): Aids {
+  const a = visualAids();
+  return { seeThrough: a.layers_visible, layers: a.layers_visible, labels: display.labels, trail: display.trail };
+}
 let previewPatient: PatientView | null = null;
 let geometryBuilt = -1;
 let screen: "setup" | "trainer" = "setup";
@@ -90,8 +101,8 @@ const setup = new Setup(
     store.setPreviewLayers(spans);
   },
   (c: Choice) => {
-    aids = c.aids;
-    hud.showTissue = c.aids.tissueName;
+    chosenAids = c.start.options.aids;
+    display = c.display;
     view?.setPosture(c.posture);
     if (!live.controlling) {
       setup.showError(live.state.kind === "open" ? "This browser watches: another client controls the station." : "Not connected to the station yet.");
@@ -123,13 +134,11 @@ function show(s: "setup" | "trainer"): void {
   }
 }
 
-function aidsOn(): string[] {
+/** The page's own (unscored) display aids that were on, for the summary. */
+function displayOn(): string[] {
   const names: string[] = [];
-  if (aids.seeThrough) names.push("see-through skin");
-  if (aids.layers) names.push("layers at the site");
-  if (aids.labels) names.push("vertebra labels");
-  if (aids.trail) names.push("tip trail");
-  if (aids.tissueName) names.push("tissue name");
+  if (display.labels) names.push("vertebra labels");
+  if (display.trail) names.push("tip trail");
   return names;
 }
 
@@ -152,47 +161,62 @@ function onNews(n: News): void {
     } else toast(n.message, "bad");
     return;
   }
-  if (n.kind === "trainer") {
-    if (n.news.kind === "challenge") {
-      const c = n.news.challenge;
-      const pts = c.points !== null ? ` ${c.points > 0 ? "+" : ""}${c.points}` : "";
-      toast(`${c.status === "done" ? "✓" : c.status === "failed" ? "✗" : "○"} ${c.name}${pts}`, c.status === "done" ? "ok" : "bad");
-      if (c.status === "done") sounds.play("chime");
+  if (n.kind === "session") {
+    const sess = n.session;
+    if (sess.outcome === "running") {
+      // A session started (this page's, or the controller's when watching).
+      awaitingStart = false;
+      summaryShownFor = null;
+      el("summary").hidden = true;
+      setAlarm(null);
+      show("trainer");
     }
+    return;
+  }
+  if (n.kind === "summary") {
+    // The summary may come after the session's end was shown: fill it in.
+    if (!el("summary").hidden) showSummary(store, displayOn());
+    return;
+  }
+  if (n.kind === "trainer") {
+    const e = n.event;
+    const t = eventToast(e);
+    if (e.type === "warning" && e.warning === "dural_puncture") {
+      sounds.play("dural");
+      setAlarm(e.text);
+    } else if (t) toast(t.text, t.tone);
+    if (e.type === "challenge_completed") sounds.play("chime");
+    if (e.type === "warning" && e.warning === "blood_in_catheter") sounds.play("bone");
     return;
   }
   const e = n.event;
   switch (e.kind) {
-    case "session_started": {
-      // The event names the session; its view (patient, layers) is fetched (see Store.adoptSession).
-      const id = store.startedId;
-      if (id !== null) {
-        fetchSession(id)
-          .then((d) => store.adoptSession(sessionViewOf(d, e.time)))
-          .catch((err: Error) => toast(`Session ${id}'s details could not be read: ${err.message}`, "bad"));
-      }
-      awaitingStart = false;
-      el("summary").hidden = true;
-      show("trainer");
-      break;
-    }
-    case "session_ended":
-      break;
     case "puncture":
       sounds.play("click");
       break;
-    case "dural_puncture":
-      sounds.play("dural");
-      toast("Dural puncture", "bad");
-      break;
     case "bone_contact":
       sounds.play("bone");
-      toast("Bone", "warn");
       break;
-    case "loss_of_resistance":
-      if (aids.tissueName) toast(`Epidural space at ${fmt.depth(e.depth_mm)}`, "ok");
+    case "dural_puncture":
+      // The trainer's warning carries the banner and the sound; without a trainer, the event does.
+      if (!store.trainer.state) {
+        sounds.play("dural");
+        setAlarm("Dural puncture: withdraw the needle.");
+      }
       break;
+    case "loss_of_resistance": {
+      const a = visualAids();
+      if (a.layers_visible) toast(a.depth ? `Epidural space at ${fmt.depth(e.depth_mm)}` : "Epidural space", "ok");
+      break;
+    }
   }
+}
+
+/** The dural puncture banner: it stays for the rest of the attempt. */
+function setAlarm(text: string | null): void {
+  const a = el("alarm");
+  a.hidden = text === null;
+  if (text !== null) setText(a, `⚠ ${text}`);
 }
 
 // ---- The status bar and the banner ---------------------------------------------------------
@@ -251,7 +275,7 @@ function status(now: number): void {
     tone = "warn";
     message = `Session ${s.id} was interrupted (the controlling client left or a new session replaced it).`;
   }
-  setText(el("session-label"), s ? `Session ${s.id} · ${s.trainee} · ${s.mode.replace(/_/g, " ")}${s.outcome !== "running" ? ` (${s.outcome})` : ""}` : "");
+  setText(el("session-label"), s ? `Session ${s.id} · ${s.trainee} · ${modeLabel(s.mode)}${s.outcome !== "running" ? ` (${s.outcome})` : ""}` : "");
   banner.hidden = !message;
   if (message) {
     setText(banner, message);
@@ -280,17 +304,62 @@ window.addEventListener("keydown", (e) =>
       setCamera(next);
       return;
     }
-    if (k === "t" && !e.repeat) {
-      live.send({ type: "set_tool", tool: store.sample?.tool === "anaesthetic_syringe" ? "tuohy" : "anaesthetic_syringe" });
+    if (k === "n" && !e.repeat) {
+      toggleMute();
       return;
     }
-    if (k === "m" && !e.repeat) {
-      toggleMute();
+    const tool = TOOL_KEYS[e.code];
+    if (tool) {
+      if (!e.repeat) command({ type: "set_tool", tool });
+      return;
+    }
+    const act = ACTION_KEYS[k];
+    if (act) {
+      e.preventDefault();
+      if (!e.repeat || act === "cath+" || act === "cath-") command(action(act, e.shiftKey));
       return;
     }
     if (stylus.keyDown(e.key, e.shiftKey, e.repeat)) e.preventDefault();
   }),
 );
+/** Tools by key (e.code: the digits whatever Shift does). */
+const TOOL_KEYS: Record<string, Tool> = { Digit3: "tuohy", Digit4: "anaesthetic_syringe", Digit5: "swab", Digit6: "palpation", Digit7: "catheter" };
+type Act = "mark" | "bevel-" | "bevel+" | "cath+" | "cath-" | "remove" | "fix";
+const ACTION_KEYS: Record<string, Act> = { m: "mark", q: "bevel-", e: "bevel+", a: "cath+", z: "cath-", x: "remove", f: "fix" };
+
+function action(a: Act, fine: boolean): ClientMessage {
+  switch (a) {
+    case "mark":
+      return { type: "mark" };
+    case "bevel-":
+      return { type: "rotate_bevel", deg: fine ? -15 : -90 };
+    case "bevel+":
+      return { type: "rotate_bevel", deg: fine ? 15 : 90 };
+    case "cath+":
+      return { type: "advance_catheter", mm: fine ? 1 : 5 };
+    case "cath-":
+      return { type: "withdraw_catheter", mm: fine ? 1 : 5 };
+    case "remove":
+      return { type: "remove_needle" };
+    case "fix":
+      return { type: "fix_catheter" };
+  }
+}
+
+/** Sends a trainer command, or says why it cannot go. */
+function command(m: ClientMessage): void {
+  if (!live.controlling) toast(live.state.kind === "open" ? "This browser watches: it cannot drive the station." : "Not connected: the command was not sent.", "bad");
+  else if (!store.running) toast("No attempt is running.", "warn");
+  else live.send(m);
+}
+
+for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-tool]")) {
+  b.addEventListener("click", () => command({ type: "set_tool", tool: b.dataset.tool as Tool }));
+}
+for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-act]")) {
+  b.addEventListener("click", (ev) => command(action(b.dataset.act as Act, ev.shiftKey)));
+}
+
 window.addEventListener("keyup", (e) => perf.time(() => stylus.keyUp(e.key, e.shiftKey)));
 window.addEventListener("blur", () => stylus.releaseAll());
 document.addEventListener("visibilitychange", () => {
@@ -349,6 +418,7 @@ window.addEventListener("resize", () => plots?.resize());
 // ---- The frame loop ----------------------------------------------------------------------
 
 let lastPlots = 0;
+let shownTool: Tool | null = null;
 let lastSection = 0;
 let lastStatus = 0;
 let scheduled = false;
@@ -370,29 +440,44 @@ function frame(now: number): void {
     }
     if (store.geometryVersion !== geometryBuilt) {
       geometryBuilt = store.geometryVersion;
-      view?.rebuild(store.session?.patient ?? previewPatient, store.spans);
+      view?.rebuild(store.session?.patient ?? previewPatient, store.spans, store.spine);
     }
     const pose = track.update(s);
     // The session ended: the summary, once.
     const sess = store.session;
-    if (sess && store.current && sess.outcome !== "running" && summaryShownFor !== sess.id && screen === "trainer") {
+    if (sess && sess.outcome !== "running" && summaryShownFor !== sess.id && screen === "trainer") {
       summaryShownFor = sess.id;
-      showSummary(store, aidsOn());
+      showSummary(store, displayOn());
     }
     if (screen === "trainer") {
+      const va = visualAids();
+      hud.aids = va;
       perf.part("hud", () => hud.update(store));
-      const f: Frame = { sample: s, spans: store.spans, track: pose, aids, t: now / 1000 };
+      const ts = store.trainer.state;
+      const td: TrainerDraw | null = ts
+        ? { mark_mm: ts.mark_mm, catheter: catheter.update(s, ts.catheter.beyond_tip_mm), needleRemoved: ts.catheter.needle_removed, blood: ts.catheter.blood }
+        : null;
+      const inHand = s?.tool ?? ts?.tool ?? null;
+      if (inHand !== shownTool) {
+        shownTool = inHand;
+        for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-tool]")) b.setAttribute("aria-pressed", String(b.dataset.tool === shownTool));
+      }
+      const f: Frame = { sample: s, spans: store.spans, track: pose, aids: sceneAids(), trainer: td, t: now / 1000 };
       perf.part("3d", () => view?.render(f, live.state.kind === "open"));
+      // The force-depth plot is the force readout, against depth: hidden when either aid is off.
+      const forcePlot = va.force_readout && va.depth;
+      el("p-force").hidden = !forcePlot;
+      el("p-force-off").hidden = forcePlot;
       if (now - lastPlots > 100) {
         lastPlots = now;
         perf.part("plots", () => {
-          plots?.update(store);
-          details.update(store);
+          plots?.update(store, va.layers_visible);
+          details.update(store, va);
         });
       }
       if (now - lastSection > 33) {
         lastSection = now;
-        perf.part("section", () => section.draw(s, store.spans, pose));
+        perf.part("section", () => section.draw(s, store.spans, pose, { spine: store.spine, layers: va.layers_visible, trainer: td }));
       }
     }
     if (now - lastStatus > 250) {

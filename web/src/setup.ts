@@ -1,13 +1,14 @@
 //! The set-up screen: the trainee (picked from past sessions or new), the patient (presets and
 //! measures, with a live preview from /api/patient: scale factor, BMI, layers, depth to the
-//! epidural space), mode, difficulty and visual aids, and the station's device and loop.
+//! epidural space), mode, difficulty (spine flexion, a false loss of resistance, the chance of
+//! blood in the catheter) and the visual aids (the scored four go to the server in `options`;
+//! the vertebra labels and the trail are this page's own), and the station's device and loop.
 
 import { layerSpans, type LayerSpan } from "./anatomy";
 import { el, h, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
 import { ApiError, fetchDevice, fetchPatient, fetchSessions } from "./net/api";
-import type { ClientMessage, PatientSpec, PatientView, Tip } from "./net/protocol";
-import type { Aids } from "./scene/layer";
+import type { ClientMessage, PatientSpec, PatientView, Tip, VisualAids } from "./net/protocol";
 import type { Posture } from "./scene/view";
 
 export const PRESETS: Record<string, PatientSpec> = {
@@ -18,7 +19,8 @@ export const PRESETS: Record<string, PatientSpec> = {
 
 export interface Choice {
   start: Extract<ClientMessage, { type: "start_session" }>;
-  aids: Aids & { tissueName: boolean };
+  /** The page's own display choices (not scored). */
+  display: { labels: boolean; trail: boolean };
   posture: Posture;
 }
 
@@ -48,6 +50,16 @@ export class Setup {
       e.preventDefault();
       this.submit();
     });
+    for (const [id, fmtv] of [
+      ["flexion", (v: number) => v.toFixed(2)],
+      ["blood", (v: number) => `${Math.round(v * 100)} %`],
+    ] as const) {
+      const i = el<HTMLInputElement>(id);
+      const out = el(`${id}-v`);
+      const show = () => setText(out, fmtv(Number(i.value)));
+      i.addEventListener("input", show);
+      show();
+    }
     this.applyPreset("average");
     void this.loadTrainees();
   }
@@ -138,6 +150,11 @@ export class Setup {
     return el<HTMLInputElement>(id).checked;
   }
 
+  /** The scored visual aids chosen. */
+  aids(): VisualAids {
+    return { depth: this.checked("aid-depth"), layers_visible: this.checked("aid-layers"), angles: this.checked("aid-angles"), force_readout: this.checked("aid-force") };
+  }
+
   private submit(): void {
     const trainee = this.trainee.value.trim();
     if (!trainee) return this.showError("Enter the trainee's name or alias.");
@@ -156,15 +173,12 @@ export class Setup {
           gauge: el<HTMLSelectElement>("needle-gauge").value,
           tip: el<HTMLSelectElement>("tip").value as Tip,
           seed: null,
+          aids: this.aids(),
+          spine_flexion: Number(el<HTMLInputElement>("flexion").value),
+          blood_probability: Number(el<HTMLInputElement>("blood").value),
         },
       },
-      aids: {
-        seeThrough: this.checked("aid-see"),
-        layers: this.checked("aid-layers"),
-        labels: this.checked("aid-labels"),
-        trail: this.checked("aid-trail"),
-        tissueName: this.checked("aid-tissue"),
-      },
+      display: { labels: this.checked("aid-labels"), trail: this.checked("aid-trail") },
       posture: el<HTMLSelectElement>("posture").value as Posture,
     });
   }

@@ -1,173 +1,235 @@
-//! What the app expects of the server's trainer (issue 6: procedure steps, challenges, score,
-//! metrics), read generically so the HUD, the challenge messages and the summary light up when
-//! those messages land, whatever their exact final shape. Plain TypeScript: no DOM, no three.js.
-//!
-//! Shapes accepted (any of the field spellings below; extra fields are ignored):
-//!   { type: "trainer" | "progress", score?, step?, next_challenge? | next? }
-//!   { type: "challenge", challenge: { id?, name? | title?, points?, status? | done?, detail? } }
-//!   { type: "summary", summary?: { score?, challenges?: [...], metrics?: {name: value} } }
-//!   an Event whose kind starts with "challenge_" (e.g. challenge_completed, challenge_failed),
-//!   its detail naming the challenge;
-//!   a snapshot or session carrying a `trainer` object of the first shape.
-//! Adapting to the final protocol means editing `readTrainer` only.
+//! The server's trainer (issue 6: procedure steps, table 15's challenges, score and metrics), as
+//! the app keeps and words it: the `trainer` messages' state and events, the `summary` at a
+//! session's end, and the pure functions that turn them into the HUD's lines, the toasts and the
+//! summary's rows (unit tested). Plain TypeScript: no DOM, no three.js.
 
-export type ChallengeStatus = "done" | "missed" | "failed" | "pending";
+import type {
+  AttemptOutcome,
+  Badge,
+  ChallengeResult,
+  ChallengeView,
+  Metrics,
+  Mode,
+  ProcedureStep,
+  Status,
+  Summary,
+  Tool,
+  TrainerEvent,
+  TrainerState,
+  VisualAids,
+} from "./net/protocol";
 
-export interface Challenge {
-  id: string;
-  name: string;
-  points: number | null;
-  status: ChallengeStatus;
-  detail: string;
+/** What the app holds of the trainer in the current session. */
+export interface TrainerView {
+  /** The newest state (null until the server sent one for this session). */
+  state: TrainerState | null;
+  /** The challenges completed and failed so far, from the events, newest last. */
+  log: TrainerEvent[];
+  /** The last dural puncture warning's text (the banner stays for the attempt). */
+  dural: string | null;
+  /** The summary of the session's end. */
+  summary: { session: number; summary: Summary; status: Status } | null;
 }
 
-export interface Summary {
-  score: number | null;
-  challenges: Challenge[];
-  metrics: Array<{ name: string; value: string }>;
+export const emptyTrainer = (): TrainerView => ({ state: null, log: [], dural: null, summary: null });
+
+/** Applies a `trainer` message; returns its event for the toasts and sounds. */
+export function applyTrainer(t: TrainerView, event: TrainerEvent, state: TrainerState): TrainerEvent {
+  t.state = state;
+  if (event.type === "challenge_completed" || event.type === "challenge_failed") {
+    t.log.push(event);
+    if (t.log.length > 200) t.log.splice(0, t.log.length - 200);
+  }
+  if (event.type === "warning" && event.warning === "dural_puncture") t.dural = event.text;
+  return event;
 }
 
-export interface TrainerState {
-  /** Whether the server has sent anything from a trainer (false: issue 6 not on this server). */
-  seen: boolean;
-  score: number | null;
-  step: string | null;
-  next: string | null;
-  challenges: Challenge[];
-  summary: Summary | null;
-}
+// ---- Words ---------------------------------------------------------------------------------
 
-export const emptyTrainer = (): TrainerState => ({
-  seen: false,
-  score: null,
-  step: null,
-  next: null,
-  challenges: [],
-  summary: null,
-});
+export const MODES: Record<Mode, string> = {
+  tutorial: "Tutorial",
+  local_anaesthesia: "Local anaesthesia",
+  needle_insertion: "Epidural needle insertion",
+  full_procedure: "Full procedure",
+};
 
-/** What a trainer message changed, for the HUD's toasts and sounds. */
-export type TrainerNews = { kind: "challenge"; challenge: Challenge } | { kind: "summary" } | { kind: "progress" } | null;
+export const STEPS: Record<ProcedureStep, string> = {
+  tutorial: "Tutorial: find the landmarks",
+  local_anaesthesia: "Local anaesthesia",
+  epidural_insertion: "Epidural needle insertion",
+  catheter: "Catheter",
+};
 
-type Obj = Record<string, unknown>;
-const isObj = (v: unknown): v is Obj => typeof v === "object" && v !== null && !Array.isArray(v);
-const str = (v: unknown): string | null => (typeof v === "string" && v.length > 0 ? v : null);
-const num = (v: unknown): number | null => (typeof v === "number" && Number.isFinite(v) ? v : null);
+export const TOOLS: Record<Tool, string> = {
+  tuohy: "Tuohy needle",
+  anaesthetic_syringe: "Anaesthetic syringe",
+  swab: "Swab",
+  palpation: "Palpation (fingers)",
+  catheter: "Catheter",
+};
+
+export const AIDS: Record<keyof VisualAids, string> = {
+  depth: "depth readout",
+  layers_visible: "tissue layers drawn",
+  angles: "angle readout",
+  force_readout: "force readout and plot",
+};
+
+export const BADGES: Record<Badge, string> = {
+  first_success: "First success",
+  first_epidural_without_bone: "First epidural without touching bone",
+  ten_clean_in_a_row: "Ten clean attempts in a row",
+};
+
+const OUTCOMES: Record<AttemptOutcome, string> = {
+  success: "Success",
+  failed: "Not completed",
+  dural_puncture: "Dural puncture",
+};
 
 const words = (s: string) => s.replace(/_/g, " ").replace(/^./, (c) => c.toUpperCase());
+export const modeLabel = (m: string): string => MODES[m as Mode] ?? words(m);
+export const stepLabel = (s: ProcedureStep | null): string => (s === null ? "Every step done" : (STEPS[s] ?? words(s)));
+export const toolLabel = (t: Tool): string => TOOLS[t] ?? words(t);
+export const badgeLabel = (b: Badge): string => BADGES[b] ?? words(b);
+export const outcomeLabel = (o: AttemptOutcome): string => OUTCOMES[o] ?? words(o);
 
-function statusOf(o: Obj): ChallengeStatus {
-  const s = str(o.status) ?? str(o.outcome) ?? str(o.state);
-  if (s) {
-    if (/^(done|completed?|passed|success|ok)$/i.test(s)) return "done";
-    if (/^(failed|failure|penalty|penalised)$/i.test(s)) return "failed";
-    if (/^(missed|skipped)$/i.test(s)) return "missed";
-    return "pending";
-  }
-  if (o.done === true || o.completed === true) return "done";
-  if (o.done === false || o.completed === false) return "missed";
-  return "pending";
+/** 1,900 (the protocol types i64 as bigint; on the wire it is a JSON number). */
+export function points(n: number | bigint): string {
+  return Math.round(Number(n)).toLocaleString("en-GB");
+}
+const signed = (n: number) => `${n > 0 ? "+" : n < 0 ? "−" : ""}${points(Math.abs(n))}`;
+
+/** The aids that were on, as a sentence's list; "none" when none. */
+export function aidsOn(a: VisualAids): string[] {
+  return (Object.keys(AIDS) as Array<keyof VisualAids>).filter((k) => a[k]).map((k) => AIDS[k]);
 }
 
-export function readChallenge(v: unknown): Challenge | null {
-  if (typeof v === "string") return { id: v, name: words(v), points: null, status: "done", detail: "" };
-  if (!isObj(v)) return null;
-  const id = str(v.id) ?? str(v.name) ?? str(v.title) ?? str(v.kind);
-  if (!id) return null;
+// ---- The HUD -------------------------------------------------------------------------------
+
+export interface HudLines {
+  score: string;
+  step: string;
+  next: string;
+  /** The next challenge's description, for a tooltip. */
+  nextDetail: string;
+  tool: string;
+  bevel: string;
+  catheter: string;
+}
+
+export function nextLine(c: ChallengeView | null): string {
+  return c ? `${c.name} (${signed(c.points)})` : "—";
+}
+
+/** The bevel's angle from cephalad, and where it faces (the catheter goes where it points). */
+export function bevelLine(deg: number): string {
+  const d = ((((deg + 180) % 360) + 360) % 360) - 180;
+  const a = Math.abs(d);
+  const where = a <= 20 ? "cephalad" : a >= 160 ? "caudad" : a >= 70 && a <= 110 ? "lateral" : "oblique";
+  return `${Math.round(d)}° (${where})`;
+}
+
+export function catheterLine(s: TrainerState): string {
+  const c = s.catheter;
+  if (c.beyond_tip_mm <= 0 && !c.needle_removed && !c.fixed) return "not threaded";
+  const parts = [`${c.beyond_tip_mm.toFixed(0)} mm past the tip`, `${c.in_space_mm.toFixed(0)} mm in the space`];
+  if (c.needle_removed) parts.push("needle out");
+  if (c.fixed) parts.push("fixed");
+  if (c.blood) parts.push("BLOOD");
+  return parts.join(" · ");
+}
+
+/** The HUD's trainer lines: from the server's state, or what the app knows without one. */
+export function hudLines(s: TrainerState | null, running: boolean): HudLines {
+  if (!s) {
+    const none = running ? "waiting for the trainer" : "No attempt running";
+    return { score: "—", step: none, next: "—", nextDetail: "", tool: "—", bevel: "—", catheter: "—" };
+  }
   return {
-    id,
-    name: str(v.title) ?? str(v.label) ?? words(str(v.name) ?? id),
-    points: num(v.points) ?? num(v.score),
-    status: statusOf(v),
-    detail: str(v.detail) ?? str(v.message) ?? "",
+    score: points(s.score),
+    step: stepLabel(s.step),
+    next: nextLine(s.next_challenge),
+    nextDetail: s.next_challenge?.description ?? "",
+    tool: toolLabel(s.tool),
+    bevel: bevelLine(s.bevel_deg),
+    catheter: catheterLine(s),
   };
 }
 
-function readMetrics(v: unknown): Array<{ name: string; value: string }> {
-  if (Array.isArray(v)) {
-    return v.flatMap((m) =>
-      isObj(m) && str(m.name) ? [{ name: words(str(m.name)!), value: String(m.value ?? "") + (str(m.unit) ? ` ${m.unit}` : "") }] : [],
-    );
-  }
-  if (isObj(v)) {
-    return Object.entries(v).map(([k, val]) => ({
-      name: words(k),
-      value: typeof val === "number" ? String(Math.round(val * 100) / 100) : String(val),
-    }));
-  }
-  return [];
-}
+// ---- Toasts --------------------------------------------------------------------------------
 
-function upsert(list: Challenge[], c: Challenge): Challenge[] {
-  const i = list.findIndex((x) => x.id === c.id);
-  if (i < 0) return [...list, c];
-  const next = list.slice();
-  next[i] = c;
-  return next;
-}
+export type Tone = "ok" | "bad" | "warn" | "info";
 
-function readProgress(t: TrainerState, o: Obj): void {
-  const score = num(o.score) ?? num(o.points);
-  if (score !== null) t.score = score;
-  const step = str(o.step) ?? str(o.active_step);
-  if (step) t.step = words(step);
-  const next = str(o.next_challenge) ?? str(o.next);
-  if (next !== null || "next_challenge" in o) t.next = next ? words(next) : null;
-  if (Array.isArray(o.challenges)) {
-    for (const c of o.challenges) {
-      const r = readChallenge(c);
-      if (r) t.challenges = upsert(t.challenges, r);
-    }
+/** A trainer event as a calm toast (null: nothing to say, e.g. the warning banner says it). */
+export function eventToast(e: TrainerEvent): { text: string; tone: Tone } | null {
+  switch (e.type) {
+    case "challenge_completed":
+      return { text: `✓ ${e.name} ${signed(e.points)}`, tone: "ok" };
+    case "challenge_failed":
+      return { text: `✗ ${e.name}: ${e.reason}`, tone: "bad" };
+    case "step_changed":
+      return { text: e.step === null ? "Every step is done: end the attempt (Esc)." : `Next step: ${stepLabel(e.step)}`, tone: "info" };
+    case "message":
+      return { text: e.text, tone: "info" };
+    case "warning":
+      return { text: e.text, tone: e.warning === "bone_contact" ? "warn" : "bad" };
   }
 }
 
-/**
- * Reads a message the app's decoder did not know, or an event of an unknown kind, into the
- * trainer state. Returns what changed (null: not a trainer message; nothing changed).
- */
-export function readTrainer(t: TrainerState, m: unknown): TrainerNews {
-  if (!isObj(m)) return null;
-  const type = str(m.type);
-  if (type === "trainer" || type === "progress" || type === "score") {
-    t.seen = true;
-    readProgress(t, isObj(m.trainer) ? m.trainer : m);
-    return { kind: "progress" };
-  }
-  if (type === "challenge") {
-    const c = readChallenge(m.challenge ?? m);
-    if (!c) return null;
-    t.seen = true;
-    t.challenges = upsert(t.challenges, c);
-    const score = num(m.score);
-    if (score !== null) t.score = score;
-    return { kind: "challenge", challenge: c };
-  }
-  if (type === "summary") {
-    const s = isObj(m.summary) ? m.summary : m;
-    t.seen = true;
-    const challenges = Array.isArray(s.challenges) ? s.challenges.map(readChallenge).filter((c): c is Challenge => c !== null) : t.challenges;
-    const score = num(s.score) ?? t.score;
-    t.summary = { score, challenges, metrics: readMetrics(s.metrics) };
-    t.score = score;
-    return { kind: "summary" };
-  }
-  // An event of a kind the protocol does not list yet: challenge_completed and its kin.
-  const kind = str(m.kind);
-  if (kind && /^challenge/.test(kind)) {
-    const status: ChallengeStatus = /fail|penal/.test(kind) ? "failed" : /miss/.test(kind) ? "missed" : "done";
-    const id = str(m.challenge) ?? str(m.name) ?? str(m.detail) ?? kind;
-    const c: Challenge = { id, name: words(id), points: num(m.points), status, detail: str(m.detail) ?? "" };
-    t.seen = true;
-    t.challenges = upsert(t.challenges, c);
-    return { kind: "challenge", challenge: c };
-  }
-  return null;
+// ---- The summary ---------------------------------------------------------------------------
+
+const num = (v: number | null, digits: number, unit: string) => (v === null || !Number.isFinite(v) ? "—" : `${(Object.is(Number(v.toFixed(digits)), -0) ? 0 : v).toFixed(digits)}${unit}`);
+const secs = (v: number | null) => num(v, 1, " s");
+
+/** The summary's metrics, in a clinician's words and order. */
+export function metricRows(m: Metrics): Array<[string, string]> {
+  return [
+    ["Time to the epidural space", m.time_to_epidural_s === null ? "not reached" : secs(m.time_to_epidural_s)],
+    ["Pressure checks", `${m.pressure_checks} (${m.probing === "none" ? "no probing" : `${m.probing} probing`})`],
+    ["Overshoot past the space's top", num(m.overshoot_mm, 1, " mm")],
+    ["Dural puncture", m.dural_puncture ? "yes" : "no"],
+    ["Bone contacts", String(m.bone_contacts)],
+    ["Redirections", String(m.redirections)],
+    ["Reinsertions", String(m.reinsertions)],
+    ["Entry from the midline", num(m.entry_from_midline_mm, 1, " mm")],
+    ["Entry from the interspace", num(m.entry_from_interspace_mm, 1, " mm")],
+    ["Vertical angle at the skin", m.vertical_deg === null ? "—" : `${num(m.vertical_deg, 1, "°")} (${num(m.vertical_deviation_deg, 1, "°")} outside 10–15°)`],
+    ["Horizontal angle at the skin", m.horizontal_deg === null ? "—" : `${num(m.horizontal_deg, 1, "°")} (${num(m.horizontal_deviation_deg, 1, "°")} from 0°)`],
+    ["Peak force", num(m.peak_force_n, 2, " N")],
+    ["Duration", secs(m.duration_s)],
+  ];
 }
 
-/** A snapshot or session view that carries trainer progress (a late client catching up). */
-export function readTrainerField(t: TrainerState, holder: unknown): boolean {
-  if (!isObj(holder) || !isObj(holder.trainer)) return false;
-  t.seen = true;
-  readProgress(t, holder.trainer);
-  return true;
+export interface ChallengeRow {
+  id: string;
+  status: "done" | "failed" | "missed";
+  text: string;
+  /** Why it failed; when it happened. */
+  detail: string;
+}
+
+function row(c: ChallengeResult, status: ChallengeRow["status"]): ChallengeRow {
+  const when = c.t_s === null ? "" : `at ${c.t_s.toFixed(1)} s`;
+  const pts = status === "done" ? signed(c.points) : status === "failed" ? `0 of ${points(c.points)}` : `${points(c.points)} missed`;
+  return { id: c.id, status, text: `${c.name} (${pts})`, detail: [c.reason ?? "", when].filter(Boolean).join(", ") };
+}
+
+/** Completed, then failed, then missed challenges, each with its points. */
+export function challengeRows(s: Summary): ChallengeRow[] {
+  return [...s.completed.map((c) => row(c, "done")), ...s.failed.map((c) => row(c, "failed")), ...s.missed.map((c) => row(c, "missed"))];
+}
+
+/** "1,900 points × 1.00 = 1,900". */
+export function scoreLine(s: Summary): string {
+  const base = `${points(s.points)} points × ${s.multiplier.toFixed(2)} = ${points(s.score)}`;
+  return s.outcome === "dural_puncture" ? `${base} (0 after a dural puncture)` : base;
+}
+
+/** The trainee's standing: title, the next one, badges. */
+export function statusLines(st: Status): { title: string; badges: string[] } {
+  const total = points(st.total_score);
+  const next = st.next_title ? `; ${points(Number(st.next_title[1]) - Number(st.total_score))} more for ${st.next_title[0]}` : "";
+  const streak = st.clean_streak > 0 ? `; ${st.clean_streak} clean in a row` : "";
+  return { title: `${st.title}: ${total} in all${next}${streak}`, badges: st.badges.map((b) => badgeLabel(b.badge)) };
 }

@@ -11,8 +11,8 @@ const read = (f: string) => readFileSync(join(dir, f), "utf8");
 
 describe("the shared examples", () => {
   it("are all there (one per message type)", () => {
-    expect(files.filter((f) => f.startsWith("server-")).length).toBe(5);
-    expect(files.filter((f) => f.startsWith("client-")).length).toBe(8);
+    expect(files.filter((f) => f.startsWith("server-")).length).toBe(9);
+    expect(files.filter((f) => f.startsWith("client-")).length).toBe(14);
   });
 
   for (const f of files.filter((f) => f.startsWith("server-"))) {
@@ -58,9 +58,26 @@ describe("decoding bad frames", () => {
     expect(decodeServer(JSON.stringify(ev))).toMatchObject({ ok: false, error: "event: event needs time and depth_mm" });
   });
 
-  it("keeps a message of a type it does not know, for the trainer", () => {
+  it("keeps a message of a type it does not know (a newer server), marked unknown", () => {
     const d = decodeServer('{"type":"challenge","challenge":{"id":"reach_epidural_space","points":100}}');
     expect(d).toMatchObject({ ok: true, known: false, message: { type: "challenge" } });
+  });
+
+  it("says what is wrong with a trainer, session or summary message", () => {
+    const tr = JSON.parse(read("server-trainer.json"));
+    delete tr.state.catheter.blood;
+    expect(decodeServer(JSON.stringify(tr))).toMatchObject({ ok: false, error: "trainer: trainer state's catheter is incomplete" });
+    tr.event.type = "fanfare";
+    expect(decodeServer(JSON.stringify(tr))).toMatchObject({ ok: false, error: "trainer: trainer event of unknown type fanfare" });
+    const se = JSON.parse(read("server-session.json"));
+    se.session.outcome = "paused";
+    expect(decodeServer(JSON.stringify(se))).toMatchObject({ ok: false, error: "session: session.outcome must be running, ended or interrupted" });
+    const su = JSON.parse(read("server-summary.json"));
+    delete su.summary.aids.angles;
+    expect(decodeServer(JSON.stringify(su))).toMatchObject({ ok: false, error: "summary: summary.aids.angles is not true or false" });
+    const sn = JSON.parse(read("server-snapshot.json"));
+    sn.anatomy.spinous_processes[0].y_mm = "high";
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's spinous process is incomplete" });
   });
 
   it("accepts a newer server's extra fields", () => {

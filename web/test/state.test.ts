@@ -4,7 +4,8 @@ import { describe, expect, it } from "vitest";
 import { decodeServer, type LiveSample, type ServerMessage } from "../src/net/protocol";
 import { Store } from "../src/state/store";
 import { Stylus, ADVANCE_MM_S, MAX_LEAD_MM } from "../src/input/stylus";
-import { emptyTrainer, readTrainer } from "../src/trainer";
+import { spineGeometry } from "../src/anatomy";
+import { CatheterTrack } from "../src/state/catheter";
 
 const example = (f: string): ServerMessage => {
   const d = decodeServer(readFileSync(join(__dirname, "../../shared-schema/examples", f), "utf8"));
@@ -74,29 +75,70 @@ describe("the store", () => {
     expect(s.loopProblem()).toBe("400 late servo ticks a second");
   });
 
-  it("passes a trainer's challenge from an unknown message or event kind to the news", () => {
+  it("takes the session, its anatomy and the trainer from the server's messages", () => {
     const s = new Store(() => 0);
-    s.applyUnknown({ type: "challenge", challenge: { id: "reach_epidural_space", title: "Reach the epidural space", points: 100, status: "completed" } });
-    const ev = example("server-event.json") as Extract<ServerMessage, { type: "event" }>;
-    s.apply({ type: "event", event: { ...ev.event, kind: "challenge_failed" as never, detail: "perforate_dura" } });
-    expect(s.trainer.seen).toBe(true);
-    expect(s.trainer.challenges.map((c) => [c.id, c.status])).toEqual([
-      ["reach_epidural_space", "done"],
-      ["perforate_dura", "failed"],
+    const sess = structuredClone(example("server-session.json")) as Extract<ServerMessage, { type: "session" }>;
+    sess.session.outcome = "running";
+    s.apply(sess);
+    expect(s.running).toBe(true);
+    expect(s.spine.fromServer).toBe(true);
+    expect(s.spine.processes.map((p) => [p.vertebra, p.y_mm, p.marked])).toEqual([
+      ["L1", 90, false],
+      ["L2", 54, false],
+      ["L3", 18, true],
+      ["L4", -18, true],
+      ["L5", -54, false],
     ]);
-    expect(s.takeNews().map((n) => n.kind)).toEqual(["trainer", "trainer"]);
+    expect(s.spine.slope).toBeCloseTo(Math.tan((12.5 * Math.PI) / 180), 12);
+    expect(s.spine.target_y_mm).toBe(0);
+    expect(s.aids).toEqual({ depth: true, layers_visible: true, angles: true, force_readout: true });
+    s.apply(example("server-trainer.json"));
+    expect(s.trainer.state?.points).toBe(1900);
+    expect(s.trainer.log.map((e) => e.type)).toEqual(["challenge_completed"]);
+    s.apply(example("server-session.json"));
+    expect(s.running).toBe(false);
+    s.apply(example("server-summary.json"));
+    expect(s.trainer.summary?.session).toBe(3);
+    expect(s.takeNews().map((n) => n.kind)).toEqual(["session", "trainer", "session", "summary"]);
+    // A new session starts afresh.
+    const next = structuredClone(sess);
+    next.session.id = 4;
+    s.apply(next);
+    expect(s.trainer.summary).toBeNull();
+    expect(s.trainer.log).toEqual([]);
+  });
+
+  it("keeps a dural puncture warning for the banner", () => {
+    const s = new Store(() => 0);
+    s.apply(example("server-snapshot.json"));
+    expect(s.trainer.state?.mode).toBe("needle_insertion");
+    const m = structuredClone(example("server-trainer.json")) as Extract<ServerMessage, { type: "trainer" }>;
+    m.event = { type: "warning", t_ns: 5, warning: "dural_puncture", text: "Dural puncture: stop and withdraw." };
+    s.apply(m);
+    expect(s.trainer.dural).toBe("Dural puncture: stop and withdraw.");
   });
 });
 
-describe("the trainer reader", () => {
-  it("reads progress and a summary in the shapes trainer.ts lists", () => {
-    const t = emptyTrainer();
-    expect(readTrainer(t, { type: "trainer", score: 350, step: "epidural_needle_insertion", next_challenge: "reach_interspinous_ligament" })).toEqual({ kind: "progress" });
-    expect([t.score, t.step, t.next]).toEqual([350, "Epidural needle insertion", "Reach interspinous ligament"]);
-    readTrainer(t, { type: "summary", summary: { score: 900, challenges: [{ name: "reach_epidural_space", done: true }, { name: "measure_pressure_flavum", done: false }], metrics: { overshoot_mm: 1.234, bone_contacts: 0 } } });
-    expect(t.summary?.challenges.map((c) => c.status)).toEqual(["done", "missed"]);
-    expect(t.summary?.metrics).toEqual([{ name: "Overshoot mm", value: "1.23" }, { name: "Bone contacts", value: "0" }]);
-    expect(readTrainer(t, { type: "nonsense" })).toBeNull();
+describe("the catheter's track", () => {
+  it("keeps the catheter's tip where the needle's was when it came out, as the needle is withdrawn", () => {
+    const c = new CatheterTrack();
+    const base = (example("server-state.json") as Extract<ServerMessage, { type: "state" }>).sample;
+    const at = (depth: number): LiveSample => ({ ...base, in_tissue: true, tool: "tuohy", tip_mm: [0, 0, -depth], direction: [0, 0, -1], depth_mm: depth });
+    expect(c.update(at(50), 0)).toBeNull();
+    expect(c.update(at(50), 10)).toEqual({ from: [0, 0, 25], to: [0, 0, -60] });
+    // The needle comes back 20 mm over the catheter: the catheter stays.
+    expect(c.update(at(30), 10)).toEqual({ from: [0, 0, 25], to: [0, 0, -60] });
+    expect(c.update(null, 0)).toBeNull();
+  });
+});
+
+describe("the spine geometry", () => {
+  it("falls back to the constants before a session", () => {
+    const g = spineGeometry(null);
+    expect(g.fromServer).toBe(false);
+    expect(g.processes.map((p) => p.y_mm)).toEqual([90, 54, 18, -18, -54]);
+    expect(g.interspaces.find((i) => i.name === "L3-L4")?.y_mm).toBe(0);
+    expect(g.markers.map((m) => m.vertebra)).toEqual(["L3", "L4"]);
   });
 });
 

@@ -1,9 +1,12 @@
-//! The HUD (section 6.1): score, step and next challenge, depth, axial force, tissue, the angles
-//! against their targets, the saline gauge (the loss of resistance unmistakable), and the layers
-//! passed, in order. DOM only: it reads the store, never touches three.js.
+//! The HUD (section 6.1): the trainer's score, step and next challenge, the tool, bevel and
+//! catheter; depth, axial force, tissue, the angles against their targets, the saline gauge (the
+//! loss of resistance unmistakable), and the layers passed, in order. A visual aid switched off
+//! hides its readout (said so, not left blank). DOM only: it reads the store, never three.js.
 
 import { TARGET_HORIZONTAL_DEG, TARGET_VERTICAL_DEG, type LayerSpan } from "../anatomy";
+import type { VisualAids } from "../net/protocol";
 import type { Store } from "../state/store";
+import { hudLines, toolLabel } from "../trainer";
 import { el, h, setAttr, setText } from "./dom";
 import * as fmt from "./format";
 
@@ -15,6 +18,9 @@ export class Hud {
   private readonly score = el("h-score");
   private readonly step = el("h-step");
   private readonly next = el("h-next");
+  private readonly tool = el("h-tool");
+  private readonly bevel = el("h-bevel");
+  private readonly cath = el("h-cath");
   private readonly depth = el("h-depth");
   private readonly force = el("h-force");
   private readonly tissue = el("h-tissue");
@@ -30,8 +36,11 @@ export class Hud {
   private readonly layers = el<HTMLOListElement>("h-layers");
   private layerItems: HTMLLIElement[] = [];
   private builtFor: readonly LayerSpan[] | null = null;
-  /** Whether the tissue's name is shown (a visual aid that can be switched off). */
-  showTissue = true;
+  /** The aids on (the session's, or the set-up's before one). */
+  aids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true };
+  get showTissue(): boolean {
+    return this.aids.layers_visible;
+  }
 
   constructor() {
     setText(this.vertT, fmt.targetRange(TARGET_VERTICAL_DEG));
@@ -54,23 +63,36 @@ export class Hud {
   update(store: Store): void {
     const s = store.sample;
     setAttr(this.root, "data-stale", store.staleFor() !== null || store.link.kind !== "open" ? "true" : "false");
-    const t = store.trainer;
-    setAttr(this.root, "data-trainer", t.seen ? "seen" : "absent");
-    setText(this.score, t.seen ? fmt.score(t.score) : "—");
-    setText(this.step, t.step ?? (store.running ? layerStepHint(store) : "No attempt running"));
-    setText(this.next, t.next ?? (t.seen ? "—" : "Challenges come from the server's trainer"));
+    const t = store.trainer.state;
+    setAttr(this.root, "data-trainer", t ? "seen" : "absent");
+    const lines = hudLines(t, store.running);
+    setText(this.score, lines.score);
+    setText(this.step, lines.step);
+    setText(this.next, lines.next);
+    setAttr(this.next, "title", lines.nextDetail || null);
+    // The tool in hand: the newest sample says it (the trainer's state only comes with its events).
+    setText(this.tool, s ? toolLabel(s.tool) : lines.tool);
+    setText(this.bevel, lines.bevel);
+    setText(this.cath, lines.catheter);
+    const a = this.aids;
+    this.layers.hidden = !a.layers_visible;
     if (store.spans !== this.builtFor) this.buildLayers(store.spans);
+    for (const [e, on] of [[this.depth, a.depth], [this.force, a.force_readout], [this.tissue, a.layers_visible], [this.vert, a.angles], [this.horiz, a.angles]] as const) {
+      setAttr(e, "data-off", on ? null : "true");
+    }
     if (!s) return;
-    setText(this.depth, s.in_tissue ? fmt.depth(s.depth_mm) : "—");
-    setText(this.force, fmt.force(s.force.axial_n));
-    setText(this.tissue, this.showTissue ? fmt.tissue(s.layer, s.in_tissue) : s.in_tissue ? "(hidden: aid off)" : "Outside the patient");
+    const OFF = "off (aid)";
+    setText(this.depth, !a.depth ? OFF : s.in_tissue ? fmt.depth(s.depth_mm) : "—");
+    setText(this.force, a.force_readout ? fmt.force(s.force.axial_n) : OFF);
+    setText(this.tissue, this.showTissue ? fmt.tissue(s.layer, s.in_tissue) : s.in_tissue ? OFF : "Outside the patient");
+    // The tip's tissue stays on the root for the tests and styles even with the aid off (not shown).
     setAttr(this.root, "data-layer", s.in_tissue ? (s.layer ?? "") : "");
-    setText(this.vert, fmt.angle(s.vertical_deg));
-    setAttr(this.vert, "data-verdict", fmt.verdict(s.vertical_deg, TARGET_VERTICAL_DEG));
-    setText(this.horiz, fmt.angle(s.horizontal_deg));
-    setAttr(this.horiz, "data-verdict", fmt.verdict(s.horizontal_deg, TARGET_HORIZONTAL_DEG));
+    setText(this.vert, a.angles ? fmt.angle(s.vertical_deg) : OFF);
+    setAttr(this.vert, "data-verdict", a.angles ? fmt.verdict(s.vertical_deg, TARGET_VERTICAL_DEG) : null);
+    setText(this.horiz, a.angles ? fmt.angle(s.horizontal_deg) : OFF);
+    setAttr(this.horiz, "data-verdict", a.angles ? fmt.verdict(s.horizontal_deg, TARGET_HORIZONTAL_DEG) : null);
     // The gauge.
-    setText(this.gSyringe, s.tool !== "tuohy" ? "anaesthetic syringe in hand" : s.syringe_fitted ? (s.plunger_pressed ? "plunger pressed" : "fitted — hold 2 to press") : "not fitted — press 1");
+    setText(this.gSyringe, s.tool !== "tuohy" ? `${toolLabel(s.tool).toLowerCase()} in hand` : s.syringe_fitted ? (s.plunger_pressed ? "plunger pressed" : "fitted — hold 2 to press") : "not fitted — press 1");
     const g = store.gauge();
     if (g) {
       const state = g.lor ? "lor" : "pressing";
@@ -93,10 +115,4 @@ export class Hud {
       setAttr(li, "data-here", s.in_tissue && s.layer === name && this.showTissue ? "true" : "false");
     }
   }
-}
-
-/** Without a trainer on the server, the step is the session's mode. */
-function layerStepHint(store: Store): string {
-  const mode = store.session?.mode ?? "";
-  return mode.replace(/_/g, " ").replace(/^./, (c) => c.toUpperCase());
 }

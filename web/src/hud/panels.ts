@@ -2,7 +2,7 @@
 //! property's influence from 0 to 1") and the details panel (depth, forces x/y/z, position,
 //! direction, angles, pressure, the loop's health).
 
-import type { InfluencesMsg } from "../net/protocol";
+import type { InfluencesMsg, VisualAids } from "../net/protocol";
 import type { Store } from "../state/store";
 import { el, h, setText } from "./dom";
 import * as fmt from "./format";
@@ -72,7 +72,8 @@ export class DetailsPanel {
     if (c) setText(c, v);
   }
 
-  update(store: Store): void {
+  /** Writes the readouts; an aid switched off hides what it would show (depth, forces, angles). */
+  update(store: Store, aids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true }): void {
     const s = store.sample;
     const hl = store.health;
     if (hl) {
@@ -80,15 +81,16 @@ export class DetailsPanel {
       this.set("Ticks", String(hl.ticks));
     }
     if (!s) return;
-    this.set("Depth", fmt.depth(s.depth_mm));
-    this.set("Front", fmt.depth(s.front_mm));
-    this.set("Model force", fmt.vec3(s.model_force_n, "N"));
-    this.set("Rendered force", fmt.vec3(s.rendered_force_n, "N"));
-    this.set("Tip", fmt.vec3(s.tip_mm, "mm", 1));
-    this.set("Direction", fmt.vec3(s.direction, "", 3));
-    this.set("Angles", `${fmt.angle(s.vertical_deg)} vertical, ${fmt.angle(s.horizontal_deg)} horizontal`);
+    const OFF = "off (aid)";
+    this.set("Depth", aids.depth ? fmt.depth(s.depth_mm) : OFF);
+    this.set("Front", aids.depth ? fmt.depth(s.front_mm) : OFF);
+    this.set("Model force", aids.force_readout ? fmt.vec3(s.model_force_n, "N") : OFF);
+    this.set("Rendered force", aids.force_readout ? fmt.vec3(s.rendered_force_n, "N") : OFF);
+    this.set("Tip", aids.depth ? fmt.vec3(s.tip_mm, "mm", 1) : OFF);
+    this.set("Direction", aids.angles ? fmt.vec3(s.direction, "", 3) : OFF);
+    this.set("Angles", aids.angles ? `${fmt.angle(s.vertical_deg)} vertical, ${fmt.angle(s.horizontal_deg)} horizontal` : OFF);
     this.set("Pressure", s.pressure_kpa === null ? "plunger up" : fmt.pressure(s.pressure_kpa));
-    this.set("Stage", s.in_tissue ? `${s.layer ?? "—"}, ${s.stage === "pre" ? "before puncture" : "punctured"}` : "outside");
+    this.set("Stage", !s.in_tissue ? "outside" : aids.layers_visible ? `${s.layer ?? "—"}, ${s.stage === "pre" ? "before puncture" : "punctured"}` : OFF);
     this.set("Safety gain", `${Math.round(s.safety_gain * 100)} %`);
   }
 }

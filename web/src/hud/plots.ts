@@ -77,9 +77,11 @@ export class Plots {
     this.pressure.setSize(size(this.pressureHost));
   }
 
-  update(store: Store): void {
-    if (store.spans !== this.spans) {
-      this.spans = store.spans;
+  /** `layers`: the layer boundaries drawn (the layers aid). */
+  update(store: Store, layers = true): void {
+    const spans = layers ? store.spans : [];
+    if (spans !== this.spans && (layers || this.spans.length)) {
+      this.spans = spans;
       this.lastLen[0] = -1;
     }
     if (store.forceDepth.length !== this.lastLen[0]) {

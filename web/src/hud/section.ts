@@ -2,12 +2,21 @@
 //! to the right, with the layers along the track, the spinous processes and laminae, the skin
 //! (dimpled while pressed) and the needle with its 1 cm marks. Canvas 2D; reads the frame only.
 
-import { LUMBAR, SPINOUS_HEIGHT_MM, SPINOUS_SLOPE, layerStyle, vertebraY, type LayerSpan } from "../anatomy";
+import { DEFAULT_SPINE, layerStyle, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { LiveSample } from "../net/protocol";
 import { dimpleMm } from "../scene/dimple";
 import { spineDepths } from "../scene/spine";
 import { SHAFT_MM } from "../scene/needle";
 import type { TrackPose } from "../state/track";
+import type { TrainerDraw } from "../scene/layer";
+
+/** What the cross-section shows besides the needle: the aids and the trainer's things. */
+export interface SectionExtras {
+  spine: SpineGeometry;
+  /** The tissue layers drawn (the `layers_visible` aid). */
+  layers: boolean;
+  trainer: TrainerDraw | null;
+}
 
 const hex = (c: number) => `#${c.toString(16).padStart(6, "0")}`;
 
@@ -48,7 +57,7 @@ export class SectionView {
     return [this.ox + y * this.k, this.oy - z * this.k];
   }
 
-  draw(sample: LiveSample | null, spans: readonly LayerSpan[], track: TrackPose | null): void {
+  draw(sample: LiveSample | null, spans: readonly LayerSpan[], track: TrackPose | null, extras: SectionExtras = { spine: DEFAULT_SPINE, layers: true, trainer: null }): void {
     const g = this.g;
     if (!g) return;
     this.fit(spans);
@@ -65,8 +74,8 @@ export class SectionView {
     const pz = ay;
     const half = 80;
     const front = sample && track ? sample.front_mm : 0;
-    // The layers as bands across the track.
-    for (const s of spans) {
+    // The layers as bands across the track (an aid: off, the section shows bone, skin and needle).
+    for (const s of extras.layers ? spans : []) {
       const top = s.top_mm;
       const bot = s.name === "bone" ? s.top_mm + 30 : s.bottom_mm;
       const c = (d: number, side: number): [number, number] =>
@@ -91,11 +100,15 @@ export class SectionView {
       }
     }
     // The spinous processes and laminae (as spine.ts builds them).
-    const d = spineDepths(spans);
+    const layersD = spineDepths(spans);
+    const SPINOUS_SLOPE = extras.spine.slope;
     g.fillStyle = "rgba(230, 223, 204, 0.85)";
     g.strokeStyle = "#8b8577";
-    for (const v of LUMBAR) {
-      const y0 = vertebraY(v);
+    for (const pr of extras.spine.processes) {
+      const v = pr.vertebra;
+      const y0 = pr.y_mm;
+      const SPINOUS_HEIGHT_MM = pr.height_mm;
+      const d = { ...layersD, processTip: pr.tip_depth_mm ?? layersD.processTip, laminaTop: pr.base_depth_mm ?? layersD.laminaTop };
       const poly = (z0: number, z1: number, hh: number) => {
         const pts: Array<[number, number]> = [
           [y0 + SPINOUS_SLOPE * z0 - hh / 2, -z0],
@@ -112,7 +125,7 @@ export class SectionView {
       poly(d.processTip, d.laminaTop, SPINOUS_HEIGHT_MM);
       poly(d.laminaTop, d.canalTop + 2, SPINOUS_HEIGHT_MM + 2);
       const [tx, ty] = this.px(y0 + SPINOUS_SLOPE * d.processTip, -d.processTip + 2);
-      g.fillStyle = v === "L3" || v === "L4" ? "#9cc7ff" : "#c9c3b3";
+      g.fillStyle = pr.marked ? "#9cc7ff" : "#c9c3b3";
       g.font = `bold ${Math.round(11 * Math.min(2, window.devicePixelRatio || 1))}px system-ui, sans-serif`;
       g.textAlign = "center";
       g.textBaseline = "bottom";
@@ -131,8 +144,8 @@ export class SectionView {
       else g.lineTo(x1, y1);
     }
     g.stroke();
-    // The needle.
-    if (sample) {
+    // The needle (gone once the trainer says it was removed over the catheter).
+    if (sample && !extras.trainer?.needleRemoved) {
       const [ty, tz] = [sample.tip_mm[1], sample.tip_mm[2]];
       const [sy, sz] = [sample.direction[1], sample.direction[2]];
       const [x0, y0] = this.px(ty, tz);
@@ -154,6 +167,30 @@ export class SectionView {
       g.beginPath();
       g.arc(x0, y0, 3.5 * Math.min(2, window.devicePixelRatio || 1), 0, Math.PI * 2);
       g.fill();
+    }
+    // The catheter, where the server's length puts it along the track.
+    const cath = extras.trainer?.catheter;
+    if (cath) {
+      g.strokeStyle = extras.trainer?.blood ? "#f85149" : "#f0f6fc";
+      g.lineWidth = 1.5 * Math.min(2, window.devicePixelRatio || 1);
+      g.beginPath();
+      g.moveTo(...this.px(cath.from[1], cath.from[2]));
+      g.lineTo(...this.px(cath.to[1], cath.to[2]));
+      g.stroke();
+    }
+    // The mark on the skin.
+    const mark = extras.trainer?.mark_mm;
+    if (mark) {
+      const [mx, my] = this.px(mark[1], 0);
+      const r = 5 * Math.min(2, window.devicePixelRatio || 1);
+      g.strokeStyle = "#d2a8ff";
+      g.lineWidth = 2 * Math.min(2, window.devicePixelRatio || 1);
+      g.beginPath();
+      g.moveTo(mx - r, my - r);
+      g.lineTo(mx + r, my + r);
+      g.moveTo(mx + r, my - r);
+      g.lineTo(mx - r, my + r);
+      g.stroke();
     }
     g.fillStyle = "#8b949e";
     g.font = `${Math.round(10 * Math.min(2, window.devicePixelRatio || 1))}px system-ui, sans-serif`;

@@ -1,54 +1,73 @@
-//! The end-of-attempt summary: score, challenges done and missed, metrics, the events, and the
-//! visual aids that were on. The trainer's (issue 6) score, challenges and metrics when the
-//! server sends them; until then, what the events show, said plainly.
+//! The end-of-attempt summary, from the server's `summary` message: the score (points times the
+//! aids' and difficulty's multiplier), how it ended, the challenges completed, failed and missed
+//! with their points, the metrics, the aids that were on, the difficulty, the trainee's title and
+//! badges, and the session's events. Until the summary arrives it says it is waiting for it; an
+//! interrupted session without one says so.
 
 import type { Store } from "../state/store";
 import { timeS } from "../state/store";
 import { layerStyle } from "../anatomy";
-import { el, h, setText } from "./dom";
+import { aidsOn, challengeRows, metricRows, modeLabel, outcomeLabel, points, scoreLine, statusLines } from "../trainer";
+import { el, h, setAttr, setText } from "./dom";
 import * as fmt from "./format";
 
-export function showSummary(store: Store, aidsOn: string[]): void {
-  const t = store.trainer;
+export function showSummary(store: Store, display: string[]): void {
   const session = store.session;
+  const got = store.trainer.summary;
+  const sum = got && (!session || got.session === session.id) ? got : null;
   const interrupted = session?.outcome === "interrupted";
-  setText(el("s-title"), interrupted ? `Attempt ${session?.id ?? ""} interrupted` : `Attempt ${session?.id ?? ""} summary`);
-  setText(el("s-score"), t.seen ? fmt.score(t.summary?.score ?? t.score) : "— (the server does not score yet)");
-  const challenges = t.summary?.challenges ?? t.challenges;
+  setText(el("s-title"), `Attempt ${session?.id ?? ""}${session ? ` · ${modeLabel(session.mode)}` : ""}${interrupted ? " (interrupted)" : ""}`);
+  const outcome = el("s-outcome");
   const list = el("s-challenges");
-  if (challenges.length) {
+  const dl = el("s-metrics");
+  if (sum) {
+    const s = sum.summary;
+    setText(el("s-score"), points(s.score));
+    setText(outcome, outcomeLabel(s.outcome));
+    setAttr(outcome, "data-outcome", s.outcome);
+    setText(el("s-calc"), scoreLine(s));
+    const st = statusLines(sum.status);
+    setText(el("s-status"), st.title);
+    el("s-badges").replaceChildren(...st.badges.map((b) => h("li", {}, b)));
+    const rows = challengeRows(s);
     list.replaceChildren(
-      ...challenges.map((c) => {
-        const li = h("li", { "data-status": c.status, "data-challenge": c.id }, c.name + (c.points !== null ? ` (${c.points > 0 ? "+" : ""}${c.points})` : ""));
-        if (c.detail) li.title = c.detail;
-        return li;
-      }),
+      ...(rows.length
+        ? rows.map((r) => {
+            const li = h("li", { "data-status": r.status, "data-challenge": r.id }, r.text);
+            if (r.detail) li.append(h("span", { class: "why" }, r.detail));
+            return li;
+          })
+        : [h("li", { class: "muted" }, "No challenges in this mode.")]),
+    );
+    dl.replaceChildren(...metricRows(s.metrics).flatMap(([k, v]) => [h("dt", {}, k), h("dd", {}, v)]));
+    const on = aidsOn(s.aids);
+    setText(el("s-aids"), `Visual aids on: ${on.length ? on.join(", ") : "none"}${display.length ? ` (and, not scored: ${display.join(", ")})` : ""}.`);
+    const d = s.difficulty;
+    setText(
+      el("s-difficulty"),
+      `Difficulty: ${d.patient.preset} patient, spine flexion ${d.spine_flexion.toFixed(2)}, ${d.false_lor ? "a false loss of resistance" : "no false loss of resistance"}, blood in the catheter ${Math.round(d.blood_probability * 100)} %${s.blood_in_catheter ? " (it happened)" : ""}.`,
     );
   } else {
-    list.replaceChildren(h("li", { class: "muted" }, t.seen ? "No challenges in this attempt." : "Challenges and points come from the trainer on the server, which this server does not run yet."));
+    const why = interrupted ? "The session was interrupted; the server sent no summary for it." : "Waiting for the trainer's summary from the server…";
+    setText(el("s-score"), "—");
+    setText(outcome, interrupted ? "Interrupted" : "");
+    setAttr(outcome, "data-outcome", interrupted ? "failed" : null);
+    setText(el("s-calc"), why);
+    setText(el("s-status"), "—");
+    el("s-badges").replaceChildren();
+    list.replaceChildren(h("li", { class: "muted" }, why));
+    dl.replaceChildren();
+    setText(el("s-aids"), "");
+    setText(el("s-difficulty"), "");
   }
-  // Metrics: the trainer's, then what the events say.
   const ev = store.events;
   const started = ev.find((e) => e.kind === "session_started");
-  const ended = [...ev].reverse().find((e) => e.kind === "session_ended");
-  const lor = ev.find((e) => e.kind === "loss_of_resistance");
-  const rows: Array<[string, string]> = (t.summary?.metrics ?? []).map((m) => [m.name, m.value]);
-  if (started && ended) rows.push(["Duration", fmt.clock(timeS(ended.time) - timeS(started.time))]);
-  rows.push(["Deepest", fmt.depth(store.deepest_mm)]);
-  rows.push(["Loss of resistance", lor ? `at ${fmt.depth(lor.depth_mm)}` : "not reached"]);
-  if (lor && started) rows.push(["Time to the epidural space", fmt.clock(timeS(lor.time) - timeS(started.time))]);
-  rows.push(["Dural puncture", ev.some((e) => e.kind === "dural_puncture") ? "yes" : "no"]);
-  rows.push(["Bone contacts", String(ev.filter((e) => e.kind === "bone_contact").length)]);
-  rows.push(["Pressure checks", String(store.pressureChecks)]);
-  const dl = el("s-metrics");
-  dl.replaceChildren(...rows.flatMap(([k, v]) => [h("dt", {}, k), h("dd", {}, v)]));
-  const t0 = started ? timeS(started.time) : 0;
+  const t0 = started ? timeS(started.time) : session ? timeS(session.started) : 0;
   el("s-events").replaceChildren(
     ...ev
       .filter((e) => e.kind !== "contact" && e.kind !== "exit")
       .slice(-60)
       .map((e) => h("li", { "data-kind": e.kind }, `${fmt.clock(timeS(e.time) - t0)}  ${e.kind.replace(/_/g, " ")}${e.layer ? ` — ${layerStyle(e.layer).label}` : ""}${e.depth_mm > 0 ? `, ${fmt.depth(e.depth_mm)}` : ""}`)),
   );
-  setText(el("s-aids"), aidsOn.length ? `Visual aids on: ${aidsOn.join(", ")}.` : "No visual aids were on.");
   el("summary").hidden = false;
 }

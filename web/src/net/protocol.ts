@@ -5,14 +5,16 @@
 export type * from "../../../shared-schema/ts/protocol";
 export { PROTOCOL_VERSION } from "../../../shared-schema/ts/protocol";
 import type {
+  Anatomy,
   ClientMessage,
   Event,
   LiveSample,
   ServerMessage,
   SessionView,
+  TrainerState,
 } from "../../../shared-schema/ts/protocol";
 
-/** A frame the server sent that this app does not know (a newer server): kept, not dropped. */
+/** A frame the server sent that this app does not know (a newer server): kept and reported. */
 export interface UnknownMessage {
   type: string;
   [key: string]: unknown;
@@ -62,7 +64,83 @@ function checkSession(s: unknown): asserts s is SessionView {
   const o = s as Obj;
   need(isNum(o.id) && typeof o.trainee === "string" && typeof o.mode === "string", "session needs id, trainee and mode");
   need(isObj(o.patient) && Array.isArray((o.patient as Obj).layers), "session.patient.layers is missing");
-  need(typeof o.outcome === "string", "session.outcome is missing");
+  need(o.outcome === "running" || o.outcome === "ended" || o.outcome === "interrupted", "session.outcome must be running, ended or interrupted");
+  need(isTime(o.started) && isObj(o.options), "session needs started and options");
+  checkAids((o.options as Obj).aids, "session.options.aids");
+}
+
+function checkAids(a: unknown, where: string): void {
+  need(isObj(a), `${where} is missing`);
+  for (const k of ["depth", "layers_visible", "angles", "force_readout"]) need(typeof (a as Obj)[k] === "boolean", `${where}.${k} is not true or false`);
+}
+
+function checkTrainerState(s: unknown): asserts s is TrainerState {
+  need(isObj(s), "trainer state is not an object");
+  const o = s as Obj;
+  need(typeof o.mode === "string" && (o.step === null || typeof o.step === "string"), "trainer state needs mode and step");
+  need(isNum(o.points) && isNum(o.score), "trainer state needs points and score");
+  need(typeof o.tool === "string" && isNum(o.bevel_deg) && isNum(o.swab_coverage), "trainer state needs tool, bevel_deg and swab_coverage");
+  need(o.mark_mm === null || (Array.isArray(o.mark_mm) && o.mark_mm.length === 2 && o.mark_mm.every(isNum)), "trainer state's mark_mm must be [x, y] or null");
+  const n = o.next_challenge;
+  need(n === null || (isObj(n) && typeof n.id === "string" && typeof n.name === "string" && isNum(n.points)), "trainer state's next_challenge needs id, name and points");
+  const c = o.catheter;
+  need(isObj(c) && isNum(c.beyond_tip_mm) && isNum(c.in_space_mm) && typeof c.blood === "boolean" && typeof c.needle_removed === "boolean" && typeof c.fixed === "boolean", "trainer state's catheter is incomplete");
+}
+
+function checkTrainerEvent(e: unknown): void {
+  need(isObj(e) && typeof e.type === "string" && isNum(e.t_ns), "trainer event needs type and t_ns");
+  const o = e as Obj;
+  switch (o.type) {
+    case "challenge_completed":
+      need(typeof o.id === "string" && typeof o.name === "string" && isNum(o.points), "challenge_completed needs id, name and points");
+      break;
+    case "challenge_failed":
+      need(typeof o.id === "string" && typeof o.name === "string" && typeof o.reason === "string", "challenge_failed needs id, name and reason");
+      break;
+    case "step_changed":
+      need(o.step === null || typeof o.step === "string", "step_changed needs step");
+      break;
+    case "message":
+      need(typeof o.text === "string", "message needs text");
+      break;
+    case "warning":
+      need(typeof o.warning === "string" && typeof o.text === "string", "warning needs warning and text");
+      break;
+    default:
+      throw new Error(`trainer event of unknown type ${String(o.type)}`);
+  }
+}
+
+function checkAnatomy(a: unknown): asserts a is Anatomy {
+  need(isObj(a), "anatomy is not an object");
+  const o = a as Obj;
+  need(Array.isArray(o.interspaces) && Array.isArray(o.spinous_processes) && Array.isArray(o.markers), "anatomy needs interspaces, spinous_processes and markers");
+  need(isNum(o.gap_tilt_deg) && typeof o.target_interspace === "string", "anatomy needs gap_tilt_deg and target_interspace");
+  for (const p of o.spinous_processes as unknown[]) {
+    need(isObj(p) && typeof p.vertebra === "string" && isNum(p.y_mm) && isNum(p.half_length_mm) && isNum(p.half_width_mm) && isNum(p.tip_depth_mm) && isNum(p.base_depth_mm), "anatomy's spinous process is incomplete");
+  }
+  for (const i of o.interspaces as unknown[]) need(isObj(i) && typeof i.name === "string" && isNum(i.y_mm), "anatomy's interspace needs name and y_mm");
+  for (const m of o.markers as unknown[]) need(isObj(m) && typeof m.vertebra === "string" && isVec3(m.position_mm), "anatomy's marker needs vertebra and position_mm");
+}
+
+function checkResults(v: unknown, what: string): void {
+  need(Array.isArray(v), `summary.${what} is not a list`);
+  for (const c of v as unknown[]) need(isObj(c) && typeof c.id === "string" && typeof c.name === "string" && isNum(c.points), `summary.${what} has a challenge without id, name or points`);
+}
+
+function checkSummary(m: Obj): void {
+  need(isNum(m.session), "summary.session is missing");
+  const s = m.summary;
+  need(isObj(s), "summary.summary is missing");
+  const o = s as Obj;
+  need(typeof o.outcome === "string" && isNum(o.points) && isNum(o.multiplier) && isNum(o.score), "summary needs outcome, points, multiplier and score");
+  checkResults(o.completed, "completed");
+  checkResults(o.failed, "failed");
+  checkResults(o.missed, "missed");
+  checkAids(o.aids, "summary.aids");
+  need(isObj(o.metrics) && isNum((o.metrics as Obj).duration_s), "summary.metrics is missing");
+  const st = m.status;
+  need(isObj(st) && isNum(st.total_score) && typeof st.title === "string" && Array.isArray(st.badges), "summary.status needs total_score, title and badges");
 }
 
 function checkColumns(c: unknown): void {
@@ -94,6 +172,25 @@ export function decodeServer(text: string): Decoded {
         if (v.session !== null) checkSession(v.session);
         need(Array.isArray(v.events), "snapshot.events is not a list");
         (v.events as unknown[]).forEach(checkEvent);
+        need(v.trainer === null || isObj(v.trainer), "snapshot.trainer must be a state or null");
+        if (v.trainer !== null) checkTrainerState(v.trainer);
+        need(v.anatomy === null || isObj(v.anatomy), "snapshot.anatomy must be an anatomy or null");
+        if (v.anatomy !== null) checkAnatomy(v.anatomy);
+        break;
+      case "session":
+        checkSession(v.session);
+        need(v.anatomy === null || isObj(v.anatomy), "session.anatomy must be an anatomy or null");
+        if (v.anatomy !== null) checkAnatomy(v.anatomy);
+        break;
+      case "trainer":
+        checkTrainerEvent(v.event);
+        checkTrainerState(v.state);
+        break;
+      case "trainer_state":
+        checkTrainerState(v.state);
+        break;
+      case "summary":
+        checkSummary(v);
         break;
       case "state":
         checkSample(v.sample);

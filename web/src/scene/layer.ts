@@ -2,7 +2,7 @@
 //! owner (the lichtblick pattern, STYLE.md).
 
 import type { Object3D } from "three";
-import type { LayerSpan } from "../anatomy";
+import type { LayerSpan, SpineGeometry } from "../anatomy";
 import type { LiveSample, PatientView } from "../net/protocol";
 
 /** What every scene layer sees each frame. */
@@ -12,6 +12,7 @@ export interface Frame {
   /** Where the current track met the skin, and its direction (patient frame); null off track. */
   track: { entry: [number, number, number]; dir: [number, number, number] } | null;
   aids: Aids;
+  trainer: TrainerDraw | null;
   /** Seconds, for gentle animation. */
   t: number;
 }
@@ -27,10 +28,21 @@ export interface Aids {
   labels: boolean;
 }
 
+/** The trainer's things to draw: the catheter and the skin mark (null before the server says). */
+export interface TrainerDraw {
+  /** The mark on the skin, mm. */
+  mark_mm: [number, number] | null;
+  /** The catheter, from its tail outside the skin to its tip (patient frame, mm), or null. */
+  catheter: { from: [number, number, number]; to: [number, number, number] } | null;
+  /** Whether the needle is out; blood in the catheter. */
+  needleRemoved: boolean;
+  blood: boolean;
+}
+
 export interface SceneLayer {
   readonly object: Object3D;
   /** The patient or the stack changed: rebuild what depends on them. */
-  rebuild?(patient: PatientView | null, spans: readonly LayerSpan[]): void;
+  rebuild?(patient: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry): void;
   update(f: Frame): void;
   dispose(): void;
 }

@@ -129,9 +129,12 @@ export class NeedleLayer implements SceneLayer {
     this.object.position.set(s.tip_mm[0], s.tip_mm[1], s.tip_mm[2]);
     this.q.setFromUnitVectors(FWD, this.v.set(s.direction[0], s.direction[1], s.direction[2]).normalize());
     this.object.quaternion.copy(this.q);
-    const tuohy = s.tool === "tuohy";
+    // The Tuohy stays in hand while the catheter is threaded through it, until it is removed; a
+    // swab or the fingers show no instrument.
+    const out = f.trainer?.needleRemoved ?? false;
+    const tuohy = (s.tool === "tuohy" || s.tool === "catheter") && !out;
     this.tuohy.visible = tuohy;
-    this.anaesthetic.visible = !tuohy;
+    this.anaesthetic.visible = s.tool === "anaesthetic_syringe";
     this.saline.visible = tuohy && s.syringe_fitted;
     // The plunger goes in a little against resistance, freely where resistance is lost.
     const target = s.plunger_pressed ? (s.pressure_kpa !== null && s.pressure_kpa < 12 ? 14 : 3) : 0;

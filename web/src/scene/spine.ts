@@ -19,16 +19,7 @@ import {
   type Material,
   type Plane,
 } from "three";
-import {
-  LUMBAR,
-  MARKED,
-  SPINOUS_HEIGHT_MM,
-  SPINOUS_SLOPE,
-  SPINOUS_WIDTH_MM,
-  layerTop,
-  vertebraY,
-  type LayerSpan,
-} from "../anatomy";
+import { layerTop, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import { mergeGeometries } from "three/examples/jsm/utils/BufferGeometryUtils.js";
 import type { Frame, SceneLayer } from "./layer";
@@ -85,18 +76,22 @@ export class SpineLayer implements SceneLayer {
     this.object.add(this.labels);
   }
 
-  rebuild(_p: PatientView | null, spans: readonly LayerSpan[]): void {
+  rebuild(_p: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry): void {
     this.clear();
-    const d = spineDepths(spans);
-    const slope = SPINOUS_SLOPE;
-    for (const v of LUMBAR) {
-      const y0 = vertebraY(v);
-      const mat = MARKED.includes(v) ? this.marked : this.bone;
+    const layers = spineDepths(spans);
+    const slope = spine.slope;
+    for (const pr of spine.processes) {
+      const v = pr.vertebra;
+      const y0 = pr.y_mm;
+      // The server's process depths when it gave them, the layers' otherwise.
+      const d = { ...layers, processTip: pr.tip_depth_mm ?? layers.processTip, laminaTop: pr.base_depth_mm ?? layers.laminaTop };
+      const SPINOUS_HEIGHT_MM = pr.height_mm;
+      const mat = pr.marked ? this.marked : this.bone;
       const vert = new Group();
       // Spinous process: from its tip under the supraspinous ligament to the lamina, sheared so its
       // centre moves towards the head with depth.
       const h = d.laminaTop - d.processTip + 4;
-      const sp = new BoxGeometry(SPINOUS_WIDTH_MM, SPINOUS_HEIGHT_MM, h);
+      const sp = new BoxGeometry(pr.width_mm, SPINOUS_HEIGHT_MM, h);
       // Shear: y += slope * (depth) where depth = -z; the box spans z in [-h/2, h/2].
       sp.applyMatrix4(new Matrix4().set(1, 0, 0, 0, 0, 1, -slope, 0, 0, 0, 1, 0, 0, 0, 0, 1));
       const spMesh = new Mesh(sp, mat);
@@ -132,7 +127,7 @@ export class SpineLayer implements SceneLayer {
       bm.position.set(0, y0 + slope * d.bodyTop, -(d.bodyTop + 16.5));
       vert.add(bm);
       // The disc below it.
-      if (v !== "L5") {
+      if (pr !== spine.processes[spine.processes.length - 1]) {
         const disc = new CylinderGeometry(21, 21, 8, 28);
         disc.scale(1, 1, 0.75);
         const dm = new Mesh(disc, this.disc);
@@ -142,7 +137,7 @@ export class SpineLayer implements SceneLayer {
       }
       this.owned.push(sp, lam, tp, ped, body);
       this.object.add(vert);
-      const label = labelSprite(v, MARKED.includes(v) ? "#9cc7ff" : "#f0ede4");
+      const label = labelSprite(v, pr.marked ? "#9cc7ff" : "#f0ede4");
       label.position.set(-34, y0 + slope * d.processTip, -d.processTip + 4);
       this.labels.add(label);
     }
@@ -151,7 +146,8 @@ export class SpineLayer implements SceneLayer {
     sac.rotateY(Math.PI / 4);
     sac.scale(1.2, 1, 0.45);
     const sm = new Mesh(sac, this.bone);
-    sm.position.set(0, vertebraY("L5") - 78 + SPINOUS_SLOPE * d.bodyTop, -(d.processTip + 22));
+    const lowest = spine.processes[spine.processes.length - 1]?.y_mm ?? -54;
+    sm.position.set(0, lowest - 78 + slope * layers.bodyTop, -(layers.processTip + 22));
     sm.rotation.x = -0.5;
     this.object.add(sm);
     this.owned.push(sac);

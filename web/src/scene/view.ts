@@ -19,7 +19,7 @@ import {
   WebGLRenderer,
 } from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
-import type { LayerSpan } from "../anatomy";
+import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { Frame, SceneLayer } from "./layer";
 import { NeedleLayer } from "./needle";
@@ -27,6 +27,7 @@ import { PatientLayer } from "./patient";
 import { SpineLayer } from "./spine";
 import { TissueLayer } from "./tissue";
 import { TrailLayer } from "./trail";
+import { MarksLayer } from "./marks";
 
 export type CameraPreset = "trainee" | "lateral" | "section";
 export type Posture = "sitting" | "lateral";
@@ -71,7 +72,7 @@ export class SceneView {
     this.scene.add(this.posture);
 
     this.trail = new TrailLayer();
-    this.layers = [new PatientLayer(this.clip), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail];
+    this.layers = [new PatientLayer(this.clip), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail, new MarksLayer()];
     for (const l of this.layers) this.patientFrame.add(l.object);
 
     this.site = new Mesh(new RingGeometry(3.5, 5, 32), new MeshBasicMaterial({ color: 0x58a6ff, transparent: true, opacity: 0.8, depthTest: false }));
@@ -121,8 +122,9 @@ export class SceneView {
     this.dirty = true;
   }
 
-  rebuild(patient: PatientView | null, spans: readonly LayerSpan[]): void {
-    for (const l of this.layers) l.rebuild?.(patient, spans);
+  rebuild(patient: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry = DEFAULT_SPINE): void {
+    for (const l of this.layers) l.rebuild?.(patient, spans, spine);
+    this.site.position.set(0, spine.target_y_mm, 0.3);
     this.trail.clear();
     this.dirty = true;
   }

@@ -2,10 +2,10 @@
 //! the events, the rings the plots read, the link's and the loop's health, and the trainer's
 //! progress. Network callbacks call `apply`; the frame loop reads. No DOM, no three.js.
 
-import { layerSpans, type LayerSpan } from "../anatomy";
-import type { DeviceView, Event, Health, LiveSample, ServerMessage, SessionView, Time, UnknownMessage } from "../net/protocol";
+import { DEFAULT_SPINE, layerSpans, spineGeometry, type LayerSpan, type SpineGeometry } from "../anatomy";
+import type { Anatomy, DeviceView, Event, Health, LiveSample, ServerMessage, SessionView, Time, TrainerEvent, UnknownMessage, VisualAids } from "../net/protocol";
 import type { LinkState } from "../net/live";
-import { emptyTrainer, readTrainer, readTrainerField, type TrainerNews, type TrainerState } from "../trainer";
+import { applyTrainer, emptyTrainer, type TrainerView } from "../trainer";
 import { Ring } from "./ring";
 
 /** No state frame for this long while connected: the HUD says the data is stale. */
@@ -28,7 +28,9 @@ export const timeS = (t: Time): number => t.sec + t.nsec * 1e-9;
 /** Something the frame loop shows once: a toast and, maybe, a sound. */
 export type News =
   | { kind: "event"; event: Event }
-  | { kind: "trainer"; news: NonNullable<TrainerNews> }
+  | { kind: "trainer"; event: TrainerEvent }
+  | { kind: "session"; session: SessionView }
+  | { kind: "summary" }
   | { kind: "error"; code: string; message: string };
 
 export class Store {
@@ -44,7 +46,12 @@ export class Store {
   events: Event[] = [];
   /** The layers entered on this track, in order (from entered_layer events). */
   entered: string[] = [];
-  trainer: TrainerState = emptyTrainer();
+  trainer: TrainerView = emptyTrainer();
+  /** The session's spine and markers from the server (null before a session: the constants). */
+  anatomy: Anatomy | null = null;
+  spine: SpineGeometry = DEFAULT_SPINE;
+  /** Trainer messages came while no session was running (they belong to the one starting). */
+  private trainerEarly = false;
   /** The last bad frame or server error, for the status line. */
   lastProblem: string | null = null;
   news: News[] = [];
@@ -79,31 +86,34 @@ export class Store {
     this.geometryVersion++;
   }
 
-  /**
-   * A session the server announced only by its session_started event (the protocol sends the
-   * view in snapshots only): the app fetches it from /api/sessions/{id} and hands it here.
-   */
-  adoptSession(s: SessionView): void {
-    if (this.session && this.session.id === s.id && this.session.outcome !== "running") return;
-    this.setSession(s);
+  /** The visual aids on in the session (the server's copy of the options), or null before one. */
+  get aids(): VisualAids | null {
+    return this.session?.options.aids ?? null;
   }
 
-  private setSession(s: SessionView | null): void {
+  private setSession(s: SessionView | null, anatomy: Anatomy | null): void {
     const changed = s?.id !== this.session?.id;
     this.session = s;
-    if (s) {
-      this.spans = layerSpans(s.patient.layers);
-      readTrainerField(this.trainer, s);
+    if (s) this.spans = layerSpans(s.patient.layers);
+    if (s && anatomy !== this.anatomy && (anatomy || changed)) {
+      this.anatomy = anatomy;
+      this.spine = spineGeometry(anatomy);
+      this.geometryVersion++;
     }
     if (changed) {
       this.geometryVersion++;
       this.resetTrack();
       this.pressureTime.clear();
+      const keep = this.trainerEarly ? this.trainer : null;
       this.trainer = emptyTrainer();
+      if (keep) {
+        this.trainer.state = keep.state;
+        this.trainer.log = keep.log;
+      }
+      this.trainerEarly = false;
       this.deepest_mm = 0;
       this.pressureChecks = 0;
       this.t0_s = s ? timeS(s.started) : null;
-      if (s) readTrainerField(this.trainer, s);
     }
   }
 
@@ -122,11 +132,29 @@ export class Store {
         this.lastStateAt = this.now();
         break;
       case "snapshot":
-        this.setSession(m.session);
+        this.setSession(m.session, m.anatomy);
         this.events = m.events.slice(-200);
         this.entered = [];
         for (const e of m.events) if (e.kind === "entered_layer" && e.layer) this.entered.push(e.layer);
-        readTrainerField(this.trainer, m);
+        if (m.trainer) this.trainer.state = m.trainer;
+        break;
+      case "session":
+        this.setSession(m.session, m.anatomy);
+        if (m.session.outcome === "running") {
+          this.events = this.events.filter((e) => timeS(e.time) >= timeS(m.session.started));
+        }
+        this.news.push({ kind: "session", session: m.session });
+        break;
+      case "trainer":
+        if (!this.running) this.trainerEarly = true;
+        this.news.push({ kind: "trainer", event: applyTrainer(this.trainer, m.event, m.state) });
+        break;
+      case "trainer_state":
+        this.trainer.state = m.state;
+        break;
+      case "summary":
+        this.trainer.summary = { session: m.session, summary: m.summary, status: m.status };
+        this.news.push({ kind: "summary" });
         break;
       case "state":
         this.applyState(m.sample, m.recent, m.health);
@@ -141,36 +169,22 @@ export class Store {
     }
   }
 
-  /** A message of a type the protocol does not list yet (the trainer's, issue 6). */
+  /** A message of a type this app does not know (a newer server): said, not acted on. */
   applyUnknown(m: UnknownMessage): void {
-    const news = readTrainer(this.trainer, m);
-    if (news) this.news.push({ kind: "trainer", news });
-  }
-
-  /** The id of the newest session_started event (the session view follows from the HTTP API). */
-  startedId: number | null = null;
-
-  /** Whether `session` is the newest one started (not an older one still shown). */
-  get current(): boolean {
-    return !!this.session && (this.startedId === null || this.session.id === this.startedId);
+    this.lastProblem = `the server sent a message of a type this page does not know: ${m.type}`;
   }
 
   private applyEvent(e: Event): void {
     if (e.kind === "session_started") {
+      // The session itself (its view, its outcome) comes in the `session` message.
       this.events = [];
       this.entered = [];
-      const id = Number(/session (\d+)/.exec(e.detail)?.[1]);
-      this.startedId = Number.isFinite(id) ? id : null;
     }
     this.events.push(e);
     if (this.events.length > 400) this.events.splice(0, this.events.length - 200);
     switch (e.kind) {
       case "session_started":
       case "session_ended":
-        // The session view comes with the next snapshot; mark the outcome now so the HUD is honest.
-        if (e.kind === "session_ended" && this.session) {
-          this.session = { ...this.session, outcome: /interrupted/.test(e.detail) ? "interrupted" : "ended" };
-        }
         break;
       case "entered_layer":
         if (e.layer) this.entered.push(e.layer);
@@ -182,14 +196,8 @@ export class Store {
         if (!this.inTrack) this.resetTrack();
         this.inTrack = true;
         break;
-      default: {
-        const known = ["puncture", "loss_of_resistance", "dural_puncture", "bone_contact", "false_loss_of_resistance"];
-        if (!known.includes(e.kind)) {
-          const news = readTrainer(this.trainer, e);
-          if (news) this.news.push({ kind: "trainer", news });
-          return;
-        }
-      }
+      default:
+        break;
     }
     this.news.push({ kind: "event", event: e });
   }
@@ -250,7 +258,8 @@ export class Store {
   /** The saline gauge's reading: null while the plunger is up. */
   gauge(): { kpa: number; peak: number; lor: boolean } | null {
     const s = this.sample;
-    if (!s || !s.plunger_pressed || s.pressure_kpa === null) return null;
+    // Without the saline syringe on, the plunger presses nothing (the server then sends 0 kPa).
+    if (!s || !s.syringe_fitted || !s.plunger_pressed || s.pressure_kpa === null) return null;
     const lor = this.peakPressure >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= this.peakPressure * LOR_FRACTION && s.pressure_kpa < LOR_MAX_KPA && s.in_tissue;
     return { kpa: s.pressure_kpa, peak: this.peakPressure, lor };
   }
