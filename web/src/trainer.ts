@@ -194,7 +194,7 @@ export function metricRows(m: Metrics): Array<[string, string]> {
     ["Reinsertions", String(m.reinsertions)],
     ["Entry from the midline", num(m.entry_from_midline_mm, 1, " mm")],
     ["Entry from the interspace", num(m.entry_from_interspace_mm, 1, " mm")],
-    ["Vertical angle at the skin", m.vertical_deg === null ? "—" : `${num(m.vertical_deg, 1, "°")} (${num(m.vertical_deviation_deg, 1, "°")} outside 10–15°)`],
+    ["Vertical angle at the skin", m.vertical_deg === null ? "—" : `${num(m.vertical_deg, 1, "°")} (${m.vertical_deviation_deg !== null && Math.abs(m.vertical_deviation_deg) < 0.05 ? "within 10–15°" : `${num(m.vertical_deviation_deg, 1, "°")} outside 10–15°`})`],
     ["Horizontal angle at the skin", m.horizontal_deg === null ? "—" : `${num(m.horizontal_deg, 1, "°")} (${num(m.horizontal_deviation_deg, 1, "°")} from 0°)`],
     ["Peak force", num(m.peak_force_n, 2, " N")],
     ["Duration", secs(m.duration_s)],

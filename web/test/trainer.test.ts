@@ -85,7 +85,7 @@ describe("the summary's rows", () => {
       "Redirections": "0",
       "Entry from the midline": "0.0 mm",
       "Entry from the interspace": "0.0 mm",
-      "Vertical angle at the skin": "12.5° (0.0° outside 10–15°)",
+      "Vertical angle at the skin": "12.5° (within 10–15°)",
       "Horizontal angle at the skin": "0.0° (0.0° from 0°)",
       "Peak force": "12.25 N",
       "Duration": "9.0 s",
