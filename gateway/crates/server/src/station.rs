@@ -152,6 +152,8 @@ impl Refusal {
 
 /// The recording of the session in progress: its thread and the channel that feeds it.
 struct Recording {
+    /// The station's count of samples the recorder had no room for, when this one began.
+    dropped_before: u64,
     tx: std::sync::mpsc::SyncSender<RecMsg>,
     thread: std::thread::JoinHandle<Result<std::path::PathBuf, crate::recording::RecordError>>,
 }
@@ -1355,15 +1357,15 @@ impl Station {
             .ok()
             .and_then(|()| summary.recv_timeout(Duration::from_secs(2)).ok())
             .flatten();
-        self.finish_recording();
+        let dropped = self.finish_recording();
         let (events, view): (Vec<proto::Event>, Option<proto::SessionView>) = self
             .sessions
             .lock()
             .map(|s| (s.events.iter().cloned().collect(), s.current.clone()))
             .unwrap_or_default();
-        if let Err(e) = self
-            .store
-            .end_session(i64::from(id), outcome, &events, summary.as_ref())
+        if let Err(e) =
+            self.store
+                .end_session(i64::from(id), outcome, &events, summary.as_ref(), dropped)
         {
             tracing::error!(session = id, error = %e, "the session's end could not be stored");
         }
@@ -1455,7 +1457,11 @@ impl Station {
             *slot = Some(tx.clone());
         }
         if let Ok(mut slot) = self.recording.lock() {
-            *slot = Some(Recording { tx, thread });
+            *slot = Some(Recording {
+                dropped_before: self.recorder_dropped.load(Ordering::Relaxed),
+                tx,
+                thread,
+            });
         }
         tracing::info!(session = view.id, path = %path.display(), "recording");
         Ok(())
@@ -1463,16 +1469,24 @@ impl Station {
 
     /// Closes the recording's feed; its thread writes what is queued, finishes the file and
     /// says so in the log (joined at shutdown, never on the async side).
-    fn finish_recording(&self) {
+    /// Returns the samples of this recording the recorder had no room for (0 under normal load).
+    fn finish_recording(&self) -> u64 {
         if let Ok(mut slot) = self.recording_tx.write() {
             *slot = None;
         }
-        let Some(Recording { tx, thread }) = self.recording.lock().ok().and_then(|mut r| r.take())
+        let Some(Recording {
+            dropped_before,
+            tx,
+            thread,
+        }) = self.recording.lock().ok().and_then(|mut r| r.take())
         else {
-            return;
+            return 0;
         };
         drop(tx);
-        let dropped = self.recorder_dropped.load(Ordering::Relaxed);
+        let dropped = self
+            .recorder_dropped
+            .load(Ordering::Relaxed)
+            .saturating_sub(dropped_before);
         let waiter = std::thread::spawn(move || match thread.join() {
             Ok(Ok(path)) => {
                 tracing::info!(path = %path.display(), dropped_samples = dropped, "session saved")
@@ -1483,6 +1497,7 @@ impl Station {
         if let Ok(mut f) = self.finishing.lock() {
             f.push(waiter);
         }
+        dropped
     }
 
     fn publish(&self, event: proto::Event) {

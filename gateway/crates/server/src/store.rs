@@ -75,6 +75,7 @@ CREATE TABLE challenges (
 );
 CREATE INDEX challenges_by_session ON challenges(session_id);
 ALTER TABLE sessions ADD COLUMN attempt_outcome TEXT;
+ALTER TABLE sessions ADD COLUMN dropped_samples INTEGER;
 "#,
 ];
 
@@ -121,6 +122,8 @@ pub struct SessionRow {
     pub score: Option<i64>,
     /// The attempt's outcome: `success`, `failed` or `dural_puncture`.
     pub attempt_outcome: Option<String>,
+    /// Samples the recorder had no room for (0 under normal load), once the session ended.
+    pub dropped_samples: Option<i64>,
 }
 
 /// A challenge's result in a session.
@@ -228,6 +231,7 @@ pub trait SessionStore: Send + Sync {
         outcome: proto::Outcome,
         events: &[proto::Event],
         summary: Option<&tuohy_trainer::Summary>,
+        dropped_samples: u64,
     ) -> Result<(), StoreError>;
     /// A trainee's attempt summaries, oldest first.
     fn summaries_of(&self, trainee: &str) -> Result<Vec<tuohy_trainer::Summary>, StoreError>;
@@ -326,10 +330,11 @@ impl SqliteStore {
             recording: r.get(8)?,
             score: r.get(9)?,
             attempt_outcome: r.get(10)?,
+            dropped_samples: r.get(11)?,
         })
     }
 
-    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
+    const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome, s.dropped_samples FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
 }
 
 impl SessionStore for SqliteStore {
@@ -389,10 +394,12 @@ impl SessionStore for SqliteStore {
         outcome: proto::Outcome,
         events: &[proto::Event],
         summary: Option<&tuohy_trainer::Summary>,
+        dropped_samples: u64,
     ) -> Result<(), StoreError> {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
-            tx.execute("UPDATE sessions SET outcome = ?1, ended_at_s = ?2 WHERE id = ?3", params![outcome_name(outcome), now_s(), id])?;
+            let dropped = i64::try_from(dropped_samples).unwrap_or(i64::MAX);
+            tx.execute("UPDATE sessions SET outcome = ?1, ended_at_s = ?2, dropped_samples = ?3 WHERE id = ?4", params![outcome_name(outcome), now_s(), dropped, id])?;
             Self::insert_events(&tx, id, events)?;
             if let Some(s) = summary {
                 let json = serde_json::to_string(s).unwrap_or_default();
@@ -597,6 +604,7 @@ mod tests {
                     event(proto::EventKind::LossOfResistance, 9_000_000_000),
                 ],
                 None,
+                0,
             )
             .unwrap();
         let b = store

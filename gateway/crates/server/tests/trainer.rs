@@ -213,6 +213,11 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         .unwrap();
     assert_eq!(detail.session.score, Some(summary.score));
     assert_eq!(detail.session.attempt_outcome.as_deref(), Some("success"));
+    assert_eq!(
+        detail.session.dropped_samples,
+        Some(0),
+        "the recorder kept up"
+    );
     assert!(
         detail
             .challenges

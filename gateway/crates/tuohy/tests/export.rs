@@ -101,7 +101,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
     }
     rec.finish().unwrap();
     store
-        .end_session(id, proto::Outcome::Ended, &[], None)
+        .end_session(id, proto::Outcome::Ended, &[], None, 0)
         .unwrap();
     drop(store);
 
@@ -156,5 +156,39 @@ fn export_writes_the_thesis_logs_and_the_summary() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no session 999"));
+
+    // A truncated recording (a crash's) exports as far as it goes, and says so.
+    let file = data.join("recordings/s.mcap");
+    let whole = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &whole[..whole.len() * 2 / 3]).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args([
+            "export",
+            &id.to_string(),
+            "--csv",
+            csv.to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("was not finished"));
+    // A corrupt one is refused with a sentence and exit code 2.
+    std::fs::write(&file, b"\x89MCAP0\r\nthis is not a recording").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args([
+            "export",
+            &id.to_string(),
+            "--csv",
+            csv.to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("s.mcap") && err.lines().count() == 1, "{err}");
     std::fs::remove_dir_all(&data).unwrap();
 }
