@@ -150,6 +150,8 @@ pub struct RecordedInputs {
     pub plunger_pressed: Option<bool>,
     /// The sliders, when they changed at this frame.
     pub influences: Option<tuohy_model::Influences>,
+    /// Whether the stylus felt the patient's surface instead of the needle model.
+    pub palpating: Option<bool>,
 }
 
 /// Commands that only some backends act on.

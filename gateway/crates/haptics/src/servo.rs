@@ -49,12 +49,22 @@ pub struct Sample {
     pub syringe_fitted: bool,
     /// Whether the plunger is pressed.
     pub plunger_pressed: bool,
+    /// Whether the stylus felt the patient's surface (palpation) instead of the needle model.
+    pub palpating: bool,
     /// The safety layer's gain this tick (0 to 1).
     pub safety_gain: f64,
     /// Whether the safety layer is holding the force at zero.
     pub force_cut: bool,
     /// Whether the device's limit cut the force.
     pub clamped: bool,
+}
+
+/// A surface the stylus can feel instead of the needle model (the back's skin, with its spinous
+/// processes, under the palpating finger). Called on the servo thread: it must not allocate,
+/// lock or block.
+pub trait Surface: Send + Sync {
+    /// The surface's force on a stylus tip at `tip_mm` (patient frame), N.
+    fn force_n(&self, tip_mm: &Vector3<f64>) -> Vector3<f64>;
 }
 
 /// What the gateway can ask of the loop.
@@ -66,6 +76,8 @@ pub enum Command {
     SetSyringe(bool),
     /// Presses or releases the plunger (the keyboard's equivalent of holding button 2).
     SetPlunger(bool),
+    /// Feels the patient's surface (palpation, swabbing) instead of the needle model, or back.
+    SetPalpation(bool),
     /// For the device itself (the simulated hand's target).
     Device(DeviceCommand),
 }
@@ -180,6 +192,10 @@ pub struct ServoChannels {
     pub models: rtrb::Producer<Box<Model>>,
     /// Models the loop has replaced, to be dropped here.
     pub retired: rtrb::Consumer<Box<Model>>,
+    /// A new patient's surface for palpation; it takes effect with the next model.
+    pub surfaces: rtrb::Producer<Box<dyn Surface>>,
+    /// Surfaces the loop has replaced, to be dropped here.
+    pub retired_surfaces: rtrb::Consumer<Box<dyn Surface>>,
     /// The loop's statistics.
     pub stats: Arc<LoopStats>,
 }
@@ -204,6 +220,10 @@ pub struct Servo<C: Clock> {
     commands: rtrb::Consumer<Command>,
     models: rtrb::Consumer<Box<Model>>,
     retired: rtrb::Producer<Box<Model>>,
+    surface: Option<Box<dyn Surface>>,
+    surfaces: rtrb::Consumer<Box<dyn Surface>>,
+    retired_surfaces: rtrb::Producer<Box<dyn Surface>>,
+    palpating: bool,
     stats: Arc<LoopStats>,
     armed: ArmSwitch,
     last_in_tissue: bool,
@@ -242,6 +262,8 @@ impl<C: Clock> Servo<C> {
         let (commands_tx, commands_rx) = rtrb::RingBuffer::new(config.command_capacity.max(1));
         let (models_tx, models_rx) = rtrb::RingBuffer::new(2);
         let (retired_tx, retired_rx) = rtrb::RingBuffer::new(4);
+        let (surfaces_tx, surfaces_rx) = rtrb::RingBuffer::new(2);
+        let (retired_surfaces_tx, retired_surfaces_rx) = rtrb::RingBuffer::new(4);
         let stats = Arc::new(LoopStats::default());
         let armed = ArmSwitch(Arc::new(AtomicBool::new(config.start_armed)));
         let servo = Self {
@@ -256,6 +278,10 @@ impl<C: Clock> Servo<C> {
             commands: commands_rx,
             models: models_rx,
             retired: retired_tx,
+            surface: None,
+            surfaces: surfaces_rx,
+            retired_surfaces: retired_surfaces_tx,
+            palpating: false,
             stats: Arc::clone(&stats),
             tick: 0,
             last_start_ns: None,
@@ -271,6 +297,8 @@ impl<C: Clock> Servo<C> {
             commands: commands_tx,
             models: models_tx,
             retired: retired_rx,
+            surfaces: surfaces_tx,
+            retired_surfaces: retired_surfaces_rx,
             stats,
         };
         Ok((servo, channels))
@@ -322,6 +350,7 @@ impl<C: Clock> Servo<C> {
                 }
                 Command::SetSyringe(on) => self.syringe_fitted = on,
                 Command::SetPlunger(on) => self.plunger_command = on,
+                Command::SetPalpation(on) => self.palpating = on,
                 Command::Device(c) => device.command(&c),
             }
         }
@@ -334,10 +363,25 @@ impl<C: Clock> Servo<C> {
         {
             let old = std::mem::replace(&mut self.model, new);
             self.model_generation = self.model_generation.wrapping_add(1);
+            self.take_surface();
             if let Err(rtrb::PushError::Full(old)) = self.retired.push(old) {
                 // Cannot happen (a slot was free); never free a model here: leak it instead.
                 std::mem::forget(old);
             }
+        }
+    }
+
+    /// A waiting surface replaces the current one, the old one handed back to be freed off this
+    /// thread (and kept, never freed here, if it cannot be).
+    fn take_surface(&mut self) {
+        if self.retired_surfaces.slots() == 0 {
+            return;
+        }
+        if let Ok(new) = self.surfaces.pop()
+            && let Some(old) = self.surface.replace(new)
+            && let Err(rtrb::PushError::Full(old)) = self.retired_surfaces.push(old)
+        {
+            std::mem::forget(old);
         }
     }
 
@@ -392,6 +436,13 @@ impl<C: Clock> Servo<C> {
         if let Some(influences) = recorded.influences {
             let _refused = self.model.set_influences(influences).is_err();
         }
+        if let Some(on) = recorded.palpating {
+            self.palpating = on;
+        }
+        if self.surface.is_none() {
+            self.take_surface(); // the first one needs no model to come with it
+        }
+        let palpating = self.palpating && self.surface.is_some();
         let dt_s = period_ns.min(100_000_000) as f64 * 1e-9;
         let input = ModelInput {
             dt_s,
@@ -401,19 +452,38 @@ impl<C: Clock> Servo<C> {
             syringe_fitted: self.syringe_fitted,
             plunger_pressed,
         };
-        let out = self.model.step(&input);
-        self.last_in_tissue = out.in_tissue;
-        if out.flags.0 != 0 {
-            // Bad input or a quarantined model force: cut, and re-engage only once it is small.
-            self.cut(FaultCause::NonFinite);
-        }
-
-        let lateral = out.restriction_n + out.skin_friction_n;
         let limit = self.map.limit_n(state.motor_temperature);
-        let (mut force_patient, clamped) =
-            self.map
-                .render(out.force.axial_n, &out.axis, &lateral, limit);
-        let model_force = out.force_n.norm();
+        let (out, mut force_patient, clamped, model_force) = match &self.surface {
+            // Palpating: the finger feels the back's surface; the needle model is not stepped.
+            Some(surface) if palpating => {
+                let f = surface.force_n(&tip_mm);
+                let (rendered, clamped) = self.map.render(0.0, &Vector3::zeros(), &f, limit);
+                let out = ModelOutput {
+                    direction: if direction.norm() > 1e-9 {
+                        direction.normalize()
+                    } else {
+                        direction
+                    },
+                    force_n: f,
+                    ..ModelOutput::default()
+                };
+                (out, rendered, clamped, f.norm())
+            }
+            _ => {
+                let out = self.model.step(&input);
+                if out.flags.0 != 0 {
+                    // Bad input or a quarantined model force: cut, and re-engage only once small.
+                    self.cut(FaultCause::NonFinite);
+                }
+                let lateral = out.restriction_n + out.skin_friction_n;
+                let (rendered, clamped) =
+                    self.map
+                        .render(out.force.axial_n, &out.axis, &lateral, limit);
+                let model_force = out.force_n.norm();
+                (out, rendered, clamped, model_force)
+            }
+        };
+        self.last_in_tissue = out.in_tissue;
         if !force_patient.iter().all(|f| f.is_finite()) || !model_force.is_finite() {
             self.cut(FaultCause::NonFinite);
             force_patient = Vector3::zeros();
@@ -444,6 +514,7 @@ impl<C: Clock> Servo<C> {
             rendered_force_n: force_device,
             syringe_fitted: self.syringe_fitted,
             plunger_pressed,
+            palpating,
             safety_gain: gain,
             force_cut: gain == 0.0,
             clamped,

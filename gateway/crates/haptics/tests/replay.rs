@@ -99,6 +99,7 @@ fn frames(samples: &[Sample]) -> Vec<ReplayFrame> {
                     syringe_fitted: Some(s.syringe_fitted),
                     plunger_pressed: Some(s.plunger_pressed),
                     influences: changed,
+                    palpating: Some(s.palpating),
                 },
             }
         })

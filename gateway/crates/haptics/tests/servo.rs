@@ -515,3 +515,43 @@ fn a_panic_in_the_tick_stops_the_thread_with_zero_force() {
     assert_eq!(t.stop(), StopReason::Panicked);
     assert_eq!(*written.lock().unwrap().last().unwrap(), Vector3::zeros());
 }
+
+/// A flat skin at z = 0 that pushes back at 0.5 N per mm pressed in.
+struct FlatBack;
+
+impl tuohy_haptics::servo::Surface for FlatBack {
+    fn force_n(&self, tip_mm: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(0.0, 0.0, (-tip_mm.z * 0.5).max(0.0))
+    }
+}
+
+#[test]
+fn palpating_feels_the_surface_and_leaves_the_needle_model_alone() {
+    let (mut s, mut ch, clock) = servo(ServoConfig::default());
+    let mut dev = pushing_hand(); // pushes 30 mm in along the needle
+    ch.surfaces.push(Box::new(FlatBack)).ok().unwrap();
+    ch.commands.push(Command::SetPalpation(true)).unwrap();
+    let out = run(&mut s, &mut ch, &clock, &mut dev, 3000);
+    let last = out.last().unwrap();
+    assert!(last.palpating);
+    assert!(
+        out.iter().all(|x| !x.model.in_tissue),
+        "the needle never entered"
+    );
+    // The hand pushes 10 N against a 0.5 N/mm surface capped by the device: the rendered force
+    // points up out of the back and holds the tip at the surface's depth.
+    assert!(last.rendered_force_n.z > 1.0, "{:?}", last.rendered_force_n);
+    assert!(last.tip_mm.z < 0.0 && last.tip_mm.z > -30.0);
+    assert!(
+        out.iter().all(|x| x.model.t_s == 0.0),
+        "the model was not stepped"
+    );
+    // Back to the needle: the model steps again. The tip, pressed below the skin by the finger,
+    // never crossed the skin as a needle: no track, so no sudden puncture.
+    ch.commands.push(Command::SetPalpation(false)).unwrap();
+    let out = run(&mut s, &mut ch, &clock, &mut dev, 200);
+    let last = out.last().unwrap();
+    assert!(!last.palpating);
+    assert!(last.model.t_s > 0.1);
+    assert!(!last.model.in_tissue);
+}

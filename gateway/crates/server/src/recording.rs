@@ -139,6 +139,9 @@ pub struct TickInput {
     /// The sliders, in the first tick and whenever they changed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub influences: Option<proto::InfluencesMsg>,
+    /// Whether the stylus felt the patient's back (palpation, swabbing) instead of the needle.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub palpating: bool,
 }
 
 /// A `/tuohy/sample` message: what the HUD and the player show of a tick, and the tick's input.
@@ -271,6 +274,7 @@ impl DeviceInput {
                 syringe_fitted: Some(self.syringe_fitted),
                 plunger_pressed: Some(self.plunger_pressed),
                 influences: i.influences.map(influences_of),
+                palpating: Some(i.palpating),
             },
         }
     }
@@ -493,6 +497,7 @@ impl Recorder {
                 velocity_mm_s: s.device.velocity_mm_s.into(),
                 motor_temperature: s.device.motor_temperature,
                 influences: changed.as_ref().map(influences_msg),
+                palpating: s.palpating,
             },
         );
         let mut buf = std::mem::take(&mut self.buffer);

@@ -472,6 +472,8 @@ pub struct Station {
     commands: Mutex<rtrb::Producer<Command>>,
     arm: ArmSwitch,
     models: Mutex<rtrb::Producer<Box<Model>>>,
+    /// New patients' backs for palpation, to the loop with their models.
+    surfaces: Mutex<rtrb::Producer<Box<dyn tuohy_haptics::servo::Surface>>>,
     stats: Arc<LoopStats>,
     latest: watch::Sender<Option<Arc<Latest>>>,
     health: RwLock<proto::Health>,
@@ -658,10 +660,21 @@ impl Station {
         let (runner, channels) = match device {
             Opened::Replay(device) => {
                 // The replay's clock is the recording's: the model steps by the recorded periods.
-                let (mut servo, channels) =
+                let (mut servo, mut channels) =
                     Servo::new(device.clock(), model, &facts, servo_config).map_err(servo_error)?;
                 if let Some(t) = device.previous_tick_ns() {
                     servo.continue_from(t);
+                }
+                // The recorded patient's back, for the ticks the trainee palpated.
+                if let Some(r) = &replaying {
+                    let o = &r.setup.session;
+                    let stack =
+                        ScaledStack::for_patient(&params.stack, &patient_of(&o.patient.patient)?);
+                    if let Ok(anatomy) =
+                        tuohy_trainer::Anatomy::new(&stack, o.options.spine_flexion)
+                    {
+                        let _pushed = channels.surfaces.push(Box::new(anatomy)).is_ok();
+                    }
                 }
                 let thread = ServoThread::spawn(servo, device, options).map_err(thread_error)?;
                 tracing::info!(backend = facts.backend, path = %config.station.device, "replaying a recording");
@@ -690,6 +703,8 @@ impl Station {
             commands,
             models,
             retired,
+            surfaces,
+            retired_surfaces,
             stats,
         } = channels;
         std::fs::create_dir_all(&config.station.data_dir).map_err(|e| {
@@ -726,6 +741,7 @@ impl Station {
             commands: Mutex::new(commands),
             arm,
             models: Mutex::new(models),
+            surfaces: Mutex::new(surfaces),
             stats,
             latest,
             health: RwLock::new(proto::Health {
@@ -782,7 +798,7 @@ impl Station {
                         tuohy_haptics::rt::try_realtime(p);
                     }
                     let trainer = station.trainer_rx.lock().ok().and_then(|mut r| r.take());
-                    station.pump(samples, retired, trainer)
+                    station.pump(samples, retired, retired_surfaces, trainer)
                 })
                 .map_err(|e| anyhow_like::msg(format!("cannot start the pump thread: {e}")))?
         };
@@ -1103,7 +1119,11 @@ impl Station {
             }
             M::SetTool { tool } => {
                 self.tool.store(tool_code(tool), Ordering::Relaxed);
-                true
+                // The finger and the swab feel the back's surface; the needles, the model.
+                self.command(Command::SetPalpation(matches!(
+                    tool,
+                    proto::Tool::Palpation | proto::Tool::Swab
+                )))
             }
             M::Mark {} | M::RemoveNeedle {} | M::FixCatheter {} => self.attempt_running()?,
             M::RotateBevel { deg } => {
@@ -1298,8 +1318,12 @@ impl Station {
             })
             .is_ok();
         // A new attempt starts with the needle bare in hand: no syringe left on from the last.
-        let _sent =
-            self.command(Command::SetSyringe(false)) && self.command(Command::SetPlunger(false));
+        let _sent = self.command(Command::SetSyringe(false))
+            && self.command(Command::SetPlunger(false))
+            && self.command(Command::SetPalpation(false));
+        if let Ok(mut q) = self.surfaces.lock() {
+            let _full = q.push(Box::new(anatomy.clone())).is_err(); // then the patient has no back to feel
+        }
         self.tool
             .store(tool_code(proto::Tool::Tuohy), Ordering::Relaxed);
         if models.push(Box::new(model)).is_err() {
@@ -1554,6 +1578,7 @@ impl Station {
         &self,
         mut samples: rtrb::Consumer<Sample>,
         mut retired: rtrb::Consumer<Box<Model>>,
+        mut retired_surfaces: rtrb::Consumer<Box<dyn tuohy_haptics::servo::Surface>>,
         trainer: Option<std::sync::mpsc::Receiver<TrainerMsg>>,
     ) {
         let mut attempt: Option<Attempt> = None;
@@ -1636,6 +1661,9 @@ impl Station {
             }
             while let Ok(old) = retired.pop() {
                 drop(old); // freed here, off the servo thread
+            }
+            while let Ok(old) = retired_surfaces.pop() {
+                drop(old);
             }
             // A replay played to its end: its attempt is summed up.
             if let Some(check) = &self.replay_check

@@ -75,6 +75,7 @@ fn sample(i: u64, t_ns: u64) -> RecordedSample {
         velocity_mm_s: [0.0, 0.0, -10.0],
         motor_temperature: None,
         influences: None,
+        palpating: false,
     };
     RecordedSample::of(live, input)
 }

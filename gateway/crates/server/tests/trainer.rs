@@ -277,3 +277,83 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     );
     replay.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_palpating_finger_feels_the_back_and_marks_the_interspace() {
+    let server = Server::start().await;
+    let mut ws = connect(&server.url()).await;
+    send(&mut ws, &hello(Role::Control)).await;
+    next_msg(&mut ws).await;
+    next_msg(&mut ws).await;
+    send(&mut ws, &target(-8.0)).await;
+    send(
+        &mut ws,
+        &ClientMessage::StartSession {
+            trainee: "resident-06".into(),
+            patient: PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.70,
+                age_years: 30.0,
+            },
+            mode: "local_anaesthesia".into(),
+            options: SessionOptions {
+                seed: Some(4),
+                ..SessionOptions::default()
+            },
+        },
+    )
+    .await;
+    wait_for(&mut ws, 3.0, |m| matches!(m, ServerMessage::Session { .. })).await;
+    // Force comes in once the hand has been still and free a moment (the safety layer's ramp).
+    wait_for(
+        &mut ws,
+        5.0,
+        |m| matches!(m, ServerMessage::State { sample, .. } if sample.safety_gain == 1.0),
+    )
+    .await;
+    send(
+        &mut ws,
+        &ClientMessage::SetTool {
+            tool: Tool::Palpation,
+        },
+    )
+    .await;
+    // The finger presses 4 mm into the back over L3's spinous process (y = +18 mm).
+    send(
+        &mut ws,
+        &ClientMessage::HandTarget {
+            position_mm: [0.0, 18.0, -4.0],
+            vertical_deg: 0.0,
+            horizontal_deg: 0.0,
+            buttons: 0,
+        },
+    )
+    .await;
+    let pressed = wait_for(
+        &mut ws,
+        3.0,
+        |m| matches!(m, ServerMessage::State { sample, .. } if sample.rendered_force_n[2] > 0.3),
+    )
+    .await;
+    let ServerMessage::State { sample, .. } = pressed else {
+        unreachable!()
+    };
+    assert!(!sample.in_tissue, "the finger does not cut");
+    assert_eq!(sample.tool, Tool::Palpation);
+    // Marking the spot changes the trainer's state without an event: it says so.
+    send(&mut ws, &ClientMessage::Mark {}).await;
+    match wait_for(&mut ws, 3.0, |m| {
+        matches!(
+            m,
+            ServerMessage::TrainerState { .. } | ServerMessage::Trainer { .. }
+        )
+    })
+    .await
+    {
+        ServerMessage::TrainerState { state } | ServerMessage::Trainer { state, .. } => {
+            assert!(state.mark_mm.is_some(), "the mark is made");
+        }
+        _ => unreachable!(),
+    }
+    server.stop().await;
+}

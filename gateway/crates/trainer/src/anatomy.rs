@@ -314,6 +314,12 @@ impl Anatomy {
     }
 }
 
+impl tuohy_haptics::servo::Surface for Anatomy {
+    fn force_n(&self, tip_mm: &Vector3<f64>) -> Vector3<f64> {
+        self.palpation_force_n(tip_mm)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]

@@ -95,6 +95,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
             velocity_mm_s: [0.0, 0.0, -10.0],
             motor_temperature: None,
             influences: None,
+            palpating: false,
         };
         rec.recorded_sample(t, &RecordedSample::of(s, input))
             .unwrap();

@@ -142,6 +142,7 @@ impl Rig {
             rendered_force_n: Vector3::zeros(),
             syringe_fitted: self.syringe,
             plunger_pressed: self.plunger,
+            palpating: false,
             safety_gain: 1.0,
             force_cut: false,
             clamped: false,
