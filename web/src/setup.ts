@@ -11,11 +11,26 @@ import { ApiError, fetchDevice, fetchPatient, fetchSessions } from "./net/api";
 import type { ClientMessage, PatientSpec, PatientView, Tip, VisualAids } from "./net/protocol";
 import type { Posture } from "./scene/view";
 
+/** The thesis's thin and obese patients (section 4.1: S = 1.095 and 1.830) and an average one,
+ *  as the trainer's presets have them (gateway/crates/trainer/src/settings.rs). */
 export const PRESETS: Record<string, PatientSpec> = {
-  thin: { weight_kg: 52, height_m: 1.75, age_years: 24 },
+  thin: { weight_kg: 58.2, height_m: 1.72, age_years: 19 },
   average: { weight_kg: 70, height_m: 1.7, age_years: 30 },
-  obese: { weight_kg: 120, height_m: 1.62, age_years: 45 },
+  obese: { weight_kg: 119.5, height_m: 1.56, age_years: 34 },
 };
+
+/** The population a random patient is drawn from, uniformly (the trainer's RANDOM_* ranges). */
+export const RANDOM_RANGES = { weight_kg: [50, 120], height_m: [1.5, 1.9], age_years: [18, 65] } as const;
+
+/** A patient drawn from RANDOM_RANGES with `rand` (0..1), rounded as the form shows it. */
+export function randomPatient(rand: () => number = Math.random): PatientSpec {
+  const draw = ([lo, hi]: readonly [number, number]) => lo + (hi - lo) * rand();
+  return {
+    weight_kg: Math.round(draw(RANDOM_RANGES.weight_kg) * 10) / 10,
+    height_m: Math.round(draw(RANDOM_RANGES.height_m) * 100) / 100,
+    age_years: Math.round(draw(RANDOM_RANGES.age_years)),
+  };
+}
 
 export interface Choice {
   start: Extract<ClientMessage, { type: "start_session" }>;
@@ -65,7 +80,7 @@ export class Setup {
   }
 
   private applyPreset(name: string): void {
-    const p = PRESETS[name] ?? PRESETS.average!;
+    const p = name === "random" ? randomPatient() : (PRESETS[name] ?? PRESETS.average!);
     this.height.value = p.height_m.toFixed(2);
     this.weight.value = String(p.weight_kg);
     this.age.value = String(p.age_years);
