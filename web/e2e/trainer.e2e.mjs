@@ -241,7 +241,12 @@ describe("the web trainer", () => {
     for (const id of ["#h-depth", "#h-force", "#h-vert", "#h-horiz"]) assert.equal(await p.textContent(id), "off (aid)", id);
     assert.equal(await p.isVisible("#p-force"), false, "the force plot is hidden");
     assert.equal(await p.isVisible("#p-force-off"), true);
-    assert.match(await p.textContent("#h-tissue"), /^(Subcutaneous fat|Supraspinous ligament)$/, "the layers aid is still on");
+    // The layers aid is still on: the tissue's name shows (on the HUD's next refresh).
+    await until(
+      () => p.textContent("#h-tissue").then((x) => /^(Subcutaneous fat|Supraspinous ligament)$/.test(x)),
+      3000,
+      "the tissue's name, the layers aid being on",
+    );
     await p.screenshot({ path: join(SHOTS, "8-aids-off.png") });
     await p.keyboard.press("Escape");
     await until(() => p.textContent("#s-aids").then((x) => x.startsWith("Visual aids on:")), 5000, "the summary's aids");
