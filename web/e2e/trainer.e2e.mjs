@@ -44,7 +44,7 @@ describe("the web trainer", () => {
     assert.deepEqual(ids.filter((id, i) => ids.indexOf(id) !== i), [], "every id on the page is unique");
     // The set-up's live preview follows the presets.
     await p.click("[data-preset=obese]");
-    await until(() => p.textContent("#pv-bmi").then((t) => t.startsWith("45.7")), 3000, "the obese preview (BMI 45.7)");
+    await until(() => p.textContent("#pv-bmi").then((t) => t.startsWith("49.1")), 3000, "the thesis's obese patient (BMI 49.1)");
     const obeseDse = parseFloat(await p.textContent("#pv-dse"));
     await p.click("[data-preset=average]");
     await until(() => p.textContent("#pv-bmi").then((t) => t.startsWith("24.2")), 3000, "the average preview (BMI 24.2)");
