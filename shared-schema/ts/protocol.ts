@@ -214,7 +214,7 @@ export type PatientPreset = { "preset": "thin" } | { "preset": "average" } | { "
 /**
  * The draw's seed.
  */
-seed: number, };
+seed: number, } | { "preset": "custom" };
 
 export type Difficulty = { 
 /**

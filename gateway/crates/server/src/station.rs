@@ -418,17 +418,22 @@ fn patient_of(p: &proto::PatientSpec) -> anyhow_like::Result<Patient> {
     Patient::new(p.weight_kg, p.height_m, p.age_years).map_err(|e| anyhow_like::msg(e.to_string()))
 }
 
-/// The trainer's set-up from a session's options.
+/// The trainer's set-up from a session's patient and options.
 fn trainer_config(
     mode: tuohy_trainer::Mode,
+    patient: &proto::PatientSpec,
     o: &proto::SessionOptions,
     patient_from_device: UnitQuaternion<f64>,
 ) -> tuohy_trainer::TrainerConfig {
     tuohy_trainer::TrainerConfig {
         mode,
         difficulty: tuohy_trainer::Difficulty {
-            // The patient itself is the session's; the preset only names a drawn one.
-            patient: tuohy_trainer::PatientPreset::Average,
+            // The patient itself is the session's; the preset names it if it is one.
+            patient: tuohy_trainer::PatientPreset::of(
+                patient.weight_kg,
+                patient.height_m,
+                patient.age_years,
+            ),
             spine_flexion: o.spine_flexion,
             aids: o.aids,
             false_lor: o.false_lor,
@@ -946,6 +951,7 @@ impl Station {
         let trainer = tuohy_trainer::Trainer::new(
             trainer_config(
                 mode,
+                &s.patient.patient,
                 &s.options,
                 self.servo_config.patient_from_device.isometry.rotation,
             ),
@@ -1246,6 +1252,7 @@ impl Station {
         let trainer = tuohy_trainer::Trainer::new(
             trainer_config(
                 trainer_mode,
+                &patient,
                 &options,
                 self.servo_config.patient_from_device.isometry.rotation,
             ),

@@ -55,12 +55,29 @@ pub enum PatientPreset {
         /// The draw's seed.
         seed: u64,
     },
+    /// Measures of the trainee's own choosing: the session's patient says what they are.
+    Custom,
 }
 
 impl PatientPreset {
-    /// The patient's measures.
+    /// The preset the session's patient is, if any (to 0.01 kg, mm and year); else `Custom`.
+    pub fn of(weight_kg: f64, height_m: f64, age_years: f64) -> Self {
+        let same = |p: &Patient| {
+            (p.weight_kg() - weight_kg).abs() < 0.01
+                && (p.height_m() - height_m).abs() < 0.001
+                && (p.age_years() - age_years).abs() < 0.01
+        };
+        [Self::Thin, Self::Average, Self::Obese]
+            .into_iter()
+            .find(|preset| preset.patient().is_ok_and(|p| same(&p)))
+            .unwrap_or(Self::Custom)
+    }
+
+    /// The patient's measures (`Custom` has none of its own: the session's patient has them,
+    /// and asking gives the patient's error for missing measures).
     pub fn patient(&self) -> Result<Patient, PatientError> {
         match *self {
+            Self::Custom => Patient::new(f64::NAN, f64::NAN, f64::NAN),
             Self::Thin => Patient::new(58.2, 1.72, 19.0),
             Self::Average => Patient::new(70.0, 1.70, 30.0),
             Self::Obese => Patient::new(119.5, 1.56, 34.0),
@@ -197,5 +214,14 @@ mod tests {
             assert!((RANDOM_HEIGHT_M.0..RANDOM_HEIGHT_M.1).contains(&p.height_m()));
             assert!((RANDOM_AGE_YEARS.0..RANDOM_AGE_YEARS.1).contains(&p.age_years()));
         }
+    }
+
+    #[test]
+    fn a_sessions_patient_is_named_by_its_preset_or_custom() {
+        assert_eq!(PatientPreset::of(58.2, 1.72, 19.0), PatientPreset::Thin);
+        assert_eq!(PatientPreset::of(119.5, 1.56, 34.0), PatientPreset::Obese);
+        assert_eq!(PatientPreset::of(70.0, 1.70, 30.0), PatientPreset::Average);
+        assert_eq!(PatientPreset::of(64.0, 1.66, 27.0), PatientPreset::Custom);
+        assert!(PatientPreset::Custom.patient().is_err());
     }
 }
