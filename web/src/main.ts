@@ -463,7 +463,7 @@ function frame(now: number): void {
         for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-tool]")) b.setAttribute("aria-pressed", String(b.dataset.tool === shownTool));
       }
       const f: Frame = { sample: s, spans: store.spans, track: pose, aids: sceneAids(), trainer: td, t: now / 1000 };
-      perf.part("3d", () => view?.render(f, live.state.kind === "open"));
+      perf.part("3d", () => view?.render(f));
       // The force-depth plot is the force readout, against depth: hidden when either aid is off.
       const forcePlot = va.force_readout && va.depth;
       el("p-force").hidden = !forcePlot;

@@ -9,6 +9,7 @@ import { spineDepths } from "../scene/spine";
 import { SHAFT_MM } from "../scene/needle";
 import type { TrackPose } from "../state/track";
 import type { TrainerDraw } from "../scene/layer";
+import { ObservedSize } from "./size";
 
 /** What the cross-section shows besides the needle: the aids and the trainer's things. */
 export interface SectionExtras {
@@ -22,21 +23,30 @@ const hex = (c: number) => `#${c.toString(16).padStart(6, "0")}`;
 
 export class SectionView {
   private readonly g: CanvasRenderingContext2D | null;
+  private readonly client: ObservedSize;
   private w = 0;
   private h = 0;
   /** Pixels per mm and the pixel of (y = 0, z = 0). */
   private k = 1;
   private ox = 0;
   private oy = 0;
+  /** The still part, drawn offscreen, and what it was drawn for. */
+  private bg: HTMLCanvasElement | null = null;
+  private bgKey = "";
+  private bgSpans: readonly LayerSpan[] | null = null;
+  private bgSpine: SpineGeometry | null = null;
+  /** What the last drawing showed. */
+  private lastKey = "";
 
   constructor(readonly canvas: HTMLCanvasElement) {
     this.g = canvas.getContext("2d");
+    this.client = new ObservedSize(canvas, () => (this.lastKey = ""));
   }
 
   private fit(spans: readonly LayerSpan[]): void {
     const dpr = Math.min(2, window.devicePixelRatio || 1);
-    const cw = Math.round(this.canvas.clientWidth * dpr);
-    const ch = Math.round(this.canvas.clientHeight * dpr);
+    const cw = Math.round(this.client.width * dpr);
+    const ch = Math.round(this.client.height * dpr);
     if (cw !== this.canvas.width || ch !== this.canvas.height) {
       this.canvas.width = cw;
       this.canvas.height = ch;
@@ -57,29 +67,24 @@ export class SectionView {
     return [this.ox + y * this.k, this.oy - z * this.k];
   }
 
-  draw(sample: LiveSample | null, spans: readonly LayerSpan[], track: TrackPose | null, extras: SectionExtras = { spine: DEFAULT_SPINE, layers: true, trainer: null }): void {
-    const g = this.g;
-    if (!g) return;
-    this.fit(spans);
+  /** The still part of the section: the background, the layer bands and names, the spine. */
+  private background(g: CanvasRenderingContext2D, spans: readonly LayerSpan[], entry: readonly number[], dir: readonly number[], front: number, extras: SectionExtras): void {
     g.clearRect(0, 0, this.w, this.h);
     g.fillStyle = "#0d1117";
     g.fillRect(0, 0, this.w, this.h);
-    const entry = track?.entry ?? [0, 0, 0];
-    const dir = track?.dir ?? [0, 0, -1];
-    const [dy, dz] = [dir[1], dir[2]];
+    const [dy, dz] = [dir[1]!, dir[2]!];
     const n = Math.hypot(dy, dz) || 1;
     const ay = dy / n;
     const az = dz / n;
     const py = -az; // perpendicular to the axis in the sagittal plane
     const pz = ay;
     const half = 80;
-    const front = sample && track ? sample.front_mm : 0;
     // The layers as bands across the track (an aid: off, the section shows bone, skin and needle).
     for (const s of extras.layers ? spans : []) {
       const top = s.top_mm;
       const bot = s.name === "bone" ? s.top_mm + 30 : s.bottom_mm;
       const c = (d: number, side: number): [number, number] =>
-        this.px(entry[1] + ay * d + py * half * side, entry[2] + az * d + pz * half * side);
+        this.px(entry[1]! + ay * d + py * half * side, entry[2]! + az * d + pz * half * side);
       g.beginPath();
       g.moveTo(...c(top, -1));
       g.lineTo(...c(top, 1));
@@ -104,6 +109,8 @@ export class SectionView {
     const SPINOUS_SLOPE = extras.spine.slope;
     g.fillStyle = "rgba(230, 223, 204, 0.85)";
     g.strokeStyle = "#8b8577";
+    // The outline as wide as the needle's line, which it used to inherit from the last frame.
+    g.lineWidth = 2.5 * Math.min(2, window.devicePixelRatio || 1);
     for (const pr of extras.spine.processes) {
       const v = pr.vertebra;
       const y0 = pr.y_mm;
@@ -132,6 +139,48 @@ export class SectionView {
       g.fillText(v, tx, ty);
       g.fillStyle = "rgba(230, 223, 204, 0.85)";
     }
+  }
+
+  /**
+   * Draws the section. The still part (the layer bands and their names, the spine) changes only
+   * with the track, the punctured layers, the stack, the aids or the size: it is drawn into an
+   * offscreen canvas when one of them changes and copied otherwise; the skin, the needle, the
+   * catheter and the mark are drawn over it. Nothing changed, nothing is drawn.
+   */
+  draw(sample: LiveSample | null, spans: readonly LayerSpan[], track: TrackPose | null, extras: SectionExtras = { spine: DEFAULT_SPINE, layers: true, trainer: null }): void {
+    const g = this.g;
+    if (!g) return;
+    this.fit(spans);
+    if (!this.w || !this.h) return; // hidden: nothing to draw (and a 0-wide canvas cannot be copied)
+    const entry = track?.entry ?? [0, 0, 0];
+    const dir = track?.dir ?? [0, 0, -1];
+    const front = sample && track ? sample.front_mm : 0;
+    let punctured = 0;
+    for (const s of spans) if (front >= s.bottom_mm) punctured++;
+    const bgKey = `${this.w}x${this.h}|${entry.join(",")}|${dir.join(",")}|${punctured}|${+extras.layers}|${window.devicePixelRatio}`;
+    if (!this.bg || bgKey !== this.bgKey || spans !== this.bgSpans || extras.spine !== this.bgSpine) {
+      this.bg ??= document.createElement("canvas");
+      if (this.bg.width !== this.w || this.bg.height !== this.h) {
+        this.bg.width = this.w;
+        this.bg.height = this.h;
+      }
+      const bg = this.bg.getContext("2d");
+      if (!bg) return;
+      this.background(bg, spans, entry, dir, front, extras);
+      this.bgKey = bgKey;
+      this.bgSpans = spans;
+      this.bgSpine = extras.spine;
+      this.lastKey = "";
+    }
+    const t = extras.trainer;
+    const key = sample
+      ? `${sample.tip_mm.join(",")}|${sample.direction.join(",")}|${+sample.in_tissue}|${sample.layer}|${sample.stage}|${sample.depth_mm}`
+      : "-";
+    const fullKey = `${key}|${t ? `${+t.needleRemoved}${+t.blood}|${t.mark_mm?.join(",")}|${t.catheter ? [...t.catheter.from, ...t.catheter.to].join(",") : ""}` : ""}`;
+    if (fullKey === this.lastKey) return;
+    this.lastKey = fullKey;
+    g.clearRect(0, 0, this.w, this.h);
+    g.drawImage(this.bg, 0, 0);
     // The skin line, dimpled while the skin is pressed and not yet punctured (eqs. 22-23).
     const press = sample && sample.in_tissue && sample.layer === "skin" && sample.stage === "pre" ? sample.depth_mm : 0;
     g.strokeStyle = hex(layerStyle("skin").color);

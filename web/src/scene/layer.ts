@@ -44,5 +44,7 @@ export interface SceneLayer {
   /** The patient or the stack changed: rebuild what depends on them. */
   rebuild?(patient: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry): void;
   update(f: Frame): void;
+  /** Whether the layer animates by itself (the view redraws now and then though nothing changed). */
+  animating?(): boolean;
   dispose(): void;
 }

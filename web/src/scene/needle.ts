@@ -32,6 +32,7 @@ export class NeedleLayer implements SceneLayer {
   private readonly q = new Quaternion();
   private readonly v = new Vector3();
   private plungerTravel = 0;
+  private plungerTarget = 0;
 
   constructor() {
     const steel = this.own(new MeshStandardMaterial({ color: 0xc9d1d9, metalness: 0.85, roughness: 0.25 }));
@@ -138,8 +139,14 @@ export class NeedleLayer implements SceneLayer {
     this.saline.visible = tuohy && s.syringe_fitted;
     // The plunger goes in a little against resistance, freely where resistance is lost.
     const target = s.plunger_pressed ? (s.pressure_kpa !== null && s.pressure_kpa < 12 ? 14 : 3) : 0;
+    this.plungerTarget = target;
     this.plungerTravel += (target - this.plungerTravel) * 0.15;
+    if (Math.abs(target - this.plungerTravel) < 0.02) this.plungerTravel = target;
     this.plunger.position.z = SHAFT_MM + 64 - this.plungerTravel;
+  }
+
+  animating(): boolean {
+    return this.object.visible && this.plungerTravel !== this.plungerTarget;
   }
 
   dispose(): void {

@@ -75,7 +75,16 @@ export class PatientLayer implements SceneLayer {
   readonly dimple: DimpleUniforms = dimpleUniforms();
   private readonly skin: MeshStandardMaterial;
 
-  constructor(clip: Plane[]) {
+  /**
+   * The torso's mesh resolution. On a software rasteriser (no GPU) the vertex work of the full
+   * mesh (17k vertices, each through the dimple shader, drawn double-sided) is what holds the main
+   * thread in the WebGL call: half the rings each way (about 1.4 mm apart at the site, still
+   * several vertices across the dimple's 4 mm spread) doubled the frame rate in scripts/bench-web.
+   */
+  private readonly res: [number, number];
+
+  constructor(clip: Plane[], software = false) {
+    this.res = software ? [70, 60] : [140, 120];
     this.skin = new MeshStandardMaterial({
       color: new Color(0xe0ac8f),
       roughness: 0.62,
@@ -84,7 +93,7 @@ export class PatientLayer implements SceneLayer {
       clippingPlanes: clip,
     });
     injectDimple(this.skin, this.dimple);
-    this.torso = new Mesh(torsoGeometry(null), this.skin);
+    this.torso = new Mesh(torsoGeometry(null, ...this.res), this.skin);
     this.torso.renderOrder = 10;
     this.head = new Mesh(new SphereGeometry(95, 32, 24), this.skin);
     this.neck = new Mesh(new CylinderGeometry(50, 58, 110, 24), this.skin);
@@ -101,7 +110,7 @@ export class PatientLayer implements SceneLayer {
 
   rebuild(p: PatientView | null, _spans: readonly LayerSpan[]): void {
     this.torso.geometry.dispose();
-    this.torso.geometry = torsoGeometry(p);
+    this.torso.geometry = torsoGeometry(p, ...this.res);
     this.place(p);
   }
 

@@ -37,6 +37,8 @@ export class TissueLayer implements SceneLayer {
   private slabs: Slab[] = [];
   private readonly q = new Quaternion();
   private readonly v = new Vector3();
+  /** The layer at the tip glows (pulses) while the layers are shown. */
+  private glowing = false;
 
   constructor(private readonly clip: Plane[]) {}
 
@@ -68,6 +70,7 @@ export class TissueLayer implements SceneLayer {
 
   update(f: Frame): void {
     this.object.visible = f.aids.layers;
+    this.glowing = false;
     if (!f.aids.layers) return;
     // Along the track once the needle is in; at the site, straight in, before.
     const entry = f.track?.entry ?? [0, 0, 0];
@@ -87,7 +90,12 @@ export class TissueLayer implements SceneLayer {
         m.depthWrite = opacity > 0.5;
       }
       m.emissiveIntensity = here ? 0.25 + 0.08 * Math.sin(f.t * 4) : 0;
+      if (here) this.glowing = true;
     }
+  }
+
+  animating(): boolean {
+    return this.glowing;
   }
 
   private clear(): void {

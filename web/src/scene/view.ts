@@ -28,6 +28,7 @@ import { SpineLayer } from "./spine";
 import { TissueLayer } from "./tissue";
 import { TrailLayer } from "./trail";
 import { MarksLayer } from "./marks";
+import { ObservedSize } from "../hud/size";
 
 export type CameraPreset = "trainee" | "lateral" | "section";
 export type Posture = "sitting" | "lateral";
@@ -46,14 +47,18 @@ export class SceneView {
   private readonly clip: Plane[] = [];
   private readonly site: Mesh<RingGeometry, MeshBasicMaterial>;
   private dirty = true;
+  private lastKey = "";
+  private lastDraw = -Infinity;
   private readonly size = new Vector2();
+  private readonly client: ObservedSize;
   preset: CameraPreset = "trainee";
 
   /** Whether WebGL runs on a software rasteriser (no GPU): the view then draws fewer pixels. */
   readonly software: boolean;
 
-  constructor(private readonly canvas: HTMLCanvasElement) {
+  constructor(canvas: HTMLCanvasElement) {
     this.software = softwareGl();
+    this.client = new ObservedSize(canvas, () => (this.dirty = true));
     this.renderer = new WebGLRenderer({ canvas, antialias: !this.software, powerPreference: "high-performance" });
     this.renderer.setPixelRatio(this.software ? 0.5 : Math.min(2, window.devicePixelRatio || 1));
     this.renderer.localClippingEnabled = true;
@@ -72,7 +77,7 @@ export class SceneView {
     this.scene.add(this.posture);
 
     this.trail = new TrailLayer();
-    this.layers = [new PatientLayer(this.clip), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail, new MarksLayer()];
+    this.layers = [new PatientLayer(this.clip, this.software), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail, new MarksLayer()];
     for (const l of this.layers) this.patientFrame.add(l.object);
 
     this.site = new Mesh(new RingGeometry(3.5, 5, 32), new MeshBasicMaterial({ color: 0x58a6ff, transparent: true, opacity: 0.8, depthTest: false }));
@@ -130,8 +135,8 @@ export class SceneView {
   }
 
   resize(): void {
-    const w = this.canvas.clientWidth;
-    const h = this.canvas.clientHeight;
+    const w = this.client.width;
+    const h = this.client.height;
     if (!w || !h) return;
     const size = this.renderer.getSize(this.size);
     if (size.x === w && size.y === h) return;
@@ -141,12 +146,22 @@ export class SceneView {
     this.dirty = true;
   }
 
-  /** Draws the frame; `always` when live (the needle moves), otherwise only when something changed. */
-  render(f: Frame, always: boolean): void {
+  /**
+   * Draws the frame, on demand: only when what is drawn changed (the sample's pose and state, the
+   * track, the aids, the trainer's marks), the camera or the scene changed, or a layer animates
+   * (the plunger settling, the glow of the layer at the tip, at most every ANIMATE_MS). A sample
+   * that moves nothing costs no WebGL call: on a software rasteriser that call is most of a frame.
+   */
+  render(f: Frame): void {
     this.resize();
+    const key = frameKey(f);
+    const now = f.t * 1000;
+    const animating = this.layers.some((l) => l.animating?.() ?? false) && now - this.lastDraw >= ANIMATE_MS;
+    if (!this.dirty && key === this.lastKey && !animating) return;
+    this.lastKey = key;
+    this.lastDraw = now;
     for (const l of this.layers) l.update(f);
     this.site.visible = f.aids.labels && !f.track;
-    if (!always && !this.dirty) return;
     this.dirty = false;
     this.renderer.render(this.scene, this.camera);
   }
@@ -160,8 +175,32 @@ export class SceneView {
     this.site.geometry.dispose();
     this.site.material.dispose();
     this.controls.dispose();
+    this.client.dispose();
     this.renderer.dispose();
   }
+}
+
+/** How often a layer's animation alone redraws the view, ms. */
+const ANIMATE_MS = 66;
+
+/** What the layers draw from a frame, as a string: equal keys draw the same picture. */
+export function frameKey(f: Frame): string {
+  const s = f.sample;
+  const a = f.aids;
+  let k = `${+a.seeThrough}${+a.layers}${+a.trail}${+a.labels}`;
+  if (s) {
+    k += `|${s.tip_mm[0]},${s.tip_mm[1]},${s.tip_mm[2]}|${s.direction[0]},${s.direction[1]},${s.direction[2]}`;
+    k += `|${s.tool}|${+s.syringe_fitted}${+s.plunger_pressed}${+s.in_tissue}|${s.pressure_kpa}|${s.layer}|${s.stage}|${s.depth_mm}|${s.front_mm}`;
+  }
+  const tr = f.track;
+  if (tr) k += `|${tr.entry[0]},${tr.entry[1]},${tr.entry[2]}|${tr.dir[0]},${tr.dir[1]},${tr.dir[2]}`;
+  const t = f.trainer;
+  if (t) {
+    k += `|${t.mark_mm?.[0]},${t.mark_mm?.[1]}|${+t.needleRemoved}${+t.blood}`;
+    const c = t.catheter;
+    if (c) k += `|${c.from[0]},${c.from[1]},${c.from[2]},${c.to[0]},${c.to[1]},${c.to[2]}`;
+  }
+  return k;
 }
 
 /** Whether this browser's WebGL is a software rasteriser (SwiftShader, llvmpipe). */
