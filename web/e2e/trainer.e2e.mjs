@@ -237,13 +237,15 @@ describe("the web trainer", () => {
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
     await p.keyboard.down("w");
     await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "fat"), 20000, "the fat");
+    // On a little further, clear of the skin's edge, so the tip stays in a layer once the key is up.
+    await p.waitForTimeout(400);
     await p.keyboard.up("w");
     for (const id of ["#h-depth", "#h-force", "#h-vert", "#h-horiz"]) assert.equal(await p.textContent(id), "off (aid)", id);
     assert.equal(await p.isVisible("#p-force"), false, "the force plot is hidden");
     assert.equal(await p.isVisible("#p-force-off"), true);
     // The layers aid is still on: the tissue's name shows (on the HUD's next refresh).
     await until(
-      () => p.textContent("#h-tissue").then((x) => /^(Subcutaneous fat|Supraspinous ligament)$/.test(x)),
+      () => p.textContent("#h-tissue").then((x) => /^(Subcutaneous fat|Supraspinous ligament|Interspinous ligament)$/.test(x)),
       3000,
       "the tissue's name, the layers aid being on",
     );
