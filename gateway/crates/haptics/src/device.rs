@@ -11,6 +11,16 @@ pub const BUTTON_1: u8 = 1 << 0;
 /// Stylus button 2 (held: presses the plunger).
 pub const BUTTON_2: u8 = 1 << 1;
 
+/// `v` rounded to a multiple of `step` (a power of ten, at most 1): the resolution the loop works,
+/// records and sends at. Scaled to an integer and divided by the exact power of ten, the result
+/// is the double nearest the decimal, which JSON prints as that decimal's few digits. A value
+/// too large to scale is returned as it is.
+pub fn round_to(v: f64, step: f64) -> f64 {
+    let per_unit = (1.0 / step).round();
+    let r = (v * per_unit).round() / per_unit;
+    if r.is_finite() { r } else { v }
+}
+
 /// The stylus as the device reports it in one frame, in the device's frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DeviceState {
@@ -39,13 +49,7 @@ impl DeviceState {
     /// exactly in a few decimal digits, so that a replay is bit for bit the session it records
     /// and a minute of recording stays small. Idempotent: a quantized state quantizes to itself.
     pub fn quantized(&self) -> Self {
-        fn q(v: f64, step: f64) -> f64 {
-            // Scaled to an integer and divided by the exact power of ten: the double nearest the
-            // decimal, which prints as that decimal's few digits.
-            let per_unit = (1.0 / step).round();
-            let r = (v * per_unit).round() / per_unit;
-            if r.is_finite() { r } else { v }
-        }
+        let q = round_to;
         let c = self.rotation.coords;
         let quat =
             nalgebra::Quaternion::new(q(c.w, 1e-7), q(c.x, 1e-7), q(c.y, 1e-7), q(c.z, 1e-7));

@@ -515,7 +515,7 @@ impl Recorder {
         )
         .unwrap_or_else(nalgebra::UnitQuaternion::identity)
         .coords;
-        let round = |v: f64| (v * 1e7).round() / 1e7;
+        let round = |v: f64| tuohy_haptics::device::round_to(v, 1e-7);
         self.pose(s.t_ns, record.tip_mm, [q.x, q.y, q.z, q.w].map(round))
     }
 

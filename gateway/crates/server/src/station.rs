@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use tokio::sync::{broadcast, watch};
-use tuohy_haptics::device::{DeviceCommand, DeviceFacts};
+use tuohy_haptics::device::{DeviceCommand, DeviceFacts, round_to};
 use tuohy_haptics::servo::{
     ArmSwitch, Command, Sample, Servo, ServoChannels, ServoConfig, ServoThread, StopReason,
     ThreadOptions,
@@ -462,6 +462,46 @@ fn trainer_command(m: &proto::ClientMessage) -> Option<tuohy_trainer::Command> {
     })
 }
 
+/// A replay's attempt: the recorded session's trainer, fed the recorded commands at their
+/// recorded points. Sent before the loop starts, so that the trainer sees the first tick.
+fn start_replay_attempt(
+    r: &Replaying,
+    catalogue: &tuohy_trainer::Catalogue,
+    patient_from_device: UnitQuaternion<f64>,
+    tx: &std::sync::mpsc::Sender<TrainerMsg>,
+) -> anyhow_like::Result<()> {
+    let s = &r.setup.session;
+    let Ok(mode) = parse_mode(&s.mode) else {
+        return Ok(()); // a mode the trainer does not know: replay the loop alone
+    };
+    let stack = ScaledStack::for_patient(&r.params.stack, &patient_of(&s.patient.patient)?);
+    let trainer = tuohy_trainer::Trainer::new(
+        trainer_config(mode, &s.patient.patient, &s.options, patient_from_device),
+        catalogue,
+        &stack,
+    )
+    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+    let _sent = tx
+        .send(TrainerMsg::Start {
+            trainer: Box::new(trainer),
+            session: s.id,
+            generation: 0,
+        })
+        .is_ok();
+    for record in &r.commands {
+        if let Some(command) = trainer_command(&record.command) {
+            let _sent = tx
+                .send(TrainerMsg::Command {
+                    command,
+                    record: record.clone(),
+                    at_ns: Some(record.time.as_ns()),
+                })
+                .is_ok();
+        }
+    }
+    Ok(())
+}
+
 fn tip_type(t: proto::Tip) -> TipType {
     match t {
         proto::Tip::Beveled => TipType::Beveled,
@@ -621,8 +661,9 @@ impl Station {
                 Opened::Touch(dev)
             }
             DeviceChoice::Replay(path) => {
-                let r = Replaying::load(&path)?;
-                let frames = r.frames.clone();
+                let mut r = Replaying::load(&path)?;
+                // The frames go to the device, the expected ticks to the check: neither is copied.
+                let frames = std::mem::take(&mut r.frames);
                 let device = tuohy_haptics::replay::ReplayDevice::new(r.facts(), frames);
                 replaying = Some(r);
                 Opened::Replay(Box::new(device))
@@ -662,6 +703,16 @@ impl Station {
         let servo_error = |e: tuohy_haptics::servo::ServoError| anyhow_like::msg(e.to_string());
         let thread_error =
             |e: std::io::Error| anyhow_like::msg(format!("cannot start the servo thread: {e}"));
+        let catalogue = tuohy_trainer::Catalogue::builtin();
+        let (trainer_tx, trainer_rx) = std::sync::mpsc::channel();
+        if let Some(r) = &replaying {
+            start_replay_attempt(
+                r,
+                &catalogue,
+                servo_config.patient_from_device.isometry.rotation,
+                &trainer_tx,
+            )?;
+        }
         let (runner, channels) = match device {
             Opened::Replay(device) => {
                 // The replay's clock is the recording's: the model steps by the recorded periods.
@@ -738,7 +789,6 @@ impl Station {
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
         let (notices, _) = broadcast::channel(256);
-        let (trainer_tx, trainer_rx) = std::sync::mpsc::channel();
         let station = Arc::new(Self {
             layer_names: params.stack.layers.iter().map(|l| l.name.clone()).collect(),
             params,
@@ -764,14 +814,14 @@ impl Station {
             started_ns: tuohy_haptics::rt::monotonic_ns(),
             sessions_started: AtomicU32::new(0),
             models_pushed: AtomicU32::new(0),
-            replay_check: replaying.as_ref().map(|r| ReplayCheck {
+            replay_check: replaying.as_mut().map(|r| ReplayCheck {
                 session: r.setup.session.id,
-                expected: r.expected.clone(),
+                expected: std::mem::take(&mut r.expected),
                 replayed: std::sync::atomic::AtomicU64::new(0),
                 mismatched: std::sync::atomic::AtomicU64::new(0),
                 first_mismatch: std::sync::atomic::AtomicU64::new(u64::MAX),
             }),
-            catalogue: tuohy_trainer::Catalogue::builtin(),
+            catalogue,
             trainer_tx,
             trainer_rx: Mutex::new(Some(trainer_rx)),
             trainer_view: RwLock::new(None),
@@ -787,9 +837,7 @@ impl Station {
             this: std::sync::OnceLock::new(),
         });
         let _set = station.this.set(Arc::downgrade(&station)).is_ok();
-        if let Some(r) = &replaying {
-            station.start_replay_attempt(r)?;
-        }
+
         let pump = {
             let station = Arc::clone(&station);
             // Below the servo loop, above the web side: the newest sample must not wait for a CPU
@@ -938,48 +986,6 @@ impl Station {
     /// The replay's attempt summary, once the recording has been played to its end.
     pub fn replay_summary(&self) -> Option<tuohy_trainer::Summary> {
         self.replay_summary.lock().ok().and_then(|s| s.clone())
-    }
-
-    /// A replay's attempt: the recorded session's trainer, fed the recorded commands at their
-    /// recorded points.
-    fn start_replay_attempt(&self, r: &Replaying) -> anyhow_like::Result<()> {
-        let s = &r.setup.session;
-        let Ok(mode) = parse_mode(&s.mode) else {
-            return Ok(()); // a mode the trainer does not know: replay the loop alone
-        };
-        let stack = ScaledStack::for_patient(&r.params.stack, &patient_of(&s.patient.patient)?);
-        let trainer = tuohy_trainer::Trainer::new(
-            trainer_config(
-                mode,
-                &s.patient.patient,
-                &s.options,
-                self.servo_config.patient_from_device.isometry.rotation,
-            ),
-            &self.catalogue,
-            &stack,
-        )
-        .map_err(|e| anyhow_like::msg(e.to_string()))?;
-        let _sent = self
-            .trainer_tx
-            .send(TrainerMsg::Start {
-                trainer: Box::new(trainer),
-                session: s.id,
-                generation: 0,
-            })
-            .is_ok();
-        for record in &r.commands {
-            if let Some(command) = trainer_command(&record.command) {
-                let _sent = self
-                    .trainer_tx
-                    .send(TrainerMsg::Command {
-                        command,
-                        record: record.clone(),
-                        at_ns: Some(record.time.as_ns()),
-                    })
-                    .is_ok();
-            }
-        }
-        Ok(())
     }
 
     /// Claims control for client `id`; false if another client has it.
@@ -1589,6 +1595,7 @@ impl Station {
         trainer: Option<std::sync::mpsc::Receiver<TrainerMsg>>,
     ) {
         let mut attempt: Option<Attempt> = None;
+        let mut seen_generation: Option<u32> = None;
         let mut seq: u64 = 0;
         let mut passes: u64 = 0;
         let mut window: VecDeque<Point> = VecDeque::with_capacity(WINDOW);
@@ -1612,12 +1619,11 @@ impl Station {
                 if let Some(check) = &self.replay_check {
                     check.check(&s);
                 }
-                // A sample of a newer model: its attempt's start is already sent.
+                // The first sample of a newer model: its attempt's start is already sent.
                 if let Some(rx) = &trainer
-                    && attempt
-                        .as_ref()
-                        .is_none_or(|a| a.generation != s.model_generation)
+                    && seen_generation != Some(s.model_generation)
                 {
+                    seen_generation = Some(s.model_generation);
                     self.trainer_messages(rx, &mut attempt, recorder.as_ref());
                     // Its recording was opened before its model went to the loop.
                     recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
@@ -1848,16 +1854,6 @@ fn recover(store: &dyn crate::store::SessionStore, dir: &std::path::Path, id: i6
             tracing::error!(session = id, error = %e, "an interrupted session's recording cannot be read")
         }
     }
-}
-
-/// Rounds `v` to a multiple of `step` (a power of ten): the resolution samples are sent and
-/// recorded at. Far finer than anything shown or felt, and short in JSON.
-fn round_to(v: f64, step: f64) -> f64 {
-    // Scaled to an integer and divided by the exact power of ten: the double nearest the
-    // decimal, which prints as that decimal's few digits.
-    let per_unit = (1.0 / step).round();
-    let r = (v * per_unit).round() / per_unit;
-    if r.is_finite() { r } else { v }
 }
 
 /// A servo sample as the HUD and the recording see it: millimetres to 1 um, forces to 1 mN,
