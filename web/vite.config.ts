@@ -7,6 +7,8 @@ const target = process.env.TUOHY_URL ?? "http://127.0.0.1:8080";
 
 export default defineConfig({
   base: "./",
+  // The 3D renderer's worker is an ES module (it imports three.js like the page does).
+  worker: { format: "es" },
   build: { outDir: "dist", emptyOutDir: true, target: "es2022", chunkSizeWarningLimit: 900 },
   server: {
     fs: { allow: [fileURLToPath(new URL("..", import.meta.url))] },

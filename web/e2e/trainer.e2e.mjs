@@ -101,6 +101,11 @@ describe("the web trainer", () => {
     assert.ok(ligamentKpa >= 14, `the ligaments read ${ligamentKpa} kPa`);
     assert.ok(epiduralKpa <= ligamentKpa / 2, `the epidural space reads ${epiduralKpa} kPa against ${ligamentKpa} kPa in the ligaments`);
     await p.screenshot({ path: join(SHOTS, "3-loss-of-resistance.png") });
+    // The 3D view draws in its worker (OffscreenCanvas), and the worker has drawn the insertion.
+    assert.equal(await p.getAttribute("#scene", "data-draws-in"), "worker");
+    assert.equal(await p.isVisible("#no3d"), false, "no '3D view not available' message");
+    const drawn = await p.evaluate(() => window.__tuohyScene.drawn);
+    assert.ok(drawn >= 10, `the worker drew ${drawn} frames of the insertion`);
 
     // The HUD's layers, in order, as the server reported entering them.
     for (let i = 0; i < 5; i++) {

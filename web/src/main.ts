@@ -63,12 +63,23 @@ let pendingStart: { start: Choice["start"]; since: number } | null = null;
 let summaryShownFor: number | null = null;
 
 try {
-  view = new SceneView(el<HTMLCanvasElement>("scene"));
+  view = new SceneView(el<HTMLCanvasElement>("scene"), {
+    worker: params.get("render") !== "page",
+    onDraw: (ms) => perf.draw(ms),
+    onError: (message) => no3d(message),
+  });
+  el("scene").dataset.drawsIn = view.drawsIn;
+  // A handle for the browser tests (which renderer, how many frames drawn).
+  (window as unknown as { __tuohyScene: SceneView }).__tuohyScene = view;
 } catch (e) {
+  no3d((e as Error).message);
+}
+
+function no3d(why: string): void {
   el("scene").hidden = true;
   const msg = el("no3d");
   msg.hidden = false;
-  msg.textContent = `The 3D view is not available in this browser (${(e as Error).message}); the HUD, the plots and the cross-section work without it.`;
+  msg.textContent = `The 3D view is not available in this browser (${why}); the HUD, the plots and the cross-section work without it.`;
 }
 try {
   plots = new Plots(el("p-force"), el("p-pressure"));
@@ -468,14 +479,17 @@ function frame(now: number): void {
       const forcePlot = va.force_readout && va.depth;
       el("p-force").hidden = !forcePlot;
       el("p-force-off").hidden = forcePlot;
-      if (now - lastPlots > 100) {
+      // At most one of the periodic redraws per frame, the more overdue first: the plots and the
+      // cross-section in the same frame made most of the slow frames.
+      const plotsDue = now - lastPlots - 100;
+      const sectionDue = now - lastSection - 33;
+      if (plotsDue >= 0 && plotsDue >= sectionDue) {
         lastPlots = now;
         perf.part("plots", () => {
           plots?.update(store, va.layers_visible);
           details.update(store, va);
         });
-      }
-      if (now - lastSection > 33) {
+      } else if (sectionDue >= 0) {
         lastSection = now;
         perf.part("section", () => section.draw(s, store.spans, pose, { spine: store.spine, layers: va.layers_visible, trainer: td }));
       }

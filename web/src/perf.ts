@@ -4,6 +4,8 @@
 
 export class FramePerf {
   readonly frames: number[] = [];
+  /** Each draw's time in the 3D renderer, ms (in its worker when it has one: not the page's). */
+  readonly draws: number[] = [];
   /** Total ms per entry point, to see where the time goes. */
   readonly totals: Record<string, number> = {};
   private pending = 0;
@@ -29,6 +31,13 @@ export class FramePerf {
     const t0 = performance.now();
     f();
     this.totals[label] = (this.totals[label] ?? 0) + performance.now() - t0;
+  }
+
+  /** Records a draw's time in the 3D renderer. */
+  draw(ms: number): void {
+    if (!this.enabled) return;
+    this.draws.push(ms);
+    if (this.draws.length > 100_000) this.draws.splice(0, 50_000);
   }
 
   /** Times the frame callback itself and closes the frame. */

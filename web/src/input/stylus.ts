@@ -102,7 +102,24 @@ export class Stylus {
     this.sent = "";
   }
 
+  /**
+   * Gamepads connected, by the browser's events: a page sees a pad only after its
+   * `gamepadconnected`, and polling `getGamepads()` 100 times a second without one was a visible
+   * part of the page's script time.
+   */
+  private pads = 0;
+  private listening = false;
+
+  private listenForPads(): void {
+    this.listening = true;
+    if (typeof window === "undefined") return;
+    window.addEventListener("gamepadconnected", () => this.pads++);
+    window.addEventListener("gamepaddisconnected", () => (this.pads = Math.max(0, this.pads - 1)));
+  }
+
   private readPad(dt: number, p: Pose): void {
+    if (!this.listening) this.listenForPads();
+    if (this.pads === 0) return;
     const pads = typeof navigator !== "undefined" && navigator.getGamepads ? navigator.getGamepads() : [];
     const pad = Array.from(pads).find((g) => g && g.connected);
     if (!pad) return;

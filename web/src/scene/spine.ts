@@ -39,9 +39,8 @@ export function spineDepths(spans: readonly LayerSpan[]) {
 }
 
 function labelSprite(text: string, color: string): Sprite {
-  const c = document.createElement("canvas");
-  c.width = 128;
-  c.height = 64;
+  // The renderer may run in a worker, which has no document.
+  const c = typeof document === "undefined" ? new OffscreenCanvas(128, 64) : Object.assign(document.createElement("canvas"), { width: 128, height: 64 });
   const g = c.getContext("2d");
   if (g) {
     g.font = "bold 44px system-ui, sans-serif";

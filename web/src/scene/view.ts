@@ -1,146 +1,112 @@
-//! The 3D view: renderer, camera and orbit, lights, camera presets, and the scene layers
-//! (patient, spine, tissue, needle, trail). It only draws: it never steps anything, and it reads
-//! the frame it is given. It owns its GPU resources and disposes them.
+//! The 3D view on the page: the camera, its orbit and presets, the canvas's size, and when to
+//! draw (on demand). The drawing itself is a `SceneCore`, in a worker on an OffscreenCanvas where
+//! the browser can (WebGL then never holds up the page's main thread: on a software rasteriser it
+//! was most of each frame's script time), or on the page otherwise.
 
-import {
-  AmbientLight,
-  Color,
-  DirectionalLight,
-  Group,
-  HemisphereLight,
-  Mesh,
-  MeshBasicMaterial,
-  PerspectiveCamera,
-  Plane,
-  RingGeometry,
-  Scene,
-  Vector2,
-  Vector3,
-  WebGLRenderer,
-} from "three";
+import { PerspectiveCamera } from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
-import type { PatientView } from "../net/protocol";
-import type { Frame, SceneLayer } from "./layer";
-import { NeedleLayer } from "./needle";
-import { PatientLayer } from "./patient";
-import { SpineLayer } from "./spine";
-import { TissueLayer } from "./tissue";
-import { TrailLayer } from "./trail";
-import { MarksLayer } from "./marks";
 import { ObservedSize } from "../hud/size";
+import type { PatientView } from "../net/protocol";
+import { SceneCore, type CameraPose } from "./core";
+import type { Frame } from "./layer";
+import type { FromWorker, ToWorker } from "./messages";
+import { presetPose, type CameraPreset, type Posture } from "./pose";
 
-export type CameraPreset = "trainee" | "lateral" | "section";
-export type Posture = "sitting" | "lateral";
+export type { CameraPreset, Posture } from "./pose";
+
+/** How often a layer's animation alone redraws the view, ms. */
+const ANIMATE_MS = 66;
+
+export interface ViewOptions {
+  /** Draw in a worker when the browser can (default true). */
+  worker?: boolean;
+  /** Each draw's time in the renderer, ms (for the bench). */
+  onDraw?: (ms: number) => void;
+  /** The renderer failed after it started (the worker's WebGL, say). */
+  onError?: (message: string) => void;
+}
+
+/** Where the drawing happens. */
+interface Renderer {
+  readonly where: "worker" | "page";
+  send(m: Exclude<ToWorker, { kind: "init" | "draw" }>): void;
+  draw(f: Frame, camera: CameraPose, width: number, height: number): void;
+  animating(): boolean;
+}
 
 export class SceneView {
-  private readonly renderer: WebGLRenderer;
-  private readonly scene = new Scene();
   readonly camera = new PerspectiveCamera(35, 1, 2, 6000);
   private readonly controls: OrbitControls;
-  /** Patient frame to world: x mirrored (the patient frame is left-handed), then the posture. */
-  private readonly posture = new Group();
-  private readonly patientFrame = new Group();
-  private readonly layers: SceneLayer[];
-  private readonly trail: TrailLayer;
-  private readonly cut = new Plane(new Vector3(-1, 0, 0), 0);
-  private readonly clip: Plane[] = [];
-  private readonly site: Mesh<RingGeometry, MeshBasicMaterial>;
+  private readonly client: ObservedSize;
+  private readonly renderer: Renderer;
+  private posture: Posture = "sitting";
   private dirty = true;
   private lastKey = "";
   private lastDraw = -Infinity;
-  private readonly size = new Vector2();
-  private readonly client: ObservedSize;
+  private width = 0;
+  private height = 0;
   preset: CameraPreset = "trainee";
+  /** Frames the renderer has finished drawing. */
+  drawn = 0;
 
   /** Whether WebGL runs on a software rasteriser (no GPU): the view then draws fewer pixels. */
   readonly software: boolean;
 
-  constructor(canvas: HTMLCanvasElement) {
+  constructor(canvas: HTMLCanvasElement, options: ViewOptions = {}) {
     this.software = softwareGl();
+    const drawn: ViewOptions = {
+      onDraw: (ms) => {
+        this.drawn++;
+        options.onDraw?.(ms);
+      },
+      onError: options.onError,
+    };
+    const pixelRatio = this.software ? 0.5 : Math.min(2, window.devicePixelRatio || 1);
+    this.renderer =
+      options.worker !== false && workerCanDraw(canvas)
+        ? new WorkerRenderer(canvas, this.software, pixelRatio, drawn)
+        : new PageRenderer(new SceneCore(canvas, this.software, pixelRatio), drawn);
     this.client = new ObservedSize(canvas, () => (this.dirty = true));
-    this.renderer = new WebGLRenderer({ canvas, antialias: !this.software, powerPreference: "high-performance" });
-    this.renderer.setPixelRatio(this.software ? 0.5 : Math.min(2, window.devicePixelRatio || 1));
-    this.renderer.localClippingEnabled = true;
-    this.scene.background = new Color(0x11161c);
-    this.scene.add(new HemisphereLight(0xdfe9f5, 0x2a2218, 1.1));
-    this.scene.add(new AmbientLight(0xffffff, 0.25));
-    const key = new DirectionalLight(0xffffff, 1.6);
-    key.position.set(300, 500, 600);
-    this.scene.add(key);
-    const rim = new DirectionalLight(0x9ec5ff, 0.6);
-    rim.position.set(-400, 100, -300);
-    this.scene.add(rim);
-
-    this.patientFrame.scale.set(-1, 1, 1);
-    this.posture.add(this.patientFrame);
-    this.scene.add(this.posture);
-
-    this.trail = new TrailLayer();
-    this.layers = [new PatientLayer(this.clip, this.software), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail, new MarksLayer()];
-    for (const l of this.layers) this.patientFrame.add(l.object);
-
-    this.site = new Mesh(new RingGeometry(3.5, 5, 32), new MeshBasicMaterial({ color: 0x58a6ff, transparent: true, opacity: 0.8, depthTest: false }));
-    this.site.position.set(0, 0, 0.3);
-    this.site.renderOrder = 60;
-    this.patientFrame.add(this.site);
-
     this.controls = new OrbitControls(this.camera, canvas);
     this.controls.enableDamping = false;
     this.controls.addEventListener("change", () => (this.dirty = true));
     this.setPreset("trainee");
   }
 
-  setPosture(p: Posture): void {
-    if (p === "sitting") this.posture.rotation.set(-0.3, 0, 0);
-    else this.posture.rotation.set(0, 0, Math.PI / 2);
-    this.posture.updateMatrixWorld(true);
-    this.setPreset(this.preset);
+  /** Where the view draws: in a worker, or on the page. */
+  get drawsIn(): "worker" | "page" {
+    return this.renderer.where;
   }
 
-  /** A point of the patient frame in the world. */
-  private world(x: number, y: number, z: number): Vector3 {
-    return this.patientFrame.localToWorld(new Vector3(x, y, z));
+  setPosture(p: Posture): void {
+    this.posture = p;
+    this.renderer.send({ kind: "posture", posture: p });
+    this.setPreset(this.preset);
   }
 
   setPreset(p: CameraPreset): void {
     this.preset = p;
-    this.posture.updateMatrixWorld(true);
-    const target = this.world(0, 8, -30);
-    let eye: Vector3;
-    this.clip.length = 0;
-    if (p === "trainee") {
-      eye = this.world(-80, 120, 310);
-    } else if (p === "lateral") {
-      eye = this.world(-620, 20, -30);
-    } else {
-      // The sagittal cut: the patient's right half clipped away, seen from that side.
-      eye = this.world(-560, 10, -35);
-      const n = this.world(-1, 0, 0).sub(this.world(0, 0, 0)).normalize();
-      this.cut.setFromNormalAndCoplanarPoint(n.negate(), this.world(0.5, 0, 0));
-      this.clip.push(this.cut);
-    }
-    this.camera.position.copy(eye);
-    this.controls.target.copy(target);
+    const pose = presetPose(this.posture, p);
+    this.renderer.send({ kind: "preset", preset: p });
+    this.camera.position.copy(pose.eye);
+    this.controls.target.copy(pose.target);
     this.camera.up.set(0, 1, 0);
     this.controls.update();
     this.dirty = true;
   }
 
   rebuild(patient: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry = DEFAULT_SPINE): void {
-    for (const l of this.layers) l.rebuild?.(patient, spans, spine);
-    this.site.position.set(0, spine.target_y_mm, 0.3);
-    this.trail.clear();
+    this.renderer.send({ kind: "rebuild", patient, spans, spine });
     this.dirty = true;
   }
 
   resize(): void {
     const w = this.client.width;
     const h = this.client.height;
-    if (!w || !h) return;
-    const size = this.renderer.getSize(this.size);
-    if (size.x === w && size.y === h) return;
-    this.renderer.setSize(w, h, false);
+    if (!w || !h || (w === this.width && h === this.height)) return;
+    this.width = w;
+    this.height = h;
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
     this.dirty = true;
@@ -150,20 +116,27 @@ export class SceneView {
    * Draws the frame, on demand: only when what is drawn changed (the sample's pose and state, the
    * track, the aids, the trainer's marks), the camera or the scene changed, or a layer animates
    * (the plunger settling, the glow of the layer at the tip, at most every ANIMATE_MS). A sample
-   * that moves nothing costs no WebGL call: on a software rasteriser that call is most of a frame.
+   * that moves nothing costs no WebGL call.
    */
   render(f: Frame): void {
     this.resize();
+    if (!this.width || !this.height) return;
     const key = frameKey(f);
     const now = f.t * 1000;
-    const animating = this.layers.some((l) => l.animating?.() ?? false) && now - this.lastDraw >= ANIMATE_MS;
+    const animating = this.renderer.animating() && now - this.lastDraw >= ANIMATE_MS;
     if (!this.dirty && key === this.lastKey && !animating) return;
     this.lastKey = key;
     this.lastDraw = now;
-    for (const l of this.layers) l.update(f);
-    this.site.visible = f.aids.labels && !f.track;
     this.dirty = false;
-    this.renderer.render(this.scene, this.camera);
+    const c = this.camera;
+    const pose: CameraPose = {
+      position: [c.position.x, c.position.y, c.position.z],
+      quaternion: [c.quaternion.x, c.quaternion.y, c.quaternion.z, c.quaternion.w],
+      fov: c.fov,
+      near: c.near,
+      far: c.far,
+    };
+    this.renderer.draw(f, pose, this.width, this.height);
   }
 
   invalidate(): void {
@@ -171,17 +144,98 @@ export class SceneView {
   }
 
   dispose(): void {
-    for (const l of this.layers) l.dispose();
-    this.site.geometry.dispose();
-    this.site.material.dispose();
+    this.renderer.send({ kind: "dispose" });
     this.controls.dispose();
     this.client.dispose();
-    this.renderer.dispose();
   }
 }
 
-/** How often a layer's animation alone redraws the view, ms. */
-const ANIMATE_MS = 66;
+/** Draws on the page's main thread. */
+class PageRenderer implements Renderer {
+  readonly where = "page";
+
+  constructor(
+    private core: SceneCore | null,
+    private readonly options: ViewOptions,
+  ) {}
+
+  send(m: Exclude<ToWorker, { kind: "init" | "draw" }>): void {
+    const core = this.core;
+    if (!core) return;
+    if (m.kind === "posture") core.setPosture(m.posture);
+    else if (m.kind === "preset") core.setPreset(m.preset);
+    else if (m.kind === "rebuild") core.rebuild(m.patient, m.spans, m.spine);
+    else {
+      core.dispose();
+      this.core = null;
+    }
+  }
+
+  draw(f: Frame, camera: CameraPose, width: number, height: number): void {
+    if (!this.core) return;
+    const t0 = performance.now();
+    this.core.draw(f, camera, width, height);
+    this.options.onDraw?.(performance.now() - t0);
+  }
+
+  animating(): boolean {
+    return this.core?.animating() ?? false;
+  }
+}
+
+/**
+ * Draws in a worker. At most one draw is in flight: a frame that comes while the worker is busy
+ * waits, and a newer one replaces it, so a slow rasteriser drops frames instead of falling behind.
+ */
+class WorkerRenderer implements Renderer {
+  readonly where = "worker";
+  private readonly worker: Worker;
+  private busy = false;
+  private waiting: ToWorker | null = null;
+  private layerAnimates = false;
+
+  constructor(canvas: HTMLCanvasElement, software: boolean, pixelRatio: number, options: ViewOptions) {
+    const offscreen = canvas.transferControlToOffscreen();
+    this.worker = new Worker(new URL("./worker.ts", import.meta.url), { type: "module", name: "tuohy-3d" });
+    this.worker.onmessage = (e: MessageEvent<FromWorker>) => {
+      const m = e.data;
+      if (m.kind === "drawn") {
+        this.busy = false;
+        this.layerAnimates = m.animating;
+        options.onDraw?.(m.ms);
+        if (this.waiting) {
+          const next = this.waiting;
+          this.waiting = null;
+          this.post(next);
+        }
+      } else if (m.kind === "error") {
+        options.onError?.(m.message);
+      }
+    };
+    this.worker.onerror = (e) => options.onError?.(e.message || "the 3D view's worker failed");
+    this.post({ kind: "init", canvas: offscreen, software, pixelRatio }, [offscreen]);
+  }
+
+  private post(m: ToWorker, transfer: Transferable[] = []): void {
+    if (m.kind === "draw") this.busy = true;
+    this.worker.postMessage(m, transfer);
+  }
+
+  send(m: Exclude<ToWorker, { kind: "init" | "draw" }>): void {
+    this.post(m);
+    if (m.kind === "dispose") this.worker.terminate();
+  }
+
+  draw(frame: Frame, camera: CameraPose, width: number, height: number): void {
+    const m: ToWorker = { kind: "draw", frame, camera, width, height };
+    if (this.busy) this.waiting = m;
+    else this.post(m);
+  }
+
+  animating(): boolean {
+    return this.layerAnimates;
+  }
+}
 
 /** What the layers draw from a frame, as a string: equal keys draw the same picture. */
 export function frameKey(f: Frame): string {
@@ -201,6 +255,18 @@ export function frameKey(f: Frame): string {
     if (c) k += `|${c.from[0]},${c.from[1]},${c.from[2]},${c.to[0]},${c.to[1]},${c.to[2]}`;
   }
   return k;
+}
+
+/** Whether a worker can draw this canvas: OffscreenCanvas with WebGL 2 (what three.js needs). */
+function workerCanDraw(canvas: HTMLCanvasElement): boolean {
+  if (typeof Worker === "undefined" || typeof OffscreenCanvas === "undefined" || typeof canvas.transferControlToOffscreen !== "function") return false;
+  try {
+    const gl = new OffscreenCanvas(1, 1).getContext("webgl2");
+    gl?.getExtension("WEBGL_lose_context")?.loseContext();
+    return gl !== null;
+  } catch {
+    return false;
+  }
 }
 
 /** Whether this browser's WebGL is a software rasteriser (SwiftShader, llvmpipe). */
