@@ -472,6 +472,9 @@ function frame(now: number): void {
       if (inHand !== shownTool) {
         shownTool = inHand;
         for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-tool]")) b.setAttribute("aria-pressed", String(b.dataset.tool === shownTool));
+        // The actions of the instrument in hand only (their keys work whatever is in hand, and
+        // the trainer says why when one does not apply): the bar stays one line.
+        for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-for]")) b.hidden = b.dataset.for !== shownTool;
       }
       const f: Frame = { sample: s, spans: store.spans, track: pose, aids: sceneAids(), trainer: td, t: now / 1000 };
       perf.part("3d", () => view?.render(f));
