@@ -21,6 +21,7 @@
 //! - [`settings`]: difficulty (patient preset, flexion, aids, false losses of resistance, the
 //!   vein's probability) and the multiplier.
 //! - [`metrics`], [`summary`], [`status`]: what an attempt measured, its summary, the standing.
+//! - [`cusum`]: the learning curve's CUSUM over a trainee's successes and failures.
 //!
 //! Choices where the thesis is silent or inconsistent (each also at its place):
 //! - Table 15 has 23 challenges and the catheter step asks for more actions (rotate the
@@ -61,6 +62,7 @@
 
 pub mod anatomy;
 pub mod catalogue;
+pub mod cusum;
 pub mod error;
 pub mod metrics;
 pub mod rules;
@@ -71,6 +73,7 @@ pub mod trainer;
 
 pub use anatomy::{Anatomy, Bone};
 pub use catalogue::{Catalogue, CatalogueError, Challenge, Mode, ProcedureStep, Rule};
+pub use cusum::{Cusum, CusumError, CusumParams, cusum};
 pub use error::TrainerError;
 pub use metrics::{Metrics, Probing};
 pub use settings::{Difficulty, PatientPreset, VisualAids};

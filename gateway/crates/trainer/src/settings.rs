@@ -161,6 +161,19 @@ impl Default for Difficulty {
 }
 
 impl Difficulty {
+    /// The board's difficulty level, fixed when a session starts (`docs/review.md`): `guided`
+    /// with every aid on and no false loss of resistance, `unaided` with every aid off (false
+    /// losses or not), `reduced` otherwise (some aids off, or a false loss on).
+    pub fn level(&self) -> &'static str {
+        if self.aids == VisualAids::NONE {
+            "unaided"
+        } else if self.aids == VisualAids::ALL && !self.false_lor {
+            "guided"
+        } else {
+            "reduced"
+        }
+    }
+
     /// The score multiplier: 1 plus the bonus of every aid off and of false losses on.
     pub fn multiplier(&self, spec: &MultiplierSpec) -> f64 {
         let a = &self.aids;
@@ -194,6 +207,21 @@ mod tests {
         assert!((d.multiplier(&spec) - 1.75).abs() < 1e-12);
         d.false_lor = true;
         assert!((d.multiplier(&spec) - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_level_names_the_aids_and_false_losses() {
+        let mut d = Difficulty::default();
+        assert_eq!(d.level(), "guided");
+        d.false_lor = true;
+        assert_eq!(d.level(), "reduced");
+        d.false_lor = false;
+        d.aids.angles = false;
+        assert_eq!(d.level(), "reduced");
+        d.aids = VisualAids::NONE;
+        assert_eq!(d.level(), "unaided");
+        d.false_lor = true;
+        assert_eq!(d.level(), "unaided");
     }
 
     #[test]

@@ -61,9 +61,8 @@ pub struct Status {
     pub clean_streak: usize,
 }
 
-/// A trainee's status from the history of summaries, oldest first.
-pub fn status(history: &[Summary]) -> Status {
-    let total_score: i64 = history.iter().map(|s| s.score.max(0)).sum();
+/// The title of a total score, and the next title with the total it needs.
+pub fn title_of(total_score: i64) -> (&'static str, Option<(String, i64)>) {
     let title = TITLES
         .iter()
         .rev()
@@ -73,6 +72,13 @@ pub fn status(history: &[Summary]) -> Status {
         .iter()
         .find(|(from, _)| *from > total_score)
         .map(|(from, t)| ((*t).to_owned(), *from));
+    (title, next_title)
+}
+
+/// A trainee's status from the history of summaries, oldest first.
+pub fn status(history: &[Summary]) -> Status {
+    let total_score: i64 = history.iter().map(|s| s.score.max(0)).sum();
+    let (title, next_title) = title_of(total_score);
     let mut badges: Vec<Earned> = Vec::new();
     let earn = |badge: Badge, attempt: usize, badges: &mut Vec<Earned>| {
         if !badges.iter().any(|e| e.badge == badge) {
