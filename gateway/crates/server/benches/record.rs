@@ -166,6 +166,7 @@ fn board(a: &Args, dir: &std::path::Path) {
             duration_s: 60.0 + (r >> 16) as f64 % 600.0,
             score: if dural { 0 } else { ((r >> 24) % 2500) as i64 },
             recording: format!("session-{i}.mcap"),
+            ..FinishedSession::default()
         });
         if batch.len() == batch.capacity() {
             store.import_finished(&batch).unwrap();

@@ -77,12 +77,97 @@ CREATE INDEX challenges_by_session ON challenges(session_id);
 ALTER TABLE sessions ADD COLUMN attempt_outcome TEXT;
 ALTER TABLE sessions ADD COLUMN dropped_samples INTEGER;
 "#,
+    // Issue 8: cohorts and aliases, a session's difficulty level and reference mark, comments,
+    // instructors and sign-in tokens; the boards per (mode, difficulty) and each trainee's status.
+    r#"
+ALTER TABLE trainees ADD COLUMN cohort TEXT NOT NULL DEFAULT 'unassigned';
+ALTER TABLE trainees ADD COLUMN alias TEXT;
+CREATE INDEX trainees_by_cohort ON trainees(cohort, name);
+ALTER TABLE sessions ADD COLUMN difficulty TEXT NOT NULL DEFAULT 'guided';
+ALTER TABLE sessions ADD COLUMN reference INTEGER NOT NULL DEFAULT 0;
+UPDATE sessions SET difficulty = CASE
+    WHEN json_valid(options_json) = 0 OR json_type(options_json, '$.aids') IS NULL THEN 'guided'
+    WHEN json_extract(options_json, '$.aids.depth') = 0 AND json_extract(options_json, '$.aids.layers_visible') = 0
+         AND json_extract(options_json, '$.aids.angles') = 0 AND json_extract(options_json, '$.aids.force_readout') = 0 THEN 'unaided'
+    WHEN json_extract(options_json, '$.aids.depth') = 1 AND json_extract(options_json, '$.aids.layers_visible') = 1
+         AND json_extract(options_json, '$.aids.angles') = 1 AND json_extract(options_json, '$.aids.force_readout') = 1
+         AND COALESCE(json_extract(options_json, '$.false_lor'), 0) = 0 THEN 'guided'
+    ELSE 'reduced' END;
+CREATE INDEX sessions_for_week ON sessions(mode, difficulty, started_at_s, trainee_id, score)
+    WHERE outcome = 'ended' AND score IS NOT NULL;
+CREATE INDEX sessions_newest ON sessions(started_at_s DESC, id DESC);
+CREATE TABLE board_bests (
+    trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+    mode TEXT NOT NULL,
+    difficulty TEXT NOT NULL,
+    best_score INTEGER NOT NULL,
+    best_at_s REAL NOT NULL,
+    best_session_id INTEGER NOT NULL,
+    previous_best INTEGER,
+    attempts INTEGER NOT NULL,
+    PRIMARY KEY (trainee_id, mode, difficulty)
+);
+CREATE INDEX board_bests_by_board ON board_bests(mode, difficulty, best_score DESC, best_at_s);
+INSERT INTO board_bests (trainee_id, mode, difficulty, best_score, best_at_s, best_session_id, previous_best, attempts)
+    SELECT trainee_id, mode, difficulty, score, started_at_s, id, NULL, n FROM (
+        SELECT trainee_id, mode, difficulty, score, started_at_s, id,
+            ROW_NUMBER() OVER (PARTITION BY trainee_id, mode, difficulty ORDER BY score DESC, started_at_s, id) AS k,
+            COUNT(*) OVER (PARTITION BY trainee_id, mode, difficulty) AS n
+        FROM sessions WHERE outcome = 'ended' AND score IS NOT NULL)
+    WHERE k = 1;
+CREATE TABLE trainee_status (
+    trainee_id INTEGER PRIMARY KEY REFERENCES trainees(id),
+    total_score INTEGER NOT NULL,
+    title TEXT NOT NULL,
+    badges_json TEXT NOT NULL,
+    status_json TEXT NOT NULL
+);
+CREATE TABLE instructors (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    password_phc TEXT NOT NULL,
+    created_at_s REAL NOT NULL
+);
+CREATE TABLE instructor_cohorts (
+    instructor_id INTEGER NOT NULL REFERENCES instructors(id) ON DELETE CASCADE,
+    cohort TEXT NOT NULL,
+    PRIMARY KEY (instructor_id, cohort)
+);
+CREATE TABLE comments (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    instructor_id INTEGER NOT NULL REFERENCES instructors(id),
+    text TEXT NOT NULL,
+    at_s REAL NOT NULL
+);
+CREATE INDEX comments_by_session ON comments(session_id, at_s);
+CREATE TABLE auth_tokens (
+    token_sha256 BLOB PRIMARY KEY,
+    instructor_id INTEGER REFERENCES instructors(id) ON DELETE CASCADE,
+    trainee_id INTEGER REFERENCES trainees(id),
+    expires_at_s REAL NOT NULL,
+    CHECK ((instructor_id IS NULL) <> (trainee_id IS NULL))
+);
+"#,
 ];
 
 /// Keeps `bests` (each trainee's best score per mode, the board) up to date with one more scored
 /// session, in the session's own transaction.
 const UPSERT_BEST: &str = "INSERT INTO bests (trainee_id, mode, best_score, attempts) VALUES (?1, ?2, ?3, 1) \
     ON CONFLICT (trainee_id, mode) DO UPDATE SET best_score = MAX(best_score, excluded.best_score), attempts = attempts + 1";
+
+/// Keeps `board_bests` (each trainee's best per mode and difficulty, with when it was set and
+/// the best before it) up to date with one more scored session. SQLite evaluates every `SET`
+/// expression against the row as it was, so `previous_best` takes the old best.
+const UPSERT_BOARD_BEST: &str = "INSERT INTO board_bests (trainee_id, mode, difficulty, best_score, best_at_s, best_session_id, previous_best, attempts) \
+    VALUES (?1, ?2, ?3, ?4, ?5, ?6, NULL, 1) ON CONFLICT (trainee_id, mode, difficulty) DO UPDATE SET \
+    previous_best = CASE WHEN excluded.best_score > best_score THEN best_score ELSE previous_best END, \
+    best_at_s = CASE WHEN excluded.best_score > best_score THEN excluded.best_at_s ELSE best_at_s END, \
+    best_session_id = CASE WHEN excluded.best_score > best_score THEN excluded.best_session_id ELSE best_session_id END, \
+    best_score = MAX(best_score, excluded.best_score), attempts = attempts + 1";
+
+/// The cohort of a trainee nobody placed.
+pub const DEFAULT_COHORT: &str = "unassigned";
 
 /// A store that cannot do what was asked.
 #[derive(Debug, thiserror::Error)]
@@ -93,6 +178,9 @@ pub enum StoreError {
     /// The store's lock was poisoned by a panic.
     #[error("session store: unavailable after a panic")]
     Poisoned,
+    /// A name that must be unique is taken.
+    #[error("{0} exists already")]
+    Exists(String),
 }
 
 /// A session as listed.
@@ -156,6 +244,12 @@ pub struct SessionDetail {
     /// The trainer's summary of the attempt (score, challenges, metrics, aids), if it has one.
     #[schema(value_type = Object)]
     pub summary: Option<serde_json::Value>,
+    /// Instructors' comments, oldest first.
+    pub comments: Vec<Comment>,
+    /// Whether an instructor marked it as a reference attempt.
+    pub reference: bool,
+    /// Its difficulty level (`guided`, `reduced`, `unaided`), fixed when it started.
+    pub difficulty: String,
 }
 
 /// A trainee's best attempt in a mode, for a board.
@@ -169,13 +263,293 @@ pub struct BoardRow {
     pub attempts: i64,
 }
 
+/// A trainee as the review routes show them.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Trainee {
+    /// The trainee's id.
+    pub id: i64,
+    /// Their name (boards show `display`; only they and instructors see this).
+    pub name: String,
+    /// What boards show instead of the name, if they chose one.
+    pub alias: Option<String>,
+    /// The alias, or else the name.
+    pub display: String,
+    /// Their cohort (`unassigned` unless placed).
+    pub cohort: String,
+}
+
+/// An instructor: who signs in remotely and sees the trainees of their cohorts.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Instructor {
+    /// The instructor's id.
+    pub id: i64,
+    /// Their sign-in name.
+    pub name: String,
+    /// The cohorts they see, by name.
+    pub cohorts: Vec<String>,
+}
+
+/// Who is asking: an instructor, or the trainee signed in at the station.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Principal {
+    /// An instructor, signed in with a password.
+    Instructor(Instructor),
+    /// The trainee signed in at the station.
+    Trainee(Trainee),
+}
+
+/// Whose sign-in a token is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PrincipalId {
+    /// An instructor's id.
+    Instructor(i64),
+    /// A trainee's id.
+    Trainee(i64),
+}
+
+/// What a principal may see: the store applies it in its queries.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Scope {
+    /// An instructor: the trainees of these cohorts and their sessions.
+    Cohorts(Vec<String>),
+    /// A station trainee: themself and their sessions (and the reference attempts of their
+    /// cohort, where a route says so).
+    Trainee {
+        /// The trainee's id.
+        id: i64,
+        /// Their cohort.
+        cohort: String,
+    },
+}
+
+impl Principal {
+    /// What this principal may see.
+    pub fn scope(&self) -> Scope {
+        match self {
+            Self::Instructor(i) => Scope::Cohorts(i.cohorts.clone()),
+            Self::Trainee(t) => Scope::Trainee {
+                id: t.id,
+                cohort: t.cohort.clone(),
+            },
+        }
+    }
+}
+
+/// A board's period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Period {
+    /// Every attempt ever.
+    All,
+    /// The attempts started in the week from `start_s` (a Monday 00:00 UTC) for seven days.
+    Week {
+        /// The week's start, Unix seconds.
+        start_s: i64,
+    },
+}
+
+/// The Monday 00:00 UTC that starts the ISO week containing `t_s` (Unix seconds).
+pub fn week_start_s(t_s: i64) -> i64 {
+    let day = t_s.div_euclid(86_400);
+    // 1970-01-01 was a Thursday: Monday is 3 days before it, so a day's weekday from Monday is
+    // (day + 3) mod 7.
+    (day - (day + 3).rem_euclid(7)) * 86_400
+}
+
+/// What a board is of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoardQuery {
+    /// The trainer's mode.
+    pub mode: String,
+    /// `guided`, `reduced` or `unaided`.
+    pub difficulty: String,
+    /// The cohort.
+    pub cohort: String,
+    /// All time or one week.
+    pub period: Period,
+    /// The top rows wanted.
+    pub limit: usize,
+    /// The station trainee, for `is_me`, the window and `me`.
+    pub me: Option<i64>,
+}
+
+/// A row of a board.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BoardEntry {
+    /// Competition rank: equal best scores share it, the next skips (1, 2, 2, 4).
+    pub rank: usize,
+    /// The trainee.
+    pub trainee_id: i64,
+    /// Their alias or name.
+    pub display: String,
+    /// Their best score on the board.
+    pub best_score: i64,
+    /// Their scored attempts on the board.
+    pub attempts: i64,
+    /// Their title (from every attempt).
+    pub title: String,
+    /// Their badges, in the order earned.
+    pub badges: Vec<String>,
+    /// Whether this is the station trainee.
+    pub is_me: bool,
+    /// The session of the best score.
+    pub best_session_id: i64,
+}
+
+/// The station trainee's own standing on a board.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BoardMe {
+    /// Their rank.
+    pub rank: usize,
+    /// Their best.
+    pub best_score: i64,
+    /// Their scored attempts.
+    pub attempts: i64,
+    /// Their best before the current one, if they had one.
+    pub previous_best: Option<i64>,
+    /// The best less the previous best.
+    pub improvement: Option<i64>,
+    /// When the current best was set (the session's start), Unix seconds.
+    pub personal_best_at_s: f64,
+}
+
+/// A board: its size, top rows, the station trainee's window and standing.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Board {
+    /// Trainees on the board.
+    pub entries: usize,
+    /// The top rows.
+    pub top: Vec<BoardEntry>,
+    /// The station trainee's row and up to three above and three below.
+    pub window: Vec<BoardEntry>,
+    /// The station trainee's standing.
+    pub me: Option<BoardMe>,
+}
+
+/// A trainee with their standing, as `/api/trainees` lists them.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct TraineeListed {
+    /// The trainee.
+    #[serde(flatten)]
+    pub trainee: Trainee,
+    /// Their title, badges and total.
+    #[schema(value_type = Object)]
+    pub status: tuohy_trainer::Status,
+    /// Their ended sessions.
+    pub attempts: i64,
+    /// Their last session's start, if any.
+    pub last_at_s: Option<f64>,
+}
+
+/// One ended attempt on a trainee's page.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Attempt {
+    /// The session.
+    pub session_id: i64,
+    /// Its start, Unix seconds.
+    pub started_at_s: f64,
+    /// Its mode.
+    pub mode: String,
+    /// Its difficulty level.
+    pub difficulty: String,
+    /// Its score, if the trainer summed it up.
+    pub score: Option<i64>,
+    /// `success`, `failed` or `dural_puncture`, if summed up.
+    pub attempt_outcome: Option<String>,
+    /// Whether the outcome is `success` (CUSUM counts every other attempt as a failure).
+    pub success: bool,
+    /// The debriefing's metrics (nulls when the attempt has no summary).
+    pub metrics: AttemptMetrics,
+}
+
+/// The metrics a trainee's page shows for each attempt.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct AttemptMetrics {
+    /// From the first skin entry to the epidural space, s.
+    pub time_to_epidural_s: Option<f64>,
+    /// Past the epidural space's top, mm.
+    pub overshoot_mm: Option<f64>,
+    /// Withdraw-and-re-advance on one track.
+    pub redirections: Option<u32>,
+    /// How far the vertical angle was outside 10-15 degrees.
+    pub vertical_deviation_deg: Option<f64>,
+    /// The horizontal angle's distance from 0, degrees.
+    pub horizontal_deviation_deg: Option<f64>,
+    /// Plunger presses with the syringe fitted, in the tissue.
+    pub pressure_checks: Option<u32>,
+    /// Entries into bone.
+    pub bone_contacts: Option<u32>,
+    /// Whether the dura was punctured.
+    pub dural_puncture: Option<bool>,
+}
+
+/// Which sessions a list wants (every field optional).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SessionFilter {
+    /// One trainee's.
+    pub trainee: Option<i64>,
+    /// One mode's.
+    pub mode: Option<String>,
+    /// An attempt's outcome (`success`, `failed`, `dural_puncture`) or a session's (`running`,
+    /// `interrupted`, `ended`).
+    pub outcome: Option<String>,
+    /// Started at or after, Unix seconds.
+    pub from_s: Option<f64>,
+    /// Started before, Unix seconds.
+    pub to_s: Option<f64>,
+    /// Only reference attempts.
+    pub reference_only: bool,
+    /// Older than this session (paging: the last id of the previous page).
+    pub before: Option<i64>,
+    /// At most this many.
+    pub limit: u32,
+}
+
+/// A session as the review routes list it.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SessionListed {
+    /// The session.
+    #[serde(flatten)]
+    pub session: SessionRow,
+    /// Its trainee's id.
+    pub trainee_id: i64,
+    /// Its trainee's alias or name.
+    pub display: String,
+    /// Its difficulty level.
+    pub difficulty: String,
+    /// Whether an instructor marked it as a reference.
+    pub reference: bool,
+    /// Its instructors' comments.
+    pub comments: i64,
+}
+
+/// An instructor's comment on an attempt.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Comment {
+    /// The comment's id.
+    pub id: i64,
+    /// The instructor's name.
+    pub instructor: String,
+    /// What they wrote.
+    pub text: String,
+    /// When, Unix seconds.
+    pub at_s: f64,
+}
+
 /// A finished session written in one go (imports, and the benchmark's generated store).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FinishedSession {
     /// Trainee.
     pub trainee: String,
+    /// The trainee's cohort, if the trainee is new.
+    pub cohort: String,
     /// Mode.
     pub mode: String,
+    /// Difficulty level.
+    pub difficulty: String,
+    /// The attempt's outcome (`success`, `failed`, `dural_puncture`), if any.
+    pub attempt_outcome: Option<String>,
+    /// Interrupted (its score is not kept and it is not on a board) rather than ended.
+    pub interrupted: bool,
     /// Start, wall-clock seconds since 1970.
     pub started_at_s: f64,
     /// Duration, s.
@@ -184,6 +558,23 @@ pub struct FinishedSession {
     pub score: i64,
     /// Recording file.
     pub recording: String,
+}
+
+impl Default for FinishedSession {
+    fn default() -> Self {
+        Self {
+            trainee: String::new(),
+            cohort: DEFAULT_COHORT.into(),
+            mode: "needle_insertion".into(),
+            difficulty: "guided".into(),
+            attempt_outcome: None,
+            interrupted: false,
+            started_at_s: 0.0,
+            duration_s: 0.0,
+            score: 0,
+            recording: String::new(),
+        }
+    }
 }
 
 /// The session store on SQLite.
@@ -248,8 +639,80 @@ pub trait SessionStore: Send + Sync {
     fn import_finished(&self, sessions: &[FinishedSession]) -> Result<(), StoreError>;
     /// The most recent sessions first, at most `limit`.
     fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError>;
-    /// One session with its events, challenges and summary.
+    /// One session with its events, challenges, summary and comments.
     fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError>;
+
+    /// A board: each trainee's best for a mode, difficulty, cohort and period, ranked.
+    fn board(&self, q: &BoardQuery) -> Result<Board, StoreError>;
+    /// A trainee by id.
+    fn trainee(&self, id: i64) -> Result<Option<Trainee>, StoreError>;
+    /// The trainees within `scope` (of one cohort if given), by name, with their standing.
+    fn trainees(
+        &self,
+        scope: &Scope,
+        cohort: Option<&str>,
+    ) -> Result<Vec<TraineeListed>, StoreError>;
+    /// A trainee's ended sessions, oldest first.
+    fn attempts_of(&self, trainee_id: i64) -> Result<Vec<Attempt>, StoreError>;
+    /// A trainee's status (title, badges, total), as kept when their last session ended.
+    fn status_of(&self, trainee_id: i64) -> Result<tuohy_trainer::Status, StoreError>;
+    /// Sessions within `scope` matching `filter`, newest first.
+    fn find_sessions(
+        &self,
+        filter: &SessionFilter,
+        scope: &Scope,
+    ) -> Result<Vec<SessionListed>, StoreError>;
+    /// Whether `scope` reaches session `id` (a trainee: their own, and their cohort's
+    /// references).
+    fn session_visible(&self, id: i64, scope: &Scope) -> Result<bool, StoreError>;
+    /// Adds an instructor's comment to a session.
+    fn add_comment(
+        &self,
+        session_id: i64,
+        instructor_id: i64,
+        text: &str,
+    ) -> Result<Comment, StoreError>;
+    /// Marks a session as a reference attempt, or unmarks it.
+    fn set_reference(&self, session_id: i64, reference: bool) -> Result<(), StoreError>;
+    /// The trainee signing in at the station: created if new (cohort `unassigned` unless
+    /// given); a given cohort or alias replaces theirs (an empty alias removes it).
+    fn sign_in_trainee(
+        &self,
+        name: &str,
+        cohort: Option<&str>,
+        alias: Option<&str>,
+    ) -> Result<Trainee, StoreError>;
+    /// Adds an instructor with a PHC-format password hash; [`StoreError::Exists`] if the name is
+    /// taken.
+    fn add_instructor(
+        &self,
+        name: &str,
+        password_phc: &str,
+        cohorts: &[String],
+    ) -> Result<Instructor, StoreError>;
+    /// Every instructor, by name.
+    fn instructors(&self) -> Result<Vec<Instructor>, StoreError>;
+    /// An instructor and their password's PHC hash, by name.
+    fn instructor_credentials(
+        &self,
+        name: &str,
+    ) -> Result<Option<(Instructor, String)>, StoreError>;
+    /// Keeps a sign-in token's SHA-256 (never the token) until `expires_at_s`; drops expired
+    /// ones.
+    fn put_token(
+        &self,
+        sha256: &[u8],
+        who: PrincipalId,
+        expires_at_s: f64,
+    ) -> Result<(), StoreError>;
+    /// Whose unexpired token this is, and when it expires.
+    fn token_principal(
+        &self,
+        sha256: &[u8],
+        now_s: f64,
+    ) -> Result<Option<(Principal, f64)>, StoreError>;
+    /// Revokes a token.
+    fn revoke_token(&self, sha256: &[u8]) -> Result<(), StoreError>;
 }
 
 impl SqliteStore {
@@ -334,6 +797,74 @@ impl SqliteStore {
         })
     }
 
+    fn summaries_by_id(
+        c: &Connection,
+        trainee_id: i64,
+    ) -> Result<Vec<tuohy_trainer::Summary>, rusqlite::Error> {
+        let mut q = c.prepare_cached(
+            "SELECT metrics_json FROM sessions WHERE trainee_id = ?1 AND metrics_json IS NOT NULL ORDER BY started_at_s, id",
+        )?;
+        let rows = q.query_map(params![trainee_id], |r| r.get::<_, String>(0))?;
+        let mut out = Vec::new();
+        for json in rows {
+            // A row written by an older trainer that no longer decodes is left out.
+            if let Ok(s) = serde_json::from_str(&json?) {
+                out.push(s);
+            }
+        }
+        Ok(out)
+    }
+
+    fn write_status(
+        c: &Connection,
+        trainee_id: i64,
+        status: &tuohy_trainer::Status,
+    ) -> Result<(), rusqlite::Error> {
+        let badges: Vec<serde_json::Value> = status
+            .badges
+            .iter()
+            .filter_map(|e| serde_json::to_value(e.badge).ok())
+            .collect();
+        let badges = serde_json::to_string(&badges).unwrap_or_else(|_| "[]".into());
+        let json = serde_json::to_string(status).unwrap_or_default();
+        c.prepare_cached(
+            "INSERT INTO trainee_status (trainee_id, total_score, title, badges_json, status_json) VALUES (?1, ?2, ?3, ?4, ?5) \
+             ON CONFLICT (trainee_id) DO UPDATE SET total_score = excluded.total_score, title = excluded.title, \
+             badges_json = excluded.badges_json, status_json = excluded.status_json",
+        )?
+        .execute(params![trainee_id, status.total_score, status.title, badges, json])?;
+        Ok(())
+    }
+
+    fn trainee_row(r: &rusqlite::Row<'_>) -> Result<Trainee, rusqlite::Error> {
+        let name: String = r.get(1)?;
+        let alias: Option<String> = r.get(2)?;
+        Ok(Trainee {
+            id: r.get(0)?,
+            display: alias.clone().unwrap_or_else(|| name.clone()),
+            name,
+            alias,
+            cohort: r.get(3)?,
+        })
+    }
+
+    fn cohorts_of(c: &Connection, instructor_id: i64) -> Result<Vec<String>, rusqlite::Error> {
+        let mut q = c.prepare_cached(
+            "SELECT cohort FROM instructor_cohorts WHERE instructor_id = ?1 ORDER BY rowid",
+        )?;
+        let rows = q.query_map(params![instructor_id], |r| r.get(0))?;
+        rows.collect()
+    }
+
+    fn status_json(json: Option<String>) -> tuohy_trainer::Status {
+        json.and_then(|j| serde_json::from_str(&j).ok())
+            .unwrap_or_else(|| tuohy_trainer::status(&[]))
+    }
+
+    const TRAINEE: &'static str = "SELECT t.id, t.name, t.alias, t.cohort FROM trainees t";
+
+    const SELECT_COLUMNS: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome, s.dropped_samples";
+
     const SELECT: &'static str = "SELECT s.id, t.name, s.mode, s.outcome, s.started_at_s, s.ended_at_s, s.patient_json, s.options_json, s.recording, s.score, s.attempt_outcome, s.dropped_samples FROM sessions s JOIN trainees t ON t.id = s.trainee_id";
 }
 
@@ -369,6 +900,12 @@ impl SessionStore for SqliteStore {
         options: &proto::SessionOptions,
         recording: &str,
     ) -> Result<i64, StoreError> {
+        let difficulty = tuohy_trainer::Difficulty {
+            aids: options.aids,
+            false_lor: options.false_lor,
+            ..tuohy_trainer::Difficulty::default()
+        }
+        .level();
         let patient = serde_json::to_string(patient).unwrap_or_default();
         let options = serde_json::to_string(options).unwrap_or_default();
         self.with(|c| {
@@ -376,8 +913,8 @@ impl SessionStore for SqliteStore {
             tx.execute("INSERT INTO trainees (name, created_at_s) VALUES (?1, ?2) ON CONFLICT(name) DO NOTHING", params![trainee, now_s()])?;
             let trainee_id: i64 = tx.query_row("SELECT id FROM trainees WHERE name = ?1", params![trainee], |r| r.get(0))?;
             tx.execute(
-                "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, outcome, recording) VALUES (?1, ?2, ?3, ?4, ?5, 'running', ?6)",
-                params![trainee_id, mode, patient, options, now_s(), recording],
+                "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, outcome, recording, difficulty) VALUES (?1, ?2, ?3, ?4, ?5, 'running', ?6, ?7)",
+                params![trainee_id, mode, patient, options, now_s(), recording, difficulty],
             )?;
             let id = tx.last_insert_rowid();
             tx.commit()?;
@@ -412,10 +949,15 @@ impl SessionStore for SqliteStore {
                         insert.execute(params![id, ch.id, ch.name, step, ch.points, status, ch.reason])?;
                     }
                 }
+                let (trainee, mode, difficulty, started): (i64, String, String, f64) = tx.query_row("SELECT trainee_id, mode, difficulty, started_at_s FROM sessions WHERE id = ?1", params![id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?;
                 if outcome == proto::Outcome::Ended {
-                    let (trainee, mode): (i64, String) = tx.query_row("SELECT trainee_id, mode FROM sessions WHERE id = ?1", params![id], |r| Ok((r.get(0)?, r.get(1)?)))?;
                     tx.execute(UPSERT_BEST, params![trainee, mode, s.score])?;
+                    tx.execute(UPSERT_BOARD_BEST, params![trainee, mode, difficulty, s.score, started, id])?;
                 }
+                drop(insert);
+                // The standing, kept here so that a board never recomputes a history.
+                let history = Self::summaries_by_id(&tx, trainee)?;
+                Self::write_status(&tx, trainee, &tuohy_trainer::status(&history))?;
             }
             tx.commit()
         })
@@ -482,18 +1024,35 @@ impl SessionStore for SqliteStore {
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             {
-                let mut trainee = tx.prepare_cached("INSERT INTO trainees (name, created_at_s) VALUES (?1, ?2) ON CONFLICT(name) DO NOTHING")?;
+                let mut trainee = tx.prepare_cached("INSERT INTO trainees (name, created_at_s, cohort) VALUES (?1, ?2, ?3) ON CONFLICT(name) DO NOTHING")?;
                 let mut id_of = tx.prepare_cached("SELECT id FROM trainees WHERE name = ?1")?;
                 let mut insert = tx.prepare_cached(
-                    "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, ended_at_s, outcome, score, recording) \
-                     VALUES (?1, ?2, 'null', 'null', ?3, ?4, 'ended', ?5, ?6)",
+                    "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, started_at_s, ended_at_s, outcome, score, recording, difficulty, attempt_outcome) \
+                     VALUES (?1, ?2, 'null', 'null', ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
                 )?;
                 let mut best = tx.prepare_cached(UPSERT_BEST)?;
+                let mut board_best = tx.prepare_cached(UPSERT_BOARD_BEST)?;
+                let mut totals: std::collections::HashMap<i64, i64> = std::collections::HashMap::new();
                 for s in sessions {
-                    trainee.execute(params![s.trainee, s.started_at_s])?;
+                    trainee.execute(params![s.trainee, s.started_at_s, s.cohort])?;
                     let id: i64 = id_of.query_row(params![s.trainee], |r| r.get(0))?;
-                    insert.execute(params![id, s.mode, s.started_at_s, s.started_at_s + s.duration_s, s.score, s.recording])?;
-                    best.execute(params![id, s.mode, s.score])?;
+                    let (outcome, score) = if s.interrupted { ("interrupted", None) } else { ("ended", Some(s.score)) };
+                    insert.execute(params![id, s.mode, s.started_at_s, s.started_at_s + s.duration_s, outcome, score, s.recording, s.difficulty, s.attempt_outcome])?;
+                    let session = tx.last_insert_rowid();
+                    if let Some(score) = score {
+                        best.execute(params![id, s.mode, score])?;
+                        board_best.execute(params![id, s.mode, s.difficulty, score, s.started_at_s, session])?;
+                        *totals.entry(id).or_default() += score.max(0);
+                    }
+                }
+                // Imported sessions carry no summaries: their standing is their total and its
+                // title (badges come from summaries).
+                for (id, add) in totals {
+                    let before: Option<i64> = tx.query_row("SELECT total_score FROM trainee_status WHERE trainee_id = ?1", params![id], |r| r.get(0)).optional()?;
+                    let total = before.unwrap_or(0) + add;
+                    let (title, next_title) = tuohy_trainer::status::title_of(total);
+                    let status = tuohy_trainer::Status { total_score: total, title: title.into(), next_title, badges: Vec::new(), clean_streak: 0 };
+                    Self::write_status(&tx, id, &status)?;
                 }
             }
             tx.commit()
@@ -546,7 +1105,611 @@ impl SessionStore for SqliteStore {
                 .collect::<Result<Vec<_>, _>>()?;
             let summary: Option<String> = c.query_row("SELECT metrics_json FROM sessions WHERE id = ?1", params![id], |r| r.get(0))?;
             let summary = summary.and_then(|j| serde_json::from_str(&j).ok());
-            Ok(Some(SessionDetail { session, events, challenges, summary }))
+            let (reference, difficulty): (bool, String) = c.query_row("SELECT reference, difficulty FROM sessions WHERE id = ?1", params![id], |r| Ok((r.get(0)?, r.get(1)?)))?;
+            let mut q = c.prepare_cached("SELECT c.id, i.name, c.text, c.at_s FROM comments c JOIN instructors i ON i.id = c.instructor_id WHERE c.session_id = ?1 ORDER BY c.at_s, c.id")?;
+            let comments = q
+                .query_map(params![id], |r| Ok(Comment { id: r.get(0)?, instructor: r.get(1)?, text: r.get(2)?, at_s: r.get(3)? }))?
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(Some(SessionDetail { session, events, challenges, summary, comments, reference, difficulty }))
+        })
+    }
+
+    fn board(&self, q: &BoardQuery) -> Result<Board, StoreError> {
+        /// One trainee's best on the board before ranking.
+        struct Best {
+            trainee_id: i64,
+            display: String,
+            best: i64,
+            at_s: f64,
+            session: i64,
+            previous: Option<i64>,
+            attempts: i64,
+            title: Option<String>,
+            badges: Option<String>,
+        }
+        let mut bests: Vec<Best> = self.with(|c| match q.period {
+            Period::All => {
+                let mut st = c.prepare_cached(
+                    "SELECT b.trainee_id, COALESCE(t.alias, t.name), b.best_score, b.best_at_s, b.best_session_id, b.previous_best, b.attempts, ts.title, ts.badges_json \
+                     FROM board_bests b JOIN trainees t ON t.id = b.trainee_id LEFT JOIN trainee_status ts ON ts.trainee_id = b.trainee_id \
+                     WHERE b.mode = ?1 AND b.difficulty = ?2 AND t.cohort = ?3",
+                )?;
+                let rows = st.query_map(params![q.mode, q.difficulty, q.cohort], |r| {
+                    Ok(Best {
+                        trainee_id: r.get(0)?,
+                        display: r.get(1)?,
+                        best: r.get(2)?,
+                        at_s: r.get(3)?,
+                        session: r.get(4)?,
+                        previous: r.get(5)?,
+                        attempts: r.get(6)?,
+                        title: r.get(7)?,
+                        badges: r.get(8)?,
+                    })
+                })?;
+                rows.collect()
+            }
+            Period::Week { start_s } => {
+                // The cohort's trainees first (tens of rows), then the week's scored sessions of
+                // the board through `sessions_for_week`, in time order.
+                let mut people = std::collections::HashMap::new();
+                let mut st = c.prepare_cached(
+                    "SELECT t.id, COALESCE(t.alias, t.name), ts.title, ts.badges_json FROM trainees t \
+                     LEFT JOIN trainee_status ts ON ts.trainee_id = t.id WHERE t.cohort = ?1",
+                )?;
+                let rows = st.query_map(params![q.cohort], |r| {
+                    Ok((
+                        r.get::<_, i64>(0)?,
+                        (
+                            r.get::<_, String>(1)?,
+                            r.get::<_, Option<String>>(2)?,
+                            r.get::<_, Option<String>>(3)?,
+                        ),
+                    ))
+                })?;
+                for row in rows {
+                    let (id, who) = row?;
+                    people.insert(id, who);
+                }
+                let mut st = c.prepare_cached(
+                    "SELECT trainee_id, score, started_at_s, id FROM sessions INDEXED BY sessions_for_week \
+                     WHERE mode = ?1 AND difficulty = ?2 AND outcome = 'ended' AND score IS NOT NULL \
+                     AND started_at_s >= ?3 AND started_at_s < ?4 ORDER BY started_at_s, id",
+                )?;
+                let mut rows = st.query(params![
+                    q.mode,
+                    q.difficulty,
+                    start_s as f64,
+                    (start_s + 7 * 86_400) as f64
+                ])?;
+                let mut by: std::collections::HashMap<i64, usize> = std::collections::HashMap::new();
+                let mut out: Vec<Best> = Vec::new();
+                while let Some(r) = rows.next()? {
+                    let trainee: i64 = r.get(0)?;
+                    let Some((display, title, badges)) = people.get(&trainee) else {
+                        continue;
+                    };
+                    let (score, at_s, session): (i64, f64, i64) = (r.get(1)?, r.get(2)?, r.get(3)?);
+                    match by.get(&trainee) {
+                        Some(&i) => {
+                            let b = &mut out[i];
+                            b.attempts += 1;
+                            if score > b.best {
+                                b.previous = Some(b.best);
+                                b.best = score;
+                                b.at_s = at_s;
+                                b.session = session;
+                            }
+                        }
+                        None => {
+                            by.insert(trainee, out.len());
+                            out.push(Best {
+                                trainee_id: trainee,
+                                display: display.clone(),
+                                best: score,
+                                at_s,
+                                session,
+                                previous: None,
+                                attempts: 1,
+                                title: title.clone(),
+                                badges: badges.clone(),
+                            });
+                        }
+                    }
+                }
+                Ok(out)
+            }
+        })?;
+        bests.sort_by(|a, b| {
+            b.best
+                .cmp(&a.best)
+                .then(a.at_s.total_cmp(&b.at_s))
+                .then_with(|| a.display.cmp(&b.display))
+        });
+        let mut ranks = Vec::with_capacity(bests.len());
+        for (i, b) in bests.iter().enumerate() {
+            let rank = match (i, ranks.last()) {
+                (0, _) | (_, None) => 1,
+                (_, Some(&last)) if bests[i - 1].best == b.best => last,
+                _ => i + 1,
+            };
+            ranks.push(rank);
+        }
+        let entry = |i: usize| {
+            let b = &bests[i];
+            BoardEntry {
+                rank: ranks[i],
+                trainee_id: b.trainee_id,
+                display: b.display.clone(),
+                best_score: b.best,
+                attempts: b.attempts,
+                title: b
+                    .title
+                    .clone()
+                    .unwrap_or_else(|| tuohy_trainer::status::TITLES[0].1.into()),
+                badges: b
+                    .badges
+                    .as_deref()
+                    .and_then(|j| serde_json::from_str(j).ok())
+                    .unwrap_or_default(),
+                is_me: Some(b.trainee_id) == q.me,
+                best_session_id: b.session,
+            }
+        };
+        let top = (0..bests.len().min(q.limit)).map(entry).collect();
+        let mine =
+            q.me.and_then(|me| bests.iter().position(|b| b.trainee_id == me));
+        let (window, me) = match mine {
+            Some(i) => {
+                let b = &bests[i];
+                let window = (i.saturating_sub(3)..(i + 4).min(bests.len()))
+                    .map(entry)
+                    .collect();
+                let me = BoardMe {
+                    rank: ranks[i],
+                    best_score: b.best,
+                    attempts: b.attempts,
+                    previous_best: b.previous,
+                    improvement: b.previous.map(|p| b.best - p),
+                    personal_best_at_s: b.at_s,
+                };
+                (window, Some(me))
+            }
+            None => (Vec::new(), None),
+        };
+        Ok(Board {
+            entries: bests.len(),
+            top,
+            window,
+            me,
+        })
+    }
+
+    fn trainee(&self, id: i64) -> Result<Option<Trainee>, StoreError> {
+        self.with(|c| {
+            c.prepare_cached(&format!("{} WHERE t.id = ?1", Self::TRAINEE))?
+                .query_row(params![id], Self::trainee_row)
+                .optional()
+        })
+    }
+
+    fn trainees(
+        &self,
+        scope: &Scope,
+        cohort: Option<&str>,
+    ) -> Result<Vec<TraineeListed>, StoreError> {
+        let (clause, arg): (&str, rusqlite::types::Value) = match scope {
+            Scope::Cohorts(cohorts) => (
+                "t.cohort IN (SELECT value FROM json_each(?1))",
+                serde_json::to_string(cohorts)
+                    .unwrap_or_else(|_| "[]".into())
+                    .into(),
+            ),
+            Scope::Trainee { id, .. } => ("t.id = ?1", (*id).into()),
+        };
+        self.with(|c| {
+            let mut q = c.prepare_cached(&format!(
+                "SELECT t.id, t.name, t.alias, t.cohort, ts.status_json, \
+                 (SELECT COUNT(*) FROM sessions s WHERE s.trainee_id = t.id AND s.outcome = 'ended'), \
+                 (SELECT MAX(started_at_s) FROM sessions s WHERE s.trainee_id = t.id) \
+                 FROM trainees t LEFT JOIN trainee_status ts ON ts.trainee_id = t.id \
+                 WHERE {clause} AND (?2 IS NULL OR t.cohort = ?2) ORDER BY t.name"
+            ))?;
+            let rows = q.query_map(params![arg, cohort], |r| {
+                Ok(TraineeListed {
+                    trainee: Self::trainee_row(r)?,
+                    status: Self::status_json(r.get(4)?),
+                    attempts: r.get(5)?,
+                    last_at_s: r.get(6)?,
+                })
+            })?;
+            rows.collect()
+        })
+    }
+
+    fn attempts_of(&self, trainee_id: i64) -> Result<Vec<Attempt>, StoreError> {
+        self.with(|c| {
+            let mut q = c.prepare_cached(
+                "SELECT id, started_at_s, mode, difficulty, score, attempt_outcome, metrics_json FROM sessions \
+                 WHERE trainee_id = ?1 AND outcome = 'ended' ORDER BY started_at_s, id",
+            )?;
+            let rows = q.query_map(params![trainee_id], |r| {
+                let outcome: Option<String> = r.get(5)?;
+                let summary: Option<tuohy_trainer::Summary> = r
+                    .get::<_, Option<String>>(6)?
+                    .and_then(|j| serde_json::from_str(&j).ok());
+                let metrics = summary.map_or_else(AttemptMetrics::default, |s| {
+                    let m = s.metrics;
+                    AttemptMetrics {
+                        time_to_epidural_s: m.time_to_epidural_s,
+                        overshoot_mm: m.overshoot_mm,
+                        redirections: Some(m.redirections),
+                        vertical_deviation_deg: m.vertical_deviation_deg,
+                        horizontal_deviation_deg: m.horizontal_deviation_deg,
+                        pressure_checks: Some(m.pressure_checks),
+                        bone_contacts: Some(m.bone_contacts),
+                        dural_puncture: Some(m.dural_puncture),
+                    }
+                });
+                Ok(Attempt {
+                    session_id: r.get(0)?,
+                    started_at_s: r.get(1)?,
+                    mode: r.get(2)?,
+                    difficulty: r.get(3)?,
+                    score: r.get(4)?,
+                    success: outcome.as_deref() == Some("success"),
+                    attempt_outcome: outcome,
+                    metrics,
+                })
+            })?;
+            rows.collect()
+        })
+    }
+
+    fn status_of(&self, trainee_id: i64) -> Result<tuohy_trainer::Status, StoreError> {
+        self.with(|c| {
+            let json: Option<String> = c
+                .prepare_cached("SELECT status_json FROM trainee_status WHERE trainee_id = ?1")?
+                .query_row(params![trainee_id], |r| r.get(0))
+                .optional()?;
+            Ok(Self::status_json(json))
+        })
+    }
+
+    fn find_sessions(
+        &self,
+        filter: &SessionFilter,
+        scope: &Scope,
+    ) -> Result<Vec<SessionListed>, StoreError> {
+        use rusqlite::types::Value;
+        let mut clauses: Vec<String> = Vec::new();
+        let mut args: Vec<Value> = Vec::new();
+        let mut arg = |clauses: &mut Vec<String>, sql: &str, v: Value| {
+            args.push(v);
+            clauses.push(sql.replace('?', &format!("?{}", args.len())));
+        };
+        match scope {
+            Scope::Cohorts(cohorts) => arg(
+                &mut clauses,
+                "t.cohort IN (SELECT value FROM json_each(?))",
+                serde_json::to_string(cohorts)
+                    .unwrap_or_else(|_| "[]".into())
+                    .into(),
+            ),
+            // A trainee lists their own sessions; the references of their cohort when asking
+            // for references.
+            Scope::Trainee { cohort, .. } if filter.reference_only => {
+                arg(&mut clauses, "t.cohort = ?", cohort.clone().into());
+            }
+            Scope::Trainee { id, .. } => arg(&mut clauses, "s.trainee_id = ?", (*id).into()),
+        }
+        if filter.reference_only {
+            clauses.push("s.reference = 1".into());
+        }
+        if let Some(t) = filter.trainee {
+            arg(&mut clauses, "s.trainee_id = ?", t.into());
+        }
+        if let Some(m) = &filter.mode {
+            arg(&mut clauses, "s.mode = ?", m.clone().into());
+        }
+        if let Some(o) = &filter.outcome {
+            let sql = if matches!(o.as_str(), "running" | "interrupted" | "ended") {
+                "s.outcome = ?"
+            } else {
+                "s.attempt_outcome = ?"
+            };
+            arg(&mut clauses, sql, o.clone().into());
+        }
+        if let Some(f) = filter.from_s {
+            arg(&mut clauses, "s.started_at_s >= ?", f.into());
+        }
+        if let Some(t) = filter.to_s {
+            arg(&mut clauses, "s.started_at_s < ?", t.into());
+        }
+        if let Some(b) = filter.before {
+            arg(
+                &mut clauses,
+                "(s.started_at_s, s.id) < (SELECT started_at_s, id FROM sessions WHERE id = ?)",
+                b.into(),
+            );
+        }
+        args.push(i64::from(filter.limit).into());
+        let limit = format!("LIMIT ?{}", args.len());
+        let sql = format!(
+            "{}, s.trainee_id, COALESCE(t.alias, t.name), s.difficulty, s.reference, \
+             (SELECT COUNT(*) FROM comments c WHERE c.session_id = s.id) \
+             FROM sessions s JOIN trainees t ON t.id = s.trainee_id WHERE {} \
+             ORDER BY s.started_at_s DESC, s.id DESC {}",
+            Self::SELECT_COLUMNS,
+            clauses.join(" AND "),
+            limit,
+        );
+        self.with(|c| {
+            let mut q = c.prepare_cached(&sql)?;
+            let rows = q.query_map(rusqlite::params_from_iter(args.iter()), |r| {
+                Ok(SessionListed {
+                    session: Self::row(r)?,
+                    trainee_id: r.get(12)?,
+                    display: r.get(13)?,
+                    difficulty: r.get(14)?,
+                    reference: r.get(15)?,
+                    comments: r.get(16)?,
+                })
+            })?;
+            rows.collect()
+        })
+    }
+
+    fn session_visible(&self, id: i64, scope: &Scope) -> Result<bool, StoreError> {
+        self.with(|c| {
+            let found = match scope {
+                Scope::Cohorts(cohorts) => c
+                    .prepare_cached(
+                        "SELECT 1 FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
+                         WHERE s.id = ?1 AND t.cohort IN (SELECT value FROM json_each(?2))",
+                    )?
+                    .query_row(
+                        params![id, serde_json::to_string(cohorts).unwrap_or_default()],
+                        |_| Ok(()),
+                    )
+                    .optional()?,
+                Scope::Trainee { id: me, cohort } => c
+                    .prepare_cached(
+                        "SELECT 1 FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
+                         WHERE s.id = ?1 AND (s.trainee_id = ?2 OR (s.reference = 1 AND t.cohort = ?3))",
+                    )?
+                    .query_row(params![id, me, cohort], |_| Ok(()))
+                    .optional()?,
+            };
+            Ok(found.is_some())
+        })
+    }
+
+    fn add_comment(
+        &self,
+        session_id: i64,
+        instructor_id: i64,
+        text: &str,
+    ) -> Result<Comment, StoreError> {
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            let at_s = now_s();
+            tx.execute(
+                "INSERT INTO comments (session_id, instructor_id, text, at_s) VALUES (?1, ?2, ?3, ?4)",
+                params![session_id, instructor_id, text, at_s],
+            )?;
+            let id = tx.last_insert_rowid();
+            let instructor: String = tx.query_row(
+                "SELECT name FROM instructors WHERE id = ?1",
+                params![instructor_id],
+                |r| r.get(0),
+            )?;
+            tx.commit()?;
+            Ok(Comment {
+                id,
+                instructor,
+                text: text.to_owned(),
+                at_s,
+            })
+        })
+    }
+
+    fn set_reference(&self, session_id: i64, reference: bool) -> Result<(), StoreError> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE sessions SET reference = ?1 WHERE id = ?2",
+                params![reference, session_id],
+            )?;
+            Ok(())
+        })
+    }
+
+    fn sign_in_trainee(
+        &self,
+        name: &str,
+        cohort: Option<&str>,
+        alias: Option<&str>,
+    ) -> Result<Trainee, StoreError> {
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            tx.execute(
+                "INSERT INTO trainees (name, created_at_s, cohort) VALUES (?1, ?2, ?3) ON CONFLICT(name) DO NOTHING",
+                params![name, now_s(), cohort.unwrap_or(DEFAULT_COHORT)],
+            )?;
+            if let Some(cohort) = cohort {
+                tx.execute(
+                    "UPDATE trainees SET cohort = ?1 WHERE name = ?2",
+                    params![cohort, name],
+                )?;
+            }
+            if let Some(alias) = alias {
+                let alias = Some(alias.trim()).filter(|a| !a.is_empty());
+                tx.execute(
+                    "UPDATE trainees SET alias = ?1 WHERE name = ?2",
+                    params![alias, name],
+                )?;
+            }
+            let t = tx.query_row(
+                &format!("{} WHERE t.name = ?1", Self::TRAINEE),
+                params![name],
+                Self::trainee_row,
+            )?;
+            tx.commit()?;
+            Ok(t)
+        })
+    }
+
+    fn add_instructor(
+        &self,
+        name: &str,
+        password_phc: &str,
+        cohorts: &[String],
+    ) -> Result<Instructor, StoreError> {
+        let mut conn = self.conn.lock().map_err(|_| StoreError::Poisoned)?;
+        let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+        let taken: Option<i64> = tx
+            .query_row(
+                "SELECT id FROM instructors WHERE name = ?1",
+                params![name],
+                |r| r.get(0),
+            )
+            .optional()?;
+        if taken.is_some() {
+            return Err(StoreError::Exists(format!("instructor `{name}`")));
+        }
+        tx.execute(
+            "INSERT INTO instructors (name, password_phc, created_at_s) VALUES (?1, ?2, ?3)",
+            params![name, password_phc, now_s()],
+        )?;
+        let id = tx.last_insert_rowid();
+        for cohort in cohorts {
+            tx.execute(
+                "INSERT INTO instructor_cohorts (instructor_id, cohort) VALUES (?1, ?2) ON CONFLICT DO NOTHING",
+                params![id, cohort],
+            )?;
+        }
+        let cohorts = Self::cohorts_of(&tx, id)?;
+        tx.commit()?;
+        Ok(Instructor {
+            id,
+            name: name.to_owned(),
+            cohorts,
+        })
+    }
+
+    fn instructors(&self) -> Result<Vec<Instructor>, StoreError> {
+        self.with(|c| {
+            let people: Vec<(i64, String)> = c
+                .prepare("SELECT id, name FROM instructors ORDER BY name")?
+                .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?
+                .collect::<Result<_, _>>()?;
+            people
+                .into_iter()
+                .map(|(id, name)| {
+                    Ok(Instructor {
+                        id,
+                        name,
+                        cohorts: Self::cohorts_of(c, id)?,
+                    })
+                })
+                .collect()
+        })
+    }
+
+    fn instructor_credentials(
+        &self,
+        name: &str,
+    ) -> Result<Option<(Instructor, String)>, StoreError> {
+        self.with(|c| {
+            let Some((id, phc)): Option<(i64, String)> = c
+                .prepare_cached("SELECT id, password_phc FROM instructors WHERE name = ?1")?
+                .query_row(params![name], |r| Ok((r.get(0)?, r.get(1)?)))
+                .optional()?
+            else {
+                return Ok(None);
+            };
+            let cohorts = Self::cohorts_of(c, id)?;
+            Ok(Some((
+                Instructor {
+                    id,
+                    name: name.to_owned(),
+                    cohorts,
+                },
+                phc,
+            )))
+        })
+    }
+
+    fn put_token(
+        &self,
+        sha256: &[u8],
+        who: PrincipalId,
+        expires_at_s: f64,
+    ) -> Result<(), StoreError> {
+        let (instructor, trainee) = match who {
+            PrincipalId::Instructor(i) => (Some(i), None),
+            PrincipalId::Trainee(t) => (None, Some(t)),
+        };
+        self.with(|c| {
+            let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            tx.execute(
+                "DELETE FROM auth_tokens WHERE expires_at_s < ?1",
+                params![now_s()],
+            )?;
+            tx.execute(
+                "INSERT INTO auth_tokens (token_sha256, instructor_id, trainee_id, expires_at_s) VALUES (?1, ?2, ?3, ?4)",
+                params![sha256, instructor, trainee, expires_at_s],
+            )?;
+            tx.commit()
+        })
+    }
+
+    fn token_principal(
+        &self,
+        sha256: &[u8],
+        now_s: f64,
+    ) -> Result<Option<(Principal, f64)>, StoreError> {
+        self.with(|c| {
+            let Some((instructor, trainee, expires)): Option<(Option<i64>, Option<i64>, f64)> = c
+                .prepare_cached(
+                    "SELECT instructor_id, trainee_id, expires_at_s FROM auth_tokens WHERE token_sha256 = ?1 AND expires_at_s > ?2",
+                )?
+                .query_row(params![sha256, now_s], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+                .optional()?
+            else {
+                return Ok(None);
+            };
+            let principal = match (instructor, trainee) {
+                (Some(id), _) => c
+                    .prepare_cached("SELECT name FROM instructors WHERE id = ?1")?
+                    .query_row(params![id], |r| r.get::<_, String>(0))
+                    .optional()?
+                    .map(|name| {
+                        Ok::<_, rusqlite::Error>(Principal::Instructor(Instructor {
+                            id,
+                            name,
+                            cohorts: Self::cohorts_of(c, id)?,
+                        }))
+                    })
+                    .transpose()?,
+                (None, Some(id)) => c
+                    .prepare_cached(&format!("{} WHERE t.id = ?1", Self::TRAINEE))?
+                    .query_row(params![id], Self::trainee_row)
+                    .optional()?
+                    .map(Principal::Trainee),
+                (None, None) => None,
+            };
+            Ok(principal.map(|p| (p, expires)))
+        })
+    }
+
+    fn revoke_token(&self, sha256: &[u8]) -> Result<(), StoreError> {
+        self.with(|c| {
+            c.execute(
+                "DELETE FROM auth_tokens WHERE token_sha256 = ?1",
+                params![sha256],
+            )?;
+            Ok(())
         })
     }
 }
@@ -670,6 +1833,7 @@ mod tests {
             duration_s: 60.0,
             score,
             recording: "r.mcap".into(),
+            ..FinishedSession::default()
         };
         store
             .import_finished(&[
