@@ -18,6 +18,42 @@ pub struct Config {
     pub servo: ServoSettings,
     /// The patient between sessions.
     pub idle_patient: IdlePatient,
+    /// The remote review listener (off unless enabled).
+    #[serde(default)]
+    pub remote: RemoteConfig,
+}
+
+/// `[remote]`: a second listener for instructors' remote review: the web app, health, sign-in
+/// and the review routes, never the live socket or anything that drives the station.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteConfig {
+    /// Whether to listen at all.
+    pub enabled: bool,
+    /// Where.
+    pub listen: SocketAddr,
+    /// TLS (rustls) with `tls_cert` and `tls_key`; false serves plain HTTP for a reverse proxy
+    /// on the same host that terminates TLS (the server warns).
+    pub tls: bool,
+    /// The certificate chain, PEM.
+    pub tls_cert: PathBuf,
+    /// The private key, PEM.
+    pub tls_key: PathBuf,
+    /// Host names served; empty: any (sign-in guards every review route).
+    pub allowed_hosts: Vec<String>,
+}
+
+impl Default for RemoteConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            listen: SocketAddr::from(([0, 0, 0, 0], 8443)),
+            tls: true,
+            tls_cert: PathBuf::new(),
+            tls_key: PathBuf::new(),
+            allowed_hosts: Vec::new(),
+        }
+    }
 }
 
 /// `[server]`.
@@ -183,6 +219,25 @@ impl Config {
             );
         }
         self.device()?;
+        let r = &self.remote;
+        if r.enabled
+            && r.tls
+            && (r.tls_cert.as_os_str().is_empty() || r.tls_key.as_os_str().is_empty())
+        {
+            return bad(
+                "remote",
+                "TLS needs remote.tls_cert and remote.tls_key (PEM files), or remote.tls = false behind a reverse proxy".into(),
+            );
+        }
+        if r.enabled && r.listen == s.listen {
+            return bad(
+                "remote.listen",
+                format!(
+                    "{} is server.listen's address; the remote listener needs its own",
+                    r.listen
+                ),
+            );
+        }
         let v = &self.servo;
         if !(0..=99).contains(&v.realtime_priority) {
             return bad(
@@ -234,6 +289,11 @@ mod tests {
     fn the_shipped_file_is_valid_and_listens_on_loopback() {
         let c = Config::defaults();
         assert!(c.server.listen.ip().is_loopback());
+        assert!(
+            !c.remote.enabled,
+            "the remote listener is off unless asked for"
+        );
+        assert_eq!(c.remote, RemoteConfig::default());
         assert_eq!(c.device().unwrap(), DeviceChoice::Sim);
     }
 

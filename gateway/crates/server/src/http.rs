@@ -12,7 +12,7 @@ use axum::extract::{ConnectInfo, Query, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{get, post, put};
 use serde::Serialize;
 use tower_http::services::{ServeDir, ServeFile};
 use tuohy_model::Patient;
@@ -20,36 +20,133 @@ use tuohy_model::Patient;
 use crate::App;
 use crate::station::patient_view;
 
-/// An API error: a status and a sentence, as JSON `{"error": "..."}`.
+/// An API error: a status, a sentence and a word, as JSON `{"error": "...", "code": "..."}`
+/// (and `Retry-After` when rate-limited).
 #[derive(Debug)]
 pub struct ApiError {
     status: StatusCode,
+    code: &'static str,
     message: String,
+    retry_after_s: Option<u64>,
 }
 
 impl ApiError {
-    fn new(status: StatusCode, message: impl Into<String>) -> Self {
+    /// An error with the status's usual code (`docs/review.md`).
+    pub(crate) fn new(status: StatusCode, message: impl Into<String>) -> Self {
+        let code = match status {
+            StatusCode::BAD_REQUEST => "malformed",
+            StatusCode::UNAUTHORIZED => "unauthenticated",
+            StatusCode::FORBIDDEN => "forbidden",
+            StatusCode::NOT_FOUND => "not_found",
+            StatusCode::PAYLOAD_TOO_LARGE => "too_large",
+            StatusCode::UNPROCESSABLE_ENTITY => "invalid",
+            StatusCode::TOO_MANY_REQUESTS => "rate_limited",
+            StatusCode::SERVICE_UNAVAILABLE => "unavailable",
+            _ => "internal",
+        };
         Self {
             status,
+            code,
             message: message.into(),
+            retry_after_s: None,
         }
+    }
+
+    /// A failure of the server's own (500), with its sentence.
+    pub(crate) fn internal(e: impl std::fmt::Display) -> Self {
+        Self::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string())
+    }
+
+    /// Another code than the status's usual one.
+    pub(crate) fn code(mut self, code: &'static str) -> Self {
+        self.code = code;
+        self
+    }
+
+    /// Says when to try again.
+    pub(crate) fn retry_after(mut self, s: u64) -> Self {
+        self.retry_after_s = Some(s);
+        self
     }
 }
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (
+        let mut r = (
             self.status,
             Json(ErrorBody {
                 error: self.message,
+                code: self.code.to_owned(),
             }),
         )
-            .into_response()
+            .into_response();
+        if let Some(s) = self.retry_after_s {
+            r.headers_mut().insert(header::RETRY_AFTER, s.into());
+        }
+        r
     }
 }
 
-/// Every route of the server.
+/// The routes both listeners serve: health, sign-in and the review routes (each needs a
+/// principal).
+fn review_routes() -> Router<App> {
+    use crate::{auth, review};
+    Router::new()
+        .route("/api/health", get(health))
+        .route("/api/auth/sign-in", post(auth::sign_in))
+        .route("/api/auth/sign-out", post(auth::sign_out))
+        .route("/api/auth/me", get(auth::me))
+        .route("/api/cohorts", get(review::cohorts))
+        .route("/api/board", get(review::board))
+        .route("/api/trainees", get(review::trainees))
+        .route("/api/trainees/{id}", get(review::trainee))
+        .route("/api/sessions", get(review::sessions))
+        .route("/api/sessions/{id}", get(review::session))
+        .route("/api/sessions/{id}/recording", get(recording))
+        .route("/api/sessions/{id}/comments", post(review::comment))
+        .route("/api/sessions/{id}/reference", put(review::reference))
+        .route("/api/references", get(review::references))
+}
+
+/// Every route of the station's own (loopback) listener: the review routes, the station's
+/// (device, patient, live socket, metrics, the station trainee's sign-in) and the web app.
 pub fn router(app: App) -> Router {
+    let api = review_routes()
+        .route("/api/device", get(device))
+        .route("/api/patient", get(patient))
+        .route("/api/live", get(live))
+        .route("/metrics", get(metrics))
+        .route("/api/openapi.json", get(openapi))
+        .route(
+            "/api/station/trainee",
+            put(crate::auth::station_sign_in).delete(crate::auth::station_sign_out),
+        );
+    with_web(api, &app)
+        .layer(middleware::from_fn_with_state(app.clone(), check_host))
+        .with_state(app)
+}
+
+/// The remote listener's routes: the web app, `/api/health`, `/api/auth/*` and the review
+/// routes only. Nothing that drives or watches the station (`/api/live`, `/api/station/*`,
+/// `/api/device`, `/metrics`) exists here: 404. Its Host check is `remote.allowed_hosts`'s.
+pub fn remote_router(app: App, tls: bool) -> Router {
+    let api = review_routes().route(
+        "/metrics",
+        axum::routing::any(|| async {
+            ApiError::new(StatusCode::NOT_FOUND, "/metrics is the station's own")
+        }),
+    );
+    with_web(api, &app)
+        .layer(axum::Extension(crate::auth::Remote { tls }))
+        .layer(middleware::from_fn_with_state(
+            app.clone(),
+            check_remote_host,
+        ))
+        .with_state(app)
+}
+
+/// The web app's files behind `api` (its own routes get `index.html`).
+fn with_web(api: Router<App>, app: &App) -> Router<App> {
     let web = app.config().server.web_dir.clone();
     let web = if web.is_relative() {
         repo_root().join(web)
@@ -57,17 +154,15 @@ pub fn router(app: App) -> Router {
         web
     };
     let index = web.join("index.html");
-    let api = Router::new()
-        .route("/api/health", get(health))
-        .route("/api/device", get(device))
-        .route("/api/patient", get(patient))
-        .route("/api/live", get(live))
-        .route("/metrics", get(metrics))
-        .route("/api/openapi.json", get(openapi))
-        .route("/api/sessions", get(sessions))
-        .route("/api/sessions/{id}", get(session))
-        .route("/api/sessions/{id}/recording", get(recording));
-    let api = if index.is_file() {
+    // An unknown API path is a 404 with a sentence, never the web app's page (on the remote
+    // listener, /api/live and /api/station/* are such paths).
+    let api = api.route(
+        "/api/{*rest}",
+        axum::routing::any(|uri: axum::http::Uri| async move {
+            ApiError::new(StatusCode::NOT_FOUND, format!("no route {}", uri.path()))
+        }),
+    );
+    if index.is_file() {
         api.fallback_service(ServeDir::new(&web).fallback(ServeFile::new(&index)))
     } else if WebApp::get("index.html").is_some() {
         api.fallback(embedded)
@@ -75,9 +170,7 @@ pub fn router(app: App) -> Router {
         api.fallback(move || async move {
             ApiError::new(StatusCode::NOT_FOUND, format!("no such route; the web app is not built ({} is missing), the API is under /api", index.display()))
         })
-    };
-    api.layer(middleware::from_fn_with_state(app.clone(), check_host))
-        .with_state(app)
+    }
 }
 
 /// The web app built into the binary: a release build embeds `web/dist` as it was when the binary
@@ -128,11 +221,42 @@ async fn check_host(State(app): State<App>, request: Request, next: Next) -> Res
     }
 }
 
+/// Refuses a request to the remote listener whose Host is not one of `remote.allowed_hosts`;
+/// with none configured any Host is served (sign-in guards every review route, and the remote
+/// listener has nothing that drives the station).
+async fn check_remote_host(State(app): State<App>, request: Request, next: Next) -> Response {
+    let allowed = &app.config().remote.allowed_hosts;
+    if allowed.is_empty() {
+        return next.run(request).await;
+    }
+    let host = request
+        .headers()
+        .get(header::HOST)
+        .and_then(|h| h.to_str().ok())
+        .or_else(|| request.uri().authority().map(|a| a.as_str()))
+        .unwrap_or("");
+    let name = match host.strip_prefix('[') {
+        Some(rest) => rest.split(']').next().unwrap_or(""),
+        None => host.rsplit_once(':').map_or(host, |(n, _port)| n),
+    };
+    if allowed.iter().any(|h| h == name) {
+        next.run(request).await
+    } else {
+        ApiError::new(
+            StatusCode::FORBIDDEN,
+            format!("Host `{host}` is not served here; add it to remote.allowed_hosts"),
+        )
+        .into_response()
+    }
+}
+
 /// The error body of every failed request.
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct ErrorBody {
     /// What went wrong, in a sentence.
     error: String,
+    /// What went wrong, in a word (`unauthenticated`, `not_found`, `invalid`...).
+    code: String,
 }
 
 /// `/api/health`'s answer.
@@ -291,76 +415,6 @@ async fn live(
         })
 }
 
-/// The most recent sessions, newest first.
-#[utoipa::path(
-    get,
-    path = "/api/sessions",
-    params(("limit" = Option<u32>, Query, description = "At most this many (1-1000, default 100)")),
-    responses(
-        (status = 200, description = "The sessions", body = Vec<crate::store::SessionRow>),
-        (status = 422, description = "A bad limit", body = ErrorBody),
-    )
-)]
-async fn sessions(
-    State(app): State<App>,
-    Query(q): Query<HashMap<String, String>>,
-) -> Result<Json<Vec<crate::store::SessionRow>>, ApiError> {
-    let limit = match q.get("limit") {
-        None => 100,
-        Some(raw) => raw
-            .parse::<u32>()
-            .ok()
-            .filter(|l| (1..=1000).contains(l))
-            .ok_or_else(|| {
-                ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    format!("limit `{raw}` must be a whole number from 1 to 1000"),
-                )
-            })?,
-    };
-    let store = app.station().store();
-    store
-        .list_sessions(limit)
-        .map(Json)
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
-}
-
-fn session_id(raw: &str) -> Result<i64, ApiError> {
-    raw.parse::<i64>().ok().filter(|id| *id > 0).ok_or_else(|| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            format!("session id `{raw}` is not a positive whole number"),
-        )
-    })
-}
-
-fn find_session(app: &App, raw: &str) -> Result<crate::store::SessionDetail, ApiError> {
-    let id = session_id(raw)?;
-    app.station()
-        .store()
-        .session(id)
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
-        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, format!("no session {id}")))
-}
-
-/// One session with its events.
-#[utoipa::path(
-    get,
-    path = "/api/sessions/{id}",
-    params(("id" = i64, Path, description = "The session's id")),
-    responses(
-        (status = 200, description = "The session and its events", body = crate::store::SessionDetail),
-        (status = 400, description = "Not an id", body = ErrorBody),
-        (status = 404, description = "No such session", body = ErrorBody),
-    )
-)]
-async fn session(
-    State(app): State<App>,
-    axum::extract::Path(id): axum::extract::Path<String>,
-) -> Result<Json<crate::store::SessionDetail>, ApiError> {
-    find_session(&app, &id).map(Json)
-}
-
 /// A session's MCAP recording (HTTP Range requests work, for the browser's player).
 #[utoipa::path(
     get,
@@ -368,15 +422,17 @@ async fn session(
     params(("id" = i64, Path, description = "The session's id")),
     responses(
         (status = 200, description = "The MCAP file", content_type = "application/octet-stream"),
-        (status = 404, description = "No such session, or its file is gone", body = ErrorBody),
+        (status = 401, description = "Nobody signed in", body = ErrorBody),
+        (status = 404, description = "No such session within reach, or its file is gone", body = ErrorBody),
     )
 )]
 async fn recording(
     State(app): State<App>,
+    crate::auth::Auth(principal): crate::auth::Auth,
     axum::extract::Path(id): axum::extract::Path<String>,
     request: Request,
 ) -> Response {
-    let detail = match find_session(&app, &id) {
+    let detail = match crate::review::visible_session(&app, &principal, &id) {
         Ok(d) => d,
         Err(e) => return e.into_response(),
     };
@@ -491,7 +547,27 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         title = "Tuohy epidural trainer",
         description = "The station's HTTP API. The live WebSocket at /api/live speaks the messages of shared-schema/."
     ),
-    paths(health, device, patient, metrics, sessions, session, recording),
+    paths(
+        health,
+        device,
+        patient,
+        metrics,
+        recording,
+        crate::auth::sign_in,
+        crate::auth::sign_out,
+        crate::auth::me,
+        crate::auth::station_sign_in,
+        crate::auth::station_sign_out,
+        crate::review::cohorts,
+        crate::review::board,
+        crate::review::trainees,
+        crate::review::trainee,
+        crate::review::sessions,
+        crate::review::session,
+        crate::review::comment,
+        crate::review::reference,
+        crate::review::references
+    ),
     components(schemas(
         HealthBody,
         DeviceBody,
@@ -500,7 +576,25 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         tuohy_protocol::DeviceView,
         crate::store::SessionRow,
         crate::store::SessionDetail,
-        crate::store::ChallengeRow
+        crate::store::ChallengeRow,
+        crate::store::Trainee,
+        crate::store::Instructor,
+        crate::store::Board,
+        crate::store::BoardEntry,
+        crate::store::BoardMe,
+        crate::store::Comment,
+        crate::store::SessionListed,
+        crate::store::TraineeListed,
+        crate::store::Attempt,
+        crate::store::AttemptMetrics,
+        crate::auth::SignIn,
+        crate::auth::SignedIn,
+        crate::auth::Me,
+        crate::auth::StationTrainee,
+        crate::review::BoardBody,
+        crate::review::TraineePage,
+        crate::review::NewComment,
+        crate::review::ReferenceMark
     ))
 )]
 struct ApiDoc;

@@ -5,10 +5,12 @@
 //! a listener the caller binds (tests bind port 0) until the shutdown future resolves, then
 //! closes every socket with a reason.
 
+pub mod auth;
 pub mod config;
 mod http;
 pub mod live;
 pub mod recording;
+mod review;
 pub mod station;
 pub mod store;
 
@@ -21,7 +23,7 @@ use tokio_util::sync::CancellationToken;
 use tuohy_model::Params;
 
 pub use config::Config;
-pub use http::router;
+pub use http::{remote_router, router};
 pub use station::Station;
 
 /// The application's shared state: cheap to clone.
@@ -35,6 +37,10 @@ struct Inner {
     clients: AtomicUsize,
     next_client: AtomicU64,
     port: u16,
+    /// Failed sign-ins per address and name.
+    limiter: auth::Limiter,
+    /// Tokens already checked against the store.
+    tokens: auth::TokenCache,
 }
 
 impl App {
@@ -52,6 +58,8 @@ impl App {
             clients: AtomicUsize::new(0),
             next_client: AtomicU64::new(1),
             port,
+            limiter: auth::Limiter::default(),
+            tokens: auth::TokenCache::default(),
         })))
     }
 
@@ -68,6 +76,16 @@ impl App {
     /// The token every socket watches for shutdown.
     pub fn cancel_token(&self) -> CancellationToken {
         self.0.cancel.clone()
+    }
+
+    /// The limiter of failed sign-ins.
+    pub fn limiter(&self) -> &auth::Limiter {
+        &self.0.limiter
+    }
+
+    /// The tokens already checked.
+    pub(crate) fn tokens(&self) -> &auth::TokenCache {
+        &self.0.tokens
     }
 
     /// Live clients connected now.
@@ -118,6 +136,70 @@ impl App {
         };
         matches!(name, "localhost" | "127.0.0.1" | "::1")
             || self.0.config.server.allowed_hosts.iter().any(|h| h == name)
+    }
+}
+
+/// The remote listener's TLS: rustls with the ring provider, from PEM files (the chain, then
+/// the private key).
+pub async fn remote_tls(
+    cert: &std::path::Path,
+    key: &std::path::Path,
+) -> std::io::Result<axum_server::tls_rustls::RustlsConfig> {
+    // The process's one provider; installing it twice is harmless (the second call says so).
+    // ring, not aws-lc-rs: aws-lc-rs needs cmake and a C toolchain to build. rustls 0.23.48
+    // deprecates ring's provider only because it lacks post-quantum key exchange.
+    #[allow(deprecated)]
+    let _already = rustls::crypto::ring::default_provider()
+        .install_default()
+        .is_err();
+    axum_server::tls_rustls::RustlsConfig::from_pem_file(cert, key)
+        .await
+        .map_err(|e| {
+            std::io::Error::new(
+                e.kind(),
+                format!(
+                    "TLS certificate {} or key {}: {e}",
+                    cert.display(),
+                    key.display()
+                ),
+            )
+        })
+}
+
+/// Serves the remote review listener ([`remote_router`]) on `listener`, with TLS when `tls` is
+/// given and plain HTTP (for a reverse proxy on the same host) when not, until the app shuts
+/// down (its cancellation token: [`serve`]'s shutdown stops both listeners).
+pub async fn serve_remote(
+    app: App,
+    listener: std::net::TcpListener,
+    tls: Option<axum_server::tls_rustls::RustlsConfig>,
+) -> std::io::Result<()> {
+    listener.set_nonblocking(true)?;
+    let local = listener.local_addr()?;
+    let router = remote_router(app.clone(), tls.is_some())
+        .into_make_service_with_connect_info::<SocketAddr>();
+    let handle = axum_server::Handle::new();
+    let cancel = app.cancel_token();
+    let stopping = handle.clone();
+    tokio::spawn(async move {
+        cancel.cancelled().await;
+        stopping.graceful_shutdown(Some(DRAIN_DEADLINE));
+    });
+    match tls {
+        Some(tls) => {
+            tracing::info!(%local, "serving remote review over TLS");
+            axum_server::from_tcp_rustls(listener, tls)
+                .handle(handle)
+                .serve(router)
+                .await
+        }
+        None => {
+            tracing::warn!(%local, "serving remote review over plain HTTP: only behind a reverse proxy on this host that terminates TLS");
+            axum_server::from_tcp(listener)
+                .handle(handle)
+                .serve(router)
+                .await
+        }
     }
 }
 

@@ -67,7 +67,7 @@ async fn the_patient_preview_and_its_422s() {
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(
         body,
-        r#"{"error":"weight_kg 20 is outside the plausible adult range 30-250 kg"}"#
+        r#"{"error":"weight_kg 20 is outside the plausible adult range 30-250 kg","code":"invalid"}"#
     );
     let (s, body) = get(
         "/api/patient?weight_kg=heavy&height_m=1.72&age_years=19",

@@ -349,10 +349,14 @@ async fn a_session_is_recorded_to_an_mcap_file() {
         "the recorder kept up"
     );
     // The store has it, as ended, and serves its recording with Range support.
+    let cookie = server.station_cookie("resident-07", None).await;
     let get = |uri: String, range: Option<&'static str>| {
         let app = tuohy_server::router(server.app.clone());
+        let cookie = cookie.clone();
         async move {
-            let mut req = axum::http::Request::get(uri).header("Host", "localhost");
+            let mut req = axum::http::Request::get(uri)
+                .header("Host", "localhost")
+                .header("Cookie", cookie);
             if let Some(r) = range {
                 req = req.header("Range", r);
             }
@@ -392,6 +396,10 @@ async fn a_session_is_recorded_to_an_mcap_file() {
     let app = tuohy_server::router(restarted.app.clone());
     let req = axum::http::Request::get(format!("/api/sessions/{id}/recording"))
         .header("Host", "localhost")
+        .header(
+            "Cookie",
+            restarted.station_cookie("resident-07", None).await,
+        )
         .header("Range", "bytes=0-7")
         .body(axum::body::Body::empty())
         .unwrap();

@@ -158,6 +158,7 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     // Its recording, asked for while it is still being written, is served as far as it goes.
     let req = axum::http::Request::get(format!("/api/sessions/{}/recording", session.id))
         .header("Host", "localhost")
+        .header("Cookie", server.station_cookie("resident-05", None).await)
         .body(axum::body::Body::empty())
         .unwrap();
     let resp = tower::ServiceExt::oneshot(tuohy_server::router(server.app.clone()), req)
@@ -238,6 +239,28 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         .unwrap();
     assert_eq!(board[0].trainee, "resident-05");
     assert_eq!(board[0].best_score, summary.score);
+    // The review board has it too, at the session's difficulty, with the standing kept when
+    // the session ended (the same as the summary message's).
+    let store = server.app.station().store();
+    assert_eq!(detail.difficulty, summary.difficulty.level());
+    let review = store
+        .board(&tuohy_server::store::BoardQuery {
+            mode: "needle_insertion".into(),
+            difficulty: detail.difficulty.clone(),
+            cohort: "unassigned".into(),
+            period: tuohy_server::store::Period::All,
+            limit: 10,
+            me: None,
+        })
+        .unwrap();
+    assert_eq!(review.top[0].display, "resident-05");
+    assert_eq!(review.top[0].best_score, summary.score);
+    assert_eq!(review.top[0].best_session_id, detail.session.id);
+    assert_eq!(
+        store.status_of(review.top[0].trainee_id).unwrap(),
+        status,
+        "the cached standing is the summary's"
+    );
     let recording = server
         .app
         .station()

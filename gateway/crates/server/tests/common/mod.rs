@@ -155,3 +155,160 @@ pub async fn wait_event(
         _ => unreachable!("wait_for returned what it waited for"),
     }
 }
+
+/// An HTTP answer.
+pub struct Resp {
+    pub status: u16,
+    pub headers: Vec<(String, String)>,
+    pub body: Vec<u8>,
+}
+
+impl Resp {
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case(name))
+            .map(|(_, v)| v.as_str())
+    }
+
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
+    }
+
+    /// The `name=value` of a cookie the answer sets.
+    pub fn cookie(&self, name: &str) -> String {
+        self.headers
+            .iter()
+            .filter(|(k, _)| k.eq_ignore_ascii_case("set-cookie"))
+            .map(|(_, v)| v.split(';').next().unwrap().to_owned())
+            .find(|kv| kv.starts_with(&format!("{name}=")))
+            .unwrap_or_else(|| panic!("no cookie {name} in {:?}", self.headers))
+    }
+}
+
+/// Parses an HTTP/1.1 answer read to its end (`Connection: close`; bodies with a length).
+pub fn parse_response(bytes: &[u8]) -> Resp {
+    let split = bytes
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a complete head");
+    let head = std::str::from_utf8(&bytes[..split]).unwrap();
+    let mut lines = head.split("\r\n");
+    let status = lines
+        .next()
+        .unwrap()
+        .split(' ')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let headers: Vec<(String, String)> = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+        .collect();
+    assert!(
+        !headers
+            .iter()
+            .any(|(k, v)| k.eq_ignore_ascii_case("transfer-encoding") && v.contains("chunked")),
+        "this little client reads bodies with a length"
+    );
+    Resp {
+        status,
+        headers,
+        body: bytes[split + 4..].to_vec(),
+    }
+}
+
+/// The request's bytes.
+pub fn request_bytes(
+    method: &str,
+    path: &str,
+    host: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> Vec<u8> {
+    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n");
+    for (k, v) in headers {
+        req.push_str(&format!("{k}: {v}\r\n"));
+    }
+    if let Some(b) = body {
+        req.push_str(&format!(
+            "Content-Type: application/json\r\nContent-Length: {}\r\n",
+            b.len()
+        ));
+    }
+    req.push_str("\r\n");
+    req.push_str(body.unwrap_or(""));
+    req.into_bytes()
+}
+
+/// One real HTTP/1.1 request over TCP.
+pub async fn http(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> Resp {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    s.write_all(&request_bytes(
+        method,
+        path,
+        &format!("127.0.0.1:{}", addr.port()),
+        headers,
+        body,
+    ))
+    .await
+    .unwrap();
+    let mut bytes = Vec::new();
+    tokio::time::timeout(Duration::from_secs(10), s.read_to_end(&mut bytes))
+        .await
+        .expect("an answer within 10 s")
+        .unwrap();
+    parse_response(&bytes)
+}
+
+impl Server {
+    /// Signs `name` in at the station (creating them, in `cohort` if given) and returns the
+    /// `Cookie` header's value.
+    pub async fn station_cookie(&self, name: &str, cohort: Option<&str>) -> String {
+        let body = match cohort {
+            Some(c) => serde_json::json!({"name": name, "cohort": c}),
+            None => serde_json::json!({"name": name}),
+        };
+        let r = http(
+            self.addr,
+            "PUT",
+            "/api/station/trainee",
+            &[],
+            Some(&body.to_string()),
+        )
+        .await;
+        assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+        r.cookie("tuohy_station")
+    }
+
+    /// Adds an instructor to this server's store and signs them in; returns the token.
+    pub async fn instructor_token(&self, name: &str, cohorts: &[&str]) -> String {
+        let phc = tuohy_server::auth::hash_password("a long enough password").unwrap();
+        let cohorts: Vec<String> = cohorts.iter().map(|c| (*c).to_owned()).collect();
+        self.app
+            .station()
+            .store()
+            .add_instructor(name, &phc, &cohorts)
+            .unwrap();
+        let body = serde_json::json!({"name": name, "password": "a long enough password"});
+        let r = http(
+            self.addr,
+            "POST",
+            "/api/auth/sign-in",
+            &[],
+            Some(&body.to_string()),
+        )
+        .await;
+        assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+        r.json()["token"].as_str().unwrap().to_owned()
+    }
+}

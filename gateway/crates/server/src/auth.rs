@@ -1,0 +1,603 @@
+//! Who is asking: instructors' passwords (argon2id, PHC strings), sign-in tokens (32 random
+//! bytes, base64url, kept in the store only as their SHA-256, valid 12 hours), the limiter of
+//! failed sign-ins, the cookies, the sign-in routes and the [`Auth`] extractor every review route
+//! takes. What a principal may see is not decided here: the store applies its [`Scope`].
+//!
+//! [`Scope`]: crate::store::Scope
+
+use std::collections::{HashMap, VecDeque};
+use std::net::SocketAddr;
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
+use axum::Json;
+use axum::extract::{ConnectInfo, FromRequestParts, State};
+use axum::http::request::Parts;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use base64::Engine as _;
+use rand::TryRngCore as _;
+use serde::{Deserialize, Serialize};
+use sha2::Digest as _;
+
+use crate::App;
+use crate::http::ApiError;
+use crate::store::{Instructor, Principal, PrincipalId, Trainee, now_s};
+
+/// The instructor's cookie.
+pub const SESSION_COOKIE: &str = "tuohy_session";
+/// The station trainee's cookie (loopback only).
+pub const STATION_COOKIE: &str = "tuohy_station";
+/// How long a token lasts, s.
+pub const TOKEN_LIFETIME_S: f64 = 12.0 * 3600.0;
+/// The shortest password `tuohy instructor add` accepts, characters.
+pub const MIN_PASSWORD_CHARS: usize = 10;
+/// Failed sign-ins allowed per client address and per name within [`FAILURE_WINDOW`].
+pub const MAX_FAILURES: usize = 5;
+/// The window of [`MAX_FAILURES`].
+pub const FAILURE_WINDOW: Duration = Duration::from_secs(15 * 60);
+
+/// A password that cannot be hashed.
+#[derive(Debug, thiserror::Error)]
+pub enum AuthError {
+    /// Too short.
+    #[error("the password must have at least {MIN_PASSWORD_CHARS} characters")]
+    TooShort,
+    /// The operating system's random source failed.
+    #[error("no random bytes from the operating system: {0}")]
+    Random(String),
+    /// argon2 refused.
+    #[error("cannot hash the password: {0}")]
+    Hash(String),
+}
+
+fn random_bytes<const N: usize>() -> Result<[u8; N], AuthError> {
+    let mut b = [0u8; N];
+    rand::rngs::OsRng
+        .try_fill_bytes(&mut b)
+        .map_err(|e| AuthError::Random(e.to_string()))?;
+    Ok(b)
+}
+
+/// The argon2id PHC string of `password` (argon2's default, memory-hard parameters; a random
+/// salt). Slow on purpose (tens of milliseconds): call it off the async threads.
+pub fn hash_password(password: &str) -> Result<String, AuthError> {
+    if password.chars().count() < MIN_PASSWORD_CHARS {
+        return Err(AuthError::TooShort);
+    }
+    let salt = SaltString::encode_b64(&random_bytes::<16>()?)
+        .map_err(|e| AuthError::Hash(e.to_string()))?;
+    argon2::Argon2::default()
+        .hash_password(password.as_bytes(), &salt)
+        .map(|h| h.to_string())
+        .map_err(|e| AuthError::Hash(e.to_string()))
+}
+
+/// Whether `password` matches the PHC string (false for a malformed one).
+pub fn verify_password(phc: &str, password: &str) -> bool {
+    PasswordHash::new(phc).is_ok_and(|h| {
+        argon2::Argon2::default()
+            .verify_password(password.as_bytes(), &h)
+            .is_ok()
+    })
+}
+
+/// A hash to verify against when the name is unknown, so that an unknown name takes as long
+/// to refuse as a wrong password.
+fn decoy_hash() -> &'static str {
+    static DECOY: OnceLock<String> = OnceLock::new();
+    DECOY.get_or_init(|| hash_password("not anyone's password").unwrap_or_default())
+}
+
+/// The SHA-256 of a token: what the store keeps.
+pub fn token_sha256(token: &str) -> [u8; 32] {
+    sha2::Sha256::digest(token.as_bytes()).into()
+}
+
+/// A new token: 32 random bytes, base64url without padding.
+pub fn new_token() -> Result<String, AuthError> {
+    Ok(base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(random_bytes::<32>()?))
+}
+
+/// Failed sign-ins per key (a client's address, a name) within [`FAILURE_WINDOW`]. Takes the
+/// time as an argument, so a test can move it.
+#[derive(Debug, Default)]
+pub struct Limiter {
+    /// Each key's failures, oldest first.
+    failures: Mutex<HashMap<String, VecDeque<Instant>>>,
+}
+
+impl Limiter {
+    /// How long until any of `keys` may try again, if one has [`MAX_FAILURES`] failures in the
+    /// window.
+    pub fn retry_after(&self, keys: &[String], now: Instant) -> Option<Duration> {
+        let mut map = self.failures.lock().ok()?;
+        let mut wait = None;
+        for k in keys {
+            let Some(q) = map.get_mut(k) else { continue };
+            while q
+                .front()
+                .is_some_and(|t| now.duration_since(*t) >= FAILURE_WINDOW)
+            {
+                q.pop_front();
+            }
+            if q.len() >= MAX_FAILURES {
+                let until = q[q.len() - MAX_FAILURES] + FAILURE_WINDOW;
+                let w = until.saturating_duration_since(now);
+                wait = Some(wait.map_or(w, |x: Duration| x.max(w)));
+            }
+        }
+        wait
+    }
+
+    /// Counts a failure against every key.
+    pub fn fail(&self, keys: &[String], now: Instant) {
+        if let Ok(mut map) = self.failures.lock() {
+            // Keys whose failures have all aged out go, so the map cannot grow without bound.
+            map.retain(|_, q| {
+                q.back()
+                    .is_some_and(|t| now.duration_since(*t) < FAILURE_WINDOW)
+            });
+            for k in keys {
+                map.entry(k.clone()).or_default().push_back(now);
+            }
+        }
+    }
+}
+
+/// Tokens already checked against the store, so a request costs no query (sign-out removes its
+/// token here and in the store).
+#[derive(Debug, Default)]
+pub struct TokenCache {
+    /// SHA-256 of a token to its principal and its expiry.
+    tokens: Mutex<HashMap<[u8; 32], (Principal, f64)>>,
+}
+
+impl TokenCache {
+    fn get(&self, sha: &[u8; 32], now_s: f64) -> Option<Principal> {
+        let map = self.tokens.lock().ok()?;
+        map.get(sha)
+            .filter(|(_, exp)| *exp > now_s)
+            .map(|(p, _)| p.clone())
+    }
+
+    fn put(&self, sha: [u8; 32], principal: Principal, expires_at_s: f64) {
+        if let Ok(mut map) = self.tokens.lock() {
+            let now = now_s();
+            map.retain(|_, (_, exp)| *exp > now);
+            map.insert(sha, (principal, expires_at_s));
+        }
+    }
+
+    fn remove(&self, sha: &[u8; 32]) {
+        if let Ok(mut map) = self.tokens.lock() {
+            map.remove(sha);
+        }
+    }
+}
+
+/// Marks a request as having come to the remote listener (an extension its router adds): the
+/// station's cookie means nothing there, and its cookies are `Secure` when it speaks TLS.
+#[derive(Debug, Clone, Copy)]
+pub struct Remote {
+    /// Whether the listener speaks TLS.
+    pub tls: bool,
+}
+
+fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|kv| kv.trim().split_once('='))
+        .find(|(k, _)| *k == name)
+        .map(|(_, v)| v)
+}
+
+fn bearer(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get(header::AUTHORIZATION)?
+        .to_str()
+        .ok()?
+        .strip_prefix("Bearer ")
+        .map(str::trim)
+}
+
+/// The tokens a request carries, best first: a Bearer token, the instructor's cookie, and on the
+/// loopback listener the station's cookie.
+fn tokens(parts_headers: &HeaderMap, remote: bool) -> Vec<&str> {
+    let mut out: Vec<&str> = Vec::new();
+    out.extend(bearer(parts_headers));
+    out.extend(cookie(parts_headers, SESSION_COOKIE));
+    if !remote {
+        out.extend(cookie(parts_headers, STATION_COOKIE));
+    }
+    out
+}
+
+fn lookup(app: &App, token: &str) -> Result<Option<Principal>, ApiError> {
+    let sha = token_sha256(token);
+    let now = now_s();
+    if let Some(p) = app.tokens().get(&sha, now) {
+        return Ok(Some(p));
+    }
+    let found = app
+        .station()
+        .store()
+        .token_principal(&sha, now)
+        .map_err(ApiError::internal)?;
+    Ok(found.map(|(p, exp)| {
+        app.tokens().put(sha, p.clone(), exp);
+        p
+    }))
+}
+
+/// The principal of a request: every review route takes it, and answers 401 without one.
+#[derive(Debug, Clone)]
+pub struct Auth(pub Principal);
+
+impl FromRequestParts<App> for Auth {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, app: &App) -> Result<Self, Self::Rejection> {
+        let remote = parts.extensions.get::<Remote>().is_some();
+        for t in tokens(&parts.headers, remote) {
+            if let Some(p) = lookup(app, t)? {
+                return Ok(Self(p));
+            }
+        }
+        Err(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "sign in first: this route needs an instructor's or the station trainee's sign-in",
+        ))
+    }
+}
+
+fn set_cookie(name: &str, value: &str, max_age_s: u64, secure: bool) -> HeaderValue {
+    let secure = if secure { "; Secure" } else { "" };
+    HeaderValue::from_str(&format!(
+        "{name}={value}; HttpOnly; SameSite=Strict; Path=/; Max-Age={max_age_s}{secure}"
+    ))
+    .unwrap_or_else(|_| HeaderValue::from_static(""))
+}
+
+fn json_body<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, ApiError> {
+    serde_json::from_slice(body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            format!("the body is not the JSON this route takes: {e}"),
+        )
+    })
+}
+
+/// `POST /api/auth/sign-in`'s body.
+#[derive(Deserialize, utoipa::ToSchema)]
+pub struct SignIn {
+    /// The instructor's name.
+    name: String,
+    /// Their password.
+    password: String,
+}
+
+/// A successful sign-in.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct SignedIn {
+    /// The token: as `Authorization: Bearer TOKEN`, or the cookie set with it.
+    token: String,
+    /// Who signed in.
+    instructor: Instructor,
+    /// When the token expires, Unix seconds.
+    expires_at_s: f64,
+}
+
+/// An instructor signs in.
+#[utoipa::path(
+    post,
+    path = "/api/auth/sign-in",
+    request_body = SignIn,
+    responses(
+        (status = 200, description = "Signed in; the cookie tuohy_session is set", body = SignedIn),
+        (status = 401, description = "Unknown name or wrong password (code bad_credentials)", body = crate::http::ErrorBody),
+        (status = 429, description = "Too many failures from this address or for this name (Retry-After)", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn sign_in(
+    State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    remote: Option<axum::Extension<Remote>>,
+    body: axum::body::Bytes,
+) -> Result<Response, ApiError> {
+    let SignIn { name, password } = json_body(&body)?;
+    let keys = [format!("ip:{}", peer.ip()), format!("name:{name}")];
+    if let Some(wait) = app.limiter().retry_after(&keys, Instant::now()) {
+        let secs = wait.as_secs().max(1);
+        return Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!("too many failed sign-ins; try again in {secs} s"),
+        )
+        .retry_after(secs));
+    }
+    let found = app
+        .station()
+        .store()
+        .instructor_credentials(&name)
+        .map_err(ApiError::internal)?;
+    let phc = found
+        .as_ref()
+        .map_or_else(|| decoy_hash().to_owned(), |(_, h)| h.clone());
+    let ok = tokio::task::spawn_blocking(move || verify_password(&phc, &password))
+        .await
+        .map_err(ApiError::internal)?;
+    let instructor = match found {
+        Some((instructor, _)) if ok => instructor,
+        _ => {
+            app.limiter().fail(&keys, Instant::now());
+            return Err(
+                ApiError::new(StatusCode::UNAUTHORIZED, "wrong name or password")
+                    .code("bad_credentials"),
+            );
+        }
+    };
+    let token = new_token().map_err(ApiError::internal)?;
+    let sha = token_sha256(&token);
+    let expires_at_s = now_s() + TOKEN_LIFETIME_S;
+    app.station()
+        .store()
+        .put_token(&sha, PrincipalId::Instructor(instructor.id), expires_at_s)
+        .map_err(ApiError::internal)?;
+    app.tokens()
+        .put(sha, Principal::Instructor(instructor.clone()), expires_at_s);
+    tracing::info!(instructor = %instructor.name, "instructor signed in");
+    let secure = remote.is_some_and(|r| r.tls);
+    let cookie = set_cookie(SESSION_COOKIE, &token, TOKEN_LIFETIME_S as u64, secure);
+    Ok((
+        [(header::SET_COOKIE, cookie)],
+        Json(SignedIn {
+            token,
+            instructor,
+            expires_at_s,
+        }),
+    )
+        .into_response())
+}
+
+fn revoke(app: &App, token: &str) -> Result<(), ApiError> {
+    let sha = token_sha256(token);
+    app.tokens().remove(&sha);
+    app.station()
+        .store()
+        .revoke_token(&sha)
+        .map_err(ApiError::internal)
+}
+
+/// An instructor signs out: the token is revoked and the cookie cleared.
+#[utoipa::path(post, path = "/api/auth/sign-out", responses((status = 204, description = "Signed out")))]
+pub async fn sign_out(
+    State(app): State<App>,
+    remote: Option<axum::Extension<Remote>>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    for t in bearer(&headers)
+        .into_iter()
+        .chain(cookie(&headers, SESSION_COOKIE))
+    {
+        revoke(&app, t)?;
+    }
+    let secure = remote.is_some_and(|r| r.tls);
+    Ok((
+        StatusCode::NO_CONTENT,
+        [(
+            header::SET_COOKIE,
+            set_cookie(SESSION_COOKIE, "", 0, secure),
+        )],
+    )
+        .into_response())
+}
+
+/// Who is signed in.
+#[derive(Serialize, utoipa::ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Me {
+    /// An instructor.
+    Instructor {
+        /// Who.
+        instructor: Instructor,
+    },
+    /// The station trainee.
+    Trainee {
+        /// Who.
+        trainee: Trainee,
+    },
+}
+
+/// The principal of this request.
+#[utoipa::path(
+    get,
+    path = "/api/auth/me",
+    responses(
+        (status = 200, description = "Who is signed in", body = Me),
+        (status = 401, description = "Nobody", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn me(Auth(p): Auth) -> Json<Me> {
+    Json(match p {
+        Principal::Instructor(instructor) => Me::Instructor { instructor },
+        Principal::Trainee(trainee) => Me::Trainee { trainee },
+    })
+}
+
+/// `PUT /api/station/trainee`'s body.
+#[derive(Deserialize, utoipa::ToSchema)]
+pub struct StationTrainee {
+    /// The trainee's name (1 to 64 printable characters).
+    name: String,
+    /// Their cohort (kept as it is when absent; `unassigned` for a new trainee).
+    cohort: Option<String>,
+    /// What boards show instead of the name (empty: none).
+    alias: Option<String>,
+}
+
+fn printable(what: &str, s: &str, min: usize) -> Result<(), ApiError> {
+    let n = s.chars().count();
+    if n < min || n > 64 || s.chars().any(char::is_control) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("{what} must be {min} to 64 printable characters"),
+        ));
+    }
+    Ok(())
+}
+
+/// The station's own page, from the station itself: the Origin (when a browser sends one) must
+/// be the station's, as on the live socket, and the client must be on this machine.
+fn station_only(app: &App, peer: SocketAddr, headers: &HeaderMap) -> Result<(), ApiError> {
+    if !peer.ip().is_loopback() {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "only the station itself signs its trainee in",
+        ));
+    }
+    match headers
+        .get(header::ORIGIN)
+        .map(|o| o.to_str().unwrap_or(""))
+    {
+        Some(origin) if !app.origin_allowed(origin) => Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            format!("origin `{origin}` is not the station's"),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The trainee at the station signs in (creating them if new).
+#[utoipa::path(
+    put,
+    path = "/api/station/trainee",
+    request_body = StationTrainee,
+    responses(
+        (status = 200, description = "Signed in; the cookie tuohy_station is set", body = Trainee),
+        (status = 403, description = "Not the station's own page", body = crate::http::ErrorBody),
+        (status = 422, description = "A bad name, cohort or alias", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn station_sign_in(
+    State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+    body: axum::body::Bytes,
+) -> Result<Response, ApiError> {
+    station_only(&app, peer, &headers)?;
+    let StationTrainee {
+        name,
+        cohort,
+        alias,
+    } = json_body(&body)?;
+    let name = name.trim().to_owned();
+    printable("name", &name, 1)?;
+    let cohort = cohort.map(|c| c.trim().to_owned());
+    if let Some(c) = &cohort {
+        printable("cohort", c, 1)?;
+    }
+    if let Some(a) = &alias {
+        printable("alias", a.trim(), 0)?;
+    }
+    if let Some(old) = cookie(&headers, STATION_COOKIE) {
+        revoke(&app, old)?;
+    }
+    let store = app.station().store();
+    let trainee = store
+        .sign_in_trainee(&name, cohort.as_deref(), alias.as_deref())
+        .map_err(ApiError::internal)?;
+    let token = new_token().map_err(ApiError::internal)?;
+    let sha = token_sha256(&token);
+    let expires_at_s = now_s() + TOKEN_LIFETIME_S;
+    store
+        .put_token(&sha, PrincipalId::Trainee(trainee.id), expires_at_s)
+        .map_err(ApiError::internal)?;
+    app.tokens()
+        .put(sha, Principal::Trainee(trainee.clone()), expires_at_s);
+    let cookie = set_cookie(STATION_COOKIE, &token, TOKEN_LIFETIME_S as u64, false);
+    Ok(([(header::SET_COOKIE, cookie)], Json(trainee)).into_response())
+}
+
+/// The station's trainee signs out.
+#[utoipa::path(delete, path = "/api/station/trainee", responses((status = 204, description = "Signed out")))]
+pub async fn station_sign_out(
+    State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    station_only(&app, peer, &headers)?;
+    if let Some(old) = cookie(&headers, STATION_COOKIE) {
+        revoke(&app, old)?;
+    }
+    Ok((
+        StatusCode::NO_CONTENT,
+        [(header::SET_COOKIE, set_cookie(STATION_COOKIE, "", 0, false))],
+    )
+        .into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn a_password_hashes_to_argon2id_and_verifies() {
+        assert!(matches!(hash_password("short"), Err(AuthError::TooShort)));
+        let h = hash_password("correct horse battery").unwrap();
+        assert!(h.starts_with("$argon2id$"), "{h}");
+        assert!(verify_password(&h, "correct horse battery"));
+        assert!(!verify_password(&h, "correct horse battery!"));
+        assert!(!verify_password("not a hash", "x"));
+        assert_ne!(h, hash_password("correct horse battery").unwrap(), "salted");
+    }
+
+    #[test]
+    fn tokens_are_32_random_bytes_and_kept_as_their_hash() {
+        let a = new_token().unwrap();
+        assert_eq!(a.len(), 43);
+        assert_ne!(a, new_token().unwrap());
+        assert_eq!(token_sha256(&a), token_sha256(&a));
+    }
+
+    #[test]
+    fn the_limiter_allows_five_failures_in_fifteen_minutes() {
+        let l = Limiter::default();
+        let keys = ["ip:127.0.0.1".to_string(), "name:ada".to_string()];
+        let t0 = Instant::now();
+        for i in 0..5 {
+            assert_eq!(l.retry_after(&keys, t0), None, "failure {i}");
+            l.fail(&keys, t0 + Duration::from_secs(i * 60));
+        }
+        let now = t0 + Duration::from_secs(5 * 60);
+        // The first failure ages out 15 minutes after it: 10 minutes from now.
+        assert_eq!(l.retry_after(&keys, now), Some(Duration::from_secs(600)));
+        // Another name from the same address is limited too; the same name from elsewhere too.
+        assert!(l.retry_after(&["ip:127.0.0.1".into()], now).is_some());
+        assert!(l.retry_after(&["name:ada".into()], now).is_some());
+        assert!(
+            l.retry_after(&["ip:10.0.0.9".into(), "name:bo".into()], now)
+                .is_none()
+        );
+        assert_eq!(l.retry_after(&keys, t0 + FAILURE_WINDOW), None);
+    }
+
+    #[test]
+    fn cookies_are_read_among_others() {
+        let mut h = HeaderMap::new();
+        h.insert(
+            header::COOKIE,
+            HeaderValue::from_static("a=1; tuohy_session=tok; b=2"),
+        );
+        assert_eq!(cookie(&h, SESSION_COOKIE), Some("tok"));
+        assert_eq!(cookie(&h, STATION_COOKIE), None);
+        assert_eq!(
+            set_cookie(SESSION_COOKIE, "t", 43200, true),
+            "tuohy_session=t; HttpOnly; SameSite=Strict; Path=/; Max-Age=43200; Secure"
+        );
+    }
+}
