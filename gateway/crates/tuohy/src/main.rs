@@ -7,6 +7,7 @@ mod assets;
 mod doctor;
 mod export;
 mod force_curve;
+mod instructor;
 mod patient;
 mod serve;
 
@@ -41,6 +42,8 @@ enum Command {
     /// Check a Touch station's set-up (OpenHaptics library, driver, configuration, permissions,
     /// calibration) and say what to fix.
     Doctor(doctor::DoctorArgs),
+    /// Add or list the instructors who sign in to review remotely.
+    Instructor(instructor::InstructorArgs),
 }
 
 /// A patient's body measures.
@@ -109,6 +112,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     if let Command::Doctor(args) = &cli.command {
         return doctor::run(args, &mut std::io::stdout().lock());
     }
+    if let Command::Instructor(args) = &cli.command {
+        return instructor::run(
+            args,
+            &mut std::io::stdin().lock(),
+            &mut std::io::stdout().lock(),
+        );
+    }
     let params = assets::load(cli.assets.as_deref())?;
     // The server logs to stderr and must not hold stdout's lock while it runs.
     if let Command::Serve(args) = &cli.command {
@@ -116,7 +126,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     let mut out = std::io::stdout().lock();
     match cli.command {
-        Command::Doctor(_) | Command::Serve(_) => unreachable!("handled above"),
+        Command::Doctor(_) | Command::Serve(_) | Command::Instructor(_) => {
+            unreachable!("handled above")
+        }
         Command::Export(args) => export::run(&params, &args, &mut out),
         Command::Patient(p) => patient::run(&params, p, &mut out),
         Command::ForceCurve(args) => force_curve::run(&params, &args, &mut out),

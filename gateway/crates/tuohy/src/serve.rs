@@ -26,6 +26,20 @@ pub struct ServeArgs {
     /// The configuration file (default: the repository's config/tuohy.toml).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Also listen here for instructors' remote review (the web app, sign-in and the review
+    /// routes only), with TLS unless --remote-plain.
+    #[arg(long, value_name = "ADDR")]
+    remote: Option<SocketAddr>,
+    /// The remote listener's certificate chain (PEM).
+    #[arg(long, value_name = "PEM")]
+    tls_cert: Option<PathBuf>,
+    /// The remote listener's private key (PEM).
+    #[arg(long, value_name = "PEM")]
+    tls_key: Option<PathBuf>,
+    /// Serve the remote listener as plain HTTP, for a reverse proxy on this host that terminates
+    /// TLS.
+    #[arg(long)]
+    remote_plain: bool,
 }
 
 /// Runs the server until Ctrl-C or SIGTERM.
@@ -42,6 +56,19 @@ pub fn run(params: Params, args: &ServeArgs) -> anyhow::Result<()> {
     }
     if let Some(d) = &args.data {
         config.station.data_dir = d.clone();
+    }
+    if let Some(r) = args.remote {
+        config.remote.enabled = true;
+        config.remote.listen = r;
+    }
+    if let Some(c) = &args.tls_cert {
+        config.remote.tls_cert = c.clone();
+    }
+    if let Some(k) = &args.tls_key {
+        config.remote.tls_key = k.clone();
+    }
+    if args.remote_plain {
+        config.remote.tls = false;
     }
     config.check().map_err(|e| UsageError(e.to_string()))?;
     tracing_subscriber::fmt()
@@ -61,11 +88,44 @@ pub fn run(params: Params, args: &ServeArgs) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("cannot listen on {}", config.server.listen))?;
         let port = listener.local_addr()?.port();
+        let remote = config.remote.clone();
+        let remote = if remote.enabled {
+            let l = std::net::TcpListener::bind(remote.listen)
+                .with_context(|| format!("cannot listen on {} (remote)", remote.listen))?;
+            let tls = if remote.tls {
+                Some(
+                    tuohy_server::remote_tls(&remote.tls_cert, &remote.tls_key)
+                        .await
+                        .map_err(|e| UsageError(e.to_string()))?,
+                )
+            } else {
+                None
+            };
+            Some((l, tls))
+        } else {
+            None
+        };
         let app = App::start(config, Arc::new(params), port).map_err(|e| anyhow::anyhow!("{e}"))?;
         tracing::info!(url = %format!("http://127.0.0.1:{port}"), "the trainer is up");
-        tuohy_server::serve(app, listener, shutdown_signal())
+        let remote = remote.map(|(l, tls)| {
+            let scheme = if tls.is_some() { "https" } else { "http" };
+            if let Ok(a) = l.local_addr() {
+                tracing::info!(url = %format!("{scheme}://{a}"), "remote review is up");
+            }
+            tokio::spawn(tuohy_server::serve_remote(app.clone(), l, tls))
+        });
+        let served = tuohy_server::serve(app, listener, shutdown_signal())
             .await
-            .context("the server failed")
+            .context("the server failed");
+        if let Some(task) = remote {
+            match tokio::time::timeout(std::time::Duration::from_secs(6), task).await {
+                Ok(Ok(Err(e))) => tracing::error!(error = %e, "the remote listener failed"),
+                Ok(Err(e)) => tracing::error!(error = %e, "the remote listener panicked"),
+                Err(_) => tracing::warn!("the remote listener did not stop in time"),
+                Ok(Ok(Ok(()))) => {}
+            }
+        }
+        served
     })
 }
 

@@ -305,3 +305,70 @@ fn doctor_without_openhaptics_says_what_to_install() {
     assert_eq!(err.lines().count(), 1);
     assert!(err.contains("checks failed"), "{err}");
 }
+
+fn tuohy_with_stdin(args: &[&str], stdin: &str) -> Output {
+    use std::io::Write as _;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args(args)
+        .env_remove("TUOHY_ASSETS")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn instructor_add_reads_the_password_from_stdin_and_lists() {
+    let dir = std::env::temp_dir().join(format!("tuohy-cli-instructor-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = dir.to_str().unwrap();
+    let add = |name: &str, stdin: &str| {
+        tuohy_with_stdin(
+            &[
+                "instructor",
+                "add",
+                name,
+                "--cohort",
+                "Year 1",
+                "--cohort",
+                "Year 2",
+                "--data",
+                data,
+            ],
+            stdin,
+        )
+    };
+    let o = add("ada", "correct horse battery\n");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).starts_with("added instructor ada (id 1) for Year 1, Year 2"));
+    fails(&add("bo", "too short\n"), 2, "at least 10 characters");
+    fails(
+        &add("ada", "another long password\n"),
+        2,
+        "instructor `ada` exists already",
+    );
+    fails(
+        &tuohy_with_stdin(
+            &["instructor", "add", "cy", "--data", data],
+            "long enough pw\n",
+        ),
+        2,
+        "--cohort",
+    );
+    let o = tuohy(&["instructor", "list", "--data", data]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(stdout(&o), "ada\tYear 1, Year 2\n");
+    // The hash in the store is argon2id's, never the password.
+    let db = std::fs::read(dir.join("tuohy.db")).unwrap();
+    let text = String::from_utf8_lossy(&db);
+    assert!(text.contains("$argon2id$") && !text.contains("correct horse battery"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

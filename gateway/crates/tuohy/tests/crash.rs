@@ -41,10 +41,20 @@ fn serve(port: u16, data: &std::path::Path) -> Child {
 
 /// A GET's status and body, or `None` if nothing listens.
 fn get(port: u16, path: &str) -> Option<(u16, String)> {
+    get_as(port, path, "")
+}
+
+/// A GET with a `Cookie` header (empty: none).
+fn get_as(port: u16, path: &str, cookie: &str) -> Option<(u16, String)> {
     let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    let cookie = if cookie.is_empty() {
+        String::new()
+    } else {
+        format!("Cookie: {cookie}\r\n")
+    };
     write!(
         s,
-        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n"
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n{cookie}Connection: close\r\n\r\n"
     )
     .ok()?;
     let mut bytes = Vec::new();
@@ -55,8 +65,28 @@ fn get(port: u16, path: &str) -> Option<(u16, String)> {
     Some((status, body))
 }
 
-fn json(port: u16, path: &str) -> serde_json::Value {
-    let (status, body) = get(port, path).unwrap();
+/// Signs `name` in at the station; returns the cookie (`tuohy_station=...`).
+fn sign_in(port: u16, name: &str) -> String {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    let body = format!("{{\"name\":\"{name}\"}}");
+    write!(
+        s,
+        "PUT /api/station/trainee HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+    text.lines()
+        .find_map(|l| l.strip_prefix("set-cookie: "))
+        .and_then(|c| c.split(';').next())
+        .unwrap()
+        .to_owned()
+}
+
+fn json(port: u16, path: &str, cookie: &str) -> serde_json::Value {
+    let (status, body) = get_as(port, path, cookie).unwrap();
     assert_eq!(status, 200, "{path}: {body}");
     serde_json::from_str(&body).unwrap()
 }
@@ -148,10 +178,17 @@ fn kill_9_mid_session_loses_at_most_a_second_and_the_session_is_recovered() {
     // The next start recovers it.
     let port = free_port();
     let mut server = serve(port, &data);
-    let list = json(port, "/api/sessions");
+    // The sessions are the trainee's: signed in at the station, they see them.
+    let cookie = sign_in(port, "resident-03");
+    assert_eq!(
+        get(port, "/api/sessions").unwrap().0,
+        401,
+        "no principal, no sessions"
+    );
+    let list = json(port, "/api/sessions", &cookie);
     assert_eq!(list[0]["outcome"], "interrupted", "{list}");
     let id = list[0]["id"].as_i64().unwrap();
-    let detail = json(port, &format!("/api/sessions/{id}"));
+    let detail = json(port, &format!("/api/sessions/{id}"), &cookie);
     let kinds: Vec<&str> = detail["events"]
         .as_array()
         .unwrap()
@@ -164,7 +201,7 @@ fn kill_9_mid_session_loses_at_most_a_second_and_the_session_is_recovered() {
     let repaired = tuohy_server::recording::read(&files[0]).unwrap();
     assert!(repaired.finished, "recovered as a finished, indexed file");
     assert_eq!(repaired.inputs.len(), torn.inputs.len());
-    let (status, _) = get(port, &format!("/api/sessions/{id}/recording")).unwrap();
+    let (status, _) = get_as(port, &format!("/api/sessions/{id}/recording"), &cookie).unwrap();
     assert_eq!(status, 200);
     let _ = Command::new("kill").arg(server.id().to_string()).status();
     server.wait().unwrap();
