@@ -522,6 +522,28 @@ pub async fn station_sign_in(
     Ok(([(header::SET_COOKIE, cookie)], Json(trainee)).into_response())
 }
 
+/// The trainees the station's set-up offers to pick from (the station itself only).
+#[utoipa::path(
+    get,
+    path = "/api/station/trainees",
+    responses(
+        (status = 200, description = "Every trainee, by name", body = Vec<Trainee>),
+        (status = 403, description = "Not the station's own page", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn station_trainees(
+    State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
+) -> Result<Json<Vec<Trainee>>, ApiError> {
+    station_only(&app, peer, &headers)?;
+    app.station()
+        .store()
+        .all_trainees()
+        .map(Json)
+        .map_err(ApiError::internal)
+}
+
 /// The station's trainee signs out.
 #[utoipa::path(delete, path = "/api/station/trainee", responses((status = 204, description = "Signed out")))]
 pub async fn station_sign_out(

@@ -120,7 +120,8 @@ pub fn router(app: App) -> Router {
         .route(
             "/api/station/trainee",
             put(crate::auth::station_sign_in).delete(crate::auth::station_sign_out),
-        );
+        )
+        .route("/api/station/trainees", get(crate::auth::station_trainees));
     with_web(api, &app)
         .layer(middleware::from_fn_with_state(app.clone(), check_host))
         .with_state(app)
@@ -558,6 +559,7 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         crate::auth::me,
         crate::auth::station_sign_in,
         crate::auth::station_sign_out,
+        crate::auth::station_trainees,
         crate::review::cohorts,
         crate::review::board,
         crate::review::trainees,

@@ -7,7 +7,7 @@
 //! the store opens belongs to a server that died, and is marked `interrupted` with its data.
 
 use std::path::Path;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
@@ -580,6 +580,44 @@ impl Default for FinishedSession {
 /// The session store on SQLite.
 pub struct SqliteStore {
     conn: Mutex<Connection>,
+    /// Ranked boards already computed, until a write changes one.
+    boards: Mutex<BoardCache>,
+}
+
+/// The most boards kept ranked at once.
+const MAX_CACHED_BOARDS: usize = 512;
+
+/// A board's key: mode, difficulty, cohort, and the week's start (none: all time).
+type BoardKey = (String, String, String, Option<i64>);
+
+/// Ranked boards, and the count of writes that cleared them.
+#[derive(Default)]
+struct BoardCache {
+    generation: u64,
+    boards: std::collections::HashMap<BoardKey, Arc<Vec<Best>>>,
+}
+
+/// One trainee's best on a board.
+struct Best {
+    trainee_id: i64,
+    display: String,
+    best: i64,
+    at_s: f64,
+    session: i64,
+    previous: Option<i64>,
+    attempts: i64,
+    title: String,
+    badges: Vec<String>,
+    rank: usize,
+}
+
+fn title_or_first(title: Option<String>) -> String {
+    title.unwrap_or_else(|| tuohy_trainer::status::TITLES[0].1.into())
+}
+
+fn badges_of(json: Option<&str>) -> Vec<String> {
+    json.and_then(|j| serde_json::from_str(j).ok())
+        .unwrap_or_default()
 }
 
 fn outcome_name(o: proto::Outcome) -> &'static str {
@@ -646,6 +684,8 @@ pub trait SessionStore: Send + Sync {
     fn board(&self, q: &BoardQuery) -> Result<Board, StoreError>;
     /// A trainee by id.
     fn trainee(&self, id: i64) -> Result<Option<Trainee>, StoreError>;
+    /// Every trainee, by name (the station's picker; no principal's scope applies there).
+    fn all_trainees(&self) -> Result<Vec<Trainee>, StoreError>;
     /// The trainees within `scope` (of one cohort if given), by name, with their standing.
     fn trainees(
         &self,
@@ -745,6 +785,7 @@ impl SqliteStore {
         tx.commit()?;
         Ok(Self {
             conn: Mutex::new(conn),
+            boards: Mutex::new(BoardCache::default()),
         })
     }
 
@@ -795,6 +836,161 @@ impl SqliteStore {
             attempt_outcome: r.get(10)?,
             dropped_samples: r.get(11)?,
         })
+    }
+
+    /// A board's rows, ranked: from the cache, or computed and cached. Every write that can
+    /// change a board clears the cache ([`Self::boards_changed`]); a board computed while a write
+    /// happened is not kept (the generation moved on).
+    fn ranked(&self, q: &BoardQuery) -> Result<Arc<Vec<Best>>, StoreError> {
+        let key = (
+            q.mode.clone(),
+            q.difficulty.clone(),
+            q.cohort.clone(),
+            match q.period {
+                Period::All => None,
+                Period::Week { start_s } => Some(start_s),
+            },
+        );
+        let generation = {
+            let cache = self.boards.lock().map_err(|_| StoreError::Poisoned)?;
+            if let Some(b) = cache.boards.get(&key) {
+                return Ok(Arc::clone(b));
+            }
+            cache.generation
+        };
+        let mut bests = self.with(|c| Self::compute_board(c, q))?;
+        bests.sort_by(|a, b| {
+            b.best
+                .cmp(&a.best)
+                .then(a.at_s.total_cmp(&b.at_s))
+                .then_with(|| a.display.cmp(&b.display))
+        });
+        // Competition ranks: equal bests share one, the next skips (1, 2, 2, 4).
+        for i in 0..bests.len() {
+            bests[i].rank = if i > 0 && bests[i - 1].best == bests[i].best {
+                bests[i - 1].rank
+            } else {
+                i + 1
+            };
+        }
+        let bests = Arc::new(bests);
+        let mut cache = self.boards.lock().map_err(|_| StoreError::Poisoned)?;
+        if cache.generation == generation {
+            // Any week can be asked for: the cache cannot grow without bound.
+            if cache.boards.len() >= MAX_CACHED_BOARDS {
+                cache.boards.clear();
+            }
+            cache.boards.insert(key, Arc::clone(&bests));
+        }
+        Ok(bests)
+    }
+
+    /// Forgets every cached board: after a write that can change one.
+    fn boards_changed(&self) {
+        if let Ok(mut cache) = self.boards.lock() {
+            cache.generation += 1;
+            cache.boards.clear();
+        }
+    }
+
+    /// A board's rows from the database, unranked.
+    fn compute_board(c: &Connection, q: &BoardQuery) -> Result<Vec<Best>, rusqlite::Error> {
+        match q.period {
+            Period::All => {
+                let mut st = c.prepare_cached(
+                    "SELECT b.trainee_id, COALESCE(t.alias, t.name), b.best_score, b.best_at_s, b.best_session_id, b.previous_best, b.attempts, ts.title, ts.badges_json \
+                     FROM board_bests b JOIN trainees t ON t.id = b.trainee_id LEFT JOIN trainee_status ts ON ts.trainee_id = b.trainee_id \
+                     WHERE b.mode = ?1 AND b.difficulty = ?2 AND t.cohort = ?3",
+                )?;
+                let rows = st.query_map(params![q.mode, q.difficulty, q.cohort], |r| {
+                    Ok(Best {
+                        trainee_id: r.get(0)?,
+                        display: r.get(1)?,
+                        best: r.get(2)?,
+                        at_s: r.get(3)?,
+                        session: r.get(4)?,
+                        previous: r.get(5)?,
+                        attempts: r.get(6)?,
+                        title: title_or_first(r.get(7)?),
+                        badges: badges_of(r.get::<_, Option<String>>(8)?.as_deref()),
+                        rank: 0,
+                    })
+                })?;
+                rows.collect()
+            }
+            Period::Week { start_s } => {
+                // The cohort's trainees first (tens of rows), then the week's scored sessions of
+                // the board through `sessions_for_week`, in time order.
+                let mut people = std::collections::HashMap::new();
+                let mut st = c.prepare_cached(
+                    "SELECT t.id, COALESCE(t.alias, t.name), ts.title, ts.badges_json FROM trainees t \
+                     LEFT JOIN trainee_status ts ON ts.trainee_id = t.id WHERE t.cohort = ?1",
+                )?;
+                let rows = st.query_map(params![q.cohort], |r| {
+                    Ok((
+                        r.get::<_, i64>(0)?,
+                        (
+                            r.get::<_, String>(1)?,
+                            r.get::<_, Option<String>>(2)?,
+                            r.get::<_, Option<String>>(3)?,
+                        ),
+                    ))
+                })?;
+                for row in rows {
+                    let (id, who) = row?;
+                    people.insert(id, who);
+                }
+                let mut st = c.prepare_cached(
+                    "SELECT trainee_id, score, started_at_s, id FROM sessions INDEXED BY sessions_for_week \
+                     WHERE mode = ?1 AND difficulty = ?2 AND outcome = 'ended' AND score IS NOT NULL \
+                     AND started_at_s >= ?3 AND started_at_s < ?4 ORDER BY started_at_s, id",
+                )?;
+                let mut rows = st.query(params![
+                    q.mode,
+                    q.difficulty,
+                    start_s as f64,
+                    (start_s + 7 * 86_400) as f64
+                ])?;
+                let mut by: std::collections::HashMap<i64, usize> =
+                    std::collections::HashMap::new();
+                let mut out: Vec<Best> = Vec::new();
+                while let Some(r) = rows.next()? {
+                    let trainee: i64 = r.get(0)?;
+                    let Some((display, title, badges)) = people.get(&trainee) else {
+                        continue;
+                    };
+                    let (score, at_s, session): (i64, f64, i64) = (r.get(1)?, r.get(2)?, r.get(3)?);
+                    match by.get(&trainee) {
+                        Some(&i) => {
+                            let b = &mut out[i];
+                            b.attempts += 1;
+                            if score > b.best {
+                                b.previous = Some(b.best);
+                                b.best = score;
+                                b.at_s = at_s;
+                                b.session = session;
+                            }
+                        }
+                        None => {
+                            by.insert(trainee, out.len());
+                            out.push(Best {
+                                trainee_id: trainee,
+                                display: display.clone(),
+                                best: score,
+                                at_s,
+                                session,
+                                previous: None,
+                                attempts: 1,
+                                title: title_or_first(title.clone()),
+                                badges: badges_of(badges.as_deref()),
+                                rank: 0,
+                            });
+                        }
+                    }
+                }
+                Ok(out)
+            }
+        }
     }
 
     fn summaries_by_id(
@@ -933,7 +1129,7 @@ impl SessionStore for SqliteStore {
         summary: Option<&tuohy_trainer::Summary>,
         dropped_samples: u64,
     ) -> Result<(), StoreError> {
-        self.with(|c| {
+        let written = self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             let dropped = i64::try_from(dropped_samples).unwrap_or(i64::MAX);
             tx.execute("UPDATE sessions SET outcome = ?1, ended_at_s = ?2, dropped_samples = ?3 WHERE id = ?4", params![outcome_name(outcome), now_s(), dropped, id])?;
@@ -960,7 +1156,9 @@ impl SessionStore for SqliteStore {
                 Self::write_status(&tx, trainee, &tuohy_trainer::status(&history))?;
             }
             tx.commit()
-        })
+        });
+        self.boards_changed();
+        written
     }
 
     /// A trainee's attempt summaries, oldest first (for titles and badges).
@@ -1021,7 +1219,7 @@ impl SessionStore for SqliteStore {
 
     /// Writes finished sessions (outcome `ended`) in one transaction.
     fn import_finished(&self, sessions: &[FinishedSession]) -> Result<(), StoreError> {
-        self.with(|c| {
+        let written = self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             {
                 let mut trainee = tx.prepare_cached("INSERT INTO trainees (name, created_at_s, cohort) VALUES (?1, ?2, ?3) ON CONFLICT(name) DO NOTHING")?;
@@ -1056,7 +1254,9 @@ impl SessionStore for SqliteStore {
                 }
             }
             tx.commit()
-        })
+        });
+        self.boards_changed();
+        written
     }
 
     /// The most recent sessions first, at most `limit`.
@@ -1115,143 +1315,17 @@ impl SessionStore for SqliteStore {
     }
 
     fn board(&self, q: &BoardQuery) -> Result<Board, StoreError> {
-        /// One trainee's best on the board before ranking.
-        struct Best {
-            trainee_id: i64,
-            display: String,
-            best: i64,
-            at_s: f64,
-            session: i64,
-            previous: Option<i64>,
-            attempts: i64,
-            title: Option<String>,
-            badges: Option<String>,
-        }
-        let mut bests: Vec<Best> = self.with(|c| match q.period {
-            Period::All => {
-                let mut st = c.prepare_cached(
-                    "SELECT b.trainee_id, COALESCE(t.alias, t.name), b.best_score, b.best_at_s, b.best_session_id, b.previous_best, b.attempts, ts.title, ts.badges_json \
-                     FROM board_bests b JOIN trainees t ON t.id = b.trainee_id LEFT JOIN trainee_status ts ON ts.trainee_id = b.trainee_id \
-                     WHERE b.mode = ?1 AND b.difficulty = ?2 AND t.cohort = ?3",
-                )?;
-                let rows = st.query_map(params![q.mode, q.difficulty, q.cohort], |r| {
-                    Ok(Best {
-                        trainee_id: r.get(0)?,
-                        display: r.get(1)?,
-                        best: r.get(2)?,
-                        at_s: r.get(3)?,
-                        session: r.get(4)?,
-                        previous: r.get(5)?,
-                        attempts: r.get(6)?,
-                        title: r.get(7)?,
-                        badges: r.get(8)?,
-                    })
-                })?;
-                rows.collect()
-            }
-            Period::Week { start_s } => {
-                // The cohort's trainees first (tens of rows), then the week's scored sessions of
-                // the board through `sessions_for_week`, in time order.
-                let mut people = std::collections::HashMap::new();
-                let mut st = c.prepare_cached(
-                    "SELECT t.id, COALESCE(t.alias, t.name), ts.title, ts.badges_json FROM trainees t \
-                     LEFT JOIN trainee_status ts ON ts.trainee_id = t.id WHERE t.cohort = ?1",
-                )?;
-                let rows = st.query_map(params![q.cohort], |r| {
-                    Ok((
-                        r.get::<_, i64>(0)?,
-                        (
-                            r.get::<_, String>(1)?,
-                            r.get::<_, Option<String>>(2)?,
-                            r.get::<_, Option<String>>(3)?,
-                        ),
-                    ))
-                })?;
-                for row in rows {
-                    let (id, who) = row?;
-                    people.insert(id, who);
-                }
-                let mut st = c.prepare_cached(
-                    "SELECT trainee_id, score, started_at_s, id FROM sessions INDEXED BY sessions_for_week \
-                     WHERE mode = ?1 AND difficulty = ?2 AND outcome = 'ended' AND score IS NOT NULL \
-                     AND started_at_s >= ?3 AND started_at_s < ?4 ORDER BY started_at_s, id",
-                )?;
-                let mut rows = st.query(params![
-                    q.mode,
-                    q.difficulty,
-                    start_s as f64,
-                    (start_s + 7 * 86_400) as f64
-                ])?;
-                let mut by: std::collections::HashMap<i64, usize> = std::collections::HashMap::new();
-                let mut out: Vec<Best> = Vec::new();
-                while let Some(r) = rows.next()? {
-                    let trainee: i64 = r.get(0)?;
-                    let Some((display, title, badges)) = people.get(&trainee) else {
-                        continue;
-                    };
-                    let (score, at_s, session): (i64, f64, i64) = (r.get(1)?, r.get(2)?, r.get(3)?);
-                    match by.get(&trainee) {
-                        Some(&i) => {
-                            let b = &mut out[i];
-                            b.attempts += 1;
-                            if score > b.best {
-                                b.previous = Some(b.best);
-                                b.best = score;
-                                b.at_s = at_s;
-                                b.session = session;
-                            }
-                        }
-                        None => {
-                            by.insert(trainee, out.len());
-                            out.push(Best {
-                                trainee_id: trainee,
-                                display: display.clone(),
-                                best: score,
-                                at_s,
-                                session,
-                                previous: None,
-                                attempts: 1,
-                                title: title.clone(),
-                                badges: badges.clone(),
-                            });
-                        }
-                    }
-                }
-                Ok(out)
-            }
-        })?;
-        bests.sort_by(|a, b| {
-            b.best
-                .cmp(&a.best)
-                .then(a.at_s.total_cmp(&b.at_s))
-                .then_with(|| a.display.cmp(&b.display))
-        });
-        let mut ranks = Vec::with_capacity(bests.len());
-        for (i, b) in bests.iter().enumerate() {
-            let rank = match (i, ranks.last()) {
-                (0, _) | (_, None) => 1,
-                (_, Some(&last)) if bests[i - 1].best == b.best => last,
-                _ => i + 1,
-            };
-            ranks.push(rank);
-        }
+        let bests = self.ranked(q)?;
         let entry = |i: usize| {
             let b = &bests[i];
             BoardEntry {
-                rank: ranks[i],
+                rank: b.rank,
                 trainee_id: b.trainee_id,
                 display: b.display.clone(),
                 best_score: b.best,
                 attempts: b.attempts,
-                title: b
-                    .title
-                    .clone()
-                    .unwrap_or_else(|| tuohy_trainer::status::TITLES[0].1.into()),
-                badges: b
-                    .badges
-                    .as_deref()
-                    .and_then(|j| serde_json::from_str(j).ok())
-                    .unwrap_or_default(),
+                title: b.title.clone(),
+                badges: b.badges.clone(),
                 is_me: Some(b.trainee_id) == q.me,
                 best_session_id: b.session,
             }
@@ -1266,7 +1340,7 @@ impl SessionStore for SqliteStore {
                     .map(entry)
                     .collect();
                 let me = BoardMe {
-                    rank: ranks[i],
+                    rank: b.rank,
                     best_score: b.best,
                     attempts: b.attempts,
                     previous_best: b.previous,
@@ -1290,6 +1364,14 @@ impl SessionStore for SqliteStore {
             c.prepare_cached(&format!("{} WHERE t.id = ?1", Self::TRAINEE))?
                 .query_row(params![id], Self::trainee_row)
                 .optional()
+        })
+    }
+
+    fn all_trainees(&self) -> Result<Vec<Trainee>, StoreError> {
+        self.with(|c| {
+            let mut q = c.prepare_cached(&format!("{} ORDER BY t.name", Self::TRAINEE))?;
+            let rows = q.query_map([], Self::trainee_row)?;
+            rows.collect()
         })
     }
 
@@ -1530,7 +1612,7 @@ impl SessionStore for SqliteStore {
         cohort: Option<&str>,
         alias: Option<&str>,
     ) -> Result<Trainee, StoreError> {
-        self.with(|c| {
+        let written = self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
             tx.execute(
                 "INSERT INTO trainees (name, created_at_s, cohort) VALUES (?1, ?2, ?3) ON CONFLICT(name) DO NOTHING",
@@ -1556,7 +1638,9 @@ impl SessionStore for SqliteStore {
             )?;
             tx.commit()?;
             Ok(t)
-        })
+        });
+        self.boards_changed();
+        written
     }
 
     fn add_instructor(

@@ -115,7 +115,22 @@ async fn the_openapi_document_describes_every_route() {
     assert_eq!(s, StatusCode::OK);
     let v: serde_json::Value = serde_json::from_str(&body).unwrap();
     assert!(v["openapi"].as_str().unwrap().starts_with("3."));
-    for path in ["/api/health", "/api/device", "/api/patient", "/metrics"] {
+    for path in [
+        "/api/health",
+        "/api/device",
+        "/api/patient",
+        "/metrics",
+        "/api/board",
+        "/api/trainees",
+        "/api/trainees/{id}",
+        "/api/cohorts",
+        "/api/sessions",
+        "/api/sessions/{id}",
+        "/api/sessions/{id}/recording",
+        "/api/references",
+        "/api/auth/me",
+        "/api/station/trainees",
+    ] {
         assert!(v["paths"][path]["get"].is_object(), "{path} missing");
     }
     let params: Vec<&str> = v["paths"]["/api/patient"]["get"]["parameters"]

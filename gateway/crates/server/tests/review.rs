@@ -210,6 +210,12 @@ fn the_window_is_three_above_and_three_below_clipped_at_the_edges() {
     assert_eq!(window("t1"), [1, 2, 3, 4, 5]);
     assert_eq!(window("t5"), [3, 4, 5, 6, 7, 8, 9]);
     assert_eq!(window("t9"), [7, 8, 9, 10], "the bottom edge");
+    // A new best moves t9 to the top: the ranked board is not kept past a write.
+    store
+        .import_finished(&[s("t9", "Year 1", 2000, MONDAY + 100)])
+        .unwrap();
+    assert_eq!(window("t9"), [1, 2, 3, 4]);
+    assert_eq!(window("t0"), [1, 2, 3, 4, 5]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -279,6 +285,26 @@ async fn cohorts_are_isolated_and_nobody_gets_401() {
         assert_eq!(r.status, 401, "{method} {path}");
         assert_eq!(r.json()["code"], "unauthenticated", "{method} {path}");
     }
+
+    // The station's picker lists every trainee, to the station's own page only.
+    let picker = common::http(addr, "GET", "/api/station/trainees", &[], None).await;
+    let names: Vec<String> = picker
+        .json()
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["name"].as_str().unwrap().to_owned())
+        .collect();
+    assert_eq!(names, ["amy", "ben"]);
+    let foreign = common::http(
+        addr,
+        "GET",
+        "/api/station/trainees",
+        &[("Origin", "http://evil.example")],
+        None,
+    )
+    .await;
+    assert_eq!(foreign.status, 403);
 
     // amy, signed in at the station, sees herself and nothing of Year 2.
     let cookie = server.station_cookie("amy", None).await;
@@ -590,6 +616,7 @@ async fn the_remote_listener_speaks_tls_serves_boards_and_has_no_live_socket() {
     for (method, path) in [
         ("GET", "/api/live"),
         ("PUT", "/api/station/trainee"),
+        ("GET", "/api/station/trainees"),
         ("GET", "/api/device"),
         ("GET", "/metrics"),
     ] {
@@ -636,6 +663,18 @@ async fn the_remote_listener_speaks_tls_serves_boards_and_has_no_live_socket() {
         .status,
         401
     );
+    // The station's cookie means nothing on the remote listener.
+    let station = server.station_cookie("amy", None).await;
+    let r = tls_request(
+        addr,
+        &cert,
+        "GET",
+        "/api/auth/me",
+        &[("Cookie", &station)],
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 401);
     server.stop().await; // cancels the app: the remote listener stops too
     tokio::time::timeout(std::time::Duration::from_secs(10), remote)
         .await
@@ -643,4 +682,34 @@ async fn the_remote_listener_speaks_tls_serves_boards_and_has_no_live_socket() {
         .unwrap()
         .unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_remote_host_check_takes_its_configured_names_or_any() {
+    use tower::ServiceExt as _;
+    let get = |app: tuohy_server::App, host: &'static str| async move {
+        let req = axum::http::Request::get("/api/health")
+            .header("Host", host)
+            .body(axum::body::Body::empty())
+            .unwrap();
+        tuohy_server::remote_router(app, true)
+            .oneshot(req)
+            .await
+            .unwrap()
+            .status()
+    };
+    let open = common::Server::start().await;
+    assert_eq!(
+        get(open.app.clone(), "review.example").await,
+        200,
+        "any Host by default"
+    );
+    open.stop().await;
+    let named = common::Server::start_with(|c| {
+        c.remote.allowed_hosts = vec!["review.example".into()];
+    })
+    .await;
+    assert_eq!(get(named.app.clone(), "review.example:8443").await, 200);
+    assert_eq!(get(named.app.clone(), "evil.example").await, 403);
+    named.stop().await;
 }
