@@ -5,8 +5,10 @@
 //! instructor of every cohort; starts the real server (`tuohy_server::serve`, the station with the
 //! simulated device) on a loopback port; signs the instructor in; then 50 clients, each on one
 //! keep-alive HTTP/1.1 connection, ask `/api/board` with the bearer token (a mix of all-time and
-//! this week's boards over modes, difficulties and cohorts) for a few seconds. Prints p50 and p99
-//! and, last, `board_p99_ms VALUE` (target: under 20).
+//! this week's boards over modes, difficulties and cohorts) for a few seconds. Then, from one
+//! client, each board once right after a write (one more session: every board ranked afresh from
+//! the database, the cost a board pays once per ended session). Prints the cold boards' p50 and
+//! maximum, the loaded p50 and p99 and, last, `board_p99_ms VALUE` (target: under 20).
 //!
 //! `--sessions N`, `--seconds S`, `--clients C` change the load. Without `--bench` (as
 //! `cargo test --all-targets` runs it) it is a short smoke run: 2,000 sessions, 8 clients, half a
@@ -152,7 +154,7 @@ fn main() {
         .enable_all()
         .build()
         .unwrap();
-    let (addr, stop, served) = server_rt.block_on(async {
+    let (addr, stop, served, app) = server_rt.block_on(async {
         let mut config = Config::defaults();
         config.servo.realtime_priority = 0;
         config.station.data_dir = dir.clone();
@@ -165,17 +167,17 @@ fn main() {
         )
         .unwrap();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let served = tokio::spawn(tuohy_server::serve(app, listener, async move {
+        let served = tokio::spawn(tuohy_server::serve(app.clone(), listener, async move {
             let _stopped = rx.await.is_ok();
         }));
-        (addr, tx, served)
+        (addr, tx, served, app)
     });
 
     let clients_rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .unwrap();
-    let (mut times, errors) = clients_rt.block_on(async {
+    let (mut times, errors, mut cold) = clients_rt.block_on(async {
         let body = r#"{"name":"bench","password":"benchmark password"}"#;
         let req = format!(
             "POST /api/auth/sign-in HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
@@ -229,7 +231,29 @@ fn main() {
             times.extend(t);
             errors += e;
         }
-        (times, errors)
+        // Cold boards: after a write (one more ended session) every board is ranked afresh
+        // from the database; one client, each board once.
+        let mut cold = Vec::new();
+        let mut conn = connect(addr).await;
+        for (i, q) in queries.iter().enumerate() {
+            app.station()
+                .store()
+                .import_finished(&[FinishedSession {
+                    trainee: "trainee-000".into(),
+                    cohort: COHORTS[0].into(),
+                    started_at_s: tuohy_server::store::now_s(),
+                    duration_s: 60.0,
+                    score: 100,
+                    recording: format!("cold-{i}.mcap"),
+                    ..FinishedSession::default()
+                }])
+                .unwrap();
+            let t = Instant::now();
+            let (status, _) = request(&mut conn, q.as_bytes()).await;
+            cold.push(t.elapsed().as_secs_f64() * 1e3);
+            assert_eq!(status, 200);
+        }
+        (times, errors, cold)
     });
     let _stopping = stop.send(()).is_ok();
     server_rt.block_on(served).unwrap().unwrap();
@@ -247,6 +271,14 @@ fn main() {
         a.seconds,
         times.len() as f64 / a.seconds
     );
+    cold.sort_by(f64::total_cmp);
+    let c = |p: f64| cold[((cold.len() - 1) as f64 * p).round() as usize];
+    println!(
+        "board_cold_p50_ms {:.3} (each board ranked from the database after a write, {} boards)",
+        c(0.5),
+        cold.len()
+    );
+    println!("board_cold_max_ms {:.3}", c(1.0));
     println!("board_p50_ms {:.3}", q(0.5));
     println!("board_p99_ms {:.3}", q(0.99));
 }

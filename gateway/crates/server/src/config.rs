@@ -229,7 +229,7 @@ impl Config {
                 "TLS needs remote.tls_cert and remote.tls_key (PEM files), or remote.tls = false behind a reverse proxy".into(),
             );
         }
-        if r.enabled && r.listen == s.listen {
+        if r.enabled && r.listen == s.listen && r.listen.port() != 0 {
             return bad(
                 "remote.listen",
                 format!(

@@ -372,3 +372,29 @@ fn instructor_add_reads_the_password_from_stdin_and_lists() {
     assert!(text.contains("$argon2id$") && !text.contains("correct horse battery"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn serve_remote_without_a_certificate_is_refused_with_a_sentence() {
+    let o = tuohy(&[
+        "serve",
+        "--remote",
+        "127.0.0.1:9443",
+        "--data",
+        "/nonexistent/tuohy",
+    ]);
+    fails(&o, 2, "TLS needs remote.tls_cert and remote.tls_key");
+    let o = tuohy(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--remote",
+        "127.0.0.1:0",
+        "--tls-cert",
+        "/nonexistent/cert.pem",
+        "--tls-key",
+        "/nonexistent/key.pem",
+        "--data",
+        "/nonexistent/tuohy",
+    ]);
+    fails(&o, 2, "/nonexistent/cert.pem");
+}
