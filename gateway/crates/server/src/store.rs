@@ -1906,6 +1906,77 @@ mod tests {
     }
 
     #[test]
+    fn a_database_of_before_issue_8_is_migrated_with_its_levels_and_bests() {
+        let dir = std::env::temp_dir().join(format!("tuohy-migrate-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let db = dir.join("tuohy.db");
+        {
+            let c = Connection::open(&db).unwrap();
+            c.execute_batch("CREATE TABLE schema_version (version INTEGER NOT NULL)")
+                .unwrap();
+            for (i, sql) in MIGRATIONS[..4].iter().enumerate() {
+                c.execute_batch(sql).unwrap();
+                c.execute(
+                    "INSERT INTO schema_version (version) VALUES (?1)",
+                    params![i as i64 + 1],
+                )
+                .unwrap();
+            }
+            c.execute(
+                "INSERT INTO trainees (id, name, created_at_s) VALUES (1, 'ana', 0)",
+                [],
+            )
+            .unwrap();
+            let none = r#"{"aids":{"depth":false,"layers_visible":false,"angles":false,"force_readout":false},"false_lor":false}"#;
+            let some = r#"{"aids":{"depth":true,"layers_visible":true,"angles":false,"force_readout":true},"false_lor":false}"#;
+            let all = r#"{"aids":{"depth":true,"layers_visible":true,"angles":true,"force_readout":true},"false_lor":false}"#;
+            for (id, options, score, at) in [
+                (1, none, 700, 10.0),
+                (2, some, 400, 20.0),
+                (3, all, 300, 30.0),
+                (4, all, 500, 40.0),
+                (5, "null", 100, 50.0),
+            ] {
+                c.execute(
+                    "INSERT INTO sessions (id, trainee_id, mode, patient_json, options_json, started_at_s, outcome, score, recording) \
+                     VALUES (?1, 1, 'needle_insertion', 'null', ?2, ?3, 'ended', ?4, 'r.mcap')",
+                    params![id, options, at, score],
+                )
+                .unwrap();
+            }
+        }
+        let store = SqliteStore::open(&db).unwrap();
+        let level = |id: i64| store.session(id).unwrap().unwrap().difficulty;
+        assert_eq!(
+            [level(1), level(2), level(3), level(5)],
+            ["unaided", "reduced", "guided", "guided"]
+        );
+        let board = |difficulty: &str| {
+            store
+                .board(&BoardQuery {
+                    mode: "needle_insertion".into(),
+                    difficulty: difficulty.into(),
+                    cohort: DEFAULT_COHORT.into(),
+                    period: Period::All,
+                    limit: 10,
+                    me: Some(1),
+                })
+                .unwrap()
+        };
+        let guided = board("guided");
+        assert_eq!(guided.entries, 1);
+        let row = &guided.top[0];
+        assert_eq!(
+            (row.best_score, row.attempts, row.best_session_id),
+            (500, 3, 4)
+        );
+        assert_eq!(guided.me.as_ref().unwrap().personal_best_at_s, 40.0);
+        assert_eq!(board("unaided").top[0].best_score, 700);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn the_board_keeps_each_trainees_best_per_mode_ties_by_name() {
         let dir = std::env::temp_dir().join(format!("tuohy-board-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
