@@ -236,10 +236,7 @@ async fn check_remote_host(State(app): State<App>, request: Request, next: Next)
         .and_then(|h| h.to_str().ok())
         .or_else(|| request.uri().authority().map(|a| a.as_str()))
         .unwrap_or("");
-    let name = match host.strip_prefix('[') {
-        Some(rest) => rest.split(']').next().unwrap_or(""),
-        None => host.rsplit_once(':').map_or(host, |(n, _port)| n),
-    };
+    let name = crate::host_name(host);
     if allowed.iter().any(|h| h == name) {
         next.run(request).await
     } else {

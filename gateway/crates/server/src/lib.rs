@@ -130,10 +130,7 @@ impl App {
 
     /// Whether a request's Host names this station (loopback names, or configured ones).
     pub fn host_allowed(&self, host: &str) -> bool {
-        let name = match host.strip_prefix('[') {
-            Some(rest) => rest.split(']').next().unwrap_or(""),
-            None => host.rsplit_once(':').map_or(host, |(n, _port)| n),
-        };
+        let name = host_name(host);
         matches!(name, "localhost" | "127.0.0.1" | "::1")
             || self.0.config.server.allowed_hosts.iter().any(|h| h == name)
     }
@@ -200,6 +197,14 @@ pub async fn serve_remote(
                 .serve(router)
                 .await
         }
+    }
+}
+
+/// A Host header's name without its port (`[::1]:8080` is `::1`).
+pub fn host_name(host: &str) -> &str {
+    match host.strip_prefix('[') {
+        Some(rest) => rest.split(']').next().unwrap_or(""),
+        None => host.rsplit_once(':').map_or(host, |(n, _port)| n),
     }
 }
 

@@ -1164,19 +1164,11 @@ impl SessionStore for SqliteStore {
     /// A trainee's attempt summaries, oldest first (for titles and badges).
     fn summaries_of(&self, trainee: &str) -> Result<Vec<tuohy_trainer::Summary>, StoreError> {
         self.with(|c| {
-            let mut q = c.prepare_cached(
-                "SELECT s.metrics_json FROM sessions s JOIN trainees t ON t.id = s.trainee_id \
-                 WHERE t.name = ?1 AND s.metrics_json IS NOT NULL ORDER BY s.started_at_s, s.id",
-            )?;
-            let rows = q.query_map(params![trainee], |r| r.get::<_, String>(0))?;
-            let mut out = Vec::new();
-            for json in rows {
-                // A row written by an older trainer that no longer decodes is left out.
-                if let Ok(s) = serde_json::from_str(&json?) {
-                    out.push(s);
-                }
-            }
-            Ok(out)
+            let id: Option<i64> = c
+                .prepare_cached("SELECT id FROM trainees WHERE name = ?1")?
+                .query_row(params![trainee], |r| r.get(0))
+                .optional()?;
+            id.map_or(Ok(Vec::new()), |id| Self::summaries_by_id(c, id))
         })
     }
 
