@@ -67,7 +67,7 @@ async fn the_patient_preview_and_its_422s() {
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(
         body,
-        r#"{"error":"weight_kg 20 is outside the plausible adult range 30-250 kg"}"#
+        r#"{"error":"weight_kg 20 is outside the plausible adult range 30-250 kg","code":"invalid"}"#
     );
     let (s, body) = get(
         "/api/patient?weight_kg=heavy&height_m=1.72&age_years=19",
@@ -115,7 +115,22 @@ async fn the_openapi_document_describes_every_route() {
     assert_eq!(s, StatusCode::OK);
     let v: serde_json::Value = serde_json::from_str(&body).unwrap();
     assert!(v["openapi"].as_str().unwrap().starts_with("3."));
-    for path in ["/api/health", "/api/device", "/api/patient", "/metrics"] {
+    for path in [
+        "/api/health",
+        "/api/device",
+        "/api/patient",
+        "/metrics",
+        "/api/board",
+        "/api/trainees",
+        "/api/trainees/{id}",
+        "/api/cohorts",
+        "/api/sessions",
+        "/api/sessions/{id}",
+        "/api/sessions/{id}/recording",
+        "/api/references",
+        "/api/auth/me",
+        "/api/station/trainees",
+    ] {
         assert!(v["paths"][path]["get"].is_object(), "{path} missing");
     }
     let params: Vec<&str> = v["paths"]["/api/patient"]["get"]["parameters"]
