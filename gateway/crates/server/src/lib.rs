@@ -185,19 +185,31 @@ pub async fn serve_remote(
     match tls {
         Some(tls) => {
             tracing::info!(%local, "serving remote review over TLS");
-            axum_server::from_tcp_rustls(listener, tls)
-                .handle(handle)
-                .serve(router)
-                .await
+            let mut server = axum_server::from_tcp_rustls(listener, tls).handle(handle);
+            time_out_headers(server.http_builder());
+            server.serve(router).await
         }
         None => {
             tracing::warn!(%local, "serving remote review over plain HTTP: only behind a reverse proxy on this host that terminates TLS");
-            axum_server::from_tcp(listener)
-                .handle(handle)
-                .serve(router)
-                .await
+            let mut server = axum_server::from_tcp(listener).handle(handle);
+            time_out_headers(server.http_builder());
+            server.serve(router).await
         }
     }
+}
+
+/// How long a remote client may take to send a request's headers before its connection is
+/// closed: a client that opens connections and trickles bytes must not hold them for ever.
+pub const REMOTE_HEADER_READ_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Applies [`REMOTE_HEADER_READ_TIMEOUT`] (hyper needs a timer for it; without one it has none).
+fn time_out_headers(
+    builder: &mut hyper_util::server::conn::auto::Builder<hyper_util::rt::TokioExecutor>,
+) {
+    builder
+        .http1()
+        .timer(hyper_util::rt::TokioTimer::new())
+        .header_read_timeout(REMOTE_HEADER_READ_TIMEOUT);
 }
 
 /// A Host header's name without its port (`[::1]:8080` is `::1`).

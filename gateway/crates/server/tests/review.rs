@@ -713,3 +713,56 @@ async fn the_remote_host_check_takes_its_configured_names_or_any() {
     assert_eq!(get(named.app.clone(), "evil.example").await, 403);
     named.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_remote_listener_closes_a_connection_that_trickles_its_headers() {
+    use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+    let server = common::Server::start().await;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let remote = tokio::spawn(tuohy_server::serve_remote(
+        server.app.clone(),
+        listener,
+        None,
+    ));
+    let mut tcp = tokio::net::TcpStream::connect(addr).await.unwrap();
+    // A request line and one header, and never the blank line that ends the headers.
+    tcp.write_all(b"GET /api/health HTTP/1.1\r\nHost: review.example\r\n")
+        .await
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let mut buf = [0u8; 256];
+    let read = tokio::time::timeout(
+        tuohy_server::REMOTE_HEADER_READ_TIMEOUT + std::time::Duration::from_secs(5),
+        tcp.read(&mut buf),
+    )
+    .await
+    .expect("the connection is closed, not held open");
+    let waited = t0.elapsed();
+    assert!(
+        matches!(read, Ok(0) | Err(_)),
+        "closed without an answer, got {read:?}"
+    );
+    assert!(
+        waited + std::time::Duration::from_millis(500) >= tuohy_server::REMOTE_HEADER_READ_TIMEOUT,
+        "closed after {waited:?}, not before the timeout"
+    );
+    // The listener still serves everyone else.
+    let mut ok = tokio::net::TcpStream::connect(addr).await.unwrap();
+    ok.write_all(b"GET /api/health HTTP/1.1\r\nHost: review.example\r\nConnection: close\r\n\r\n")
+        .await
+        .unwrap();
+    let mut answer = Vec::new();
+    ok.read_to_end(&mut answer).await.unwrap();
+    assert!(
+        answer.starts_with(b"HTTP/1.1 200"),
+        "{}",
+        String::from_utf8_lossy(&answer)
+    );
+    server.stop().await;
+    tokio::time::timeout(std::time::Duration::from_secs(10), remote)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+}
