@@ -6,7 +6,8 @@ import { fileURLToPath } from "node:url";
 const target = process.env.TUOHY_URL ?? "http://127.0.0.1:8080";
 
 export default defineConfig({
-  base: "./",
+  // Absolute asset URLs: the app is also served at nested paths (/review/sessions/7).
+  base: "/",
   build: { outDir: "dist", emptyOutDir: true, target: "es2022", chunkSizeWarningLimit: 900 },
   server: {
     fs: { allow: [fileURLToPath(new URL("..", import.meta.url))] },

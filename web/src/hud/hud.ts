@@ -10,6 +10,9 @@ import { hudLines, toolLabel } from "../trainer";
 import { el, h, setAttr, setText } from "./dom";
 import * as fmt from "./format";
 
+/** What the HUD reads: the live store, or the player's state at its time. */
+export type HudSource = Pick<Store, "sample" | "spans" | "entered" | "trainer" | "running" | "link" | "staleFor" | "gauge">;
+
 /** The gauge's full scale, kPa (the flavum's highest draws stay under it). */
 export const GAUGE_FULL_KPA = 80;
 
@@ -60,7 +63,7 @@ export class Hud {
     this.builtFor = spans;
   }
 
-  update(store: Store): void {
+  update(store: HudSource): void {
     const s = store.sample;
     setAttr(this.root, "data-stale", store.staleFor() !== null || store.link.kind !== "open" ? "true" : "false");
     const t = store.trainer.state;

@@ -73,7 +73,7 @@ export class DetailsPanel {
   }
 
   /** Writes the readouts; an aid switched off hides what it would show (depth, forces, angles). */
-  update(store: Store, aids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true }): void {
+  update(store: Pick<Store, "sample" | "health">, aids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true }): void {
     const s = store.sample;
     const hl = store.health;
     if (hl) {

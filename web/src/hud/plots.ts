@@ -7,6 +7,9 @@ import "uplot/dist/uPlot.min.css";
 import type { LayerSpan } from "../anatomy";
 import type { Store } from "../state/store";
 
+/** What the plots read: the live store, or the player's state at its time. */
+export type PlotSource = Pick<Store, "spans" | "forceDepth" | "pressureTime">;
+
 const AXIS = { stroke: "#8b949e", grid: { stroke: "#21262d", width: 1 }, ticks: { stroke: "#30363d", width: 1 } };
 
 function size(host: HTMLElement): { width: number; height: number } {
@@ -78,7 +81,7 @@ export class Plots {
   }
 
   /** `layers`: the layer boundaries drawn (the layers aid). */
-  update(store: Store, layers = true): void {
+  update(store: PlotSource, layers = true): void {
     const spans = layers ? store.spans : [];
     if (spans !== this.spans && (layers || this.spans.length)) {
       this.spans = spans;

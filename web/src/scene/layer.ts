@@ -15,6 +15,21 @@ export interface Frame {
   trainer: TrainerDraw | null;
   /** Seconds, for gentle animation. */
   t: number;
+  /** Recorded needle paths (the player's: its own and a ghost's); none live. */
+  paths?: PathDraw[];
+}
+
+/** A recorded needle's whole path (the traceback) and, for a ghost, its needle now. */
+export interface PathDraw {
+  /** Which path layer draws it. */
+  role: "own" | "ghost";
+  /** x, y, z per point, patient frame, mm (the buffer may be longer than `count`). */
+  positions: Float32Array;
+  /** Points loaded; the first `shown` are before the current time (drawn brighter). */
+  count: number;
+  shown: number;
+  /** The ghost's needle at the current time (tip and hub-to-tip direction), or null. */
+  needle: { tip: [number, number, number]; dir: [number, number, number] } | null;
 }
 
 export interface Aids {

@@ -28,6 +28,7 @@ import { SpineLayer } from "./spine";
 import { TissueLayer } from "./tissue";
 import { TrailLayer } from "./trail";
 import { MarksLayer } from "./marks";
+import { PathLayer } from "./path";
 import { ObservedSize } from "../hud/size";
 
 export type CameraPreset = "trainee" | "lateral" | "section";
@@ -77,7 +78,16 @@ export class SceneView {
     this.scene.add(this.posture);
 
     this.trail = new TrailLayer();
-    this.layers = [new PatientLayer(this.clip, this.software), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail, new MarksLayer()];
+    this.layers = [
+      new PatientLayer(this.clip, this.software),
+      new SpineLayer(this.clip),
+      new TissueLayer(this.clip),
+      new NeedleLayer(),
+      this.trail,
+      new MarksLayer(),
+      new PathLayer("own", 0xffa657),
+      new PathLayer("ghost", 0xa5d6ff),
+    ];
     for (const l of this.layers) this.patientFrame.add(l.object);
 
     this.site = new Mesh(new RingGeometry(3.5, 5, 32), new MeshBasicMaterial({ color: 0x58a6ff, transparent: true, opacity: 0.8, depthTest: false }));
@@ -191,6 +201,10 @@ export function frameKey(f: Frame): string {
   if (s) {
     k += `|${s.tip_mm[0]},${s.tip_mm[1]},${s.tip_mm[2]}|${s.direction[0]},${s.direction[1]},${s.direction[2]}`;
     k += `|${s.tool}|${+s.syringe_fitted}${+s.plunger_pressed}${+s.in_tissue}|${s.pressure_kpa}|${s.layer}|${s.stage}|${s.depth_mm}|${s.front_mm}`;
+  }
+  for (const p of f.paths ?? []) {
+    k += `|${p.role}${p.count},${p.shown}`;
+    if (p.needle) k += `,${p.needle.tip.join(",")},${p.needle.dir.join(",")}`;
   }
   const tr = f.track;
   if (tr) k += `|${tr.entry[0]},${tr.entry[1]},${tr.entry[2]}|${tr.dir[0]},${tr.dir[1]},${tr.dir[2]}`;

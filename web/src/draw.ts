@@ -1,0 +1,70 @@
+//! The trainer screen's drawing, shared by the live trainer and the player: the HUD, the 3D view,
+//! the force-depth and pressure plots, the details panel and the cross-section, each from one
+//! source (the live store, or the player's state at its time) and at its own pace (the plots ten
+//! times a second, the section thirty). It draws only: what to draw is the caller's.
+
+import { el } from "./hud/dom";
+import type { Hud, HudSource } from "./hud/hud";
+import type { DetailsPanel } from "./hud/panels";
+import type { PlotSource, Plots } from "./hud/plots";
+import type { SectionView } from "./hud/section";
+import type { VisualAids } from "./net/protocol";
+import type { Aids, Frame, PathDraw, TrainerDraw } from "./scene/layer";
+import type { SceneView } from "./scene/view";
+import type { SpineGeometry } from "./anatomy";
+import type { Store } from "./state/store";
+import type { TrackPose } from "./state/track";
+
+/** Everything the screen reads. */
+export type DrawSource = HudSource & PlotSource & Pick<Store, "health"> & { spine: SpineGeometry };
+
+/** What to draw besides the source: the aids, the track, the trainer's things, the paths. */
+export interface DrawInput {
+  aids: VisualAids;
+  scene: Aids;
+  pose: TrackPose | null;
+  trainer: TrainerDraw | null;
+  paths?: PathDraw[];
+  /** Redraw the plots and the section now, whatever their pace (a seek). */
+  force?: boolean;
+}
+
+type Part = (name: string, f: () => void) => void;
+
+export class TrainerDrawing {
+  private lastPlots = -Infinity;
+  private lastSection = -Infinity;
+
+  constructor(
+    readonly hud: Hud,
+    readonly view: SceneView | null,
+    readonly plots: Plots | null,
+    readonly section: SectionView,
+    readonly details: DetailsPanel,
+    private readonly part: Part = (_n, f) => f(),
+  ) {}
+
+  draw(now: number, src: DrawSource, d: DrawInput): void {
+    const va = d.aids;
+    const s = src.sample;
+    this.hud.aids = va;
+    this.part("hud", () => this.hud.update(src));
+    const f: Frame = { sample: s, spans: src.spans, track: d.pose, aids: d.scene, trainer: d.trainer, t: now / 1000, paths: d.paths };
+    this.part("3d", () => this.view?.render(f));
+    // The force-depth plot is the force readout, against depth: hidden when either aid is off.
+    const forcePlot = va.force_readout && va.depth;
+    el("p-force").hidden = !forcePlot;
+    el("p-force-off").hidden = forcePlot;
+    if (d.force || now - this.lastPlots > 100) {
+      this.lastPlots = now;
+      this.part("plots", () => {
+        this.plots?.update(src, va.layers_visible);
+        this.details.update(src, va);
+      });
+    }
+    if (d.force || now - this.lastSection > 33) {
+      this.lastSection = now;
+      this.part("section", () => this.section.draw(s, src.spans, d.pose, { spine: src.spine, layers: va.layers_visible, trainer: d.trainer }));
+    }
+  }
+}
