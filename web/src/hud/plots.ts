@@ -12,6 +12,13 @@ export type PlotSource = Pick<Store, "spans" | "forceDepth" | "pressureTime">;
 
 const AXIS = { stroke: "#8b949e", grid: { stroke: "#21262d", width: 1 }, ticks: { stroke: "#30363d", width: 1 } };
 
+function cursorEl(kind: "dot" | "v"): HTMLDivElement {
+  const e = document.createElement("div");
+  e.className = `plot-cursor ${kind}`;
+  e.hidden = true;
+  return e;
+}
+
 function size(host: HTMLElement): { width: number; height: number } {
   return { width: Math.max(120, host.clientWidth), height: Math.max(80, host.clientHeight - 6) };
 }
@@ -23,6 +30,11 @@ export class Plots {
   private readonly fd: number[][] = [[], []];
   private readonly pt: number[][] = [[], []];
   private lastLen = [-1, -1];
+  /** The pressure trace's time axis ends here (the player: the recording's length); null: the data's. */
+  timeMax_s: number | null = null;
+  /** The player's cursors: the current sample on the force curve, the current time on the trace. */
+  private readonly forceDot = cursorEl("dot");
+  private readonly timeLine = cursorEl("v");
 
   constructor(
     private readonly forceHost: HTMLElement,
@@ -46,13 +58,37 @@ export class Plots {
         ...size(pressureHost),
         legend: { show: false },
         cursor: { show: false },
-        scales: { x: { time: false }, y: { range: (_u, _min, max) => [0, Math.max(30, Math.ceil((max || 0) / 10) * 10)] } },
+        scales: {
+          x: { time: false, range: (_u, min, max) => (this.timeMax_s !== null ? [0, this.timeMax_s] : [min ?? 0, max > min ? max : (min ?? 0) + 1]) },
+          y: { range: (_u, _min, max) => [0, Math.max(30, Math.ceil((max || 0) / 10) * 10)] },
+        },
         axes: [{ ...AXIS, label: "session time, s", labelSize: 14, size: 30 }, { ...AXIS, label: "kPa", labelSize: 14, size: 36 }],
         series: [{}, { stroke: "#3fb950", width: 2, points: { show: false }, spanGaps: false }],
       },
       [[], []],
       pressureHost,
     );
+  }
+
+  /** Marks the current time (the player): a dot at (depth, force), a line at the session time. */
+  setCursor(c: { depth_mm: number; force_n: number; t_s: number } | null): void {
+    if (!this.forceDot.isConnected) this.force.over.append(this.forceDot);
+    if (!this.timeLine.isConnected) this.pressure.over.append(this.timeLine);
+    const place = (e: HTMLElement, u: uPlot, x: number, y: number | null) => {
+      const px = u.valToPos(x, "x");
+      const py = y === null ? 0 : u.valToPos(y, "y");
+      const inside = Number.isFinite(px) && px >= 0 && px <= u.over.clientWidth;
+      e.hidden = !inside;
+      e.style.left = `${px}px`;
+      if (y !== null) e.style.top = `${py}px`;
+    };
+    if (!c) {
+      this.forceDot.hidden = true;
+      this.timeLine.hidden = true;
+      return;
+    }
+    place(this.forceDot, this.force, c.depth_mm, c.force_n);
+    place(this.timeLine, this.pressure, c.t_s, null);
   }
 
   /** The layer boundaries, drawn under the curve, with each layer's colour as a band. */
@@ -87,15 +123,15 @@ export class Plots {
       this.spans = spans;
       this.lastLen[0] = -1;
     }
-    if (store.forceDepth.length !== this.lastLen[0]) {
-      this.lastLen[0] = store.forceDepth.length;
+    if (store.forceDepth.version !== this.lastLen[0]) {
+      this.lastLen[0] = store.forceDepth.version;
       const [d, f] = store.forceDepth.columns(this.fd) as [number[], number[]];
       // uPlot wants ascending x; a withdrawal goes back: sort a copy of the pairs by depth.
       const idx = d.map((_, i) => i).sort((a, b) => d[a]! - d[b]!);
       this.force.setData([idx.map((i) => d[i]!), idx.map((i) => f[i]!)]);
     }
-    if (store.pressureTime.length !== this.lastLen[1]) {
-      this.lastLen[1] = store.pressureTime.length;
+    if (store.pressureTime.version !== this.lastLen[1]) {
+      this.lastLen[1] = store.pressureTime.version;
       const [t, p] = store.pressureTime.columns(this.pt) as [number[], number[]];
       this.pressure.setData([t.slice(), p.map((v) => (Number.isNaN(v) ? null : v)) as unknown as number[]]);
     }

@@ -5,6 +5,8 @@ export class Ring {
   private readonly cols: Float64Array[];
   private head = 0;
   private len = 0;
+  /** Bumped by every push and clear: readers redraw when it changed, not only the length. */
+  version = 0;
 
   constructor(
     readonly capacity: number,
@@ -18,11 +20,13 @@ export class Ring {
   }
 
   clear(): void {
+    this.version++;
     this.head = 0;
     this.len = 0;
   }
 
   push(...values: number[]): void {
+    this.version++;
     for (let c = 0; c < this.width; c++) this.cols[c]![this.head] = values[c] ?? Number.NaN;
     this.head = (this.head + 1) % this.capacity;
     if (this.len < this.capacity) this.len++;

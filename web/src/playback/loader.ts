@@ -1,0 +1,201 @@
+//! Loads a recording over HTTP into a `Recording`: a finished file through its summary (MCAP's
+//! indexed reader over Range requests), its first chunk first, then the rest in chunk order in the
+//! background, a seek's chunk ahead of the queue; an in-progress or torn one with the streaming
+//! reader over one full fetch. No DOM beyond fetch.
+
+import { McapIndexedReader, McapStreamReader } from "@mcap/core";
+import type { IReadable } from "@mcap/core";
+import { apiFetch } from "../net/api";
+import { chunkMessages, decompressChunk, Recording, type RawMessage } from "./recording";
+
+/** An MCAP file read by byte ranges (`Range: bytes=a-b`, answered 206). */
+export class RangeReadable implements IReadable {
+  private total: bigint | null = null;
+  /** Bytes fetched, for the figures. */
+  bytes = 0;
+  requests = 0;
+
+  constructor(
+    readonly url: string,
+    size: bigint | null = null,
+  ) {
+    this.total = size;
+  }
+
+  async size(): Promise<bigint> {
+    this.total ??= (await probeRecording(this.url)).size;
+    return this.total;
+  }
+
+  async read(offset: bigint, size: bigint): Promise<Uint8Array> {
+    if (size === 0n) return new Uint8Array(0);
+    const end = offset + size - 1n;
+    this.requests++;
+    const r = await apiFetch(this.url, { headers: { range: `bytes=${offset}-${end}` } });
+    if (r.status !== 206) throw new Error(`a range of the recording came back with status ${r.status}, not 206`);
+    const b = new Uint8Array(await r.arrayBuffer());
+    this.bytes += b.byteLength;
+    if (BigInt(b.byteLength) !== size) throw new Error(`asked ${size} bytes of the recording at ${offset}, got ${b.byteLength}`);
+    return b;
+  }
+}
+
+/** A recording's size and state, from one byte of it (`Content-Range`, `x-tuohy-recording`). */
+export async function probeRecording(url: string): Promise<{ size: bigint; finished: boolean }> {
+  const r = await apiFetch(url, { headers: { range: "bytes=0-0" } });
+  const cr = r.headers.get("content-range");
+  const m = cr ? /\/(\d+)$/.exec(cr) : null;
+  await r.arrayBuffer().catch(() => null);
+  if (r.status === 404) throw new Error("this session has no recording (404)");
+  if (r.status !== 206 || !m) throw new Error(`the recording's server does not answer range requests (status ${r.status})`);
+  return { size: BigInt(m[1]!), finished: r.headers.get("x-tuohy-recording") !== "in-progress" };
+}
+
+interface ChunkSpan {
+  offset: bigint;
+  length: bigint;
+  start_ns: bigint;
+  end_ns: bigint;
+}
+
+/** Chunks fetched together by the background load (one request per this many). */
+const BATCH = 24;
+
+export interface Loaded {
+  recording: Recording;
+  /** Whether the file was read through its index (finished) or streamed. */
+  indexed: boolean;
+  /** Resolves when every chunk is in. */
+  done: Promise<void>;
+  /** Loads the chunk that holds `t_s` now (resolves at once when it is in). */
+  need(t_s: number): Promise<void>;
+}
+
+/** Opens the recording at `url`: indexed when the server says it is finished, else streamed. */
+export async function openRecording(url: string, onProgress: () => void = () => {}): Promise<Loaded> {
+  const { size, finished } = await probeRecording(url);
+  if (finished) {
+    try {
+      return await openIndexed(url, size, onProgress);
+    } catch (e) {
+      // An interrupted session's file can be torn (no summary): read it as a stream.
+      console.warn(`reading the recording as a stream: ${(e as Error).message}`);
+    }
+  }
+  return openStreamed(url, onProgress);
+}
+
+async function openIndexed(url: string, size: bigint, onProgress: () => void): Promise<Loaded> {
+  const readable = new RangeReadable(url, size);
+  const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers: { zstd: (b, n) => decompressChunk("zstd", b, Number(n)) } });
+  const topics = new Map<number, string>();
+  for (const [id, c] of reader.channelsById) topics.set(id, c.topic);
+  const chunks: ChunkSpan[] = [...reader.chunkIndexes]
+    .sort((a, b) => (a.chunkStartOffset < b.chunkStartOffset ? -1 : 1))
+    .map((c) => ({ offset: c.chunkStartOffset, length: c.chunkLength, start_ns: c.messageStartTime, end_ns: c.messageEndTime }));
+  if (!chunks.length) throw new Error("the recording has no chunks");
+  const st = reader.statistics;
+  const t0 = st ? st.messageStartTime : chunks[0]!.start_ns;
+  const end = st ? st.messageEndTime : chunks[chunks.length - 1]!.end_ns;
+  const rec = new Recording(t0, chunks, Number(end - t0) / 1e9);
+  const inFlight = new Map<number, Promise<void>>();
+
+  const add = (k: number, bytes: Uint8Array) => {
+    if (rec.blocks[k]) return;
+    rec.addChunk(k, chunkMessages(bytes, topics));
+    onProgress();
+  };
+  const fetchOne = (k: number): Promise<void> => {
+    if (rec.blocks[k]) return Promise.resolve();
+    let p = inFlight.get(k);
+    if (!p) {
+      const c = chunks[k]!;
+      p = readable.read(c.offset, c.length).then((b) => add(k, b));
+      p.finally(() => inFlight.delete(k)).catch(() => {});
+      inFlight.set(k, p);
+    }
+    return p;
+  };
+  // The first frame: the first chunk (the set-up and the first second of samples).
+  await fetchOne(0);
+
+  const done = (async () => {
+    for (let k = 1; k < chunks.length; k += BATCH) {
+      const last = Math.min(chunks.length, k + BATCH) - 1;
+      let from = k;
+      while (from <= last && rec.blocks[from]) from++;
+      if (from > last) continue;
+      const a = chunks[from]!.offset;
+      const z = chunks[last]!.offset + chunks[last]!.length;
+      const bytes = await readable.read(a, z - a);
+      for (let j = from; j <= last; j++) {
+        const c = chunks[j]!;
+        const o = Number(c.offset - a);
+        add(j, bytes.subarray(o, o + Number(c.length)));
+        // One chunk's decoding at a time: a seek or a frame gets the main thread in between.
+        await yieldToMain();
+      }
+    }
+  })();
+  done.catch((e) => console.error(`the recording did not load: ${(e as Error).message}`));
+  return { recording: rec, indexed: true, done, need: (t_s) => fetchOne(rec.chunkAt(t_s)) };
+}
+
+async function openStreamed(url: string, onProgress: () => void): Promise<Loaded> {
+  const r = await apiFetch(url);
+  if (!r.ok || !r.body) throw new Error(`the recording could not be fetched (status ${r.status})`);
+  const stream = new McapStreamReader({ decompressHandlers: { zstd: (b, n) => decompressChunk("zstd", b, Number(n)) } });
+  const topics = new Map<number, string>();
+  const reader = r.body.getReader();
+  // A stream has no chunk index: each second of samples is a block of its own.
+  let rec: Recording | null = null;
+  let pending: RawMessage[] = [];
+  let pendingStart = 0n;
+  const blocks: Array<{ start_ns: bigint; end_ns: bigint; messages: RawMessage[] }> = [];
+  let t0: bigint | null = null;
+  let last = 0n;
+  let finished = false;
+  const flush = () => {
+    if (pending.length) blocks.push({ start_ns: pendingStart, end_ns: last, messages: pending });
+    pending = [];
+  };
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (value) {
+      try {
+        stream.append(value);
+        for (let rec2; (rec2 = stream.nextRecord()); ) {
+          if (rec2.type === "Channel") topics.set(rec2.id, rec2.topic);
+          else if (rec2.type === "Message") {
+            const m: RawMessage = { topic: topics.get(rec2.channelId) ?? "", logTimeNs: rec2.logTime, data: rec2.data };
+            t0 ??= m.logTimeNs;
+            if (!pending.length) pendingStart = m.logTimeNs;
+            last = m.logTimeNs > last ? m.logTimeNs : last;
+            pending.push(m);
+            if (m.logTimeNs - pendingStart >= 1_000_000_000n) flush();
+          } else if (rec2.type === "Footer") finished = true;
+        }
+      } catch (e) {
+        // A torn end (the session is still being written, or crashed): keep what was read.
+        console.warn(`the recording ends early: ${(e as Error).message}`);
+        break;
+      }
+    }
+    if (done || finished) break;
+  }
+  flush();
+  rec = new Recording(t0 ?? 0n, blocks, Number(last - (t0 ?? 0n)) / 1e9);
+  blocks.forEach((b, k) => rec!.addChunk(k, b.messages));
+  onProgress();
+  const all = Promise.resolve();
+  return { recording: rec, indexed: false, done: all, need: () => all };
+}
+
+/** Gives the main thread back (a task boundary, faster than setTimeout's clamp). */
+function yieldToMain(): Promise<void> {
+  return new Promise((resolve) => {
+    const ch = new MessageChannel();
+    ch.port1.onmessage = () => resolve();
+    ch.port2.postMessage(null);
+  });
+}

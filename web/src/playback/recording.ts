@@ -1,0 +1,385 @@
+//! A session's recording as the player holds it: the `/tuohy/sample` messages of each MCAP chunk
+//! decoded into compact typed arrays (one `SampleBlock` per chunk), the events and the trainer's
+//! decisions, and the searches over them (time to sample, sample to live sample). Pure data: no
+//! DOM, no fetch, no three.js; the loader (`loader.ts`) feeds it bytes.
+
+import { decompress as zstdDecompress } from "fzstd";
+import { anglesOf } from "../anatomy";
+import type { Event, LiveSample, SessionView, StageMsg, Time, Tool, TrainerEvent } from "../net/protocol";
+
+export const SAMPLE_TOPIC = "/tuohy/sample";
+export const EVENT_TOPIC = "/tuohy/event";
+export const TRAINER_TOPIC = "/tuohy/trainer";
+export const SETUP_TOPIC = "/tuohy/setup";
+export const COMMAND_TOPIC = "/tuohy/command";
+
+/** The tools, by the code a block stores (protocol order). */
+export const TOOL_CODES: readonly Tool[] = ["tuohy", "anaesthetic_syringe", "swab", "palpation", "catheter"];
+
+/** Flag bits of `SampleBlock.flags`. */
+export const F_IN_TISSUE = 1;
+export const F_SYRINGE = 2;
+export const F_PLUNGER = 4;
+export const F_POST = 8;
+
+/** One message as read from a chunk or a stream. */
+export interface RawMessage {
+  topic: string;
+  logTimeNs: bigint;
+  data: Uint8Array;
+}
+
+/** The `/tuohy/sample` fields the player reads (recording.rs `RecordedSample`). */
+interface RecordedSample {
+  tick: number;
+  in_tissue: boolean;
+  tip_mm: [number, number, number];
+  depth_mm: number;
+  layer: string | null;
+  stage: StageMsg;
+  axial_n: number;
+  model_force_n: [number, number, number];
+  pressure_kpa: number | null;
+  buttons: number;
+  syringe_fitted: boolean;
+  plunger_pressed: boolean;
+  tool: Tool;
+  safety_gain: number;
+  input: { rotation_xyzw: [number, number, number, number] };
+}
+
+/** The samples of one chunk, column by column. Times are seconds from the recording's start. */
+export class SampleBlock {
+  readonly t_s: Float64Array;
+  readonly tick: Uint32Array;
+  readonly depth_mm: Float32Array;
+  /** The deepest depth on the track so far (recomputed with the block before: `carryFront`). */
+  readonly front_mm: Float32Array;
+  readonly axial_n: Float32Array;
+  /** kPa; NaN while the plunger is up. */
+  readonly pressure_kpa: Float32Array;
+  /** x, y, z per sample. */
+  readonly tip_mm: Float32Array;
+  readonly dir: Float32Array;
+  readonly model_force_n: Float32Array;
+  readonly safety_gain: Float32Array;
+  /** Index into `Recording.layerNames` (0: none). */
+  readonly layer: Uint8Array;
+  readonly flags: Uint8Array;
+  readonly tool: Uint8Array;
+  readonly buttons: Uint8Array;
+  n = 0;
+
+  constructor(capacity: number) {
+    this.t_s = new Float64Array(capacity);
+    this.tick = new Uint32Array(capacity);
+    this.depth_mm = new Float32Array(capacity);
+    this.front_mm = new Float32Array(capacity);
+    this.axial_n = new Float32Array(capacity);
+    this.pressure_kpa = new Float32Array(capacity);
+    this.tip_mm = new Float32Array(capacity * 3);
+    this.dir = new Float32Array(capacity * 3);
+    this.model_force_n = new Float32Array(capacity * 3);
+    this.safety_gain = new Float32Array(capacity);
+    this.layer = new Uint8Array(capacity);
+    this.flags = new Uint8Array(capacity);
+    this.tool = new Uint8Array(capacity);
+    this.buttons = new Uint8Array(capacity);
+  }
+
+  get start_s(): number {
+    return this.n ? this.t_s[0]! : Number.NaN;
+  }
+  get end_s(): number {
+    return this.n ? this.t_s[this.n - 1]! : Number.NaN;
+  }
+
+  /** The deepest point of the track carried in from the block before (its last front, in tissue). */
+  carryFront(before: number): void {
+    let front = before;
+    for (let i = 0; i < this.n; i++) {
+      if (!(this.flags[i]! & F_IN_TISSUE)) front = 0;
+      else front = Math.max(front, this.depth_mm[i]!);
+      this.front_mm[i] = front;
+    }
+  }
+
+  /** The last sample at or before `t_s` (0 when `t_s` is before the first). */
+  indexAt(t_s: number): number {
+    return Math.max(0, upperBound(this.t_s, this.n, t_s) - 1);
+  }
+}
+
+/** The first index in the sorted `a[0..n)` whose value is greater than `v`. */
+export function upperBound(a: ArrayLike<number>, n: number, v: number): number {
+  let lo = 0;
+  let hi = n;
+  while (lo < hi) {
+    const mid = (lo + hi) >>> 1;
+    if (a[mid]! <= v) lo = mid + 1;
+    else hi = mid;
+  }
+  return lo;
+}
+
+/** The needle's direction (hub to tip): the stylus's -Z through the rotation `[x, y, z, w]`. */
+export function directionOf(q: readonly number[]): [number, number, number] {
+  const [x, y, z, w] = q as [number, number, number, number];
+  const n = Math.hypot(x, y, z, w) || 1;
+  const [a, b, c, d] = [x / n, y / n, z / n, w / n];
+  return [-2 * (a * c + d * b), -2 * (b * c - d * a), -(1 - 2 * (a * a + b * b))];
+}
+
+/** Where one sample lives: its block and its index in it. */
+export interface SampleRef {
+  block: SampleBlock;
+  i: number;
+}
+
+/** A timeline mark: an event, a trainer decision, or a challenge. */
+export interface Mark {
+  t_s: number;
+  kind: string;
+  label: string;
+  tone: "ok" | "bad" | "warn" | "info";
+}
+
+const decoder = new TextDecoder();
+
+/**
+ * A recording being filled: its blocks by chunk (slot k is chunk k, null until loaded), its events
+ * and trainer decisions, the layer names its blocks index, and its start on the loop's clock.
+ */
+export class Recording {
+  /** The recording's start, ns on the loop's clock (its first message). */
+  readonly t0_ns: bigint;
+  /** Each chunk's first and last message time, s from the start (from the chunk index). */
+  readonly chunkStart_s: Float64Array;
+  readonly chunkEnd_s: Float64Array;
+  readonly blocks: Array<SampleBlock | null>;
+  readonly layerNames: string[] = [""];
+  events: Event[] = [];
+  trainer: TrainerEvent[] = [];
+  setup: { session: SessionView } | null = null;
+  /** Bumped whenever a block, an event or the set-up arrives. */
+  version = 0;
+  /** How many blocks from the first are loaded without a gap. */
+  prefix = 0;
+
+  constructor(
+    t0_ns: bigint,
+    chunks: ReadonlyArray<{ start_ns: bigint; end_ns: bigint }>,
+    /** The recording's length, s (the last message's time). */
+    public duration_s: number,
+  ) {
+    this.t0_ns = t0_ns;
+    this.chunkStart_s = Float64Array.from(chunks, (c) => this.seconds(c.start_ns));
+    this.chunkEnd_s = Float64Array.from(chunks, (c) => this.seconds(c.end_ns));
+    this.blocks = chunks.map(() => null);
+  }
+
+  seconds(ns: bigint): number {
+    return Number(ns - this.t0_ns) / 1e9;
+  }
+
+  timeS(t: Time): number {
+    return this.seconds(BigInt(t.sec) * 1_000_000_000n + BigInt(t.nsec));
+  }
+
+  /** The chunk whose span holds `t_s` (or the last that starts before it). */
+  chunkAt(t_s: number): number {
+    return Math.max(0, Math.min(this.blocks.length - 1, upperBound(this.chunkStart_s, this.chunkStart_s.length, t_s) - 1));
+  }
+
+  private layerCode(name: string | null): number {
+    if (!name) return 0;
+    let i = this.layerNames.indexOf(name);
+    if (i < 0) {
+      i = this.layerNames.length;
+      this.layerNames.push(name);
+    }
+    return i;
+  }
+
+  /** Decodes one chunk's messages into its block (and its events) and links it to its neighbours. */
+  addChunk(k: number, messages: readonly RawMessage[]): SampleBlock {
+    let count = 0;
+    for (const m of messages) if (m.topic === SAMPLE_TOPIC) count++;
+    const b = new SampleBlock(count);
+    for (const m of messages) {
+      if (m.topic === SAMPLE_TOPIC) this.pushSample(b, m);
+      else this.other(m);
+    }
+    this.blocks[k] = b;
+    const before = k > 0 ? this.blocks[k - 1] : null;
+    b.carryFront(before && before.n ? before.front_mm[before.n - 1]! : 0);
+    // A block loaded earlier (a seek's) after this one: its track's front now has what came before.
+    for (let j = k + 1; j < this.blocks.length; j++) {
+      const next = this.blocks[j];
+      const prev = this.blocks[j - 1]!;
+      if (!next) break;
+      next.carryFront(prev.n ? prev.front_mm[prev.n - 1]! : 0);
+    }
+    while (this.prefix < this.blocks.length && this.blocks[this.prefix]) this.prefix++;
+    this.version++;
+    return b;
+  }
+
+  /** A message outside the chunks (a stream's), or any non-sample message. */
+  other(m: RawMessage): void {
+    if (m.topic === EVENT_TOPIC) {
+      this.events.push(JSON.parse(decoder.decode(m.data)) as Event);
+      this.version++;
+    } else if (m.topic === TRAINER_TOPIC) {
+      this.trainer.push(JSON.parse(decoder.decode(m.data)) as TrainerEvent);
+      this.version++;
+    } else if (m.topic === SETUP_TOPIC) {
+      this.setup = JSON.parse(decoder.decode(m.data)) as { session: SessionView };
+      this.version++;
+    }
+  }
+
+  private pushSample(b: SampleBlock, m: RawMessage): void {
+    const s = JSON.parse(decoder.decode(m.data)) as RecordedSample;
+    const i = b.n++;
+    b.t_s[i] = this.seconds(m.logTimeNs);
+    b.tick[i] = s.tick;
+    b.depth_mm[i] = s.depth_mm;
+    b.axial_n[i] = s.axial_n;
+    b.pressure_kpa[i] = s.pressure_kpa ?? Number.NaN;
+    b.tip_mm.set(s.tip_mm, i * 3);
+    b.dir.set(directionOf(s.input.rotation_xyzw), i * 3);
+    b.model_force_n.set(s.model_force_n, i * 3);
+    b.safety_gain[i] = s.safety_gain;
+    b.layer[i] = this.layerCode(s.layer);
+    b.flags[i] = (s.in_tissue ? F_IN_TISSUE : 0) | (s.syringe_fitted ? F_SYRINGE : 0) | (s.plunger_pressed ? F_PLUNGER : 0) | (s.stage === "post" ? F_POST : 0);
+    b.tool[i] = Math.max(0, TOOL_CODES.indexOf(s.tool));
+    b.buttons[i] = s.buttons;
+  }
+
+  /** The last loaded sample at or before `t_s` in its chunk, or null when that chunk is not loaded. */
+  sampleAt(t_s: number): SampleRef | null {
+    let k = this.chunkAt(t_s);
+    // Before a chunk's first sample (its set-up message, say): the chunk before's last sample.
+    for (; k >= 0; k--) {
+      const b = this.blocks[k];
+      if (!b) return null;
+      if (b.n && b.t_s[0]! <= t_s) return { block: b, i: b.indexAt(t_s) };
+      if (k === 0 && b.n) return { block: b, i: 0 };
+    }
+    return null;
+  }
+
+  /** The sample `step` samples after (or before) `r`, across blocks; null past a gap or an end. */
+  step(r: SampleRef, step: number): SampleRef | null {
+    let k = this.blocks.indexOf(r.block);
+    let i = r.i + step;
+    while (i < 0 || i >= (this.blocks[k]?.n ?? 0)) {
+      if (i < 0) {
+        k--;
+        const b = this.blocks[k];
+        if (!b) return null;
+        i += b.n;
+      } else {
+        i -= this.blocks[k]!.n;
+        k++;
+        if (!this.blocks[k]) return null;
+      }
+    }
+    return { block: this.blocks[k]!, i };
+  }
+
+  /** The sample as the HUD and the scene see a live one (what was not recorded is derived). */
+  liveSample(r: SampleRef, timeOf: (t_s: number) => Time = () => ({ sec: 0, nsec: 0 })): LiveSample {
+    const { block: b, i } = r;
+    const v3 = (a: Float32Array): [number, number, number] => [a[i * 3]!, a[i * 3 + 1]!, a[i * 3 + 2]!];
+    const dir = v3(b.dir);
+    const ang = anglesOf(dir);
+    const f = b.flags[i]!;
+    const mf = v3(b.model_force_n);
+    const g = b.safety_gain[i]!;
+    const p = b.pressure_kpa[i]!;
+    const axial = b.axial_n[i]!;
+    return {
+      tick: b.tick[i]!,
+      time: timeOf(b.t_s[i]!),
+      in_tissue: (f & F_IN_TISSUE) !== 0,
+      tip_mm: v3(b.tip_mm),
+      direction: dir,
+      depth_mm: b.depth_mm[i]!,
+      front_mm: b.front_mm[i]!,
+      layer: this.layerNames[b.layer[i]!] || null,
+      stage: f & F_POST ? "post" : "pre",
+      force: { axial_n: axial, stiffness_n: 0, cutting_friction_n: 0, shaft_friction_n: 0, damping_n: 0, bending_n: 0 },
+      model_force_n: mf,
+      rendered_force_n: [mf[0] * g, mf[1] * g, mf[2] * g],
+      vertical_deg: ang.vertical_deg,
+      horizontal_deg: ang.horizontal_deg,
+      pressure_kpa: Number.isNaN(p) ? null : p,
+      buttons: b.buttons[i]!,
+      syringe_fitted: (f & F_SYRINGE) !== 0,
+      plunger_pressed: (f & F_PLUNGER) !== 0,
+      tool: TOOL_CODES[b.tool[i]!] ?? "tuohy",
+      safety_gain: g,
+    };
+  }
+}
+
+// ---- MCAP chunks ----------------------------------------------------------------------------
+
+const OP_SCHEMA = 0x03;
+const OP_CHANNEL = 0x04;
+const OP_MESSAGE = 0x05;
+const OP_CHUNK = 0x06;
+
+/** Decompresses a chunk's records (zstd, or none: no other codec is bundled). */
+export function decompressChunk(compression: string, data: Uint8Array, size: number): Uint8Array {
+  if (compression === "") return data;
+  if (compression === "zstd") return zstdDecompress(data, new Uint8Array(size));
+  throw new Error(`the recording's chunks are compressed with ${compression}; only zstd is supported`);
+}
+
+/**
+ * The messages of one Chunk record (its bytes from its opcode on). `topics` names the channels (the
+ * summary's); a Channel record inside the chunk adds to it.
+ */
+export function chunkMessages(record: Uint8Array, topics: Map<number, string>): RawMessage[] {
+  const v = new DataView(record.buffer, record.byteOffset, record.byteLength);
+  if (v.getUint8(0) !== OP_CHUNK) throw new Error(`expected a chunk record, found opcode ${v.getUint8(0)}`);
+  let o = 9;
+  o += 16; // message start and end times
+  const size = Number(v.getBigUint64(o, true));
+  o += 8 + 4; // uncompressed size, crc
+  const clen = v.getUint32(o, true);
+  o += 4;
+  const compression = decoder.decode(record.subarray(o, o + clen));
+  o += clen;
+  const rlen = Number(v.getBigUint64(o, true));
+  o += 8;
+  const records = decompressChunk(compression, record.subarray(o, o + rlen), size);
+  return recordsMessages(records, topics);
+}
+
+/** The messages among a run of records (a chunk's decompressed content). */
+export function recordsMessages(records: Uint8Array, topics: Map<number, string>): RawMessage[] {
+  const v = new DataView(records.buffer, records.byteOffset, records.byteLength);
+  const out: RawMessage[] = [];
+  let o = 0;
+  while (o + 9 <= records.byteLength) {
+    const op = v.getUint8(o);
+    const len = Number(v.getBigUint64(o + 1, true));
+    const body = o + 9;
+    if (op === OP_MESSAGE) {
+      const channel = v.getUint16(body, true);
+      out.push({ topic: topics.get(channel) ?? "", logTimeNs: v.getBigUint64(body + 6, true), data: records.subarray(body + 22, body + len) });
+    } else if (op === OP_CHANNEL) {
+      const id = v.getUint16(body, true);
+      const tlen = v.getUint32(body + 4, true);
+      topics.set(id, decoder.decode(records.subarray(body + 8, body + 8 + tlen)));
+    } else if (op !== OP_SCHEMA) {
+      // Other records in a chunk are not ours to read.
+    }
+    o = body + len;
+  }
+  return out;
+}
