@@ -1,0 +1,352 @@
+//! The player (`/review/sessions/{id}?t=SECONDS&ghost=ID`): a recorded session on the trainer's
+//! own screen (the 3D view, the HUD, the plots, the cross-section, drawn by `draw.ts`), with a
+//! timeline of its events, play and pause at 0.25x to 4x, steps by a sample or a frame, seeks by
+//! a drag or a mark, the needle's whole path, a ghost (a second recording, aligned at its start),
+//! and a link to the moment shown. `window.__tuohyPlayer` serves the benchmark.
+
+import { TrainerDrawing } from "../draw";
+import { el, h, setAttr, setText } from "../hud/dom";
+import { Hud } from "../hud/hud";
+import { DetailsPanel } from "../hud/panels";
+import { Plots } from "../hud/plots";
+import { SectionView } from "../hud/section";
+import { fetchReferences, fetchSession, type SessionDetailBody } from "../net/api";
+import type { SessionView, VisualAids } from "../net/protocol";
+import type { PathDraw } from "../scene/layer";
+import { SceneView } from "../scene/view";
+import { modeLabel } from "../trainer";
+import { openRecording, type Loaded } from "./loader";
+import type { Mark, SampleRef } from "./recording";
+import { PlaybackState, pressureChecks, timelineMarks } from "./state";
+
+/** One frame step, s (the section's refresh; a screen shows about two samples' worth per ms). */
+export const FRAME_S = 1 / 30;
+export const SPEEDS = [0.25, 0.5, 1, 2, 4] as const;
+
+/** Every aid on: a review shows everything, whatever the trainee had on. */
+const ALL_AIDS: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true };
+
+export interface PlayerHooks {
+  ready: Promise<number>;
+  seek(t_s: number): Promise<number>;
+  duration: number;
+  readonly t: number;
+  readonly loaded: number;
+  play(speed?: number): void;
+  pause(): void;
+}
+
+declare global {
+  interface Window {
+    __tuohyPlayer?: PlayerHooks;
+  }
+}
+
+/** The session's view as the player needs it, from the stored detail (or the recording's set-up). */
+function sessionView(d: SessionDetailBody | null, setup: { session: SessionView } | null): SessionView | null {
+  if (setup) return setup.session;
+  if (!d) return null;
+  const s = d.session;
+  return { id: s.id, trainee: s.trainee, mode: s.mode, options: s.options, patient: s.patient, started: { sec: 0, nsec: 0 }, outcome: "ended" };
+}
+
+export async function startPlayer(id: number): Promise<void> {
+  const params = new URLSearchParams(location.search);
+  el("setup").hidden = true;
+  el("review").hidden = true;
+  const screen = el("trainer");
+  screen.hidden = false;
+  setAttr(screen, "data-mode", "playback");
+  el("player").hidden = false;
+  el("summary").hidden = true;
+  setText(el("link"), "Playback");
+  setAttr(el("link"), "data-state", "ok");
+  const status = el("pl-status");
+
+  let resolveReady: (t: number) => void = () => {};
+  const ready = new Promise<number>((r) => (resolveReady = r));
+
+  let view: SceneView | null = null;
+  try {
+    view = new SceneView(el<HTMLCanvasElement>("scene"));
+  } catch (e) {
+    el("scene").hidden = true;
+    const msg = el("no3d");
+    msg.hidden = false;
+    msg.textContent = `The 3D view is not available in this browser (${(e as Error).message}).`;
+  }
+  let plots: Plots | null = null;
+  try {
+    plots = new Plots(el("p-force"), el("p-pressure"));
+  } catch (e) {
+    el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
+  }
+  const drawing = new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel());
+
+  setText(status, "Loading the recording…");
+  const detailP = fetchSession(id).catch((e: Error) => {
+    setText(status, `The session's details did not load: ${e.message}`);
+    return null;
+  });
+  let loaded: Loaded;
+  try {
+    loaded = await openRecording(`/api/sessions/${id}/recording`, () => schedule());
+  } catch (e) {
+    setText(status, `The recording did not load: ${(e as Error).message}`);
+    throw e;
+  }
+  const rec = loaded.recording;
+  const detail = await detailP;
+  const session = sessionView(detail, rec.setup);
+  const multiplier = detail?.summary?.multiplier ?? 1;
+  const state = new PlaybackState(rec, session, multiplier);
+  if (session) {
+    setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · recorded`);
+    view?.rebuild(session.patient, state.spans, state.spine);
+  }
+  if (plots) plots.timeMax_s = rec.duration_s;
+  const duration = rec.duration_s;
+  const tl = el("tl");
+  setAttr(tl, "aria-valuemax", duration.toFixed(2));
+
+  // ---- The ghost -------------------------------------------------------------------------
+  let ghost: { id: number; state: PlaybackState } | null = null;
+  const ghostSelect = el<HTMLSelectElement>("pl-ghost");
+  async function setGhost(gid: number | null): Promise<void> {
+    ghost = null;
+    const q = new URLSearchParams(location.search);
+    if (gid === null) q.delete("ghost");
+    else q.set("ghost", String(gid));
+    history.replaceState(null, "", `${location.pathname}?${q}`);
+    if (gid === null) return schedule();
+    setText(status, `Loading the ghost (session ${gid})…`);
+    try {
+      const g = await openRecording(`/api/sessions/${gid}/recording`);
+      await g.done;
+      const gs = new PlaybackState(g.recording, g.recording.setup?.session ?? null);
+      gs.build();
+      ghost = { id: gid, state: gs };
+      setText(status, `Ghost: session ${gid}, aligned at its start`);
+    } catch (e) {
+      setText(status, `The ghost did not load: ${(e as Error).message}`);
+    }
+    schedule();
+  }
+  const gParam = Number(params.get("ghost"));
+  if (gParam > 0) ghostSelect.append(h("option", { value: String(gParam) }, `session ${gParam}`));
+  if (session) {
+    fetchReferences(session.mode)
+      .then((refs) => {
+        for (const r of refs) if (r.id !== id && r.id !== gParam) ghostSelect.append(h("option", { value: String(r.id) }, `${r.display ?? r.trainee} · session ${r.id}${r.score !== null ? ` · ${r.score}` : ""}`));
+      })
+      .catch(() => {
+        /* the references route is the server's to add (docs/review.md); the URL's ghost still works */
+      });
+  }
+  ghostSelect.addEventListener("change", () => void setGhost(ghostSelect.value ? Number(ghostSelect.value) : null));
+  if (gParam > 0) {
+    ghostSelect.value = String(gParam);
+    void setGhost(gParam);
+  }
+
+  // ---- The timeline ------------------------------------------------------------------------
+  let marks: Mark[] = [];
+  let marksVersion = -1;
+  const marksHost = el("tl-marks");
+  function drawMarks(): void {
+    if (marksVersion === rec.version) return;
+    marksVersion = rec.version;
+    const events = [...(detail?.events ?? []), ...rec.events];
+    marks = timelineMarks(events, rec.trainer, pressureChecks(rec), (e) => rec.timeS(e.time), (ns) => rec.seconds(BigInt(ns)));
+    marksHost.replaceChildren(
+      ...marks.map((m) => {
+        const b = h("button", { type: "button", class: "mark", "data-kind": m.kind, "data-tone": m.tone, title: `${m.label} at ${m.t_s.toFixed(2)} s`, "aria-label": `${m.label} at ${m.t_s.toFixed(2)} s` });
+        b.style.left = `${(100 * m.t_s) / Math.max(duration, 1e-6)}%`;
+        b.addEventListener("click", (e) => {
+          e.stopPropagation();
+          void seek(m.t_s);
+        });
+        return b;
+      }),
+    );
+    el("tl-loaded").style.width = `${(100 * rec.prefix) / Math.max(1, rec.blocks.length)}%`;
+  }
+  const timeAt = (clientX: number) => {
+    const r = tl.getBoundingClientRect();
+    return Math.min(duration, Math.max(0, ((clientX - r.left) / Math.max(1, r.width)) * duration));
+  };
+  let dragging = false;
+  tl.addEventListener("pointerdown", (e) => {
+    dragging = true;
+    tl.setPointerCapture(e.pointerId);
+    void seek(timeAt(e.clientX));
+  });
+  tl.addEventListener("pointermove", (e) => {
+    if (dragging) void seek(timeAt(e.clientX));
+  });
+  tl.addEventListener("pointerup", () => (dragging = false));
+
+  // ---- The clock -------------------------------------------------------------------------
+  let t = Math.min(duration, Math.max(0, Number(params.get("t")) || 0));
+  let current: SampleRef | null = null;
+  let playing = false;
+  let speed = 1;
+  let lastNow: number | null = null;
+  let waiting = false;
+  let firstDrawn = false;
+
+  const playBtn = el<HTMLButtonElement>("pl-play");
+  const setPlaying = (p: boolean) => {
+    playing = p && t < duration;
+    lastNow = null;
+    setText(playBtn, playing ? "❚❚ Pause" : "▶ Play");
+    schedule();
+  };
+  playBtn.addEventListener("click", () => setPlaying(!playing));
+  const speedSel = el<HTMLSelectElement>("pl-speed");
+  speedSel.addEventListener("change", () => (speed = Number(speedSel.value) || 1));
+
+  function stepSamples(n: number): void {
+    setPlaying(false);
+    const r = current ?? rec.sampleAt(t);
+    const next = r ? rec.step(r, n) : null;
+    if (next) void seek(next.block.t_s[next.i]!);
+  }
+  el("pl-sample-back").addEventListener("click", () => stepSamples(-1));
+  el("pl-sample-fwd").addEventListener("click", () => stepSamples(1));
+  el("pl-frame-back").addEventListener("click", () => {
+    setPlaying(false);
+    void seek(t - FRAME_S);
+  });
+  el("pl-frame-fwd").addEventListener("click", () => {
+    setPlaying(false);
+    void seek(t + FRAME_S);
+  });
+  window.addEventListener("keydown", (e) => {
+    if (e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement) return;
+    if (e.key === " ") {
+      e.preventDefault();
+      setPlaying(!playing);
+    } else if (e.key === "ArrowRight" || e.key === "ArrowLeft") {
+      e.preventDefault();
+      const dir = e.key === "ArrowRight" ? 1 : -1;
+      if (e.shiftKey) {
+        setPlaying(false);
+        void seek(t + dir * FRAME_S);
+      } else stepSamples(dir);
+    }
+  });
+
+  el("pl-copy").addEventListener("click", () => {
+    const q = new URLSearchParams();
+    q.set("t", t.toFixed(3));
+    if (ghost) q.set("ghost", String(ghost.id));
+    const link = `${location.origin}/review/sessions/${id}?${q}`;
+    const done = () => setText(status, `Link copied: ${link}`);
+    if (navigator.clipboard?.writeText) navigator.clipboard.writeText(link).then(done, () => setText(status, `Copy this link: ${link}`));
+    else setText(status, `Copy this link: ${link}`);
+  });
+
+  /** Draws the current time now (the sample's chunk must be in). Returns whether it drew. */
+  function drawNow(now: number, force: boolean): boolean {
+    state.build();
+    const r = rec.sampleAt(t);
+    if (!r) return false;
+    current = r;
+    state.show(r);
+    const paths: PathDraw[] = [{ role: "own", positions: state.path, count: state.pathCount, shown: state.pathShown(t), needle: null }];
+    if (ghost) {
+      const g = ghost.state;
+      const gr = g.rec.sampleAt(Math.min(t, g.rec.duration_s));
+      const gs = gr ? g.rec.liveSample(gr) : null;
+      paths.push({ role: "ghost", positions: g.path, count: g.pathCount, shown: g.pathShown(t), needle: gs && gs.in_tissue ? { tip: gs.tip_mm, dir: gs.direction } : null });
+    }
+    drawing.draw(now, state, { aids: ALL_AIDS, scene: { seeThrough: true, layers: true, labels: true, trail: false }, pose: state.pose, trainer: null, paths, force });
+    const s = state.sample;
+    plots?.setCursor(s ? { depth_mm: s.depth_mm, force_n: s.force.axial_n, t_s: t } : null);
+    el("tl-cursor").style.left = `${(100 * t) / Math.max(duration, 1e-6)}%`;
+    setAttr(tl, "aria-valuenow", t.toFixed(2));
+    setText(el("pl-time"), `${t.toFixed(3)} s / ${duration.toFixed(1)} s`);
+    drawMarks();
+    if (!firstDrawn) {
+      firstDrawn = true;
+      resolveReady(performance.now());
+      setText(status, "");
+    }
+    return true;
+  }
+
+  async function seek(to: number): Promise<number> {
+    const t0 = performance.now();
+    t = Math.min(duration, Math.max(0, to));
+    lastNow = null;
+    if (!rec.sampleAt(t)) {
+      waiting = true;
+      await loaded.need(t);
+      waiting = false;
+    }
+    drawNow(performance.now(), true);
+    return performance.now() - t0;
+  }
+
+  let scheduled = false;
+  function schedule(): void {
+    if (scheduled) return;
+    scheduled = true;
+    requestAnimationFrame(frame);
+  }
+  function frame(now: number): void {
+    scheduled = false;
+    if (playing && !waiting) {
+      if (lastNow !== null) t = Math.min(duration, t + ((now - lastNow) / 1000) * speed);
+      lastNow = now;
+      if (t >= duration) setPlaying(false);
+      if (!rec.sampleAt(t)) {
+        waiting = true;
+        void loaded.need(t).then(() => {
+          waiting = false;
+          lastNow = null;
+          schedule();
+        });
+      }
+    }
+    drawNow(now, false);
+    if (playing) schedule();
+  }
+
+  window.addEventListener("resize", () => {
+    plots?.resize();
+    view?.invalidate();
+    schedule();
+  });
+  requestAnimationFrame(() => {
+    plots?.resize();
+    view?.invalidate();
+    void seek(t);
+  });
+  loaded.done.then(
+    () => {
+      if (status.textContent === "") setText(status, "");
+      schedule();
+    },
+    (e: Error) => setText(status, `Part of the recording did not load: ${e.message}`),
+  );
+
+  window.__tuohyPlayer = {
+    ready,
+    seek,
+    duration,
+    get t() {
+      return t;
+    },
+    get loaded() {
+      return rec.prefix / Math.max(1, rec.blocks.length);
+    },
+    play(s = 1) {
+      speed = s;
+      speedSel.value = String(s);
+      setPlaying(true);
+    },
+    pause: () => setPlaying(false),
+  };
+}
