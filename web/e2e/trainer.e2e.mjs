@@ -265,7 +265,8 @@ describe("the web trainer", () => {
     assert.match(await b.p.textContent("#banner"), /Another client controls the station/);
     await b.p.fill("#trainee", "intruder");
     await b.p.click("#start");
-    assert.match(await b.p.textContent("#setup-error"), /another client controls the station/);
+    // (The set-up signs the trainee in at the station first: the answer comes after a request.)
+    await until(() => b.p.textContent("#setup-error").then((x) => /another client controls the station/.test(x)), 3000, "the watcher's refusal");
   });
 
   it("says when the station goes away", async (t) => {

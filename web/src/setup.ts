@@ -7,7 +7,7 @@
 import { layerSpans, type LayerSpan } from "./anatomy";
 import { el, h, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
-import { ApiError, fetchDevice, fetchPatient, fetchSessions } from "./net/api";
+import { ApiError, fetchDevice, fetchPatient, fetchSessions, putStationTrainee } from "./net/api";
 import type { ClientMessage, PatientSpec, PatientView, Tip, VisualAids } from "./net/protocol";
 import type { Posture } from "./scene/view";
 
@@ -57,6 +57,8 @@ export class Setup {
     private readonly storage: Storage | null,
   ) {
     this.trainee.value = storage?.getItem("tuohy.trainee") ?? "";
+    el<HTMLInputElement>("cohort").value = storage?.getItem("tuohy.cohort") ?? "";
+    el<HTMLInputElement>("alias").value = storage?.getItem("tuohy.alias") ?? "";
     for (const b of this.form.querySelectorAll<HTMLButtonElement>("[data-preset]")) {
       b.addEventListener("click", () => this.applyPreset(b.dataset.preset ?? "average"));
     }
@@ -170,13 +172,35 @@ export class Setup {
     return { depth: this.checked("aid-depth"), layers_visible: this.checked("aid-layers"), angles: this.checked("aid-angles"), force_readout: this.checked("aid-force") };
   }
 
+  /**
+   * Signs the trainee in at the station (docs/review.md: `PUT /api/station/trainee`, which creates
+   * them). A server without the route yet (404) is fine: the session still names the trainee.
+   */
+  private async signInTrainee(name: string): Promise<boolean> {
+    const cohort = el<HTMLInputElement>("cohort").value.trim();
+    const alias = el<HTMLInputElement>("alias").value.trim();
+    this.storage?.setItem("tuohy.cohort", cohort);
+    this.storage?.setItem("tuohy.alias", alias);
+    try {
+      await putStationTrainee({ name, ...(cohort ? { cohort } : {}), ...(alias ? { alias } : {}) });
+      return true;
+    } catch (e) {
+      this.showError(`The trainee could not be signed in: ${(e as Error).message}`);
+      return false;
+    }
+  }
+
   private submit(): void {
     const trainee = this.trainee.value.trim();
     if (!trainee) return this.showError("Enter the trainee's name or alias.");
-    const p = this.patient();
     if (!this.preview) return this.showError("The patient's measures are not valid yet (see the preview).");
     this.storage?.setItem("tuohy.trainee", trainee);
     this.showError("");
+    void this.signInTrainee(trainee).then((ok) => ok && this.start(trainee));
+  }
+
+  private start(trainee: string): void {
+    const p = this.patient();
     this.onStart({
       start: {
         type: "start_session",

@@ -58,6 +58,8 @@ async function sendJson<T>(method: string, path: string, body: unknown, signal?:
     const code = parsed && typeof parsed === "object" && "code" in parsed ? String((parsed as { code: unknown }).code) : "";
     throw new ApiError(r.status, msg, code, Number(r.headers.get("retry-after")) || null);
   }
+  // A server without the route answers with the web app's page (its fallback): not the API's.
+  if (text && parsed === null) throw new ApiError(404, `the server has no ${path.split("?")[0]} yet`, "no_route");
   return parsed as T;
 }
 
