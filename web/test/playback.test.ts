@@ -242,6 +242,10 @@ describe("a recording in the player", () => {
     expect(st.sample!.in_tissue).toBe(false);
     expect(loaded.recording.blocks[0]!.flags[0]! & F_IN_TISSUE).toBe(0);
     expect(pressureChecks(loaded.recording)).toEqual([2]);
+    // A mark's seek: the first sample in the event's layer, a few ticks on.
+    expect(loaded.recording.firstInLayer(2.65, 0.1, "epidural_space")).toBeCloseTo(2.7, 9);
+    expect(loaded.recording.firstInLayer(2.5, 0.1, "epidural_space")).toBeNull();
+    expect(loaded.recording.firstInLayer(2.5, 0.1, "no_such_layer")).toBeNull();
   });
 });
 

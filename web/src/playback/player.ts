@@ -63,6 +63,7 @@ export async function startPlayer(id: number): Promise<void> {
   setAttr(el("link"), "data-state", "ok");
   const status = el("pl-status");
 
+  let wired = false;
   let resolveReady: (t: number) => void = () => {};
   const ready = new Promise<number>((r) => (resolveReady = r));
 
@@ -90,7 +91,8 @@ export async function startPlayer(id: number): Promise<void> {
   });
   let loaded: Loaded;
   try {
-    loaded = await openRecording(`/api/sessions/${id}/recording`, () => schedule());
+    // Chunks that arrive before the player is wired draw with its first frame.
+    loaded = await openRecording(`/api/sessions/${id}/recording`, () => wired && schedule());
   } catch (e) {
     setText(status, `The recording did not load: ${(e as Error).message}`);
     throw e;
@@ -153,18 +155,25 @@ export async function startPlayer(id: number): Promise<void> {
   let marks: Mark[] = [];
   let marksVersion = -1;
   const marksHost = el("tl-marks");
-  function drawMarks(): void {
-    if (marksVersion === rec.version) return;
+  let marksAt = -Infinity;
+  /** The marks, again when the recording grew (at most twice a second while it loads). */
+  function drawMarks(now: number): void {
+    if (marksVersion === rec.version || now - marksAt < 500) return;
     marksVersion = rec.version;
+    marksAt = now;
     const events = [...(detail?.events ?? []), ...rec.events];
     marks = timelineMarks(events, rec.trainer, pressureChecks(rec), (e) => rec.timeS(e.time), (ns) => rec.seconds(BigInt(ns)));
     marksHost.replaceChildren(
       ...marks.map((m) => {
-        const b = h("button", { type: "button", class: "mark", "data-kind": m.kind, "data-tone": m.tone, title: `${m.label} at ${m.t_s.toFixed(2)} s`, "aria-label": `${m.label} at ${m.t_s.toFixed(2)} s` });
+        // Three lanes, so marks at one time stay apart: the needle's events, the checks, the trainer's.
+        const lane = m.kind === "pressure_check" ? "1" : m.kind.startsWith("challenge") || m.kind.startsWith("warning") ? "2" : "0";
+        const b = h("button", { type: "button", class: "mark", "data-lane": lane, "data-kind": m.kind, "data-tone": m.tone, title: `${m.label} at ${m.t_s.toFixed(2)} s`, "aria-label": `${m.label} at ${m.t_s.toFixed(2)} s` });
         b.style.left = `${(100 * m.t_s) / Math.max(duration, 1e-6)}%`;
         b.addEventListener("click", (e) => {
           e.stopPropagation();
-          void seek(m.t_s);
+          setPlaying(false);
+          // An event that names a layer: where the samples first show the tip in it.
+          void seek((m.layer && (m.kind === "loss_of_resistance" || m.kind === "puncture") && rec.firstInLayer(m.t_s, 0.25, m.layer)) || m.t_s);
         });
         return b;
       }),
@@ -177,6 +186,8 @@ export async function startPlayer(id: number): Promise<void> {
   };
   let dragging = false;
   tl.addEventListener("pointerdown", (e) => {
+    // A mark is a button of its own (its click seeks to its event).
+    if ((e.target as HTMLElement).classList.contains("mark")) return;
     dragging = true;
     tl.setPointerCapture(e.pointerId);
     void seek(timeAt(e.clientX));
@@ -267,7 +278,7 @@ export async function startPlayer(id: number): Promise<void> {
     el("tl-cursor").style.left = `${(100 * t) / Math.max(duration, 1e-6)}%`;
     setAttr(tl, "aria-valuenow", t.toFixed(2));
     setText(el("pl-time"), `${t.toFixed(3)} s / ${duration.toFixed(1)} s`);
-    drawMarks();
+    drawMarks(now);
     if (!firstDrawn) {
       firstDrawn = true;
       resolveReady(performance.now());
@@ -319,6 +330,7 @@ export async function startPlayer(id: number): Promise<void> {
     view?.invalidate();
     schedule();
   });
+  wired = true;
   requestAnimationFrame(() => {
     plots?.resize();
     view?.invalidate();
@@ -326,7 +338,7 @@ export async function startPlayer(id: number): Promise<void> {
   });
   loaded.done.then(
     () => {
-      if (status.textContent === "") setText(status, "");
+      marksAt = -Infinity;
       schedule();
     },
     (e: Error) => setText(status, `Part of the recording did not load: ${e.message}`),

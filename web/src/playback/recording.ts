@@ -142,6 +142,8 @@ export interface Mark {
   kind: string;
   label: string;
   tone: "ok" | "bad" | "warn" | "info";
+  /** The layer an event names (its samples show it a few ticks after the event's time). */
+  layer?: string | null;
 }
 
 const decoder = new TextDecoder();
@@ -266,6 +268,21 @@ export class Recording {
       if (!b) return null;
       if (b.n && b.t_s[0]! <= t_s) return { block: b, i: b.indexAt(t_s) };
       if (k === 0 && b.n) return { block: b, i: 0 };
+    }
+    return null;
+  }
+
+  /**
+   * The time of the first loaded sample in [t_s, t_s + within_s] whose tip is in `layer`, or null.
+   * (An event's time comes a few ticks before the first sample that shows it: a mark seeks there.)
+   */
+  firstInLayer(t_s: number, within_s: number, layer: string): number | null {
+    const code = this.layerNames.indexOf(layer);
+    if (code <= 0) return null;
+    for (let r = this.sampleAt(t_s); r; r = this.step(r, 1)) {
+      const t = r.block.t_s[r.i]!;
+      if (t > t_s + within_s) return null;
+      if (t >= t_s && r.block.layer[r.i] === code) return t;
     }
     return null;
   }

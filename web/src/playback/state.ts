@@ -239,7 +239,7 @@ export function timelineMarks(events: readonly Event[], trainer: readonly Traine
     if (seen.has(key)) continue;
     seen.add(key);
     const where = e.layer ? ` — ${e.layer.replace(/_/g, " ")}` : "";
-    out.push({ t_s, kind: e.kind, label: `${m.label}${where} (${e.depth_mm.toFixed(1)} mm)`, tone: m.tone });
+    out.push({ t_s, kind: e.kind, label: `${m.label}${where} (${e.depth_mm.toFixed(1)} mm)`, tone: m.tone, layer: e.layer });
   }
   for (const e of trainer) {
     const t_s = trainerS(e.t_ns);

@@ -112,7 +112,11 @@ function boardTable(rows: BoardRow[], caption: string): HTMLTableElement {
     tr.append(h("td", {}, String(r.rank)), name, h("td", {}, String(r.best_score)), h("td", {}, String(r.attempts)), best);
     t.append(tr);
   }
-  if (!rows.length) t.append(h("tr", {}, "No scored attempts yet."));
+  if (!rows.length) {
+    const tr = h("tr");
+    tr.append(h("td", { colspan: "5", class: "muted" }, "No scored attempts yet."));
+    t.append(tr);
+  }
   return t;
 }
 
