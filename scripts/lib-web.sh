@@ -48,6 +48,8 @@ free_port() {
 
 # Starts `tuohy serve --device sim` on a free port with a temp data dir serving web/dist; sets
 # TUOHY_URL, TUOHY_CONFIG, SERVER_PID and SERVER_DIR. The caller's EXIT trap calls stop_server.
+# SERVER_DEVICE (default sim) and SERVER_DATA (default a data dir in SERVER_DIR) change the device
+# and where the sessions live.
 start_server() {
   ensure_tuohy
   SERVER_DIR="$(mktemp -d "${TMPDIR:-/tmp}/tuohy-web.XXXXXX")"
@@ -56,7 +58,7 @@ start_server() {
   local port
   port="$(free_port)"
   TUOHY_URL="http://127.0.0.1:$port"
-  "$TUOHY_BIN" serve --device sim --listen "127.0.0.1:$port" --data "$SERVER_DIR/data" --config "$TUOHY_CONFIG" \
+  "$TUOHY_BIN" serve --device "${SERVER_DEVICE:-sim}" --listen "127.0.0.1:$port" --data "${SERVER_DATA:-$SERVER_DIR/data}" --config "$TUOHY_CONFIG" \
     > "$SERVER_DIR/server.log" 2>&1 &
   SERVER_PID=$!
   export TUOHY_URL TUOHY_CONFIG SERVER_PID SERVER_DIR
@@ -66,7 +68,7 @@ start_server() {
       die "tuohy serve exited at start"
     fi
     if node -e "fetch('$TUOHY_URL/api/health').then(r=>process.exit(r.ok?0:1),()=>process.exit(1))" 2>/dev/null; then
-      say "tuohy serve --device sim at $TUOHY_URL (pid $SERVER_PID, data $SERVER_DIR)"
+      say "tuohy serve --device ${SERVER_DEVICE:-sim} at $TUOHY_URL (pid $SERVER_PID, data $SERVER_DIR)"
       return 0
     fi
     sleep 0.1

@@ -156,7 +156,7 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
   const metric = select("rv-metric", METRICS, "score");
   const filters = h("div", { class: "filters" });
   filters.append(field("Acceptable failure rate p0", p0), field("Unacceptable p1", p1), field("Trend", metric));
-  const err = h("p", { class: "error", role: "alert" });
+  const err = h("p", { id: "rv-error", class: "error", role: "alert" });
   const trend = h("div", { class: "chart", id: "rv-trend" });
   const cusum = h("div", { class: "chart", id: "rv-cusum" });
   const verdict = h("p", { id: "rv-verdict" });
@@ -238,7 +238,7 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}, ${data.status.total_score} points` : ""} · ${data.attempts.length} attempts`);
     const c = data.cusum;
     setText(verdict, c.competent_at !== null ? `Competent at attempt ${c.competent_at} (the curve reached −h0).` : c.unacceptable_at !== null ? `The failure rate was unacceptable at attempt ${c.unacceptable_at} (the curve reached h1).` : "Neither limit reached yet.");
-    const tbl = h("table");
+    const tbl = h("table", { id: "rv-attempts" });
     const head = h("tr");
     for (const x of ["#", "When", "Mode", "Difficulty", "Score", "Outcome", ""]) head.append(h("th", {}, x));
     tbl.append(head);
