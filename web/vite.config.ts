@@ -8,6 +8,8 @@ const target = process.env.TUOHY_URL ?? "http://127.0.0.1:8080";
 export default defineConfig({
   // Absolute asset URLs: the app is also served at nested paths (/review/sessions/7).
   base: "/",
+  // The recording's worker shares modules with the page: an ES module worker.
+  worker: { format: "es" },
   build: { outDir: "dist", emptyOutDir: true, target: "es2022", chunkSizeWarningLimit: 900 },
   server: {
     fs: { allow: [fileURLToPath(new URL("..", import.meta.url))] },

@@ -6,7 +6,8 @@
 import { McapIndexedReader, McapStreamReader } from "@mcap/core";
 import type { IReadable } from "@mcap/core";
 import { apiFetch } from "../net/api";
-import { chunkMessages, decompressChunk, Recording, type RawMessage } from "./recording";
+import { chunkMessages, decompressChunk, Recording, SampleBlock, type RawMessage } from "./recording";
+import type { WorkerIn, WorkerOut } from "./decode.worker";
 
 /** An MCAP file read by byte ranges (`Range: bytes=a-b`, answered 206). */
 export class RangeReadable implements IReadable {
@@ -71,8 +72,13 @@ export interface Loaded {
   need(t_s: number): Promise<void>;
 }
 
-/** Opens the recording at `url`: indexed when the server says it is finished, else streamed. */
-export async function openRecording(url: string, onProgress: () => void = () => {}): Promise<Loaded> {
+/**
+ * Opens the recording at `url`: indexed when the server says it is finished, else streamed.
+ * `onProgress` is called for each chunk that arrives later (a function, or an object whose
+ * `progress` the caller may set once it is ready to draw).
+ */
+export async function openRecording(url: string, progress: (() => void) | { progress: () => void } = () => {}): Promise<Loaded> {
+  const onProgress = typeof progress === "function" ? progress : () => progress.progress();
   const { size, finished } = await probeRecording(url);
   if (finished) {
     try {
@@ -87,6 +93,7 @@ export async function openRecording(url: string, onProgress: () => void = () => 
 
 async function openIndexed(url: string, size: bigint, onProgress: () => void): Promise<Loaded> {
   const readable = new RangeReadable(url, size);
+  performance.mark("tuohy:probed");
   const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers: { zstd: (b, n) => decompressChunk("zstd", b, Number(n)) } });
   const topics = new Map<number, string>();
   for (const [id, c] of reader.channelsById) topics.set(id, c.topic);
@@ -94,15 +101,19 @@ async function openIndexed(url: string, size: bigint, onProgress: () => void): P
     .sort((a, b) => (a.chunkStartOffset < b.chunkStartOffset ? -1 : 1))
     .map((c) => ({ offset: c.chunkStartOffset, length: c.chunkLength, start_ns: c.messageStartTime, end_ns: c.messageEndTime }));
   if (!chunks.length) throw new Error("the recording has no chunks");
+  performance.mark("tuohy:summary");
   const st = reader.statistics;
   const t0 = st ? st.messageStartTime : chunks[0]!.start_ns;
   const end = st ? st.messageEndTime : chunks[chunks.length - 1]!.end_ns;
   const rec = new Recording(t0, chunks, Number(end - t0) / 1e9);
   const inFlight = new Map<number, Promise<void>>();
+  /** Tells the background loader a chunk is in (a seek's). */
+  let haveChunk = (_k: number) => {};
 
   const add = (k: number, bytes: Uint8Array) => {
     if (rec.blocks[k]) return;
     rec.addChunk(k, chunkMessages(bytes, topics));
+    haveChunk(k);
     onProgress();
   };
   const fetchOne = (k: number): Promise<void> => {
@@ -119,7 +130,9 @@ async function openIndexed(url: string, size: bigint, onProgress: () => void): P
   // The first frame: the first chunk (the set-up and the first second of samples).
   await fetchOne(0);
 
-  const done = (async () => {
+  const done = typeof Worker === "undefined" ? loadHere() : loadInWorker();
+  /** The rest in the page itself (no workers: the unit tests' node), a chunk per task. */
+  async function loadHere(): Promise<void> {
     for (let k = 1; k < chunks.length; k += BATCH) {
       const last = Math.min(chunks.length, k + BATCH) - 1;
       let from = k;
@@ -136,7 +149,39 @@ async function openIndexed(url: string, size: bigint, onProgress: () => void): P
         await yieldToMain();
       }
     }
-  })();
+  }
+  /** The rest in a worker: the page's thread stays free for frames and seeks. */
+  function loadInWorker(): Promise<void> {
+    const w = new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
+    haveChunk = (k) => w.postMessage({ type: "have", k } satisfies WorkerIn);
+    return new Promise<void>((resolve, reject) => {
+      w.onmessage = (e: MessageEvent<WorkerOut>) => {
+        const m = e.data;
+        if (m.type === "chunk") {
+          if (!rec.blocks[m.k]) {
+            m.decoded.block = SampleBlock.revive(m.decoded.block);
+            rec.addDecoded(m.k, m.decoded);
+            onProgress();
+          }
+        } else {
+          w.terminate();
+          if (m.type === "done") resolve();
+          else reject(new Error(m.message));
+        }
+      };
+      w.onerror = (e) => reject(new Error(e.message || "the recording's worker failed"));
+      const req: WorkerIn = {
+        type: "load",
+        url: new URL(url, location.href).href,
+        chunks: chunks.map((c) => ({ offset: Number(c.offset), length: Number(c.length) })),
+        topics: [...topics],
+        t0_ns: String(t0),
+        from: 1,
+        batch: BATCH,
+      };
+      w.postMessage(req);
+    });
+  }
   done.catch((e) => console.error(`the recording did not load: ${(e as Error).message}`));
   return { recording: rec, indexed: true, done, need: (t_s) => fetchOne(rec.chunkAt(t_s)) };
 }

@@ -10,7 +10,8 @@ import { Hud } from "../hud/hud";
 import { DetailsPanel } from "../hud/panels";
 import { Plots } from "../hud/plots";
 import { SectionView } from "../hud/section";
-import { fetchReferences, fetchSession, type SessionDetailBody } from "../net/api";
+import { DEFAULT_SPINE, layerSpans } from "../anatomy";
+import { fetchReferences, type SessionDetailBody } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
 import type { PathDraw } from "../scene/layer";
 import { SceneView } from "../scene/view";
@@ -34,6 +35,10 @@ export interface PlayerHooks {
   readonly loaded: number;
   play(speed?: number): void;
   pause(): void;
+  /** The last seek's parts, ms. */
+  lastSeek: { load_ms: number; draw_ms: number };
+  /** The first frame's parts, ms. */
+  firstParts: Record<string, number>;
 }
 
 declare global {
@@ -50,7 +55,15 @@ function sessionView(d: SessionDetailBody | null, setup: { session: SessionView 
   return { id: s.id, trainee: s.trainee, mode: s.mode, options: s.options, patient: s.patient, started: { sec: 0, nsec: 0 }, outcome: "ended" };
 }
 
-export async function startPlayer(id: number): Promise<void> {
+/** What the route started fetching before the player's code loaded. */
+export interface Preload {
+  loaded: Promise<Loaded>;
+  detail: Promise<SessionDetailBody>;
+  /** The loader calls `progress` for each chunk that arrives later. */
+  hooks: { progress: () => void };
+}
+
+export async function startPlayer(id: number, pre: Preload): Promise<void> {
   const params = new URLSearchParams(location.search);
   el("setup").hidden = true;
   el("review").hidden = true;
@@ -82,30 +95,47 @@ export async function startPlayer(id: number): Promise<void> {
   } catch (e) {
     el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
   }
-  const drawing = new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel());
+  /** Each part's time in the first frame, ms (the bench prints them). */
+  const firstParts: Record<string, number> = {};
+  const part = (name: string, f: () => void) => {
+    if (firstDrawn) return f();
+    const a = performance.now();
+    f();
+    firstParts[name] = (firstParts[name] ?? 0) + performance.now() - a;
+  };
+  const drawing = new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
 
+  performance.mark("tuohy:player-start");
   setText(status, "Loading the recording…");
-  const detailP = fetchSession(id).catch((e: Error) => {
+  const detail = await pre.detail.catch((e: Error) => {
     setText(status, `The session's details did not load: ${e.message}`);
     return null;
   });
+  performance.mark("tuohy:detail");
+  // The scene's shaders compile (in the GPU's own process, where the browser can) while the
+  // recording's first chunk comes.
+  if (detail) view?.rebuild(detail.session.patient, layerSpans(detail.session.patient.layers), DEFAULT_SPINE);
+  const compiled = view?.precompile() ?? Promise.resolve();
   let loaded: Loaded;
   try {
-    // Chunks that arrive before the player is wired draw with its first frame.
-    loaded = await openRecording(`/api/sessions/${id}/recording`, () => wired && schedule());
+    loaded = await pre.loaded;
   } catch (e) {
     setText(status, `The recording did not load: ${(e as Error).message}`);
     throw e;
   }
+  // Chunks that arrive before the player is wired draw with its first frame.
+  pre.hooks.progress = () => wired && schedule();
+  performance.mark("tuohy:first-chunk");
   const rec = loaded.recording;
-  const detail = await detailP;
   const session = sessionView(detail, rec.setup);
   const multiplier = detail?.summary?.multiplier ?? 1;
   const state = new PlaybackState(rec, session, multiplier);
   if (session) {
     setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · recorded`);
-    view?.rebuild(session.patient, state.spans, state.spine);
+    if (!detail) view?.rebuild(session.patient, state.spans, state.spine);
   }
+  await compiled;
+  performance.mark("tuohy:scene-built");
   if (plots) plots.timeMax_s = rec.duration_s;
   const duration = rec.duration_s;
   const tl = el("tl");
@@ -281,12 +311,15 @@ export async function startPlayer(id: number): Promise<void> {
     drawMarks(now);
     if (!firstDrawn) {
       firstDrawn = true;
+      performance.mark("tuohy:first-frame");
       resolveReady(performance.now());
       setText(status, "");
     }
     return true;
   }
 
+  /** The last seek's parts, ms: waiting for its chunk, and drawing. */
+  const lastSeek = { load_ms: 0, draw_ms: 0 };
   async function seek(to: number): Promise<number> {
     const t0 = performance.now();
     t = Math.min(duration, Math.max(0, to));
@@ -296,8 +329,12 @@ export async function startPlayer(id: number): Promise<void> {
       await loaded.need(t);
       waiting = false;
     }
-    drawNow(performance.now(), true);
-    return performance.now() - t0;
+    const t1 = performance.now();
+    drawNow(t1, true);
+    const t2 = performance.now();
+    lastSeek.load_ms = t1 - t0;
+    lastSeek.draw_ms = t2 - t1;
+    return t2 - t0;
   }
 
   let scheduled = false;
@@ -360,5 +397,7 @@ export async function startPlayer(id: number): Promise<void> {
       setPlaying(true);
     },
     pause: () => setPlaying(false),
+    lastSeek,
+    firstParts,
   };
 }

@@ -63,8 +63,10 @@ export class SampleBlock {
   readonly dir: Float32Array;
   readonly model_force_n: Float32Array;
   readonly safety_gain: Float32Array;
-  /** Index into `Recording.layerNames` (0: none). */
+  /** Index into `layerNames` (0: none). */
   readonly layer: Uint8Array;
+  /** The block's own layer names (a block is decoded alone, in a worker maybe). */
+  readonly layerNames: string[] = [""];
   readonly flags: Uint8Array;
   readonly tool: Uint8Array;
   readonly buttons: Uint8Array;
@@ -85,6 +87,26 @@ export class SampleBlock {
     this.flags = new Uint8Array(capacity);
     this.tool = new Uint8Array(capacity);
     this.buttons = new Uint8Array(capacity);
+  }
+
+  /** A block that came from a worker (its fields, cloned or transferred). */
+  static revive(data: SampleBlock): SampleBlock {
+    return Object.assign(Object.create(SampleBlock.prototype) as SampleBlock, data);
+  }
+
+  /** The typed arrays' buffers, for a transfer to another thread. */
+  buffers(): ArrayBuffer[] {
+    return [this.t_s, this.tick, this.depth_mm, this.front_mm, this.axial_n, this.pressure_kpa, this.tip_mm, this.dir, this.model_force_n, this.safety_gain, this.layer, this.flags, this.tool, this.buttons].map((a) => a.buffer as ArrayBuffer);
+  }
+
+  layerCode(name: string | null): number {
+    if (!name) return 0;
+    let i = this.layerNames.indexOf(name);
+    if (i < 0) {
+      i = this.layerNames.length;
+      this.layerNames.push(name);
+    }
+    return i;
   }
 
   get start_s(): number {
@@ -159,7 +181,6 @@ export class Recording {
   readonly chunkStart_s: Float64Array;
   readonly chunkEnd_s: Float64Array;
   readonly blocks: Array<SampleBlock | null>;
-  readonly layerNames: string[] = [""];
   events: Event[] = [];
   trainer: TrainerEvent[] = [];
   setup: { session: SessionView } | null = null;
@@ -193,25 +214,17 @@ export class Recording {
     return Math.max(0, Math.min(this.blocks.length - 1, upperBound(this.chunkStart_s, this.chunkStart_s.length, t_s) - 1));
   }
 
-  private layerCode(name: string | null): number {
-    if (!name) return 0;
-    let i = this.layerNames.indexOf(name);
-    if (i < 0) {
-      i = this.layerNames.length;
-      this.layerNames.push(name);
-    }
-    return i;
-  }
-
   /** Decodes one chunk's messages into its block (and its events) and links it to its neighbours. */
   addChunk(k: number, messages: readonly RawMessage[]): SampleBlock {
-    let count = 0;
-    for (const m of messages) if (m.topic === SAMPLE_TOPIC) count++;
-    const b = new SampleBlock(count);
-    for (const m of messages) {
-      if (m.topic === SAMPLE_TOPIC) this.pushSample(b, m);
-      else this.other(m);
-    }
+    return this.addDecoded(k, decodeMessages(messages, this.t0_ns));
+  }
+
+  /** A chunk decoded here or in a worker: its block in slot k, its other messages kept. */
+  addDecoded(k: number, d: DecodedChunk): SampleBlock {
+    const b = d.block;
+    this.events.push(...d.events);
+    this.trainer.push(...d.trainer);
+    if (d.setup) this.setup = d.setup;
     this.blocks[k] = b;
     const before = k > 0 ? this.blocks[k - 1] : null;
     b.carryFront(before && before.n ? before.front_mm[before.n - 1]! : 0);
@@ -225,38 +238,6 @@ export class Recording {
     while (this.prefix < this.blocks.length && this.blocks[this.prefix]) this.prefix++;
     this.version++;
     return b;
-  }
-
-  /** A message outside the chunks (a stream's), or any non-sample message. */
-  other(m: RawMessage): void {
-    if (m.topic === EVENT_TOPIC) {
-      this.events.push(JSON.parse(decoder.decode(m.data)) as Event);
-      this.version++;
-    } else if (m.topic === TRAINER_TOPIC) {
-      this.trainer.push(JSON.parse(decoder.decode(m.data)) as TrainerEvent);
-      this.version++;
-    } else if (m.topic === SETUP_TOPIC) {
-      this.setup = JSON.parse(decoder.decode(m.data)) as { session: SessionView };
-      this.version++;
-    }
-  }
-
-  private pushSample(b: SampleBlock, m: RawMessage): void {
-    const s = JSON.parse(decoder.decode(m.data)) as RecordedSample;
-    const i = b.n++;
-    b.t_s[i] = this.seconds(m.logTimeNs);
-    b.tick[i] = s.tick;
-    b.depth_mm[i] = s.depth_mm;
-    b.axial_n[i] = s.axial_n;
-    b.pressure_kpa[i] = s.pressure_kpa ?? Number.NaN;
-    b.tip_mm.set(s.tip_mm, i * 3);
-    b.dir.set(directionOf(s.input.rotation_xyzw), i * 3);
-    b.model_force_n.set(s.model_force_n, i * 3);
-    b.safety_gain[i] = s.safety_gain;
-    b.layer[i] = this.layerCode(s.layer);
-    b.flags[i] = (s.in_tissue ? F_IN_TISSUE : 0) | (s.syringe_fitted ? F_SYRINGE : 0) | (s.plunger_pressed ? F_PLUNGER : 0) | (s.stage === "post" ? F_POST : 0);
-    b.tool[i] = Math.max(0, TOOL_CODES.indexOf(s.tool));
-    b.buttons[i] = s.buttons;
   }
 
   /** The last loaded sample at or before `t_s` in its chunk, or null when that chunk is not loaded. */
@@ -277,12 +258,10 @@ export class Recording {
    * (An event's time comes a few ticks before the first sample that shows it: a mark seeks there.)
    */
   firstInLayer(t_s: number, within_s: number, layer: string): number | null {
-    const code = this.layerNames.indexOf(layer);
-    if (code <= 0) return null;
     for (let r = this.sampleAt(t_s); r; r = this.step(r, 1)) {
       const t = r.block.t_s[r.i]!;
       if (t > t_s + within_s) return null;
-      if (t >= t_s && r.block.layer[r.i] === code) return t;
+      if (t >= t_s && r.block.layerNames[r.block.layer[r.i]!] === layer) return t;
     }
     return null;
   }
@@ -325,7 +304,7 @@ export class Recording {
       direction: dir,
       depth_mm: b.depth_mm[i]!,
       front_mm: b.front_mm[i]!,
-      layer: this.layerNames[b.layer[i]!] || null,
+      layer: b.layerNames[b.layer[i]!] || null,
       stage: f & F_POST ? "post" : "pre",
       force: { axial_n: axial, stiffness_n: 0, cutting_friction_n: 0, shaft_friction_n: 0, damping_n: 0, bending_n: 0 },
       model_force_n: mf,
@@ -340,6 +319,48 @@ export class Recording {
       safety_gain: g,
     };
   }
+}
+
+// ---- Decoding -------------------------------------------------------------------------------
+
+/** One chunk decoded: its samples as a block, its other messages as objects. */
+export interface DecodedChunk {
+  block: SampleBlock;
+  events: Event[];
+  trainer: TrainerEvent[];
+  setup: { session: SessionView } | null;
+}
+
+/** Decodes a chunk's messages (times from `t0_ns`, the recording's start). */
+export function decodeMessages(messages: readonly RawMessage[], t0_ns: bigint): DecodedChunk {
+  let count = 0;
+  for (const m of messages) if (m.topic === SAMPLE_TOPIC) count++;
+  const d: DecodedChunk = { block: new SampleBlock(count), events: [], trainer: [], setup: null };
+  for (const m of messages) {
+    if (m.topic === SAMPLE_TOPIC) pushSample(d.block, m, t0_ns);
+    else if (m.topic === EVENT_TOPIC) d.events.push(JSON.parse(decoder.decode(m.data)) as Event);
+    else if (m.topic === TRAINER_TOPIC) d.trainer.push(JSON.parse(decoder.decode(m.data)) as TrainerEvent);
+    else if (m.topic === SETUP_TOPIC) d.setup = JSON.parse(decoder.decode(m.data)) as { session: SessionView };
+  }
+  return d;
+}
+
+function pushSample(b: SampleBlock, m: RawMessage, t0_ns: bigint): void {
+  const s = JSON.parse(decoder.decode(m.data)) as RecordedSample;
+  const i = b.n++;
+  b.t_s[i] = Number(m.logTimeNs - t0_ns) / 1e9;
+  b.tick[i] = s.tick;
+  b.depth_mm[i] = s.depth_mm;
+  b.axial_n[i] = s.axial_n;
+  b.pressure_kpa[i] = s.pressure_kpa ?? Number.NaN;
+  b.tip_mm.set(s.tip_mm, i * 3);
+  b.dir.set(directionOf(s.input.rotation_xyzw), i * 3);
+  b.model_force_n.set(s.model_force_n, i * 3);
+  b.safety_gain[i] = s.safety_gain;
+  b.layer[i] = b.layerCode(s.layer);
+  b.flags[i] = (s.in_tissue ? F_IN_TISSUE : 0) | (s.syringe_fitted ? F_SYRINGE : 0) | (s.plunger_pressed ? F_PLUNGER : 0) | (s.stage === "post" ? F_POST : 0);
+  b.tool[i] = Math.max(0, TOOL_CODES.indexOf(s.tool));
+  b.buttons[i] = s.buttons;
 }
 
 // ---- MCAP chunks ----------------------------------------------------------------------------

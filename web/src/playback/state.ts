@@ -168,7 +168,7 @@ export class PlaybackState implements DrawSource {
           if (d > 1) settled = true;
         }
         if (k % stride === 0 || p.i === r.i) this.forceDepth.push(d, b.axial_n[i]!);
-        const name = rec.layerNames[b.layer[i]!];
+        const name = b.layerNames[b.layer[i]!];
         if (name && this.entered[this.entered.length - 1] !== name && !this.entered.includes(name)) this.entered.push(name);
         if ((b.flags[i]! & F_PLUNGER) !== 0) {
           const kpa = b.pressure_kpa[i]!;

@@ -13,7 +13,15 @@ export function start(): void {
   el("mute").hidden = true;
   const player = /^\/review\/sessions\/(\d+)$/.exec(path);
   if (player) {
-    void import("../playback/player").then((m) => m.startPlayer(Number(player[1])));
+    // The recording and the session's details are fetched while the player's code (three.js)
+    // loads and compiles: the first frame needs both.
+    const id = Number(player[1]);
+    const hooks = { progress: () => {} };
+    const loaded = import("../playback/loader").then((m) => m.openRecording(`/api/sessions/${id}/recording`, hooks));
+    const detail = import("../net/api").then((m) => m.fetchSession(id));
+    loaded.catch(() => {}); // said by the player
+    detail.catch(() => {});
+    void import("../playback/player").then((m) => m.startPlayer(id, { loaded, detail, hooks }));
     return;
   }
   void import("./pages").then((m) => m.startPage(path));

@@ -176,6 +176,14 @@ export class SceneView {
     this.renderer.render(this.scene, this.camera);
   }
 
+  /** Compiles the scene's shaders ahead of the first render (without blocking, where it can). */
+  precompile(): Promise<void> {
+    return this.renderer.compileAsync(this.scene, this.camera).then(
+      () => undefined,
+      () => undefined,
+    );
+  }
+
   invalidate(): void {
     this.dirty = true;
   }
