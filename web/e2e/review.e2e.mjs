@@ -98,6 +98,7 @@ describe("the review pages", () => {
     await p.dispatchEvent("#rv-p0", "change");
     await until(() => p.textContent("#rv-verdict").then((x) => x === "Competent at attempt 6 (the curve reached −h0)."), 3000, "the verdict for p0 = 0.1");
     assert.equal(await p.$$eval("#rv-attempts tr", (trs) => trs.length), 11);
+    await p.$eval("#rv-cusum", (e) => e.scrollIntoView({ block: "end" }));
     await p.screenshot({ path: join(SHOTS, "14-trainee-cusum.png") });
     await p.fill("#rv-p0", "0.5");
     await p.dispatchEvent("#rv-p0", "change");

@@ -168,14 +168,16 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     for (const c of charts.splice(0)) c.destroy();
     if (!data) return;
     const d = data;
-    const xs = d.attempts.map((_, i) => i + 1);
+    // Attempts over time: each at its start (uPlot's time axis, seconds).
+    const xs = d.attempts.map((a) => a.started_at_s);
     const key = metric.value;
     const ys = d.attempts.map((a) => {
       const v = key === "score" ? a.score : a.metrics[key];
       return typeof v === "number" ? v : null;
     });
     const width = Math.max(320, page.clientWidth);
-    charts.push(new uPlot({ width, height: 220, legend: { show: false }, scales: { x: { time: false } }, axes: [{ stroke: "#8b949e", label: "attempt" }, { stroke: "#8b949e" }], series: [{}, { stroke: "#58a6ff", width: 2, points: { show: true } }] }, [xs, ys as number[]], trend));
+    const label = METRICS.find(([k]) => k === key)?.[1] ?? key;
+    charts.push(new uPlot({ width, height: 220, legend: { show: false }, scales: { x: { time: true } }, axes: [{ stroke: "#8b949e" }, { stroke: "#8b949e", label }], series: [{}, { stroke: "#58a6ff", width: 2, points: { show: true, size: 6 } }] }, [xs, ys as number[]], trend));
     const c = d.cusum;
     // The server's limits; the page's own when it sends none.
     const own = cusumLimits(c);
@@ -194,8 +196,8 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
           series: [
             {},
             { label: "CUSUM", stroke: "#f0f6fc", width: 2 },
-            { label: `h1 = ${lim.h1.toFixed(2)} (unacceptable)`, stroke: "#f85149", dash: [6, 4] },
-            { label: `−h0 = ${(-lim.h0).toFixed(2)} (competent)`, stroke: "#3fb950", dash: [6, 4] },
+            { label: `h1 = ${lim.h1.toFixed(2)} (unacceptable)`, stroke: "#f85149", dash: [6, 4], points: { show: false } },
+            { label: `−h0 = ${(-lim.h0).toFixed(2)} (competent)`, stroke: "#3fb950", dash: [6, 4], points: { show: false } },
           ],
           hooks: {
             draw: [
