@@ -67,3 +67,13 @@ export async function until(f, ms, what) {
     await new Promise((r) => setTimeout(r, 20));
   }
 }
+
+/** A 1280x720 page at `url` whose uncaught errors and console errors are collected in `errors`. */
+export async function openPage(browser, url) {
+  const p = await browser.newPage({ viewport: { width: 1280, height: 720 } });
+  const errors = [];
+  p.on("pageerror", (e) => errors.push(e.message));
+  p.on("console", (m) => m.type() === "error" && errors.push(m.text()));
+  await p.goto(url);
+  return { p, errors };
+}

@@ -7,7 +7,7 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { launch, until } from "./lib.mjs";
+import { launch, openPage, until } from "./lib.mjs";
 
 const URL = process.env.TUOHY_URL;
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
@@ -22,14 +22,7 @@ after(async () => {
   await browser?.close();
 });
 
-async function page(url) {
-  const p = await browser.newPage({ viewport: { width: 1280, height: 720 } });
-  const errors = [];
-  p.on("pageerror", (e) => errors.push(e.message));
-  p.on("console", (m) => m.type() === "error" && errors.push(m.text()));
-  await p.goto(url);
-  return { p, errors };
-}
+const page = (url) => openPage(browser, url);
 
 /** An insertion with the keys, to the loss of resistance; returns the session's id. */
 async function recordInsertion(trainee) {

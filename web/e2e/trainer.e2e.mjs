@@ -9,7 +9,7 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { launch, startServer, until } from "./lib.mjs";
+import { launch, openPage, startServer, until } from "./lib.mjs";
 
 const URL = process.env.TUOHY_URL;
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
@@ -26,14 +26,7 @@ after(async () => {
   await browser?.close();
 });
 
-async function page(url = URL) {
-  const p = await browser.newPage({ viewport: { width: 1280, height: 720 } });
-  const errors = [];
-  p.on("pageerror", (e) => errors.push(e.message));
-  p.on("console", (m) => m.type() === "error" && errors.push(m.text()));
-  await p.goto(url);
-  return { p, errors };
-}
+const page = (url = URL) => openPage(browser, url);
 
 describe("the web trainer", () => {
   it("sets up a patient, runs an insertion to the loss of resistance, and summarises it", async (t) => {

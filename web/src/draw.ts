@@ -4,13 +4,13 @@
 //! times a second, the section thirty). It draws only: what to draw is the caller's.
 
 import { el } from "./hud/dom";
-import type { Hud, HudSource } from "./hud/hud";
-import type { DetailsPanel } from "./hud/panels";
-import type { PlotSource, Plots } from "./hud/plots";
-import type { SectionView } from "./hud/section";
+import { Hud, type HudSource } from "./hud/hud";
+import { DetailsPanel } from "./hud/panels";
+import { Plots, type PlotSource } from "./hud/plots";
+import { SectionView } from "./hud/section";
 import type { VisualAids } from "./net/protocol";
 import type { Aids, Frame, PathDraw, TrainerDraw } from "./scene/layer";
-import type { SceneView } from "./scene/view";
+import { SceneView } from "./scene/view";
 import type { SpineGeometry } from "./anatomy";
 import type { Store } from "./state/store";
 import type { TrackPose } from "./state/track";
@@ -43,6 +43,26 @@ export class TrainerDrawing {
     readonly details: DetailsPanel,
     private readonly part: Part = (_n, f) => f(),
   ) {}
+
+  /** The screen's parts on the page's elements; a browser without WebGL gets the rest, and says so. */
+  static create(part?: Part): TrainerDrawing {
+    let view: SceneView | null = null;
+    try {
+      view = new SceneView(el<HTMLCanvasElement>("scene"));
+    } catch (e) {
+      el("scene").hidden = true;
+      const msg = el("no3d");
+      msg.hidden = false;
+      msg.textContent = `The 3D view is not available in this browser (${(e as Error).message}); the HUD, the plots and the cross-section work without it.`;
+    }
+    let plots: Plots | null = null;
+    try {
+      plots = new Plots(el("p-force"), el("p-pressure"));
+    } catch (e) {
+      el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
+    }
+    return new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
+  }
 
   draw(now: number, src: DrawSource, d: DrawInput): void {
     const va = d.aids;

@@ -6,10 +6,7 @@ import type { LayerSpan } from "./anatomy";
 import { Sounds } from "./audio";
 import { el, h, setAttr, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
-import { Hud } from "./hud/hud";
-import { DetailsPanel, PropertiesPanel } from "./hud/panels";
-import { Plots } from "./hud/plots";
-import { SectionView } from "./hud/section";
+import { PropertiesPanel } from "./hud/panels";
 import { showSummary } from "./hud/summary";
 import { Stylus } from "./input/stylus";
 import { fetchDevice } from "./net/api";
@@ -19,7 +16,7 @@ import { FramePerf } from "./perf";
 import type { Aids, TrainerDraw } from "./scene/layer";
 import { TrainerDrawing } from "./draw";
 import { eventToast, modeLabel } from "./trainer";
-import { SceneView, type CameraPreset } from "./scene/view";
+import type { CameraPreset } from "./scene/view";
 import { Setup, type Choice } from "./setup";
 import { Store, type News } from "./state/store";
 import { Track } from "./state/track";
@@ -41,11 +38,8 @@ const sounds = new Sounds(storage);
 const stylus = new Stylus();
 const track = new Track();
 const catheter = new CatheterTrack();
-const hud = new Hud();
-const details = new DetailsPanel();
-const section = new SectionView(el<HTMLCanvasElement>("section"));
-let plots: Plots | null = null;
-let view: SceneView | null = null;
+const drawing = TrainerDrawing.create((name, f) => perf.part(name, f));
+const { view, plots } = drawing;
 /** The scored aids chosen on the set-up (the session's own, from the server, win once it runs). */
 let chosenAids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true };
 /** The page's own display choices (not scored). */
@@ -62,19 +56,6 @@ let awaitingStart = false;
 let pendingStart: { start: Choice["start"]; since: number } | null = null;
 let summaryShownFor: number | null = null;
 
-try {
-  view = new SceneView(el<HTMLCanvasElement>("scene"));
-} catch (e) {
-  el("scene").hidden = true;
-  const msg = el("no3d");
-  msg.hidden = false;
-  msg.textContent = `The 3D view is not available in this browser (${(e as Error).message}); the HUD, the plots and the cross-section work without it.`;
-}
-try {
-  plots = new Plots(el("p-force"), el("p-pressure"));
-} catch (e) {
-  el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
-}
 
 const live = new LiveClient(
   { url: liveUrl(location), rateHz: 120, wantControl: !params.has("watch") },
@@ -418,7 +399,6 @@ window.addEventListener("resize", () => plots?.resize());
 // ---- The frame loop ----------------------------------------------------------------------
 
 let shownTool: Tool | null = null;
-const drawing = new TrainerDrawing(hud, view, plots, section, details, (name, f) => perf.part(name, f));
 let lastStatus = 0;
 let scheduled = false;
 

@@ -6,15 +6,10 @@
 
 import { TrainerDrawing } from "../draw";
 import { el, h, setAttr, setText } from "../hud/dom";
-import { Hud } from "../hud/hud";
-import { DetailsPanel } from "../hud/panels";
-import { Plots } from "../hud/plots";
-import { SectionView } from "../hud/section";
 import { DEFAULT_SPINE, layerSpans } from "../anatomy";
 import { fetchReferences, type SessionDetailBody } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
 import type { PathDraw } from "../scene/layer";
-import { SceneView } from "../scene/view";
 import { modeLabel } from "../trainer";
 import { openRecording, type Loaded } from "./loader";
 import type { Mark, SampleRef } from "./recording";
@@ -80,21 +75,6 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   let resolveReady: (t: number) => void = () => {};
   const ready = new Promise<number>((r) => (resolveReady = r));
 
-  let view: SceneView | null = null;
-  try {
-    view = new SceneView(el<HTMLCanvasElement>("scene"));
-  } catch (e) {
-    el("scene").hidden = true;
-    const msg = el("no3d");
-    msg.hidden = false;
-    msg.textContent = `The 3D view is not available in this browser (${(e as Error).message}).`;
-  }
-  let plots: Plots | null = null;
-  try {
-    plots = new Plots(el("p-force"), el("p-pressure"));
-  } catch (e) {
-    el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
-  }
   /** Each part's time in the first frame, ms (the bench prints them). */
   const firstParts: Record<string, number> = {};
   const part = (name: string, f: () => void) => {
@@ -103,7 +83,8 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
     f();
     firstParts[name] = (firstParts[name] ?? 0) + performance.now() - a;
   };
-  const drawing = new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
+  const drawing = TrainerDrawing.create(part);
+  const { view, plots } = drawing;
 
   performance.mark("tuohy:player-start");
   setText(status, "Loading the recording…");

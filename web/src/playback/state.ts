@@ -7,7 +7,7 @@ import { DEFAULT_SPINE, layerSpans, spineGeometry, type LayerSpan, type SpineGeo
 import type { DrawSource } from "../draw";
 import type { LinkState } from "../net/live";
 import type { Event, Health, LiveSample, Mode, ProcedureStep, SessionView, TrainerEvent, TrainerState } from "../net/protocol";
-import { LOR_FRACTION, LOR_MAX_KPA, LOR_MIN_PEAK_KPA } from "../state/store";
+import { gaugeReading, type GaugeReading } from "../state/store";
 import { Ring } from "../state/ring";
 import type { TrackPose } from "../state/track";
 import { emptyTrainer, type TrainerView } from "../trainer";
@@ -64,11 +64,8 @@ export class PlaybackState implements DrawSource {
     return null;
   }
 
-  gauge(): { kpa: number; peak: number; lor: boolean } | null {
-    const s = this.sample;
-    if (!s || !s.syringe_fitted || !s.plunger_pressed || s.pressure_kpa === null) return null;
-    const lor = this.peak >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= this.peak * LOR_FRACTION && s.pressure_kpa < LOR_MAX_KPA && s.in_tissue;
-    return { kpa: s.pressure_kpa, peak: this.peak, lor };
+  gauge(): GaugeReading | null {
+    return gaugeReading(this.sample, this.peak);
   }
 
   /** Extends the pressure trace and the path over the blocks loaded in order since the last call. */

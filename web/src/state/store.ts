@@ -25,6 +25,20 @@ export const LOR_MAX_KPA = 12;
 
 export const timeS = (t: Time): number => t.sec + t.nsec * 1e-9;
 
+export interface GaugeReading {
+  kpa: number;
+  peak: number;
+  lor: boolean;
+}
+
+/** The saline gauge for a sample, given the track's peak pressure so far: null while the plunger is up. */
+export function gaugeReading(s: LiveSample | null, peak_kpa: number): GaugeReading | null {
+  // Without the saline syringe on, the plunger presses nothing (the server then sends 0 kPa).
+  if (!s || !s.syringe_fitted || !s.plunger_pressed || s.pressure_kpa === null) return null;
+  const lor = peak_kpa >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= peak_kpa * LOR_FRACTION && s.pressure_kpa < LOR_MAX_KPA && s.in_tissue;
+  return { kpa: s.pressure_kpa, peak: peak_kpa, lor };
+}
+
 /** Something the frame loop shows once: a toast and, maybe, a sound. */
 export type News =
   | { kind: "event"; event: Event }
@@ -256,12 +270,8 @@ export class Store {
   }
 
   /** The saline gauge's reading: null while the plunger is up. */
-  gauge(): { kpa: number; peak: number; lor: boolean } | null {
-    const s = this.sample;
-    // Without the saline syringe on, the plunger presses nothing (the server then sends 0 kPa).
-    if (!s || !s.syringe_fitted || !s.plunger_pressed || s.pressure_kpa === null) return null;
-    const lor = this.peakPressure >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= this.peakPressure * LOR_FRACTION && s.pressure_kpa < LOR_MAX_KPA && s.in_tissue;
-    return { kpa: s.pressure_kpa, peak: this.peakPressure, lor };
+  gauge(): GaugeReading | null {
+    return gaugeReading(this.sample, this.peakPressure);
   }
 
   /** Whether a session is running. */
