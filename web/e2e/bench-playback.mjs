@@ -29,6 +29,8 @@ const q = (xs, p) => [...xs].sort((a, b) => a - b)[Math.min(xs.length - 1, Math.
 const browser = await launch();
 try {
   const firsts = [];
+  /** Each load's steps (performance marks, ms from navigation), to see where the first frame goes. */
+  const marks = [];
   let seeks = [];
   let duration = 0;
   let loadedAt = null;
@@ -44,6 +46,7 @@ try {
       return window.__tuohyPlayer.ready;
     });
     firsts.push(first);
+    marks.push(await p.evaluate(() => performance.getEntriesByType("mark").filter((m) => m.name.startsWith("tuohy:")).map((m) => `${m.name.slice(6)}=${m.startTime.toFixed(0)}`).join(" ")));
     if (run === 0) {
       duration = await p.evaluate(() => window.__tuohyPlayer.duration);
       const times = Array.from({ length: 20 }, () => rand() * duration);
@@ -62,6 +65,7 @@ try {
   console.log(`recording_mb ${(size / 1e6).toFixed(1)}`);
   console.log(`recording_s ${duration.toFixed(1)}`);
   console.log(`playback_first_frame_runs_ms ${firsts.map((x) => x.toFixed(0)).join(" ")}`);
+  console.log(`playback_first_frame_steps ${marks[firsts.indexOf(q(firsts, 0.5))]}`);
   console.log(`playback_seek_max_ms ${Math.max(...seeks).toFixed(1)}`);
   console.log(`playback_seek_p50_ms ${q(seeks, 0.5).toFixed(1)}`);
   console.log(`playback_full_load_after_seeks_s ${loadedAt.toFixed(1)}`);

@@ -106,7 +106,10 @@ function serve(bytes: Uint8Array, state = "finished") {
     calls.push(range ?? "full");
     const headers = new Headers({ "x-tuohy-recording": state });
     if (!range) return new Response(bytes.slice(), { status: 200, headers });
-    const [, a, b] = /bytes=(\d+)-(\d+)/.exec(range)!;
+    // A suffix range (the probe's tail) beyond the file is refused, as tower-http does.
+    const suffix = /bytes=-(\d+)/.exec(range);
+    if (suffix && Number(suffix[1]) > bytes.length) return new Response(null, { status: 416, headers });
+    const [, a, b] = suffix ? [0, String(bytes.length - Number(suffix[1])), String(bytes.length - 1)] : /bytes=(\d+)-(\d+)/.exec(range)!;
     const lo = Number(a);
     const hi = Math.min(bytes.length - 1, Number(b));
     headers.set("content-range", `bytes ${lo}-${hi}/${bytes.length}`);
@@ -127,6 +130,8 @@ describe("a recording in the player", () => {
       const loaded = await openRecording("/api/sessions/3/recording", () => progress.push(1));
       const rec = loaded.recording;
       expect(loaded.indexed).toBe(true);
+      // The probe's head and tail held the summary and the first chunk: two requests before it.
+      expect(calls.slice(0, 2).sort()).toEqual(["bytes=-262144", "bytes=0-262143"]);
       expect(rec.blocks.length).toBeGreaterThan(3);
       // Before the background load: the first chunk only, and the set-up from it.
       expect(rec.blocks[0]).not.toBeNull();

@@ -9,18 +9,22 @@ import { apiFetch } from "../net/api";
 import { chunkMessages, decompressChunk, Recording, SampleBlock, type RawMessage } from "./recording";
 import type { WorkerIn, WorkerOut } from "./decode.worker";
 
-/** An MCAP file read by byte ranges (`Range: bytes=a-b`, answered 206). */
+/** An MCAP file read by byte ranges (`Range: bytes=a-b`, answered 206), its head and tail held. */
 export class RangeReadable implements IReadable {
   private total: bigint | null = null;
   /** Bytes fetched, for the figures. */
   bytes = 0;
   requests = 0;
+  /** Pieces of the file already here (the probe's head and tail): reads inside them cost nothing. */
+  private readonly held: Array<{ offset: bigint; data: Uint8Array }> = [];
 
   constructor(
     readonly url: string,
     size: bigint | null = null,
+    held: Array<{ offset: bigint; data: Uint8Array }> = [],
   ) {
     this.total = size;
+    this.held = held;
   }
 
   async size(): Promise<bigint> {
@@ -30,6 +34,12 @@ export class RangeReadable implements IReadable {
 
   async read(offset: bigint, size: bigint): Promise<Uint8Array> {
     if (size === 0n) return new Uint8Array(0);
+    for (const h of this.held) {
+      if (offset >= h.offset && offset + size <= h.offset + BigInt(h.data.byteLength)) {
+        const o = Number(offset - h.offset);
+        return h.data.subarray(o, o + Number(size));
+      }
+    }
     const end = offset + size - 1n;
     this.requests++;
     const r = await apiFetch(this.url, { headers: { range: `bytes=${offset}-${end}` } });
@@ -41,15 +51,36 @@ export class RangeReadable implements IReadable {
   }
 }
 
-/** A recording's size and state, from one byte of it (`Content-Range`, `x-tuohy-recording`). */
-export async function probeRecording(url: string): Promise<{ size: bigint; finished: boolean }> {
-  const r = await apiFetch(url, { headers: { range: "bytes=0-0" } });
+/**
+ * How much of the file's head and tail the probe fetches: the head holds the first chunk (about a
+ * second of samples, 50 kB here) and the tail the summary (a 10-minute file's is about 100 kB), so
+ * the first frame waits for one round of requests, not four in a row.
+ */
+export const PROBE_BYTES = 256 * 1024;
+
+export interface Probe {
+  size: bigint;
+  finished: boolean;
+  held: Array<{ offset: bigint; data: Uint8Array }>;
+}
+
+/** A recording's size and state (`Content-Range`, `x-tuohy-recording`), with its head and tail. */
+export async function probeRecording(url: string, bytes = 1): Promise<Probe> {
+  const head = apiFetch(url, { headers: { range: `bytes=0-${bytes - 1}` } });
+  // The tail by a suffix range, at the same time (a server without them answers 200 or 416: unused).
+  const tail = bytes > 1 ? apiFetch(url, { headers: { range: `bytes=-${bytes}` } }).catch(() => null) : Promise.resolve(null);
+  const r = await head;
   const cr = r.headers.get("content-range");
   const m = cr ? /\/(\d+)$/.exec(cr) : null;
-  await r.arrayBuffer().catch(() => null);
   if (r.status === 404) throw new Error("this session has no recording (404)");
   if (r.status !== 206 || !m) throw new Error(`the recording's server does not answer range requests (status ${r.status})`);
-  return { size: BigInt(m[1]!), finished: r.headers.get("x-tuohy-recording") !== "in-progress" };
+  const size = BigInt(m[1]!);
+  const held = [{ offset: 0n, data: new Uint8Array(await r.arrayBuffer()) }];
+  const t = await tail;
+  const tm = t?.status === 206 ? /bytes (\d+)-(\d+)\//.exec(t.headers.get("content-range") ?? "") : null;
+  if (t && tm) held.push({ offset: BigInt(tm[1]!), data: new Uint8Array(await t.arrayBuffer()) });
+  else await t?.arrayBuffer().catch(() => null);
+  return { size, finished: r.headers.get("x-tuohy-recording") !== "in-progress", held };
 }
 
 interface ChunkSpan {
@@ -79,10 +110,11 @@ export interface Loaded {
  */
 export async function openRecording(url: string, progress: (() => void) | { progress: () => void } = () => {}): Promise<Loaded> {
   const onProgress = typeof progress === "function" ? progress : () => progress.progress();
-  const { size, finished } = await probeRecording(url);
-  if (finished) {
+  const probe = await probeRecording(url, PROBE_BYTES);
+  performance.mark("tuohy:probed");
+  if (probe.finished) {
     try {
-      return await openIndexed(url, size, onProgress);
+      return await openIndexed(url, probe, onProgress);
     } catch (e) {
       // An interrupted session's file can be torn (no summary): read it as a stream.
       console.warn(`reading the recording as a stream: ${(e as Error).message}`);
@@ -91,9 +123,8 @@ export async function openRecording(url: string, progress: (() => void) | { prog
   return openStreamed(url, onProgress);
 }
 
-async function openIndexed(url: string, size: bigint, onProgress: () => void): Promise<Loaded> {
-  const readable = new RangeReadable(url, size);
-  performance.mark("tuohy:probed");
+async function openIndexed(url: string, probe: Probe, onProgress: () => void): Promise<Loaded> {
+  const readable = new RangeReadable(url, probe.size, probe.held);
   const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers: { zstd: (b, n) => decompressChunk("zstd", b, Number(n)) } });
   const topics = new Map<number, string>();
   for (const [id, c] of reader.channelsById) topics.set(id, c.topic);

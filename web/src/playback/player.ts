@@ -59,6 +59,7 @@ export interface Preload {
 }
 
 export async function startPlayer(id: number, pre: Preload): Promise<void> {
+  performance.mark("tuohy:player-code");
   const params = new URLSearchParams(location.search);
   el("setup").hidden = true;
   el("review").hidden = true;
@@ -96,7 +97,9 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   // The scene's shaders compile (in the GPU's own process, where the browser can) while the
   // recording's first chunk comes.
   if (detail) view?.rebuild(detail.session.patient, layerSpans(detail.session.patient.layers), DEFAULT_SPINE);
+  performance.mark("tuohy:rebuilt");
   const compiled = view?.precompile() ?? Promise.resolve();
+  performance.mark("tuohy:compile-called");
   let loaded: Loaded;
   try {
     loaded = await pre.loaded;

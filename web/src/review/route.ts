@@ -15,6 +15,7 @@ export function start(): void {
   if (player) {
     // The recording and the session's details are fetched while the player's code (three.js)
     // loads and compiles: the first frame needs both.
+    performance.mark("tuohy:route");
     const id = Number(player[1]);
     const hooks = { progress: () => {} };
     const loaded = import("../playback/loader").then((m) => m.openRecording(`/api/sessions/${id}/recording`, hooks));
