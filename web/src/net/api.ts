@@ -97,7 +97,7 @@ export interface SessionDetailBody {
   session: SessionRow & { outcome: string; patient: PatientView; options: SessionOptions; started_at_s?: number; score?: number | null; attempt_outcome?: string | null };
   events: Event[];
   summary?: Summary | null;
-  comments?: Array<{ id: number; instructor: string; text: string; at_s: number }>;
+  comments?: Comment[];
   reference?: boolean;
   difficulty?: string;
 }
@@ -198,4 +198,12 @@ export interface SessionListRow extends SessionRow {
   comments?: number;
 }
 export const fetchSessionList = (q: Record<string, string>) => getJson<SessionListRow[]>(`/api/sessions?${new URLSearchParams(q)}`);
+export interface Comment {
+  id: number;
+  instructor: string;
+  text: string;
+  at_s: number;
+}
+export const addComment = (session: number, text: string) => sendJson<Comment>("POST", `/api/sessions/${session}/comments`, { text });
+export const setReference = (session: number, reference: boolean) => sendJson<unknown>("PUT", `/api/sessions/${session}/reference`, { reference });
 export const fetchReferences = (mode: string) => getJson<SessionListRow[]>(`/api/references?mode=${encodeURIComponent(mode)}`);

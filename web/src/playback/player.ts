@@ -11,6 +11,7 @@ import { fetchReferences, type SessionDetailBody } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
 import type { PathDraw } from "../scene/layer";
 import { modeLabel } from "../trainer";
+import { reviewPanel } from "./comments";
 import { openRecording, type Loaded } from "./loader";
 import type { Mark, SampleRef } from "./recording";
 import { PlaybackState, pressureChecks, timelineMarks } from "./state";
@@ -124,6 +125,8 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   const duration = rec.duration_s;
   const tl = el("tl");
   setAttr(tl, "aria-valuemax", duration.toFixed(2));
+
+  reviewPanel(id, detail);
 
   // ---- The ghost -------------------------------------------------------------------------
   let ghost: { id: number; state: PlaybackState } | null = null;
