@@ -8,7 +8,7 @@ import { afterEach, describe, expect, it, vi } from "vitest";
 import type { Event, TrainerEvent } from "../src/net/protocol";
 import { openRecording } from "../src/playback/loader";
 import { chunkMessages, directionOf, F_IN_TISSUE, Recording, upperBound } from "../src/playback/recording";
-import { PlaybackState, pressureChecks, timelineMarks, trainerAt } from "../src/playback/state";
+import { PlaybackState, pressureChecks, timelineMarks, trainerAt, wrapDeg } from "../src/playback/state";
 
 const T0 = 5_000_000_000n; // the loop's clock at the set-up, ns
 const enc = new TextEncoder();
@@ -59,6 +59,7 @@ async function writeFixture(compressed: boolean): Promise<Fixture> {
   const sample = await ch("/tuohy/sample");
   const event = await ch("/tuohy/event");
   const trainer = await ch("/tuohy/trainer");
+  const command = await ch("/tuohy/command");
   let seq = 0;
   const put = (channelId: number, t: bigint, v: unknown) => w.addMessage({ channelId, sequence: seq++, logTime: t, publishTime: t, data: enc.encode(JSON.stringify(v)) });
   await put(setup, T0, { session: { id: 3, trainee: "t", mode: "needle_insertion", patient: { layers: [{ name: "skin", top_mm: 0, thickness_mm: 2 }] } } });
@@ -88,6 +89,12 @@ async function writeFixture(compressed: boolean): Promise<Fixture> {
       safety_gain: 1,
       input: { position_mm: [0, 0, 0], rotation_xyzw: q, velocity_mm_s: [0, 0, 0] },
     });
+    if (i === 1000) {
+      await put(command, t, { time: { sec: 6, nsec: 0 }, client: 1, command: { type: "rotate_bevel", deg: 90 } });
+      await put(command, t, { time: { sec: 6, nsec: 0 }, client: 1, command: { type: "rotate_bevel", deg: 45 }, refused: "no session" });
+      await put(command, t, { time: { sec: 6, nsec: 0 }, client: 1, command: { type: "mark" } });
+    }
+    if (i === 1100) await put(command, t, { time: { sec: 6, nsec: 100_000_000 }, client: 1, command: { type: "rotate_bevel", deg: 180 } });
     if (i === 800) await put(event, t, { kind: "puncture", time: { sec: 5, nsec: 800_000_000 }, depth_mm: 3, layer: "skin", detail: "" });
     if (i === 2700) {
       await put(event, t, { kind: "loss_of_resistance", time: { sec: 7, nsec: 700_000_000 }, depth_mm: 22, layer: "epidural_space", detail: "" });
@@ -235,6 +242,11 @@ describe("a recording in the player", () => {
     expect(st.forceDepth.length).toBeLessThanOrEqual(3001);
     expect(st.trainer.state?.points).toBe(100);
     expect(st.trainer.state?.score).toBe(150);
+    // The bevel's accepted turns (90 then 180: -90 wrapped), the refused one not; no mark (the
+    // Tuohy was in hand, not the fingers).
+    expect(st.trainer.state?.bevel_deg).toBe(-90);
+    expect(st.trainer.state?.mark_mm).toBeNull();
+    expect(st.trainerDraw()).toEqual({ mark_mm: null, catheter: null, needleRemoved: false, blood: false });
     // The pressure trace: the plunger's hold from 2 s, and the whole path in tissue.
     expect(st.pressureTime.length).toBeGreaterThan(200);
     expect(st.pathCount).toBeGreaterThan(50);
@@ -295,6 +307,9 @@ describe("the timeline's marks", () => {
 });
 
 describe("searches", () => {
+  it("wraps angles as the trainer does", () => {
+    expect([0, 90, 180, 270, -190, 540].map(wrapDeg)).toEqual([0, 90, -180, -90, 170, -180]);
+  });
   it("upperBound finds the first greater value", () => {
     const a = Float64Array.from([0, 1, 1, 2, 5]);
     expect([-1, 0, 0.5, 1, 2, 4, 5, 6].map((v) => upperBound(a, a.length, v))).toEqual([0, 1, 1, 3, 4, 4, 5, 5]);

@@ -183,6 +183,7 @@ export class Recording {
   readonly blocks: Array<SampleBlock | null>;
   events: Event[] = [];
   trainer: TrainerEvent[] = [];
+  commands: RecordedCommand[] = [];
   setup: { session: SessionView } | null = null;
   /** Bumped whenever a block, an event or the set-up arrives. */
   version = 0;
@@ -224,6 +225,10 @@ export class Recording {
     const b = d.block;
     this.events.push(...d.events);
     this.trainer.push(...d.trainer);
+    if (d.commands.length) {
+      this.commands.push(...d.commands);
+      this.commands.sort((a, b) => a.t_s - b.t_s);
+    }
     if (d.setup) this.setup = d.setup;
     this.blocks[k] = b;
     const before = k > 0 ? this.blocks[k - 1] : null;
@@ -323,11 +328,20 @@ export class Recording {
 
 // ---- Decoding -------------------------------------------------------------------------------
 
+/** A command the player shows the effect of (recording.rs `CommandRecord`). */
+export interface RecordedCommand {
+  t_s: number;
+  type: "rotate_bevel" | "mark";
+  deg: number;
+}
+
 /** One chunk decoded: its samples as a block, its other messages as objects. */
 export interface DecodedChunk {
   block: SampleBlock;
   events: Event[];
   trainer: TrainerEvent[];
+  /** The commands the trainer took (refused ones left out): the bevel's turns and the marks. */
+  commands: RecordedCommand[];
   setup: { session: SessionView } | null;
 }
 
@@ -335,12 +349,15 @@ export interface DecodedChunk {
 export function decodeMessages(messages: readonly RawMessage[], t0_ns: bigint): DecodedChunk {
   let count = 0;
   for (const m of messages) if (m.topic === SAMPLE_TOPIC) count++;
-  const d: DecodedChunk = { block: new SampleBlock(count), events: [], trainer: [], setup: null };
+  const d: DecodedChunk = { block: new SampleBlock(count), events: [], trainer: [], commands: [], setup: null };
   for (const m of messages) {
     if (m.topic === SAMPLE_TOPIC) pushSample(d.block, m, t0_ns);
     else if (m.topic === EVENT_TOPIC) d.events.push(JSON.parse(decoder.decode(m.data)) as Event);
     else if (m.topic === TRAINER_TOPIC) d.trainer.push(JSON.parse(decoder.decode(m.data)) as TrainerEvent);
-    else if (m.topic === SETUP_TOPIC) d.setup = JSON.parse(decoder.decode(m.data)) as { session: SessionView };
+    else if (m.topic === COMMAND_TOPIC) {
+      const c = JSON.parse(decoder.decode(m.data)) as { time: Time; command: { type: string; deg?: number }; refused?: string };
+      if (!c.refused && (c.command.type === "rotate_bevel" || c.command.type === "mark")) d.commands.push({ t_s: Number(m.logTimeNs - t0_ns) / 1e9, type: c.command.type, deg: c.command.deg ?? 0 });
+    } else if (m.topic === SETUP_TOPIC) d.setup = JSON.parse(decoder.decode(m.data)) as { session: SessionView };
   }
   return d;
 }

@@ -11,7 +11,8 @@ import { gaugeReading, type GaugeReading } from "../state/store";
 import { Ring } from "../state/ring";
 import type { TrackPose } from "../state/track";
 import { emptyTrainer, type TrainerView } from "../trainer";
-import { F_IN_TISSUE, F_PLUNGER, F_SYRINGE, type Mark, type Recording, type SampleBlock, type SampleRef } from "./recording";
+import type { TrainerDraw } from "../scene/layer";
+import { F_IN_TISSUE, F_PLUNGER, F_SYRINGE, TOOL_CODES, type Mark, type Recording, type SampleBlock, type SampleRef } from "./recording";
 
 /** The force-depth plot keeps at most this many points of a track. */
 const FORCE_POINTS = 3000;
@@ -174,7 +175,35 @@ export class PlaybackState implements DrawSource {
       }
     }
     this.trainer = trainerAt(rec.trainer, (ns) => rec.seconds(BigInt(ns)), this.t_s, this.multiplier, s);
+    const st = this.trainer.state;
+    if (st) {
+      // What the commands did by now: the bevel's turns, and the skin's mark where the fingers were.
+      let bevel = 0;
+      let mark: [number, number] | null = null;
+      for (const c of rec.commands) {
+        if (c.t_s > this.t_s) break;
+        if (c.type === "rotate_bevel") bevel = wrapDeg(bevel + c.deg);
+        else {
+          const at = rec.sampleAt(c.t_s);
+          if (at && TOOL_CODES[at.block.tool[at.i]!] === "palpation") mark = [at.block.tip_mm[at.i * 3]!, at.block.tip_mm[at.i * 3 + 1]!];
+        }
+      }
+      st.bevel_deg = bevel;
+      st.mark_mm = mark;
+    }
   }
+
+  /** The trainer's things to draw (the mark), or null before the trainer's first decision. */
+  trainerDraw(): TrainerDraw | null {
+    const st = this.trainer.state;
+    return st ? { mark_mm: st.mark_mm, catheter: null, needleRemoved: false, blood: false } : null;
+  }
+}
+
+/** `deg` wrapped into -180..180 (the trainer's `wrap_deg`). */
+export function wrapDeg(deg: number): number {
+  const w = ((((deg + 180) % 360) + 360) % 360) - 180;
+  return Number.isFinite(w) ? w : 0;
 }
 
 /** The trainer's state at `t_s` from its decisions so far (what the HUD's trainer lines read). */
