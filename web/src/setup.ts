@@ -7,7 +7,7 @@
 import { layerSpans, type LayerSpan } from "./anatomy";
 import { el, h, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
-import { ApiError, fetchDevice, fetchPatient, fetchSessions, putStationTrainee } from "./net/api";
+import { ApiError, fetchDevice, fetchPatient, fetchSessions, fetchStationTrainees, putStationTrainee, type Trainee } from "./net/api";
 import type { ClientMessage, PatientSpec, PatientView, Tip, VisualAids } from "./net/protocol";
 import type { Posture } from "./scene/view";
 
@@ -48,6 +48,8 @@ export class Setup {
   private readonly error = el("setup-error");
   private abort: AbortController | null = null;
   private debounce: ReturnType<typeof setTimeout> | null = null;
+  /** The station's trainees by name (their cohort and alias fill in when one is picked). */
+  private known = new Map<string, Trainee>();
   /** The previewed patient (null while it is being fetched or is invalid). */
   preview: PatientView | null = null;
 
@@ -63,6 +65,12 @@ export class Setup {
       b.addEventListener("click", () => this.applyPreset(b.dataset.preset ?? "average"));
     }
     for (const i of [this.height, this.weight, this.age]) i.addEventListener("input", () => this.schedulePreview());
+    this.trainee.addEventListener("change", () => {
+      const t = this.known.get(this.trainee.value.trim());
+      if (!t) return;
+      el<HTMLInputElement>("cohort").value = t.cohort === "unassigned" ? "" : t.cohort;
+      el<HTMLInputElement>("alias").value = t.alias ?? "";
+    });
     this.form.addEventListener("submit", (e) => {
       e.preventDefault();
       this.submit();
@@ -140,11 +148,18 @@ export class Setup {
 
   private async loadTrainees(): Promise<void> {
     try {
+      // The station's trainees (docs/review.md); a server without the route: the names in past sessions.
+      const trainees = await fetchStationTrainees();
+      if (trainees) {
+        this.known = new Map(trainees.map((t) => [t.name, t]));
+        el("trainees").replaceChildren(...trainees.map((t) => h("option", { value: t.name }, t.alias ? `${t.name} (${t.alias}, ${t.cohort})` : `${t.name} (${t.cohort})`)));
+        return;
+      }
       const rows = await fetchSessions();
       const names = [...new Set(rows.map((r) => r.trainee))].sort();
       el("trainees").replaceChildren(...names.map((n) => h("option", { value: n })));
     } catch {
-      /* no past sessions to offer: the field still takes a new name */
+      /* no trainees to offer: the field still takes a new name */
     }
   }
 

@@ -132,6 +132,16 @@ export async function putStationTrainee(t: { name: string; cohort?: string; alia
   }
 }
 
+/** Every trainee by name, for the set-up's picker (loopback only); null from a server without it. */
+export async function fetchStationTrainees(): Promise<Trainee[] | null> {
+  try {
+    return await getJson<Trainee[]>("/api/station/trainees");
+  } catch (e) {
+    if (e instanceof ApiError && (e.status === 404 || e.status === 405)) return null;
+    throw e;
+  }
+}
+
 export interface Instructor {
   id: number;
   name: string;

@@ -267,7 +267,7 @@ async function sessions(page: HTMLElement): Promise<void> {
   page.append(h("h1", {}, "Sessions"));
   const trainee = h("input", { id: "rv-trainee", type: "number", min: "1", placeholder: "any", value: q.get("trainee") ?? "" });
   const mode = select("rv-mode", [["", "any"], ...Object.entries(MODES)], q.get("mode") ?? "");
-  const outcome = select("rv-outcome", [["", "any"], ["success", "Success"], ["failed", "Failed"], ["dural_puncture", "Dural puncture"], ["running", "Running"], ["interrupted", "Interrupted"]], q.get("outcome") ?? "");
+  const outcome = select("rv-outcome", [["", "any"], ["success", "Success"], ["failed", "Failed"], ["dural_puncture", "Dural puncture"], ["ended", "Ended"], ["running", "Running"], ["interrupted", "Interrupted"]], q.get("outcome") ?? "");
   const from = h("input", { id: "rv-from", type: "date", value: q.get("from_date") ?? "" });
   const to = h("input", { id: "rv-to", type: "date", value: q.get("to_date") ?? "" });
   const filters = h("div", { class: "filters" });
