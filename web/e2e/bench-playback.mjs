@@ -32,6 +32,8 @@ try {
   /** Each load's steps (performance marks, ms from navigation), to see where the first frame goes. */
   const marks = [];
   let seeks = [];
+  /** Each seek's wait for its chunk and its drawing, ms. */
+  const parts = [];
   let duration = 0;
   let loadedAt = null;
   for (let run = 0; run < 3; run++) {
@@ -51,7 +53,10 @@ try {
       duration = await p.evaluate(() => window.__tuohyPlayer.duration);
       const times = Array.from({ length: 20 }, () => rand() * duration);
       seeks = [];
-      for (const t of times) seeks.push(await p.evaluate((t) => window.__tuohyPlayer.seek(t), t));
+      for (const t of times) {
+        seeks.push(await p.evaluate((t) => window.__tuohyPlayer.seek(t), t));
+        parts.push(await p.evaluate(() => ({ ...window.__tuohyPlayer.lastSeek })));
+      }
       const t0 = Date.now();
       await p.evaluate(async () => {
         while (window.__tuohyPlayer.loaded < 1) await new Promise((r) => setTimeout(r, 50));
@@ -66,6 +71,7 @@ try {
   console.log(`recording_s ${duration.toFixed(1)}`);
   console.log(`playback_first_frame_runs_ms ${firsts.map((x) => x.toFixed(0)).join(" ")}`);
   console.log(`playback_first_frame_steps ${marks[firsts.indexOf(q(firsts, 0.5))]}`);
+  console.log(`playback_seek_load_p50_ms ${q(parts.map((x) => x.load_ms), 0.5).toFixed(1)} draw_p50_ms ${q(parts.map((x) => x.draw_ms), 0.5).toFixed(1)} draw_p95_ms ${q(parts.map((x) => x.draw_ms), 0.95).toFixed(1)}`);
   console.log(`playback_seek_max_ms ${Math.max(...seeks).toFixed(1)}`);
   console.log(`playback_seek_p50_ms ${q(seeks, 0.5).toFixed(1)}`);
   console.log(`playback_full_load_after_seeks_s ${loadedAt.toFixed(1)}`);

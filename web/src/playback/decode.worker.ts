@@ -16,10 +16,14 @@ export interface LoadRequest {
   from: number;
   batch: number;
 }
-export type WorkerIn = LoadRequest | { type: "have"; k: number };
+export type WorkerIn = LoadRequest | { type: "have"; k: number } | { type: "pause" } | { type: "resume" };
 export type WorkerOut = { type: "chunk"; k: number; decoded: ReturnType<typeof decodeMessages> } | { type: "done" } | { type: "error"; message: string };
 
 const have = new Set<number>();
+/** Paused while the page loads a seek's chunk: on two cores, the seek gets one to itself. */
+let paused = 0;
+let resume: () => void = () => {};
+const running = () => (paused > 0 ? new Promise<void>((r) => (resume = r)) : Promise.resolve());
 const post = (m: WorkerOut, transfer: Transferable[] = []) => (self as unknown as Worker).postMessage(m, transfer);
 
 async function load(r: LoadRequest): Promise<void> {
@@ -36,6 +40,7 @@ async function load(r: LoadRequest): Promise<void> {
     if (res.status !== 206) throw new Error(`a range of the recording came back with status ${res.status}, not 206`);
     const bytes = new Uint8Array(await res.arrayBuffer());
     for (let j = from; j <= last; j++) {
+      await running();
       if (have.has(j)) continue;
       const c = r.chunks[j]!;
       const o = c.offset - a;
@@ -49,7 +54,11 @@ async function load(r: LoadRequest): Promise<void> {
 self.onmessage = (e: MessageEvent<WorkerIn>) => {
   const m = e.data;
   if (m.type === "have") have.add(m.k);
-  else
+  else if (m.type === "pause") paused++;
+  else if (m.type === "resume") {
+    paused = Math.max(0, paused - 1);
+    if (!paused) resume();
+  } else
     load(m).then(
       () => post({ type: "done" }),
       (err: Error) => post({ type: "error", message: err.message }),

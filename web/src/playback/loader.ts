@@ -140,6 +140,8 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
   const inFlight = new Map<number, Promise<void>>();
   /** Tells the background loader a chunk is in (a seek's). */
   let haveChunk = (_k: number) => {};
+  /** Holds the background loader while a seek's chunk loads (+1), and lets it go (-1). */
+  let holdBackground = (_d: 1 | -1) => {};
 
   const add = (k: number, bytes: Uint8Array) => {
     if (rec.blocks[k]) return;
@@ -152,8 +154,12 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
     let p = inFlight.get(k);
     if (!p) {
       const c = chunks[k]!;
+      holdBackground(1);
       p = readable.read(c.offset, c.length).then((b) => add(k, b));
-      p.finally(() => inFlight.delete(k)).catch(() => {});
+      p.finally(() => {
+        inFlight.delete(k);
+        holdBackground(-1);
+      }).catch(() => {});
       inFlight.set(k, p);
     }
     return p;
@@ -185,6 +191,7 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
   function loadInWorker(): Promise<void> {
     const w = new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
     haveChunk = (k) => w.postMessage({ type: "have", k } satisfies WorkerIn);
+    holdBackground = (d) => w.postMessage({ type: d > 0 ? "pause" : "resume" } satisfies WorkerIn);
     return new Promise<void>((resolve, reject) => {
       w.onmessage = (e: MessageEvent<WorkerOut>) => {
         const m = e.data;

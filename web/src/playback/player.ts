@@ -318,6 +318,8 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
     }
     const t1 = performance.now();
     drawNow(t1, true);
+    drawnT = t;
+    drawnAt = t1;
     const t2 = performance.now();
     lastSeek.load_ms = t1 - t0;
     lastSeek.draw_ms = t2 - t1;
@@ -325,6 +327,10 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   }
 
   let scheduled = false;
+  let drawnT = Number.NaN;
+  let drawnAt = -Infinity;
+  let resized = false;
+  let later: ReturnType<typeof setTimeout> | 0 = 0;
   function schedule(): void {
     if (scheduled) return;
     scheduled = true;
@@ -345,13 +351,26 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
         });
       }
     }
-    drawNow(now, false);
+    // While the rest loads, a frame that shows the same time redraws at most 4 times a second (the
+    // path, the trace and the marks grow): the page's thread stays free for seeks.
+    if (t === drawnT && !resized && now - drawnAt < 250) {
+      later ||= setTimeout(() => {
+        later = 0;
+        schedule();
+      }, 250 - (now - drawnAt));
+    } else {
+      drawNow(now, false);
+      drawnT = t;
+      drawnAt = now;
+      resized = false;
+    }
     if (playing) schedule();
   }
 
   window.addEventListener("resize", () => {
     plots?.resize();
     view?.invalidate();
+    resized = true;
     schedule();
   });
   wired = true;
