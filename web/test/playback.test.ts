@@ -138,7 +138,8 @@ describe("a recording in the player", () => {
       const rec = loaded.recording;
       expect(loaded.indexed).toBe(true);
       // The probe's head and tail held the summary and the first chunk: two requests before it.
-      expect(calls.slice(0, 2).sort()).toEqual(["bytes=-262144", "bytes=0-262143"]);
+      expect(calls[0]).toBe("bytes=0-262143");
+      expect(calls[1]).toBe(`bytes=${fx.bytes.length - 262144}-${fx.bytes.length - 1}`);
       expect(rec.blocks.length).toBeGreaterThan(3);
       // Before the background load: the first chunk only, and the set-up from it.
       expect(rec.blocks[0]).not.toBeNull();

@@ -54,7 +54,7 @@ export class RangeReadable implements IReadable {
 /**
  * How much of the file's head and tail the probe fetches: the head holds the first chunk (about a
  * second of samples, 50 kB here) and the tail the summary (a 10-minute file's is about 100 kB), so
- * the first frame waits for one round of requests, not four in a row.
+ * the first frame waits for two requests, not four in a row.
  */
 export const PROBE_BYTES = 256 * 1024;
 
@@ -66,19 +66,19 @@ export interface Probe {
 
 /** A recording's size and state (`Content-Range`, `x-tuohy-recording`), with its head and tail. */
 export async function probeRecording(url: string, bytes = 1): Promise<Probe> {
-  const head = apiFetch(url, { headers: { range: `bytes=0-${bytes - 1}` } });
-  // The tail by a suffix range, at the same time (a server without them answers 200 or 416: unused).
-  const tail = bytes > 1 ? apiFetch(url, { headers: { range: `bytes=-${bytes}` } }).catch(() => null) : Promise.resolve(null);
-  const r = await head;
+  const r = await apiFetch(url, { headers: { range: `bytes=0-${bytes - 1}` } });
   const cr = r.headers.get("content-range");
   const m = cr ? /\/(\d+)$/.exec(cr) : null;
   if (r.status === 404) throw new Error("this session has no recording (404)");
   if (r.status !== 206 || !m) throw new Error(`the recording's server does not answer range requests (status ${r.status})`);
   const size = BigInt(m[1]!);
+  // The tail, once the size is known (a suffix range at the same time would save a round trip, but
+  // the server refuses one longer than the file with 416, which the browser logs as an error).
+  const tailAt = size > BigInt(bytes) ? size - BigInt(bytes) : null;
+  const tail = tailAt !== null && bytes > 1 ? apiFetch(url, { headers: { range: `bytes=${tailAt}-${size - 1n}` } }) : null;
   const held = [{ offset: 0n, data: new Uint8Array(await r.arrayBuffer()) }];
   const t = await tail;
-  const tm = t?.status === 206 ? /bytes (\d+)-(\d+)\//.exec(t.headers.get("content-range") ?? "") : null;
-  if (t && tm) held.push({ offset: BigInt(tm[1]!), data: new Uint8Array(await t.arrayBuffer()) });
+  if (t?.status === 206 && tailAt !== null) held.push({ offset: tailAt, data: new Uint8Array(await t.arrayBuffer()) });
   else await t?.arrayBuffer().catch(() => null);
   return { size, finished: r.headers.get("x-tuohy-recording") !== "in-progress", held };
 }

@@ -116,7 +116,8 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   const multiplier = detail?.summary?.multiplier ?? 1;
   const state = new PlaybackState(rec, session, multiplier);
   if (session) {
-    setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · recorded`);
+    const growing = !loaded.indexed && detail?.session.outcome === "running";
+    setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · ${growing ? "running: recorded so far" : "recorded"}`);
     if (!detail) view?.rebuild(session.patient, state.spans, state.spine);
   }
   await compiled;
