@@ -16,11 +16,15 @@ if (process.argv[2] === "record") {
   process.exit(0);
 }
 
-const sessions = await (await fetch(`${URL}/api/sessions?limit=1`)).json();
-if (!sessions.length) throw new Error("the server has no session to play");
-const id = Number(process.env.SESSION_ID || sessions[0].id);
-const head = await fetch(`${URL}/api/sessions/${id}/recording`, { headers: { range: "bytes=0-0" } });
-const size = Number(/\/(\d+)$/.exec(head.headers.get("content-range") ?? "")?.[1] ?? 0);
+/**
+ * A browser context signed in as the station's trainee `bench` (who recorded the session), as the
+ * review routes want (docs/review.md); a server without the route (404, 405) needs nothing.
+ */
+async function signedIn(browser) {
+  const ctx = await browser.newContext({ viewport: { width: 1280, height: 720 } });
+  await ctx.request.put(`${URL}/api/station/trainee`, { data: { name: "bench" }, headers: { origin: URL } }).catch(() => null);
+  return ctx;
+}
 
 let seed = 12345;
 const rand = () => ((seed = (seed * 1103515245 + 12345) % 2147483648) / 2147483648);
@@ -28,6 +32,13 @@ const q = (xs, p) => [...xs].sort((a, b) => a - b)[Math.min(xs.length - 1, Math.
 
 const browser = await launch();
 try {
+  const look = await signedIn(browser);
+  const sessions = await (await look.request.get(`${URL}/api/sessions?limit=1`)).json();
+  if (!sessions.length) throw new Error("the server has no session to play");
+  const id = Number(process.env.SESSION_ID || sessions[0].id);
+  const head = await look.request.get(`${URL}/api/sessions/${id}/recording`, { headers: { range: "bytes=0-0" } });
+  const size = Number(/\/(\d+)$/.exec(head.headers()["content-range"] ?? "")?.[1] ?? 0);
+  await look.close();
   const firsts = [];
   /** Each load's steps (performance marks, ms from navigation), to see where the first frame goes. */
   const marks = [];
@@ -37,7 +48,7 @@ try {
   let duration = 0;
   let loadedAt = null;
   for (let run = 0; run < 3; run++) {
-    const ctx = await browser.newContext({ viewport: { width: 1280, height: 720 } });
+    const ctx = await signedIn(browser);
     const p = await ctx.newPage();
     const errors = [];
     p.on("pageerror", (e) => errors.push(e.message));

@@ -68,9 +68,12 @@ export async function until(f, ms, what) {
   }
 }
 
-/** A 1280x720 page at `url` whose uncaught errors and console errors are collected in `errors`. */
-export async function openPage(browser, url) {
-  const p = await browser.newPage({ viewport: { width: 1280, height: 720 } });
+/**
+ * A 1280x720 page at `url` (in `target`, a browser or a context whose cookies it shares) whose
+ * uncaught errors and console errors are collected in `errors`.
+ */
+export async function openPage(target, url) {
+  const p = "newContext" in target ? await target.newPage({ viewport: { width: 1280, height: 720 } }) : await target.newPage();
   const errors = [];
   p.on("pageerror", (e) => errors.push(e.message));
   p.on("console", (m) => m.type() === "error" && errors.push(m.text()));

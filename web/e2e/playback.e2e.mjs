@@ -15,14 +15,24 @@ if (!URL) throw new Error("TUOHY_URL is not set: run scripts/test-web");
 mkdirSync(SHOTS, { recursive: true });
 
 let browser;
+/** One context for the test's pages: the station's trainee cookie (docs/review.md) is shared. */
+let ctx;
 before(async () => {
   browser = await launch();
+  ctx = await browser.newContext({ viewport: { width: 1280, height: 720 } });
 });
 after(async () => {
   await browser?.close();
 });
 
-const page = (url) => openPage(browser, url);
+const page = (url) => openPage(ctx, url);
+
+/** GET a JSON API path as the test's pages would (with their cookies). */
+async function api(path) {
+  const r = await ctx.request.get(`${URL}${path}`);
+  assert.ok(r.ok(), `${path}: ${r.status()}`);
+  return r.json();
+}
 
 /** An insertion with the keys, to the loss of resistance; returns the session's id. */
 async function recordInsertion(trainee) {
@@ -49,10 +59,10 @@ async function recordInsertion(trainee) {
   } finally {
     await p.close();
   }
-  const rows = await (await fetch(`${URL}/api/sessions?limit=20`)).json();
+  const rows = await api("/api/sessions?limit=20");
   const row = rows.find((r) => r.trainee === trainee);
   assert.ok(row, `a session of ${trainee} in /api/sessions`);
-  await until(async () => (await (await fetch(`${URL}/api/sessions/${row.id}`)).json()).session.outcome !== "running", 5000, "the session stored as ended");
+  await until(async () => (await api(`/api/sessions/${row.id}`)).session.outcome !== "running", 5000, "the session stored as ended");
   return row.id;
 }
 
@@ -109,7 +119,7 @@ describe("the player", () => {
 
   it("opens a share link at its time, with a ghost", async (t) => {
     assert.ok(id, "the first test recorded a session");
-    const lor = await (await fetch(`${URL}/api/sessions/${id}`)).json();
+    const lor = await api(`/api/sessions/${id}`);
     assert.ok(lor.events.some((e) => e.kind === "loss_of_resistance"), "the stored events have the loss of resistance");
     const { p, errors } = await page(`${URL}/review/sessions/${id}?ghost=${id}`);
     t.after(() => p.close());
@@ -126,7 +136,7 @@ describe("the player", () => {
 
   it("lets an instructor comment and mark a reference (the review API answered by the test)", async (t) => {
     assert.ok(id, "the first test recorded a session");
-    const p = await browser.newPage({ viewport: { width: 1280, height: 720 } });
+    const p = await ctx.newPage();
     t.after(() => p.close());
     const sent = [];
     await p.route(/\/api\/(auth\/me|sessions\/\d+\/(comments|reference))$/, (route) => {
