@@ -144,4 +144,24 @@ describe("the review pages", () => {
     await until(() => p.url().includes("/review/sign-in?next="), 5000, "the sign-in");
     assert.equal(new globalThis.URL(p.url()).searchParams.get("next"), "/review/sessions?mode=tutorial");
   });
+
+  it("shows a signed-in instructor's name with a sign-out that revokes and goes to the sign-in", async (t) => {
+    let signedOut = false;
+    const { p, errors } = await page((route, u) => {
+      if (u.pathname === "/api/auth/me") return json(route, { kind: "instructor", instructor: { id: 1, name: "dr who", cohorts: ["Year 1"] } });
+      if (u.pathname === "/api/auth/sign-out") {
+        signedOut = true;
+        return route.fulfill({ status: 204 });
+      }
+      return json(route, { error: "no" }, 404);
+    });
+    t.after(() => p.close());
+    await p.goto(`${URL}/review/sessions`);
+    await until(() => p.$("#sign-out"), 5000, "the sign-out");
+    assert.equal(await p.textContent("#sign-out"), "Sign out (dr who)");
+    await p.click("#sign-out");
+    await until(() => p.url().endsWith("/review/sign-in"), 3000, "the sign-in page");
+    assert.equal(signedOut, true);
+    assert.deepEqual(errors.filter((e) => !/status of 404/.test(e)), []);
+  });
 });

@@ -2,7 +2,21 @@
 //! page, `/review/sessions` the list, `/review/sessions/{id}` the player, `/review/sign-in`. None of
 //! them opens the live socket: they read the HTTP API only.
 
-import { el } from "../hud/dom";
+import { el, h } from "../hud/dom";
+
+/** For a signed-in instructor, their name and a sign-out in the bar. */
+async function signOutLink(): Promise<void> {
+  const { fetchMe, signOut } = await import("../net/api");
+  const me = await fetchMe().catch(() => null);
+  if (!me || me.kind !== "instructor") return;
+  const b = h("button", { type: "button", id: "sign-out" }, `Sign out (${me.instructor.name})`);
+  b.addEventListener("click", () => {
+    signOut()
+      .catch(() => null)
+      .finally(() => location.assign("/review/sign-in"));
+  });
+  el("nav").append(b);
+}
 
 export function start(): void {
   const path = location.pathname.replace(/\/+$/, "");
@@ -11,6 +25,7 @@ export function start(): void {
   }
   el("setup").hidden = true;
   el("mute").hidden = true;
+  if (!path.startsWith("/review/sign-in")) void signOutLink();
   const player = /^\/review\/sessions\/(\d+)$/.exec(path);
   if (player) {
     // The recording and the session's details are fetched while the player's code (three.js)
