@@ -64,7 +64,8 @@ export class TrainerDrawing {
     return new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
   }
 
-  draw(now: number, src: DrawSource, d: DrawInput): void {
+  /** Draws; returns whether the plots were redrawn this time (their cursors follow them). */
+  draw(now: number, src: DrawSource, d: DrawInput): boolean {
     const va = d.aids;
     const s = src.sample;
     this.hud.aids = va;
@@ -75,7 +76,8 @@ export class TrainerDrawing {
     const forcePlot = va.force_readout && va.depth;
     el("p-force").hidden = !forcePlot;
     el("p-force-off").hidden = forcePlot;
-    if (d.force || now - this.lastPlots > 100) {
+    const plotsNow = d.force || now - this.lastPlots > 100;
+    if (plotsNow) {
       this.lastPlots = now;
       this.part("plots", () => {
         this.plots?.update(src, va.layers_visible);
@@ -86,5 +88,6 @@ export class TrainerDrawing {
       this.lastSection = now;
       this.part("section", () => this.section.draw(s, src.spans, d.pose, { spine: src.spine, layers: va.layers_visible, trainer: d.trainer }));
     }
+    return plotsNow;
   }
 }

@@ -290,9 +290,10 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
       const gs = gr ? g.rec.liveSample(gr) : null;
       paths.push({ role: "ghost", positions: g.path, count: g.pathCount, shown: g.pathShown(t), needle: gs && gs.in_tissue ? { tip: gs.tip_mm, dir: gs.direction } : null });
     }
-    drawing.draw(now, state, { aids: ALL_AIDS, scene: { seeThrough: true, layers: true, labels: true, trail: false }, pose: state.pose, trainer: state.trainerDraw(), paths, force });
+    const plotted = drawing.draw(now, state, { aids: ALL_AIDS, scene: { seeThrough: true, layers: true, labels: true, trail: false }, pose: state.pose, trainer: state.trainerDraw(), paths, force });
     const s = state.sample;
-    plots?.setCursor(s ? { depth_mm: s.depth_mm, force_n: s.force.axial_n, t_s: t } : null);
+    // The cursors move with the curves they sit on (the plots redraw ten times a second).
+    if (plotted) plots?.setCursor(s ? { depth_mm: s.depth_mm, force_n: s.force.axial_n, t_s: t } : null);
     el("tl-cursor").style.left = `${(100 * t) / Math.max(duration, 1e-6)}%`;
     setAttr(tl, "aria-valuenow", t.toFixed(2));
     setText(el("pl-time"), `${t.toFixed(3)} s / ${duration.toFixed(1)} s`);
