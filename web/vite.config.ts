@@ -6,8 +6,9 @@ import { fileURLToPath } from "node:url";
 const target = process.env.TUOHY_URL ?? "http://127.0.0.1:8080";
 
 export default defineConfig({
-  base: "./",
-  // The 3D renderer's worker is an ES module (it imports three.js like the page does).
+  // Absolute asset URLs: the app is also served at nested paths (/review/sessions/7).
+  base: "/",
+  // The recording decoder's and the 3D renderer's workers share modules with the page: ES module workers.
   worker: { format: "es" },
   build: { outDir: "dist", emptyOutDir: true, target: "es2022", chunkSizeWarningLimit: 900 },
   server: {

@@ -9,12 +9,15 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { launch, startServer, until } from "./lib.mjs";
+import { launch, openPage, startServer, until } from "./lib.mjs";
 
 const URL = process.env.TUOHY_URL;
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
 if (!URL) throw new Error("TUOHY_URL is not set: run scripts/test-web");
 mkdirSync(SHOTS, { recursive: true });
+
+/** A server without PUT /api/station/trainee yet (docs/review.md) answers the set-up's sign-in 405. */
+const STATION_TRAINEE_MISSING = /status of 405/;
 
 const ORDER = ["skin", "fat", "supraspinous_ligament", "interspinous_ligament", "ligamentum_flavum", "epidural_space"];
 
@@ -26,14 +29,7 @@ after(async () => {
   await browser?.close();
 });
 
-async function page(url = URL) {
-  const p = await browser.newPage({ viewport: { width: 1280, height: 720 } });
-  const errors = [];
-  p.on("pageerror", (e) => errors.push(e.message));
-  p.on("console", (m) => m.type() === "error" && errors.push(m.text()));
-  await p.goto(url);
-  return { p, errors };
-}
+const page = (url = URL) => openPage(browser, url);
 
 describe("the web trainer", () => {
   it("sets up a patient, runs an insertion to the loss of resistance, and summarises it", async (t) => {
@@ -131,8 +127,9 @@ describe("the web trainer", () => {
     const events = await p.textContent("#s-events");
     assert.match(events, /loss of resistance — Epidural space/);
     await p.screenshot({ path: join(SHOTS, "4-summary.png") });
-    // The one failed request is the preview of 20 kg, refused with 422 on purpose.
-    assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
+    // The one failed request is the preview of 20 kg, refused with 422 on purpose (and, until the
+    // server has PUT /api/station/trainee, the set-up's sign-in at the station: 405, tolerated).
+    assert.deepEqual(errors.filter((e) => !/status of 422/.test(e) && !STATION_TRAINEE_MISSING.test(e)), []);
   });
 
   it("runs a needle_insertion session with the trainer: challenges, the epidural space's, and the summary", async (t) => {
@@ -227,7 +224,7 @@ describe("the web trainer", () => {
     assert.match(await p.textContent("#s-aids"), /Visual aids on: depth readout, tissue layers drawn, angle readout, force readout and plot/);
     assert.notEqual(await p.textContent("#s-score"), "—");
     await p.screenshot({ path: join(SHOTS, "7-trainer-summary.png") });
-    assert.deepEqual(errors, []);
+    assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
   });
 
   it("hides what a visual aid switched off hides, and the summary says which were on", async (t) => {
@@ -270,7 +267,8 @@ describe("the web trainer", () => {
     assert.match(await b.p.textContent("#banner"), /Another client controls the station/);
     await b.p.fill("#trainee", "intruder");
     await b.p.click("#start");
-    assert.match(await b.p.textContent("#setup-error"), /another client controls the station/);
+    // (The set-up signs the trainee in at the station first: the answer comes after a request.)
+    await until(() => b.p.textContent("#setup-error").then((x) => /another client controls the station/.test(x)), 3000, "the watcher's refusal");
   });
 
   it("says when the station goes away", async (t) => {

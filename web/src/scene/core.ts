@@ -21,6 +21,7 @@ import type { PatientView } from "../net/protocol";
 import type { Frame, SceneLayer } from "./layer";
 import { MarksLayer } from "./marks";
 import { NeedleLayer } from "./needle";
+import { PathLayer } from "./path";
 import { PatientLayer } from "./patient";
 import { patientFrame, postureEuler, presetPose, type CameraPreset, type Posture } from "./pose";
 import { SpineLayer } from "./spine";
@@ -68,7 +69,16 @@ export class SceneCore {
     this.scene.add(this.posture);
 
     this.trail = new TrailLayer();
-    this.layers = [new PatientLayer(this.clip, software), new SpineLayer(this.clip), new TissueLayer(this.clip), new NeedleLayer(), this.trail, new MarksLayer()];
+    this.layers = [
+      new PatientLayer(this.clip, software),
+      new SpineLayer(this.clip),
+      new TissueLayer(this.clip),
+      new NeedleLayer(),
+      this.trail,
+      new MarksLayer(),
+      new PathLayer("own", 0xffa657),
+      new PathLayer("ghost", 0xa5d6ff),
+    ];
     for (const l of this.layers) this.frame.add(l.object);
 
     this.site = new Mesh(new RingGeometry(3.5, 5, 32), new MeshBasicMaterial({ color: 0x58a6ff, transparent: true, opacity: 0.8, depthTest: false }));
@@ -94,6 +104,14 @@ export class SceneCore {
     for (const l of this.layers) l.rebuild?.(patient, spans, spine);
     this.site.position.set(0, spine.target_y_mm, 0.3);
     this.trail.clear();
+  }
+
+  /** Compiles the scene's shaders ahead of the first draw (without blocking, where it can). */
+  precompile(): Promise<void> {
+    return this.renderer.compileAsync(this.scene, this.camera).then(
+      () => undefined,
+      () => undefined,
+    );
   }
 
   /** Whether a layer animates by itself (the view then redraws now and then). */

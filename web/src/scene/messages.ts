@@ -3,7 +3,7 @@
 import type { LayerSpan, SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { CameraPose } from "./core";
-import type { Frame } from "./layer";
+import type { Frame, PathDraw } from "./layer";
 import type { CameraPreset, Posture } from "./pose";
 
 export type ToWorker =
@@ -11,10 +11,14 @@ export type ToWorker =
   | { kind: "posture"; posture: Posture }
   | { kind: "preset"; preset: CameraPreset }
   | { kind: "rebuild"; patient: PatientView | null; spans: readonly LayerSpan[]; spine: SpineGeometry }
-  | { kind: "draw"; frame: Frame; camera: CameraPose; width: number; height: number }
+  | { kind: "draw"; seq: number; frame: Frame; camera: CameraPose; width: number; height: number }
+  /** Points of a recorded path from `offset` (points); `reset` starts the path over. */
+  | { kind: "path"; role: PathDraw["role"]; reset: boolean; offset: number; points: Float32Array }
+  | { kind: "precompile" }
   | { kind: "dispose" };
 
 export type FromWorker =
   | { kind: "ready" }
-  | { kind: "drawn"; ms: number; animating: boolean }
+  | { kind: "drawn"; seq: number; ms: number; animating: boolean }
+  | { kind: "compiled" }
   | { kind: "error"; message: string };

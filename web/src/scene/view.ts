@@ -9,7 +9,7 @@ import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import { ObservedSize } from "../hud/size";
 import type { PatientView } from "../net/protocol";
 import { SceneCore, type CameraPose } from "./core";
-import type { Frame } from "./layer";
+import type { Frame, PathDraw } from "./layer";
 import type { FromWorker, ToWorker } from "./messages";
 import { presetPose, type CameraPreset, type Posture } from "./pose";
 
@@ -30,8 +30,10 @@ export interface ViewOptions {
 /** Where the drawing happens. */
 interface Renderer {
   readonly where: "worker" | "page";
-  send(m: Exclude<ToWorker, { kind: "init" | "draw" }>): void;
-  draw(f: Frame, camera: CameraPose, width: number, height: number): void;
+  send(m: Exclude<ToWorker, { kind: "init" | "draw" | "path" | "precompile" }>): void;
+  /** Draws; `done` runs once the draw is on the canvas (or replaced by a newer one). */
+  draw(f: Frame, camera: CameraPose, width: number, height: number, done: () => void): void;
+  precompile(): Promise<void>;
   animating(): boolean;
 }
 
@@ -49,6 +51,10 @@ export class SceneView {
   preset: CameraPreset = "trainee";
   /** Frames the renderer has finished drawing. */
   drawn = 0;
+  /** Draws asked for, and those finished: `whenDrawn` waits for the one asked for last. */
+  private asked = 0;
+  private finished = 0;
+  private waiters: { seq: number; resolve: () => void }[] = [];
 
   /** Whether WebGL runs on a software rasteriser (no GPU): the view then draws fewer pixels. */
   readonly software: boolean;
@@ -136,7 +142,27 @@ export class SceneView {
       near: c.near,
       far: c.far,
     };
-    this.renderer.draw(f, pose, this.width, this.height);
+    const seq = ++this.asked;
+    this.renderer.draw(f, pose, this.width, this.height, () => this.finish(seq));
+  }
+
+  private finish(seq: number): void {
+    this.finished = Math.max(this.finished, seq);
+    const due = this.waiters.filter((w) => w.seq <= this.finished);
+    if (!due.length) return;
+    this.waiters = this.waiters.filter((w) => w.seq > this.finished);
+    for (const w of due) w.resolve();
+  }
+
+  /** Resolves once the last frame asked for is on the canvas (at once when nothing is pending). */
+  whenDrawn(): Promise<void> {
+    if (this.finished >= this.asked) return Promise.resolve();
+    return new Promise((resolve) => this.waiters.push({ seq: this.asked, resolve }));
+  }
+
+  /** Compiles the scene's shaders ahead of the first draw (without blocking, where it can). */
+  precompile(): Promise<void> {
+    return this.renderer.precompile();
   }
 
   invalidate(): void {
@@ -159,7 +185,7 @@ class PageRenderer implements Renderer {
     private readonly options: ViewOptions,
   ) {}
 
-  send(m: Exclude<ToWorker, { kind: "init" | "draw" }>): void {
+  send(m: Exclude<ToWorker, { kind: "init" | "draw" | "path" | "precompile" }>): void {
     const core = this.core;
     if (!core) return;
     if (m.kind === "posture") core.setPosture(m.posture);
@@ -171,11 +197,17 @@ class PageRenderer implements Renderer {
     }
   }
 
-  draw(f: Frame, camera: CameraPose, width: number, height: number): void {
-    if (!this.core) return;
-    const t0 = performance.now();
-    this.core.draw(f, camera, width, height);
-    this.options.onDraw?.(performance.now() - t0);
+  draw(f: Frame, camera: CameraPose, width: number, height: number, done: () => void): void {
+    if (this.core) {
+      const t0 = performance.now();
+      this.core.draw(f, camera, width, height);
+      this.options.onDraw?.(performance.now() - t0);
+    }
+    done();
+  }
+
+  precompile(): Promise<void> {
+    return this.core?.precompile() ?? Promise.resolve();
   }
 
   animating(): boolean {
@@ -191,8 +223,13 @@ class WorkerRenderer implements Renderer {
   readonly where = "worker";
   private readonly worker: Worker;
   private busy = false;
-  private waiting: ToWorker | null = null;
+  private waiting: Extract<ToWorker, { kind: "draw" }> | null = null;
   private layerAnimates = false;
+  /** Each draw in flight or waiting, by its sequence number: its `done`. */
+  private readonly dones = new Map<number, () => void>();
+  private compiled: (() => void)[] = [];
+  /** Per recorded path: the page's buffer last seen, and how many of its points the worker has. */
+  private readonly paths = new Map<PathDraw["role"], { source: Float32Array; sent: number }>();
 
   constructor(canvas: HTMLCanvasElement, software: boolean, pixelRatio: number, options: ViewOptions) {
     const offscreen = canvas.transferControlToOffscreen();
@@ -203,11 +240,18 @@ class WorkerRenderer implements Renderer {
         this.busy = false;
         this.layerAnimates = m.animating;
         options.onDraw?.(m.ms);
+        for (const [seq, done] of this.dones) {
+          if (seq > m.seq) break;
+          this.dones.delete(seq);
+          done();
+        }
         if (this.waiting) {
           const next = this.waiting;
           this.waiting = null;
           this.post(next);
         }
+      } else if (m.kind === "compiled") {
+        for (const f of this.compiled.splice(0)) f();
       } else if (m.kind === "error") {
         options.onError?.(m.message);
       }
@@ -221,21 +265,52 @@ class WorkerRenderer implements Renderer {
     this.worker.postMessage(m, transfer);
   }
 
-  send(m: Exclude<ToWorker, { kind: "init" | "draw" }>): void {
+  send(m: Exclude<ToWorker, { kind: "init" | "draw" | "path" | "precompile" }>): void {
     this.post(m);
     if (m.kind === "dispose") this.worker.terminate();
   }
 
-  draw(frame: Frame, camera: CameraPose, width: number, height: number): void {
-    const m: ToWorker = { kind: "draw", frame, camera, width, height };
+  draw(frame: Frame, camera: CameraPose, width: number, height: number, done: () => void): void {
+    // A recorded path goes once, as it grows, not with every frame (ten minutes are 7 MB).
+    const paths = frame.paths?.map((p) => {
+      this.syncPath(p);
+      return { ...p, positions: NO_POINTS };
+    });
+    const seq = ++this.seq;
+    this.dones.set(seq, done);
+    const m = { kind: "draw" as const, seq, frame: { ...frame, paths }, camera, width, height };
     if (this.busy) this.waiting = m;
     else this.post(m);
+  }
+
+  private seq = 0;
+
+  private syncPath(p: PathDraw): void {
+    const known = this.paths.get(p.role);
+    const reset = !known || known.source !== p.positions;
+    // The page's buffer is replaced when it grows (its points kept) or for another recording:
+    // either way the worker starts the path over from what the new buffer holds.
+    const from = reset ? 0 : known.sent;
+    if (reset || p.count > from) {
+      const points = p.positions.slice(from * 3, p.count * 3);
+      this.worker.postMessage({ kind: "path", role: p.role, reset, offset: from, points } satisfies ToWorker, [points.buffer]);
+      this.paths.set(p.role, { source: p.positions, sent: p.count });
+    }
+  }
+
+  precompile(): Promise<void> {
+    return new Promise((resolve) => {
+      this.compiled.push(resolve);
+      this.post({ kind: "precompile" });
+    });
   }
 
   animating(): boolean {
     return this.layerAnimates;
   }
 }
+
+const NO_POINTS = new Float32Array(0);
 
 /** What the layers draw from a frame, as a string: equal keys draw the same picture. */
 export function frameKey(f: Frame): string {
@@ -245,6 +320,10 @@ export function frameKey(f: Frame): string {
   if (s) {
     k += `|${s.tip_mm[0]},${s.tip_mm[1]},${s.tip_mm[2]}|${s.direction[0]},${s.direction[1]},${s.direction[2]}`;
     k += `|${s.tool}|${+s.syringe_fitted}${+s.plunger_pressed}${+s.in_tissue}|${s.pressure_kpa}|${s.layer}|${s.stage}|${s.depth_mm}|${s.front_mm}`;
+  }
+  for (const p of f.paths ?? []) {
+    k += `|${p.role}${p.count},${p.shown}`;
+    if (p.needle) k += `,${p.needle.tip.join(",")},${p.needle.dir.join(",")}`;
   }
   const tr = f.track;
   if (tr) k += `|${tr.entry[0]},${tr.entry[1]},${tr.entry[2]}|${tr.dir[0]},${tr.dir[1]},${tr.dir[2]}`;

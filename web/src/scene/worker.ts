@@ -7,6 +7,24 @@ import { SceneCore } from "./core";
 import type { ToWorker, FromWorker } from "./messages";
 
 let core: SceneCore | null = null;
+/** The recorded paths' points, sent as they load (a draw names them by role, without them). */
+const paths = new Map<string, { points: Float32Array; count: number }>();
+
+function appendPath(role: string, reset: boolean, offset: number, points: Float32Array): void {
+  let p = paths.get(role);
+  if (!p || reset) {
+    p = { points: new Float32Array(Math.max(3 * 4096, points.length)), count: 0 };
+    paths.set(role, p);
+  }
+  const end = offset * 3 + points.length;
+  if (end > p.points.length) {
+    const grown = new Float32Array(Math.max(end, p.points.length * 2));
+    grown.set(p.points.subarray(0, p.count * 3));
+    p.points = grown;
+  }
+  p.points.set(points, offset * 3);
+  p.count = Math.max(p.count, end / 3);
+}
 const post = (m: FromWorker) => (self as unknown as Worker).postMessage(m);
 
 self.onmessage = (e: MessageEvent<ToWorker>) => {
@@ -28,11 +46,18 @@ self.onmessage = (e: MessageEvent<ToWorker>) => {
         return;
       case "draw": {
         if (!core) return;
+        for (const d of m.frame.paths ?? []) d.positions = paths.get(d.role)?.points ?? new Float32Array(0);
         const t0 = performance.now();
         core.draw(m.frame, m.camera, m.width, m.height);
-        post({ kind: "drawn", ms: performance.now() - t0, animating: core.animating() });
+        post({ kind: "drawn", seq: m.seq, ms: performance.now() - t0, animating: core.animating() });
         return;
       }
+      case "path":
+        appendPath(m.role, m.reset, m.offset, m.points);
+        return;
+      case "precompile":
+        void (core?.precompile() ?? Promise.resolve()).then(() => post({ kind: "compiled" }));
+        return;
       case "dispose":
         core?.dispose();
         core = null;

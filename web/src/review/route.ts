@@ -1,0 +1,44 @@
+//! The review routes (docs/review.md): `/review` the boards, `/review/trainees/{id}` a trainee's
+//! page, `/review/sessions` the list, `/review/sessions/{id}` the player, `/review/sign-in`. None of
+//! them opens the live socket: they read the HTTP API only.
+
+import { el, h } from "../hud/dom";
+
+/** For a signed-in instructor, their name and a sign-out in the bar. */
+async function signOutLink(): Promise<void> {
+  const { fetchMe, signOut } = await import("../net/api");
+  const me = await fetchMe().catch(() => null);
+  if (!me || me.kind !== "instructor") return;
+  const b = h("button", { type: "button", id: "sign-out" }, `Sign out (${me.instructor.name})`);
+  b.addEventListener("click", () => {
+    signOut()
+      .catch(() => null)
+      .finally(() => location.assign("/review/sign-in"));
+  });
+  el("nav").append(b);
+}
+
+export function start(): void {
+  const path = location.pathname.replace(/\/+$/, "");
+  for (const a of document.querySelectorAll<HTMLAnchorElement>("#nav a")) {
+    if (a.getAttribute("href") === path || (path.startsWith("/review/sessions") && a.getAttribute("href") === "/review/sessions")) a.setAttribute("aria-current", "page");
+  }
+  el("setup").hidden = true;
+  el("mute").hidden = true;
+  if (!path.startsWith("/review/sign-in")) void signOutLink();
+  const player = /^\/review\/sessions\/(\d+)$/.exec(path);
+  if (player) {
+    // The recording and the session's details are fetched while the player's code (three.js)
+    // loads and compiles: the first frame needs both.
+    performance.mark("tuohy:route");
+    const id = Number(player[1]);
+    const hooks = { progress: () => {} };
+    const loaded = import("../playback/loader").then((m) => m.openRecording(`/api/sessions/${id}/recording`, hooks));
+    const detail = import("../net/api").then((m) => m.fetchSession(id));
+    loaded.catch(() => {}); // said by the player
+    detail.catch(() => {});
+    void import("../playback/player").then((m) => m.startPlayer(id, { loaded, detail, hooks }));
+    return;
+  }
+  void import("./pages").then((m) => m.startPage(path));
+}
