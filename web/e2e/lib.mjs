@@ -1,7 +1,7 @@
 // Shared by the browser tests and the bench: Debian's chromium through playwright-core (never a
 // downloaded browser), and a tuohy server of our own when a test needs one.
 import { chromium } from "playwright-core";
-import { spawn } from "node:child_process";
+import { spawn, spawnSync } from "node:child_process";
 import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
 import { createServer } from "node:net";
 import { tmpdir } from "node:os";
@@ -25,20 +25,39 @@ export function freePort() {
   });
 }
 
-/** Starts `tuohy serve --device sim` on a free port with a temp data dir; resolves once healthy. */
-export async function startServer({ bin, config, webDir }) {
+/**
+ * Starts `tuohy serve --device sim` on a free port with a temp data dir; resolves once healthy.
+ * `instructors` are added first with `tuohy instructor add` (the password on stdin); `remote`
+ * also opens the remote review listener over TLS, with a self-signed certificate made by openssl.
+ */
+export async function startServer({ bin, config, webDir, instructors = [], remote = false }) {
   const port = await freePort();
   const dir = mkdtempSync(join(tmpdir(), "tuohy-e2e-"));
   const cfg = readFileSync(config, "utf8").replace(/^web_dir = .*$/m, `web_dir = "${webDir}"`);
   writeFileSync(join(dir, "tuohy.toml"), cfg);
-  const child = spawn(bin, ["serve", "--device", "sim", "--listen", `127.0.0.1:${port}`, "--data", dir, "--config", join(dir, "tuohy.toml")], { stdio: ["ignore", "ignore", "pipe"] });
+  for (const i of instructors) {
+    const r = spawnSync(bin, ["instructor", "add", i.name, ...i.cohorts.flatMap((c) => ["--cohort", c]), "--data", dir], { input: `${i.password}\n`, encoding: "utf8" });
+    if (r.status !== 0) throw new Error(`tuohy instructor add ${i.name}: ${r.stderr}`);
+  }
+  const args = ["serve", "--device", "sim", "--listen", `127.0.0.1:${port}`, "--data", dir, "--config", join(dir, "tuohy.toml")];
+  let remoteUrl = null;
+  if (remote) {
+    const cert = join(dir, "cert.pem");
+    const key = join(dir, "key.pem");
+    const r = spawnSync("openssl", ["req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-days", "1", "-subj", "/CN=localhost", "-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost", "-keyout", key, "-out", cert], { encoding: "utf8" });
+    if (r.status !== 0) throw new Error(`openssl: ${r.stderr}`);
+    const rport = await freePort();
+    args.push("--remote", `127.0.0.1:${rport}`, "--tls-cert", cert, "--tls-key", key);
+    remoteUrl = `https://127.0.0.1:${rport}`;
+  }
+  const child = spawn(bin, args, { stdio: ["ignore", "ignore", "pipe"] });
   let log = "";
   child.stderr.on("data", (d) => (log += d));
   const url = `http://127.0.0.1:${port}`;
   for (let i = 0; i < 100; i++) {
     if (child.exitCode !== null) throw new Error(`tuohy serve exited: ${log}`);
     try {
-      if ((await fetch(`${url}/api/health`)).ok) return { url, child, dir, stop: () => stop(child) };
+      if ((await fetch(`${url}/api/health`)).ok) return { url, remoteUrl, child, dir, stop: () => stop(child), log: () => log };
     } catch {
       /* not up yet */
     }

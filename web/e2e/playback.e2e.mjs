@@ -133,32 +133,4 @@ describe("the player", () => {
     await p.screenshot({ path: join(SHOTS, "12-player-share-link-ghost.png") });
     assert.deepEqual(errors, []);
   });
-
-  it("lets an instructor comment and mark a reference (the review API answered by the test)", async (t) => {
-    assert.ok(id, "the first test recorded a session");
-    const p = await ctx.newPage();
-    t.after(() => p.close());
-    const sent = [];
-    await p.route(/\/api\/(auth\/me|sessions\/\d+\/(comments|reference))$/, (route) => {
-      const u = new globalThis.URL(route.request().url());
-      if (u.pathname === "/api/auth/me") return route.fulfill({ json: { kind: "instructor", instructor: { id: 1, name: "dr who", cohorts: ["Year 1"] } } });
-      sent.push([route.request().method(), u.pathname, route.request().postDataJSON()]);
-      if (u.pathname.endsWith("/comments")) return route.fulfill({ status: 201, json: { id: 1, instructor: "dr who", text: route.request().postDataJSON().text, at_s: 1765300000 } });
-      return route.fulfill({ json: { reference: true } });
-    });
-    await p.goto(`${URL}/review/sessions/${id}`);
-    await until(() => p.evaluate(() => window.__tuohyPlayer?.ready), 10000, "the player's first frame");
-    await p.click("#pl-review summary");
-    await until(() => p.isVisible("#pl-comment-form"), 3000, "the instructor's comment box");
-    await p.fill("#pl-comment", "Good loss of resistance; check the angle earlier.");
-    await p.click("#pl-comment-add");
-    await until(() => p.textContent("#pl-comments").then((x) => /dr who, .*: Good loss of resistance/.test(x)), 3000, "the comment listed");
-    await p.check("#pl-reference");
-    await until(() => sent.length === 2, 3000, "the reference mark sent");
-    assert.deepEqual(sent.map(([m, path, body]) => [m, path.replace(/\d+/, "N"), body]), [
-      ["POST", "/api/sessions/N/comments", { text: "Good loss of resistance; check the angle earlier." }],
-      ["PUT", "/api/sessions/N/reference", { reference: true }],
-    ]);
-    await p.screenshot({ path: join(SHOTS, "16-player-comments.png") });
-  });
 });
