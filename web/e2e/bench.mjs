@@ -8,7 +8,7 @@
 import { readdirSync, readFileSync } from "node:fs";
 import { join } from "node:path";
 import { gzipSync } from "node:zlib";
-import { launch, until } from "./lib.mjs";
+import { insertToLossOfResistance, launch, until } from "./lib.mjs";
 
 const URL = process.env.TUOHY_URL;
 if (!URL) throw new Error("TUOHY_URL is not set: run scripts/bench-web");
@@ -27,17 +27,9 @@ async function insertion(browser, query) {
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
     await p.waitForTimeout(500);
-    await p.keyboard.press("1");
     const n0 = await p.evaluate(() => [window.__tuohyPerf.frames.length, window.__tuohyPerf.draws.length]);
     const t0 = Date.now();
-    await p.keyboard.down("Shift");
-    await p.keyboard.down("w");
-    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "interspinous_ligament"), 30000, "the interspinous ligament");
-    await p.keyboard.up("Shift");
-    await p.keyboard.down("2");
-    await until(async () => (await p.getAttribute("#gauge", "data-state")) === "lor" || (await p.getAttribute("#hud", "data-layer")) === "epidural_space", 40000, "the loss of resistance");
-    await p.keyboard.up("w");
-    await p.keyboard.up("2");
+    await insertToLossOfResistance(p, { holdMs: 0, ms: 40000 });
     const seconds = (Date.now() - t0) / 1000;
     const { frames, draws, totals, drawsIn } = await p.evaluate(([f, d]) => ({
       frames: window.__tuohyPerf.frames.slice(f),

@@ -76,6 +76,25 @@ function stop(child) {
   });
 }
 
+/**
+ * The scripted insertion of the tests and benches, with the trainer's keys: the syringe fitted,
+ * fast to the interspinous ligament, then slower with the plunger held until the loss of
+ * resistance (or the epidural space); the plunger held `holdMs` longer, then everything let go.
+ */
+export async function insertToLossOfResistance(p, { holdMs = 600, ms = 30000 } = {}) {
+  if ((await p.textContent("#g-syringe")).startsWith("not fitted")) await p.keyboard.press("1");
+  await until(() => p.textContent("#g-syringe").then((x) => x.startsWith("fitted")), 3000, "the syringe fitted");
+  await p.keyboard.down("Shift");
+  await p.keyboard.down("w");
+  await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "interspinous_ligament"), ms, "the interspinous ligament");
+  await p.keyboard.up("Shift");
+  await p.keyboard.down("2");
+  await until(async () => (await p.getAttribute("#hud", "data-layer")) === "epidural_space" || (await p.getAttribute("#gauge", "data-state")) === "lor", ms, "the loss of resistance");
+  await p.keyboard.up("w");
+  if (holdMs) await p.waitForTimeout(holdMs);
+  await p.keyboard.up("2");
+}
+
 /** Polls `f` every 20 ms until it returns something truthy, or fails after `ms` saying `what`. */
 export async function until(f, ms, what) {
   const end = Date.now() + ms;

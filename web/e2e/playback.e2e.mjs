@@ -7,7 +7,7 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { launch, openPage, until } from "./lib.mjs";
+import { insertToLossOfResistance, launch, openPage, until } from "./lib.mjs";
 
 const URL = process.env.TUOHY_URL;
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
@@ -43,17 +43,7 @@ async function recordInsertion(trainee) {
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
     await p.waitForTimeout(300);
-    if ((await p.textContent("#g-syringe")).startsWith("not fitted")) await p.keyboard.press("1");
-    await until(() => p.textContent("#g-syringe").then((x) => x.startsWith("fitted")), 3000, "the syringe fitted");
-    await p.keyboard.down("Shift");
-    await p.keyboard.down("w");
-    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "interspinous_ligament"), 20000, "the interspinous ligament");
-    await p.keyboard.up("Shift");
-    await p.keyboard.down("2");
-    await until(async () => (await p.getAttribute("#hud", "data-layer")) === "epidural_space" || (await p.getAttribute("#gauge", "data-state")) === "lor", 30000, "the epidural space");
-    await p.keyboard.up("w");
-    await p.waitForTimeout(600);
-    await p.keyboard.up("2");
+    await insertToLossOfResistance(p);
     await p.keyboard.press("Escape");
     await until(() => p.isVisible("#summary"), 5000, "the summary");
   } finally {
@@ -83,10 +73,11 @@ describe("the player", () => {
     await p.screenshot({ path: join(SHOTS, "9-player.png") });
 
     // The timeline marks the loss of resistance; a click there shows the epidural space.
-    const mark = await until(() => p.$("#tl-marks .mark[data-kind=loss_of_resistance]"), 5000, "the loss of resistance on the timeline");
+    await until(() => p.$("#tl-marks .mark[data-kind=loss_of_resistance]"), 5000, "the loss of resistance on the timeline");
     const kinds = await p.$$eval("#tl-marks .mark", (ms) => [...new Set(ms.map((m) => m.dataset.kind))]);
     assert.ok(kinds.includes("puncture") && kinds.includes("pressure_check"), `marks: ${kinds.join(", ")}`);
-    await mark.click();
+    // By its selector, not a handle: the marks are redrawn as the recording loads.
+    await p.locator("#tl-marks .mark[data-kind=loss_of_resistance]").first().click();
     await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "epidural_space"), 3000, "the HUD at the epidural space");
     assert.equal(await p.textContent("#h-tissue"), "Epidural space");
     const passed = await p.$$eval("#h-layers li[data-passed=true]", (lis) => lis.map((li) => li.dataset.layer));

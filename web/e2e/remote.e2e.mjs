@@ -11,7 +11,7 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { launch, openPage, startServer, until } from "./lib.mjs";
+import { insertToLossOfResistance, launch, openPage, startServer, until } from "./lib.mjs";
 
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
 mkdirSync(SHOTS, { recursive: true });
@@ -63,17 +63,7 @@ before(async () => {
     // ann, of Year 1: an insertion with the keys to the loss of resistance, the plunger held.
     annSession = await start("ann", "Year 1");
     await p.waitForTimeout(300);
-    if ((await p.textContent("#g-syringe")).startsWith("not fitted")) await p.keyboard.press("1");
-    await until(() => p.textContent("#g-syringe").then((x) => x.startsWith("fitted")), 3000, "the syringe fitted");
-    await p.keyboard.down("Shift");
-    await p.keyboard.down("w");
-    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "interspinous_ligament"), 20000, "the interspinous ligament");
-    await p.keyboard.up("Shift");
-    await p.keyboard.down("2");
-    await until(async () => (await p.getAttribute("#hud", "data-layer")) === "epidural_space" || (await p.getAttribute("#gauge", "data-state")) === "lor", 30000, "the epidural space");
-    await p.keyboard.up("w");
-    await p.waitForTimeout(600);
-    await p.keyboard.up("2");
+    await insertToLossOfResistance(p);
     await p.keyboard.press("Escape");
     await until(() => p.isVisible("#summary"), 8000, "the summary");
   } finally {
@@ -143,8 +133,9 @@ describe("remote review", () => {
     await until(() => p.$(`#rv-sessions a[href='/review/sessions/${annSession}']`), 8000, "ann's session in the list");
     assert.equal(await p.$(`#rv-sessions a[href='/review/sessions/${bobSession}']`), null, "bob's session is not listed");
     await p.click(`#rv-sessions a[href='/review/sessions/${annSession}']`);
-    const mark = await until(() => p.$("#tl-marks .mark[data-kind=loss_of_resistance]"), 15000, "the loss of resistance on the timeline");
-    await mark.click();
+    await until(() => p.$("#tl-marks .mark[data-kind=loss_of_resistance]"), 15000, "the loss of resistance on the timeline");
+    // By its selector, not a handle: the marks are redrawn as the recording loads.
+    await p.locator("#tl-marks .mark[data-kind=loss_of_resistance]").first().click();
     await until(() => p.textContent("#h-tissue").then((x) => x === "Epidural space"), 5000, "the HUD at the loss of resistance");
     // The 3D view has drawn that moment (in its worker).
     await p.evaluate(() => window.__tuohyScene.whenDrawn());
