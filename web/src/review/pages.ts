@@ -14,6 +14,13 @@ import { cusumLimits, safeNext } from "./cusum";
 const DIFFICULTIES = ["guided", "reduced", "unaided"] as const;
 
 const when = (s: number | null | undefined) => (s ? new Date(s * 1000).toLocaleString() : "—");
+/** The trend's time axis: the attempts' span, at least a day (one attempt alone spread uPlot's axis over years). */
+const timeRange = (xs: number[]): [number, number] => {
+  const min = Math.min(...xs);
+  const max = Math.max(...xs);
+  const pad = Math.max(0, 86400 - (max - min)) / 2 + (max - min) * 0.02;
+  return [min - pad, max + pad];
+};
 const sessionLink = (id: number, text = `session ${id}`) => h("a", { href: `/review/sessions/${id}` }, text);
 
 function field(label: string, input: HTMLElement): HTMLLabelElement {
@@ -177,7 +184,7 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     });
     const width = Math.max(320, page.clientWidth);
     const label = METRICS.find(([k]) => k === key)?.[1] ?? key;
-    charts.push(new uPlot({ width, height: 220, legend: { show: false }, scales: { x: { time: true } }, axes: [{ stroke: "#8b949e" }, { stroke: "#8b949e", label }], series: [{}, { stroke: "#58a6ff", width: 2, points: { show: true, size: 6 } }] }, [xs, ys as number[]], trend));
+    charts.push(new uPlot({ width, height: 220, legend: { show: false }, scales: { x: { time: true, auto: false, range: timeRange(xs) } }, axes: [{ stroke: "#8b949e" }, { stroke: "#8b949e", label }], series: [{}, { stroke: "#58a6ff", width: 2, points: { show: true, size: 6 } }] }, [xs, ys as number[]], trend));
     const c = d.cusum;
     // The server's limits; the page's own when it sends none.
     const own = cusumLimits(c);
