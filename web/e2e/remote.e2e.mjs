@@ -106,7 +106,8 @@ describe("remote review", () => {
     await until(() => p.textContent("#si-error").then((x) => /do not match/.test(x)), 5000, "the wrong password's message");
     await p.fill("#si-password", PASSWORD);
     await p.click("#si-submit");
-    await p.waitForURL(`${server.remoteUrl}/review`);
+    // Back to the board (which then writes its choices into the URL's query).
+    await p.waitForURL((u) => u.pathname === "/review");
     await until(() => p.$("#rv-board table"), 8000, "the board");
     const cookies = await remote.cookies(server.remoteUrl);
     const session = cookies.find((c) => c.name === "tuohy_session");

@@ -1,7 +1,7 @@
 //! The trainer screen's drawing, shared by the live trainer and the player: the HUD, the 3D view,
 //! the force-depth and pressure plots, the details panel and the cross-section, each from one
 //! source (the live store, or the player's state at its time) and at its own pace (the plots ten
-//! times a second, the section thirty, not both in one frame). It draws only: what to draw is the caller's.
+//! times a second, the HUD and the section thirty, one of them a frame). It draws only: what to draw is the caller's.
 
 import { el } from "./hud/dom";
 import { Hud, type HudSource } from "./hud/hud";
@@ -31,9 +31,15 @@ export interface DrawInput {
 
 type Part = (name: string, f: () => void) => void;
 
+/** The periodic redraws' periods, ms. */
+const HUD_MS = 33;
+const PLOTS_MS = 100;
+const SECTION_MS = 33;
+
 export class TrainerDrawing {
   private lastPlots = -Infinity;
   private lastSection = -Infinity;
+  private lastHud = -Infinity;
 
   constructor(
     readonly hud: Hud,
@@ -75,18 +81,25 @@ export class TrainerDrawing {
     const va = d.aids;
     const s = src.sample;
     this.hud.aids = va;
-    this.part("hud", () => this.hud.update(src));
     const f: Frame = { sample: s, spans: src.spans, track: d.pose, aids: d.scene, trainer: d.trainer, t: now / 1000, paths: d.paths };
     this.part("3d", () => this.view?.render(f));
     // The force-depth plot is the force readout, against depth: hidden when either aid is off.
     const forcePlot = va.force_readout && va.depth;
     el("p-force").hidden = !forcePlot;
     el("p-force-off").hidden = forcePlot;
-    // At most one of the periodic redraws per frame, the more overdue first (both for a seek):
-    // the plots and the cross-section in the same frame made most of the slow frames.
-    const plotsDue = now - this.lastPlots - 100;
-    const sectionDue = now - this.lastSection - 33;
-    const plotsNow = d.force || (plotsDue >= 0 && plotsDue >= sectionDue);
+    // At most one of the periodic redraws per frame, the most overdue first (all of them for a
+    // seek): the HUD's readouts and the cross-section 30 times a second, the plots and the details
+    // 10. Two or three in one frame made the slow frames; the 3D view draws in its own worker.
+    const hudDue = now - this.lastHud - HUD_MS;
+    const plotsDue = now - this.lastPlots - PLOTS_MS;
+    const sectionDue = now - this.lastSection - SECTION_MS;
+    const most = Math.max(hudDue, plotsDue, sectionDue);
+    const hudNow = d.force || (hudDue >= 0 && hudDue === most);
+    const plotsNow = d.force || (!hudNow && plotsDue >= 0 && plotsDue === most);
+    if (hudNow) {
+      this.lastHud = now;
+      this.part("hud", () => this.hud.update(src));
+    }
     if (plotsNow) {
       this.lastPlots = now;
       this.part("plots", () => {
@@ -94,7 +107,7 @@ export class TrainerDrawing {
         this.details.update(src, va);
       });
     }
-    if (d.force || (!plotsNow && sectionDue >= 0)) {
+    if (d.force || (!hudNow && !plotsNow && sectionDue >= 0)) {
       this.lastSection = now;
       this.part("section", () => this.section.draw(s, src.spans, d.pose, { spine: src.spine, layers: va.layers_visible, trainer: d.trainer }));
     }
