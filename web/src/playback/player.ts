@@ -85,7 +85,11 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
     f();
     firstParts[name] = (firstParts[name] ?? 0) + performance.now() - a;
   };
-  const drawing = TrainerDrawing.create(part);
+  // The player draws on the page's thread: a seek waits for its frame, and a frame queued behind
+  // the worker's draw of the loading path made seeks slower (scripts/bench-playback); the live
+  // trainer draws in the worker, where a frame's script time is what counts. ?render=worker
+  // tries the worker here too.
+  const drawing = TrainerDrawing.create(part, { worker: new URLSearchParams(location.search).get("render") === "worker" });
   const { view, plots } = drawing;
 
   performance.mark("tuohy:player-start");
