@@ -74,8 +74,12 @@ describe("the player", () => {
 
     // The timeline marks the loss of resistance; a click there shows the epidural space.
     await until(() => p.$("#tl-marks .mark[data-kind=loss_of_resistance]"), 5000, "the loss of resistance on the timeline");
-    const kinds = await p.$$eval("#tl-marks .mark", (ms) => [...new Set(ms.map((m) => m.dataset.kind))]);
-    assert.ok(kinds.includes("puncture") && kinds.includes("pressure_check"), `marks: ${kinds.join(", ")}`);
+    // The pressure checks are marked from the samples, as their chunks load (after the events).
+    let kinds = [];
+    await until(async () => {
+      kinds = await p.$$eval("#tl-marks .mark", (ms) => [...new Set(ms.map((m) => m.dataset.kind))]);
+      return kinds.includes("puncture") && kinds.includes("pressure_check");
+    }, 10000, "punctures and pressure checks on the timeline").catch((e) => assert.fail(`${e.message}; marks: ${kinds.join(", ")}`));
     // By its selector, not a handle: the marks are redrawn as the recording loads.
     await p.locator("#tl-marks .mark[data-kind=loss_of_resistance]").first().click();
     await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "epidural_space"), 3000, "the HUD at the epidural space");
