@@ -20,6 +20,7 @@ import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { Frame, SceneLayer } from "./layer";
 import { MarksLayer } from "./marks";
+import type { SceneCommand } from "./messages";
 import { NeedleLayer } from "./needle";
 import { PathLayer } from "./path";
 import { PatientLayer } from "./patient";
@@ -112,6 +113,13 @@ export class SceneCore {
       () => undefined,
       () => undefined,
     );
+  }
+
+  /** Applies a set-up message (the page's renderer and the worker's take the same ones). */
+  apply(m: SceneCommand): void {
+    if (m.kind === "posture") this.setPosture(m.posture);
+    else if (m.kind === "preset") this.setPreset(m.preset);
+    else this.rebuild(m.patient, m.spans, m.spine);
   }
 
   /** Whether a layer animates by itself (the view then redraws now and then). */

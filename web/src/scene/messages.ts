@@ -17,6 +17,9 @@ export type ToWorker =
   | { kind: "precompile" }
   | { kind: "dispose" };
 
+/** The messages that only set the scene up: `SceneCore.apply` takes them, on the page or in the worker. */
+export type SceneCommand = Extract<ToWorker, { kind: "posture" | "preset" | "rebuild" }>;
+
 export type FromWorker =
   | { kind: "ready" }
   | { kind: "drawn"; seq: number; ms: number; animating: boolean }

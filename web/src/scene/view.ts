@@ -10,7 +10,7 @@ import { ObservedSize } from "../hud/size";
 import type { PatientView } from "../net/protocol";
 import { SceneCore, type CameraPose } from "./core";
 import type { Frame, PathDraw } from "./layer";
-import type { FromWorker, ToWorker } from "./messages";
+import type { FromWorker, SceneCommand, ToWorker } from "./messages";
 import { presetPose, type CameraPreset, type Posture } from "./pose";
 
 export type { CameraPreset, Posture } from "./pose";
@@ -30,7 +30,7 @@ export interface ViewOptions {
 /** Where the drawing happens. */
 interface Renderer {
   readonly where: "worker" | "page";
-  send(m: Exclude<ToWorker, { kind: "init" | "draw" | "path" | "precompile" }>): void;
+  send(m: SceneCommand | { kind: "dispose" }): void;
   /** Draws; `done` runs once the draw is on the canvas (or replaced by a newer one). */
   draw(f: Frame, camera: CameraPose, width: number, height: number, done: () => void): void;
   precompile(): Promise<void>;
@@ -185,14 +185,10 @@ class PageRenderer implements Renderer {
     private readonly options: ViewOptions,
   ) {}
 
-  send(m: Exclude<ToWorker, { kind: "init" | "draw" | "path" | "precompile" }>): void {
-    const core = this.core;
-    if (!core) return;
-    if (m.kind === "posture") core.setPosture(m.posture);
-    else if (m.kind === "preset") core.setPreset(m.preset);
-    else if (m.kind === "rebuild") core.rebuild(m.patient, m.spans, m.spine);
+  send(m: SceneCommand | { kind: "dispose" }): void {
+    if (m.kind !== "dispose") this.core?.apply(m);
     else {
-      core.dispose();
+      this.core?.dispose();
       this.core = null;
     }
   }
@@ -265,7 +261,7 @@ class WorkerRenderer implements Renderer {
     this.worker.postMessage(m, transfer);
   }
 
-  send(m: Exclude<ToWorker, { kind: "init" | "draw" | "path" | "precompile" }>): void {
+  send(m: SceneCommand | { kind: "dispose" }): void {
     this.post(m);
     if (m.kind === "dispose") this.worker.terminate();
   }

@@ -36,13 +36,9 @@ self.onmessage = (e: MessageEvent<ToWorker>) => {
         post({ kind: "ready" });
         return;
       case "posture":
-        core?.setPosture(m.posture);
-        return;
       case "preset":
-        core?.setPreset(m.preset);
-        return;
       case "rebuild":
-        core?.rebuild(m.patient, m.spans, m.spine);
+        core?.apply(m);
         return;
       case "draw": {
         if (!core) return;
