@@ -5,6 +5,7 @@
 //! force and a flag). Parameter files are parsed from text by [`params`]; the program reads them.
 
 pub mod angles;
+pub mod bone;
 pub mod curve;
 pub mod model;
 pub mod needle;
@@ -12,6 +13,7 @@ pub mod params;
 pub mod patient;
 pub mod pressure;
 pub mod profile;
+pub mod spine;
 
 pub use angles::NeedleAngles;
 pub use model::{

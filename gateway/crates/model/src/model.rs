@@ -26,11 +26,13 @@
 use nalgebra::Vector3;
 
 use crate::angles::NeedleAngles;
+use crate::bone::BoneProxy;
 use crate::needle::{Bending, Needle};
 use crate::params::{Params, PressureDynamics, Properties, Tuning};
 use crate::patient::ScaledStack;
 use crate::pressure::{FalseLor, Gauge, SessionPressures};
 use crate::profile::{Cursor, Naming, Profile, Stage, Transition};
+use crate::spine::Spine;
 
 /// The influence of each tissue property on its force term, each in 0..1 (section 6.1's sliders).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -285,7 +287,14 @@ pub struct ModelOutput {
     pub restriction_n: Vector3<f64>,
     /// Friction of the tip on the skin before puncture, N.
     pub skin_friction_n: Vector3<f64>,
-    /// The total force of the tissue on the needle, N, in the patient frame.
+    /// Bone's force on the needle: the proxy's spring and the impact transient, N (zero off bone).
+    pub bone_n: Vector3<f64>,
+    /// The piece of bone the needle's tip rests on (an index into the spine's pieces), if any.
+    pub bone_piece: Option<usize>,
+    /// The needle's tip as drawn and as the tissue is cut: the device's tip, or where bone stops
+    /// it (the proxy), mm.
+    pub tip_mm: Vector3<f64>,
+    /// The total force of the tissue and bone on the needle, N, in the patient frame.
     pub force_n: Vector3<f64>,
     /// The saline pressure the tissue at the tip opposes, kPa.
     pub tissue_pressure_kpa: f64,
@@ -395,6 +404,9 @@ pub struct Model {
     /// Whether the tip was outside the skin at the last valid tick: a track begins only when it
     /// crosses in.
     tip_above_skin: bool,
+    /// The spine's bone, where the session has one, and the proxy that stops on it.
+    spine: Option<Spine>,
+    bone: BoneProxy,
 }
 
 impl Model {
@@ -445,6 +457,8 @@ impl Model {
             gauge: Gauge::default(),
             track: None,
             tip_above_skin: false,
+            spine: None,
+            bone: BoneProxy::default(),
         };
         model.lay_out_friction();
         Ok(model)
@@ -458,6 +472,18 @@ impl Model {
     ) -> Result<Self, TrainingError> {
         let profile = Profile::training(params, &stack)?;
         Ok(Self::new(params, profile, stack, config)?)
+    }
+
+    /// The same model with the spine's bone felt wherever the needle meets it (section "The needle
+    /// in three dimensions" of the README): a proxy holds the tip on the bone's surface.
+    pub fn with_spine(mut self, spine: Spine) -> Self {
+        self.spine = Some(spine);
+        self
+    }
+
+    /// The spine, where the model has one.
+    pub fn spine(&self) -> Option<&Spine> {
+        self.spine.as_ref()
     }
 
     /// Changes the sliders between ticks (no allocation).
@@ -550,6 +576,7 @@ impl Model {
         if !valid {
             return ModelOutput {
                 t_s: self.t_s,
+                tip_mm: input.tip_mm,
                 flags: Flags(Flags::INVALID_INPUT),
                 pressure_kpa: self.gauge.kpa,
                 ..ModelOutput::default()
@@ -557,12 +584,40 @@ impl Model {
         }
         self.t_s += input.dt_s;
         let direction = input.direction.normalize();
+        let mut events = 0u32;
+        // Bone first: where it stops the tip, the tissue is cut at the proxy, not the device.
+        let mut bone_n = Vector3::zeros();
+        let mut bone_piece = None;
+        let bone_input;
+        let input = match &self.spine {
+            Some(spine) => {
+                let k =
+                    self.config.max_stable_stiffness_n_per_mm * spine.tuning().stiffness_fraction;
+                let b = self
+                    .bone
+                    .step(spine, &input.tip_mm, &input.velocity_mm_s, k, self.t_s);
+                if b.impact {
+                    events |= Events::BONE_CONTACT;
+                }
+                bone_n = b.spring_n + b.transient_n;
+                bone_piece = b.piece;
+                bone_input = ModelInput {
+                    tip_mm: b.proxy_mm,
+                    ..*input
+                };
+                &bone_input
+            }
+            None => input,
+        };
         let mut out = ModelOutput {
             t_s: self.t_s,
             direction,
+            tip_mm: input.tip_mm,
+            bone_n,
+            bone_piece,
+            force_n: bone_n,
             ..ModelOutput::default()
         };
-        let mut events = 0u32;
         let was_above = std::mem::replace(&mut self.tip_above_skin, input.tip_mm.z > 0.0);
 
         // A track begins when the tip crosses the skin from outside, with the needle pointing
@@ -585,6 +640,7 @@ impl Model {
                 0.0,
             );
             out.pressure_kpa = self.gauge.kpa;
+            out.events = Events(events);
             return out;
         };
         let raw_depth_mm = (input.tip_mm - track.entry_mm).dot(&track.axis);
@@ -790,10 +846,11 @@ impl Model {
             tissue_kpa,
         );
 
-        let mut force_n = -track.axis * force.axial_n + restriction + skin_friction;
+        let mut force_n = -track.axis * force.axial_n + restriction + skin_friction + bone_n;
         let mut flags = 0u32;
         if !(force_n.iter().all(|v| v.is_finite()) && force.axial_n.is_finite()) {
             force_n = Vector3::zeros();
+            out.bone_n = Vector3::zeros();
             restriction = Vector3::zeros();
             skin_friction = Vector3::zeros();
             force = ForceComponents::default();

@@ -21,7 +21,7 @@ pub struct ParamError {
 }
 
 impl ParamError {
-    fn new(file: &str, field: impl Into<String>, problem: impl Into<String>) -> Self {
+    pub(crate) fn new(file: &str, field: impl Into<String>, problem: impl Into<String>) -> Self {
         Self {
             file: file.to_owned(),
             field: field.into(),
@@ -536,6 +536,9 @@ pub struct Params {
     pub needles: NeedleFile,
     /// Our mapping and tuning.
     pub training: TrainingFile,
+    /// The lumbar spine's bones (`anatomy/lumbar-spine.toml`); absent in a recording made before
+    /// the spine existed, which then replays without bone as it was recorded.
+    pub spine: Option<crate::spine::SpineFile>,
     /// Every file's name and text as it was parsed, so that a recording can carry them.
     pub files: Vec<(String, String)>,
 }
@@ -557,6 +560,8 @@ pub struct Sources<'a> {
     pub needles: (&'a str, &'a str),
     /// training.toml
     pub training: (&'a str, &'a str),
+    /// anatomy/lumbar-spine.toml, where there is one.
+    pub spine: Option<(&'a str, &'a str)>,
 }
 
 macro_rules! embedded {
@@ -579,12 +584,13 @@ impl Sources<'static> {
             properties: embedded!("tissues/properties-table18.toml"),
             needles: embedded!("needles/bending-table7.toml"),
             training: embedded!("tissues/training.toml"),
+            spine: Some(embedded!("anatomy/lumbar-spine.toml")),
         }
     }
 }
 
 /// The parameter files' paths under `assets/`, as [`Sources`] names them.
-pub const ASSET_FILES: [&str; 7] = [
+pub const ASSET_FILES: [&str; 8] = [
     "tissues/holton2001.toml",
     "tissues/okamura2004-bovine-liver.toml",
     "tissues/lumbar-stack.toml",
@@ -592,7 +598,12 @@ pub const ASSET_FILES: [&str; 7] = [
     "tissues/properties-table18.toml",
     "needles/bending-table7.toml",
     "tissues/training.toml",
+    "anatomy/lumbar-spine.toml",
 ];
+
+/// How many of [`ASSET_FILES`] a recording made before the spine existed carries: all but the
+/// last.
+pub const ASSET_FILES_BEFORE_SPINE: usize = 7;
 
 impl Params {
     /// The repository's own parameter files, embedded at compile time.
@@ -604,12 +615,13 @@ impl Params {
     /// Parses the files as [`Params::files`] holds them (a recording carries them so): the seven
     /// files in [`ASSET_FILES`]' order, each with the name it was read by.
     pub fn from_files(files: &[(String, String)]) -> Result<Self, ParamError> {
-        if files.len() != ASSET_FILES.len() {
+        if files.len() != ASSET_FILES.len() && files.len() != ASSET_FILES_BEFORE_SPINE {
             return Err(ParamError::new(
                 "parameter files",
                 "files",
                 format!(
-                    "{} files where {} are needed ({})",
+                    "{} files where {} are needed ({}; the last one is absent from recordings \
+                     made before the spine existed)",
                     files.len(),
                     ASSET_FILES.len(),
                     ASSET_FILES.join(", ")
@@ -625,6 +637,7 @@ impl Params {
             properties: t(4),
             needles: t(5),
             training: t(6),
+            spine: (files.len() > ASSET_FILES_BEFORE_SPINE).then(|| t(7)),
         })
     }
 
@@ -685,6 +698,10 @@ impl Params {
 
         let training: TrainingFile = parse_toml(src.training)?;
         validate_training(src.training.0, &training, &holton, &stack)?;
+        let spine = src
+            .spine
+            .map(|(file, text)| crate::spine::SpineFile::parse(file, text))
+            .transpose()?;
 
         Ok(Self {
             holton,
@@ -694,6 +711,7 @@ impl Params {
             properties,
             needles,
             training,
+            spine,
             files: [
                 src.holton,
                 src.okamura,
@@ -704,6 +722,7 @@ impl Params {
                 src.training,
             ]
             .iter()
+            .chain(src.spine.iter())
             .map(|(name, text)| ((*name).to_owned(), (*text).to_owned()))
             .collect(),
         })
@@ -927,7 +946,7 @@ fn in_stack_order<T>(
     Ok(ordered)
 }
 
-fn parse_toml<T: DeserializeOwned>((file, text): (&str, &str)) -> Result<T, ParamError> {
+pub(crate) fn parse_toml<T: DeserializeOwned>((file, text): (&str, &str)) -> Result<T, ParamError> {
     let value: toml::Table = toml::from_str(text).map_err(|e| {
         let at = e
             .span()

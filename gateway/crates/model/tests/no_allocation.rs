@@ -67,4 +67,33 @@ fn a_full_insertion_withdrawal_and_reentry_allocates_nothing() {
         0,
         "allocations during {n} ticks"
     );
+
+    // With the spine: ticks that cast against bone, strike it, slide on it and leave it.
+    let p = common::params();
+    let stack = m.stack().clone();
+    let spine = tuohy_model::spine::Spine::build(p.spine.as_ref().unwrap(), &stack, 0.5).unwrap();
+    let mut m = common::trainer(3, false).with_spine(spine);
+    WATCHING.store(true, Ordering::SeqCst);
+    let mut contacts = 0;
+    for (x, depth) in [(0.0, 40.0), (9.0, 60.0), (0.0, -1.0)] {
+        for i in 0..4000 {
+            let f = f64::from(i) / 4000.0;
+            let input = tuohy_model::ModelInput {
+                dt_s: common::DT_S,
+                tip_mm: nalgebra::Vector3::new(x * (1.0 - f) + 2.0 * f, 0.0, -depth * f),
+                direction: nalgebra::Vector3::new(0.0, 0.0, -1.0),
+                velocity_mm_s: nalgebra::Vector3::new(0.0, 0.0, -depth / 4.0),
+                syringe_fitted: false,
+                plunger_pressed: false,
+            };
+            contacts += usize::from(m.step(&input).bone_piece.is_some());
+        }
+    }
+    WATCHING.store(false, Ordering::SeqCst);
+    assert!(contacts > 1000, "{contacts} ticks on bone");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations with the spine"
+    );
 }

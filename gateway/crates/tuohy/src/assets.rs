@@ -59,6 +59,7 @@ pub fn load(dir: Option<&Path>) -> anyhow::Result<Params> {
         properties: t(4),
         needles: t(5),
         training: t(6),
+        spine: Some(t(7)),
     };
     Ok(Params::parse(&sources)?)
 }

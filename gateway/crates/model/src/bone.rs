@@ -1,0 +1,257 @@
+//! Bone as a constraint: a proxy (god-object, Zilles and Salisbury 1995; as CHAI3D's
+//! finger-proxy) that follows the device's tip through soft tissue and stops on the spine's bone,
+//! a spring from the proxy to the device's tip at the device's own stable stiffness, friction on
+//! the surface (so a needle can be walked off a lamina), and an impact transient scaled by the
+//! impact speed (event-based haptics, Kuchenbecker et al. 2006) so that the contact reads as bone.
+//!
+//! Everything drawn and everything the tissue model sees uses the proxy's tip: it never lies
+//! inside bone. One step allocates nothing and never fails.
+
+use nalgebra::Vector3;
+
+use crate::spine::Spine;
+
+/// How far outside the surface the proxy rests, mm (so that the next cast starts outside).
+const SURFACE_OFFSET_MM: f64 = 1e-4;
+/// Constraint passes per step: a plane, an edge, a corner.
+const MAX_CONSTRAINTS: usize = 3;
+/// Transients end after this many decay times.
+const TRANSIENT_SPAN: f64 = 5.0;
+
+/// The contact the proxy is in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Contact {
+    piece: usize,
+    normal: Vector3<f64>,
+    sticking: bool,
+}
+
+/// An impact transient under way.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Transient {
+    started_s: f64,
+    amplitude_n: f64,
+    normal: Vector3<f64>,
+}
+
+/// One step's result.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BoneStep {
+    /// The proxy's tip: where the needle's tip is drawn and where the tissue is cut, mm.
+    pub proxy_mm: Vector3<f64>,
+    /// The spring from the proxy to the device's tip, N (zero when they coincide).
+    pub spring_n: Vector3<f64>,
+    /// The impact transient's force this tick, N.
+    pub transient_n: Vector3<f64>,
+    /// The piece of bone the proxy rests on, if any.
+    pub piece: Option<usize>,
+    /// Whether this tick began a contact.
+    pub impact: bool,
+}
+
+/// The proxy's state between ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoneProxy {
+    proxy_mm: Vector3<f64>,
+    started: bool,
+    contact: Option<Contact>,
+    transient: Option<Transient>,
+}
+
+impl Default for BoneProxy {
+    fn default() -> Self {
+        Self {
+            proxy_mm: Vector3::zeros(),
+            started: false,
+            contact: None,
+            transient: None,
+        }
+    }
+}
+
+/// `target` moved onto the planes (through `point`, with outward `normal`) it lies behind, in
+/// turn: the nearest point to it on the constraints met so far (exact for one plane and for two
+/// planes meeting along an edge).
+fn constrain(target: Vector3<f64>, planes: &[(Vector3<f64>, Vector3<f64>)]) -> Vector3<f64> {
+    match planes {
+        [] => target,
+        [(p, n)] => target - n * (target - p).dot(n).min(0.0),
+        [(p1, n1), (p2, n2), ..] => {
+            let one = target - n1 * (target - p1).dot(n1).min(0.0);
+            if (one - p2).dot(n2) >= 0.0 {
+                return one;
+            }
+            let edge = n1.cross(n2);
+            if edge.norm() < 1e-9 || planes.len() > 2 {
+                return *p2; // parallel planes or a corner: stay
+            }
+            // A point on the planes' common line, then the one on it nearest the target.
+            let (d1, d2) = (n1.dot(p1), n2.dot(p2));
+            let on_line = (n2.cross(&edge) * d1 + edge.cross(n1) * d2) / edge.norm_squared();
+            let e = edge.normalize();
+            on_line + e * (target - on_line).dot(&e)
+        }
+    }
+}
+
+impl BoneProxy {
+    /// Whether the proxy rests on bone.
+    pub fn in_contact(&self) -> bool {
+        self.contact.is_some()
+    }
+
+    /// One tick: the device's tip is at `goal_mm` moving at `velocity_mm_s`; `stiffness` is the
+    /// proxy spring's, N/mm; `t_s` the model's time. Allocation-free.
+    pub fn step(
+        &mut self,
+        spine: &Spine,
+        goal_mm: &Vector3<f64>,
+        velocity_mm_s: &Vector3<f64>,
+        stiffness_n_per_mm: f64,
+        t_s: f64,
+    ) -> BoneStep {
+        let tuning = spine.tuning();
+        if !self.started {
+            self.started = true;
+            self.proxy_mm = *goal_mm;
+        }
+        let prev = self.proxy_mm;
+        // A proxy found inside bone (the first tick put it there) steps out to the surface.
+        let mut q = prev;
+        if let Some(piece) = spine.piece_at(&q) {
+            let (surface, normal) = spine.nearest_surface(&q, piece);
+            q = surface + normal * SURFACE_OFFSET_MM;
+        }
+
+        // The frictionless proxy: towards the goal, stopping on bone and sliding along it.
+        let mut planes = [(Vector3::zeros(), Vector3::zeros()); MAX_CONSTRAINTS];
+        let mut count = 0;
+        let mut piece = None;
+        let mut target = *goal_mm;
+        for _ in 0..MAX_CONSTRAINTS {
+            match spine.cast_segment(&q, &target) {
+                None => {
+                    q = target;
+                    break;
+                }
+                Some(hit) => {
+                    q = hit.point_mm + hit.normal * SURFACE_OFFSET_MM;
+                    // The constraint plane lies at the proxy's resting offset, so that the
+                    // target projected onto it stays outside the bone too.
+                    planes[count] = (hit.point_mm + hit.normal * SURFACE_OFFSET_MM, hit.normal);
+                    count += 1;
+                    piece = Some(hit.piece);
+                    target = constrain(*goal_mm, &planes[..count]);
+                    if (target - q).norm() < 1e-9 {
+                        break;
+                    }
+                }
+            }
+        }
+        // Still touching the surface it rested on, with the goal behind it: in contact.
+        if piece.is_none()
+            && let Some(c) = self.contact
+            && (goal_mm - q).dot(&c.normal) < 0.0
+        {
+            piece = Some(c.piece);
+            planes[0] = (q, c.normal);
+        }
+
+        let mut impact = false;
+        match (piece, self.contact) {
+            (Some(p), Some(c)) => {
+                // Friction at the previous proxy: stick while the spring's tangential pull stays
+                // inside the cone, else slide so that it lies on the sliding cone's edge.
+                let n = planes[0].1;
+                let off = goal_mm - prev;
+                let depth = (-off.dot(&n)).max(0.0);
+                let tangential = off + n * depth;
+                let pull = tangential.norm();
+                let mu = if c.sticking {
+                    tuning.static_friction
+                } else {
+                    tuning.dynamic_friction
+                };
+                let sticking = pull <= mu * depth;
+                if sticking {
+                    q = prev;
+                } else if pull > 1e-12 {
+                    let slide = pull - tuning.dynamic_friction * depth;
+                    let free = (q - prev).norm();
+                    let step = slide.clamp(0.0, free);
+                    let aim = prev + tangential * (step / pull);
+                    q = match spine.cast_segment(&prev, &aim) {
+                        Some(hit) => hit.point_mm + hit.normal * SURFACE_OFFSET_MM,
+                        None => aim,
+                    };
+                }
+                self.contact = Some(Contact {
+                    piece: p,
+                    normal: n,
+                    sticking,
+                });
+            }
+            (Some(p), None) => {
+                let n = planes[0].1;
+                impact = true;
+                let speed = (-velocity_mm_s.dot(&n)).max(0.0);
+                let amplitude_n = (tuning.transient_n_s_per_mm * speed).min(tuning.transient_max_n);
+                if amplitude_n > 0.0 {
+                    self.transient = Some(Transient {
+                        started_s: t_s,
+                        amplitude_n,
+                        normal: n,
+                    });
+                }
+                self.contact = Some(Contact {
+                    piece: p,
+                    normal: n,
+                    sticking: true,
+                });
+            }
+            (None, _) => {
+                self.contact = None;
+                // Free: catch up with the device, but never change the spring's force by more than
+                // the release step in one tick (a needle slipping off bone lets go over a few).
+                let lag_now = (prev - goal_mm).norm();
+                let max_step = tuning.release_step_n / stiffness_n_per_mm.max(1e-9);
+                if lag_now > max_step {
+                    let d = q - prev;
+                    let len = d.norm();
+                    if len > max_step {
+                        q = prev + d * (max_step / len);
+                    }
+                }
+            }
+        }
+        // The last word: the proxy never ends a tick inside bone. Where the constraints above
+        // left it in a piece (at a concave corner between two pieces, within rounding of both
+        // surfaces), it stays where it was, which was outside.
+        if spine.piece_at(&q).is_some() && spine.piece_at(&prev).is_none() {
+            q = prev;
+        }
+        self.proxy_mm = q;
+
+        let transient_n = match self.transient {
+            Some(tr) => {
+                let age = t_s - tr.started_s;
+                let tau = tuning.transient_decay_ms * 1e-3;
+                if (0.0..TRANSIENT_SPAN * tau).contains(&age) {
+                    let w = std::f64::consts::TAU * tuning.transient_hz;
+                    tr.normal * (tr.amplitude_n * (-age / tau).exp() * (w * age).sin())
+                } else {
+                    self.transient = None;
+                    Vector3::zeros()
+                }
+            }
+            None => Vector3::zeros(),
+        };
+        BoneStep {
+            proxy_mm: q,
+            spring_n: (q - goal_mm) * stiffness_n_per_mm,
+            transient_n,
+            piece: self.contact.map(|c| c.piece),
+            impact,
+        }
+    }
+}
