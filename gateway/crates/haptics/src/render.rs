@@ -1,18 +1,18 @@
 //! From the model's force to the device's: the mapping into the device's range, and the safety
 //! layer that decides how much of it reaches the hand.
 //!
-//! The mapping. The model reaches 12 N at the flavum and 50 N on bone; a Touch renders about
-//! 3.3 N peak and under 1 N continuously. The axial force is compressed by a smooth saturating
-//! curve, `rendered = peak * (1 - exp(-|f| / knee))` with the model force's sign, where `peak` is
-//! 90 % of the device's nominal maximum and `knee` 6 N. The curve is monotone, so every pop
-//! (a fall of the model force) is a fall of the rendered force and the order of the tissues'
-//! resistances is kept; its slope at zero is `peak / knee` (0.5 on a Touch, near the 0.32 linear
-//! factor of Davidor et al. 2023 but with more room for the small forces), and it flattens only
-//! above the flavum's 12 N, where bone must feel like a wall rather than a number. On a Touch the
-//! flavum's 12.1 N renders as 2.6 N and the epidural space's 2.4 N as 1.0 N: the loss of
-//! resistance keeps a 62 % drop. The lateral forces (the restriction spring, skin friction) are
-//! already within the device's stiffness and pass through. The total is then limited to the
-//! device's nominal maximum, derated towards its continuous maximum as its motors warm.
+//! The mapping. The model reaches 12.1 N at the flavum; a Touch renders about 3.3 N peak and under
+//! 1 N continuously. The axial force is scaled linearly, `rendered = gain * f` with `gain` set so
+//! that the training profile's largest force short of bone (the flavum's puncture, 12.133 N, table
+//! 12's MSf) renders at 90 % of the device's nominal maximum: 0.245 on a Touch, near the 0.32 of
+//! Davidor et al. 2023. A linear map keeps every relative change of the model's force exactly:
+//! each pop, the rise from the interspinous ligament to the flavum (+62 %), the loss of resistance,
+//! the dura's click (a force JND is 7-10 %, and a saturating curve had squeezed the flavum's rise
+//! to +22 %). Bone is not a force of this curve: the model's bone proxy pulls the needle back with
+//! a spring at the device's own stable stiffness, passed through as it is with the lateral forces
+//! (the restriction spring, skin friction), so bone reaches the device's maximum however hard the
+//! hand pushes. The total is then limited to the device's nominal maximum, derated towards its
+//! continuous maximum as its motors warm.
 //!
 //! The safety layer. The force ramps in over `ramp_ns` at start and after every fault; a fault
 //! (a non-finite force, a device force error, a streak of late ticks, a panic, disarming) gives
@@ -26,19 +26,18 @@ use crate::device::DeviceFacts;
 /// The model-to-device force mapping.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ForceMap {
-    /// The axial curve's asymptote, N.
-    pub peak_n: f64,
-    /// The model force at which the curve reaches 63 % of its peak, N.
-    pub knee_n: f64,
+    /// Rendered newtons per model newton along the needle.
+    pub gain: f64,
     /// The device's nominal maximum: never exceeded, N.
     pub max_n: f64,
     /// The device's continuous maximum, the limit once its motors are hot, N.
     pub continuous_n: f64,
 }
 
-/// The axial curve's knee, N of model force.
-pub const KNEE_N: f64 = 6.0;
-/// The axial curve's peak as a fraction of the device's nominal maximum.
+/// The model force the gain is set by: the training profile's largest short of bone (the
+/// flavum's puncture, table 12's MSf), N.
+pub const REFERENCE_FORCE_N: f64 = 12.133;
+/// The fraction of the device's nominal maximum [`REFERENCE_FORCE_N`] renders at.
 pub const PEAK_FRACTION: f64 = 0.9;
 /// Motor temperature (0..1) at which derating begins, and at which it reaches the continuous limit.
 pub const DERATE_FROM: f64 = 0.5;
@@ -52,8 +51,7 @@ impl ForceMap {
         let sane = |v: f64| if v.is_finite() { v.max(0.0) } else { 0.0 };
         let max_n = sane(facts.nominal_max_force_n);
         Self {
-            peak_n: PEAK_FRACTION * max_n,
-            knee_n: KNEE_N,
+            gain: PEAK_FRACTION * max_n / REFERENCE_FORCE_N,
             max_n,
             continuous_n: sane(facts.max_continuous_force_n).min(max_n),
         }
@@ -61,7 +59,7 @@ impl ForceMap {
 
     /// The rendered axial force for a model axial force (same sign).
     pub fn axial_n(&self, model_n: f64) -> f64 {
-        model_n.signum() * self.peak_n * (1.0 - (-model_n.abs() / self.knee_n).exp())
+        self.gain * model_n
     }
 
     /// The force limit at this motor temperature.
@@ -266,16 +264,16 @@ mod tests {
     }
 
     #[test]
-    fn the_mapping_keeps_pops_and_the_loss_of_resistance() {
+    fn the_mapping_keeps_every_relative_change_and_the_flavum_under_the_maximum() {
         let m = ForceMap::for_device(&touch());
         let flavum = m.axial_n(12.133);
         let epidural = m.axial_n(2.437);
-        assert!(flavum < m.max_n && m.axial_n(50.0) <= m.peak_n);
-        assert!(
-            1.0 - epidural / flavum > 0.6,
-            "LOR drop {flavum} -> {epidural}"
-        );
-        // Monotone: every fall of the model force is a fall of the rendered one.
+        assert!((flavum - 0.9 * m.max_n).abs() < 1e-9, "{flavum}");
+        // The loss of resistance: the model's 80 % fall, kept exactly.
+        assert!((1.0 - epidural / flavum - (1.0 - 2.437 / 12.133)).abs() < 1e-12);
+        // The rise from the interspinous ligament's end to the flavum's puncture: +62 %.
+        assert!((m.axial_n(12.133) / m.axial_n(7.467) - 1.0 - 0.6249).abs() < 1e-3);
+        // Monotone and odd: every fall of the model force is a fall of the rendered one.
         let mut last = 0.0;
         for i in 1..=600 {
             let r = m.axial_n(i as f64 * 0.1);
@@ -283,6 +281,10 @@ mod tests {
             last = r;
         }
         assert_eq!(m.axial_n(-3.0), -m.axial_n(3.0));
+        // A device reporting nonsense gets no gain at all.
+        let mut bad = touch();
+        bad.nominal_max_force_n = f64::NAN;
+        assert_eq!(ForceMap::for_device(&bad).axial_n(10.0), 0.0);
     }
 
     #[test]
