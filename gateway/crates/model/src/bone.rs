@@ -56,6 +56,8 @@ pub struct BoneProxy {
     started: bool,
     contact: Option<Contact>,
     transient: Option<Transient>,
+    /// Since leaving bone, until the proxy has caught up with the device's tip.
+    releasing: bool,
 }
 
 impl Default for BoneProxy {
@@ -65,6 +67,7 @@ impl Default for BoneProxy {
             started: false,
             contact: None,
             transient: None,
+            releasing: false,
         }
     }
 }
@@ -100,8 +103,8 @@ impl BoneProxy {
         self.contact.is_some()
     }
 
-    /// One tick: the device's tip is at `goal_mm` moving at `velocity_mm_s`; `stiffness` is the
-    /// proxy spring's, N/mm; `t_s` the model's time. Allocation-free.
+    /// One tick of `dt_s`: the device's tip is at `goal_mm` moving at `velocity_mm_s`;
+    /// `stiffness` is the proxy spring's, N/mm; `t_s` the model's time. Allocation-free.
     pub fn step(
         &mut self,
         spine: &Spine,
@@ -109,6 +112,7 @@ impl BoneProxy {
         velocity_mm_s: &Vector3<f64>,
         stiffness_n_per_mm: f64,
         t_s: f64,
+        dt_s: f64,
     ) -> BoneStep {
         let tuning = spine.tuning();
         if !self.started {
@@ -209,17 +213,20 @@ impl BoneProxy {
                     sticking: true,
                 });
             }
-            (None, _) => {
+            (None, contact) => {
+                // Free. Just off bone, the proxy catches up with the device at the release speed
+                // (a needle slipping off bone plunges over a few ticks, not in one), on the free
+                // segment towards it; otherwise it is the device's tip.
+                self.releasing |= contact.is_some();
                 self.contact = None;
-                // Free: catch up with the device, but never change the spring's force by more than
-                // the release step in one tick (a needle slipping off bone lets go over a few).
-                let lag_now = (prev - goal_mm).norm();
-                let max_step = tuning.release_step_n / stiffness_n_per_mm.max(1e-9);
-                if lag_now > max_step {
+                if self.releasing {
                     let d = q - prev;
                     let len = d.norm();
+                    let max_step = tuning.release_speed_mm_s * dt_s.max(0.0);
                     if len > max_step {
                         q = prev + d * (max_step / len);
+                    } else {
+                        self.releasing = false;
                     }
                 }
             }

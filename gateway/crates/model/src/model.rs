@@ -359,6 +359,9 @@ impl Track {
 /// The needle must point into the body by more than this cosine to enter (about 84 degrees
 /// from the skin's normal at most).
 const MIN_ENTRY_COSINE: f64 = 0.1;
+/// The cosine of the largest turn of the needle in one tick that still pivots the track (about
+/// 30 degrees: a hand turns a needle by well under a degree a millisecond).
+const REDIRECT_MAX_COSINE: f64 = 0.866;
 /// The tip must come this far back out of the skin to end the track, mm (so that a tip resting
 /// on the surface does not flicker between entering and leaving).
 const EXIT_HYSTERESIS_MM: f64 = 0.3;
@@ -407,6 +410,9 @@ pub struct Model {
     /// The spine's bone, where the session has one, and the proxy that stops on it.
     spine: Option<Spine>,
     bone: BoneProxy,
+    /// How far short of the proxy the tissue is cut, along the axis, while it rests on bone and
+    /// just after, mm.
+    tissue_hold_mm: f64,
 }
 
 impl Model {
@@ -459,6 +465,7 @@ impl Model {
             tip_above_skin: false,
             spine: None,
             bone: BoneProxy::default(),
+            tissue_hold_mm: 0.0,
         };
         model.lay_out_friction();
         Ok(model)
@@ -589,20 +596,46 @@ impl Model {
         let mut bone_n = Vector3::zeros();
         let mut bone_piece = None;
         let bone_input;
+        let mut drawn_tip_mm = input.tip_mm;
         let input = match &self.spine {
             Some(spine) => {
                 let k =
                     self.config.max_stable_stiffness_n_per_mm * spine.tuning().stiffness_fraction;
-                let b = self
-                    .bone
-                    .step(spine, &input.tip_mm, &input.velocity_mm_s, k, self.t_s);
+                let b = self.bone.step(
+                    spine,
+                    &input.tip_mm,
+                    &input.velocity_mm_s,
+                    k,
+                    self.t_s,
+                    input.dt_s,
+                );
                 if b.impact {
                     events |= Events::BONE_CONTACT;
                 }
                 bone_n = b.spring_n + b.transient_n;
                 bone_piece = b.piece;
+                drawn_tip_mm = b.proxy_mm;
+                // A tip resting on bone cuts no deeper: sliding down a sloping lamina must not
+                // advance the cutting front through the layers (they lie over the bone). Off the
+                // bone, the held depth is let go at the proxy's release speed.
+                let mut tissue_tip = b.proxy_mm;
+                match &self.track {
+                    Some(track) => {
+                        let past = ((tissue_tip - track.entry_mm).dot(&track.axis)
+                            - track.front_mm)
+                            .max(0.0);
+                        let release = spine.tuning().release_speed_mm_s * input.dt_s;
+                        self.tissue_hold_mm = if b.piece.is_some() {
+                            past
+                        } else {
+                            past.min(self.tissue_hold_mm - release).max(0.0)
+                        };
+                        tissue_tip -= track.axis * self.tissue_hold_mm;
+                    }
+                    None => self.tissue_hold_mm = 0.0,
+                }
                 bone_input = ModelInput {
-                    tip_mm: b.proxy_mm,
+                    tip_mm: tissue_tip,
                     ..*input
                 };
                 &bone_input
@@ -612,7 +645,7 @@ impl Model {
         let mut out = ModelOutput {
             t_s: self.t_s,
             direction,
-            tip_mm: input.tip_mm,
+            tip_mm: drawn_tip_mm,
             bone_n,
             bone_piece,
             force_n: bone_n,
@@ -643,6 +676,13 @@ impl Model {
             out.events = Events(events);
             return out;
         };
+        // A redirect pivots the track about its entry: the insertion axis follows the needle,
+        // so the restriction spring holds the tip to the line the needle now lies on (a needle is
+        // redirected by turning it, and the tissue resists the tip's moving off that line).
+        // A turn of more than REDIRECT_MAX_DEG in one tick is a glitch, not a hand: ignored.
+        if direction.dot(&track.axis) > REDIRECT_MAX_COSINE && direction.z < -MIN_ENTRY_COSINE {
+            track.axis = direction;
+        }
         let raw_depth_mm = (input.tip_mm - track.entry_mm).dot(&track.axis);
         if raw_depth_mm < -EXIT_HYSTERESIS_MM {
             self.track = None;

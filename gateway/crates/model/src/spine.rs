@@ -79,9 +79,9 @@ pub struct BoneTuning {
     pub transient_hz: f64,
     /// Its decay time constant, ms.
     pub transient_decay_ms: f64,
-    /// The largest change of the proxy's spring force in one tick as the proxy catches up with
-    /// the device in free space (a needle slipping off bone), N.
-    pub release_step_n: f64,
+    /// How fast the proxy catches up with the device once off bone (a needle slipping off bone),
+    /// mm/s.
+    pub release_speed_mm_s: f64,
 }
 
 /// The anatomy file (`assets/anatomy/lumbar-spine.toml`).
@@ -191,7 +191,7 @@ impl SpineFile {
             ("bone.stiffness_fraction", self.bone.stiffness_fraction),
             ("bone.transient_hz", self.bone.transient_hz),
             ("bone.transient_decay_ms", self.bone.transient_decay_ms),
-            ("bone.release_step_n", self.bone.release_step_n),
+            ("bone.release_speed_mm_s", self.bone.release_speed_mm_s),
         ] {
             positive(field.to_owned(), v)?;
         }

@@ -191,6 +191,45 @@ fn the_restriction_spring_holds_the_needle_to_its_line() {
 }
 
 #[test]
+fn turning_the_needle_about_its_entry_pivots_the_track_and_its_line() {
+    let mut m = trainer(1, false);
+    let mut hand = Hand::new();
+    let d = top_of(&m, "interspinous_ligament") + 5.0;
+    hand.move_to(&mut m, d, 5.0);
+    // Turned 4 degrees about the entry, in 0.1 degree steps: the tip swings 1.9 mm sideways, on
+    // the needle's new line; the tissue does not hold it to the old one.
+    let mut o = None;
+    for i in 1..=40 {
+        let a = (f64::from(i) * 0.1).to_radians();
+        hand.direction = Vector3::new(a.sin(), 0.0, -a.cos());
+        let input = ModelInput {
+            dt_s: DT_S,
+            tip_mm: hand.direction * d,
+            direction: hand.direction,
+            velocity_mm_s: Vector3::zeros(),
+            syringe_fitted: false,
+            plunger_pressed: false,
+        };
+        o = Some(m.step(&input));
+    }
+    let o = o.unwrap();
+    assert!(o.restriction_n.norm() < 1e-9, "{:?}", o.restriction_n);
+    assert!((o.depth_mm - d).abs() < 1e-9, "{}", o.depth_mm);
+    assert!((o.axis - hand.direction).norm() < 1e-12);
+    // The same sideways displacement without turning the needle is held back.
+    let input = ModelInput {
+        dt_s: DT_S,
+        tip_mm: hand.direction * d + Vector3::new(1.9, 0.0, 0.0),
+        direction: hand.direction,
+        velocity_mm_s: Vector3::zeros(),
+        syringe_fitted: false,
+        plunger_pressed: false,
+    };
+    let pushed = m.step(&input);
+    assert!(pushed.restriction_n.x < -0.9, "{:?}", pushed.restriction_n);
+}
+
+#[test]
 fn faster_is_harder_and_a_thicker_needle_needs_more_force() {
     let p = common::params();
     let d = 25.0;
