@@ -492,7 +492,11 @@ bump_height_mm: number,
 /**
  * The bumps' spread along `y` and `x` (Gaussian sigmas), mm.
  */
-bump_sigma_mm: [number, number], };
+bump_sigma_mm: [number, number], 
+/**
+ * The spine's bone as the model has it (empty for a recording made before the spine).
+ */
+bones: Array<BonePiece>, };
 
 export type PatientSpec = { 
 /**

@@ -39,7 +39,8 @@ pub struct Sample {
     /// The stylus as the device reported it (device frame), at the loop's resolution
     /// ([`DeviceState::quantized`]).
     pub device: DeviceState,
-    /// The needle tip, patient frame, mm.
+    /// The needle tip as drawn, patient frame, mm: the device's tip, or where the spine's bone
+    /// stopped it (the model's proxy); the device's own position is in [`Sample::device`].
     pub tip_mm: Vector3<f64>,
     /// The model's output: depth, layer, stage, forces and their parts, pressure, events, flags.
     pub model: ModelOutput,
@@ -475,7 +476,8 @@ impl<C: Clock> Servo<C> {
                     // Bad input or a quarantined model force: cut, and re-engage only once small.
                     self.cut(FaultCause::NonFinite);
                 }
-                let lateral = out.restriction_n + out.skin_friction_n;
+                // Bone's spring is at the device's own stiffness already: it passes through.
+                let lateral = out.restriction_n + out.skin_friction_n + out.bone_n;
                 let (rendered, clamped) =
                     self.map
                         .render(out.force.axial_n, &out.axis, &lateral, limit);
@@ -509,7 +511,8 @@ impl<C: Clock> Servo<C> {
             model_generation: self.model_generation,
             influences: self.model.config().influences,
             device: state,
-            tip_mm,
+            // The needle as drawn: where bone stopped it, not inside the bone with the device.
+            tip_mm: if palpating { tip_mm } else { out.tip_mm },
             model: out,
             rendered_force_n: force_device,
             syringe_fitted: self.syringe_fitted,

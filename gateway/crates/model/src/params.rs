@@ -641,6 +641,18 @@ impl Params {
         })
     }
 
+    /// The spine under `stack` at `flexion` (0 to 1), where the parameters have one.
+    pub fn spine_for(
+        &self,
+        stack: &crate::patient::ScaledStack,
+        flexion: f64,
+    ) -> Result<Option<crate::spine::Spine>, crate::spine::SpineError> {
+        self.spine
+            .as_ref()
+            .map(|file| crate::spine::Spine::build(file, stack, flexion))
+            .transpose()
+    }
+
     /// Parses and validates every file, then checks that they agree with each other.
     pub fn parse(src: &Sources<'_>) -> Result<Self, ParamError> {
         let holton: ForceLawSet = parse_toml(src.holton)?;

@@ -400,6 +400,7 @@ impl Replaying {
             u64::from(seed),
             s.options.false_lor,
             stiffness,
+            s.options.spine_flexion,
         )
         .map_err(|e| anyhow_like::msg(e.message))
     }
@@ -475,10 +476,15 @@ fn start_replay_attempt(
         return Ok(()); // a mode the trainer does not know: replay the loop alone
     };
     let stack = ScaledStack::for_patient(&r.params.stack, &patient_of(&s.patient.patient)?);
+    let spine = r
+        .params
+        .spine_for(&stack, s.options.spine_flexion)
+        .map_err(|e| anyhow_like::msg(e.to_string()))?;
     let trainer = tuohy_trainer::Trainer::new(
         trainer_config(mode, &s.patient.patient, &s.options, patient_from_device),
         catalogue,
         &stack,
+        spine.as_ref(),
     )
     .map_err(|e| anyhow_like::msg(e.to_string()))?;
     let _sent = tx
@@ -574,8 +580,12 @@ fn model_for(
     seed: u64,
     false_lor: bool,
     stiffness: f64,
+    spine_flexion: f64,
 ) -> Result<Model, Refusal> {
     let stack = ScaledStack::for_patient(&params.stack, patient);
+    let spine = params
+        .spine_for(&stack, spine_flexion)
+        .map_err(|e| Refusal::bad(e.to_string()))?;
     let config = ModelConfig {
         needle,
         influences: Influences::default(),
@@ -584,7 +594,11 @@ fn model_for(
         false_lor,
         max_stable_stiffness_n_per_mm: stiffness,
     };
-    Model::training(params, stack, config).map_err(|e| Refusal::bad(e.to_string()))
+    let model = Model::training(params, stack, config).map_err(|e| Refusal::bad(e.to_string()))?;
+    Ok(match spine {
+        Some(spine) => model.with_spine(spine),
+        None => model,
+    })
 }
 
 /// The model's view of a patient, for the wire.
@@ -692,7 +706,7 @@ impl Station {
         let stiffness = servo_config.model_stiffness_limit_n_per_mm(facts.max_stiffness_n_per_mm);
         let model = match &replaying {
             Some(r) => r.model(stiffness)?,
-            None => model_for(&params, &idle, needle, 1, false, stiffness)
+            None => model_for(&params, &idle, needle, 1, false, stiffness, 0.5)
                 .map_err(|e| anyhow_like::msg(e.message))?,
         };
         let options = ThreadOptions {
@@ -726,8 +740,13 @@ impl Station {
                     let o = &r.setup.session;
                     let stack =
                         ScaledStack::for_patient(&params.stack, &patient_of(&o.patient.patient)?);
+                    let spine = r
+                        .params
+                        .spine_for(&stack, o.options.spine_flexion)
+                        .ok()
+                        .flatten();
                     if let Ok(anatomy) =
-                        tuohy_trainer::Anatomy::new(&stack, o.options.spine_flexion)
+                        tuohy_trainer::Anatomy::new(&stack, o.options.spine_flexion, spine.as_ref())
                     {
                         let _pushed = channels.surfaces.push(Box::new(anatomy)).is_ok();
                     }
@@ -1249,6 +1268,7 @@ impl Station {
             u64::from(seed),
             options.false_lor,
             stiffness,
+            options.spine_flexion,
         )?;
         let trainer_mode = parse_mode(&mode)?;
         let options = proto::SessionOptions {
@@ -1264,6 +1284,7 @@ impl Station {
             ),
             &self.catalogue,
             model.stack(),
+            model.spine(),
         )
         .map_err(|e| Refusal::bad(e.to_string()))?;
         if self.latest.borrow().as_ref().is_some_and(|l| l.in_tissue) {
@@ -1890,7 +1911,11 @@ pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> pro
             bending_n: n(f.bending_n),
         },
         model_force_n: v3(&m.force_n, &n),
-        rendered_force_n: v3(&s.rendered_force_n, &n),
+        // Towards zero, so that the wire never shows more than the device was sent (at the
+        // device's limit, rounding to nearest could add half a millinewton per axis).
+        rendered_force_n: v3(&s.rendered_force_n, &|v| {
+            (v / FORCE_STEP_N).trunc() * FORCE_STEP_N
+        }),
         vertical_deg: round_to(a.vertical_deg, 1e-3),
         horizontal_deg: round_to(a.horizontal_deg, 1e-3),
         pressure_kpa: s

@@ -31,10 +31,14 @@ fn start_session() -> ClientMessage {
     }
 }
 
+/// The hand's target `depth_mm` along the midline channel at L3-L4: 12.5 degrees cephalad, the
+/// middle of the target angle, where the spine's bone leaves the way open to the epidural space
+/// (straight down, the L4 spinous process stops the needle).
 fn target(depth_mm: f64) -> ClientMessage {
+    let tilt = 12.5f64.to_radians();
     ClientMessage::HandTarget {
-        position_mm: [0.0, 0.0, -depth_mm],
-        vertical_deg: 0.0,
+        position_mm: [0.0, depth_mm * tilt.sin(), -depth_mm * tilt.cos()],
+        vertical_deg: 12.5,
         horizontal_deg: 0.0,
         buttons: 0,
     }
@@ -61,7 +65,8 @@ async fn a_session_shows_the_layers_in_order_the_loss_of_resistance_and_its_end(
     send(&mut ws, &start_session()).await;
     wait_event(&mut ws, 3.0, EventKind::SessionStarted).await;
 
-    // The hand comes down through the skin along the midline at 10 mm/s, past the epidural space.
+    // The hand comes down through the skin along the midline channel at 10 mm/s, past the
+    // epidural space.
     let dse = 42.0 * (0.625 + (1.1 * 70.0 / (1.7 * 1.7) - 0.1 * 30.0) / 42.0);
     let mut entered = Vec::new();
     let mut lor = None;

@@ -1,6 +1,12 @@
 //! The lumbar spine in the patient frame: interspaces, spinous processes, the tutorial's vertebra
-//! markers, the bone volumes the trainer detects contact with, and the back's surface for
-//! palpation. Pure geometry; [`Anatomy`] serialises so that the browser draws the same spine.
+//! markers, the bone the trainer detects contact with, and the back's surface for palpation. Pure
+//! geometry; [`Anatomy`] serialises so that the browser draws the same spine.
+//!
+//! One source of bone: where the model has the spine (`tuohy_model::spine`, from
+//! `assets/anatomy/lumbar-spine.toml`), the interspaces, the processes, the palpated bumps and the
+//! bone pieces drawn all come from it, and bone contact is the model's (its proxy rests on bone).
+//! The layout below, with its own constants, is what a recording made before the spine was
+//! recorded with, and what it replays with.
 //!
 //! The patient frame (as the model's, `tuohy_model::angles`): `x` to the patient's left, `y`
 //! towards the head, `z` out of the back; the skin at the insertion site is `z = 0`, mm.
@@ -23,6 +29,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use tuohy_model::ScaledStack;
+use tuohy_model::spine::{BonePart, PieceShape, Spine};
 
 use crate::error::TrainerError;
 
@@ -108,6 +115,66 @@ pub enum Bone {
     SpinousProcess(usize),
     /// A lamina, outside the interlaminar window.
     Lamina,
+    /// An articular process, beside the interlaminar window.
+    ArticularProcess,
+    /// A transverse process.
+    TransverseProcess,
+    /// A pedicle.
+    Pedicle,
+    /// A vertebral body.
+    VertebralBody,
+    /// The sacrum.
+    Sacrum,
+}
+
+impl Bone {
+    /// The bone of a spine's piece (`vertebra` as the spine numbers them: L1 is 0).
+    pub fn of(part: BonePart, vertebra: usize) -> Self {
+        match part {
+            BonePart::SpinousProcess => Bone::SpinousProcess(vertebra),
+            BonePart::Lamina => Bone::Lamina,
+            BonePart::ArticularProcess => Bone::ArticularProcess,
+            BonePart::TransverseProcess => Bone::TransverseProcess,
+            BonePart::Pedicle => Bone::Pedicle,
+            BonePart::VertebralBody => Bone::VertebralBody,
+            BonePart::Sacrum => Bone::Sacrum,
+        }
+    }
+}
+
+/// A piece of bone's shape, for drawing (the model's [`PieceShape`], on the wire).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum BoneShape {
+    /// A box.
+    Box {
+        /// Its centre, mm.
+        centre_mm: [f64; 3],
+        /// Its local `x`, `y` and `z` axes in the patient frame (unit vectors).
+        axes: [[f64; 3]; 3],
+        /// Half its extents along them, mm.
+        half_extents_mm: [f64; 3],
+    },
+    /// A segment swept by a ball.
+    Capsule {
+        /// One end, mm.
+        a_mm: [f64; 3],
+        /// The other, mm.
+        b_mm: [f64; 3],
+        /// The ball's radius, mm.
+        radius_mm: f64,
+    },
+}
+
+/// A piece of the spine's bone, as the model feels it and the browser draws it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
+pub struct BonePiece {
+    /// What bone.
+    pub bone: Bone,
+    /// Of which vertebra: `L1` to `L5`, or `S1`.
+    pub vertebra: String,
+    /// Its shape.
+    pub shape: BoneShape,
 }
 
 /// The spine of one patient, at one flexion.
@@ -139,9 +206,15 @@ pub struct Anatomy {
     pub bump_height_mm: f64,
     /// The bumps' spread along `y` and `x` (Gaussian sigmas), mm.
     pub bump_sigma_mm: (f64, f64),
+    /// The spine's bone as the model has it (empty for a recording made before the spine).
+    #[serde(default)]
+    pub bones: Vec<BonePiece>,
     /// The back's surface height at the target interspace, subtracted so that it is at `z = 0`.
     #[serde(skip)]
     surface_offset_mm: f64,
+    /// The model's spine, where it has one: the one source of bone.
+    #[serde(skip)]
+    spine: Option<Spine>,
 }
 
 fn top_of(stack: &ScaledStack, name: &str) -> Result<f64, TrainerError> {
@@ -152,8 +225,13 @@ fn top_of(stack: &ScaledStack, name: &str) -> Result<f64, TrainerError> {
 }
 
 impl Anatomy {
-    /// The spine under a patient's scaled stack, at `flexion` (0 to 1).
-    pub fn new(stack: &ScaledStack, flexion: f64) -> Result<Self, TrainerError> {
+    /// The spine under a patient's scaled stack, at `flexion` (0 to 1): the model's `spine` where
+    /// it has one, else the layout of a recording made before it.
+    pub fn new(
+        stack: &ScaledStack,
+        flexion: f64,
+        spine: Option<&Spine>,
+    ) -> Result<Self, TrainerError> {
         if !(0.0..=1.0).contains(&flexion) {
             return Err(TrainerError::OutOfRange {
                 field: "spine_flexion",
@@ -167,7 +245,7 @@ impl Anatomy {
         let epidural_mm = top_of(stack, "epidural_space")?;
         let gap_mm = GAP_MM.0 + flexion * (GAP_MM.1 - GAP_MM.0);
         let half_length_mm = 0.5 * (INTERSPACE_PITCH_MM - gap_mm);
-        let spinous_processes = VERTEBRAE
+        let mut spinous_processes: Vec<SpinousProcess> = VERTEBRAE
             .iter()
             .map(|(v, y)| SpinousProcess {
                 vertebra: (*v).to_owned(),
@@ -178,19 +256,81 @@ impl Anatomy {
                 base_depth_mm: flavum_mm,
             })
             .collect();
-        let interspaces = INTERSPACES
+        let mut interspaces: Vec<Interspace> = INTERSPACES
             .iter()
             .map(|(n, y)| Interspace {
                 name: (*n).to_owned(),
                 y_mm: *y,
             })
             .collect();
+        let mut gap_tilt_deg = GAP_TILT_DEG;
+        let mut bones = Vec::new();
+        if let Some(spine) = spine {
+            gap_tilt_deg = spine.gap_tilt_deg();
+            let tan = gap_tilt_deg.to_radians().tan();
+            interspaces = spine
+                .interspaces()
+                .iter()
+                .map(|g| Interspace {
+                    name: g.name.clone(),
+                    y_mm: g.y_mm,
+                })
+                .collect();
+            for piece in spine.pieces() {
+                let vertebra = tuohy_model::spine::VERTEBRAE
+                    .get(piece.vertebra)
+                    .copied()
+                    .unwrap_or("S1");
+                bones.push(BonePiece {
+                    bone: Bone::of(piece.part, piece.vertebra),
+                    vertebra: vertebra.to_owned(),
+                    shape: match piece.shape {
+                        PieceShape::Box {
+                            centre_mm,
+                            axes,
+                            half_extents_mm,
+                        } => BoneShape::Box {
+                            centre_mm,
+                            axes,
+                            half_extents_mm,
+                        },
+                        PieceShape::Capsule {
+                            a_mm,
+                            b_mm,
+                            radius_mm,
+                        } => BoneShape::Capsule {
+                            a_mm,
+                            b_mm,
+                            radius_mm,
+                        },
+                    },
+                });
+                // A process as the layout describes it: its centre carried back along the
+                // channel to the skin, its craniocaudal and mediolateral half extents, its tip
+                // under the supraspinous ligament and its base at the laminae.
+                if let (
+                    BonePart::SpinousProcess,
+                    PieceShape::Box {
+                        centre_mm,
+                        half_extents_mm,
+                        ..
+                    },
+                ) = (piece.part, piece.shape)
+                    && let Some(p) = spinous_processes.get_mut(piece.vertebra)
+                {
+                    p.y_mm = centre_mm[1] + centre_mm[2] * tan;
+                    p.half_length_mm = half_extents_mm[1];
+                    p.half_width_mm = half_extents_mm[0];
+                    p.tip_depth_mm = top_of(stack, "interspinous_ligament")?;
+                }
+            }
+        }
         let scale = stack.scale_factor.max(0.1);
         let mut a = Self {
             scale_factor: stack.scale_factor,
             flexion,
             target_interspace: "L3-L4".to_owned(),
-            gap_tilt_deg: GAP_TILT_DEG,
+            gap_tilt_deg,
             gap_mm,
             interspaces,
             spinous_processes,
@@ -200,7 +340,9 @@ impl Anatomy {
             lamina_half_span_mm: LAMINA_HALF_SPAN_MM,
             bump_height_mm: BUMP_HEIGHT_MM / scale,
             bump_sigma_mm: (half_length_mm / 1.5, 6.0),
+            bones,
             surface_offset_mm: 0.0,
+            spine: spine.cloned(),
         };
         a.surface_offset_mm = a.bumps_mm(0.0, 0.0);
         a.markers = ["L3", "L4"]
@@ -242,8 +384,19 @@ impl Anatomy {
         depth_mm * self.gap_tilt_deg.to_radians().tan()
     }
 
+    /// Whether this anatomy is the model's spine (bone contact is then the model's).
+    pub fn has_spine(&self) -> bool {
+        self.spine.is_some()
+    }
+
     /// The bone at `p` (patient frame), if any. Allocation-free.
     pub fn bone_at(&self, p: &Vector3<f64>) -> Option<Bone> {
+        if let Some(spine) = &self.spine {
+            return spine.piece_at(p).map(|i| {
+                let piece = &spine.pieces()[i];
+                Bone::of(piece.part, piece.vertebra)
+            });
+        }
         let depth = -p.z;
         if depth <= 0.0 {
             return None;
@@ -329,7 +482,7 @@ mod tests {
     fn anatomy(flexion: f64) -> Anatomy {
         let p = Params::builtin();
         let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
-        Anatomy::new(&stack, flexion).unwrap()
+        Anatomy::new(&stack, flexion, None).unwrap()
     }
 
     #[test]
@@ -388,12 +541,52 @@ mod tests {
     }
 
     #[test]
+    fn with_the_models_spine_the_layout_and_the_bone_are_the_spines() {
+        let p = Params::builtin();
+        let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
+        let spine = p.spine_for(&stack, 0.5).unwrap().unwrap();
+        let a = Anatomy::new(&stack, 0.5, Some(&spine)).unwrap();
+        assert!(a.has_spine());
+        assert_eq!(a.interspace("L3-L4").unwrap().y_mm, 0.0);
+        for (mine, its) in a.interspaces.iter().zip(spine.interspaces()) {
+            assert_eq!(
+                (mine.name.as_str(), mine.y_mm),
+                (its.name.as_str(), its.y_mm)
+            );
+        }
+        // L2-L3 is L3's height and half of each disc above, seen on the skin (Panjabi's 23.8 mm
+        // and our 11 and 12 mm discs, over cos 12.5 degrees).
+        let l2l3 = a.interspace("L2-L3").unwrap().y_mm;
+        assert!(
+            (l2l3 - (23.8 + 11.5) / 12.5f64.to_radians().cos()).abs() < 1e-9,
+            "{l2l3}"
+        );
+        assert_eq!(a.bones.len(), spine.pieces().len());
+        let json = serde_json::to_value(&a).unwrap();
+        assert_eq!(json["bones"][0]["bone"]["spinous_process"], 0);
+        assert_eq!(json["bones"][0]["vertebra"], "L1");
+        assert_eq!(json["bones"][0]["shape"]["kind"], "box");
+        // Bone where the spine has it: just under L3's process tip, and not in the gap.
+        let l3 = a.process("L3").unwrap();
+        let tip = l3.tip_depth_mm;
+        assert_eq!(
+            a.bone_at(&Vector3::new(
+                0.0,
+                l3.y_mm + (tip + 1.0) * 12.5f64.to_radians().tan(),
+                -(tip + 1.0)
+            )),
+            Some(Bone::SpinousProcess(2))
+        );
+        assert_eq!(a.bone_at(&Vector3::new(0.0, 0.0, -(tip + 1.0))), None);
+    }
+
+    #[test]
     fn flexion_opens_the_gap() {
         assert_eq!(anatomy(0.0).gap_mm, 10.0);
         assert_eq!(anatomy(1.0).gap_mm, 18.0);
         let p = Params::builtin();
         let stack = ScaledStack::new(&p.stack, 1.0);
-        assert!(Anatomy::new(&stack, 1.5).is_err());
+        assert!(Anatomy::new(&stack, 1.5, None).is_err());
     }
 
     #[test]

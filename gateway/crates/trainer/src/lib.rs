@@ -71,7 +71,7 @@ pub mod status;
 pub mod summary;
 pub mod trainer;
 
-pub use anatomy::{Anatomy, Bone};
+pub use anatomy::{Anatomy, Bone, BonePiece, BoneShape};
 pub use catalogue::{Catalogue, CatalogueError, Challenge, Mode, ProcedureStep, Rule};
 pub use cusum::{Cusum, CusumError, CusumParams, cusum};
 pub use error::TrainerError;

@@ -17,6 +17,7 @@ use crate::metrics::{Seen, Tracker};
 use crate::rules::{KeyLayers, Slot, Status, Verdict, World};
 use crate::settings::{Difficulty, SplitMix64};
 use crate::summary::{ChallengeResult, Outcome, Summary};
+use tuohy_model::spine::Spine;
 
 /// The catheter meets the vein (if the attempt has one) this far past the needle's tip, mm.
 pub const BLOOD_AT_MM: f64 = 10.0;
@@ -279,11 +280,13 @@ fn wrap_deg(deg: f64) -> f64 {
 }
 
 impl Trainer {
-    /// A trainer for one attempt on a patient whose scaled stack is `stack` (the model's).
+    /// A trainer for one attempt on a patient whose scaled stack is `stack` and whose spine is
+    /// `spine` (the model's; `None` for a recording made before the spine).
     pub fn new(
         config: TrainerConfig,
         catalogue: &Catalogue,
         stack: &ScaledStack,
+        spine: Option<&Spine>,
     ) -> Result<Self, TrainerError> {
         let p = config.difficulty.blood_probability;
         if !(0.0..=1.0).contains(&p) {
@@ -294,7 +297,7 @@ impl Trainer {
                 max: 1.0,
             });
         }
-        let anatomy = Anatomy::new(stack, config.difficulty.spine_flexion)?;
+        let anatomy = Anatomy::new(stack, config.difficulty.spine_flexion, spine)?;
         let mode = catalogue.mode(config.mode).cloned().ok_or_else(|| {
             CatalogueError::new(
                 &catalogue.file,
@@ -490,10 +493,13 @@ impl Trainer {
         self.world.bevel_deg = wrap_deg(self.measured_bevel_deg + self.bevel_offset_deg);
         let needle_in = self.world.needle_in;
         let was_in_bone = self.world.in_bone;
+        // Bone is the model's where it has the spine (its proxy rests on it; the drawn tip never
+        // enters it), else the layout's volumes, as a recording before the spine was scored.
         let in_bone = needle_in
             && (m.events.has(Events::BONE_CONTACT)
                 || (self.bone_layer.is_some() && m.layer == self.bone_layer)
-                || self.anatomy.bone_at(&s.tip_mm).is_some());
+                || m.bone_piece.is_some()
+                || (!self.anatomy.has_spine() && self.anatomy.bone_at(&s.tip_mm).is_some()));
         self.world.in_bone = in_bone;
         let dural_now = needle_in && m.events.has(Events::DURAL_PUNCTURE);
         let t = s.t_ns;

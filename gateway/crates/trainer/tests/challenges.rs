@@ -203,7 +203,7 @@ fn a_layer_the_patient_lacks_is_refused_with_its_field() {
         seed: 0,
         patient_from_device: nalgebra::UnitQuaternion::identity(),
     };
-    match Trainer::new(config, &c, &stack) {
+    match Trainer::new(config, &c, &stack, None) {
         Err(TrainerError::Catalogue(e)) => {
             assert_eq!(e.field, "challenges[9].rule.layer");
             assert!(e.problem.contains("`fatt`"), "{e}");
@@ -215,7 +215,7 @@ fn a_layer_the_patient_lacks_is_refused_with_its_field() {
         mode: Mode::LocalAnaesthesia,
         ..config
     };
-    assert!(Trainer::new(local, &c, &stack).is_err());
+    assert!(Trainer::new(local, &c, &stack, None).is_err());
     let bad = Difficulty {
         blood_probability: 1.5,
         ..Difficulty::default()
@@ -227,7 +227,8 @@ fn a_layer_the_patient_lacks_is_refused_with_its_field() {
                 ..config
             },
             &c,
-            &stack
+            &stack,
+            None
         )
         .is_err()
     );
@@ -599,6 +600,47 @@ fn a_needle_on_a_spinous_process_strikes_it_and_one_in_the_channel_does_not() {
     assert_eq!(rig.summary().metrics.bone_contacts, 0);
 }
 
+#[test]
+fn a_lateral_miss_meets_the_lamina_felt_through_the_proxy() {
+    let mut rig = Rig::new(Mode::NeedleInsertion);
+    let a = rig.trainer.anatomy();
+    assert!(a.has_spine());
+    // Over L3's lamina, 8 mm off the midline, at the target angle: past the process, short of
+    // the window.
+    let y = a.process("L3").unwrap().y_mm;
+    rig.aim(target_angles());
+    let deep = rig.top("epidural_space") + 6.0;
+    rig.insert(Vector3::new(8.0, y, 0.0), deep);
+    assert!(rig.completed("reach_bone"));
+    let bone_warnings = rig
+        .events
+        .iter()
+        .filter(|x| {
+            matches!(
+                x,
+                TrainerEvent::Warning {
+                    warning: Warning::BoneContact,
+                    ..
+                }
+            )
+        })
+        .count();
+    assert_eq!(bone_warnings, 1);
+    assert_eq!(rig.summary().metrics.bone_contacts, 1);
+    // The lamina holds the needle: its tip stays on the surface while the hand goes on, and the
+    // bone pushes back with the spring.
+    let last = *rig.outputs.last().unwrap();
+    assert!(last.bone_piece.is_some());
+    let lag = (rig.tip - last.tip_mm).norm();
+    assert!(lag > 3.0, "the device is {lag} mm past the surface");
+    assert!(
+        last.bone_n.norm() > 0.9 * 0.9 * lag,
+        "{} N for {lag} mm",
+        last.bone_n.norm()
+    );
+    assert_eq!(rig.trainer.anatomy().bone_at(&last.tip_mm), None);
+}
+
 // ------------------------------------------------------------------ catheter placement
 
 /// A full procedure up to the catheter step, the needle's tip in the epidural space.
@@ -766,7 +808,7 @@ fn without_a_vein_there_is_no_blood_and_the_draw_follows_the_seed() {
             seed,
             patient_from_device: nalgebra::UnitQuaternion::identity(),
         };
-        Trainer::new(config, &Catalogue::builtin(), &stack)
+        Trainer::new(config, &Catalogue::builtin(), &stack, None)
             .unwrap()
             .has_vein()
     };

@@ -35,6 +35,7 @@ fn run() -> (Vec<TrainerEvent>, Summary) {
         },
         &Catalogue::builtin(),
         &stack,
+        model.spine(),
     )
     .unwrap();
     let angles = common::target_angles();

@@ -44,7 +44,14 @@ pub fn model_for(difficulty: &Difficulty, seed: u64) -> Model {
         false_lor: difficulty.false_lor,
         max_stable_stiffness_n_per_mm: 0.9,
     };
-    Model::training(&p, stack, config).unwrap()
+    // As the station builds it: with the spine's bone at the session's flexion.
+    let spine = p
+        .spine_for(&stack, difficulty.spine_flexion)
+        .unwrap()
+        .unwrap();
+    Model::training(&p, stack, config)
+        .unwrap()
+        .with_spine(spine)
 }
 
 /// The angles of the target: 12.5 degrees cephalad on the midline (the anatomy's channel).
@@ -71,6 +78,7 @@ impl Rig {
             },
             &Catalogue::builtin(),
             model.stack(),
+            model.spine(),
         )
         .unwrap();
         let mut rig = Self {
@@ -137,7 +145,7 @@ impl Rig {
                 buttons: 0,
                 motor_temperature: None,
             },
-            tip_mm: tip,
+            tip_mm: out.tip_mm, // as the servo: where bone stopped the needle
             model: out,
             rendered_force_n: Vector3::zeros(),
             syringe_fitted: self.syringe,
