@@ -1,7 +1,10 @@
 //! One model evaluation (one servo tick) on a realistic trajectory: a 5 mm/s insertion through
-//! every layer to the epidural space with the plunger pressed, a withdrawal out of the skin, and
-//! again, cycling. Criterion measures the mean and median; a second pass times every tick on its
-//! own to give the tail, with the timer's own cost measured in the same run as the baseline.
+//! every layer to the epidural space with the plunger pressed, a withdrawal out of the skin, a
+//! strike on a lamina and a push into it, and again, cycling. With the spine's bone on (as the
+//! station runs it) and, as the baseline in the same run, without. Criterion measures the mean and
+//! median; a second pass times every tick on its own to give the tail, with the timer's own cost
+//! measured in the same run as the baseline; a third times whole-path casts through the spine
+//! (from the skin to 120 mm deep, the entries spread over the lumbar spine).
 //!
 //! `scripts/bench-model` runs it and prints the figures.
 
@@ -16,6 +19,16 @@ use tuohy_model::{
 };
 
 fn model() -> Model {
+    let m = model_without_spine();
+    let p = Params::builtin();
+    let spine = p
+        .spine_for(m.stack(), 0.5)
+        .expect("the builtin spine builds")
+        .expect("the builtin parameters have one");
+    m.with_spine(spine)
+}
+
+fn model_without_spine() -> Model {
     let p = Params::builtin();
     let stack = ScaledStack::for_patient(
         &p.stack,
@@ -38,13 +51,16 @@ fn trajectory(model: &Model) -> Vec<ModelInput> {
     let speed = 5.0;
     let dt = 0.001;
     let mut inputs = Vec::new();
+    let axis = Vector3::new(0.0, 0.2, -1.0).normalize();
     let mut push = |depth: f64, v: f64, plunger: bool| {
         inputs.push(ModelInput {
             dt_s: dt,
-            // A hand is never exactly on the line: a small wobble loads the restriction spring.
-            tip_mm: Vector3::new(0.3 * (depth * 0.7).sin(), 0.2, -depth),
-            direction: Vector3::new(0.0, 0.2, -1.0),
-            velocity_mm_s: Vector3::new(0.0, 0.0, -v),
+            // Along the needle, down the midline channel between the processes (about 11
+            // degrees cephalad); a hand is never exactly on the line: a small wobble loads the
+            // restriction spring.
+            tip_mm: axis * depth + Vector3::new(0.3 * (depth * 0.7).sin(), 0.2, 0.0),
+            direction: axis,
+            velocity_mm_s: axis * v,
             syringe_fitted: true,
             plunger_pressed: plunger,
         })
@@ -56,20 +72,72 @@ fn trajectory(model: &Model) -> Vec<ModelInput> {
     for i in 0..n {
         push(target - i as f64 * speed * dt, -speed, false);
     }
+    // Onto L3's lamina 8 mm off the midline at the target angle, 4 mm into it, and out.
+    let dir = tuohy_model::NeedleAngles {
+        vertical_deg: 12.5,
+        horizontal_deg: 0.0,
+    }
+    .direction();
+    let entry = Vector3::new(8.0, 35.0, 0.0);
+    let depth = 55.0;
+    let n = (depth / (speed * dt)) as usize;
+    for i in 0..2 * n {
+        let along = if i < n { i } else { 2 * n - i } as f64 * speed * dt - 1.0;
+        inputs.push(ModelInput {
+            dt_s: dt,
+            tip_mm: entry + dir * along,
+            direction: dir,
+            velocity_mm_s: dir * if i < n { speed } else { -speed },
+            syringe_fitted: true,
+            plunger_pressed: false,
+        });
+    }
     inputs
 }
 
 fn bench_tick(c: &mut Criterion) {
-    let mut m = model();
-    let inputs = trajectory(&m);
-    let mut i = 0;
-    c.bench_function("model_tick", |b| {
-        b.iter(|| {
-            let out = m.step(black_box(&inputs[i]));
-            i = if i + 1 == inputs.len() { 0 } else { i + 1 };
-            black_box(out)
-        })
-    });
+    for (name, mut m) in [
+        ("model_tick", model()),
+        ("model_tick_without_spine", model_without_spine()),
+    ] {
+        let inputs = trajectory(&m);
+        let mut i = 0;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let out = m.step(black_box(&inputs[i]));
+                i = if i + 1 == inputs.len() { 0 } else { i + 1 };
+                black_box(out)
+            })
+        });
+    }
+}
+
+/// Whole-path casts through the spine: from the skin to 120 mm deep along the needle, from
+/// entries spread over L1-S1 and 25 mm either side of the midline, at angles from 0 to 25
+/// degrees cephalad; each timed on its own.
+fn casts(count: usize) {
+    let m = model();
+    let spine = m.spine().expect("the model has the spine");
+    let mut timed = Vec::with_capacity(count);
+    let mut hits = 0usize;
+    for k in 0..count {
+        let f = |n: usize| (k * n % 997) as f64 / 997.0;
+        let entry = Vector3::new(-25.0 + 50.0 * f(389), -90.0 + 180.0 * f(613), 0.0);
+        let dir = tuohy_model::NeedleAngles {
+            vertical_deg: 25.0 * f(211),
+            horizontal_deg: -10.0 + 20.0 * f(157),
+        }
+        .direction();
+        let end = entry + dir * 120.0;
+        let t0 = Instant::now();
+        let hit = black_box(spine.cast_segment(black_box(&entry), black_box(&end)));
+        timed.push(t0.elapsed().as_nanos() as u64);
+        hits += usize::from(hit.is_some());
+    }
+    timed.sort_unstable();
+    println!("anatomy_casts: {count} ({hits} meet bone)");
+    println!("anatomy_cast_p50_ns: {}", percentile(&timed, 0.50));
+    println!("anatomy_cast_p99_ns: {}", percentile(&timed, 0.99));
 }
 
 fn percentile(sorted: &[u64], q: f64) -> u64 {
@@ -120,5 +188,10 @@ fn main() {
         20_000
     } else {
         2_000_000
+    });
+    casts(if quick || !benchmarking {
+        10_000
+    } else {
+        1_000_000
     });
 }

@@ -116,16 +116,16 @@ impl BoneProxy {
     ) -> BoneStep {
         let tuning = spine.tuning();
         if !self.started {
+            // The first tick: a device that starts inside bone has its proxy put on the surface.
             self.started = true;
             self.proxy_mm = *goal_mm;
+            if let Some(piece) = spine.piece_at(goal_mm) {
+                let (surface, normal) = spine.nearest_surface(goal_mm, piece);
+                self.proxy_mm = surface + normal * SURFACE_OFFSET_MM;
+            }
         }
         let prev = self.proxy_mm;
-        // A proxy found inside bone (the first tick put it there) steps out to the surface.
         let mut q = prev;
-        if let Some(piece) = spine.piece_at(&q) {
-            let (surface, normal) = spine.nearest_surface(&q, piece);
-            q = surface + normal * SURFACE_OFFSET_MM;
-        }
 
         // The frictionless proxy: towards the goal, stopping on bone and sliding along it.
         let mut planes = [(Vector3::zeros(), Vector3::zeros()); MAX_CONSTRAINTS];
@@ -233,8 +233,9 @@ impl BoneProxy {
         }
         // The last word: the proxy never ends a tick inside bone. Where the constraints above
         // left it in a piece (at a concave corner between two pieces, within rounding of both
-        // surfaces), it stays where it was, which was outside.
-        if spine.piece_at(&q).is_some() && spine.piece_at(&prev).is_none() {
+        // surfaces), it stays where it was, which was outside. (Free motion needs no check: the
+        // cast found its whole segment clear.)
+        if piece.is_some() && spine.piece_at(&q).is_some() {
             q = prev;
         }
         self.proxy_mm = q;

@@ -375,6 +375,19 @@ enum Geometry {
 }
 
 impl Geometry {
+    /// Whether the segment from `a` to `b` certainly misses this piece: for a box, both ends lie
+    /// beyond the same face (a test in its own frame, much cheaper than the exact cast).
+    fn misses(&self, a: PVec, b: PVec) -> bool {
+        match self {
+            Geometry::Box(c, pose) => {
+                let (la, lb) = (pose.inverse_transform_point(a), pose.inverse_transform_point(b));
+                let h = c.half_extents;
+                (la.cmpgt(h) & lb.cmpgt(h)).any() || (la.cmplt(-h) & lb.cmplt(-h)).any()
+            }
+            Geometry::Capsule(_) => false,
+        }
+    }
+
     fn aabb(&self) -> Aabb {
         match self {
             Geometry::Box(c, pose) => c.aabb(pose),
@@ -443,12 +456,77 @@ pub struct InterspaceGeometry {
     pub window_width_mm: f64,
 }
 
+/// A broad phase over the pieces: a grid in the sagittal plane (`y`, `z`), each cell the set of
+/// pieces whose bounding box reaches it, as a bit mask (a spine has well under 64 pieces).
+#[derive(Debug, Clone)]
+struct Grid {
+    y0_mm: f64,
+    z0_mm: f64,
+    ny: usize,
+    nz: usize,
+    cells: Vec<u64>,
+}
+
+/// The grid's cell, mm: a few pieces a cell, and a tick's short segment in one or two cells.
+const CELL_MM: f64 = 6.0;
+
+impl Grid {
+    fn new(aabbs: &[Aabb]) -> Self {
+        let (mut lo, mut hi) = (PVec::splat(f64::INFINITY), PVec::splat(f64::NEG_INFINITY));
+        for b in aabbs {
+            lo = lo.min(b.mins);
+            hi = hi.max(b.maxs);
+        }
+        let ny = (((hi.y - lo.y) / CELL_MM).ceil() as usize).max(1);
+        let nz = (((hi.z - lo.z) / CELL_MM).ceil() as usize).max(1);
+        let mut grid = Self {
+            y0_mm: lo.y,
+            z0_mm: lo.z,
+            ny,
+            nz,
+            cells: vec![0; ny * nz],
+        };
+        for (i, b) in aabbs.iter().enumerate().take(64) {
+            let (ys, zs) = grid.span(b.mins, b.maxs);
+            for iy in ys.clone() {
+                for iz in zs.clone() {
+                    grid.cells[iy * nz + iz] |= 1 << i;
+                }
+            }
+        }
+        grid
+    }
+
+    /// The cells a box from `lo` to `hi` covers, clamped to the grid.
+    fn span(&self, lo: PVec, hi: PVec) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+        let cell = |v: f64, v0: f64, n: usize| {
+            ((v - v0) / CELL_MM).floor().clamp(0.0, (n - 1) as f64) as usize
+        };
+        let ys = cell(lo.y, self.y0_mm, self.ny)..cell(hi.y, self.y0_mm, self.ny) + 1;
+        let zs = cell(lo.z, self.z0_mm, self.nz)..cell(hi.z, self.z0_mm, self.nz) + 1;
+        (ys, zs)
+    }
+
+    /// The pieces that may reach the box from `lo` to `hi`.
+    fn candidates(&self, lo: PVec, hi: PVec) -> u64 {
+        let (ys, zs) = self.span(lo, hi);
+        let mut mask = 0;
+        for iy in ys {
+            for iz in zs.clone() {
+                mask |= self.cells[iy * self.nz + iz];
+            }
+        }
+        mask
+    }
+}
+
 /// The spine of one patient at one flexion: bone pieces and the interspaces between them.
 #[derive(Debug, Clone)]
 pub struct Spine {
     pieces: Vec<BonePiece>,
     geometry: Vec<Geometry>,
     aabbs: Vec<Aabb>,
+    grid: Grid,
     interspaces: Vec<InterspaceGeometry>,
     vertebra_y_mm: [f64; 5],
     tuning: BoneTuning,
@@ -480,6 +558,9 @@ pub enum SpineError {
     /// The flexion is outside 0..1.
     #[error("spine_flexion {0} must be within 0..1")]
     Flexion(f64),
+    /// More pieces than the broad phase's masks hold.
+    #[error("the spine has {0} pieces of bone; at most 64 are supported")]
+    TooManyPieces(usize),
 }
 
 impl Spine {
@@ -722,11 +803,16 @@ impl Spine {
         );
 
         let geometry: Vec<Geometry> = pieces.iter().map(|p| geometry_of(&p.shape)).collect();
-        let aabbs = geometry.iter().map(Geometry::aabb).collect();
+        let aabbs: Vec<Aabb> = geometry.iter().map(Geometry::aabb).collect();
+        if pieces.len() > 64 {
+            return Err(SpineError::TooManyPieces(pieces.len()));
+        }
+        let grid = Grid::new(&aabbs);
         Ok(Self {
             pieces,
             geometry,
             aabbs,
+            grid,
             interspaces,
             vertebra_y_mm,
             tuning: file.bone,
@@ -762,10 +848,16 @@ impl Spine {
     /// The piece of bone `p` is inside, if any. Allocation-free.
     pub fn piece_at(&self, p: &Vector3<f64>) -> Option<usize> {
         let q = pv(p);
-        (0..self.geometry.len()).find(|&i| {
+        let mut mask = self.grid.candidates(q, q);
+        while mask != 0 {
+            let i = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
             let b = &self.aabbs[i];
-            b.mins.cmple(q).all() && b.maxs.cmpge(q).all() && self.geometry[i].contains(q)
-        })
+            if b.mins.cmple(q).all() && b.maxs.cmpge(q).all() && self.geometry[i].contains(q) {
+                return Some(i);
+            }
+        }
+        None
     }
 
     /// Where the segment from `from` to `to` first meets bone (a start inside bone meets it at
@@ -784,9 +876,16 @@ impl Spine {
         let (lo, hi) = (a.min(b), a.max(b));
         let ray = Ray::new(a, pv(&d));
         let mut best: Option<(f64, PVec, usize)> = None;
-        for (i, g) in self.geometry.iter().enumerate() {
+        let mut mask = self.grid.candidates(lo, hi);
+        while mask != 0 {
+            let i = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            let g = &self.geometry[i];
             let bb = &self.aabbs[i];
             if bb.mins.cmpgt(hi).any() || bb.maxs.cmplt(lo).any() {
+                continue;
+            }
+            if g.misses(a, b) {
                 continue;
             }
             let max = best.map_or(1.0, |h| h.0);
