@@ -1,6 +1,9 @@
 //! The servo loop at 1 kHz with the scripted simulated hand (an insertion to the epidural space
-//! and back, repeated), against a baseline measured in the same run: the same timer loop on the
-//! same CPU doing no work. Optionally with a CPU-burning process on the other core.
+//! and back, repeated) and the spine's bone on, against a baseline measured in the same run: the
+//! same timer loop on the same CPU doing a fixed workload of about the tick's median cost, timed
+//! the way the loop times a tick (so that the host's preemption, which no code of ours can
+//! avoid, shows in the baseline's compute figure too). Optionally with a CPU-burning process on
+//! the other core.
 //!
 //! `scripts/bench-servo [--seconds N] [--load]` runs it; the last lines are the figures.
 //! Without `--bench` (as `cargo test --benches` runs it) it is a one-second smoke run.
@@ -40,12 +43,67 @@ fn model() -> Model {
         false_lor: true,
         max_stable_stiffness_n_per_mm: SimDevice::touch_like_facts().max_stiffness_n_per_mm,
     };
-    Model::training(&p, stack, config).expect("the builtin parameters build a model")
+    let spine = p
+        .spine_for(&stack, 0.5)
+        .expect("the builtin spine builds")
+        .expect("the builtin parameters have one");
+    Model::training(&p, stack, config)
+        .expect("the builtin parameters build a model")
+        .with_spine(spine)
 }
 
-/// The same timer loop as the servo thread's, doing nothing: the baseline.
-fn baseline(seconds: f64) -> Histogram {
+/// A fixed workload: `rounds` of a dependent multiply-add chain, as the baseline's "tick".
+fn workload(rounds: u64) -> u64 {
+    let mut x: u64 = 1;
+    for _ in 0..rounds {
+        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+    }
+    x
+}
+
+/// How many rounds of [`workload`] take about as long as the loop's median tick: the median of
+/// 5,000 ticks of the same model and hand on a fake clock, against the workload's own cost.
+fn calibrate() -> (u64, f64) {
+    use tuohy_haptics::clock::FakeClock;
+    let m = model();
+    let depth = m.stack().dse_mm() + 4.0;
+    let script = Script::insertion(
+        Vector3::zeros(),
+        NeedleAngles {
+            vertical_deg: 12.0,
+            horizontal_deg: 0.0,
+        },
+        depth,
+        10.0,
+        0.5,
+    )
+    .repeated();
+    let mut device = SimDevice::scripted(HandParams::default(), script);
+    let clock = FakeClock::at(1_000_000_000);
+    let (mut servo, mut ch) =
+        Servo::new(clock.clone(), m, device_facts(), ServoConfig::default()).expect("a valid loop");
+    let mut costs = Vec::with_capacity(5_000);
+    for _ in 0..5_000 {
+        clock.advance(PERIOD_NS);
+        let t0 = rt::monotonic_ns();
+        std::hint::black_box(servo.tick(&mut device));
+        costs.push(rt::monotonic_ns() - t0);
+        while ch.samples.pop().is_ok() {}
+    }
+    costs.sort_unstable();
+    let tick_ns = costs[costs.len() / 2] as f64;
+    let probe = 100_000;
+    let t0 = rt::monotonic_ns();
+    std::hint::black_box(workload(probe));
+    let per_round = (rt::monotonic_ns() - t0) as f64 / probe as f64;
+    ((tick_ns / per_round.max(1e-3)).round() as u64, tick_ns)
+}
+
+/// The same timer loop as the servo thread's, doing the fixed workload each period and timing it
+/// as the loop times its tick: the baseline.
+fn baseline(seconds: f64, rounds: u64) -> (Histogram, Histogram) {
     let periods = Histogram::new(1_000, 20_000);
+    let compute = Histogram::new(1_000, 20_000);
     std::thread::scope(|s| {
         s.spawn(|| {
             rt::pin_to_cpu(LOOP_CPU);
@@ -60,13 +118,15 @@ fn baseline(seconds: f64) -> Histogram {
                 let now = rt::monotonic_ns();
                 periods.record(now - last);
                 last = now;
+                std::hint::black_box(workload(rounds));
+                compute.record(rt::monotonic_ns() - now);
                 if now > start + (n + 1) * PERIOD_NS {
                     n = (now - start) / PERIOD_NS;
                 }
             }
         });
     });
-    periods
+    (periods, compute)
 }
 
 fn burner() -> Option<Child> {
@@ -109,8 +169,12 @@ fn main() {
     }
     std::thread::sleep(Duration::from_millis(200));
 
-    eprintln!("baseline: the timer loop alone for {seconds} s on CPU {LOOP_CPU}");
-    let base = baseline(seconds);
+    let (rounds, tick_ns) = calibrate();
+    eprintln!(
+        "baseline: the timer loop with a fixed workload of {rounds} rounds (the tick's median, {:.1} us) for {seconds} s on CPU {LOOP_CPU}",
+        tick_ns / 1000.0
+    );
+    let (base, base_compute) = baseline(seconds, rounds);
 
     eprintln!("servo: the loop with the scripted hand for {seconds} s on CPU {LOOP_CPU}");
     let m = model();
@@ -195,6 +259,10 @@ fn main() {
     println!("late_ticks: {late}");
     println!("dropped_samples: {}", s.dropped_samples);
     println!("tick_compute_p99_us: {:.1}", s.compute_p99_us);
+    println!(
+        "baseline_compute_p99_us: {:.1}",
+        us(base_compute.quantile_ns(0.99))
+    );
     println!("baseline_period_p99_us: {base_p99:.1}");
 }
 
