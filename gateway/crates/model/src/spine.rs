@@ -380,7 +380,10 @@ impl Geometry {
     fn misses(&self, a: PVec, b: PVec) -> bool {
         match self {
             Geometry::Box(c, pose) => {
-                let (la, lb) = (pose.inverse_transform_point(a), pose.inverse_transform_point(b));
+                let (la, lb) = (
+                    pose.inverse_transform_point(a),
+                    pose.inverse_transform_point(b),
+                );
                 let h = c.half_extents;
                 (la.cmpgt(h) & lb.cmpgt(h)).any() || (la.cmplt(-h) & lb.cmplt(-h)).any()
             }
