@@ -226,6 +226,10 @@ patient: PatientPreset,
  */
 spine_flexion: number, 
 /**
+ * The interspace the attempt aims at.
+ */
+interspace: TargetInterspace, 
+/**
  * The aids on.
  */
 aids: VisualAids, 
@@ -539,6 +543,11 @@ aids: VisualAids,
  * The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
  */
 spine_flexion: number, 
+/**
+ * The interspace the attempt aims at: `L2-L3`, `L3-L4` (the default, the thesis's) or
+ * `L4-L5`.
+ */
+interspace: TargetInterspace, 
 /**
  * The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
  */

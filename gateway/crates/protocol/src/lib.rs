@@ -118,6 +118,10 @@ pub struct SessionOptions {
     /// The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
     #[serde(default = "default_flexion")]
     pub spine_flexion: f64,
+    /// The interspace the attempt aims at: `L2-L3`, `L3-L4` (the default, the thesis's) or
+    /// `L4-L5`.
+    #[serde(default)]
+    pub interspace: tuohy_trainer::TargetInterspace,
     /// The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
     #[serde(default = "default_blood")]
     pub blood_probability: f64,
@@ -148,6 +152,7 @@ impl Default for SessionOptions {
             seed: None,
             aids: all_aids(),
             spine_flexion: default_flexion(),
+            interspace: tuohy_trainer::TargetInterspace::default(),
             blood_probability: default_blood(),
         }
     }

@@ -436,6 +436,7 @@ fn trainer_config(
                 patient.age_years,
             ),
             spine_flexion: o.spine_flexion,
+            interspace: o.interspace,
             aids: o.aids,
             false_lor: o.false_lor,
             blood_probability: o.blood_probability,
@@ -745,9 +746,12 @@ impl Station {
                         .spine_for(&stack, o.options.spine_flexion)
                         .ok()
                         .flatten();
-                    if let Ok(anatomy) =
-                        tuohy_trainer::Anatomy::new(&stack, o.options.spine_flexion, spine.as_ref())
-                    {
+                    if let Ok(anatomy) = tuohy_trainer::Anatomy::new(
+                        &stack,
+                        o.options.spine_flexion,
+                        spine.as_ref(),
+                        o.options.interspace,
+                    ) {
                         let _pushed = channels.surfaces.push(Box::new(anatomy)).is_ok();
                     }
                 }

@@ -225,12 +225,13 @@ fn top_of(stack: &ScaledStack, name: &str) -> Result<f64, TrainerError> {
 }
 
 impl Anatomy {
-    /// The spine under a patient's scaled stack, at `flexion` (0 to 1): the model's `spine` where
-    /// it has one, else the layout of a recording made before it.
+    /// The spine under a patient's scaled stack, at `flexion` (0 to 1), aimed at `target`: the
+    /// model's `spine` where it has one, else the layout of a recording made before it.
     pub fn new(
         stack: &ScaledStack,
         flexion: f64,
         spine: Option<&Spine>,
+        target: crate::TargetInterspace,
     ) -> Result<Self, TrainerError> {
         if !(0.0..=1.0).contains(&flexion) {
             return Err(TrainerError::OutOfRange {
@@ -329,7 +330,7 @@ impl Anatomy {
         let mut a = Self {
             scale_factor: stack.scale_factor,
             flexion,
-            target_interspace: "L3-L4".to_owned(),
+            target_interspace: target.as_str().to_owned(),
             gap_tilt_deg,
             gap_mm,
             interspaces,
@@ -482,7 +483,7 @@ mod tests {
     fn anatomy(flexion: f64) -> Anatomy {
         let p = Params::builtin();
         let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
-        Anatomy::new(&stack, flexion, None).unwrap()
+        Anatomy::new(&stack, flexion, None, crate::TargetInterspace::L3L4).unwrap()
     }
 
     #[test]
@@ -545,7 +546,9 @@ mod tests {
         let p = Params::builtin();
         let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
         let spine = p.spine_for(&stack, 0.5).unwrap().unwrap();
-        let a = Anatomy::new(&stack, 0.5, Some(&spine)).unwrap();
+        let a = Anatomy::new(&stack, 0.5, Some(&spine), crate::TargetInterspace::L4L5).unwrap();
+        assert_eq!(a.target_interspace, "L4-L5");
+        assert_eq!(a.target_y_mm(), spine.interspaces()[3].y_mm);
         assert!(a.has_spine());
         assert_eq!(a.interspace("L3-L4").unwrap().y_mm, 0.0);
         for (mine, its) in a.interspaces.iter().zip(spine.interspaces()) {
@@ -586,7 +589,7 @@ mod tests {
         assert_eq!(anatomy(1.0).gap_mm, 18.0);
         let p = Params::builtin();
         let stack = ScaledStack::new(&p.stack, 1.0);
-        assert!(Anatomy::new(&stack, 1.5, None).is_err());
+        assert!(Anatomy::new(&stack, 1.5, None, crate::TargetInterspace::L3L4).is_err());
     }
 
     #[test]

@@ -182,6 +182,10 @@ fn ms_to_ns(ms: u64) -> u64 {
     ms.saturating_mul(1_000_000)
 }
 
+/// A rule's interspace that names the session's target rather than a fixed one; `{target}` in a
+/// challenge's name or description is replaced by the target's name.
+pub(crate) const TARGET: &str = "target";
+
 impl Slot {
     /// Resolves `def`'s rule against the patient; `index` names it in errors.
     pub(crate) fn compile(
@@ -234,6 +238,12 @@ impl Slot {
                 interspace,
                 tolerance_mm,
             } => {
+                // `target`: the interspace the session aims at.
+                let interspace = if interspace == TARGET {
+                    &anatomy.target_interspace
+                } else {
+                    interspace
+                };
                 let is = anatomy.interspace(interspace).ok_or_else(|| {
                     CatalogueError::new(
                         file,
@@ -316,7 +326,13 @@ impl Slot {
         }
         let cells_total = cells.iter().filter(|c| **c == 1).count();
         Ok(Self {
-            def: def.clone(),
+            def: Challenge {
+                name: def.name.replace("{target}", &anatomy.target_interspace),
+                description: def
+                    .description
+                    .replace("{target}", &anatomy.target_interspace),
+                ..def.clone()
+            },
             rule,
             status: Status::Pending,
             reason: None,
@@ -408,7 +424,15 @@ impl Slot {
                     if off <= *tolerance_mm {
                         Verdict::Complete
                     } else {
-                        Verdict::Fail(format!("the mark is {off:.0} mm from the {name} space"))
+                        // Which space the trainee found instead, as the summary should say.
+                        let nearest = anatomy
+                            .interspaces
+                            .iter()
+                            .min_by(|a, b| (a.y_mm - y).abs().total_cmp(&(b.y_mm - y).abs()))
+                            .map_or("", |i| i.name.as_str());
+                        Verdict::Fail(format!(
+                            "the mark is {off:.0} mm from the {name} space, at {nearest}"
+                        ))
                     }
                 }
                 None => Verdict::Pending,

@@ -131,6 +131,44 @@ impl Default for VisualAids {
     }
 }
 
+/// The interspace an attempt aims at (issue 12: any of the three a lumbar epidural is commonly
+/// placed at; the thesis's is L3-L4).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+    ts_rs::TS,
+)]
+pub enum TargetInterspace {
+    /// L2-L3.
+    #[serde(rename = "L2-L3")]
+    L2L3,
+    /// L3-L4, the thesis's.
+    #[default]
+    #[serde(rename = "L3-L4")]
+    L3L4,
+    /// L4-L5.
+    #[serde(rename = "L4-L5")]
+    L4L5,
+}
+
+impl TargetInterspace {
+    /// Its name, such as `L3-L4`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TargetInterspace::L2L3 => "L2-L3",
+            TargetInterspace::L3L4 => "L3-L4",
+            TargetInterspace::L4L5 => "L4-L5",
+        }
+    }
+}
+
 /// How hard an attempt is.
 #[derive(
     Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
@@ -140,6 +178,9 @@ pub struct Difficulty {
     pub patient: PatientPreset,
     /// The spine's flexion, 0 (straight: narrow interspaces) to 1 (fully flexed).
     pub spine_flexion: f64,
+    /// The interspace the attempt aims at.
+    #[serde(default)]
+    pub interspace: TargetInterspace,
     /// The aids on.
     pub aids: VisualAids,
     /// Whether the model has a false loss of resistance (the server builds the model with it).
@@ -153,6 +194,7 @@ impl Default for Difficulty {
         Self {
             patient: PatientPreset::Average,
             spine_flexion: 0.5,
+            interspace: TargetInterspace::L3L4,
             aids: VisualAids::ALL,
             false_lor: false,
             blood_probability: 0.1,

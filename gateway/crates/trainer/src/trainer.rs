@@ -297,7 +297,12 @@ impl Trainer {
                 max: 1.0,
             });
         }
-        let anatomy = Anatomy::new(stack, config.difficulty.spine_flexion, spine)?;
+        let anatomy = Anatomy::new(
+            stack,
+            config.difficulty.spine_flexion,
+            spine,
+            config.difficulty.interspace,
+        )?;
         let mode = catalogue.mode(config.mode).cloned().ok_or_else(|| {
             CatalogueError::new(
                 &catalogue.file,

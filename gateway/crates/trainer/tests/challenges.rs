@@ -39,7 +39,8 @@ fn the_points_are_table_15s() {
         (
             "locate_interspace",
             LocalAnaesthesia,
-            "Locate the L3-L4 inter-vertebral space",
+            // `{target}`: the session's interspace (L3-L4, table 15's, unless it names another).
+            "Locate the {target} inter-vertebral space",
             100,
         ),
         (
@@ -639,6 +640,48 @@ fn a_lateral_miss_meets_the_lamina_felt_through_the_proxy() {
         last.bone_n.norm()
     );
     assert_eq!(rig.trainer.anatomy().bone_at(&last.tip_mm), None);
+}
+
+#[test]
+fn the_interspace_to_find_is_the_sessions_target() {
+    // The default is table 15's: L3-L4, by name and on the skin.
+    let rig = Rig::new(Mode::LocalAnaesthesia);
+    let next = rig.trainer.state().next_challenge.unwrap();
+    assert_eq!(next.name, "Locate the L3-L4 inter-vertebral space");
+    assert_eq!(rig.trainer.anatomy().target_y_mm(), 0.0);
+    // Aimed at L4-L5: named so, and a mark at L3-L4 does not find it while one at L4-L5 does.
+    let difficulty = Difficulty {
+        interspace: tuohy_trainer::TargetInterspace::L4L5,
+        ..Difficulty::default()
+    };
+    let mut rig = Rig::with(Mode::LocalAnaesthesia, difficulty, 1);
+    let next = rig.trainer.state().next_challenge.unwrap();
+    assert_eq!(next.name, "Locate the L4-L5 inter-vertebral space");
+    assert!(
+        next.description.ends_with("mark the gap at L4-L5."),
+        "{}",
+        next.description
+    );
+    let y = rig.trainer.anatomy().interspace("L4-L5").unwrap().y_mm;
+    assert!(
+        (y - rig.trainer.anatomy().target_y_mm()).abs() < 1e-12 && y < -30.0,
+        "{y}"
+    );
+    let mark = |rig: &mut Rig, y: f64| {
+        rig.tool(Tool::Palpation);
+        rig.move_to(Vector3::new(0.0, y, 0.5), 100.0);
+        rig.command(Command::Mark);
+    };
+    mark(&mut rig, 0.0);
+    // The summary says which space was meant and which was found.
+    let reason = rig.failed("locate_interspace").unwrap();
+    assert!(
+        reason.contains("from the L4-L5 space, at L3-L4"),
+        "{reason}"
+    );
+    let mut rig = Rig::with(Mode::LocalAnaesthesia, difficulty, 1);
+    mark(&mut rig, y);
+    assert!(rig.completed("locate_interspace"));
 }
 
 // ------------------------------------------------------------------ catheter placement
