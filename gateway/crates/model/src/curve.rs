@@ -29,6 +29,40 @@ pub fn input_at(depth_mm: f64, speed_mm_s: f64, dt_s: f64) -> ModelInput {
     }
 }
 
+/// A straight insertion from `entry_mm` on the skin along `direction` (unit, into the body), the
+/// tip moving at constant speed: the same sweep anywhere on the back, at any angle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AimedInsertion {
+    /// Where the line meets the skin, mm.
+    pub entry_mm: Vector3<f64>,
+    /// The needle's direction, unit, into the body.
+    pub direction: Vector3<f64>,
+    /// The sweep: speed, step, last depth along the needle.
+    pub sweep: StraightInsertion,
+}
+
+impl AimedInsertion {
+    /// Runs the insertion through `model` from one step before the skin to `max_depth_mm` along
+    /// the needle, one output per step.
+    pub fn run(&self, model: &mut Model) -> Vec<ModelOutput> {
+        let s = &self.sweep;
+        let steps = (s.max_depth_mm / s.step_mm).round() as usize;
+        let dt_s = s.step_mm / s.speed_mm_s;
+        let at = |along: f64| ModelInput {
+            dt_s,
+            tip_mm: self.entry_mm + self.direction * along,
+            direction: self.direction,
+            velocity_mm_s: self.direction * s.speed_mm_s,
+            syringe_fitted: false,
+            plunger_pressed: false,
+        };
+        model.step(&at(-s.step_mm));
+        (0..=steps)
+            .map(|i| model.step(&at(i as f64 * s.step_mm)))
+            .collect()
+    }
+}
+
 impl StraightInsertion {
     /// Runs the insertion through `model` from the skin (depth 0) to `max_depth_mm`, one output
     /// per step. The tip starts one step above the skin, so that it crosses in.

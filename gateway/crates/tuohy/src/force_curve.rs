@@ -1,11 +1,14 @@
-//! `tuohy force-curve`: a straight midline insertion at constant speed, force against depth.
+//! `tuohy force-curve`: a straight insertion at constant speed, force against depth: along the
+//! midline's normal by default, or from any entry at any angle with the spine's bone felt.
 
 use std::io::Write;
 
 use clap::{Args, ValueEnum};
-use tuohy_model::curve::StraightInsertion;
+use nalgebra::Vector3;
+use tuohy_model::curve::{AimedInsertion, StraightInsertion};
 use tuohy_model::{
-    Influences, Model, ModelConfig, Needle, Params, Patient, Profile, ScaledStack, Terms, TipType,
+    Influences, Model, ModelConfig, Needle, NeedleAngles, Params, Patient, Profile, ScaledStack,
+    Terms, TipType,
 };
 
 use crate::UsageError;
@@ -66,6 +69,22 @@ pub struct ForceCurveArgs {
     /// Seed of the session's pressure draws (they do not change the force).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// With the spine's bone (`assets/anatomy/`): the needle stops on bone, and the force is the
+    /// whole force along the needle, bone's included. Not with --reference.
+    #[arg(long, conflicts_with = "reference")]
+    spine: bool,
+    /// The entry's distance off the midline, mm (to the patient's left; with --spine).
+    #[arg(long, value_name = "MM", default_value_t = 0.0, requires = "spine")]
+    entry_x_mm: f64,
+    /// The entry's distance cephalad of the L3-L4 interspace's centre, mm (with --spine).
+    #[arg(long, value_name = "MM", default_value_t = 0.0, requires = "spine")]
+    entry_y_mm: f64,
+    /// The needle's cephalad angle, degrees (with --spine; 12.5 runs down the midline channel).
+    #[arg(long, value_name = "DEG", default_value_t = 0.0, requires = "spine")]
+    vertical_deg: f64,
+    /// The needle's angle to the patient's left, degrees (with --spine).
+    #[arg(long, value_name = "DEG", default_value_t = 0.0, requires = "spine")]
+    horizontal_deg: f64,
 }
 
 /// A nominal device stiffness for the restriction spring; a straight insertion never loads it.
@@ -144,13 +163,16 @@ pub fn run(params: &Params, a: &ForceCurveArgs, out: &mut impl Write) -> anyhow:
         false_lor: false,
         max_stable_stiffness_n_per_mm: NOMINAL_STIFFNESS_N_PER_MM,
     };
-    let mut model = Model::new(params, profile, stack, config)?;
-    let rows = StraightInsertion {
+    let sweep = StraightInsertion {
         speed_mm_s: speed,
         step_mm: step,
         max_depth_mm: max_depth,
+    };
+    if a.spine {
+        return aimed(params, a, profile, stack, config, sweep, out);
     }
-    .run(&mut model);
+    let mut model = Model::new(params, profile, stack, config)?;
+    let rows = sweep.run(&mut model);
     writeln!(out, "depth_mm,force_n,layer,stage")?;
     for r in rows {
         let layer = r.layer.map_or("", |l| model.layer_name(l));
@@ -159,6 +181,62 @@ pub fn run(params: &Params, a: &ForceCurveArgs, out: &mut impl Write) -> anyhow:
             "{:.3},{:.4},{},{}",
             r.depth_mm,
             r.force.axial_n,
+            layer,
+            r.stage.as_str()
+        )?;
+    }
+    Ok(())
+}
+
+/// The insertion from an entry at an angle with the spine's bone: `depth_mm` is the device tip's
+/// distance along the needle from the skin, `force_n` the whole force against the needle along
+/// it (tissue and bone), `layer` the tissue at the tip or, on bone, the bone's part.
+fn aimed(
+    params: &Params,
+    a: &ForceCurveArgs,
+    profile: Profile,
+    stack: ScaledStack,
+    config: ModelConfig,
+    sweep: StraightInsertion,
+    out: &mut impl Write,
+) -> anyhow::Result<()> {
+    for (name, v, lim) in [
+        ("entry-x-mm", a.entry_x_mm, 60.0),
+        ("entry-y-mm", a.entry_y_mm, 120.0),
+        ("vertical-deg", a.vertical_deg, 45.0),
+        ("horizontal-deg", a.horizontal_deg, 45.0),
+    ] {
+        if !(v.is_finite() && v.abs() <= lim) {
+            return Err(UsageError(format!("--{name} {v} must be within -{lim} and {lim}")).into());
+        }
+    }
+    let spine = params.spine_for(&stack, 0.5)?.ok_or_else(|| {
+        UsageError("the parameter files have no anatomy/lumbar-spine.toml".into())
+    })?;
+    let mut model = Model::new(params, profile, stack, config)?.with_spine(spine);
+    let direction = NeedleAngles {
+        vertical_deg: a.vertical_deg,
+        horizontal_deg: a.horizontal_deg,
+    }
+    .direction();
+    let rows = AimedInsertion {
+        entry_mm: Vector3::new(a.entry_x_mm, a.entry_y_mm, 0.0),
+        direction,
+        sweep,
+    }
+    .run(&mut model);
+    writeln!(out, "depth_mm,force_n,layer,stage")?;
+    for (i, r) in rows.iter().enumerate() {
+        let bone = r.bone_piece.and_then(|p| model.spine()?.pieces().get(p));
+        let layer = match bone {
+            Some(piece) => piece.part.as_str().replace(' ', "_"),
+            None => r.layer.map_or("", |l| model.layer_name(l)).to_owned(),
+        };
+        writeln!(
+            out,
+            "{:.3},{:.4},{},{}",
+            i as f64 * sweep.step_mm,
+            -r.force_n.dot(&direction),
             layer,
             r.stage.as_str()
         )?;

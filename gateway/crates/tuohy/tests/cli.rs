@@ -190,6 +190,75 @@ fn patient_curve_names_the_anatomy_and_loses_resistance_at_the_dse() {
 }
 
 #[test]
+fn a_curve_with_the_spine_meets_a_lamina_off_the_midline_and_none_down_the_channel() {
+    let rows = |args: &[&str]| {
+        let o = tuohy(args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stdout(&o)
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (
+                    f[0].parse::<f64>().unwrap(),
+                    f[1].parse::<f64>().unwrap(),
+                    f[2].to_owned(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let common = [
+        "force-curve",
+        "--spine",
+        "--vertical-deg",
+        "12.5",
+        "--step-mm",
+        "0.1",
+    ];
+    // 8 mm off the midline over L3: the lamina stops the needle and pushes back harder and harder.
+    let lamina = rows(
+        &[
+            &common[..],
+            &[
+                "--entry-x-mm",
+                "8",
+                "--entry-y-mm",
+                "17.6",
+                "--max-depth-mm",
+                "60",
+            ],
+        ]
+        .concat(),
+    );
+    let first = lamina
+        .iter()
+        .position(|r| r.2 == "lamina")
+        .expect("a lamina is met");
+    let (d0, f0, _) = lamina[first];
+    assert!((40.0..55.0).contains(&d0), "{d0}");
+    let (d1, f1, _) = lamina[first + 30];
+    // 3 mm further the device's stiffness (1 N/mm here) has added about 3 N.
+    assert!(
+        (f1 - f0 - (d1 - d0)).abs() < 0.6,
+        "{f0} N at {d0} mm, {f1} N at {d1} mm"
+    );
+    // Down the midline channel no bone until the stack's: the epidural space is reached.
+    let channel = rows(&common);
+    assert!(channel.iter().any(|r| r.2 == "epidural_space"));
+    assert!(
+        !channel
+            .iter()
+            .any(|r| r.2 == "lamina" || r.2 == "spinous_process")
+    );
+    fails(&tuohy(&["force-curve", "--entry-x-mm", "8"]), 2, "--spine");
+    fails(
+        &tuohy(&["force-curve", "--spine", "--vertical-deg", "80"]),
+        2,
+        "--vertical-deg 80 must be within -45 and 45",
+    );
+}
+
+#[test]
 fn bad_flags_exit_2_with_one_line() {
     fails(
         &tuohy(&["force-curve", "--speed-mm-s", "0"]),
