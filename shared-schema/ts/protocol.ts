@@ -216,6 +216,8 @@ export type PatientPreset = { "preset": "thin" } | { "preset": "average" } | { "
  */
 seed: number, } | { "preset": "custom" };
 
+export type TargetInterspace = "L2-L3" | "L3-L4" | "L4-L5";
+
 export type Difficulty = { 
 /**
  * The patient.
@@ -443,6 +445,48 @@ vertebra: string,
  * Where, on the skin over the process, mm.
  */
 position_mm: [number, number, number], };
+
+export type Bone = { "spinous_process": number } | "lamina" | "articular_process" | "transverse_process" | "pedicle" | "vertebral_body" | "sacrum";
+
+export type BoneShape = { "kind": "box", 
+/**
+ * Its centre, mm.
+ */
+centre_mm: [number, number, number], 
+/**
+ * Its local `x`, `y` and `z` axes in the patient frame (unit vectors).
+ */
+axes: [[number, number, number], [number, number, number], [number, number, number]], 
+/**
+ * Half its extents along them, mm.
+ */
+half_extents_mm: [number, number, number], } | { "kind": "capsule", 
+/**
+ * One end, mm.
+ */
+a_mm: [number, number, number], 
+/**
+ * The other, mm.
+ */
+b_mm: [number, number, number], 
+/**
+ * The ball's radius, mm.
+ */
+radius_mm: number, };
+
+export type BonePiece = { 
+/**
+ * What bone.
+ */
+bone: Bone, 
+/**
+ * Of which vertebra: `L1` to `L5`, or `S1`.
+ */
+vertebra: string, 
+/**
+ * Its shape.
+ */
+shape: BoneShape, };
 
 export type Anatomy = { 
 /**

@@ -8,7 +8,7 @@ import { layerSpans, type LayerSpan } from "./anatomy";
 import { el, h, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
 import { ApiError, fetchDevice, fetchPatient, fetchSessions, fetchStationTrainees, putStationTrainee, type Trainee } from "./net/api";
-import type { ClientMessage, PatientSpec, PatientView, Tip, VisualAids } from "./net/protocol";
+import type { ClientMessage, PatientSpec, PatientView, TargetInterspace, Tip, VisualAids } from "./net/protocol";
 import type { Posture } from "./scene/view";
 
 /** The thesis's thin and obese patients (section 4.1: S = 1.095 and 1.830) and an average one,
@@ -229,6 +229,7 @@ export class Setup {
           seed: null,
           aids: this.aids(),
           spine_flexion: Number(el<HTMLInputElement>("flexion").value),
+          interspace: el<HTMLSelectElement>("interspace").value as TargetInterspace,
           blood_probability: Number(el<HTMLInputElement>("blood").value),
         },
       },
