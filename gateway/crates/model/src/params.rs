@@ -1065,6 +1065,26 @@ mod tests {
     }
 
     #[test]
+    fn a_recording_from_before_the_spine_has_seven_files_and_no_spine() {
+        let p = Params::builtin();
+        assert_eq!(p.files.len(), 8);
+        assert_eq!(p.files[7].0, "assets/anatomy/lumbar-spine.toml");
+        let again = Params::from_files(&p.files).unwrap();
+        assert!(again.spine.is_some());
+        assert_eq!(again, p);
+        let old = Params::from_files(&p.files[..ASSET_FILES_BEFORE_SPINE]).unwrap();
+        assert_eq!(old.spine, None);
+        assert_eq!(
+            (&old.holton, &old.stack, &old.training),
+            (&p.holton, &p.stack, &p.training)
+        );
+        let stack = crate::patient::ScaledStack::new(&old.stack, 1.0);
+        assert_eq!(old.spine_for(&stack, 0.5).unwrap(), None);
+        let e = Params::from_files(&p.files[..6]).unwrap_err();
+        assert!(e.problem.starts_with("6 files where 8 are needed"), "{e}");
+    }
+
+    #[test]
     fn the_repository_files_are_valid() {
         let p = Params::parse(&builtin_sources()).unwrap();
         assert_eq!(p.holton.layers.len(), 6);
