@@ -52,6 +52,22 @@ fn model() -> Model {
         .with_spine(spine)
 }
 
+/// The hand's script: an insertion down the midline channel to 4 mm past the epidural space's
+/// top at 10 mm/s, half a second there, out, and again.
+fn script(m: &Model) -> Script {
+    Script::insertion(
+        Vector3::zeros(),
+        NeedleAngles {
+            vertical_deg: 12.0,
+            horizontal_deg: 0.0,
+        },
+        m.stack().dse_mm() + 4.0,
+        10.0,
+        0.5,
+    )
+    .repeated()
+}
+
 /// A fixed workload: `rounds` of a dependent multiply-add chain, as the baseline's "tick".
 fn workload(rounds: u64) -> u64 {
     let mut x: u64 = 1;
@@ -66,19 +82,7 @@ fn workload(rounds: u64) -> u64 {
 fn calibrate() -> (u64, f64) {
     use tuohy_haptics::clock::FakeClock;
     let m = model();
-    let depth = m.stack().dse_mm() + 4.0;
-    let script = Script::insertion(
-        Vector3::zeros(),
-        NeedleAngles {
-            vertical_deg: 12.0,
-            horizontal_deg: 0.0,
-        },
-        depth,
-        10.0,
-        0.5,
-    )
-    .repeated();
-    let mut device = SimDevice::scripted(HandParams::default(), script);
+    let mut device = SimDevice::scripted(HandParams::default(), script(&m));
     let clock = FakeClock::at(1_000_000_000);
     let (mut servo, mut ch) =
         Servo::new(clock.clone(), m, device_facts(), ServoConfig::default()).expect("a valid loop");
@@ -178,19 +182,7 @@ fn main() {
 
     eprintln!("servo: the loop with the scripted hand for {seconds} s on CPU {LOOP_CPU}");
     let m = model();
-    let depth = m.stack().dse_mm() + 4.0;
-    let script = Script::insertion(
-        Vector3::zeros(),
-        NeedleAngles {
-            vertical_deg: 12.0,
-            horizontal_deg: 0.0,
-        },
-        depth,
-        10.0,
-        0.5,
-    )
-    .repeated();
-    let device = SimDevice::scripted(HandParams::default(), script);
+    let device = SimDevice::scripted(HandParams::default(), script(&m));
     let (servo, mut ch) = Servo::new(MonotonicClock, m, device_facts(), ServoConfig::default())
         .expect("a valid loop");
     let thread = ServoThread::spawn(
