@@ -542,6 +542,19 @@ bump_height_mm: number,
  */
 bump_sigma_mm: [number, number], 
 /**
+ * Where Tuffier's line (between the tops of the iliac crests) crosses the midline, `y`, mm:
+ * drawn per patient from the session's seed, about L4-L5, between L3-L4 and L5-S1.
+ */
+tuffier_y_mm: number, 
+/**
+ * The iliac crests' tops, `x` either side, mm.
+ */
+crest_x_mm: number, 
+/**
+ * How far the crests raise the skin, mm (0 for a recording made before them).
+ */
+crest_height_mm: number, 
+/**
  * The spine's bone as the model has it (empty for a recording made before the spine).
  */
 bones: Array<BonePiece>, };

@@ -751,6 +751,7 @@ impl Station {
                         o.options.spine_flexion,
                         spine.as_ref(),
                         o.options.interspace,
+                        u64::from(o.options.seed.unwrap_or(0)),
                     ) {
                         let _pushed = channels.surfaces.push(Box::new(anatomy)).is_ok();
                     }

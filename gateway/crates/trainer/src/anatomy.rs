@@ -48,6 +48,17 @@ pub const LAMINA_HALF_SPAN_MM: f64 = 25.0;
 /// How far the processes raise the skin of a patient of scale factor 1, mm (fat hides them:
 /// the height is divided by the scale factor).
 pub const BUMP_HEIGHT_MM: f64 = 4.0;
+/// The iliac crests' tops, off the midline, mm (ours: real crests lie further out; these are
+/// brought within a Touch's workspace so that the hand can find them).
+pub const CREST_X_MM: f64 = 60.0;
+/// How far the crests raise the skin of a patient of scale factor 1, mm (ours).
+pub const CREST_HEIGHT_MM: f64 = 10.0;
+/// The crests' spread across and along the back (Gaussian sigmas), mm (ours).
+pub const CREST_SIGMA_MM: (f64, f64) = (18.0, 14.0);
+/// The spread of Tuffier's line about L4-L5, mm (ours: with it about nine patients in ten have
+/// the line between L3-L4 and L5-S1; Kim 2003, 690 adults, found its median at L4-L5 and its
+/// range L3-L4 to L5-S1).
+pub const TUFFIER_SIGMA_MM: f64 = 12.0;
 /// The palpation surface's stiffness, N/mm (below a Touch's stable 1 N/mm).
 pub const PALPATION_STIFFNESS_N_PER_MM: f64 = 0.5;
 /// The palpation surface's largest force, N (a Touch's continuous force, about).
@@ -206,6 +217,16 @@ pub struct Anatomy {
     pub bump_height_mm: f64,
     /// The bumps' spread along `y` and `x` (Gaussian sigmas), mm.
     pub bump_sigma_mm: (f64, f64),
+    /// Where Tuffier's line (between the tops of the iliac crests) crosses the midline, `y`, mm:
+    /// drawn per patient from the session's seed, about L4-L5, between L3-L4 and L5-S1.
+    #[serde(default)]
+    pub tuffier_y_mm: f64,
+    /// The iliac crests' tops, `x` either side, mm.
+    #[serde(default)]
+    pub crest_x_mm: f64,
+    /// How far the crests raise the skin, mm (0 for a recording made before them).
+    #[serde(default)]
+    pub crest_height_mm: f64,
     /// The spine's bone as the model has it (empty for a recording made before the spine).
     #[serde(default)]
     pub bones: Vec<BonePiece>,
@@ -226,12 +247,14 @@ fn top_of(stack: &ScaledStack, name: &str) -> Result<f64, TrainerError> {
 
 impl Anatomy {
     /// The spine under a patient's scaled stack, at `flexion` (0 to 1), aimed at `target`: the
-    /// model's `spine` where it has one, else the layout of a recording made before it.
+    /// model's `spine` where it has one (with the iliac crests, Tuffier's line drawn from `seed`),
+    /// else the layout of a recording made before it.
     pub fn new(
         stack: &ScaledStack,
         flexion: f64,
         spine: Option<&Spine>,
         target: crate::TargetInterspace,
+        seed: u64,
     ) -> Result<Self, TrainerError> {
         if !(0.0..=1.0).contains(&flexion) {
             return Err(TrainerError::OutOfRange {
@@ -341,10 +364,24 @@ impl Anatomy {
             lamina_half_span_mm: LAMINA_HALF_SPAN_MM,
             bump_height_mm: BUMP_HEIGHT_MM / scale,
             bump_sigma_mm: (half_length_mm / 1.5, 6.0),
+            tuffier_y_mm: 0.0,
+            crest_x_mm: 0.0,
+            crest_height_mm: 0.0,
             bones,
             surface_offset_mm: 0.0,
             spine: spine.cloned(),
         };
+        if spine.is_some() {
+            // Tuffier's line: about L4-L5, a normal spread (Box-Muller on the seed), kept between
+            // L3-L4 and L5-S1.
+            let y = |name: &str| a.interspace(name).map_or(0.0, |i| i.y_mm);
+            let mut rng = crate::settings::SplitMix64::new(seed ^ 0x0074_7566_6669_6572);
+            let (u1, u2) = (rng.unit().max(1e-12), rng.unit());
+            let normal = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            a.tuffier_y_mm = (y("L4-L5") + TUFFIER_SIGMA_MM * normal).clamp(y("L5-S1"), y("L3-L4"));
+            a.crest_x_mm = CREST_X_MM;
+            a.crest_height_mm = CREST_HEIGHT_MM / scale;
+        }
         a.surface_offset_mm = a.bumps_mm(0.0, 0.0);
         a.markers = ["L3", "L4"]
             .iter()
@@ -425,21 +462,40 @@ impl Anatomy {
         None
     }
 
-    /// The processes' raise of the skin at (`x`, `y`) before the offset, mm.
-    fn bumps_mm(&self, x: f64, y: f64) -> f64 {
+    /// The processes' and the crests' raise of the skin at (`x`, `y`) before the offset, and its
+    /// slopes along `x` and `y`, mm. Allocation-free, a few dozen flops per bump.
+    fn bumps_and_slopes(&self, x: f64, y: f64) -> (f64, f64, f64) {
         let (sy, sx) = self.bump_sigma_mm;
         let ex = (-(x * x) / (2.0 * sx * sx)).exp();
-        self.spinous_processes
-            .iter()
-            .map(|s| {
-                let dy = y - s.y_mm;
-                self.bump_height_mm * ex * (-(dy * dy) / (2.0 * sy * sy)).exp()
-            })
-            .sum()
+        let (mut z, mut dzdx, mut dzdy) = (0.0, 0.0, 0.0);
+        for s in &self.spinous_processes {
+            let dy = y - s.y_mm;
+            let h = self.bump_height_mm * ex * (-(dy * dy) / (2.0 * sy * sy)).exp();
+            z += h;
+            dzdx += -h * x / (sx * sx);
+            dzdy += -h * dy / (sy * sy);
+        }
+        if self.crest_height_mm > 0.0 {
+            let (cx, cy) = CREST_SIGMA_MM;
+            for side in [1.0, -1.0] {
+                let (dx, dy) = (x - side * self.crest_x_mm, y - self.tuffier_y_mm);
+                let h = self.crest_height_mm
+                    * (-(dx * dx) / (2.0 * cx * cx) - (dy * dy) / (2.0 * cy * cy)).exp();
+                z += h;
+                dzdx += -h * dx / (cx * cx);
+                dzdy += -h * dy / (cy * cy);
+            }
+        }
+        (z, dzdx, dzdy)
     }
 
-    /// The back's surface height at (`x`, `y`): 0 at the target interspace, raised over the
-    /// processes, mm. Allocation-free.
+    /// The raise of the skin at (`x`, `y`) before the offset, mm.
+    fn bumps_mm(&self, x: f64, y: f64) -> f64 {
+        self.bumps_and_slopes(x, y).0
+    }
+
+    /// The back's surface height at (`x`, `y`): 0 at the frame's origin (the L3-L4 interspace's
+    /// centre), raised over the processes and the iliac crests, mm. Allocation-free.
     pub fn surface_z_mm(&self, x: f64, y: f64) -> f64 {
         self.bumps_mm(x, y) - self.surface_offset_mm
     }
@@ -449,17 +505,8 @@ impl Anatomy {
     /// [`PALPATION_MAX_FORCE_N`]. For the palpation tool; allocation-free, a few dozen flops per
     /// process.
     pub fn palpation_force_n(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        let (sy, sx) = self.bump_sigma_mm;
-        let ex = (-(p.x * p.x) / (2.0 * sx * sx)).exp();
-        let (mut z, mut dzdx, mut dzdy) = (-self.surface_offset_mm, 0.0, 0.0);
-        for s in &self.spinous_processes {
-            let dy = p.y - s.y_mm;
-            let h = self.bump_height_mm * ex * (-(dy * dy) / (2.0 * sy * sy)).exp();
-            z += h;
-            dzdx += -h * p.x / (sx * sx);
-            dzdy += -h * dy / (sy * sy);
-        }
-        let penetration = z - p.z;
+        let (z, dzdx, dzdy) = self.bumps_and_slopes(p.x, p.y);
+        let penetration = z - self.surface_offset_mm - p.z;
         if penetration.is_nan() || penetration <= 0.0 {
             return Vector3::zeros();
         }
@@ -483,7 +530,7 @@ mod tests {
     fn anatomy(flexion: f64) -> Anatomy {
         let p = Params::builtin();
         let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
-        Anatomy::new(&stack, flexion, None, crate::TargetInterspace::L3L4).unwrap()
+        Anatomy::new(&stack, flexion, None, crate::TargetInterspace::L3L4, 0).unwrap()
     }
 
     #[test]
@@ -546,7 +593,7 @@ mod tests {
         let p = Params::builtin();
         let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
         let spine = p.spine_for(&stack, 0.5).unwrap().unwrap();
-        let a = Anatomy::new(&stack, 0.5, Some(&spine), crate::TargetInterspace::L4L5).unwrap();
+        let a = Anatomy::new(&stack, 0.5, Some(&spine), crate::TargetInterspace::L4L5, 7).unwrap();
         assert_eq!(a.target_interspace, "L4-L5");
         assert_eq!(a.target_y_mm(), spine.interspaces()[3].y_mm);
         assert!(a.has_spine());
@@ -584,12 +631,58 @@ mod tests {
     }
 
     #[test]
+    fn the_iliac_crests_stand_out_at_tuffiers_line_drawn_about_l4_l5() {
+        let p = Params::builtin();
+        let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
+        let spine = p.spine_for(&stack, 0.5).unwrap().unwrap();
+        let at = |seed| {
+            Anatomy::new(
+                &stack,
+                0.5,
+                Some(&spine),
+                crate::TargetInterspace::L3L4,
+                seed,
+            )
+            .unwrap()
+        };
+        let a = at(3);
+        assert_eq!(a, at(3), "the same seed, the same patient");
+        // Over a crest the back pushes up far harder than beside it, and towards the crest's top.
+        let top = Vector3::new(a.crest_x_mm, a.tuffier_y_mm, 0.0);
+        let over = a.palpation_force_n(&top);
+        let beside = a.palpation_force_n(&Vector3::new(a.crest_x_mm - 40.0, a.tuffier_y_mm, 0.0));
+        assert!(
+            over.norm() > beside.norm() + 0.5 * PALPATION_MAX_FORCE_N,
+            "{over} vs {beside}"
+        );
+        let flank = a.palpation_force_n(&(top + Vector3::new(0.0, 10.0, 0.0)));
+        assert!(flank.y > 0.0, "{flank}");
+        // Over 400 patients: always between L3-L4 and L5-S1, its median within a few mm of L4-L5.
+        let y = |name: &str| a.interspace(name).unwrap().y_mm;
+        let mut lines: Vec<f64> = (0..400).map(|s| at(s).tuffier_y_mm).collect();
+        assert!(lines.iter().all(|t| (y("L5-S1")..=y("L3-L4")).contains(t)));
+        lines.sort_by(f64::total_cmp);
+        let median = lines[200];
+        assert!(
+            (median - y("L4-L5")).abs() < 3.0,
+            "{median} against {}",
+            y("L4-L5")
+        );
+        assert!(
+            lines.iter().any(|t| *t > y("L4-L5") + 8.0)
+                && lines.iter().any(|t| *t < y("L4-L5") - 8.0)
+        );
+        // A recording made before the spine has no crests.
+        assert_eq!(anatomy(0.5).crest_height_mm, 0.0);
+    }
+
+    #[test]
     fn flexion_opens_the_gap() {
         assert_eq!(anatomy(0.0).gap_mm, 10.0);
         assert_eq!(anatomy(1.0).gap_mm, 18.0);
         let p = Params::builtin();
         let stack = ScaledStack::new(&p.stack, 1.0);
-        assert!(Anatomy::new(&stack, 1.5, None, crate::TargetInterspace::L3L4).is_err());
+        assert!(Anatomy::new(&stack, 1.5, None, crate::TargetInterspace::L3L4, 0).is_err());
     }
 
     #[test]

@@ -302,6 +302,7 @@ impl Trainer {
             config.difficulty.spine_flexion,
             spine,
             config.difficulty.interspace,
+            config.seed,
         )?;
         let mode = catalogue.mode(config.mode).cloned().ok_or_else(|| {
             CatalogueError::new(
