@@ -566,10 +566,12 @@ pub mod close {
     pub const CONTROL_TAKEN: u16 = 4002;
     /// Control was asked for from another machine.
     pub const CONTROL_NOT_LOCAL: u16 = 4003;
-    /// Too many messages, or messages too large.
+    /// Too many messages, messages too large, or no place left for another watcher.
     pub const LIMIT: u16 = 4004;
     /// The server is shutting down.
     pub const SHUTDOWN: u16 = 4005;
+    /// The controlling client sent nothing (not even a pong) for 2 s: control is released.
+    pub const SILENT: u16 = 4006;
 }
 
 /// The generated files: `(path under shared-schema/, content)`.

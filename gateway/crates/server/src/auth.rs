@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use sha2::Digest as _;
 
 use crate::App;
-use crate::http::ApiError;
+use crate::http::{ApiError, Body};
 use crate::store::{Instructor, Principal, PrincipalId, Trainee, now_s};
 
 /// The instructor's cookie.
@@ -37,6 +37,8 @@ pub const MIN_PASSWORD_CHARS: usize = 10;
 pub const MAX_FAILURES: usize = 5;
 /// The window of [`MAX_FAILURES`].
 pub const FAILURE_WINDOW: Duration = Duration::from_secs(15 * 60);
+/// The largest sign-in body, bytes: a name and a password with room to spare. Larger is 413.
+pub const MAX_SIGN_IN_BYTES: usize = 4096;
 
 /// A password that cannot be hashed.
 #[derive(Debug, thiserror::Error)]
@@ -100,49 +102,197 @@ pub fn new_token() -> Result<String, AuthError> {
     Ok(base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(random_bytes::<32>()?))
 }
 
-/// Failed sign-ins per key (a client's address, a name) within [`FAILURE_WINDOW`]. Takes the
-/// time as an argument, so a test can move it.
+/// A limiter key: the first 16 bytes of the SHA-256 of `ip:ADDRESS` or `name:NAME`, so a key
+/// takes 16 bytes whatever the name's length (a 4 kB name costs what `ada` costs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct LimitKey([u8; 16]);
+
+impl LimitKey {
+    fn of(kind: &str, value: &[u8]) -> Self {
+        let mut h = sha2::Sha256::new();
+        h.update(kind.as_bytes());
+        h.update(b":");
+        h.update(value);
+        let digest: [u8; 32] = h.finalize().into();
+        let mut key = [0u8; 16];
+        key.copy_from_slice(&digest[..16]);
+        Self(key)
+    }
+
+    /// A client's address. An IPv6 address counts by its /64 (one host usually holds a whole
+    /// /64, and could otherwise take a fresh address for every guess); an IPv4-mapped IPv6
+    /// address counts as its IPv4 address.
+    pub fn address(ip: std::net::IpAddr) -> Self {
+        match ip.to_canonical() {
+            std::net::IpAddr::V4(v4) => Self::of("ip", &v4.octets()),
+            std::net::IpAddr::V6(v6) => Self::of("ip6/64", &v6.octets()[..8]),
+        }
+    }
+
+    /// An instructor's name, as typed.
+    pub fn name(name: &str) -> Self {
+        Self::of("name", name.as_bytes())
+    }
+}
+
+/// Sign-ins per key (a client's address, a name) within [`FAILURE_WINDOW`]: each attempt is
+/// reserved, atomically with the check, before its password is verified, and stays counted as a
+/// failure unless it succeeds. So however many guesses arrive at once, at most [`MAX_FAILURES`]
+/// are checked per key in the window. Takes the time as an argument, so a test can move it.
 #[derive(Debug, Default)]
 pub struct Limiter {
-    /// Each key's failures, oldest first.
-    failures: Mutex<HashMap<String, VecDeque<Instant>>>,
+    /// Each key's attempts (failed, or being checked), oldest first, with the attempt's id.
+    attempts: Mutex<Attempts>,
+}
+
+#[derive(Debug, Default)]
+struct Attempts {
+    by_key: HashMap<LimitKey, VecDeque<(Instant, u64)>>,
+    next_id: u64,
+    /// When keys whose attempts have all aged out were last dropped.
+    pruned: Option<Instant>,
+}
+
+impl Attempts {
+    /// Drops the keys whose attempts have all aged out (at most once a second: it walks them all).
+    fn prune(&mut self, now: Instant) {
+        if self
+            .pruned
+            .is_some_and(|t| now.saturating_duration_since(t) < Duration::from_secs(1))
+        {
+            return;
+        }
+        self.pruned = Some(now);
+        self.by_key.retain(|_, q| {
+            q.back()
+                .is_some_and(|(t, _)| now.saturating_duration_since(*t) < FAILURE_WINDOW)
+        });
+    }
+}
+
+/// A sign-in attempt the [`Limiter`] has let through: it counts as a failure against its keys
+/// unless [`Attempt::succeeded`] is called (so a request cancelled while its password is being
+/// checked still counts).
+#[derive(Debug)]
+pub struct Attempt<'a> {
+    limiter: &'a Limiter,
+    keys: Vec<LimitKey>,
+    id: u64,
+}
+
+impl Attempt<'_> {
+    /// The password was right: the attempt no longer counts (a success does not reset the
+    /// failures before it).
+    pub fn succeeded(self) {
+        if let Ok(mut a) = self.limiter.attempts.lock() {
+            for k in &self.keys {
+                if let Some(q) = a.by_key.get_mut(k) {
+                    q.retain(|(_, id)| *id != self.id);
+                }
+            }
+        }
+    }
 }
 
 impl Limiter {
-    /// How long until any of `keys` may try again, if one has [`MAX_FAILURES`] failures in the
-    /// window.
-    pub fn retry_after(&self, keys: &[String], now: Instant) -> Option<Duration> {
-        let mut map = self.failures.lock().ok()?;
-        let mut wait = None;
+    /// Lets an attempt through and counts it against every key, or says how long until one of
+    /// `keys` may try again (it has [`MAX_FAILURES`] failed or pending attempts in the window).
+    /// The check and the count are one step under one lock: concurrent attempts cannot all
+    /// pass the check before any is counted.
+    pub fn reserve(&self, keys: &[LimitKey], now: Instant) -> Result<Attempt<'_>, Duration> {
+        // A poisoned lock (a panic while it was held) refuses everyone rather than no one.
+        let Ok(mut a) = self.attempts.lock() else {
+            return Err(FAILURE_WINDOW);
+        };
+        a.prune(now);
+        let mut wait: Option<Duration> = None;
         for k in keys {
-            let Some(q) = map.get_mut(k) else { continue };
+            let Some(q) = a.by_key.get_mut(k) else {
+                continue;
+            };
             while q
                 .front()
-                .is_some_and(|t| now.duration_since(*t) >= FAILURE_WINDOW)
+                .is_some_and(|(t, _)| now.saturating_duration_since(*t) >= FAILURE_WINDOW)
             {
                 q.pop_front();
             }
             if q.len() >= MAX_FAILURES {
-                let until = q[q.len() - MAX_FAILURES] + FAILURE_WINDOW;
+                let until = q[q.len() - MAX_FAILURES].0 + FAILURE_WINDOW;
                 let w = until.saturating_duration_since(now);
-                wait = Some(wait.map_or(w, |x: Duration| x.max(w)));
+                wait = Some(wait.map_or(w, |x| x.max(w)));
             }
         }
-        wait
+        if let Some(w) = wait {
+            return Err(w);
+        }
+        a.next_id += 1;
+        let id = a.next_id;
+        for k in keys {
+            a.by_key.entry(*k).or_default().push_back((now, id));
+        }
+        Ok(Attempt {
+            limiter: self,
+            keys: keys.to_vec(),
+            id,
+        })
     }
 
-    /// Counts a failure against every key.
-    pub fn fail(&self, keys: &[String], now: Instant) {
-        if let Ok(mut map) = self.failures.lock() {
-            // Keys whose failures have all aged out go, so the map cannot grow without bound.
-            map.retain(|_, q| {
-                q.back()
-                    .is_some_and(|t| now.duration_since(*t) < FAILURE_WINDOW)
-            });
-            for k in keys {
-                map.entry(k.clone()).or_default().push_back(now);
-            }
+    /// The keys held now.
+    pub fn keys(&self) -> usize {
+        self.attempts.lock().map_or(0, |a| a.by_key.len())
+    }
+
+    /// The memory the limiter's keys and attempts take, bytes: the map's slots (key and queue)
+    /// and each queue's buffer. What `scripts/bench-abuse` reports as `limiter_key_mb`.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.attempts.lock().map_or(0, |a| {
+            let slot = size_of::<LimitKey>() + size_of::<VecDeque<(Instant, u64)>>() + 8;
+            a.by_key.capacity() * slot
+                + a.by_key
+                    .values()
+                    .map(|q| q.capacity() * size_of::<(Instant, u64)>())
+                    .sum::<usize>()
+        })
+    }
+}
+
+/// How many passwords argon2 verifies at once. Each verification takes argon2's 19 MiB and tens
+/// of milliseconds of a core; the rest of a burst waits its turn (holding only its small body)
+/// instead of every request taking its own 19 MiB at once.
+pub const VERIFY_PERMITS: usize = 2;
+
+/// The bounded pool passwords are verified on: [`VERIFY_PERMITS`] at a time, each on tokio's
+/// blocking threads; counts every password checked.
+#[derive(Debug)]
+pub struct Verifier {
+    permits: tokio::sync::Semaphore,
+    checked: std::sync::atomic::AtomicU64,
+}
+
+impl Default for Verifier {
+    fn default() -> Self {
+        Self {
+            permits: tokio::sync::Semaphore::new(VERIFY_PERMITS),
+            checked: std::sync::atomic::AtomicU64::new(0),
         }
+    }
+}
+
+impl Verifier {
+    /// Whether `password` matches the PHC string, verified when a permit is free.
+    pub async fn verify(&self, phc: String, password: String) -> Result<bool, ApiError> {
+        let _permit = self.permits.acquire().await.map_err(ApiError::internal)?;
+        self.checked
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        tokio::task::spawn_blocking(move || verify_password(&phc, &password))
+            .await
+            .map_err(ApiError::internal)
+    }
+
+    /// Passwords verified since the server started (unknown names' decoys included).
+    pub fn checked(&self) -> u64 {
+        self.checked.load(std::sync::atomic::Ordering::Relaxed)
     }
 }
 
@@ -244,8 +394,12 @@ impl FromRequestParts<App> for Auth {
     async fn from_request_parts(parts: &mut Parts, app: &App) -> Result<Self, Self::Rejection> {
         let remote = parts.extensions.get::<Remote>().is_some();
         for t in tokens(&parts.headers, remote) {
-            if let Some(p) = lookup(app, t)? {
-                return Ok(Self(p));
+            match lookup(app, t)? {
+                // The station trainee is signed in by the station's own page and is the
+                // station's alone: their token, however it arrives, means nothing remotely.
+                Some(Principal::Trainee(_)) if remote => {}
+                Some(p) => return Ok(Self(p)),
+                None => {}
             }
         }
         Err(ApiError::new(
@@ -307,18 +461,21 @@ pub async fn sign_in(
     State(app): State<App>,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     remote: Option<axum::Extension<Remote>>,
-    body: axum::body::Bytes,
+    Body(body): Body<MAX_SIGN_IN_BYTES>,
 ) -> Result<Response, ApiError> {
     let SignIn { name, password } = json_body(&body)?;
-    let keys = [format!("ip:{}", peer.ip()), format!("name:{name}")];
-    if let Some(wait) = app.limiter().retry_after(&keys, Instant::now()) {
-        let secs = wait.as_secs().max(1);
-        return Err(ApiError::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            format!("too many failed sign-ins; try again in {secs} s"),
-        )
-        .retry_after(secs));
-    }
+    let keys = [LimitKey::address(peer.ip()), LimitKey::name(&name)];
+    let attempt = app
+        .limiter()
+        .reserve(&keys, Instant::now())
+        .map_err(|wait| {
+            let secs = wait.as_secs().max(1);
+            ApiError::new(
+                StatusCode::TOO_MANY_REQUESTS,
+                format!("too many failed sign-ins; try again in {secs} s"),
+            )
+            .retry_after(secs)
+        })?;
     let found = app
         .station()
         .store()
@@ -327,19 +484,18 @@ pub async fn sign_in(
     let phc = found
         .as_ref()
         .map_or_else(|| decoy_hash().to_owned(), |(_, h)| h.clone());
-    let ok = tokio::task::spawn_blocking(move || verify_password(&phc, &password))
-        .await
-        .map_err(ApiError::internal)?;
+    let ok = app.verifier().verify(phc, password).await?;
     let instructor = match found {
         Some((instructor, _)) if ok => instructor,
+        // The attempt stays counted: dropping it is the failure.
         _ => {
-            app.limiter().fail(&keys, Instant::now());
             return Err(
                 ApiError::new(StatusCode::UNAUTHORIZED, "wrong name or password")
                     .code("bad_credentials"),
             );
         }
     };
+    attempt.succeeded();
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = now_s() + TOKEN_LIFETIME_S;
@@ -453,7 +609,7 @@ fn printable(what: &str, s: &str, min: usize) -> Result<(), ApiError> {
 /// The station's own page, from the station itself: the Origin (when a browser sends one) must
 /// be the station's, as on the live socket, and the client must be on this machine.
 fn station_only(app: &App, peer: SocketAddr, headers: &HeaderMap) -> Result<(), ApiError> {
-    if !peer.ip().is_loopback() {
+    if !crate::is_loopback(peer.ip()) {
         return Err(ApiError::new(
             StatusCode::FORBIDDEN,
             "only the station itself signs its trainee in",
@@ -486,7 +642,7 @@ pub async fn station_sign_in(
     State(app): State<App>,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     headers: HeaderMap,
-    body: axum::body::Bytes,
+    Body(body): Body<MAX_SIGN_IN_BYTES>,
 ) -> Result<Response, ApiError> {
     station_only(&app, peer, &headers)?;
     let StationTrainee {
@@ -589,23 +745,70 @@ mod tests {
     #[test]
     fn the_limiter_allows_five_failures_in_fifteen_minutes() {
         let l = Limiter::default();
-        let keys = ["ip:127.0.0.1".to_string(), "name:ada".to_string()];
+        let ip = LimitKey::address("127.0.0.1".parse().unwrap());
+        let ada = LimitKey::name("ada");
+        let keys = [ip, ada];
         let t0 = Instant::now();
         for i in 0..5 {
-            assert_eq!(l.retry_after(&keys, t0), None, "failure {i}");
-            l.fail(&keys, t0 + Duration::from_secs(i * 60));
+            // Dropped without success: a failure.
+            drop(l.reserve(&keys, t0 + Duration::from_secs(i * 60)).unwrap());
         }
         let now = t0 + Duration::from_secs(5 * 60);
         // The first failure ages out 15 minutes after it: 10 minutes from now.
-        assert_eq!(l.retry_after(&keys, now), Some(Duration::from_secs(600)));
+        assert_eq!(l.reserve(&keys, now).unwrap_err(), Duration::from_secs(600));
         // Another name from the same address is limited too; the same name from elsewhere too.
-        assert!(l.retry_after(&["ip:127.0.0.1".into()], now).is_some());
-        assert!(l.retry_after(&["name:ada".into()], now).is_some());
+        assert!(l.reserve(&[ip, LimitKey::name("bo")], now).is_err());
+        let elsewhere = LimitKey::address("10.0.0.9".parse().unwrap());
+        assert!(l.reserve(&[elsewhere, ada], now).is_err());
+        l.reserve(&[elsewhere, LimitKey::name("bo")], now)
+            .unwrap()
+            .succeeded();
+        assert!(l.reserve(&keys, t0 + FAILURE_WINDOW).is_ok());
+    }
+
+    #[test]
+    fn the_limiter_reserves_before_the_check_and_a_success_gives_its_place_back() {
+        let l = Limiter::default();
+        let keys = [
+            LimitKey::address("10.1.2.3".parse().unwrap()),
+            LimitKey::name("ida"),
+        ];
+        let t0 = Instant::now();
+        // Five attempts in flight at once (none has finished): the sixth is refused already.
+        let pending: Vec<_> = (0..5).map(|_| l.reserve(&keys, t0).unwrap()).collect();
         assert!(
-            l.retry_after(&["ip:10.0.0.9".into(), "name:bo".into()], now)
-                .is_none()
+            l.reserve(&keys, t0).is_err(),
+            "a sixth while five are checked"
         );
-        assert_eq!(l.retry_after(&keys, t0 + FAILURE_WINDOW), None);
+        let mut pending = pending.into_iter();
+        pending.next().unwrap().succeeded();
+        let sixth = l.reserve(&keys, t0).unwrap();
+        drop(pending);
+        drop(sixth);
+        assert!(l.reserve(&keys, t0).is_err(), "five failures now");
+    }
+
+    #[test]
+    fn limiter_keys_are_bounded_whatever_the_name() {
+        let l = Limiter::default();
+        let t0 = Instant::now();
+        let long = "n".repeat(2 << 20);
+        for i in 0..100u8 {
+            let ip = LimitKey::address(std::net::IpAddr::from([10, 0, 0, i]));
+            drop(l.reserve(&[ip, LimitKey::name(&format!("{long}{i}"))], t0));
+        }
+        assert_eq!(l.keys(), 200);
+        // 200 keys of 16 bytes, each with one attempt: tens of kilobytes, not 200 MB.
+        assert!(l.memory_bytes() < 64 * 1024, "{}", l.memory_bytes());
+        // IPv6 counts by /64; an IPv4-mapped address as its IPv4 address.
+        let a: std::net::IpAddr = "2001:db8:1:2::1".parse().unwrap();
+        let b: std::net::IpAddr = "2001:db8:1:2:ffff::9".parse().unwrap();
+        assert_eq!(LimitKey::address(a), LimitKey::address(b));
+        let mapped: std::net::IpAddr = "::ffff:10.0.0.1".parse().unwrap();
+        assert_eq!(
+            LimitKey::address(mapped),
+            LimitKey::address("10.0.0.1".parse().unwrap())
+        );
     }
 
     #[test]

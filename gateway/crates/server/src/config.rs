@@ -19,7 +19,6 @@ pub struct Config {
     /// The patient between sessions.
     pub idle_patient: IdlePatient,
     /// The remote review listener (off unless enabled).
-    #[serde(default)]
     pub remote: RemoteConfig,
 }
 
@@ -41,6 +40,63 @@ pub struct RemoteConfig {
     pub tls_key: PathBuf,
     /// Host names served; empty: any (sign-in guards every review route).
     pub allowed_hosts: Vec<String>,
+    /// Its connections' limits and timeouts.
+    pub connections: Connections,
+}
+
+/// `[server.connections]` and `[remote.connections]`: how many connections a listener holds,
+/// from one address and in all, and how long each may take. A connection over a limit is
+/// closed as soon as it is accepted; one that overstays a timeout is closed.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Connections {
+    /// Most connections open at once on the listener (WebSockets included).
+    pub max: usize,
+    /// Most connections open at once from one address (an IPv6 address by its /64).
+    pub max_per_address: usize,
+    /// Seconds a client has to send a request's headers (and to finish the TLS handshake).
+    pub header_timeout_s: f64,
+    /// Seconds from a request's headers to its answer: a body that stalls is cut (408).
+    pub request_timeout_s: f64,
+    /// Seconds a connection may stay open with no request in flight (HTTP/1 keep-alive and
+    /// HTTP/2 alike), or with one in flight that moves no byte.
+    pub idle_timeout_s: f64,
+}
+
+impl Connections {
+    /// The remote listener's defaults.
+    pub fn remote_defaults() -> Self {
+        Self {
+            max: 512,
+            max_per_address: 16,
+            header_timeout_s: 10.0,
+            request_timeout_s: 10.0,
+            idle_timeout_s: 10.0,
+        }
+    }
+
+    fn check(&self, key: &'static str) -> Result<(), ConfigError> {
+        let bad = |message: String| Err(ConfigError::Value { key, message });
+        if !(1..=100_000).contains(&self.max) {
+            return bad(format!("max = {} must be 1 to 100000", self.max));
+        }
+        if !(1..=self.max).contains(&self.max_per_address) {
+            return bad(format!(
+                "max_per_address = {} must be 1 to max ({})",
+                self.max_per_address, self.max
+            ));
+        }
+        for (name, v) in [
+            ("header_timeout_s", self.header_timeout_s),
+            ("request_timeout_s", self.request_timeout_s),
+            ("idle_timeout_s", self.idle_timeout_s),
+        ] {
+            if !(v.is_finite() && (0.1..=3600.0).contains(&v)) {
+                return bad(format!("{name} = {v} must be 0.1 to 3600 seconds"));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for RemoteConfig {
@@ -52,6 +108,7 @@ impl Default for RemoteConfig {
             tls_cert: PathBuf::new(),
             tls_key: PathBuf::new(),
             allowed_hosts: Vec::new(),
+            connections: Connections::remote_defaults(),
         }
     }
 }
@@ -68,14 +125,19 @@ pub struct ServerConfig {
     pub allowed_hosts: Vec<String>,
     /// The built web app.
     pub web_dir: PathBuf,
-    /// Most live sockets at once.
+    /// Most live sockets at once, the controller's place included (so `max_clients - 1`
+    /// watchers at most).
     pub max_clients: usize,
+    /// Most live sockets at once that have not said hello yet (a budget of their own).
+    pub max_pending_clients: usize,
     /// Largest message a client may send, bytes.
     pub max_message_bytes: usize,
     /// Most messages a client may send per second.
     pub max_messages_per_second: u32,
     /// State frames per second when a client does not ask.
     pub default_rate_hz: u32,
+    /// The listener's connections' limits and timeouts.
+    pub connections: Connections,
 }
 
 /// `[station]`.
@@ -157,6 +219,18 @@ pub enum ConfigError {
     },
 }
 
+/// Lays `over`'s keys onto `base`, table by table (a value replaces; a table merges).
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
 /// The repository's own configuration file, embedded: the defaults.
 pub const DEFAULT_TOML: &str = include_str!("../../../../config/tuohy.toml");
 
@@ -168,15 +242,35 @@ impl Config {
             .expect("the shipped configuration is valid (tested)")
     }
 
-    /// Parses and checks a configuration file's text.
+    /// Parses and checks a configuration file's text. A key the file leaves out takes its
+    /// default (the shipped file's value): a file may hold only what it changes. Unknown keys
+    /// are refused with their path.
     pub fn parse(path: &str, text: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let parse_error = |message: String| ConfigError::Parse {
             path: path.to_owned(),
-            message: e.message().to_owned()
-                + &e.span()
-                    .map(|s| format!(" (at byte {})", s.start))
-                    .unwrap_or_default(),
-        })?;
+            message,
+        };
+        let syntax = |e: toml::de::Error| {
+            parse_error(
+                e.message().to_owned()
+                    + &e.span()
+                        .map(|s| format!(" (at byte {})", s.start))
+                        .unwrap_or_default(),
+            )
+        };
+        let given: toml::Table = toml::from_str(text).map_err(syntax)?;
+        let mut merged: toml::Table = toml::from_str(DEFAULT_TOML).map_err(syntax)?;
+        merge(&mut merged, given);
+        let config: Config =
+            serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
+                let at = e.path().to_string();
+                let inner = e.into_inner().message().to_owned();
+                parse_error(if at == "." {
+                    inner
+                } else {
+                    format!("{at}: {inner}")
+                })
+            })?;
         config.check()?;
         Ok(config)
     }
@@ -194,12 +288,23 @@ impl Config {
     pub fn check(&self) -> Result<(), ConfigError> {
         let s = &self.server;
         let bad = |key, message: String| Err(ConfigError::Value { key, message });
-        if !(1..=10_000).contains(&s.max_clients) {
+        if !(2..=10_000).contains(&s.max_clients) {
             return bad(
                 "server.max_clients",
-                format!("{} must be 1 to 10000", s.max_clients),
+                format!(
+                    "{} must be 2 to 10000 (the controller's place and a watcher's)",
+                    s.max_clients
+                ),
             );
         }
+        if !(1..=1_000).contains(&s.max_pending_clients) {
+            return bad(
+                "server.max_pending_clients",
+                format!("{} must be 1 to 1000", s.max_pending_clients),
+            );
+        }
+        s.connections.check("server.connections")?;
+        self.remote.connections.check("remote.connections")?;
         if !(256..=1_048_576).contains(&s.max_message_bytes) {
             return bad(
                 "server.max_message_bytes",
@@ -248,6 +353,17 @@ impl Config {
         if v.cpu < -1 {
             return bad("servo.cpu", format!("{} must be -1 or a CPU number", v.cpu));
         }
+        let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+        if usize::try_from(v.cpu).is_ok_and(|c| c >= cpus) {
+            return bad(
+                "servo.cpu",
+                format!(
+                    "{} is not a CPU of this machine, which has {cpus} (0 to {}); -1 does not pin",
+                    v.cpu,
+                    cpus - 1
+                ),
+            );
+        }
         if !(v.motion_scale.is_finite() && (0.25..=4.0).contains(&v.motion_scale)) {
             return bad(
                 "servo.motion_scale",
@@ -255,12 +371,12 @@ impl Config {
             );
         }
         let p = &self.idle_patient;
-        tuohy_model::Patient::new(p.weight_kg, p.height_m, p.age_years).map_err(|e| {
-            ConfigError::Value {
+        crate::station::plausible_patient(p.weight_kg, p.height_m, p.age_years).map_err(
+            |message| ConfigError::Value {
                 key: "idle_patient",
-                message: e.to_string(),
-            }
-        })?;
+                message,
+            },
+        )?;
         Ok(())
     }
 
@@ -298,6 +414,19 @@ mod tests {
     }
 
     #[test]
+    fn a_partial_file_takes_the_defaults_for_what_it_leaves_out() {
+        let c = Config::parse("x.toml", "[station]\ndevice = \"sim-demo\"\n").unwrap();
+        assert_eq!(c.device().unwrap(), DeviceChoice::SimDemo);
+        let defaults = Config::defaults();
+        assert_eq!(c.server, defaults.server);
+        assert_eq!(c.station.data_dir, defaults.station.data_dir);
+        let c = Config::parse("x.toml", "[remote.connections]\nmax = 64\n").unwrap();
+        assert_eq!(c.remote.connections.max, 64);
+        assert_eq!(c.remote.connections.max_per_address, 16);
+        assert_eq!(Config::parse("empty.toml", "").unwrap(), defaults);
+    }
+
+    #[test]
     fn bad_values_name_their_key() {
         let text = DEFAULT_TOML.replace("default_rate_hz = 120", "default_rate_hz = 1000");
         let err = Config::parse("x.toml", &text).unwrap_err();
@@ -318,6 +447,31 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("unknown field `colour`")
+        );
+        let err = Config::parse("x.toml", "[servo]\ncpu = 4096\n").unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("servo.cpu: 4096 is not a CPU of this machine"),
+            "{err}"
+        );
+        let err =
+            Config::parse("x.toml", "[remote.connections]\nmax_per_address = 0\n").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "remote.connections: max_per_address = 0 must be 1 to max (512)"
+        );
+        let err = Config::parse("x.toml", "[server]\nmax_clients = \"many\"\n").unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("x.toml: server.max_clients: invalid type"),
+            "{err}"
+        );
+        let text = "[idle_patient]\nweight_kg = 30.0\nheight_m = 2.2\n";
+        assert!(
+            Config::parse("x.toml", text)
+                .unwrap_err()
+                .to_string()
+                .starts_with("idle_patient: a BMI of 6.2"),
         );
         let text = DEFAULT_TOML.replace("weight_kg = 70.0", "weight_kg = 7.0");
         assert!(

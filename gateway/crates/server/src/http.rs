@@ -15,7 +15,6 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use serde::Serialize;
 use tower_http::services::{ServeDir, ServeFile};
-use tuohy_model::Patient;
 
 use crate::App;
 use crate::station::patient_view;
@@ -84,6 +83,44 @@ impl IntoResponse for ApiError {
             r.headers_mut().insert(header::RETRY_AFTER, s.into());
         }
         r
+    }
+}
+
+/// A request's body, read whole, of at most `MAX` bytes. Larger is 413 and a body that breaks
+/// off (or is cut by the listener's request timeout) is 400, both with the API's JSON error:
+/// axum's own `Bytes` extractor answers them in plain text.
+pub struct Body<const MAX: usize>(pub axum::body::Bytes);
+
+impl<S: Send + Sync, const MAX: usize> axum::extract::FromRequest<S> for Body<MAX> {
+    type Rejection = ApiError;
+
+    async fn from_request(request: Request, _state: &S) -> Result<Self, Self::Rejection> {
+        use http_body_util::BodyExt as _;
+        let too_large = || {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!("the body is larger than this route's {MAX} bytes"),
+            )
+        };
+        let declared = request
+            .headers()
+            .get(header::CONTENT_LENGTH)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.parse::<u64>().ok());
+        if declared.is_some_and(|n| n > MAX as u64) {
+            return Err(too_large());
+        }
+        match http_body_util::Limited::new(request.into_body(), MAX)
+            .collect()
+            .await
+        {
+            Ok(collected) => Ok(Self(collected.to_bytes())),
+            Err(e) if e.is::<http_body_util::LengthLimitError>() => Err(too_large()),
+            Err(e) => Err(ApiError::new(
+                StatusCode::BAD_REQUEST,
+                format!("the body did not arrive: {e}"),
+            )),
+        }
     }
 }
 
@@ -356,19 +393,19 @@ fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
     ),
     responses(
         (status = 200, description = "The patient as the model sees it", body = tuohy_protocol::PatientView),
-        (status = 422, description = "A measure is missing, not a number, or out of range", body = ErrorBody),
+        (status = 422, description = "A measure is missing, not a number, or out of range, or the BMI is outside 15-60", body = ErrorBody),
     )
 )]
 async fn patient(
     State(app): State<App>,
     Query(q): Query<HashMap<String, String>>,
 ) -> Result<Json<tuohy_protocol::PatientView>, ApiError> {
-    let p = Patient::new(
+    let p = crate::station::plausible_patient(
         number(&q, "weight_kg")?,
         number(&q, "height_m")?,
         number(&q, "age_years")?,
     )
-    .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string()))?;
+    .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     Ok(Json(patient_view(app.station().params(), &p)))
 }
 
@@ -385,7 +422,7 @@ async fn live(
         Some(origin) if !app.origin_allowed(origin) => {
             return ApiError::new(StatusCode::FORBIDDEN, format!("origin `{origin}` may not open the live socket; add it to server.allowed_origins if it should")).into_response();
         }
-        None if !peer.ip().is_loopback() => {
+        None if !crate::is_loopback(peer.ip()) => {
             return ApiError::new(
                 StatusCode::FORBIDDEN,
                 "an Origin header is required from another machine",
@@ -394,12 +431,14 @@ async fn live(
         }
         _ => {}
     }
-    let Some(slot) = app.admit() else {
+    // Until its hello a socket counts against a small budget of its own: sockets that never
+    // say what they are cannot take the watchers' places or the controller's.
+    let Some(slot) = app.admit(crate::SlotKind::Pending) else {
         return ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
             format!(
-                "the station has its {} clients already; try again later",
-                app.config().server.max_clients
+                "{} live sockets are already waiting to say hello; try again in a few seconds",
+                app.config().server.max_pending_clients
             ),
         )
         .into_response();
@@ -408,8 +447,7 @@ async fn live(
     ws.max_message_size(max)
         .max_frame_size(max)
         .on_upgrade(move |socket| async move {
-            crate::live::client(app, socket, peer).await;
-            drop(slot);
+            crate::live::client(app, socket, peer, slot).await;
         })
 }
 

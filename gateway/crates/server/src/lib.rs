@@ -8,6 +8,7 @@
 pub mod auth;
 pub mod config;
 mod http;
+pub mod listener;
 pub mod live;
 pub mod recording;
 mod review;
@@ -15,7 +16,6 @@ pub mod station;
 pub mod store;
 
 use std::future::Future;
-use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
@@ -34,11 +34,18 @@ struct Inner {
     config: Config,
     station: Arc<Station>,
     cancel: CancellationToken,
-    clients: AtomicUsize,
+    /// Live sockets that have not said hello yet (`server.max_pending_clients`).
+    pending: AtomicUsize,
+    /// Watching sockets (at most `server.max_clients - 1`: the controller's place is kept).
+    watchers: AtomicUsize,
+    /// The controlling socket (0 or 1; the station decides who controls).
+    controllers: AtomicUsize,
     next_client: AtomicU64,
     port: u16,
     /// Failed sign-ins per address and name.
     limiter: auth::Limiter,
+    /// The bounded pool passwords are verified on.
+    verifier: auth::Verifier,
     /// Tokens already checked against the store.
     tokens: auth::TokenCache,
 }
@@ -55,10 +62,13 @@ impl App {
             config,
             station,
             cancel: CancellationToken::new(),
-            clients: AtomicUsize::new(0),
+            pending: AtomicUsize::new(0),
+            watchers: AtomicUsize::new(0),
+            controllers: AtomicUsize::new(0),
             next_client: AtomicU64::new(1),
             port,
             limiter: auth::Limiter::default(),
+            verifier: auth::Verifier::default(),
             tokens: auth::TokenCache::default(),
         })))
     }
@@ -83,31 +93,50 @@ impl App {
         &self.0.limiter
     }
 
+    /// The pool passwords are verified on, and its count of passwords checked.
+    pub fn verifier(&self) -> &auth::Verifier {
+        &self.0.verifier
+    }
+
     /// The tokens already checked.
     pub(crate) fn tokens(&self) -> &auth::TokenCache {
         &self.0.tokens
     }
 
-    /// Live clients connected now.
+    /// Live sockets open now: waiting to say hello, watching and controlling.
     pub fn clients(&self) -> usize {
-        self.0.clients.load(Ordering::Relaxed)
+        self.0.pending.load(Ordering::Relaxed)
+            + self.0.watchers.load(Ordering::Relaxed)
+            + self.0.controllers.load(Ordering::Relaxed)
     }
 
     fn next_client_id(&self) -> u64 {
         self.0.next_client.fetch_add(1, Ordering::Relaxed)
     }
 
-    /// Counts a client in; `None` when the limit is reached. The guard counts it out.
-    fn admit(&self) -> Option<ClientSlot> {
-        let max = self.0.config.server.max_clients;
+    fn counter(&self, kind: SlotKind) -> &AtomicUsize {
+        match kind {
+            SlotKind::Pending => &self.0.pending,
+            SlotKind::Watcher => &self.0.watchers,
+            SlotKind::Controller => &self.0.controllers,
+        }
+    }
+
+    /// Counts a socket of `kind` in; `None` when its budget is spent. The guard counts it out.
+    pub(crate) fn admit(&self, kind: SlotKind) -> Option<ClientSlot> {
+        let s = &self.0.config.server;
+        let max = match kind {
+            SlotKind::Pending => s.max_pending_clients,
+            SlotKind::Watcher => s.max_clients - 1,
+            SlotKind::Controller => 1,
+        };
         let admitted = self
-            .0
-            .clients
+            .counter(kind)
             .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| {
                 (n < max).then_some(n + 1)
             })
             .is_ok();
-        admitted.then(|| ClientSlot(self.clone()))
+        admitted.then(|| ClientSlot(self.clone(), kind))
     }
 
     /// Whether a browser page from `origin` may open the live socket.
@@ -131,7 +160,7 @@ impl App {
     /// Whether a request's Host names this station (loopback names, or configured ones).
     pub fn host_allowed(&self, host: &str) -> bool {
         let name = host_name(host);
-        matches!(name, "localhost" | "127.0.0.1" | "::1")
+        matches!(name, "localhost" | "127.0.0.1" | "::1" | "::ffff:127.0.0.1")
             || self.0.config.server.allowed_hosts.iter().any(|h| h == name)
     }
 }
@@ -164,52 +193,32 @@ pub async fn remote_tls(
 }
 
 /// Serves the remote review listener ([`remote_router`]) on `listener`, with TLS when `tls` is
-/// given and plain HTTP (for a reverse proxy on the same host) when not, until the app shuts
-/// down (its cancellation token: [`serve`]'s shutdown stops both listeners).
+/// given and plain HTTP (for a reverse proxy on the same host) when not, within
+/// `remote.connections`' limits, until the app shuts down (its cancellation token: [`serve`]'s
+/// shutdown stops both listeners).
 pub async fn serve_remote(
     app: App,
     listener: std::net::TcpListener,
     tls: Option<axum_server::tls_rustls::RustlsConfig>,
 ) -> std::io::Result<()> {
     listener.set_nonblocking(true)?;
+    let listener = tokio::net::TcpListener::from_std(listener)?;
     let local = listener.local_addr()?;
-    let router = remote_router(app.clone(), tls.is_some())
-        .into_make_service_with_connect_info::<SocketAddr>();
-    let handle = axum_server::Handle::new();
-    let cancel = app.cancel_token();
-    let stopping = handle.clone();
-    tokio::spawn(async move {
-        cancel.cancelled().await;
-        stopping.graceful_shutdown(Some(DRAIN_DEADLINE));
-    });
-    match tls {
-        Some(tls) => {
-            tracing::info!(%local, "serving remote review over TLS");
-            let mut server = axum_server::from_tcp_rustls(listener, tls).handle(handle);
-            time_out_headers(server.http_builder());
-            server.serve(router).await
-        }
-        None => {
-            tracing::warn!(%local, "serving remote review over plain HTTP: only behind a reverse proxy on this host that terminates TLS");
-            let mut server = axum_server::from_tcp(listener).handle(handle);
-            time_out_headers(server.http_builder());
-            server.serve(router).await
-        }
+    let router = remote_router(app.clone(), tls.is_some());
+    let acceptor = tls.map(|t| tokio_rustls::TlsAcceptor::from(t.get_inner()));
+    if acceptor.is_some() {
+        tracing::info!(%local, "serving remote review over TLS");
+    } else {
+        tracing::warn!(%local, "serving remote review over plain HTTP: only behind a reverse proxy on this host that terminates TLS");
     }
+    let limits = listener::Limits::from(&app.config().remote.connections);
+    listener::serve(listener, router, acceptor, limits, app.cancel_token()).await
 }
 
-/// How long a remote client may take to send a request's headers before its connection is
-/// closed: a client that opens connections and trickles bytes must not hold them for ever.
-pub const REMOTE_HEADER_READ_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
-
-/// Applies [`REMOTE_HEADER_READ_TIMEOUT`] (hyper needs a timer for it; without one it has none).
-fn time_out_headers(
-    builder: &mut hyper_util::server::conn::auto::Builder<hyper_util::rt::TokioExecutor>,
-) {
-    builder
-        .http1()
-        .timer(hyper_util::rt::TokioTimer::new())
-        .header_read_timeout(REMOTE_HEADER_READ_TIMEOUT);
+/// Whether `ip` is this machine's: a loopback address, also written as an IPv4-mapped IPv6
+/// address (`::ffff:127.0.0.1`, what a dual-stack `[::]` listener sees from 127.0.0.1).
+pub fn is_loopback(ip: std::net::IpAddr) -> bool {
+    ip.to_canonical().is_loopback()
 }
 
 /// A Host header's name without its port (`[::1]:8080` is `::1`).
@@ -220,63 +229,52 @@ pub fn host_name(host: &str) -> &str {
     }
 }
 
-/// A live client's place, given back when dropped.
-struct ClientSlot(App);
+/// The budgets a live socket counts against: before its hello, then as what it said it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum SlotKind {
+    Pending,
+    Watcher,
+    Controller,
+}
+
+/// A live socket's place, given back when dropped.
+pub(crate) struct ClientSlot(App, SlotKind);
 
 impl Drop for ClientSlot {
     fn drop(&mut self) {
-        self.0.0.clients.fetch_sub(1, Ordering::SeqCst);
+        self.0.counter(self.1).fetch_sub(1, Ordering::SeqCst);
     }
 }
 
-/// How long open connections may keep the server alive once it is shutting down.
-const DRAIN_DEADLINE: std::time::Duration = std::time::Duration::from_secs(5);
-
-/// Serves `app` on `listener` until `shutdown` resolves; then, in order: force to zero, the open
-/// session closed, every socket closed with a reason, the listener, and the servo loop stopped.
+/// Serves `app` on `listener` within `server.connections`' limits until `shutdown` resolves;
+/// then, in order: force to zero, the open session closed, every socket closed with a reason,
+/// the listener (its connections have [`listener::DRAIN_DEADLINE`] to finish), and the servo
+/// loop stopped.
 pub async fn serve(
     app: App,
     listener: tokio::net::TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let local = listener.local_addr()?;
-    if !local.ip().is_loopback() {
+    if !is_loopback(local.ip()) {
         tracing::warn!(%local, "listening beyond loopback: make sure this is deliberate (the control socket still accepts only the station itself)");
     }
     tracing::info!(%local, "serving");
-    let router = router(app.clone()).into_make_service_with_connect_info::<SocketAddr>();
     let station = Arc::clone(app.station());
     let cancel = app.cancel_token();
-    let (drain_tx, drain_rx) = tokio::sync::oneshot::channel::<()>();
-    let graceful = async move {
-        shutdown.await;
+    let stopping = cancel.clone();
+    tokio::spawn(async move {
+        tokio::select! {
+            () = shutdown => {}
+            () = stopping.cancelled() => {}
+        }
         tracing::info!("shutting down: force to zero first");
         let st = Arc::clone(&station);
         let _stopped = tokio::task::spawn_blocking(move || st.shutdown())
             .await
             .is_ok();
-        cancel.cancel();
-        let _draining = drain_tx.send(()).is_ok();
-    };
-    // Frames are small and latency matters: no Nagle delay (it holds frames up to 40 ms).
-    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::warn!(error = %e, "cannot disable Nagle's algorithm on a connection");
-        }
+        stopping.cancel();
     });
-    let server = axum::serve(listener, router).with_graceful_shutdown(graceful);
-    // A connection that never finishes (a half-sent request) must not keep the server alive.
-    tokio::select! {
-        result = server.into_future() => result,
-        () = async {
-            if drain_rx.await.is_ok() {
-                tokio::time::sleep(DRAIN_DEADLINE).await;
-            } else {
-                std::future::pending::<()>().await;
-            }
-        } => {
-            tracing::warn!("connections still open {} s after shutdown began; closing anyway", DRAIN_DEADLINE.as_secs());
-            Ok(())
-        }
-    }
+    let limits = listener::Limits::from(&app.config().server.connections);
+    listener::serve(listener, router(app.clone()), None, limits, cancel).await
 }

@@ -64,50 +64,110 @@ fn error(code: &str, message: impl Into<String>) -> Message {
     })
 }
 
+/// The longest close reason a WebSocket close frame carries, bytes (125 less the code's two).
+pub const MAX_CLOSE_REASON_BYTES: usize = 123;
+
+/// `reason` cut to at most [`MAX_CLOSE_REASON_BYTES`] on a character boundary, with an
+/// ellipsis when cut: a longer reason would make the close frame itself invalid.
+pub fn close_reason(reason: &str) -> &str {
+    if reason.len() <= MAX_CLOSE_REASON_BYTES {
+        return reason;
+    }
+    let mut end = MAX_CLOSE_REASON_BYTES;
+    while !reason.is_char_boundary(end) {
+        end -= 1;
+    }
+    &reason[..end]
+}
+
 fn close_frame(code: u16, reason: &str) -> Message {
     Message::Close(Some(CloseFrame {
         code,
-        reason: Utf8Bytes::from(reason),
+        reason: Utf8Bytes::from(close_reason(reason)),
     }))
 }
 
-/// A token bucket: `rate` messages per second with a burst of `rate`.
-struct Bucket {
+/// How long the controlling client may send nothing at all (no message, no pong to the pings
+/// it is sent every [`CONTROLLER_PING`]) before it loses control and the force goes to zero: a
+/// stopped browser or process must not keep the device armed.
+pub const CONTROLLER_SILENCE: Duration = Duration::from_secs(2);
+
+/// How often the controlling client is pinged (a browser answers pings by itself).
+const CONTROLLER_PING: Duration = Duration::from_millis(500);
+
+/// How long a client may stay over its message rate before it is closed.
+pub const SUSTAINED_OVER: Duration = Duration::from_secs(1);
+
+/// What the [`Bucket`] says to one message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Within the rate: handle it.
+    Pass,
+    /// Over the rate: refuse it with an error, the socket stays.
+    Refuse,
+    /// Over the rate for too long, or by too much at once: close the socket with this reason.
+    Close(&'static str),
+}
+
+/// A token bucket: `rate` messages a second with a burst of `rate`. Two limits close the
+/// socket: a burst (more than `rate` messages refused in a row) and a sustained excess (a
+/// client refused again [`SUSTAINED_OVER`] after its first refusal, without the bucket having
+/// refilled to half in between). A client at five times the rate is closed after a second, not
+/// sent an error for each message for ever. Takes the time as an argument, so a test can move it.
+#[derive(Debug)]
+pub struct Bucket {
     rate: f64,
     tokens: f64,
     last: Instant,
-    refused: u32,
+    refused_in_row: u32,
+    over_since: Option<Instant>,
 }
 
 impl Bucket {
-    fn new(rate: u32) -> Self {
+    /// A full bucket of `rate` messages a second.
+    pub fn new(rate: u32, now: Instant) -> Self {
         Self {
             rate: f64::from(rate),
             tokens: f64::from(rate),
-            last: Instant::now(),
-            refused: 0,
+            last: now,
+            refused_in_row: 0,
+            over_since: None,
         }
     }
 
-    /// Takes a token; false if none is left.
-    fn take(&mut self) -> bool {
-        let now = Instant::now();
-        self.tokens =
-            (self.tokens + now.duration_since(self.last).as_secs_f64() * self.rate).min(self.rate);
+    /// Takes a token for one message at `now`.
+    pub fn take(&mut self, now: Instant) -> Verdict {
+        self.tokens = (self.tokens
+            + now.saturating_duration_since(self.last).as_secs_f64() * self.rate)
+            .min(self.rate);
         self.last = now;
+        if self.tokens >= self.rate / 2.0 {
+            self.over_since = None;
+        }
         if self.tokens >= 1.0 {
             self.tokens -= 1.0;
-            self.refused = 0;
-            true
+            self.refused_in_row = 0;
+            return Verdict::Pass;
+        }
+        self.refused_in_row += 1;
+        let since = *self.over_since.get_or_insert(now);
+        if f64::from(self.refused_in_row) > self.rate {
+            Verdict::Close("too many messages at once")
+        } else if now.saturating_duration_since(since) >= SUSTAINED_OVER {
+            Verdict::Close("over the message rate for a second")
         } else {
-            self.refused += 1;
-            false
+            Verdict::Refuse
         }
     }
 }
 
 /// Runs one client until it leaves, misbehaves or the server shuts down.
-pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
+pub(crate) async fn client(
+    app: App,
+    socket: WebSocket,
+    peer: SocketAddr,
+    pending: crate::ClientSlot,
+) {
     let id = app.next_client_id();
     let (mut tx, mut rx) = socket.split();
     let station = Arc::clone(app.station());
@@ -167,28 +227,49 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
             return;
         }
     };
-    if role == Role::Control {
-        if !peer.ip().is_loopback() {
-            let _gone = tx
-                .send(close_frame(
-                    close::CONTROL_NOT_LOCAL,
-                    "control is accepted only from the station itself; connect with role watch",
-                ))
-                .await
-                .is_err();
-            return;
+    // Said hello: out of the waiting budget, into the watchers' or the controller's.
+    drop(pending);
+    let refuse = |code: u16, reason: String| close_frame(code, &reason);
+    let _slot = match role {
+        Role::Watch => match app.admit(crate::SlotKind::Watcher) {
+            Some(slot) => slot,
+            None => {
+                let reason = format!(
+                    "the station has its {} watchers; try again later",
+                    app.config().server.max_clients - 1
+                );
+                let _gone = tx.send(refuse(close::LIMIT, reason)).await.is_err();
+                return;
+            }
+        },
+        Role::Control => {
+            if !crate::is_loopback(peer.ip()) {
+                let reason =
+                    "control is accepted only from the station itself; connect with role watch";
+                let _gone = tx
+                    .send(refuse(close::CONTROL_NOT_LOCAL, reason.to_owned()))
+                    .await
+                    .is_err();
+                return;
+            }
+            let taken = "another client controls the station; connect with role watch to follow it";
+            let Some(slot) = app.admit(crate::SlotKind::Controller) else {
+                let _gone = tx
+                    .send(refuse(close::CONTROL_TAKEN, taken.to_owned()))
+                    .await
+                    .is_err();
+                return;
+            };
+            if !station.claim_control(id) {
+                let _gone = tx
+                    .send(refuse(close::CONTROL_TAKEN, taken.to_owned()))
+                    .await
+                    .is_err();
+                return;
+            }
+            slot
         }
-        if !station.claim_control(id) {
-            let _gone = tx
-                .send(close_frame(
-                    close::CONTROL_TAKEN,
-                    "another client controls the station; connect with role watch to follow it",
-                ))
-                .await
-                .is_err();
-            return;
-        }
-    }
+    };
     tracing::info!(client = id, %peer, ?role, rate_hz, "client connected");
     let controller = role == Role::Control;
     let welcome = ServerMessage::Welcome {
@@ -209,10 +290,22 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
     let mut last_tick = None;
     let mut last_sent = tokio::time::Instant::now();
     let mut lagged: u32 = 0;
-    let mut bucket = Bucket::new(app.config().server.max_messages_per_second);
+    let max_rate = app.config().server.max_messages_per_second;
+    let mut bucket = Bucket::new(max_rate, Instant::now());
+    let mut pings = tokio::time::interval(CONTROLLER_PING);
+    pings.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut last_heard = Instant::now();
     let cancel = app.cancel_token();
     while ok {
         tokio::select! {
+            _ = pings.tick(), if controller => {
+                if last_heard.elapsed() >= CONTROLLER_SILENCE {
+                    tracing::warn!(client = id, "the controlling client has sent nothing for {} s; releasing control", CONTROLLER_SILENCE.as_secs());
+                    let _gone = !put(&mut tx, close_frame(close::SILENT, &format!("nothing from the controlling client for {} s: control released, force off", CONTROLLER_SILENCE.as_secs()))).await;
+                    break;
+                }
+                ok = put(&mut tx, Message::Ping(Default::default())).await;
+            }
             () = cancel.cancelled() => {
                 let _gone = !put(&mut tx, close_frame(close::SHUTDOWN, "the server is shutting down")).await;
                 break;
@@ -245,40 +338,49 @@ pub async fn client(app: App, socket: WebSocket, peer: SocketAddr) {
                 }
                 Err(RecvError::Closed) => break,
             },
-            incoming = rx.next() => match incoming {
-                Some(Ok(Message::Text(text))) => {
-                    if !bucket.take() {
-                        if bucket.refused > app.config().server.max_messages_per_second {
-                            let _gone = !put(&mut tx, close_frame(close::LIMIT, "too many messages")).await;
-                            break;
-                        }
-                        ok = put(&mut tx, error("rate_limited", format!("at most {} messages a second", app.config().server.max_messages_per_second))).await;
-                        continue;
-                    }
-                    let reply = match decode(&text) {
-                        Err(e) => Some(error("bad_message", e)),
-                        Ok(ClientMessage::Hello { .. }) => Some(error("bad_message", "hello is only the first message")),
-                        Ok(_) if !controller => Some(error("not_controller", "this client watches; only the controlling client may send commands")),
-                        Ok(m) => station.control(id, m).err().map(|r| error(r.code, r.message)),
-                    };
-                    if let Some(reply) = reply {
-                        ok = put(&mut tx, reply).await;
-                    }
-                }
-                Some(Ok(Message::Binary(_))) => {
-                    if !bucket.take() && bucket.refused > app.config().server.max_messages_per_second {
-                        let _gone = !put(&mut tx, close_frame(close::LIMIT, "too many messages")).await;
+            incoming = rx.next() => {
+                last_heard = Instant::now();
+                // Every frame but the pongs to our pings costs a token.
+                let verdict = match &incoming {
+                    Some(Ok(Message::Pong(_))) => Verdict::Pass,
+                    Some(Ok(_)) => bucket.take(last_heard),
+                    _ => Verdict::Pass,
+                };
+                match verdict {
+                    Verdict::Pass => {}
+                    Verdict::Close(why) => {
+                        tracing::warn!(client = id, why, "closing a client over its message rate");
+                        let _gone = !put(&mut tx, close_frame(close::LIMIT, &format!("{why}: at most {max_rate} messages a second"))).await;
                         break;
                     }
-                    ok = put(&mut tx, error("bad_message", "binary frames are not accepted; send JSON text")).await;
+                    Verdict::Refuse => {
+                        ok = put(&mut tx, error("rate_limited", format!("at most {max_rate} messages a second"))).await;
+                        continue;
+                    }
                 }
-                Some(Ok(Message::Close(_))) | None => break,
-                Some(Ok(_)) => {} // ping and pong are answered by the socket itself
-                Some(Err(e)) => {
-                    let _gone = !put(&mut tx, close_frame(close::LIMIT, &format!("bad frame: {e}"))).await;
-                    break;
+                match incoming {
+                    Some(Ok(Message::Text(text))) => {
+                        let reply = match decode(&text) {
+                            Err(e) => Some(error("bad_message", e)),
+                            Ok(ClientMessage::Hello { .. }) => Some(error("bad_message", "hello is only the first message")),
+                            Ok(_) if !controller => Some(error("not_controller", "this client watches; only the controlling client may send commands")),
+                            Ok(m) => station.control(id, m).err().map(|r| error(r.code, r.message)),
+                        };
+                        if let Some(reply) = reply {
+                            ok = put(&mut tx, reply).await;
+                        }
+                    }
+                    Some(Ok(Message::Binary(_))) => {
+                        ok = put(&mut tx, error("bad_message", "binary frames are not accepted; send JSON text")).await;
+                    }
+                    Some(Ok(Message::Close(_))) | None => break,
+                    Some(Ok(_)) => {} // ping and pong are answered by the socket itself
+                    Some(Err(e)) => {
+                        let _gone = !put(&mut tx, close_frame(close::LIMIT, &format!("bad frame: {e}"))).await;
+                        break;
+                    }
                 }
-            },
+            }
         }
     }
     if controller {

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::App;
 use crate::auth::Auth;
-use crate::http::ApiError;
+use crate::http::{ApiError, Body};
 use crate::store::{
     Attempt, Board, BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter,
     SessionListed, Trainee, TraineeListed, now_s, week_start_s,
@@ -440,6 +440,8 @@ pub struct NewComment {
 
 /// The most characters a comment may have.
 pub const MAX_COMMENT_CHARS: usize = 2000;
+/// The largest comment body, bytes: 2,000 characters, each escaped in JSON, fit.
+pub const MAX_COMMENT_BYTES: usize = 32 * 1024;
 
 /// An instructor comments on an attempt.
 #[utoipa::path(
@@ -452,14 +454,15 @@ pub const MAX_COMMENT_CHARS: usize = 2000;
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
         (status = 403, description = "Not an instructor", body = crate::http::ErrorBody),
         (status = 404, description = "No such session within reach", body = crate::http::ErrorBody),
-        (status = 422, description = "Empty or longer than 2,000 characters", body = crate::http::ErrorBody),
+        (status = 413, description = "A body over 32 kB", body = crate::http::ErrorBody),
+        (status = 422, description = "Empty, longer than 2,000 characters, or with control characters other than line breaks and tabs", body = crate::http::ErrorBody),
     )
 )]
 pub async fn comment(
     State(app): State<App>,
     Auth(p): Auth,
     Path(raw): Path<String>,
-    body: axum::body::Bytes,
+    Body(body): Body<MAX_COMMENT_BYTES>,
 ) -> Result<(StatusCode, Json<Comment>), ApiError> {
     let instructor = instructor_only(&p, "comment")?;
     let session = visible_session(&app, &p, &raw)?;
@@ -475,11 +478,30 @@ pub async fn comment(
             "a comment has 1 to {MAX_COMMENT_CHARS} characters"
         )));
     }
+    // Line breaks and tabs are text; other control characters (NUL, terminal escapes) are
+    // refused, and so are the bidirectional controls, which make text read in another order
+    // than it is stored. HTML is kept as typed: it is text, and the web app shows it as text
+    // (`textContent`), never as markup.
+    if let Some(c) = text
+        .chars()
+        .find(|c| (c.is_control() && !matches!(c, '\n' | '\t')) || is_bidi_control(*c))
+    {
+        return Err(invalid(format!(
+            "a comment may not contain the control character U+{:04X}",
+            u32::from(c)
+        )));
+    }
     app.station()
         .store()
         .add_comment(session.session.id, instructor, text)
         .map(|c| (StatusCode::CREATED, Json(c)))
         .map_err(ApiError::internal)
+}
+
+/// Unicode's bidirectional controls (embeddings, overrides, isolates): invisible, and they make
+/// text read in another order than it is stored.
+fn is_bidi_control(c: char) -> bool {
+    matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}')
 }
 
 /// `PUT /api/sessions/{id}/reference`'s body and answer.
@@ -506,7 +528,7 @@ pub async fn reference(
     State(app): State<App>,
     Auth(p): Auth,
     Path(raw): Path<String>,
-    body: axum::body::Bytes,
+    Body(body): Body<1024>,
 ) -> Result<Json<ReferenceMark>, ApiError> {
     instructor_only(&p, "mark references")?;
     let session = visible_session(&app, &p, &raw)?;

@@ -405,6 +405,26 @@ impl Replaying {
     }
 }
 
+/// The plausible range of a patient's body-mass index, kg/m^2. Each measure within its own
+/// range can still make an impossible body (30 kg at 2.2 m is a BMI of 6, 250 kg at 1.2 m one
+/// of 174, with a skin-to-epidural distance beyond the device's reach).
+pub const BMI_RANGE: std::ops::RangeInclusive<f64> = 15.0..=60.0;
+
+/// A patient from the client's or the configuration's measures: each within the model's range,
+/// and their BMI within [`BMI_RANGE`]; else a sentence.
+pub fn plausible_patient(weight_kg: f64, height_m: f64, age_years: f64) -> Result<Patient, String> {
+    let p = Patient::new(weight_kg, height_m, age_years).map_err(|e| e.to_string())?;
+    let bmi = p.bmi();
+    if !BMI_RANGE.contains(&bmi) {
+        return Err(format!(
+            "a BMI of {bmi:.1} ({weight_kg} kg at {height_m} m) is outside the plausible range {}-{} kg/m^2",
+            BMI_RANGE.start(),
+            BMI_RANGE.end()
+        ));
+    }
+    Ok(p)
+}
+
 /// The trainer's mode from a session's `mode`.
 fn parse_mode(mode: &str) -> Result<tuohy_trainer::Mode, Refusal> {
     serde_json::from_value(serde_json::Value::String(mode.to_owned())).map_err(|_| {
@@ -1231,8 +1251,8 @@ impl Station {
                 "mode must be a snake_case name such as needle_insertion",
             ));
         }
-        let p = Patient::new(patient.weight_kg, patient.height_m, patient.age_years)
-            .map_err(|e| Refusal::bad(e.to_string()))?;
+        let p = plausible_patient(patient.weight_kg, patient.height_m, patient.age_years)
+            .map_err(Refusal::bad)?;
         let needle =
             Needle::from_gauge(&self.params.needles, tip_type(options.tip), &options.gauge)
                 .map_err(|e| Refusal::bad(e.to_string()))?;

@@ -732,8 +732,14 @@ async fn the_remote_listener_closes_a_connection_that_trickles_its_headers() {
         .unwrap();
     let t0 = std::time::Instant::now();
     let mut buf = [0u8; 256];
+    let header_timeout = std::time::Duration::from_secs_f64(
+        tuohy_server::Config::defaults()
+            .remote
+            .connections
+            .header_timeout_s,
+    );
     let read = tokio::time::timeout(
-        tuohy_server::REMOTE_HEADER_READ_TIMEOUT + std::time::Duration::from_secs(5),
+        header_timeout + std::time::Duration::from_secs(5),
         tcp.read(&mut buf),
     )
     .await
@@ -744,7 +750,7 @@ async fn the_remote_listener_closes_a_connection_that_trickles_its_headers() {
         "closed without an answer, got {read:?}"
     );
     assert!(
-        waited + std::time::Duration::from_millis(500) >= tuohy_server::REMOTE_HEADER_READ_TIMEOUT,
+        waited + std::time::Duration::from_millis(500) >= header_timeout,
         "closed after {waited:?}, not before the timeout"
     );
     // The listener still serves everyone else.

@@ -17,6 +17,17 @@ pub struct Server {
     pub app: App,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     task: Option<tokio::task::JoinHandle<std::io::Result<()>>>,
+    /// The data directory this helper made for the server, removed when it is dropped (one a
+    /// test chose itself is the test's to remove).
+    own_dir: Option<std::path::PathBuf>,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        if let Some(d) = self.own_dir.take() {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
 }
 
 impl Server {
@@ -25,16 +36,25 @@ impl Server {
     }
 
     pub async fn start_with(edit: impl FnOnce(&mut Config)) -> Self {
+        Self::start_on("127.0.0.1:0", edit).await
+    }
+
+    /// A server listening on `bind` (`[::]:0`: dual-stack).
+    pub async fn start_on(bind: &str, edit: impl FnOnce(&mut Config)) -> Self {
         static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let mut config = Config::defaults();
         config.servo.realtime_priority = 0;
         // Each server its own data directory: its own database and recordings.
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        config.station.data_dir =
-            std::env::temp_dir().join(format!("tuohy-test-{}-{n}", std::process::id()));
+        let own = std::env::temp_dir().join(format!("tuohy-test-{}-{n}", std::process::id()));
+        config.station.data_dir = own.clone();
         edit(&mut config);
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
+        let own_dir = (config.station.data_dir == own).then_some(own);
+        let listener = tokio::net::TcpListener::bind(bind).await.unwrap();
+        let mut addr = listener.local_addr().unwrap();
+        if addr.ip().is_unspecified() {
+            addr.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+        }
         let app = App::start(
             config,
             Arc::new(tuohy_model::Params::builtin()),
@@ -50,6 +70,7 @@ impl Server {
             app,
             stop: Some(tx),
             task: Some(task),
+            own_dir,
         }
     }
 
@@ -59,7 +80,7 @@ impl Server {
 
     pub async fn stop(mut self) {
         let _ = self.stop.take().unwrap().send(());
-        tokio::time::timeout(Duration::from_secs(5), self.task.take().unwrap())
+        tokio::time::timeout(Duration::from_secs(10), self.task.take().unwrap())
             .await
             .unwrap()
             .unwrap()
