@@ -257,37 +257,70 @@ impl Limiter {
     }
 }
 
-/// How many passwords argon2 verifies at once. Each verification takes argon2's 19 MiB and tens
-/// of milliseconds of a core; the rest of a burst waits its turn (holding only its small body)
-/// instead of every request taking its own 19 MiB at once.
-pub const VERIFY_PERMITS: usize = 2;
+/// How many passwords argon2 verifies at once: the threads of the [`Verifier`]'s pool.
+pub const VERIFY_THREADS: usize = 2;
 
-/// The bounded pool passwords are verified on: [`VERIFY_PERMITS`] at a time, each on tokio's
-/// blocking threads; counts every password checked.
+/// How many passwords may wait for a verifying thread; more wait to be queued (each holding
+/// only its small request).
+const VERIFY_QUEUE: usize = 64;
+
+/// A password to verify, and where its answer goes.
+type VerifyJob = (String, String, tokio::sync::oneshot::Sender<bool>);
+
+/// The bounded pool passwords are verified on: [`VERIFY_THREADS`] threads of its own, fed by a
+/// bounded queue, so a burst of sign-ins waits its turn. Each verification takes argon2's 19 MiB;
+/// on threads of its own that memory is reused by the next verification, where tokio's blocking
+/// pool would spread it over a new thread (and a new allocator arena) for many of them: 350 MB
+/// kept after 500 failures on this machine. Counts every password checked.
 #[derive(Debug)]
 pub struct Verifier {
-    permits: tokio::sync::Semaphore,
-    checked: std::sync::atomic::AtomicU64,
+    jobs: tokio::sync::mpsc::Sender<VerifyJob>,
+    checked: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl Default for Verifier {
     fn default() -> Self {
-        Self {
-            permits: tokio::sync::Semaphore::new(VERIFY_PERMITS),
-            checked: std::sync::atomic::AtomicU64::new(0),
+        let (jobs, queue) = tokio::sync::mpsc::channel::<VerifyJob>(VERIFY_QUEUE);
+        let queue = std::sync::Arc::new(Mutex::new(queue));
+        let checked = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        for n in 0..VERIFY_THREADS {
+            let queue = std::sync::Arc::clone(&queue);
+            let checked = std::sync::Arc::clone(&checked);
+            let spawned = std::thread::Builder::new()
+                .name(format!("tuohy-argon2-{n}"))
+                .spawn(move || {
+                    // Ends when the verifier (every sender) is gone.
+                    while let Some((phc, password, answer)) = next_job(&queue) {
+                        if answer.is_closed() {
+                            continue; // the sign-in was abandoned while it waited
+                        }
+                        checked.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let _gone = answer.send(verify_password(&phc, &password)).is_err();
+                    }
+                });
+            if let Err(e) = spawned {
+                tracing::error!(error = %e, "cannot start a password-checking thread");
+            }
         }
+        Self { jobs, checked }
     }
 }
 
+fn next_job(queue: &Mutex<tokio::sync::mpsc::Receiver<VerifyJob>>) -> Option<VerifyJob> {
+    queue.lock().ok()?.blocking_recv()
+}
+
 impl Verifier {
-    /// Whether `password` matches the PHC string, verified when a permit is free.
+    /// Whether `password` matches the PHC string, verified when a thread of the pool is free.
     pub async fn verify(&self, phc: String, password: String) -> Result<bool, ApiError> {
-        let _permit = self.permits.acquire().await.map_err(ApiError::internal)?;
-        self.checked
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        tokio::task::spawn_blocking(move || verify_password(&phc, &password))
+        let (answer, answered) = tokio::sync::oneshot::channel();
+        self.jobs
+            .send((phc, password, answer))
             .await
-            .map_err(ApiError::internal)
+            .map_err(|_| ApiError::internal("the password checker has stopped"))?;
+        answered
+            .await
+            .map_err(|_| ApiError::internal("the password checker has stopped"))
     }
 
     /// Passwords verified since the server started (unknown names' decoys included).

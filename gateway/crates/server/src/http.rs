@@ -37,6 +37,7 @@ impl ApiError {
             StatusCode::UNAUTHORIZED => "unauthenticated",
             StatusCode::FORBIDDEN => "forbidden",
             StatusCode::NOT_FOUND => "not_found",
+            StatusCode::REQUEST_TIMEOUT => "timeout",
             StatusCode::PAYLOAD_TOO_LARGE => "too_large",
             StatusCode::UNPROCESSABLE_ENTITY => "invalid",
             StatusCode::TOO_MANY_REQUESTS => "rate_limited",
@@ -560,6 +561,11 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
             "tuohy_sessions_started_total",
             "Sessions started.",
             u64::from(s.sessions_started()),
+        ),
+        (
+            "tuohy_signin_passwords_checked_total",
+            "Passwords argon2 has verified (sign-ins past the limiter).",
+            app.verifier().checked(),
         ),
     ] {
         let _ = writeln!(

@@ -367,6 +367,7 @@ async fn http<I>(
     let service = tower::service_fn(move |mut request: Request<hyper::body::Incoming>| {
         let router = router.clone();
         let guard = InFlight::enter(Arc::clone(&requests));
+        let http1 = request.version() <= axum::http::Version::HTTP_11;
         request.extensions_mut().insert(ConnectInfo(peer));
         async move {
             let answer =
@@ -375,14 +376,24 @@ async fn http<I>(
             let response: Response = match answer {
                 Ok(Ok(r)) => r,
                 Ok(Err(never)) => match never {},
-                Err(_) => ApiError::new(
-                    StatusCode::REQUEST_TIMEOUT,
-                    format!(
-                        "the request was not complete within {} s",
-                        request_timeout.as_secs_f64()
-                    ),
-                )
-                .into_response(),
+                Err(_) => {
+                    let mut r = ApiError::new(
+                        StatusCode::REQUEST_TIMEOUT,
+                        format!(
+                            "the request was not complete within {} s",
+                            request_timeout.as_secs_f64()
+                        ),
+                    )
+                    .into_response();
+                    // Its body is still owed: the connection cannot carry another request.
+                    if http1 {
+                        r.headers_mut().insert(
+                            axum::http::header::CONNECTION,
+                            axum::http::HeaderValue::from_static("close"),
+                        );
+                    }
+                    r
+                }
             };
             // The request stays in flight until its answer's body has gone (or is dropped).
             Ok::<_, Infallible>(response.map(|body| {

@@ -388,3 +388,62 @@ pub(crate) async fn client(
     }
     tracing::info!(client = id, "client disconnected");
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_close_reason_is_cut_on_a_character_boundary() {
+        assert_eq!(close_reason("short"), "short");
+        let long = "é".repeat(100); // 200 bytes
+        let cut = close_reason(&long);
+        assert_eq!(
+            cut.len(),
+            122,
+            "61 two-byte characters, not half of the 62nd"
+        );
+        assert!(long.starts_with(cut));
+    }
+
+    #[test]
+    fn the_bucket_closes_a_sustained_excess_and_a_burst() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        // Five times the rate (200 a second): one message every millisecond.
+        let mut b = Bucket::new(200, t0);
+        let mut refused = 0;
+        let closed_at = (0..3000u64).find_map(|i| match b.take(ms(i)) {
+            Verdict::Pass => None,
+            Verdict::Refuse => {
+                refused += 1;
+                None
+            }
+            Verdict::Close(why) => Some((i, why)),
+        });
+        let (at, why) = closed_at.expect("closed");
+        assert_eq!(why, "over the message rate for a second");
+        // The burst of 200 lasts 250 ms at this pace; closed a second after the first refusal.
+        assert!((1240..=1260).contains(&at), "closed at {at} ms");
+        assert!(refused > 700);
+
+        // At the rate itself, never.
+        let mut b = Bucket::new(200, t0);
+        assert!((0..10_000u64).all(|i| b.take(ms(i * 5)) == Verdict::Pass));
+
+        // A short burst over the limit, then calm: refused, not closed, and forgiven.
+        let mut b = Bucket::new(200, t0);
+        let verdicts: Vec<_> = (0..250).map(|_| b.take(t0)).collect();
+        assert_eq!(
+            verdicts.iter().filter(|v| **v == Verdict::Refuse).count(),
+            50
+        );
+        assert_eq!(b.take(ms(2000)), Verdict::Pass);
+        assert_eq!(b.take(ms(2001)), Verdict::Pass);
+
+        // More than the rate refused in a row: closed at once.
+        let mut b = Bucket::new(200, t0);
+        let first_close = (0..1000).position(|_| matches!(b.take(t0), Verdict::Close(_)));
+        assert_eq!(first_close, Some(400));
+    }
+}

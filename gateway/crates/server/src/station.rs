@@ -1043,6 +1043,11 @@ impl Station {
         tracing::info!(client = id, "controller left; force zeroed");
     }
 
+    /// Whether any client controls the station (its force is armed).
+    pub fn controlled(&self) -> bool {
+        self.controller.lock().is_ok_and(|c| *c != 0)
+    }
+
     /// Whether `id` controls the station.
     pub fn is_controller(&self, id: u64) -> bool {
         self.controller.lock().is_ok_and(|c| *c == id)

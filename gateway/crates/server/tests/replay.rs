@@ -185,7 +185,14 @@ async fn a_replay_steps_the_model_exactly_as_the_recorded_session() {
         if s.replayed_ticks >= s.recorded_ticks || tokio::time::Instant::now() > until {
             break s;
         }
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        // Reading meanwhile: the controller answers the server's pings (a controller silent
+        // for 2 s loses control and its socket).
+        let _quiet = tokio::time::timeout(
+            Duration::from_millis(50),
+            futures_util::StreamExt::next(&mut ws),
+        )
+        .await
+        .is_err();
     };
     assert_eq!(status.recorded_ticks, n as u64);
     assert_eq!(status.replayed_ticks, n as u64);
