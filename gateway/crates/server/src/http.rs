@@ -298,7 +298,11 @@ pub struct ErrorBody {
 /// `/api/health`'s answer.
 #[derive(Serialize, utoipa::ToSchema)]
 struct HealthBody {
+    /// `ok`, or `degraded` with the reason in `problem` (a recording could not be written).
     status: &'static str,
+    /// Why the station is degraded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    problem: Option<String>,
     version: &'static str,
     protocol: u32,
     device: &'static str,
@@ -310,8 +314,10 @@ struct HealthBody {
 #[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = HealthBody)))]
 async fn health(State(app): State<App>) -> Json<HealthBody> {
     let s = app.station();
+    let problem = s.problem();
     Json(HealthBody {
-        status: "ok",
+        status: if problem.is_some() { "degraded" } else { "ok" },
+        problem,
         version: env!("CARGO_PKG_VERSION"),
         protocol: tuohy_protocol::VERSION,
         device: s.facts().backend,

@@ -47,14 +47,27 @@ pub enum RecordError {
         /// Why.
         source: std::io::Error,
     },
-    /// The MCAP writer failed.
-    #[error("recording {path}: {source}")]
+    /// The MCAP writer failed (the message names the cause beneath: "No space left on device").
+    #[error("recording {path}: {}", with_causes(source))]
     Mcap {
         /// Where.
         path: String,
         /// Why.
         source: mcap::McapError,
     },
+}
+
+/// An error and the errors beneath it, as one line: mcap's I/O error says only "I/O error from
+/// writing", its cause says why.
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut line = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        line.push_str(": ");
+        line.push_str(&c.to_string());
+        cause = c.source();
+    }
+    line
 }
 
 /// A recording that cannot be read.

@@ -213,6 +213,9 @@ struct TrainerView {
     anatomy: tuohy_trainer::Anatomy,
 }
 
+/// The probe a session's start writes to its recordings' folder, bytes: an attempt needs room.
+const PROBE_BYTES: usize = 64 * 1024;
+
 /// How many messages may wait for the recorder (4 s of samples).
 const RECORDER_QUEUE: usize = 4096;
 
@@ -585,6 +588,10 @@ pub struct Station {
     recorder_dropped: std::sync::atomic::AtomicU64,
     /// This station, for the threads it starts.
     this: std::sync::OnceLock<std::sync::Weak<Station>>,
+    /// Why the station is degraded (health says so), if it is: the last recording that failed.
+    problem: Mutex<Option<String>>,
+    /// The force was cut because a recording failed; the next session that records re-arms it.
+    disarmed_for_recording: AtomicBool,
 }
 
 fn model_for(
@@ -854,6 +861,8 @@ impl Station {
             recording: Mutex::new(None),
             finishing: Mutex::new(Vec::new()),
             recorder_dropped: std::sync::atomic::AtomicU64::new(0),
+            problem: Mutex::new(None),
+            disarmed_for_recording: AtomicBool::new(false),
             this: std::sync::OnceLock::new(),
         });
         let _set = station.this.set(Arc::downgrade(&station)).is_ok();
@@ -1041,6 +1050,40 @@ impl Station {
         self.finish_session(proto::Outcome::Interrupted);
         drop(c);
         tracing::info!(client = id, "controller left; force zeroed");
+    }
+
+    /// Why the station is degraded, if it is (`/api/health` says `degraded` with this reason):
+    /// the last attempt whose recording could not be written, until a recording starts again.
+    pub fn problem(&self) -> Option<String> {
+        self.problem.lock().ok().and_then(|p| p.clone())
+    }
+
+    /// A recording could not be written (the disk is full, or refuses): the attempt stops at
+    /// once with the force at zero, every client is told in words, health turns degraded with
+    /// the reason, and the session is stored as interrupted with what reached the disk.
+    fn recording_failed(&self, session: u32, error: &crate::recording::RecordError) {
+        self.arm.disarm();
+        self.disarmed_for_recording.store(true, Ordering::SeqCst);
+        self.command(Command::SetPlunger(false));
+        let reason = format!("the recording of session {session} failed: {error}");
+        tracing::error!(session, %error, "the recording failed: the attempt stops, force off");
+        if let Ok(mut p) = self.problem.lock() {
+            *p = Some(reason);
+        }
+        self.notify(&proto::ServerMessage::Error {
+            code: "recording_failed".into(),
+            message: format!(
+                "The attempt has stopped and the force is off: its recording could not be written ({error}). What was recorded is kept. Free some disk space before starting again."
+            ),
+        });
+        let running = self
+            .sessions
+            .lock()
+            .ok()
+            .and_then(|s| s.current.as_ref().map(|v| (v.id, v.outcome)));
+        if running == Some((session, proto::Outcome::Running)) {
+            self.finish_session(proto::Outcome::Interrupted);
+        }
     }
 
     /// Whether any client controls the station (its force is armed).
@@ -1305,6 +1348,8 @@ impl Station {
             });
         }
         self.finish_session(proto::Outcome::Interrupted);
+        // Never an attempt without a recording: the folder must take a file now.
+        self.probe_recordings()?;
         let started = proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns());
         let recording = format!("session-{}.mcap", (crate::store::now_s() * 1000.0) as u64);
         let pview = patient_view(&self.params, &p);
@@ -1465,6 +1510,29 @@ impl Station {
         &self.recordings_dir
     }
 
+    /// Checks that the recordings' folder takes a file: a probe of [`PROBE_BYTES`] written and
+    /// removed (a full disk refuses the write itself: the filesystem reserves the blocks then,
+    /// so no fsync is needed, and none holds up the caller). A folder that cannot be made or
+    /// written, or a disk with less room than the probe, refuses the attempt before it starts.
+    fn probe_recordings(&self) -> Result<(), Refusal> {
+        use std::io::Write as _;
+        let dir = &self.recordings_dir;
+        let refuse = |e: std::io::Error| Refusal {
+            code: "recording",
+            message: format!(
+                "cannot record a session in {}: {e}; the attempt was not started",
+                dir.display()
+            ),
+        };
+        std::fs::create_dir_all(dir).map_err(refuse)?;
+        let probe = dir.join(".probe");
+        let written =
+            std::fs::File::create(&probe).and_then(|mut f| f.write_all(&[0u8; PROBE_BYTES]));
+        let removed = std::fs::remove_file(&probe);
+        written.map_err(refuse)?;
+        removed.map_err(refuse)
+    }
+
     /// Opens the session's MCAP file and starts its recorder thread.
     fn start_recording(
         &self,
@@ -1496,23 +1564,31 @@ impl Station {
         // The session's samples are those of its own model, which the loop swaps in at the next
         // tick with the needle out: the previous patient's last ticks are not this session's.
         let (tx, rx) = std::sync::mpsc::sync_channel::<RecMsg>(RECORDER_QUEUE);
+        let session = view.id;
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 let mut samples_ended = false;
-                for msg in rx {
-                    match msg {
-                        RecMsg::Sample(s) if s.model_generation == generation && !samples_ended => {
-                            recorder.tick(&s, station.live_sample(&s))?;
-                        }
-                        RecMsg::Sample(_) => {}
-                        RecMsg::EndOfSamples => samples_ended = true,
-                        RecMsg::Event(e) => recorder.event(&e)?,
-                        RecMsg::Command(c) => recorder.command(&c)?,
-                        RecMsg::Trainer(t_ns, e) => recorder.trainer(t_ns, &e)?,
+                let written = rx.iter().try_for_each(|msg: RecMsg| match msg {
+                    RecMsg::Sample(s) if s.model_generation == generation && !samples_ended => {
+                        recorder.tick(&s, station.live_sample(&s))
                     }
+                    RecMsg::Sample(_) => Ok(()),
+                    RecMsg::EndOfSamples => {
+                        samples_ended = true;
+                        Ok(())
+                    }
+                    RecMsg::Event(e) => recorder.event(&e),
+                    RecMsg::Command(c) => recorder.command(&c),
+                    RecMsg::Trainer(t_ns, e) => recorder.trainer(t_ns, &e),
+                });
+                let finished = written.and_then(|()| recorder.finish());
+                if let Err(e) = &finished {
+                    // The feed stops here (the pump counts what it can no longer send).
+                    drop(rx);
+                    station.recording_failed(session, e);
                 }
-                recorder.finish()
+                finished
             })
             .map_err(|e| refuse(e.to_string()))?;
         if let Ok(mut slot) = self.recording_tx.write() {
@@ -1526,6 +1602,13 @@ impl Station {
             });
         }
         tracing::info!(session = view.id, path = %path.display(), "recording");
+        // A recording runs again: the station is no longer degraded, and force may return.
+        if let Ok(mut p) = self.problem.lock() {
+            *p = None;
+        }
+        if self.disarmed_for_recording.swap(false, Ordering::SeqCst) && self.controlled() {
+            self.arm.arm();
+        }
         Ok(())
     }
 
