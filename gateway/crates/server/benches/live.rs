@@ -131,6 +131,10 @@ fn main() {
         config.station.data_dir =
             std::env::temp_dir().join(format!("tuohy-bench-live-{}", std::process::id()));
         config.server.max_clients = clients + 8;
+        // Every client is on 127.0.0.1: the listener's limits must hold them all.
+        let c = &mut config.server.connections;
+        c.max = c.max.max(clients + 64);
+        c.max_per_address = c.max;
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");

@@ -553,8 +553,8 @@ impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> AsyncStream
 
 /// The remote TLS listener flooded with 450 connections that stall every way there is (and 84
 /// more over the per-address limit), the station's listener with 20 that trickle headers: each
-/// is closed within 15 s, and the station's health and page answer within 1 s throughout, as
-/// does the remote listener's health for a client of its own.
+/// is closed within 15 s, and the station's health, page and a recording answer within 1 s
+/// throughout, as does the remote listener's health for a client of its own.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
     let dir = std::env::temp_dir().join(format!("tuohy-abuse-tls-{}", std::process::id()));
@@ -584,8 +584,39 @@ async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
         tls_connector(&cert, b"h2"),
     );
 
-    // The station's health and page, and the remote's health for a well-behaved client, every
-    // 100 ms while the flood lasts.
+    // A recorded attempt of the station's trainee, to fetch while the flood lasts.
+    let cookie = server.station_cookie("amy", Some("Year 1")).await;
+    let recordings = server.app.station().recordings_dir().to_path_buf();
+    std::fs::create_dir_all(&recordings).unwrap();
+    std::fs::write(recordings.join("amy.mcap"), vec![7u8; 100_000]).unwrap();
+    server
+        .app
+        .station()
+        .store()
+        .import_finished(&[tuohy_server::store::FinishedSession {
+            trainee: "amy".into(),
+            cohort: "Year 1".into(),
+            mode: "needle_insertion".into(),
+            started_at_s: 1_796_601_600.0,
+            duration_s: 60.0,
+            score: 500,
+            attempt_outcome: Some("success".into()),
+            recording: "amy.mcap".into(),
+            ..Default::default()
+        }])
+        .unwrap();
+    let listed = common::http(
+        station,
+        "GET",
+        "/api/sessions",
+        &[("Cookie", &cookie)],
+        None,
+    )
+    .await;
+    let recording = format!("/api/sessions/{}/recording", listed.json()[0]["id"]);
+
+    // The station's health, page and that recording, and the remote's health for a
+    // well-behaved client, every 100 ms while the flood lasts.
     let flooding = Arc::new(std::sync::atomic::AtomicBool::new(true));
     let poll = {
         let flooding = Arc::clone(&flooding);
@@ -594,11 +625,11 @@ async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
             let mut station_ms = Vec::new();
             let mut remote_ms = Vec::new();
             while flooding.load(std::sync::atomic::Ordering::Relaxed) {
-                for path in ["/api/health", "/"] {
+                for path in ["/api/health", "/", recording.as_str()] {
                     let t = Instant::now();
                     let r = tokio::time::timeout(
                         Duration::from_secs(1),
-                        common::http(station, "GET", path, &[], None),
+                        common::http(station, "GET", path, &[("Cookie", &cookie)], None),
                     )
                     .await
                     .unwrap_or_else(|_| panic!("the station's {path} took over 1 s"));
@@ -606,6 +637,9 @@ async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
                         r.status == 200 || (path == "/" && r.status == 404),
                         "{path}"
                     );
+                    if path == recording {
+                        assert_eq!(r.body.len(), 100_000);
+                    }
                     station_ms.push(t.elapsed().as_secs_f64() * 1e3);
                 }
                 let t = Instant::now();
