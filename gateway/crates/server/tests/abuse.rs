@@ -459,6 +459,21 @@ async fn a_client_five_times_over_the_rate_is_closed_after_a_second() {
     server.stop().await;
 }
 
+/// A finished attempt of amy's, in Year 1, recorded in `amy.mcap`.
+fn amys_attempt() -> tuohy_server::store::FinishedSession {
+    tuohy_server::store::FinishedSession {
+        trainee: "amy".into(),
+        cohort: "Year 1".into(),
+        mode: "needle_insertion".into(),
+        started_at_s: 1_796_601_600.0,
+        duration_s: 60.0,
+        score: 500,
+        attempt_outcome: Some("success".into()),
+        recording: "amy.mcap".into(),
+        ..Default::default()
+    }
+}
+
 /// A TLS client that trusts `cert`, offering `alpn`.
 fn tls_connector(cert: &rcgen::Certificate, alpn: &[u8]) -> tokio_rustls::TlsConnector {
     let mut roots = rustls::RootCertStore::empty();
@@ -559,13 +574,7 @@ impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> AsyncStream
 async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
     let dir = std::env::temp_dir().join(format!("tuohy-abuse-tls-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let key = rcgen::KeyPair::generate().unwrap();
-    let cert = rcgen::CertificateParams::new(vec!["localhost".to_string()])
-        .unwrap()
-        .self_signed(&key)
-        .unwrap();
-    std::fs::write(dir.join("cert.pem"), cert.pem()).unwrap();
-    std::fs::write(dir.join("key.pem"), key.serialize_pem()).unwrap();
+    let cert = common::self_signed(&dir);
     let server = Server::start().await;
     let station = server.addr;
     let tls = tuohy_server::remote_tls(&dir.join("cert.pem"), &dir.join("key.pem"))
@@ -593,17 +602,7 @@ async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
         .app
         .station()
         .store()
-        .import_finished(&[tuohy_server::store::FinishedSession {
-            trainee: "amy".into(),
-            cohort: "Year 1".into(),
-            mode: "needle_insertion".into(),
-            started_at_s: 1_796_601_600.0,
-            duration_s: 60.0,
-            score: 500,
-            attempt_outcome: Some("success".into()),
-            recording: "amy.mcap".into(),
-            ..Default::default()
-        }])
+        .import_finished(&[amys_attempt()])
         .unwrap();
     let listed = common::http(
         station,
@@ -810,19 +809,7 @@ async fn bodies_bmis_comments_and_remote_tokens_are_refused_with_a_sentence() {
     let token = server.instructor_token("ida", &["Year 1"]).await;
     let bearer = format!("Bearer {token}");
     let store = server.app.station().store();
-    store
-        .import_finished(&[tuohy_server::store::FinishedSession {
-            trainee: "amy".into(),
-            cohort: "Year 1".into(),
-            mode: "needle_insertion".into(),
-            started_at_s: 1_796_601_600.0,
-            duration_s: 60.0,
-            score: 500,
-            attempt_outcome: Some("success".into()),
-            recording: "amy.mcap".into(),
-            ..Default::default()
-        }])
-        .unwrap();
+    store.import_finished(&[amys_attempt()]).unwrap();
     let sessions = common::http(
         addr,
         "GET",

@@ -580,13 +580,7 @@ async fn tls_request(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_remote_listener_speaks_tls_serves_boards_and_has_no_live_socket() {
     let dir = temp_dir("tls");
-    let key = rcgen::KeyPair::generate().unwrap();
-    let cert = rcgen::CertificateParams::new(vec!["localhost".to_string()])
-        .unwrap()
-        .self_signed(&key)
-        .unwrap();
-    std::fs::write(dir.join("cert.pem"), cert.pem()).unwrap();
-    std::fs::write(dir.join("key.pem"), key.serialize_pem()).unwrap();
+    let cert = common::self_signed(&dir);
     let server = common::Server::start().await;
     let phc = tuohy_server::auth::hash_password("the right password").unwrap();
     let store = server.app.station().store();

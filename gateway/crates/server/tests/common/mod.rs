@@ -333,3 +333,16 @@ impl Server {
         r.json()["token"].as_str().unwrap().to_owned()
     }
 }
+
+/// A self-signed certificate for `localhost`, written to `dir` as `cert.pem` and `key.pem` (for
+/// the remote listener's TLS); the certificate, for a client to trust.
+pub fn self_signed(dir: &std::path::Path) -> rcgen::Certificate {
+    let key = rcgen::KeyPair::generate().unwrap();
+    let cert = rcgen::CertificateParams::new(vec!["localhost".to_string()])
+        .unwrap()
+        .self_signed(&key)
+        .unwrap();
+    std::fs::write(dir.join("cert.pem"), cert.pem()).unwrap();
+    std::fs::write(dir.join("key.pem"), key.serialize_pem()).unwrap();
+    cert
+}
