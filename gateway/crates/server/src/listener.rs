@@ -342,10 +342,15 @@ async fn connection(
     match tls {
         None => http(io, peer, router, limits, activity, stop).await,
         Some(acceptor) => {
-            match tokio::time::timeout(limits.header_timeout, acceptor.accept(io)).await {
-                Ok(Ok(tls)) => http(tls, peer, router, limits, activity, stop).await,
-                Ok(Err(e)) => tracing::debug!(%peer, error = %e, "TLS handshake failed"),
-                Err(_) => tracing::debug!(%peer, "TLS handshake timed out"),
+            let handshake = tokio::time::timeout(limits.header_timeout, acceptor.accept(io));
+            tokio::select! {
+                done = handshake => match done {
+                    Ok(Ok(tls)) => http(tls, peer, router, limits, activity, stop).await,
+                    Ok(Err(e)) => tracing::debug!(%peer, error = %e, "TLS handshake failed"),
+                    Err(_) => tracing::debug!(%peer, "TLS handshake timed out"),
+                },
+                // A handshake in progress does not hold up the listener's stop.
+                () = stop.cancelled() => {}
             }
         }
     }
@@ -427,7 +432,13 @@ async fn http<I>(
             _ = conn.as_mut() => break,
             () = stop.cancelled(), if closing.is_none() => {
                 conn.as_mut().graceful_shutdown();
-                closing = Some(Instant::now() + DRAIN_DEADLINE);
+                // A request in flight may finish; a connection without one has nothing to wait for.
+                let wait = if activity.in_flight.load(Ordering::Acquire) == 0 {
+                    CLOSE_GRACE
+                } else {
+                    DRAIN_DEADLINE
+                };
+                closing = Some(Instant::now() + wait);
             }
             () = tokio::time::sleep_until(due) => {
                 if closing.is_some() {
