@@ -264,8 +264,8 @@ pub const VERIFY_THREADS: usize = 2;
 /// only its small request).
 const VERIFY_QUEUE: usize = 64;
 
-/// A password to verify, and where its answer goes.
-type VerifyJob = (String, String, tokio::sync::oneshot::Sender<bool>);
+/// A password to verify against a PHC string (none: the decoy), and where its answer goes.
+type VerifyJob = (Option<String>, String, tokio::sync::oneshot::Sender<bool>);
 
 /// The bounded pool passwords are verified on: [`VERIFY_THREADS`] threads of its own, fed by a
 /// bounded queue, so a burst of sign-ins waits its turn. Each verification takes argon2's 19 MiB;
@@ -295,7 +295,12 @@ impl Default for Verifier {
                             continue; // the sign-in was abandoned while it waited
                         }
                         checked.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let _gone = answer.send(verify_password(&phc, &password)).is_err();
+                        // The decoy is hashed here too, the first time: never on an async thread.
+                        let phc: &str = match &phc {
+                            Some(h) => h,
+                            None => decoy_hash(),
+                        };
+                        let _gone = answer.send(verify_password(phc, &password)).is_err();
                     }
                 });
             if let Err(e) = spawned {
@@ -311,8 +316,9 @@ fn next_job(queue: &Mutex<tokio::sync::mpsc::Receiver<VerifyJob>>) -> Option<Ver
 }
 
 impl Verifier {
-    /// Whether `password` matches the PHC string, verified when a thread of the pool is free.
-    pub async fn verify(&self, phc: String, password: String) -> Result<bool, ApiError> {
+    /// Whether `password` matches the PHC string (none: an unknown name, checked against a decoy
+    /// so that it takes as long), verified when a thread of the pool is free.
+    pub async fn verify(&self, phc: Option<String>, password: String) -> Result<bool, ApiError> {
         let (answer, answered) = tokio::sync::oneshot::channel();
         self.jobs
             .send((phc, password, answer))
@@ -514,9 +520,7 @@ pub async fn sign_in(
         .store()
         .instructor_credentials(&name)
         .map_err(ApiError::internal)?;
-    let phc = found
-        .as_ref()
-        .map_or_else(|| decoy_hash().to_owned(), |(_, h)| h.clone());
+    let phc = found.as_ref().map(|(_, h)| h.clone());
     let ok = app.verifier().verify(phc, password).await?;
     let instructor = match found {
         Some((instructor, _)) if ok => instructor,

@@ -1,5 +1,6 @@
 //! The server's configuration: `config/tuohy.toml` (every option, documented there), then the
-//! command line's overrides. A bad file or value is refused with the key and the problem.
+//! command line's overrides. A file holds only what it changes (the rest takes the shipped
+//! defaults); a bad file or value is refused with the key and the problem.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
