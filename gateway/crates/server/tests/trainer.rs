@@ -272,8 +272,9 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     let rec = tuohy_server::recording::read(&recording).unwrap();
     assert!(rec.trainer.iter().any(|e| matches!(e, TrainerEvent::ChallengeCompleted { id, .. } if id == "achieve_epidural_space")));
     let device = format!("replay:{}", recording.display());
+    let replay_data = base.join("replay");
     let replay = Server::start_with(move |c| {
-        c.station.data_dir = base.join("replay");
+        c.station.data_dir = replay_data;
         c.station.device = device;
     })
     .await;
@@ -299,6 +300,7 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         serde_json::to_value(&summary).unwrap()
     );
     replay.stop().await;
+    std::fs::remove_dir_all(&base).unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
