@@ -580,13 +580,7 @@ async fn tls_request(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_remote_listener_speaks_tls_serves_boards_and_has_no_live_socket() {
     let dir = temp_dir("tls");
-    let key = rcgen::KeyPair::generate().unwrap();
-    let cert = rcgen::CertificateParams::new(vec!["localhost".to_string()])
-        .unwrap()
-        .self_signed(&key)
-        .unwrap();
-    std::fs::write(dir.join("cert.pem"), cert.pem()).unwrap();
-    std::fs::write(dir.join("key.pem"), key.serialize_pem()).unwrap();
+    let cert = common::self_signed(&dir);
     let server = common::Server::start().await;
     let phc = tuohy_server::auth::hash_password("the right password").unwrap();
     let store = server.app.station().store();
@@ -732,8 +726,14 @@ async fn the_remote_listener_closes_a_connection_that_trickles_its_headers() {
         .unwrap();
     let t0 = std::time::Instant::now();
     let mut buf = [0u8; 256];
+    let header_timeout = std::time::Duration::from_secs_f64(
+        tuohy_server::Config::defaults()
+            .remote
+            .connections
+            .header_timeout_s,
+    );
     let read = tokio::time::timeout(
-        tuohy_server::REMOTE_HEADER_READ_TIMEOUT + std::time::Duration::from_secs(5),
+        header_timeout + std::time::Duration::from_secs(5),
         tcp.read(&mut buf),
     )
     .await
@@ -744,7 +744,7 @@ async fn the_remote_listener_closes_a_connection_that_trickles_its_headers() {
         "closed without an answer, got {read:?}"
     );
     assert!(
-        waited + std::time::Duration::from_millis(500) >= tuohy_server::REMOTE_HEADER_READ_TIMEOUT,
+        waited + std::time::Duration::from_millis(500) >= header_timeout,
         "closed after {waited:?}, not before the timeout"
     );
     // The listener still serves everyone else.
