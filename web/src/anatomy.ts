@@ -4,6 +4,7 @@
 //! tutorial's markers, the gap's tilt) replaces the constants below through `spineGeometry`; the
 //! constants are the fallback before a session. Pure data and arithmetic: no DOM, no three.js.
 
+import type { BonePiece } from "./bones";
 import type { Anatomy, LayerMsg, PatientView } from "./net/protocol";
 
 /** The L3-L4 interspace, where the needle goes in: y of its centre on the midline (x = 0). */
@@ -199,6 +200,17 @@ export interface SpineGeometry {
   slope: number;
   /** The tutorial's markers on the skin (L3, L4). */
   markers: Array<{ vertebra: string; position_mm: [number, number, number] }>;
+  /**
+   * The bone the model feels (`anatomy.bones`): the scene and the cross-section draw these when
+   * there are any. Empty before a session and for a recording made before the model had a spine:
+   * the procedural spine from `processes` and the layers is drawn then.
+   */
+  bones: BonePiece[];
+}
+
+/** The vertebrae the tutorial marks (tinted, labelled): L3 and L4. */
+export function markedVertebrae(spine: SpineGeometry): Set<string> {
+  return new Set(spine.processes.filter((p) => p.marked).map((p) => p.vertebra));
 }
 
 /** The spine of a session's anatomy, or the constants' when there is none. */
@@ -212,6 +224,7 @@ export function spineGeometry(a: Anatomy | null): SpineGeometry {
       target_y_mm: INSERTION_INTERSPACE_Y_MM,
       slope: SPINOUS_SLOPE,
       markers: MARKED.map((v) => ({ vertebra: v, position_mm: [0, vertebraY(v), 0] as [number, number, number] })),
+      bones: [],
     };
   }
   const marked = new Set(a.markers.map((m) => m.vertebra));
@@ -232,6 +245,8 @@ export function spineGeometry(a: Anatomy | null): SpineGeometry {
     target_y_mm: target ? target.y_mm : INSERTION_INTERSPACE_Y_MM,
     slope: Math.tan((a.gap_tilt_deg * Math.PI) / 180),
     markers: a.markers.map((m) => ({ vertebra: m.vertebra, position_mm: m.position_mm })),
+    // A recording made before the spine has no `bones` at all.
+    bones: a.bones ?? [],
   };
 }
 

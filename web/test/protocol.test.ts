@@ -80,6 +80,24 @@ describe("decoding bad frames", () => {
     expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's spinous process is incomplete" });
   });
 
+  it("takes the anatomy's bone pieces, and an anatomy without them (a recording from before the spine)", () => {
+    const sn = JSON.parse(read("server-snapshot.json"));
+    delete sn.anatomy.bones;
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: true, known: true });
+    sn.anatomy.bones = [
+      { bone: { spinous_process: 2 }, vertebra: "L3", shape: { kind: "box", centre_mm: [0, 20, -24], axes: [[1, 0, 0], [0, 0.98, 0.2], [0, -0.2, 0.98]], half_extents_mm: [4, 11, 12] } },
+      { bone: "transverse_process", vertebra: "L3", shape: { kind: "capsule", a_mm: [24, 20, -55], b_mm: [40, 20, -55], radius_mm: 4.5 } },
+    ];
+    const d = decodeServer(JSON.stringify(sn));
+    expect(d.ok && d.known && d.message.type === "snapshot" && d.message.anatomy?.bones.length).toBe(2);
+    sn.anatomy.bones[0].shape.axes = [[1, 0, 0]];
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's box needs centre_mm, axes and half_extents_mm" });
+    sn.anatomy.bones[0].shape = { kind: "cone" };
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's bone piece has a shape of unknown kind cone" });
+    sn.anatomy.bones[0].shape = { kind: "capsule", a_mm: [0, 0, 0], b_mm: [1, 0, 0], radius_mm: 0 };
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's capsule needs a_mm, b_mm and a positive radius_mm" });
+  });
+
   it("accepts a newer server's extra fields", () => {
     const w = JSON.parse(read("server-welcome.json"));
     w.trainer = { version: 1 };

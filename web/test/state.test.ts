@@ -139,6 +139,17 @@ describe("the spine geometry", () => {
     expect(g.processes.map((p) => p.y_mm)).toEqual([90, 54, 18, -18, -54]);
     expect(g.interspaces.find((i) => i.name === "L3-L4")?.y_mm).toBe(0);
     expect(g.markers.map((m) => m.vertebra)).toEqual(["L3", "L4"]);
+    expect(g.bones).toEqual([]);
+  });
+
+  it("carries the anatomy's bones, and none for a recording made before the spine", () => {
+    const sn = example("server-snapshot.json") as Extract<ServerMessage, { type: "snapshot" }>;
+    const a = sn.anatomy!;
+    const piece = { bone: "vertebral_body" as const, vertebra: "L4", shape: { kind: "capsule" as const, a_mm: [0, -20, -70] as [number, number, number], b_mm: [0, -40, -70] as [number, number, number], radius_mm: 20 } };
+    expect(spineGeometry({ ...a, bones: [piece] }).bones).toEqual([piece]);
+    const old = { ...a } as Partial<typeof a>;
+    delete old.bones;
+    expect(spineGeometry(old as typeof a).bones).toEqual([]);
   });
 });
 

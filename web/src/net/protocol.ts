@@ -121,6 +121,18 @@ function checkAnatomy(a: unknown): asserts a is Anatomy {
   }
   for (const i of o.interspaces as unknown[]) need(isObj(i) && typeof i.name === "string" && isNum(i.y_mm), "anatomy's interspace needs name and y_mm");
   for (const m of o.markers as unknown[]) need(isObj(m) && typeof m.vertebra === "string" && isVec3(m.position_mm), "anatomy's marker needs vertebra and position_mm");
+  // Absent in a recording made before the model had a spine (then the procedural one is drawn).
+  need(o.bones === undefined || Array.isArray(o.bones), "anatomy.bones is not a list");
+  for (const b of (o.bones ?? []) as unknown[]) {
+    need(isObj(b) && typeof b.vertebra === "string" && isObj(b.shape), "anatomy's bone piece needs vertebra and shape");
+    const sh = (b as Obj).shape as Obj;
+    if (sh.kind === "box") {
+      const axes = sh.axes;
+      need(isVec3(sh.centre_mm) && isVec3(sh.half_extents_mm) && Array.isArray(axes) && axes.length === 3 && axes.every(isVec3), "anatomy's box needs centre_mm, axes and half_extents_mm");
+    } else if (sh.kind === "capsule") {
+      need(isVec3(sh.a_mm) && isVec3(sh.b_mm) && isNum(sh.radius_mm) && sh.radius_mm > 0, "anatomy's capsule needs a_mm, b_mm and a positive radius_mm");
+    } else need(false, `anatomy's bone piece has a shape of unknown kind ${String(sh.kind)}`);
+  }
 }
 
 function checkResults(v: unknown, what: string): void {
