@@ -25,7 +25,7 @@ import { NeedleLayer } from "./needle";
 import { PathLayer } from "./path";
 import { PatientLayer } from "./patient";
 import { patientFrame, postureEuler, presetPose, type CameraPreset, type Posture } from "./pose";
-import { SpineLayer } from "./spine";
+import { SpineLayer, type SpineBuilt } from "./spine";
 import { TissueLayer } from "./tissue";
 import { TrailLayer } from "./trail";
 
@@ -46,6 +46,7 @@ export class SceneCore {
   private readonly frame;
   private readonly layers: SceneLayer[];
   private readonly trail: TrailLayer;
+  private readonly spine: SpineLayer;
   private readonly clip: Plane[] = [];
   private readonly site: Mesh<RingGeometry, MeshBasicMaterial>;
   private postureName: Posture = "sitting";
@@ -70,9 +71,10 @@ export class SceneCore {
     this.scene.add(this.posture);
 
     this.trail = new TrailLayer();
+    this.spine = new SpineLayer(this.clip);
     this.layers = [
       new PatientLayer(this.clip, software),
-      new SpineLayer(this.clip),
+      this.spine,
       new TissueLayer(this.clip),
       new NeedleLayer(),
       this.trail,
@@ -105,6 +107,11 @@ export class SceneCore {
     for (const l of this.layers) l.rebuild?.(patient, spans, spine);
     this.site.position.set(0, spine.target_y_mm, 0.3);
     this.trail.clear();
+  }
+
+  /** What the spine was last built of (the browser tests read it through the view). */
+  get spineBuilt(): SpineBuilt {
+    return this.spine.built;
   }
 
   /** Compiles the scene's shaders ahead of the first draw (without blocking, where it can). */

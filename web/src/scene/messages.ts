@@ -4,6 +4,7 @@ import type { LayerSpan, SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { CameraPose } from "./core";
 import type { Frame, PathDraw } from "./layer";
+import type { SpineBuilt } from "./spine";
 import type { CameraPreset, Posture } from "./pose";
 
 export type ToWorker =
@@ -24,4 +25,6 @@ export type FromWorker =
   | { kind: "ready" }
   | { kind: "drawn"; seq: number; ms: number; animating: boolean }
   | { kind: "compiled" }
+  /** After a rebuild: what the spine is made of. */
+  | { kind: "built"; spine: SpineBuilt }
   | { kind: "error"; message: string };

@@ -1,27 +1,36 @@
-//! The lumbar spine L1-L5 and the sacrum, built procedurally from boxes and cylinders at the
-//! depths of the patient's scaled stack: spinous processes (sloping, so a needle at about 12
-//! degrees runs down the interspace), laminae at the ligamentum flavum, pedicles, transverse
-//! processes, bodies and discs. L3 and L4 are tinted and labelled for the tutorial.
+//! The lumbar spine the scene draws. With the session's bone (`spine.bones`, the pieces the model
+//! feels) each box is a rounded box and each capsule a capsule, where the model has them, with
+//! the discs between the bodies (drawn only: the model feels bone, not disc). Without them (before
+//! a session, a recording from before the model's spine) the procedural spine L1-L5 and the
+//! sacrum, built from boxes and cylinders at the depths of the patient's scaled stack: spinous
+//! processes (sloping, so a needle at about 12 degrees runs down the interspace), laminae at the
+//! ligamentum flavum, pedicles, transverse processes, bodies and discs. L3 and L4 are tinted and
+//! labelled for the tutorial either way; one merged mesh per material.
 
 import {
   BoxGeometry,
   CanvasTexture,
+  CapsuleGeometry,
   CylinderGeometry,
   DoubleSide,
   Group,
   Matrix4,
   Mesh,
   MeshStandardMaterial,
+  Quaternion,
   SRGBColorSpace,
   Sprite,
   SpriteMaterial,
   type BufferGeometry,
   type Material,
+  Vector3,
   type Plane,
 } from "three";
-import { layerTop, type LayerSpan, type SpineGeometry } from "../anatomy";
-import type { PatientView } from "../net/protocol";
+import { RoundedBoxGeometry } from "three/examples/jsm/geometries/RoundedBoxGeometry.js";
 import { mergeGeometries } from "three/examples/jsm/utils/BufferGeometryUtils.js";
+import { layerTop, markedVertebrae, type LayerSpan, type SpineGeometry } from "../anatomy";
+import { pieceTop, type BonePiece, type BoneShape } from "../bones";
+import type { PatientView } from "../net/protocol";
 import type { Frame, SceneLayer } from "./layer";
 
 /** The depths (mm, positive inwards) the spine is built at, from a stack. */
@@ -36,6 +45,77 @@ export function spineDepths(spans: readonly LayerSpan[]) {
   const last = spans[spans.length - 1];
   const bodyTop = get("bone", last ? last.bottom_mm : canalTop + 30);
   return { processTip, laminaTop, canalTop, bodyTop };
+}
+
+/**
+ * How far a box's edges are rounded: 45 % of its smallest half extent, at most 3 mm, so that it
+ * reads as bone, not as a crate; the rounding stays inside the piece's extents.
+ */
+export function boxRoundMm(half_mm: readonly [number, number, number]): number {
+  return Math.min(3, 0.45 * Math.min(...half_mm));
+}
+/** A capsule's rings per cap and faces around. */
+const CAPSULE_CAP_SEGMENTS = 4;
+const CAPSULE_RADIAL_SEGMENTS = 16;
+
+type Box = Extract<BoneShape, { kind: "box" }>;
+
+/**
+ * A piece's geometry in the patient frame: a box as a rounded box whose extents are the piece's
+ * (rounding stays inside them) with its centre and axes, a capsule along its segment.
+ */
+export function pieceGeometry(shape: BoneShape): BufferGeometry {
+  if (shape.kind === "box") {
+    const [hx, hy, hz] = shape.half_extents_mm;
+    const g = new RoundedBoxGeometry(2 * hx, 2 * hy, 2 * hz, 3, boxRoundMm(shape.half_extents_mm));
+    const [ax, ay, az] = shape.axes.map((a) => new Vector3(...a)) as [Vector3, Vector3, Vector3];
+    // A left-handed set of axes would mirror the mesh and turn its faces inside out; the box is
+    // symmetric, so its z axis reversed is the same box.
+    if (new Vector3().crossVectors(ax, ay).dot(az) < 0) az.negate();
+    g.applyMatrix4(new Matrix4().makeBasis(ax, ay, az).setPosition(...shape.centre_mm));
+    return g;
+  }
+  const a = new Vector3(...shape.a_mm);
+  const b = new Vector3(...shape.b_mm);
+  const axis = new Vector3().subVectors(b, a);
+  const length = axis.length();
+  const g = new CapsuleGeometry(shape.radius_mm, length, CAPSULE_CAP_SEGMENTS, CAPSULE_RADIAL_SEGMENTS);
+  const q = length > 1e-9 ? new Quaternion().setFromUnitVectors(new Vector3(0, 1, 0), axis.divideScalar(length)) : new Quaternion();
+  g.applyMatrix4(new Matrix4().compose(a.clone().add(b).multiplyScalar(0.5), q, new Vector3(1, 1, 1)));
+  return g;
+}
+
+const VERTEBRA_ORDER = ["L1", "L2", "L3", "L4", "L5", "S1"];
+
+/**
+ * The discs between the vertebral bodies (and L5's and the sacrum's, S1's box furthest from the
+ * back): boxes filling each gap, a little narrower than the bodies. Drawn only, not felt.
+ */
+export function discBoxes(bones: readonly BonePiece[]): Box[] {
+  const bodies: Box[] = [];
+  for (const v of VERTEBRA_ORDER) {
+    const own: Box[] = [];
+    for (const b of bones) if (b.vertebra === v && b.shape.kind === "box" && (b.bone === "vertebral_body" || b.bone === "sacrum")) own.push(b.shape);
+    // S1 has two boxes: its lamina's and, furthest from the back, its body's.
+    const body = own.reduce<Box | null>((best, b) => (!best || b.centre_mm[2] < best.centre_mm[2] ? b : best), null);
+    if (body) bodies.push(body);
+  }
+  const discs: Box[] = [];
+  for (let i = 0; i + 1 < bodies.length; i++) {
+    const up = bodies[i]!;
+    const lo = bodies[i + 1]!;
+    const ay = new Vector3(...up.axes[1]);
+    // The upper body's lower face and the lower body's upper face, along the upper body's y axis.
+    const bottom = new Vector3(...up.centre_mm).addScaledVector(ay, -up.half_extents_mm[1]);
+    const top = new Vector3(...lo.centre_mm).addScaledVector(new Vector3(...lo.axes[1]), lo.half_extents_mm[1]);
+    const gap = bottom.clone().sub(top).dot(ay);
+    if (!(gap > 0.5)) continue;
+    const centre = bottom.add(top).multiplyScalar(0.5);
+    const hx = 0.97 * Math.min(up.half_extents_mm[0], lo.half_extents_mm[0]);
+    const hz = 0.97 * Math.min(up.half_extents_mm[2], lo.half_extents_mm[2]);
+    discs.push({ kind: "box", centre_mm: [centre.x, centre.y, centre.z], axes: up.axes, half_extents_mm: [hx, gap / 2, hz] });
+  }
+  return discs;
 }
 
 function labelSprite(text: string, color: string): Sprite {
@@ -60,6 +140,17 @@ function labelSprite(text: string, color: string): Sprite {
   return s;
 }
 
+/** What the spine layer built: from the model's pieces or procedurally, its merged meshes, its labels. */
+export interface SpineBuilt {
+  source: "bones" | "procedural" | "none";
+  /** Bone pieces drawn (from the model's; 0 for the procedural spine). */
+  pieces: number;
+  /** Meshes after the merge by material (one draw call each). */
+  meshes: number;
+  /** The vertebrae labelled, cephalad first. */
+  labels: string[];
+}
+
 export class SpineLayer implements SceneLayer {
   readonly object = new Group();
   private readonly bone: MeshStandardMaterial;
@@ -77,6 +168,46 @@ export class SpineLayer implements SceneLayer {
 
   rebuild(_p: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry): void {
     this.clear();
+    if (spine.bones.length) this.fromBones(spine);
+    else this.procedural(spans, spine);
+    this.merge();
+  }
+
+  /** What the spine is built of now, for the browser tests (through the view's `built`). */
+  get built(): SpineBuilt {
+    return { ...this.stats };
+  }
+
+  private stats: SpineBuilt = { source: "none", pieces: 0, meshes: 0, labels: [] };
+
+  /** The model's pieces, each where the model has it. */
+  private fromBones(spine: SpineGeometry): void {
+    const marked = markedVertebrae(spine);
+    for (const piece of spine.bones) {
+      const g = pieceGeometry(piece.shape);
+      this.owned.push(g);
+      this.object.add(new Mesh(g, marked.has(piece.vertebra) ? this.marked : this.bone));
+    }
+    for (const d of discBoxes(spine.bones)) {
+      const g = pieceGeometry(d);
+      this.owned.push(g);
+      this.object.add(new Mesh(g, this.disc));
+    }
+    // A label beside each spinous process's tip.
+    const labelled: string[] = [];
+    for (const piece of spine.bones) {
+      if (typeof piece.bone !== "object") continue; // { spinous_process: i }
+      const top = pieceTop(piece.shape);
+      const label = labelSprite(piece.vertebra, marked.has(piece.vertebra) ? "#9cc7ff" : "#f0ede4");
+      label.position.set(-34, top[1], top[2] + 4);
+      this.labels.add(label);
+      labelled.push(piece.vertebra);
+    }
+    this.stats = { source: "bones", pieces: spine.bones.length, meshes: 0, labels: labelled };
+  }
+
+  /** The procedural spine at the stack's depths (no bone pieces from the server). */
+  private procedural(spans: readonly LayerSpan[], spine: SpineGeometry): void {
     const layers = spineDepths(spans);
     const slope = spine.slope;
     for (const pr of spine.processes) {
@@ -150,7 +281,7 @@ export class SpineLayer implements SceneLayer {
     sm.rotation.x = -0.5;
     this.object.add(sm);
     this.owned.push(sac);
-    this.merge();
+    this.stats = { source: "procedural", pieces: 0, meshes: 0, labels: spine.processes.map((p) => p.vertebra) };
   }
 
   /** One mesh per material instead of ~45: the spine is static, draw calls are what cost. */
@@ -178,6 +309,7 @@ export class SpineLayer implements SceneLayer {
       this.owned.push(merged);
       this.object.add(new Mesh(merged, mat));
     }
+    this.stats.meshes = this.object.children.length - 1;
   }
 
   update(f: Frame): void {
@@ -193,6 +325,7 @@ export class SpineLayer implements SceneLayer {
     }
     this.labels.clear();
     for (const c of [...this.object.children]) if (c !== this.labels) this.object.remove(c);
+    this.stats = { source: "none", pieces: 0, meshes: 0, labels: [] };
   }
 
   dispose(): void {

@@ -9,6 +9,7 @@ import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import { ObservedSize } from "../hud/size";
 import type { PatientView } from "../net/protocol";
 import { SceneCore, type CameraPose } from "./core";
+import type { SpineBuilt } from "./spine";
 import type { Frame, PathDraw } from "./layer";
 import type { FromWorker, SceneCommand, ToWorker } from "./messages";
 import { presetPose, type CameraPreset, type Posture } from "./pose";
@@ -25,6 +26,8 @@ export interface ViewOptions {
   onDraw?: (ms: number) => void;
   /** The renderer failed after it started (the worker's WebGL, say). */
   onError?: (message: string) => void;
+  /** The scene was rebuilt: what its spine is made of. */
+  onBuilt?: (spine: SpineBuilt) => void;
 }
 
 /** Where the drawing happens. */
@@ -51,6 +54,8 @@ export class SceneView {
   preset: CameraPreset = "trainee";
   /** Frames the renderer has finished drawing. */
   drawn = 0;
+  /** What the spine was last built of (null before the renderer says): for the browser tests. */
+  built: SpineBuilt | null = null;
   /** Draws asked for, and those finished: `whenDrawn` waits for the one asked for last. */
   private asked = 0;
   private finished = 0;
@@ -67,6 +72,10 @@ export class SceneView {
         options.onDraw?.(ms);
       },
       onError: options.onError,
+      onBuilt: (spine) => {
+        this.built = spine;
+        options.onBuilt?.(spine);
+      },
     };
     const pixelRatio = this.software ? 0.5 : Math.min(2, window.devicePixelRatio || 1);
     this.renderer =
@@ -186,8 +195,10 @@ class PageRenderer implements Renderer {
   ) {}
 
   send(m: SceneCommand | { kind: "dispose" }): void {
-    if (m.kind !== "dispose") this.core?.apply(m);
-    else {
+    if (m.kind !== "dispose") {
+      this.core?.apply(m);
+      if (m.kind === "rebuild" && this.core) this.options.onBuilt?.(this.core.spineBuilt);
+    } else {
       this.core?.dispose();
       this.core = null;
     }
@@ -246,6 +257,8 @@ class WorkerRenderer implements Renderer {
           this.waiting = null;
           this.post(next);
         }
+      } else if (m.kind === "built") {
+        options.onBuilt?.(m.spine);
       } else if (m.kind === "compiled") {
         for (const f of this.compiled.splice(0)) f();
       } else if (m.kind === "error") {

@@ -37,8 +37,12 @@ self.onmessage = (e: MessageEvent<ToWorker>) => {
         return;
       case "posture":
       case "preset":
-      case "rebuild":
         core?.apply(m);
+        return;
+      case "rebuild":
+        if (!core) return;
+        core.apply(m);
+        post({ kind: "built", spine: core.spineBuilt });
         return;
       case "draw": {
         if (!core) return;
