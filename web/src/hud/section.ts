@@ -1,8 +1,11 @@
-//! The 2D cross-section (the anaesthetists' request): the sagittal plane at the midline, the head
-//! to the right, with the layers along the track, the spinous processes and laminae, the skin
-//! (dimpled while pressed) and the needle with its 1 cm marks. Canvas 2D; reads the frame only.
+//! The 2D cross-section (the anaesthetists' request): the needle's plane (the track's axis and the
+//! head-to-feet axis; the midline's sagittal plane before a track), the head to the right, with
+//! the layers along the track, the bone, the skin (dimpled while pressed) and the needle with its
+//! 1 cm marks. The bone is the model's pieces cut by that plane (`bones.ts`) when the session
+//! has them, the procedural spinous processes and laminae otherwise. Canvas 2D; reads the frame only.
 
-import { DEFAULT_SPINE, layerStyle, type LayerSpan, type SpineGeometry } from "../anatomy";
+import { DEFAULT_SPINE, layerStyle, markedVertebrae, type LayerSpan, type SpineGeometry } from "../anatomy";
+import { needlePlane, pieceSection, toPlane, type SectionPlane, type Vec3 } from "../bones";
 import type { LiveSample } from "../net/protocol";
 import { dimpleMm } from "../scene/dimple";
 import { spineDepths } from "../scene/spine";
@@ -67,16 +70,58 @@ export class SectionView {
     return [this.ox + y * this.k, this.oy - z * this.k];
   }
 
+  /** The section's plane now, and a patient point in it to canvas pixels. */
+  private plane: SectionPlane = needlePlane([0, 0, 0], [0, 0, -1]);
+  private at(p: Vec3): [number, number] {
+    return this.px(...toPlane(this.plane, p));
+  }
+
+  /** The bone pieces' sections by the plane, outlined as one (each stroked, then all filled). */
+  private bones(g: CanvasRenderingContext2D, spine: SpineGeometry, dpr: number): void {
+    const cuts = spine.bones.map((b) => ({ piece: b, pts: pieceSection(b.shape, this.plane).map(([u, v]) => this.px(u, v)) })).filter((c) => c.pts.length >= 3);
+    const path = (pts: Array<[number, number]>) => {
+      g.beginPath();
+      pts.forEach(([x, y], i) => (i ? g.lineTo(x, y) : g.moveTo(x, y)));
+      g.closePath();
+    };
+    g.strokeStyle = "#8b8577";
+    g.lineJoin = "round";
+    g.lineWidth = 5 * dpr; // twice the outline: the fills cover the inner half, and the joins between pieces
+    for (const c of cuts) {
+      path(c.pts);
+      g.stroke();
+    }
+    g.fillStyle = "rgb(218, 212, 195)";
+    for (const c of cuts) {
+      path(c.pts);
+      g.fill();
+    }
+    // Each spinous process cut by the plane named above its tip.
+    const marked = markedVertebrae(spine);
+    g.font = `bold ${Math.round(11 * dpr)}px system-ui, sans-serif`;
+    g.textAlign = "center";
+    g.textBaseline = "bottom";
+    for (const c of cuts) {
+      if (typeof c.piece.bone !== "object") continue;
+      const top = c.pts.reduce((a, b) => (b[1] < a[1] ? b : a));
+      g.fillStyle = marked.has(c.piece.vertebra) ? "#9cc7ff" : "#c9c3b3";
+      g.fillText(c.piece.vertebra, top[0], top[1] - 3 * dpr);
+    }
+  }
+
   /** The still part of the section: the background, the layer bands and names, the spine. */
-  private background(g: CanvasRenderingContext2D, spans: readonly LayerSpan[], entry: readonly number[], dir: readonly number[], front: number, extras: SectionExtras): void {
+  private background(g: CanvasRenderingContext2D, spans: readonly LayerSpan[], entry: Vec3, dir: Vec3, front: number, extras: SectionExtras): void {
     g.clearRect(0, 0, this.w, this.h);
     g.fillStyle = "#0d1117";
     g.fillRect(0, 0, this.w, this.h);
-    const [dy, dz] = [dir[1]!, dir[2]!];
+    // The track's entry and axis in the plane (for a needle in the midline, its y and z).
+    const [ey, ez] = toPlane(this.plane, entry);
+    const dy = dir[1] * this.plane.u[1];
+    const dz = dir[0] * this.plane.v[0] + dir[2] * this.plane.v[2];
     const n = Math.hypot(dy, dz) || 1;
     const ay = dy / n;
     const az = dz / n;
-    const py = -az; // perpendicular to the axis in the sagittal plane
+    const py = -az; // perpendicular to the axis in the plane
     const pz = ay;
     const half = 80;
     // The layers as bands across the track (an aid: off, the section shows bone, skin and needle).
@@ -84,7 +129,7 @@ export class SectionView {
       const top = s.top_mm;
       const bot = s.name === "bone" ? s.top_mm + 30 : s.bottom_mm;
       const c = (d: number, side: number): [number, number] =>
-        this.px(entry[1]! + ay * d + py * half * side, entry[2]! + az * d + pz * half * side);
+        this.px(ey + ay * d + py * half * side, ez + az * d + pz * half * side);
       g.beginPath();
       g.moveTo(...c(top, -1));
       g.lineTo(...c(top, 1));
@@ -103,6 +148,11 @@ export class SectionView {
         g.textBaseline = "middle";
         g.fillText(s.label, Math.min(lx, this.w - 4), ly);
       }
+    }
+    const dpr = Math.min(2, window.devicePixelRatio || 1);
+    if (extras.spine.bones.length) {
+      this.bones(g, extras.spine, dpr);
+      return;
     }
     // The spinous processes and laminae (as spine.ts builds them).
     const layersD = spineDepths(spans);
@@ -152,8 +202,9 @@ export class SectionView {
     if (!g) return;
     this.fit(spans);
     if (!this.w || !this.h) return; // hidden: nothing to draw (and a 0-wide canvas cannot be copied)
-    const entry = track?.entry ?? [0, 0, 0];
-    const dir = track?.dir ?? [0, 0, -1];
+    const entry: Vec3 = track?.entry ?? [0, 0, 0];
+    const dir: Vec3 = track?.dir ?? [0, 0, -1];
+    this.plane = needlePlane(entry, dir);
     const front = sample && track ? sample.front_mm : 0;
     let punctured = 0;
     for (const s of spans) if (front >= s.bottom_mm) punctured++;
@@ -195,10 +246,11 @@ export class SectionView {
     g.stroke();
     // The needle (gone once the trainer says it was removed over the catheter).
     if (sample && !extras.trainer?.needleRemoved) {
-      const [ty, tz] = [sample.tip_mm[1], sample.tip_mm[2]];
-      const [sy, sz] = [sample.direction[1], sample.direction[2]];
-      const [x0, y0] = this.px(ty, tz);
-      const [x1, y1] = this.px(ty - sy * SHAFT_MM, tz - sz * SHAFT_MM);
+      const tip = sample.tip_mm;
+      const d = sample.direction;
+      const along = (m: number): Vec3 => [tip[0] - d[0] * m, tip[1] - d[1] * m, tip[2] - d[2] * m];
+      const [x0, y0] = this.at(tip);
+      const [x1, y1] = this.at(along(SHAFT_MM));
       g.strokeStyle = "#d0d7de";
       g.lineWidth = 2.5 * Math.min(2, window.devicePixelRatio || 1);
       g.beginPath();
@@ -207,7 +259,7 @@ export class SectionView {
       g.stroke();
       g.fillStyle = "#161b22";
       for (let m = 10; m < SHAFT_MM; m += 10) {
-        const [mx, my] = this.px(ty - sy * m, tz - sz * m);
+        const [mx, my] = this.at(along(m));
         g.beginPath();
         g.arc(mx, my, 2 * Math.min(2, window.devicePixelRatio || 1), 0, Math.PI * 2);
         g.fill();
@@ -223,8 +275,8 @@ export class SectionView {
       g.strokeStyle = extras.trainer?.blood ? "#f85149" : "#f0f6fc";
       g.lineWidth = 1.5 * Math.min(2, window.devicePixelRatio || 1);
       g.beginPath();
-      g.moveTo(...this.px(cath.from[1], cath.from[2]));
-      g.lineTo(...this.px(cath.to[1], cath.to[2]));
+      g.moveTo(...this.at(cath.from));
+      g.lineTo(...this.at(cath.to));
       g.stroke();
     }
     // The mark on the skin.
