@@ -2,12 +2,16 @@
 // patient, insert the needle with the keyboard (the app's own control path), check the HUD's
 // layers and the saline gauge's loss of resistance, end the attempt and read the summary; a
 // needle_insertion session with the server's trainer (tools, bevel, pressure checks, the epidural
-// challenge's message, the summary's challenges and metrics); visual aids switched off.
-// Screenshots: set-up, mid-insertion, loss of resistance, summary, and the trainer's.
+// challenge's message, the summary's challenges and metrics); visual aids switched off; the
+// spine drawn from the model's bone, from behind and from the side, and the 3D view's overlays
+// clear of each other at 1280x720 and 1920x1080.
+// Screenshots: set-up, mid-insertion, loss of resistance, summary, and the trainer's; the spine's
+// two views also go to docs/figures/ when TUOHY_FIGURES=1.
 // Run by scripts/test-web, which starts the server and sets TUOHY_URL and SHOTS_DIR.
 import assert from "node:assert/strict";
-import { mkdirSync } from "node:fs";
-import { join } from "node:path";
+import { copyFileSync, mkdirSync, writeFileSync } from "node:fs";
+import { dirname, join } from "node:path";
+import { fileURLToPath } from "node:url";
 import { after, before, describe, it } from "node:test";
 import { launch, openPage, startServer, until } from "./lib.mjs";
 
@@ -30,6 +34,35 @@ after(async () => {
 });
 
 const page = (url = URL) => openPage(browser, url);
+
+const FIGURES = join(dirname(fileURLToPath(import.meta.url)), "../../docs/figures");
+
+/** The 3D view's overlays that are shown, with their boxes (CSS pixels). */
+function overlayBoxes(p) {
+  return p.evaluate(() =>
+    ["cams", "alarm", "toasts", "tools", "keys"]
+      .map((id) => {
+        const e = document.getElementById(id);
+        const r = e.getBoundingClientRect();
+        return { id, shown: getComputedStyle(e).display !== "none" && r.width > 0 && r.height > 0, x: r.x, y: r.y, w: r.width, h: r.height };
+      })
+      .filter((b) => b.shown),
+  );
+}
+
+/** Pairs of boxes that overlap by more than half a pixel each way. */
+function overlapping(boxes) {
+  const out = [];
+  for (let i = 0; i < boxes.length; i++)
+    for (let j = i + 1; j < boxes.length; j++) {
+      const a = boxes[i];
+      const b = boxes[j];
+      const dx = Math.min(a.x + a.w, b.x + b.w) - Math.max(a.x, b.x);
+      const dy = Math.min(a.y + a.h, b.y + b.h) - Math.max(a.y, b.y);
+      if (dx > 0.5 && dy > 0.5) out.push(`${a.id} and ${b.id} overlap by ${dx.toFixed(0)} x ${dy.toFixed(0)} px`);
+    }
+  return out;
+}
 
 describe("the web trainer", () => {
   it("sets up a patient, runs an insertion to the loss of resistance, and summarises it", async (t) => {
@@ -255,6 +288,99 @@ describe("the web trainer", () => {
     await p.keyboard.press("Escape");
     await until(() => p.textContent("#s-aids").then((x) => x.startsWith("Visual aids on:")), 5000, "the summary's aids");
     assert.match(await p.textContent("#s-aids"), /^Visual aids on: tissue layers drawn \(/);
+  });
+
+  it("draws the model's spine, seen from behind and from the side, with no overlay over another", async (t) => {
+    const { p, errors } = await page();
+    t.after(() => p.close());
+    await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
+    await p.fill("#trainee", "e2e-spine");
+    await p.click("#start");
+    await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
+    // The scene is built from the session's bone pieces: 8 per lumbar vertebra (spinous process,
+    // two laminae, two pedicles, two transverse processes, the body), two articular processes per
+    // interspace (5) and the sacrum's two; merged into one mesh per material (bone, L3 and L4, discs).
+    const built = await until(() => p.evaluate(() => (window.__tuohyScene.built?.source === "bones" ? window.__tuohyScene.built : null)), 5000, "the spine built from the model's bone");
+    assert.equal(built.pieces, 5 * 8 + 5 * 2 + 2, JSON.stringify(built));
+    assert.equal(built.meshes, 3);
+    assert.deepEqual(built.labels, ["L1", "L2", "L3", "L4", "L5"]);
+
+    // The overlays: four long toasts (the most the page keeps) and the alarm shown at once.
+    await p.evaluate(() => {
+      const host = document.getElementById("toasts");
+      for (let i = 0; i < 4; i++) {
+        const d = document.createElement("div");
+        d.className = "toast";
+        d.dataset.tone = "ok";
+        d.textContent = `✓ Reach the epidural space with the loss of resistance, step ${i + 1} +100`;
+        host.append(d);
+      }
+      const alarm = document.getElementById("alarm");
+      alarm.textContent = "Dural puncture: withdraw the needle";
+      alarm.hidden = false;
+    });
+    for (const [w, h] of [[1280, 720], [1920, 1080]]) {
+      await p.setViewportSize({ width: w, height: h });
+      await p.waitForTimeout(100);
+      const boxes = await overlayBoxes(p);
+      assert.deepEqual(boxes.map((b) => b.id), ["cams", "alarm", "toasts", "tools", "keys"], `at ${w}x${h}`);
+      assert.deepEqual(overlapping(boxes), [], `at ${w}x${h}: ${JSON.stringify(boxes)}`);
+      // All four toasts fit in theirs, and everything is in the 3D view.
+      const clipped = await p.$$eval("#toasts .toast", (ts) => {
+        const r = document.getElementById("toasts").getBoundingClientRect();
+        return ts.filter((t) => t.getBoundingClientRect().bottom > r.bottom + 0.5).length;
+      });
+      assert.equal(clipped, 0, `toasts cut off at ${w}x${h}`);
+      const stage = await p.$eval("#stage", (e) => e.getBoundingClientRect().toJSON());
+      for (const b of boxes) assert.ok(b.x >= stage.x && b.y >= stage.y && b.x + b.w <= stage.x + stage.width + 0.5 && b.y + b.h <= stage.y + stage.height + 0.5, `${b.id} is outside the 3D view at ${w}x${h}`);
+      if (w === 1280) await p.screenshot({ path: join(SHOTS, "13-overlays-1280x720.png") });
+    }
+    await p.evaluate(() => {
+      document.getElementById("toasts").replaceChildren();
+      document.getElementById("alarm").hidden = true;
+    });
+    await p.setViewportSize({ width: 1280, height: 720 });
+
+    // From behind (the trainee's view) and from the side (lateral, further away), zoomed in by a
+    // turn of the wheel (the orbit's dolly), the overlays hidden for the picture. On a software rasteriser the
+    // view draws at half its pixels, so the picture is taken at 2560x1440 and halved: the 3D
+    // view's own resolution, about 1130 x 580.
+    await p.setViewportSize({ width: 2560, height: 1440 });
+    const view = async (cam, file, wheel) => {
+      await p.click(`[data-cam=${cam}]`);
+      const box = await p.$eval("#scene", (e) => e.getBoundingClientRect().toJSON());
+      await p.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+      await p.mouse.wheel(0, -wheel);
+      await p.evaluate(() => (document.getElementById("overlays").style.visibility = "hidden"));
+      // The frame loop asks for the zoomed frame, the worker draws it (slowly, on a software
+      // rasteriser), the compositor shows it: the picture once two taken 400 ms apart agree.
+      await p.waitForTimeout(600);
+      let full = null;
+      for (let i = 0; i < 15; i++) {
+        await p.evaluate(() => window.__tuohyScene.whenDrawn());
+        const shot = await p.locator("#scene").screenshot();
+        if (full && shot.equals(full)) break;
+        full = shot;
+        await p.waitForTimeout(400);
+      }
+      await p.evaluate(() => (document.getElementById("overlays").style.visibility = ""));
+      const half = await p.evaluate(async (b64) => {
+        const img = new Image();
+        img.src = `data:image/png;base64,${b64}`;
+        await img.decode();
+        const c = Object.assign(document.createElement("canvas"), { width: Math.round(img.width / 2), height: Math.round(img.height / 2) });
+        const g = c.getContext("2d");
+        g.imageSmoothingQuality = "high";
+        g.drawImage(img, 0, 0, c.width, c.height);
+        return c.toDataURL("image/png").split(",")[1];
+      }, full.toString("base64"));
+      const path = join(SHOTS, file);
+      writeFileSync(path, Buffer.from(half, "base64"));
+      if (process.env.TUOHY_FIGURES === "1") copyFileSync(path, join(FIGURES, file));
+    };
+    await view("trainee", "spine-behind.png", 150);
+    await view("lateral", "spine-side.png", 900);
+    assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
   });
 
   it("a second browser follows as a watcher and says so", async (t) => {
