@@ -76,9 +76,18 @@ export class SectionView {
     return this.px(...toPlane(this.plane, p));
   }
 
+  /** The pieces' sections by the plane (its coordinates, mm), kept while the plane and the spine stay. */
+  private cuts: Array<{ piece: SpineGeometry["bones"][number]; pts: Array<[number, number]> }> = [];
+  private cutsFor: { plane: string; spine: SpineGeometry | null } = { plane: "", spine: null };
+
   /** The bone pieces' sections by the plane, outlined as one (each stroked, then all filled). */
   private bones(g: CanvasRenderingContext2D, spine: SpineGeometry, dpr: number): void {
-    const cuts = spine.bones.map((b) => ({ piece: b, pts: pieceSection(b.shape, this.plane).map(([u, v]) => this.px(u, v)) })).filter((c) => c.pts.length >= 3);
+    const key = `${this.plane.origin.join(",")}|${this.plane.v.join(",")}`;
+    if (key !== this.cutsFor.plane || spine !== this.cutsFor.spine) {
+      this.cuts = spine.bones.map((piece) => ({ piece, pts: pieceSection(piece.shape, this.plane) })).filter((c) => c.pts.length >= 3);
+      this.cutsFor = { plane: key, spine };
+    }
+    const cuts = this.cuts.map((c) => ({ piece: c.piece, pts: c.pts.map(([u, v]) => this.px(u, v)) }));
     const path = (pts: Array<[number, number]>) => {
       g.beginPath();
       pts.forEach(([x, y], i) => (i ? g.lineTo(x, y) : g.moveTo(x, y)));
