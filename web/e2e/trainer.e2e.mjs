@@ -294,6 +294,9 @@ describe("the web trainer", () => {
     const { p, errors } = await page();
     t.after(() => p.close());
     await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
+    // Before a session there is no bone from the model: the procedural spine stands in.
+    const before = await until(() => p.evaluate(() => window.__tuohyScene.built), 5000, "the scene's first build");
+    assert.deepEqual(before, { source: "procedural", pieces: 0, meshes: 3, labels: ["L1", "L2", "L3", "L4", "L5"] });
     await p.fill("#trainee", "e2e-spine");
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
