@@ -22,8 +22,8 @@ import {
   Sprite,
   SpriteMaterial,
   type BufferGeometry,
-  type Material,
   Vector3,
+  type Material,
   type Plane,
 } from "three";
 import { RoundedBoxGeometry } from "three/examples/jsm/geometries/RoundedBoxGeometry.js";
@@ -158,6 +158,7 @@ export class SpineLayer implements SceneLayer {
   private readonly disc: MeshStandardMaterial;
   private readonly labels = new Group();
   private owned: Array<BufferGeometry | Material> = [];
+  private stats: SpineBuilt = { source: "none", pieces: 0, meshes: 0, labels: [] };
 
   constructor(clip: Plane[]) {
     this.bone = new MeshStandardMaterial({ color: 0xe6dfcc, roughness: 0.8, clippingPlanes: clip, side: DoubleSide });
@@ -177,8 +178,6 @@ export class SpineLayer implements SceneLayer {
   get built(): SpineBuilt {
     return { ...this.stats };
   }
-
-  private stats: SpineBuilt = { source: "none", pieces: 0, meshes: 0, labels: [] };
 
   /** The model's pieces, each where the model has it. */
   private fromBones(spine: SpineGeometry): void {
