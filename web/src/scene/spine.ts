@@ -67,7 +67,7 @@ type Box = Extract<BoneShape, { kind: "box" }>;
 export function pieceGeometry(shape: BoneShape): BufferGeometry {
   if (shape.kind === "box") {
     const [hx, hy, hz] = shape.half_extents_mm;
-    const g = new RoundedBoxGeometry(2 * hx, 2 * hy, 2 * hz, 3, boxRoundMm(shape.half_extents_mm));
+    const g = new RoundedBoxGeometry(2 * hx, 2 * hy, 2 * hz, 2, boxRoundMm(shape.half_extents_mm));
     const [ax, ay, az] = shape.axes.map((a) => new Vector3(...a)) as [Vector3, Vector3, Vector3];
     // A left-handed set of axes would mirror the mesh and turn its faces inside out; the box is
     // symmetric, so its z axis reversed is the same box.
