@@ -126,16 +126,16 @@ function hull(pts: Point2[]): Point2[] {
 }
 
 /** Segments along a capsule's axis, and points around each disc, that `capsuleSection` samples. */
-const CAPSULE_STEPS = 40;
-const CIRCLE_POINTS = 36;
+const CAPSULE_STEPS = 16;
+const CIRCLE_POINTS = 24;
 
 /**
  * A capsule's section by a plane: the set of the plane's points within the radius of its axis
  * segment, which is convex (a capsule and a plane are). Each point of the axis within the radius
  * of the plane leaves a disc on it (centred at the point's projection, of radius
  * sqrt(r^2 - d^2)); the outline is the hull of those discs, sampled at CAPSULE_STEPS + 1 points
- * of the axis and CIRCLE_POINTS around each: within 0.05 mm of the exact outline for the spine's
- * radii (a few mm) and lengths. Empty when the plane misses it.
+ * of the axis and CIRCLE_POINTS around each: within 0.1 mm of the exact outline for the spine's
+ * radii (a few mm) and lengths (the tests measure it). Empty when the plane misses it.
  */
 export function capsuleSection(shape: Extract<BoneShape, { kind: "capsule" }>, pl: SectionPlane): Point2[] {
   const { a_mm: a, b_mm: b, radius_mm: r } = shape;

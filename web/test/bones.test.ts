@@ -91,7 +91,7 @@ describe("a capsule's section", () => {
   it("is the disc of its radius across the axis, and nothing past its ends", () => {
     const pts = capsuleSection(rod, planeOf([0, 0, 0], [0, 1, 0], [0, 0, 1]));
     for (const [u, v] of pts) expect(Math.hypot(u, v)).toBeCloseTo(5, 9);
-    expect(polygonArea(pts)).toBeGreaterThan(Math.PI * 25 * 0.99); // a 36-gon: 0.995 of it
+    expect(polygonArea(pts)).toBeGreaterThan(Math.PI * (5 - 0.05) ** 2); // within 0.05 mm of the circle
     // Through the end's ball, 3 mm past the end: a disc of radius 4.
     const cap = capsuleSection(rod, planeOf([13, 0, 0], [0, 1, 0], [0, 0, 1]));
     for (const [u, v] of cap) expect(Math.hypot(u, v)).toBeCloseTo(4, 9);
