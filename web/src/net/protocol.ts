@@ -235,6 +235,7 @@ export const CLOSE_REASONS: Record<number, string> = {
   4001: "the server expected a hello",
   4002: "another client controls the station",
   4003: "control is accepted only from the station itself",
-  4004: "too many messages",
+  4004: "too many messages, or no place left for another watcher",
   4005: "the server is shutting down",
+  4006: "this page sent nothing for 2 s: control was released",
 };
