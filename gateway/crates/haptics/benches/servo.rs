@@ -47,9 +47,13 @@ fn model() -> Model {
         .spine_for(&stack, 0.5)
         .expect("the builtin spine builds")
         .expect("the builtin parameters have one");
-    Model::training(&p, stack, config)
-        .expect("the builtin parameters build a model")
-        .with_spine(spine)
+    let m = Model::training(&p, stack, config).expect("the builtin parameters build a model");
+    // `--without-spine`: the 1-D model alone, to compare the loop's figures with and without.
+    if std::env::args().any(|a| a == "--without-spine") {
+        m
+    } else {
+        m.with_spine(spine)
+    }
 }
 
 /// The hand's script: an insertion down the midline channel to 4 mm past the epidural space's
