@@ -119,10 +119,13 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   const session = sessionView(detail, rec.setup);
   const multiplier = detail?.summary?.multiplier ?? 1;
   const state = new PlaybackState(rec, session, multiplier);
+  // The spine the session felt, where the recording carries it (else the procedural one).
+  const anatomy = rec.setup?.anatomy ?? null;
+  if (anatomy) state.setAnatomy(anatomy);
   if (session) {
     const growing = !loaded.indexed && detail?.session.outcome === "running";
     setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · ${growing ? "running: recorded so far" : "recorded"}`);
-    if (!detail) view?.rebuild(session.patient, state.spans, state.spine);
+    if (!detail || anatomy?.bones.length) view?.rebuild(session.patient, state.spans, state.spine);
   }
   await compiled;
   performance.mark("tuohy:scene-built");

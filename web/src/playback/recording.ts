@@ -5,7 +5,14 @@
 
 import { decompress as zstdDecompress } from "fzstd";
 import { anglesOf } from "../anatomy";
-import type { Event, LiveSample, SessionView, StageMsg, Time, Tool, TrainerEvent } from "../net/protocol";
+import type { Anatomy, Event, LiveSample, SessionView, StageMsg, Time, Tool, TrainerEvent } from "../net/protocol";
+
+/** What a recording starts with, as far as the player reads it: the session and, in a recording
+ * made since the spine was recorded, the anatomy the session felt (its bone pieces). */
+export interface RecordingSetup {
+  session: SessionView;
+  anatomy?: Anatomy | null;
+}
 
 export const SAMPLE_TOPIC = "/tuohy/sample";
 export const EVENT_TOPIC = "/tuohy/event";
@@ -184,7 +191,7 @@ export class Recording {
   events: Event[] = [];
   trainer: TrainerEvent[] = [];
   commands: RecordedCommand[] = [];
-  setup: { session: SessionView } | null = null;
+  setup: RecordingSetup | null = null;
   /** Bumped whenever a block, an event or the set-up arrives. */
   version = 0;
   /** How many blocks from the first are loaded without a gap. */
@@ -342,7 +349,7 @@ export interface DecodedChunk {
   trainer: TrainerEvent[];
   /** The commands the trainer took (refused ones left out): the bevel's turns and the marks. */
   commands: RecordedCommand[];
-  setup: { session: SessionView } | null;
+  setup: RecordingSetup | null;
 }
 
 /** Decodes a chunk's messages (times from `t0_ns`, the recording's start). */

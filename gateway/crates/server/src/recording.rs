@@ -130,6 +130,10 @@ pub struct Setup {
     pub software_version: String,
     /// Every parameter file the model was built from: `(name, text)`.
     pub parameter_files: Vec<(String, String)>,
+    /// The spine as the session felt and drew it (its bone pieces among it), so that the player
+    /// draws the same; absent in a recording made before it was recorded.
+    #[serde(default)]
+    pub anatomy: Option<tuohy_trainer::Anatomy>,
 }
 
 /// The `input` field of every recorded sample: the tick's device input at the loop's resolution

@@ -1417,7 +1417,7 @@ impl Station {
         };
         // The recorder and the trainer before the model: both must have its very first sample.
         let generation = self.models_pushed.load(Ordering::SeqCst).wrapping_add(1);
-        self.start_recording(&view, &recording, generation)?;
+        self.start_recording(&view, &recording, generation, &anatomy)?;
         let _sent = self
             .trainer_tx
             .send(TrainerMsg::Start {
@@ -1565,6 +1565,7 @@ impl Station {
         view: &proto::SessionView,
         file: &str,
         generation: u32,
+        anatomy: &tuohy_trainer::Anatomy,
     ) -> Result<(), Refusal> {
         let refuse = |e: String| Refusal {
             code: "recording",
@@ -1579,6 +1580,7 @@ impl Station {
             motion_scale: self.servo_config.patient_from_device.scaling(),
             software_version: env!("CARGO_PKG_VERSION").to_owned(),
             parameter_files: self.params.files.clone(),
+            anatomy: Some(anatomy.clone()),
         };
         let mut recorder = crate::recording::Recorder::create(&path, &setup, view.started.as_ns())
             .map_err(|e| refuse(e.to_string()))?;

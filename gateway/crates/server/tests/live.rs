@@ -444,6 +444,9 @@ async fn a_session_is_recorded_to_an_mcap_file() {
     let setup = setup.unwrap();
     assert_eq!(setup["session"]["trainee"], "resident-07");
     assert_eq!(setup["session"]["options"]["seed"], 3);
+    // The spine as the session felt it, for the player to draw the same.
+    assert_eq!(setup["anatomy"]["bones"].as_array().unwrap().len(), 52);
+    assert_eq!(setup["anatomy"]["target_interspace"], "L3-L4");
     assert!(
         setup["parameter_files"]
             .as_array()

@@ -41,6 +41,7 @@ fn setup() -> Setup {
         motion_scale: 1.0,
         software_version: "0.1.0".into(),
         parameter_files: vec![("tissues/holton2001.toml".into(), "source = \"...\"".into())],
+        anatomy: None,
     }
 }
 
