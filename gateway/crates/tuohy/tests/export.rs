@@ -83,6 +83,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
         motion_scale: 1.0,
         software_version: "0.1.0".into(),
         parameter_files: tuohy_model::Params::builtin().files,
+        anatomy: None,
     };
     let mut rec = Recorder::create(&data.join("recordings/s.mcap"), &setup, 1_000_000_000).unwrap();
     for i in 0..2500 {
