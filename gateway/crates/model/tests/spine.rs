@@ -10,7 +10,7 @@ mod common;
 use common::{DT_S, config, params};
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use tuohy_model::spine::{BonePart, INTERSPACES, Spine, SpineFile};
+use tuohy_model::spine::{BonePart, INTERSPACES, SegmentHit, Spine, SpineFile};
 use tuohy_model::{Events, Model, ModelInput, NeedleAngles, Patient, ScaledStack};
 
 const SPINE_FILE: &str = include_str!("../../../../assets/anatomy/lumbar-spine.toml");
@@ -302,15 +302,19 @@ fn along_the_reference_path_the_spine_changes_nothing_until_the_stacks_bone() {
     );
 }
 
+/// A needle over L3's lamina, 8 mm off the midline at the target angle: the model with the spine,
+/// the spine, the entry, the direction and where the needle's line meets the lamina.
+fn over_l3_lamina() -> (Model, Spine, Vector3<f64>, Vector3<f64>, SegmentHit) {
+    let s = spine(&average(), 0.5);
+    let dir = cephalad(12.5);
+    let entry = Vector3::new(8.0, s.vertebra_y_mm()[2], 0.0);
+    let hit = s.cast_segment(&entry, &(entry + dir * 80.0)).unwrap();
+    (model_with_spine(0.5), s, entry, dir, hit)
+}
+
 #[test]
 fn a_lamina_holds_the_tip_on_its_surface_with_the_devices_stiffness() {
-    let mut m = model_with_spine(0.5);
-    let st = average();
-    let s = spine(&st, 0.5);
-    let y = s.vertebra_y_mm()[2];
-    let dir = cephalad(12.5);
-    let entry = Vector3::new(8.0, y, 0.0);
-    let surface = s.cast_segment(&entry, &(entry + dir * 80.0)).unwrap();
+    let (mut m, s, entry, dir, surface) = over_l3_lamina();
     let surface_along = surface.fraction * 80.0;
     let out = drive(
         &mut m,
@@ -355,13 +359,7 @@ fn a_lamina_holds_the_tip_on_its_surface_with_the_devices_stiffness() {
 #[test]
 fn a_firm_lateral_push_walks_the_needle_off_the_lamina_and_a_light_one_sticks() {
     for (lateral_mm, should_slide) in [(0.5, false), (25.0, true)] {
-        let mut m = model_with_spine(0.5);
-        let st = average();
-        let s = spine(&st, 0.5);
-        let y = s.vertebra_y_mm()[2];
-        let dir = cephalad(12.5);
-        let entry = Vector3::new(8.0, y, 0.0);
-        let hit = s.cast_segment(&entry, &(entry + dir * 80.0)).unwrap();
+        let (mut m, _, entry, dir, hit) = over_l3_lamina();
         // Onto the lamina, then 4 mm into it along its normal (0.3 static friction holds a pull of
         // up to 1.2 mm there), then caudally along its surface, towards the window below it.
         let at = hit.point_mm;
