@@ -80,7 +80,7 @@ fn constrain(target: Vector3<f64>, planes: &[(Vector3<f64>, Vector3<f64>)]) -> V
         [] => target,
         [(p, n)] => target - n * (target - p).dot(n).min(0.0),
         [(p1, n1), (p2, n2), ..] => {
-            let one = target - n1 * (target - p1).dot(n1).min(0.0);
+            let one = constrain(target, &planes[..1]);
             if (one - p2).dot(n2) >= 0.0 {
                 return one;
             }
@@ -98,11 +98,6 @@ fn constrain(target: Vector3<f64>, planes: &[(Vector3<f64>, Vector3<f64>)]) -> V
 }
 
 impl BoneProxy {
-    /// Whether the proxy rests on bone.
-    pub fn in_contact(&self) -> bool {
-        self.contact.is_some()
-    }
-
     /// One tick of `dt_s`: the device's tip is at `goal_mm` moving at `velocity_mm_s`;
     /// `stiffness` is the proxy spring's, N/mm; `t_s` the model's time. Allocation-free.
     pub fn step(
