@@ -1014,7 +1014,7 @@ fn check_finite(file: &str, field: &str, v: f64) -> Result<(), ParamError> {
     }
 }
 
-fn check_positive(file: &str, field: &str, v: f64) -> Result<(), ParamError> {
+pub(crate) fn check_positive(file: &str, field: &str, v: f64) -> Result<(), ParamError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
@@ -1026,7 +1026,7 @@ fn check_positive(file: &str, field: &str, v: f64) -> Result<(), ParamError> {
     }
 }
 
-fn check_non_negative(file: &str, field: &str, v: f64) -> Result<(), ParamError> {
+pub(crate) fn check_non_negative(file: &str, field: &str, v: f64) -> Result<(), ParamError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {

@@ -22,7 +22,7 @@ use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::{Capsule, Cuboid};
 use serde::Deserialize;
 
-use crate::params::ParamError;
+use crate::params::{ParamError, check_non_negative, check_positive};
 use crate::patient::ScaledStack;
 
 /// One vertebra's morphometry (a `[[vertebrae]]` row), mm and degrees.
@@ -167,17 +167,7 @@ impl SpineFile {
                 ),
             ));
         }
-        let positive = |field: String, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(ParamError::new(
-                    file,
-                    field,
-                    format!("{v} must be a number above 0"),
-                ))
-            }
-        };
+        let positive = |field: String, v: f64| check_positive(file, &field, v);
         for (field, v) in [
             ("spinous_thickness_mm", self.spinous_thickness_mm),
             ("window_width_mm", self.window_width_mm),
@@ -201,13 +191,7 @@ impl SpineFile {
             ("bone.transient_n_s_per_mm", self.bone.transient_n_s_per_mm),
             ("bone.transient_max_n", self.bone.transient_max_n),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(ParamError::new(
-                    file,
-                    field,
-                    format!("{v} must be 0 or more"),
-                ));
-            }
+            check_non_negative(file, field, v)?;
         }
         if self.bone.stiffness_fraction > 1.0 {
             return Err(ParamError::new(
