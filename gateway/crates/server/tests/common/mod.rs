@@ -78,13 +78,22 @@ impl Server {
         format!("ws://{}/api/live", self.addr)
     }
 
+    /// Stops the server and waits for it. Its own deadlines are the drain's 6 s after the open
+    /// session is finished; finishing a session syncs the recording and the database to disk,
+    /// which a loaded shared disk can hold for seconds, so the wait allows 30 s and says which
+    /// step failed.
     pub async fn stop(mut self) {
         let _ = self.stop.take().unwrap().send(());
-        tokio::time::timeout(Duration::from_secs(10), self.task.take().unwrap())
+        let started = std::time::Instant::now();
+        let joined = tokio::time::timeout(Duration::from_secs(30), self.task.take().unwrap())
             .await
-            .unwrap()
-            .unwrap()
-            .unwrap();
+            .expect("the server stops within 30 s");
+        let served = joined.expect("the server's task ends without a panic");
+        served.expect("the server's serve returns without an I/O error");
+        let took = started.elapsed();
+        if took > Duration::from_secs(10) {
+            eprintln!("the server took {took:?} to stop");
+        }
     }
 }
 
