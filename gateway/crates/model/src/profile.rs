@@ -250,6 +250,53 @@ impl DepthMap {
     pub fn knots(&self) -> &[(f64, f64)] {
         &self.knots
     }
+
+    /// Makes room for `extra` more knots, so that putting the map on a path allocates nothing.
+    pub fn reserve(&mut self, extra: usize) {
+        self.knots.reserve(extra);
+    }
+
+    /// Puts the map's knots after `(0, 0)` on `knots`, keeping only those strictly deeper than
+    /// the one before in both coordinates (a tissue a path does not cross gives a knot at the
+    /// depth of the one before it). Allocation-free within the capacity the map was built with.
+    pub fn set_knots(&mut self, knots: impl Iterator<Item = (f64, f64)>) {
+        self.knots.clear();
+        self.knots.push((0.0, 0.0));
+        self.extend(knots);
+    }
+
+    /// Keeps the map as it is down to needle depth `d_mm` and puts it on `knots` beyond: the part
+    /// already cut does not move, and the map stays continuous and monotone at `d_mm`.
+    pub fn set_knots_beyond(&mut self, d_mm: f64, knots: impl Iterator<Item = (f64, f64)>) {
+        let r_mm = self.to_reference(d_mm);
+        let keep = self.knots.partition_point(|k| k.0 < d_mm).max(1);
+        self.knots.truncate(keep);
+        if d_mm > self.knots[keep - 1].0 {
+            self.knots.push((d_mm, r_mm));
+        }
+        self.extend(knots);
+    }
+
+    fn extend(&mut self, knots: impl Iterator<Item = (f64, f64)>) {
+        for (d, r) in knots {
+            let &(d0, r0) = self.knots.last().unwrap_or(&(0.0, 0.0));
+            if d > d0 && r > r0 && d.is_finite() && self.knots.len() < self.knots.capacity() {
+                self.knots.push((d, r));
+            }
+        }
+    }
+}
+
+/// A knot of the training map before it is put on a patient: a reference event's depth and the
+/// boundary of a stack layer it goes on (training.toml's `[[knots]]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KnotSpec {
+    /// The event's reference depth, mm.
+    pub r_mm: f64,
+    /// The stack layer.
+    pub layer: usize,
+    /// Its bottom (or its top).
+    pub bottom: bool,
 }
 
 /// How the layer at the needle tip is named.
@@ -270,6 +317,8 @@ pub struct Profile {
     pub map: DepthMap,
     /// How layers are named.
     pub naming: Naming,
+    /// The map's knots before they are put on a stack or a path (the trainer's profile).
+    pub knot_specs: Vec<KnotSpec>,
 }
 
 impl Profile {
@@ -279,6 +328,7 @@ impl Profile {
             laws: set.layers.clone(),
             map: DepthMap::uniform(1.0),
             naming: Naming::ByLaw,
+            knot_specs: Vec::new(),
         }
     }
 
@@ -289,11 +339,23 @@ impl Profile {
             laws: set.layers.clone(),
             map: DepthMap::uniform(scale),
             naming: Naming::ByLaw,
+            knot_specs: Vec::new(),
         }
     }
 
     /// The trainer's profile for a patient's stack, built as training.toml describes.
     pub fn training(params: &Params, stack: &ScaledStack) -> Result<Self, ParamError> {
+        Self::training_without(params, stack, None)
+    }
+
+    /// The trainer's profile without the law `skip` (a path that never crosses its tissue, such
+    /// as the paramedian approach and the interspinous ligament): its knots go, and a law that
+    /// starts where it ended starts where the law before it ends instead.
+    pub fn training_without(
+        params: &Params,
+        stack: &ScaledStack,
+        skip: Option<&str>,
+    ) -> Result<Self, ParamError> {
         let t = &params.training;
         let file = "training.toml";
         let err = |field: String, problem: String| ParamError {
@@ -304,6 +366,7 @@ impl Profile {
         let mut laws: Vec<ForceLaw> = t
             .sequence
             .iter()
+            .filter(|name| Some(name.as_str()) != skip)
             .map(|name| {
                 t.layers
                     .iter()
@@ -331,9 +394,14 @@ impl Profile {
             laws[at].c0_n = cursor.force_n(&laws, r_mm);
         }
         let events = transitions(&laws);
-        let mut knots = vec![(0.0, 0.0)];
+        let mut knots = Vec::with_capacity(t.knots.len() + 3);
+        knots.push((0.0, 0.0));
+        let mut knot_specs = Vec::with_capacity(t.knots.len());
         for (i, k) in t.knots.iter().enumerate() {
             let (law_name, event) = split_event(&k.reference).unwrap_or(("", ""));
+            if Some(law_name) == skip {
+                continue;
+            }
             let law = laws.iter().position(|l| l.name == law_name);
             let r = events.iter().find_map(|tr| match (*tr, event) {
                 (Transition::Puncture { law: l, r_mm }, "puncture")
@@ -351,7 +419,8 @@ impl Profile {
                 )
             })?;
             let (layer, side) = split_event(&k.anatomy).unwrap_or(("", ""));
-            let l = stack.index_of(layer).map(|i| &stack.layers[i]);
+            let index = stack.index_of(layer);
+            let l = index.map(|i| &stack.layers[i]);
             let d = match (l, side) {
                 (Some(l), "top") => l.top_mm,
                 (Some(l), "bottom") => l.bottom_mm(),
@@ -370,6 +439,11 @@ impl Profile {
                 ));
             }
             knots.push((d, r));
+            knot_specs.push(KnotSpec {
+                r_mm: r,
+                layer: index.unwrap_or(0),
+                bottom: side == "bottom",
+            });
         }
         let map = DepthMap {
             knots,
@@ -379,6 +453,7 @@ impl Profile {
             laws,
             map,
             naming: Naming::ByStack,
+            knot_specs,
         })
     }
 
