@@ -13,6 +13,7 @@ pub mod params;
 pub mod patient;
 pub mod pressure;
 pub mod profile;
+pub mod soft;
 pub mod spine;
 
 pub use angles::NeedleAngles;

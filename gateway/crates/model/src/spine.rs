@@ -24,6 +24,7 @@ use serde::Deserialize;
 
 use crate::params::{ParamError, check_non_negative, check_positive};
 use crate::patient::ScaledStack;
+use crate::soft::SoftTissue;
 
 /// One vertebra's morphometry (a `[[vertebrae]]` row), mm and degrees.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -98,6 +99,10 @@ pub struct SpineFile {
     pub spinous_thickness_mm: f64,
     /// The interlaminar window's mediolateral width, mm.
     pub window_width_mm: f64,
+    /// The supraspinous ligament's mediolateral width over the process tips, mm.
+    pub supraspinous_width_mm: f64,
+    /// The thoracolumbar fascia's thickness under the fat, off the midline, mm.
+    pub fascia_thickness_mm: f64,
     /// A transverse process's radius, mm.
     pub transverse_radius_mm: f64,
     /// An articular process's radius, mm.
@@ -171,6 +176,8 @@ impl SpineFile {
         for (field, v) in [
             ("spinous_thickness_mm", self.spinous_thickness_mm),
             ("window_width_mm", self.window_width_mm),
+            ("supraspinous_width_mm", self.supraspinous_width_mm),
+            ("fascia_thickness_mm", self.fascia_thickness_mm),
             ("transverse_radius_mm", self.transverse_radius_mm),
             ("articular_radius_mm", self.articular_radius_mm),
             (
@@ -518,6 +525,7 @@ pub struct Spine {
     vertebra_y_mm: [f64; 5],
     tuning: BoneTuning,
     gap_tilt_deg: f64,
+    soft: SoftTissue,
 }
 
 impl PartialEq for Spine {
@@ -795,6 +803,8 @@ impl Spine {
             return Err(SpineError::TooManyPieces(pieces.len()));
         }
         let grid = Grid::new(&aabbs);
+        let level_y_mm: Vec<f64> = interspaces.iter().map(|s| s.y_mm).collect();
+        let soft = SoftTissue::build(file, stack, &level_y_mm)?;
         Ok(Self {
             pieces,
             geometry,
@@ -804,6 +814,7 @@ impl Spine {
             vertebra_y_mm,
             tuning: file.bone,
             gap_tilt_deg: file.gap_tilt_deg,
+            soft,
         })
     }
 
@@ -820,6 +831,11 @@ impl Spine {
     /// Each vertebra's centre on the skin, `y`, mm, L1 first.
     pub fn vertebra_y_mm(&self) -> [f64; 5] {
         self.vertebra_y_mm
+    }
+
+    /// The soft tissue around the bone.
+    pub fn soft(&self) -> &SoftTissue {
+        &self.soft
     }
 
     /// How bone is rendered.

@@ -1,0 +1,310 @@
+//! The soft tissue along a needle's path: which tissues a straight path from the skin meets, and
+//! how long it stays in each, cast through the same anatomy as the bone.
+//!
+//! Every layer of the patient's scaled stack (table 11 times eq. (2)) is a slab between two depths
+//! under the skin, as wide (mediolaterally) as the anatomy makes it: the skin and the fat span the
+//! back; the supraspinous ligament covers the process tips; the interspinous ligament is as thick
+//! as a spinous process; the ligamentum flavum fills the interlaminar window; the epidural space,
+//! the dural sac and what it holds fill the canal; the bone layer is a vertebral body. Off those
+//! widths lie the tissues the midline never meets: the thoracolumbar fascia under the fat and the
+//! paraspinal muscle (multifidus, erector spinae) beneath it, down to the bone. Craniocaudally the
+//! slabs run the length of the spine: where a process or a lamina is, the bone proxy stops the
+//! needle first.
+//!
+//! The slabs are parallel to the skin, and their depths are the stack's measured along the
+//! posterior elements' channel (`gap_tilt_deg`, the cephalad path the bones were placed on): a
+//! needle that enters an interspace on the midline and follows the channel meets exactly the
+//! stack's layers at exactly its depths, which keeps the thesis's numbers; any other path meets
+//! the tissues its geometry crosses. Nothing here allocates once built.
+
+use nalgebra::Vector3;
+
+use crate::params::StackFile;
+use crate::patient::ScaledStack;
+use crate::spine::{SpineError, SpineFile};
+
+/// The aponeurosis under the fat, lateral of the supraspinous ligament.
+pub const FASCIA: &str = "thoracolumbar_fascia";
+/// Multifidus and erector spinae, beside the spinous processes down to the laminae.
+pub const PARASPINAL_MUSCLE: &str = "paraspinal_muscle";
+/// The tissues beyond the stack's layers, in the order of their indices after the stack's.
+pub const EXTRA_TISSUES: [&str; 2] = [FASCIA, PARASPINAL_MUSCLE];
+/// The stack layer whose tables' rows (table 14's pressure, table 18's properties) and whose place
+/// in the force laws' sequence the extra tissues take: table 14's and table 18's "muscle" column
+/// is the supraspinous ligament's row (pressures-table14.toml), and it is muscle that these are.
+pub const EXTRA_TISSUES_LIKE: &str = "supraspinous_ligament";
+
+/// Every tissue's name by its index: the stack's layers, then [`EXTRA_TISSUES`].
+pub fn tissue_names(stack: &StackFile) -> Vec<String> {
+    stack
+        .layers
+        .iter()
+        .map(|l| l.name.clone())
+        .chain(EXTRA_TISSUES.iter().map(|n| (*n).to_owned()))
+        .collect()
+}
+
+/// The most tissue runs a path keeps; a longer sequence (a path that zig-zags across widths) has
+/// its tail merged into its last run.
+pub const MAX_PATH_LAYERS: usize = 32;
+
+/// A tissue met along a path: an index into the stack's layers, or past them into
+/// [`EXTRA_TISSUES`].
+pub type Tissue = usize;
+
+/// One run of a tissue along a path.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PathLayer {
+    /// The tissue.
+    pub tissue: Tissue,
+    /// Where along the path it begins, mm from the entry.
+    pub top_mm: f64,
+}
+
+/// The tissues along one path, in the order met. Fixed capacity: no allocation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathLayers {
+    layers: [PathLayer; MAX_PATH_LAYERS],
+    len: usize,
+    end_mm: f64,
+}
+
+impl Default for PathLayers {
+    fn default() -> Self {
+        Self {
+            layers: [PathLayer::default(); MAX_PATH_LAYERS],
+            len: 0,
+            end_mm: 0.0,
+        }
+    }
+}
+
+impl PathLayers {
+    /// The runs, in order.
+    pub fn layers(&self) -> &[PathLayer] {
+        &self.layers[..self.len]
+    }
+
+    /// How far the path was cast, mm.
+    pub fn end_mm(&self) -> f64 {
+        self.end_mm
+    }
+
+    /// The length of run `i`, mm.
+    pub fn thickness_mm(&self, i: usize) -> f64 {
+        let next = self.layers().get(i + 1).map_or(self.end_mm, |l| l.top_mm);
+        next - self.layers[i].top_mm
+    }
+
+    /// How long the path stays in `tissue` altogether, mm.
+    pub fn total_mm(&self, tissue: Tissue) -> f64 {
+        (0..self.len)
+            .filter(|&i| self.layers[i].tissue == tissue)
+            .map(|i| self.thickness_mm(i))
+            .sum()
+    }
+
+    fn push(&mut self, tissue: Tissue, top_mm: f64) {
+        match self.layers[..self.len].last() {
+            Some(last) if last.tissue == tissue => {}
+            _ if self.len == MAX_PATH_LAYERS => {}
+            _ => {
+                self.layers[self.len] = PathLayer { tissue, top_mm };
+                self.len += 1;
+            }
+        }
+    }
+}
+
+/// How wide each kind of slab is, by the stack layer's name: half-widths in mm, or unbounded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Widths {
+    supraspinous: f64,
+    interspinous: f64,
+    window: f64,
+    canal: f64,
+    body: f64,
+}
+
+/// The slabs under one interspace.
+#[derive(Debug, Clone, PartialEq)]
+struct Level {
+    /// Its centre on the skin, mm.
+    y_mm: f64,
+    /// Each stack layer's half-width, mm (infinite: the whole back).
+    half_width_mm: Vec<f64>,
+}
+
+/// The soft tissue of one patient's back: the stack's slabs and the tissues beside them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SoftTissue {
+    /// Each stack layer's top along the channel, mm, and the last one's bottom.
+    boundaries_mm: Vec<f64>,
+    levels: Vec<Level>,
+    /// The fat's bottom and the fascia's, along the channel, mm.
+    fat_bottom_mm: f64,
+    fascia_bottom_mm: f64,
+    /// `cos(gap_tilt)`: a depth along the channel is `-z / cos`.
+    cos_tilt: f64,
+    /// The number of stack layers: the extra tissues' indices follow.
+    stack_len: usize,
+}
+
+/// What limits a stack layer's width, by its name: the role the anatomy gives it.
+fn half_width(name: &str, w: &Widths) -> f64 {
+    match name {
+        "supraspinous_ligament" => w.supraspinous,
+        "interspinous_ligament" => w.interspinous,
+        "ligamentum_flavum" => w.window,
+        "epidural_space" | "dura_mater" | "cerebrospinal_fluid" | "spinal_cord" => w.canal,
+        "bone" => w.body,
+        _ => f64::INFINITY,
+    }
+}
+
+impl SoftTissue {
+    /// The soft tissue under a patient's stack, with the widths of the spine's levels at their
+    /// positions on the skin (`level_y_mm`, one per interspace).
+    pub fn build(
+        file: &SpineFile,
+        stack: &ScaledStack,
+        level_y_mm: &[f64],
+    ) -> Result<Self, SpineError> {
+        let bottom = |name: &'static str| {
+            stack
+                .index_of(name)
+                .map(|i| stack.layers[i].bottom_mm())
+                .ok_or(SpineError::MissingLayer(name))
+        };
+        let fat_bottom_mm = bottom("fat")?;
+        let mut boundaries_mm: Vec<f64> = stack.layers.iter().map(|l| l.top_mm).collect();
+        boundaries_mm.push(stack.layers.last().map_or(0.0, |l| l.bottom_mm()));
+        let n = file.vertebrae.len();
+        let levels = level_y_mm
+            .iter()
+            .zip(&file.interspaces)
+            .enumerate()
+            .map(|(k, (&y_mm, _))| {
+                // An interspace between vertebrae k and k + 1 (L5-S1: L5 alone).
+                let (above, below) = (
+                    &file.vertebrae[k.min(n - 1)],
+                    &file.vertebrae[(k + 1).min(n - 1)],
+                );
+                let widths = Widths {
+                    supraspinous: 0.5 * file.supraspinous_width_mm,
+                    interspinous: 0.5 * file.spinous_thickness_mm,
+                    window: 0.5 * file.window_width_mm,
+                    canal: 0.25 * (above.canal_width_mm + below.canal_width_mm),
+                    body: 0.25 * (above.body_width_mm + below.body_width_mm),
+                };
+                Level {
+                    y_mm,
+                    half_width_mm: stack
+                        .layers
+                        .iter()
+                        .map(|l| half_width(&l.name, &widths))
+                        .collect(),
+                }
+            })
+            .collect();
+        Ok(Self {
+            boundaries_mm,
+            levels,
+            fat_bottom_mm,
+            fascia_bottom_mm: fat_bottom_mm + file.fascia_thickness_mm,
+            cos_tilt: file.gap_tilt_deg.to_radians().cos(),
+            stack_len: stack.layers.len(),
+        })
+    }
+
+    /// The index of an extra tissue (see [`EXTRA_TISSUES`]).
+    pub fn extra(&self, k: usize) -> Tissue {
+        self.stack_len + k
+    }
+
+    fn level_near(&self, y_mm: f64) -> &Level {
+        let mut best = &self.levels[0];
+        for l in &self.levels {
+            if (l.y_mm - y_mm).abs() < (best.y_mm - y_mm).abs() {
+                best = l;
+            }
+        }
+        best
+    }
+
+    /// The tissue at lateral offset `x_mm` and channel depth `d_mm` under `level`.
+    fn tissue_at(&self, level: &Level, x_mm: f64, d_mm: f64) -> Tissue {
+        let i = self.boundaries_mm[..self.stack_len]
+            .partition_point(|top| *top <= d_mm)
+            .saturating_sub(1);
+        if x_mm.abs() <= level.half_width_mm[i] {
+            i
+        } else if d_mm < self.fascia_bottom_mm {
+            self.extra(0)
+        } else {
+            self.extra(1)
+        }
+    }
+
+    /// Casts the straight path from `entry_mm` (on the skin) along the unit `axis` for `length_mm`
+    /// into `out`: the tissues in the order met, each from where it begins. Allocation-free: the
+    /// path is cut where it crosses a slab's depth or a width, and each piece is one tissue.
+    pub fn cast(
+        &self,
+        entry_mm: &Vector3<f64>,
+        axis: &Vector3<f64>,
+        length_mm: f64,
+        out: &mut PathLayers,
+    ) {
+        *out = PathLayers {
+            end_mm: length_mm,
+            ..PathLayers::default()
+        };
+        let level = self.level_near(entry_mm.y);
+        // Along the path, channel depth d(t) = d0 + t dd and lateral offset x(t) = x0 + t dx.
+        let (d0, dd) = (-entry_mm.z / self.cos_tilt, -axis.z / self.cos_tilt);
+        let (x0, dx) = (entry_mm.x, axis.x);
+        let mut cuts = [0.0f64; 2 * MAX_PATH_LAYERS + 8];
+        let mut n = 0;
+        let cut = |t: f64, cuts: &mut [f64], n: &mut usize| {
+            if t > 0.0 && t < length_mm && *n < cuts.len() {
+                cuts[*n] = t;
+                *n += 1;
+            }
+        };
+        if dd.abs() > 1e-12 {
+            for &b in self
+                .boundaries_mm
+                .iter()
+                .chain([self.fascia_bottom_mm].iter())
+            {
+                cut((b - d0) / dd, &mut cuts, &mut n);
+            }
+        }
+        if dx.abs() > 1e-12 {
+            for &w in &level.half_width_mm {
+                if w.is_finite() {
+                    cut((w - x0) / dx, &mut cuts, &mut n);
+                    cut((-w - x0) / dx, &mut cuts, &mut n);
+                }
+            }
+        }
+        let cuts = &mut cuts[..n];
+        // Insertion sort: a few dozen values, no allocation.
+        for i in 1..cuts.len() {
+            let mut j = i;
+            while j > 0 && cuts[j - 1] > cuts[j] {
+                cuts.swap(j - 1, j);
+                j -= 1;
+            }
+        }
+        let mut from = 0.0;
+        for &to in cuts.iter().chain([length_mm].iter()) {
+            if to - from > 1e-9 {
+                let mid = 0.5 * (from + to);
+                out.push(self.tissue_at(level, x0 + mid * dx, d0 + mid * dd), from);
+                from = to;
+            }
+        }
+    }
+}
