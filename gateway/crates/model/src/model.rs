@@ -31,7 +31,8 @@ use crate::needle::{Bending, Needle};
 use crate::params::{Params, PressureDynamics, Properties, Tuning};
 use crate::patient::ScaledStack;
 use crate::pressure::{FalseLor, Gauge, SessionPressures};
-use crate::profile::{Cursor, Naming, Profile, Stage, Transition};
+use crate::profile::{Cursor, DepthMap, Naming, Profile, Stage, Transition};
+use crate::soft::{EXTRA_TISSUES, EXTRA_TISSUES_LIKE, MAX_PATH_LAYERS, PathLayers, Tissue};
 use crate::spine::Spine;
 
 /// The influence of each tissue property on its force term, each in 0..1 (section 6.1's sliders).
@@ -273,6 +274,8 @@ pub struct ModelOutput {
     pub front_mm: f64,
     /// The layer at the tip: an index for [`Model::layer_name`]; `None` outside.
     pub layer: Option<usize>,
+    /// Where that layer begins along the track's path (the stack's depth on the midline), mm.
+    pub layer_top_mm: f64,
     /// The acting law's stage at the tip.
     pub stage: Stage,
     /// Index of the law at the cutting front.
@@ -356,6 +359,9 @@ impl Track {
     }
 }
 
+/// The layer a paramedian path does not cross.
+const INTERSPINOUS: &str = "interspinous_ligament";
+
 /// The needle must point into the body by more than this cosine to enter (about 84 degrees
 /// from the skin's normal at most).
 const MIN_ENTRY_COSINE: f64 = 0.1;
@@ -375,16 +381,91 @@ const SLOPE_PER_STABLE_STIFFNESS: f64 = 2.0;
 /// Velocity damping never exceeds this, N (a flick of the stylus must not slam the hand).
 const MAX_DAMPING_N: f64 = 5.0;
 
-/// Per-layer values the tick reads, laid out once.
+/// Per-layer values the tick reads: the stack's layers, or with a spine the tissues along the
+/// track's path in the order met. Laid out when the model is built and again (in place, within
+/// the capacity it was built with) when a track's path is cast.
 #[derive(Debug, Clone, PartialEq)]
 struct LayerTable {
+    /// Each entry's tissue: a stack layer's index, or an extra tissue's after them.
+    tissue: Vec<Tissue>,
     top_mm: Vec<f64>,
+    /// The last entry's bottom, mm.
+    end_mm: f64,
     properties: Vec<Properties>,
     /// Shaft friction at each layer's top, slow and moving, N.
     friction_at_top_n: Vec<(f64, f64)>,
     /// Shaft friction per mm inside each layer, slow and moving, N/mm.
     friction_per_mm: Vec<(f64, f64)>,
 }
+
+impl LayerTable {
+    fn with_capacity(n: usize) -> Self {
+        Self {
+            tissue: Vec::with_capacity(n),
+            top_mm: Vec::with_capacity(n),
+            end_mm: 0.0,
+            properties: Vec::with_capacity(n),
+            friction_at_top_n: Vec::with_capacity(n),
+            friction_per_mm: Vec::with_capacity(n),
+        }
+    }
+
+    /// Lays the table out on `entries` (tissue, top), ending at `end_mm`. No allocation within
+    /// the capacity.
+    fn fill(
+        &mut self,
+        entries: impl Iterator<Item = (Tissue, f64)>,
+        end_mm: f64,
+        properties: &[Properties],
+    ) {
+        self.tissue.clear();
+        self.top_mm.clear();
+        self.properties.clear();
+        for (tissue, top) in entries.take(self.tissue.capacity()) {
+            self.tissue.push(tissue);
+            self.top_mm.push(top);
+            self.properties.push(properties[tissue]);
+        }
+        self.end_mm = end_mm;
+        let n = self.tissue.len();
+        self.friction_at_top_n.resize(n, (0.0, 0.0));
+        self.friction_per_mm.resize(n, (0.0, 0.0));
+    }
+
+    fn thickness_mm(&self, i: usize) -> f64 {
+        self.top_mm.get(i + 1).unwrap_or(&self.end_mm) - self.top_mm[i]
+    }
+}
+
+/// What a model with a spine keeps for its tracks' paths (the `soft` module): the soft tissue
+/// along each track is cast through the anatomy, and the laws act on that sequence.
+#[derive(Debug, Clone, PartialEq)]
+struct Paths {
+    /// The profiles a track may follow: every law, and without the interspinous ligament's (a
+    /// path that does not cross it, like the paramedian approach).
+    variants: [Profile; 2],
+    /// Each variant's dura and bone laws.
+    dura_law: [Option<usize>; 2],
+    bone_law: [Option<usize>; 2],
+    /// The interspinous ligament's stack index.
+    interspinous: Option<usize>,
+    /// The current track's path, the variant it follows and its map.
+    path: PathLayers,
+    variant: usize,
+    map: DepthMap,
+    /// The axis the current path was cast along.
+    cast_axis: Vector3<f64>,
+    /// How far the path is cast, mm.
+    length_mm: f64,
+}
+
+/// A path is cast again when the needle has turned by more than this from the last cast (about
+/// 2 degrees; ours: a redirect a hand makes on purpose, not tremor).
+const RECAST_COSINE: f64 = 0.9994;
+/// A path crossing less of the interspinous ligament than this follows the profile without it,
+/// mm (ours: a ligament grazed for a millimetre or two cannot be felt as a layer of its own, and
+/// squeezing its law into that would be a wall).
+const MIN_INTERSPINOUS_MM: f64 = 2.0;
 
 /// The force model of one session: a patient, a profile, a needle, a seed.
 #[derive(Debug, Clone, PartialEq)]
@@ -409,6 +490,16 @@ pub struct Model {
     tip_above_skin: bool,
     /// The spine's bone, where the session has one, and the proxy that stops on it.
     spine: Option<Spine>,
+    /// The tracks' paths through the spine's soft tissue, with the spine.
+    paths: Option<Box<Paths>>,
+    /// The trainer's profile without the interspinous ligament's law, for paths that miss it.
+    without_interspinous: Option<Profile>,
+    /// The stack row an extra tissue takes its pressure and its place in the laws from.
+    extra_row: usize,
+    /// Each tissue's properties (table 18): the stack's rows, then the extra tissues'.
+    tissue_properties: Vec<Properties>,
+    /// The false loss of resistance's pocket centre on the current track, needle depth, mm.
+    false_lor_centre_mm: Option<f64>,
     bone: BoneProxy,
     /// How far short of the proxy the tissue is cut, along the axis, while it rests on bone and
     /// just after, mm.
@@ -439,13 +530,19 @@ impl Model {
                 pressures: params.pressures.len(),
             });
         }
-        let layers = LayerTable {
-            top_mm: stack.layers.iter().map(|l| l.top_mm).collect(),
-            properties: params.properties.iter().map(|r| r.properties).collect(),
-            friction_at_top_n: vec![(0.0, 0.0); n],
-            friction_per_mm: vec![(0.0, 0.0); n],
-        };
+        let mut tissue_properties: Vec<Properties> =
+            params.properties.iter().map(|r| r.properties).collect();
+        let like = stack.index_of(EXTRA_TISSUES_LIKE).unwrap_or(0);
+        let like_properties = tissue_properties[like];
+        tissue_properties.extend(EXTRA_TISSUES.iter().map(|_| like_properties));
+        let mut layers = LayerTable::with_capacity(n.max(MAX_PATH_LAYERS));
+        layers.fill(
+            stack.layers.iter().map(|l| l.top_mm).enumerate(),
+            stack.layers.last().map_or(0.0, |l| l.bottom_mm()),
+            &tissue_properties,
+        );
         let pressures = SessionPressures::draw(params, &stack, config.seed, config.false_lor);
+        let false_lor_centre_mm = pressures.false_lor.map(|f| f.centre_mm);
         let mut model = Self {
             epidural_layer: stack.index_of(crate::params::EPIDURAL_SPACE),
             dura_law: profile.law_index("dura_mater"),
@@ -464,6 +561,11 @@ impl Model {
             track: None,
             tip_above_skin: false,
             spine: None,
+            paths: None,
+            false_lor_centre_mm,
+            without_interspinous: None,
+            extra_row: like,
+            tissue_properties,
             bone: BoneProxy::default(),
             tissue_hold_mm: 0.0,
         };
@@ -478,12 +580,46 @@ impl Model {
         config: ModelConfig,
     ) -> Result<Self, TrainingError> {
         let profile = Profile::training(params, &stack)?;
-        Ok(Self::new(params, profile, stack, config)?)
+        let without = profile
+            .law_index(INTERSPINOUS)
+            .map(|_| Profile::training_without(params, &stack, Some(INTERSPINOUS)))
+            .transpose()?;
+        let mut model = Self::new(params, profile, stack, config)?;
+        model.without_interspinous = without;
+        Ok(model)
     }
 
     /// The same model with the spine's bone felt wherever the needle meets it (section "The needle
     /// in three dimensions" of the README): a proxy holds the tip on the bone's surface.
+    ///
+    /// With the trainer's profile, the soft tissue comes from the needle's path too: each track
+    /// casts its path through the spine's soft tissue when it starts and again when the needle
+    /// turns, and the laws act on the tissues met, at their depths along it.
     pub fn with_spine(mut self, spine: Spine) -> Self {
+        if self.profile.naming == Naming::ByStack && !self.profile.knot_specs.is_empty() {
+            let full = self.profile.clone();
+            let without = self
+                .without_interspinous
+                .clone()
+                .unwrap_or_else(|| full.clone());
+            let mut map = full.map.clone();
+            map.reserve(full.knot_specs.len() + 2);
+            let bottom = self.stack.layers.last().map_or(0.0, |l| l.bottom_mm());
+            self.paths = Some(Box::new(Paths {
+                dura_law: [
+                    full.law_index("dura_mater"),
+                    without.law_index("dura_mater"),
+                ],
+                bone_law: [full.law_index("bone"), without.law_index("bone")],
+                variants: [full, without],
+                interspinous: self.stack.index_of(INTERSPINOUS),
+                path: PathLayers::default(),
+                variant: 0,
+                map,
+                cast_axis: Vector3::zeros(),
+                length_mm: 2.0 * bottom,
+            }));
+        }
         self.spine = Some(spine);
         self
     }
@@ -491,6 +627,15 @@ impl Model {
     /// The spine, where the model has one.
     pub fn spine(&self) -> Option<&Spine> {
         self.spine.as_ref()
+    }
+
+    /// The tissues along the current track's path, where the model casts paths (a spine and the
+    /// trainer's profile) and a track exists.
+    pub fn path(&self) -> Option<&PathLayers> {
+        self.paths
+            .as_deref()
+            .filter(|_| self.track.is_some())
+            .map(|p| &p.path)
     }
 
     /// Changes the sliders between ticks (no allocation).
@@ -525,7 +670,13 @@ impl Model {
     pub fn layer_name(&self, layer: usize) -> &str {
         match self.profile.naming {
             Naming::ByLaw => self.profile.laws.get(layer).map_or("", |l| l.name.as_str()),
-            Naming::ByStack => self.stack.layers.get(layer).map_or("", |l| l.name.as_str()),
+            Naming::ByStack => match self.stack.layers.get(layer) {
+                Some(l) => l.name.as_str(),
+                None => EXTRA_TISSUES
+                    .get(layer - self.stack.layers.len())
+                    .copied()
+                    .unwrap_or(""),
+            },
         }
     }
 
@@ -533,7 +684,7 @@ impl Model {
         let k = self.tuning.shaft_friction_n_per_mm;
         let inf = &self.config.influences;
         let mut at_top = (0.0, 0.0);
-        for (i, layer) in self.stack.layers.iter().enumerate() {
+        for i in 0..self.layers.tissue.len() {
             let p = &self.layers.properties[i];
             let per_mm = (
                 k * p.punctured_static_friction * inf.punctured_static_friction,
@@ -541,11 +692,71 @@ impl Model {
             );
             self.layers.friction_at_top_n[i] = at_top;
             self.layers.friction_per_mm[i] = per_mm;
+            let thickness_mm = self.layers.thickness_mm(i);
             at_top = (
-                at_top.0 + per_mm.0 * layer.thickness_mm,
-                at_top.1 + per_mm.1 * layer.thickness_mm,
+                at_top.0 + per_mm.0 * thickness_mm,
+                at_top.1 + per_mm.1 * thickness_mm,
             );
         }
+    }
+
+    /// The stack row of a tissue: its own, or for an extra tissue the layer it is like.
+    fn row(&self, tissue: Tissue) -> usize {
+        if tissue < self.stack.layers.len() {
+            tissue
+        } else {
+            self.extra_row
+        }
+    }
+
+    /// Casts the track's path from `entry_mm` along `axis` through the spine's soft tissue and
+    /// lays the tick's tables out on it: the tissues met, the map onto the laws, the shaft's
+    /// friction and the false loss's pocket. A new track (`front_mm` none) also picks its
+    /// profile; a turned one keeps its profile and the map of what it has already cut.
+    /// Allocation-free. Does nothing without a spine.
+    fn cast_path(&mut self, entry_mm: &Vector3<f64>, axis: &Vector3<f64>, front_mm: Option<f64>) {
+        let (Some(spine), Some(paths)) = (&self.spine, self.paths.as_deref_mut()) else {
+            return;
+        };
+        spine
+            .soft()
+            .cast(entry_mm, axis, paths.length_mm, &mut paths.path);
+        paths.cast_axis = *axis;
+        let path = paths.path;
+        if front_mm.is_none() {
+            let crossed = paths.interspinous.map_or(0.0, |i| path.total_mm(i));
+            paths.variant = usize::from(crossed < MIN_INTERSPINOUS_MM);
+        }
+        let (n, extra_row) = (self.stack.layers.len(), self.extra_row);
+        let row = |t: Tissue| if t < n { t } else { extra_row };
+        let profile = &paths.variants[paths.variant];
+        // A knot on a layer's bottom goes where the path first meets a tissue of a later row (its
+        // top: of that row or later), so that absent tissues and the order of the laws hold.
+        let knots = profile.knot_specs.iter().filter_map(|k| {
+            path.layers()
+                .iter()
+                .find(|l| {
+                    let r = row(l.tissue);
+                    if k.bottom { r > k.layer } else { r >= k.layer }
+                })
+                .map(|l| (l.top_mm, k.r_mm))
+        });
+        match front_mm {
+            None => paths.map.set_knots(knots),
+            Some(front) => paths.map.set_knots_beyond(front, knots),
+        }
+        self.layers.fill(
+            path.layers().iter().map(|l| (l.tissue, l.top_mm)),
+            path.end_mm(),
+            &self.tissue_properties,
+        );
+        self.false_lor_centre_mm = self.pressures.false_lor.and_then(|f| {
+            let layer = &self.stack.layers[f.layer];
+            let fraction = (f.centre_mm - layer.top_mm) / layer.thickness_mm;
+            let i = path.layers().iter().position(|l| l.tissue == f.layer)?;
+            Some(path.layers()[i].top_mm + fraction * path.thickness_mm(i))
+        });
+        self.lay_out_friction();
     }
 
     /// The stack layer at `depth_mm`.
@@ -662,6 +873,7 @@ impl Model {
         {
             let entry_mm = input.tip_mm - direction * (input.tip_mm.z / direction.z);
             self.track = Some(Track::new(entry_mm, direction));
+            self.cast_path(&entry_mm, &direction, None);
             events |= Events::CONTACT;
         }
         let Some(mut track) = self.track else {
@@ -683,6 +895,15 @@ impl Model {
         if direction.dot(&track.axis) > REDIRECT_MAX_COSINE && direction.z < -MIN_ENTRY_COSINE {
             track.axis = direction;
         }
+        // Turned by more than a small angle with the tip in soft tissue: the path ahead is cast
+        // again along the new axis.
+        if bone_piece.is_none()
+            && let Some(p) = self.paths.as_deref()
+            && track.axis.dot(&p.cast_axis) < RECAST_COSINE
+        {
+            self.cast_path(&track.entry_mm, &track.axis, Some(track.front_mm));
+            track.deepest_layer = self.stack_layer(track.front_mm);
+        }
         let raw_depth_mm = (input.tip_mm - track.entry_mm).dot(&track.axis);
         if raw_depth_mm < -EXIT_HYSTERESIS_MM {
             self.track = None;
@@ -700,14 +921,25 @@ impl Model {
         // Just outside, within the hysteresis, the tip is taken to be at the skin.
         let depth_mm = raw_depth_mm.max(0.0);
         let v_axial = input.velocity_mm_s.dot(&track.axis);
-        let laws = &self.profile.laws;
-        let map = &self.profile.map;
+        let (laws, map, dura, bone) = match self.paths.as_deref() {
+            Some(p) => (
+                &p.variants[p.variant].laws,
+                &p.map,
+                p.dura_law[p.variant],
+                p.bone_law[p.variant],
+            ),
+            None => (
+                &self.profile.laws,
+                &self.profile.map,
+                self.dura_law,
+                self.bone_law,
+            ),
+        };
         let r_mm = map.to_reference(depth_mm);
 
         // Cut forward.
         let mut punctured = 0u32;
         if depth_mm > track.front_mm {
-            let (dura, bone) = (self.dura_law, self.bone_law);
             let mut contact_r = None;
             let mut skin_r = None;
             track.cursor.advance(laws, r_mm, |t| match t {
@@ -795,9 +1027,10 @@ impl Model {
             }
             force.shaft_friction_n = (1.0 - w) * f;
         }
+        let tissue = stack_layer.map(|i| self.layers.tissue[i]);
         let layer = match self.profile.naming {
             Naming::ByLaw => Some(cursor.law),
-            Naming::ByStack => stack_layer,
+            Naming::ByStack => tissue,
         };
         let props = stack_layer.map(|i| self.layers.properties[i]);
         let inf = self.config.influences;
@@ -835,7 +1068,7 @@ impl Model {
                 let v_lat = input.velocity_mm_s - track.axis * v_axial;
                 let speed = v_lat.norm();
                 if speed > 1e-9 {
-                    let skin = &self.layers.properties[0];
+                    let skin = &self.tissue_properties[0];
                     let blend = (speed / t.stribeck_velocity_mm_s).min(1.0);
                     let mu_s = inf.static_friction * skin.static_friction;
                     let mu = mu_s + (inf.dynamic_friction * skin.dynamic_friction - mu_s) * blend;
@@ -856,19 +1089,20 @@ impl Model {
                 events |= Events::ENTERED_LAYER;
                 if self
                     .epidural_layer
-                    .is_some_and(|e| (first..=i).contains(&e))
+                    .is_some_and(|e| self.layers.tissue[first..=i].contains(&e))
                 {
                     events |= Events::LOSS_OF_RESISTANCE;
                 }
                 track.deepest_layer = Some(i);
             }
         }
-        let mut tissue_kpa = stack_layer.map_or(0.0, |i| self.pressures.layer_kpa[i]);
+        let mut tissue_kpa = tissue.map_or(0.0, |t| self.pressures.layer_kpa[self.row(t)]);
         if let Some(f) = self.pressures.false_lor
-            && stack_layer == Some(f.layer)
+            && tissue == Some(f.layer)
+            && let Some(centre_mm) = self.false_lor_centre_mm
         {
             if track.false_lor_entered_s.is_none()
-                && f.contains(depth_mm)
+                && (depth_mm - centre_mm).abs() <= f.half_width_mm
                 && depth_mm >= track.front_mm
             {
                 track.false_lor_entered_s = Some(self.t_s);
@@ -902,6 +1136,7 @@ impl Model {
         out.axial_velocity_mm_s = v_axial;
         out.front_mm = track.front_mm;
         out.layer = layer;
+        out.layer_top_mm = stack_layer.map_or(0.0, |i| self.layers.top_mm[i]);
         out.stage = at_tip_stage;
         out.law = cursor.law;
         out.punctured_count = track.punctured_count;

@@ -89,8 +89,30 @@ fn a_full_insertion_withdrawal_and_reentry_allocates_nothing() {
             contacts += usize::from(m.step(&input).bone_piece.is_some());
         }
     }
+    // A paramedian entry that turns as it goes: its path is cast at the entry and again at every
+    // couple of degrees of turn.
+    let mut casts = 0;
+    let mut last = None;
+    for i in 0..6000 {
+        let f = f64::from(i) / 6000.0;
+        let dir = nalgebra::Vector3::new(-0.05 - 0.25 * f, 0.25, -1.0).normalize();
+        let entry = nalgebra::Vector3::new(12.0, -10.0, 0.0);
+        let input = tuohy_model::ModelInput {
+            dt_s: common::DT_S,
+            tip_mm: entry + dir * (60.0 * f - 2.0),
+            direction: dir,
+            velocity_mm_s: dir * 10.0,
+            syringe_fitted: true,
+            plunger_pressed: true,
+        };
+        m.step(&input);
+        let path = m.path().copied();
+        casts += usize::from(path.is_some() && path != last);
+        last = path;
+    }
     WATCHING.store(false, Ordering::SeqCst);
     assert!(contacts > 1000, "{contacts} ticks on bone");
+    assert!(casts >= 4, "{casts} casts");
     assert_eq!(
         ALLOCATIONS.load(Ordering::SeqCst),
         0,

@@ -292,8 +292,28 @@ fn along_the_reference_path_the_spine_changes_nothing_until_the_stacks_bone() {
     let with = drive(&mut model_with_spine(0.5), from, to, dir, 10.0);
     let without = drive(&mut model_without_spine(), from, to, dir, 10.0);
     assert_eq!(with.len(), without.len());
+    // The soft tissue is cast along the path, so its depths agree with the stack's to rounding.
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + b.abs());
     for ((_, a), (_, b)) in with.iter().zip(&without) {
-        assert_eq!(a, b);
+        assert_eq!(
+            (a.layer, a.stage, a.law, a.events, a.punctured_count),
+            (b.layer, b.stage, b.law, b.events, b.punctured_count)
+        );
+        assert_eq!(a.bone_piece, None);
+        for (x, y) in [
+            (a.depth_mm, b.depth_mm),
+            (a.force.axial_n, b.force.axial_n),
+            (a.force.stiffness_n, b.force.stiffness_n),
+            (a.force.cutting_friction_n, b.force.cutting_friction_n),
+            (a.force.shaft_friction_n, b.force.shaft_friction_n),
+            (a.tissue_pressure_kpa, b.tissue_pressure_kpa),
+            (a.pressure_kpa, b.pressure_kpa),
+        ]
+        .into_iter()
+        .chain(a.force_n.iter().copied().zip(b.force_n.iter().copied()))
+        {
+            assert!(close(x, y), "{x} vs {y} at {} mm", b.depth_mm);
+        }
     }
     // It did pass through the epidural space on the way.
     assert!(

@@ -1,0 +1,174 @@
+//! The soft tissue from the needle's path (the `soft` module and the model's tracks): the midline
+//! channel meets the stack, the paramedian approach meets the fascia and the muscle and then the
+//! flavum with no supra- or interspinous ligament, a needle that turns is cast again, and the
+//! tissue names and laws follow.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use common::{DT_S, config, params};
+use nalgebra::Vector3;
+use tuohy_model::soft::PathLayers;
+use tuohy_model::spine::Spine;
+use tuohy_model::{Events, Model, ModelInput, Patient, ScaledStack};
+
+fn average() -> ScaledStack {
+    let p = params();
+    ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap())
+}
+
+fn spine(stack: &ScaledStack) -> Spine {
+    Spine::build(params().spine.as_ref().unwrap(), stack, 0.5).unwrap()
+}
+
+fn names(m: &Model, path: &PathLayers) -> Vec<String> {
+    path.layers()
+        .iter()
+        .map(|l| m.layer_name(l.tissue).to_owned())
+        .collect()
+}
+
+fn model_with_spine(stack: &ScaledStack, seed: u64) -> Model {
+    Model::training(&params(), stack.clone(), config(seed, false))
+        .unwrap()
+        .with_spine(spine(stack))
+}
+
+/// A needle's direction tilted `medial_deg` towards the midline from the right (`x > 0`) and
+/// `cephalad_deg` towards the head, each in its own plane.
+fn direction(medial_deg: f64, cephalad_deg: f64) -> Vector3<f64> {
+    Vector3::new(
+        -medial_deg.to_radians().tan(),
+        cephalad_deg.to_radians().tan(),
+        -1.0,
+    )
+    .normalize()
+}
+
+/// The paramedian approach to L3-L4 as this anatomy allows it: 12 mm right of the midline and
+/// 10 mm caudal, 8 degrees medial and 15 cephalad. (With the interspinous ligament as thick as a
+/// spinous process, 8 mm, a needle from 1 cm lateral angled 15 degrees medially crosses the midline
+/// above the flavum and goes through the ligament: the approach needs the shallower angle.)
+fn paramedian() -> (Vector3<f64>, Vector3<f64>) {
+    (Vector3::new(12.0, -10.0, 0.0), direction(8.0, 15.0))
+}
+
+/// Steps the tip from 2 mm outside the skin along `dir` through `entry` to `depth_mm` at 10 mm/s.
+fn insert(
+    m: &mut Model,
+    entry: Vector3<f64>,
+    dir: Vector3<f64>,
+    depth_mm: f64,
+) -> Vec<tuohy_model::ModelOutput> {
+    let ticks = ((depth_mm + 2.0) / (10.0 * DT_S)).ceil() as usize;
+    (1..=ticks)
+        .map(|i| {
+            let along = -2.0 + (depth_mm + 2.0) * i as f64 / ticks as f64;
+            m.step(&ModelInput {
+                dt_s: DT_S,
+                tip_mm: entry + dir * along,
+                direction: dir,
+                velocity_mm_s: dir * 10.0,
+                syringe_fitted: true,
+                plunger_pressed: true,
+            })
+        })
+        .collect()
+}
+
+/// The tissues the tip was in, in order, each once per run.
+fn met(m: &Model, out: &[tuohy_model::ModelOutput]) -> Vec<String> {
+    let mut seen: Vec<String> = Vec::new();
+    for o in out {
+        if let Some(l) = o.layer {
+            let name = m.layer_name(l);
+            if seen.last().map(String::as_str) != Some(name) {
+                seen.push(name.to_owned());
+            }
+        }
+    }
+    seen
+}
+
+#[test]
+fn the_midline_channel_meets_the_stack_layer_for_layer_at_every_level() {
+    let st = average();
+    let s = spine(&st);
+    let m = model_with_spine(&st, 1);
+    let tilt = s.gap_tilt_deg();
+    for gap in s.interspaces() {
+        let mut path = PathLayers::default();
+        s.soft().cast(
+            &Vector3::new(0.0, gap.y_mm, 0.0),
+            &direction(0.0, tilt),
+            120.0,
+            &mut path,
+        );
+        let stack: Vec<&str> = st.layers.iter().map(|l| l.name.as_str()).collect();
+        assert_eq!(names(&m, &path), stack, "{}", gap.name);
+        for (l, want) in path.layers().iter().zip(&st.layers) {
+            assert!(
+                (l.top_mm - want.top_mm).abs() < 1e-9,
+                "{} {}: {} vs {}",
+                gap.name,
+                want.name,
+                l.top_mm,
+                want.top_mm
+            );
+        }
+    }
+}
+
+#[test]
+fn the_paramedian_path_meets_fascia_and_muscle_then_the_flavum_and_no_spinous_ligament() {
+    let st = average();
+    let s = spine(&st);
+    let (entry, dir) = paramedian();
+    assert!(
+        s.cast_segment(&entry, &(entry + dir * 90.0)).is_none(),
+        "the path meets no bone"
+    );
+    let mut m = model_with_spine(&st, 1);
+    let out = insert(&mut m, entry, dir, 60.0);
+    let tissues = met(&m, &out);
+    assert_eq!(
+        tissues[..6],
+        [
+            "skin",
+            "fat",
+            "thoracolumbar_fascia",
+            "paraspinal_muscle",
+            "ligamentum_flavum",
+            "epidural_space"
+        ],
+        "{tissues:?}"
+    );
+    assert!(
+        !tissues.iter().any(|t| t.contains("spinous")),
+        "{tissues:?}"
+    );
+    assert!(!out.iter().any(|o| o.events.has(Events::BONE_CONTACT)));
+    // The loss of resistance is there, where the flavum ends, with the flavum's force before it.
+    let lor = out
+        .iter()
+        .position(|o| o.events.has(Events::LOSS_OF_RESISTANCE))
+        .expect("a loss of resistance");
+    let before = out[..lor]
+        .iter()
+        .map(|o| o.force.axial_n)
+        .fold(0.0, f64::max);
+    let after = out[lor + 50].force.axial_n;
+    assert!(before > 8.0, "the flavum resists: {before} N");
+    assert!(after < 0.5 * before, "then gives: {before} N to {after} N");
+    // The muscle's pressure (table 14's muscle) and the flavum's are on the path.
+    let muscle = out
+        .iter()
+        .find(|o| o.layer.map(|l| m.layer_name(l)) == Some("paraspinal_muscle"))
+        .unwrap();
+    assert!(
+        muscle.tissue_pressure_kpa >= 14.6,
+        "{}",
+        muscle.tissue_pressure_kpa
+    );
+}
