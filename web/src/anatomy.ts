@@ -73,6 +73,9 @@ const STYLES: Record<string, LayerStyle> = {
   cerebrospinal_fluid: { label: "Cerebrospinal fluid", color: 0x9fd8f0, stiffness: 0.05 },
   spinal_cord: { label: "Spinal cord", color: 0xf0e6d2, stiffness: 0.3 },
   bone: { label: "Bone", color: 0xe9e4d4, stiffness: 1 },
+  // Off the midline (the gateway's soft tissue along the needle's path): table 18's muscle row.
+  thoracolumbar_fascia: { label: "Thoracolumbar fascia", color: 0xd8c8b0, stiffness: 0.8 },
+  paraspinal_muscle: { label: "Paraspinal muscle", color: 0xb5524a, stiffness: 0.8 },
 };
 
 export function layerStyle(name: string | null | undefined): LayerStyle {

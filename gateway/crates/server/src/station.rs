@@ -841,7 +841,7 @@ impl Station {
         let (events, _) = broadcast::channel(1024);
         let (notices, _) = broadcast::channel(256);
         let station = Arc::new(Self {
-            layer_names: params.stack.layers.iter().map(|l| l.name.clone()).collect(),
+            layer_names: tuohy_model::soft::tissue_names(&params.stack),
             params,
             facts,
             commands: Mutex::new(commands),

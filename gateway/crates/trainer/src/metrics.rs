@@ -120,7 +120,8 @@ pub(crate) struct Seen {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Tracker {
     epidural_layer: Option<usize>,
-    epidural_top_mm: f64,
+    /// The number of the stack's layers: tissue indices from it on are the extra tissues.
+    stack_len: usize,
     probe_layers: (Option<usize>, Option<usize>),
     target_y_mm: f64,
     first_ns: Option<u64>,
@@ -132,6 +133,9 @@ pub(crate) struct Tracker {
     was_in_bone: bool,
     reached_epidural: bool,
     track_reached_epidural: bool,
+    /// Where this track met the epidural space, mm: its top along the needle's path (the stack's
+    /// on the midline, deeper on an oblique or paramedian path).
+    track_epidural_top_mm: f64,
     last_front_mm: f64,
     advanced_mm: f64,
     advanced_pressed_mm: f64,
@@ -144,13 +148,13 @@ pub(crate) struct Tracker {
 impl Tracker {
     pub(crate) fn new(
         epidural_layer: Option<usize>,
-        epidural_top_mm: f64,
+        stack_len: usize,
         probe_layers: (Option<usize>, Option<usize>),
         target_y_mm: f64,
     ) -> Self {
         Self {
             epidural_layer,
-            epidural_top_mm,
+            stack_len,
             probe_layers,
             target_y_mm,
             first_ns: None,
@@ -162,6 +166,7 @@ impl Tracker {
             was_in_bone: false,
             reached_epidural: false,
             track_reached_epidural: false,
+            track_epidural_top_mm: 0.0,
             last_front_mm: 0.0,
             advanced_mm: 0.0,
             advanced_pressed_mm: 0.0,
@@ -262,7 +267,10 @@ impl Tracker {
             Probing::Intermittent
         };
         // The epidural space, and the overshoot past its top on that track.
-        if out.layer.is_some() && self.epidural_layer.is_some() && out.layer >= self.epidural_layer
+        // Past the space: the stack's layers from it inwards (an extra tissue's index, such as
+        // the paraspinal muscle's, follows the stack's but lies outside the canal).
+        if let (Some(l), Some(e)) = (out.layer, self.epidural_layer)
+            && (e..self.stack_len).contains(&l)
         {
             if !self.reached_epidural {
                 self.reached_epidural = true;
@@ -270,10 +278,17 @@ impl Tracker {
                     .first_entry_ns
                     .map(|t0| s.t_ns.saturating_sub(t0) as f64 * 1e-9);
             }
+            if !self.track_reached_epidural {
+                self.track_epidural_top_mm = if l == e {
+                    out.layer_top_mm
+                } else {
+                    out.front_mm // passed through the space within one tick
+                };
+            }
             self.track_reached_epidural = true;
         }
         if self.track_reached_epidural {
-            let over = out.front_mm - self.epidural_top_mm;
+            let over = out.front_mm - self.track_epidural_top_mm;
             if self.m.overshoot_mm.is_none_or(|o| over > o) {
                 self.m.overshoot_mm = Some(over);
             }

@@ -331,12 +331,9 @@ impl Trainer {
             epidural: stack.index_of("epidural_space"),
             dura: stack.index_of("dura_mater"),
         };
-        let epidural_top_mm = key
-            .epidural
-            .map_or(f64::INFINITY, |i| stack.layers[i].top_mm);
         let tracker = Tracker::new(
             key.epidural,
-            epidural_top_mm,
+            stack.layers.len(),
             (
                 stack.index_of("interspinous_ligament"),
                 stack.index_of("ligamentum_flavum"),
