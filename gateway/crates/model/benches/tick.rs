@@ -4,7 +4,9 @@
 //! station runs it) and, as the baseline in the same run, without. Criterion measures the mean and
 //! median; a second pass times every tick on its own to give the tail, with the timer's own cost
 //! measured in the same run as the baseline; a third times whole-path casts through the spine
-//! (from the skin to 120 mm deep, the entries spread over the lumbar spine).
+//! (from the skin to 120 mm deep, the entries spread over the lumbar spine): the soft tissue
+//! along the path and the bone it meets, as a track's start casts them. The trajectory also has a
+//! paramedian insertion that turns as it goes, so ticks that cast again are among those timed.
 //!
 //! `scripts/bench-model` runs it and prints the figures.
 
@@ -92,6 +94,23 @@ fn trajectory(model: &Model) -> Vec<ModelInput> {
             plunger_pressed: false,
         });
     }
+    // Paramedian: 12 mm right and 10 mm caudal, turning from 3 to 14 degrees medial on the way
+    // in (a path cast again every 2 degrees), and straight out.
+    let entry = Vector3::new(12.0, -10.0, 0.0);
+    let depth = 55.0;
+    let n = (depth / (speed * dt)) as usize;
+    for i in 0..2 * n {
+        let f = if i < n { i } else { 2 * n - i } as f64 / n as f64;
+        let dir = Vector3::new(-0.05 - 0.2 * f, 0.27, -1.0).normalize();
+        inputs.push(ModelInput {
+            dt_s: dt,
+            tip_mm: entry + dir * (f * depth - 1.0),
+            direction: dir,
+            velocity_mm_s: dir * if i < n { speed } else { -speed },
+            syringe_fitted: true,
+            plunger_pressed: i < n,
+        });
+    }
     inputs
 }
 
@@ -119,6 +138,8 @@ fn casts(count: usize) {
     let m = model();
     let spine = m.spine().expect("the model has the spine");
     let mut timed = Vec::with_capacity(count);
+    let mut soft = Vec::with_capacity(count);
+    let mut path = tuohy_model::soft::PathLayers::default();
     let mut hits = 0usize;
     for k in 0..count {
         let f = |n: usize| (k * n % 997) as f64 / 997.0;
@@ -130,12 +151,21 @@ fn casts(count: usize) {
         .direction();
         let end = entry + dir * 120.0;
         let t0 = Instant::now();
+        spine
+            .soft()
+            .cast(black_box(&entry), black_box(&dir), 120.0, &mut path);
+        let t1 = Instant::now();
         let hit = black_box(spine.cast_segment(black_box(&entry), black_box(&end)));
         timed.push(t0.elapsed().as_nanos() as u64);
+        soft.push((t1 - t0).as_nanos() as u64);
+        black_box(&path);
         hits += usize::from(hit.is_some());
     }
     timed.sort_unstable();
+    soft.sort_unstable();
     println!("anatomy_casts: {count} ({hits} meet bone)");
+    println!("soft_tissue_cast_p50_ns: {}", percentile(&soft, 0.50));
+    println!("soft_tissue_cast_p99_ns: {}", percentile(&soft, 0.99));
     println!("anatomy_cast_p50_ns: {}", percentile(&timed, 0.50));
     println!("anatomy_cast_p99_ns: {}", percentile(&timed, 0.99));
 }
