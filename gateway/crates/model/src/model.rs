@@ -702,11 +702,7 @@ impl Model {
 
     /// The stack row of a tissue: its own, or for an extra tissue the layer it is like.
     fn row(&self, tissue: Tissue) -> usize {
-        if tissue < self.stack.layers.len() {
-            tissue
-        } else {
-            self.extra_row
-        }
+        crate::soft::stack_row(self.stack.layers.len(), self.extra_row)(tissue)
     }
 
     /// Casts the track's path from `entry_mm` along `axis` through the spine's soft tissue and
@@ -727,8 +723,7 @@ impl Model {
             let crossed = paths.interspinous.map_or(0.0, |i| path.total_mm(i));
             paths.variant = usize::from(crossed < MIN_INTERSPINOUS_MM);
         }
-        let (n, extra_row) = (self.stack.layers.len(), self.extra_row);
-        let row = |t: Tissue| if t < n { t } else { extra_row };
+        let row = crate::soft::stack_row(self.stack.layers.len(), self.extra_row);
         let profile = &paths.variants[paths.variant];
         // A knot on a layer's bottom goes where the path first meets a tissue of a later row (its
         // top: of that row or later), so that absent tissues and the order of the laws hold.

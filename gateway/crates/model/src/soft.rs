@@ -44,6 +44,13 @@ pub fn tissue_names(stack: &StackFile) -> Vec<String> {
         .collect()
 }
 
+/// A tissue's stack row: its own index for a stack layer, `extra_row` (the index of
+/// [`EXTRA_TISSUES_LIKE`]) for an extra tissue. Its pressure, its properties and its place in the
+/// order of the layers are that row's.
+pub fn stack_row(stack_len: usize, extra_row: usize) -> impl Fn(Tissue) -> usize + Copy {
+    move |t| if t < stack_len { t } else { extra_row }
+}
+
 /// The most tissue runs a path keeps; a longer sequence (a path that zig-zags across widths) has
 /// its tail merged into its last run.
 pub const MAX_PATH_LAYERS: usize = 32;
