@@ -218,6 +218,8 @@ seed: number, } | { "preset": "custom" };
 
 export type TargetInterspace = "L2-L3" | "L3-L4" | "L4-L5";
 
+export type Approach = "midline" | "paramedian";
+
 export type Difficulty = { 
 /**
  * The patient.
@@ -231,6 +233,10 @@ spine_flexion: number,
  * The interspace the attempt aims at.
  */
 interspace: TargetInterspace, 
+/**
+ * The approach the attempt takes (its challenges follow it).
+ */
+approach: Approach, 
 /**
  * The aids on.
  */
@@ -349,6 +355,11 @@ failed: Array<ChallengeResult>,
  * Challenges neither completed nor failed (penalties that did not happen are not listed).
  */
 missed: Array<ChallengeResult>, 
+/**
+ * The mode's challenges the approach cannot complete (their points are made up by the
+ * multiplier), each with the reason.
+ */
+not_applicable: Array<ChallengeResult>, 
 /**
  * The aids that were on.
  */
@@ -605,6 +616,11 @@ spine_flexion: number,
  * `L4-L5`.
  */
 interspace: TargetInterspace, 
+/**
+ * The approach: `midline` (the default, the thesis's) or `paramedian`; the challenges that
+ * name a ligament the paramedian path does not cross are not applicable on it.
+ */
+approach: Approach, 
 /**
  * The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
  */

@@ -122,6 +122,10 @@ pub struct SessionOptions {
     /// `L4-L5`.
     #[serde(default)]
     pub interspace: tuohy_trainer::TargetInterspace,
+    /// The approach: `midline` (the default, the thesis's) or `paramedian`; the challenges that
+    /// name a ligament the paramedian path does not cross are not applicable on it.
+    #[serde(default)]
+    pub approach: tuohy_trainer::Approach,
     /// The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
     #[serde(default = "default_blood")]
     pub blood_probability: f64,
@@ -153,6 +157,7 @@ impl Default for SessionOptions {
             aids: all_aids(),
             spine_flexion: default_flexion(),
             interspace: tuohy_trainer::TargetInterspace::default(),
+            approach: tuohy_trainer::Approach::default(),
             blood_probability: default_blood(),
         }
     }
@@ -604,6 +609,7 @@ pub fn generate() -> Vec<(&'static str, String)> {
         tuohy_trainer::ChallengeResult::decl(&cfg),
         tuohy_trainer::PatientPreset::decl(&cfg),
         tuohy_trainer::TargetInterspace::decl(&cfg),
+        tuohy_trainer::Approach::decl(&cfg),
         tuohy_trainer::Difficulty::decl(&cfg),
         tuohy_trainer::Probing::decl(&cfg),
         tuohy_trainer::Metrics::decl(&cfg),

@@ -460,6 +460,7 @@ fn trainer_config(
             ),
             spine_flexion: o.spine_flexion,
             interspace: o.interspace,
+            approach: o.approach,
             aids: o.aids,
             false_lor: o.false_lor,
             blood_probability: o.blood_probability,

@@ -270,9 +270,22 @@ pub struct Challenge {
     pub points: i32,
     /// How it completes.
     pub rule: Rule,
+    /// Whether only the midline approach can complete it: its rule names a ligament the
+    /// paramedian path never crosses. On the paramedian approach it is not applicable.
+    #[serde(default)]
+    pub midline_only: bool,
+    /// On the paramedian approach, what to do, where the path meets its layer's place in another
+    /// tissue.
+    #[serde(default)]
+    pub paramedian_description: Option<String>,
 }
 
 impl Challenge {
+    /// Whether it applies to an attempt on `approach`.
+    pub fn applies_to(&self, approach: crate::Approach) -> bool {
+        approach == crate::Approach::Midline || !self.midline_only
+    }
+
     /// Whether this is a penalty (it "completes" when the fault happens).
     pub fn is_penalty(&self) -> bool {
         self.points < 0

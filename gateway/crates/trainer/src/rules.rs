@@ -35,10 +35,12 @@
 
 use nalgebra::Vector3;
 
+use crate::Approach;
 use crate::anatomy::Anatomy;
 use crate::catalogue::{CatalogueError, Challenge, Rule};
 use crate::trainer::Tool;
 use tuohy_model::ScaledStack;
+use tuohy_model::soft::{EXTRA_TISSUES, EXTRA_TISSUES_LIKE};
 
 /// What the trainer knows after a sample or a command: the input of every rule.
 #[derive(Debug, Clone, PartialEq)]
@@ -194,19 +196,34 @@ impl Slot {
         def: &Challenge,
         stack: &ScaledStack,
         anatomy: &Anatomy,
+        approach: Approach,
     ) -> Result<Self, CatalogueError> {
+        // A tissue the model names: a layer of the stack, or one beside it on other paths, read as
+        // the layer whose place it takes (as the trainer reads the samples).
+        let n = stack.layers.len();
+        let row = tuohy_model::soft::stack_row(n, stack.index_of(EXTRA_TISSUES_LIKE).unwrap_or(0));
         let layer = |field: &str, name: &str| {
-            stack.index_of(name).ok_or_else(|| {
-                let known: Vec<&str> = stack.layers.iter().map(|l| l.name.as_str()).collect();
-                CatalogueError::new(
-                    file,
-                    format!("challenges[{index}].rule.{field}"),
-                    format!(
-                        "no layer `{name}` in the patient's stack ({})",
-                        known.join(", ")
-                    ),
-                )
-            })
+            stack
+                .index_of(name)
+                .or_else(|| {
+                    EXTRA_TISSUES
+                        .iter()
+                        .position(|t| *t == name)
+                        .map(|k| row(n + k))
+                })
+                .ok_or_else(|| {
+                    let known: Vec<&str> = stack
+                        .layers
+                        .iter()
+                        .map(|l| l.name.as_str())
+                        .chain(EXTRA_TISSUES)
+                        .collect();
+                    CatalogueError::new(
+                        file,
+                        format!("challenges[{index}].rule.{field}"),
+                        format!("no tissue `{name}` in the patient ({})", known.join(", ")),
+                    )
+                })
         };
         let rule = match &def.rule {
             Rule::TouchMarker { marker, radius_mm } => {
@@ -328,9 +345,11 @@ impl Slot {
         Ok(Self {
             def: Challenge {
                 name: def.name.replace("{target}", &anatomy.target_interspace),
-                description: def
-                    .description
-                    .replace("{target}", &anatomy.target_interspace),
+                description: match (approach, &def.paramedian_description) {
+                    (Approach::Paramedian, Some(d)) => d.clone(),
+                    _ => def.description.clone(),
+                }
+                .replace("{target}", &anatomy.target_interspace),
                 ..def.clone()
             },
             rule,

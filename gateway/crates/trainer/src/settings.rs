@@ -169,6 +169,41 @@ impl TargetInterspace {
     }
 }
 
+/// The needle's approach to the epidural space.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+    ts_rs::TS,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Approach {
+    /// Between the spinous processes: skin, fat, the supraspinous and interspinous ligaments, the
+    /// flavum (the thesis's).
+    #[default]
+    Midline,
+    /// Beside them (about 1 cm lateral and 1 cm caudal, angled medially): skin, fat, the
+    /// thoracolumbar fascia and the paraspinal muscle, then the flavum; no supra- or interspinous
+    /// ligament.
+    Paramedian,
+}
+
+impl Approach {
+    /// `midline` or `paramedian`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Approach::Midline => "midline",
+            Approach::Paramedian => "paramedian",
+        }
+    }
+}
+
 /// How hard an attempt is.
 #[derive(
     Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS,
@@ -181,6 +216,9 @@ pub struct Difficulty {
     /// The interspace the attempt aims at.
     #[serde(default)]
     pub interspace: TargetInterspace,
+    /// The approach the attempt takes (its challenges follow it).
+    #[serde(default)]
+    pub approach: Approach,
     /// The aids on.
     pub aids: VisualAids,
     /// Whether the model has a false loss of resistance (the server builds the model with it).
@@ -195,6 +233,7 @@ impl Default for Difficulty {
             patient: PatientPreset::Average,
             spine_flexion: 0.5,
             interspace: TargetInterspace::L3L4,
+            approach: Approach::Midline,
             aids: VisualAids::ALL,
             false_lor: false,
             blood_probability: 0.1,

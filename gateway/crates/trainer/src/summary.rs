@@ -59,6 +59,10 @@ pub struct Summary {
     pub failed: Vec<ChallengeResult>,
     /// Challenges neither completed nor failed (penalties that did not happen are not listed).
     pub missed: Vec<ChallengeResult>,
+    /// The mode's challenges the approach cannot complete (their points are made up by the
+    /// multiplier), each with the reason.
+    #[serde(default)]
+    pub not_applicable: Vec<ChallengeResult>,
     /// The aids that were on.
     pub aids: VisualAids,
     /// The whole difficulty.

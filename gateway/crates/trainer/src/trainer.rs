@@ -11,7 +11,7 @@ use tuohy_haptics::servo::Sample;
 use tuohy_model::{Events, ScaledStack};
 
 use crate::anatomy::Anatomy;
-use crate::catalogue::{Catalogue, CatalogueError, Mode, ModeSpec, ProcedureStep, Rule};
+use crate::catalogue::{Catalogue, CatalogueError, Challenge, Mode, ModeSpec, ProcedureStep, Rule};
 use crate::error::TrainerError;
 use crate::metrics::{Seen, Tracker};
 use crate::rules::{KeyLayers, Slot, Status, Verdict, World};
@@ -242,7 +242,13 @@ pub struct TrainerConfig {
 pub struct Trainer {
     config: TrainerConfig,
     mode: ModeSpec,
+    /// The difficulty's multiplier, times the approach's balance.
     multiplier: f64,
+    /// The mode's challenges the approach cannot complete.
+    not_applicable: Vec<Challenge>,
+    /// The stack's layer count, and the row the extra tissues read as (see `on_sample`).
+    stack_len: usize,
+    extra_row: usize,
     anatomy: Anatomy,
     key: KeyLayers,
     bone_layer: Option<usize>,
@@ -311,14 +317,31 @@ impl Trainer {
                 format!("mode `{:?}` is missing", config.mode),
             )
         })?;
+        let approach = config.difficulty.approach;
         let mut slots = Vec::new();
+        let mut not_applicable = Vec::new();
         for (i, c) in catalogue.challenges.iter().enumerate() {
             // Every challenge is resolved, so that a bad name is found whatever the mode.
-            let slot = Slot::compile(&catalogue.file, i, c, stack, &anatomy)?;
-            if mode.steps.contains(&c.step) {
+            let slot = Slot::compile(&catalogue.file, i, c, stack, &anatomy, approach)?;
+            if !mode.steps.contains(&c.step) {
+                continue;
+            }
+            if c.applies_to(approach) {
                 slots.push(slot);
+            } else {
+                not_applicable.push(slot.def);
             }
         }
+        // The points of the challenges the approach cannot complete are made up by scaling the
+        // rest, so that a clean attempt can score as much on either approach.
+        let positive = |c: &Challenge| c.points.max(0);
+        let applicable: i32 = slots.iter().map(|s| positive(&s.def)).sum();
+        let missing: i32 = not_applicable.iter().map(positive).sum();
+        let approach_factor = if applicable > 0 {
+            f64::from(applicable + missing) / f64::from(applicable)
+        } else {
+            1.0
+        };
         let drag_speed_mm_s = catalogue
             .challenges
             .iter()
@@ -372,7 +395,12 @@ impl Trainer {
             needle_removed: false,
         };
         Ok(Self {
-            multiplier: config.difficulty.multiplier(&catalogue.multiplier),
+            multiplier: config.difficulty.multiplier(&catalogue.multiplier) * approach_factor,
+            not_applicable,
+            stack_len: stack.layers.len(),
+            extra_row: stack
+                .index_of(tuohy_model::soft::EXTRA_TISSUES_LIKE)
+                .unwrap_or(0),
             config,
             mode,
             anatomy,
@@ -465,6 +493,9 @@ impl Trainer {
         let m = &s.model;
         let tool = self.world.tool;
         let needle_tool = matches!(tool, Tool::Tuohy | Tool::AnaestheticSyringe);
+        // The rules read layers in the stack's order: a tissue beside the stack (the fascia and the
+        // paraspinal muscle off the midline) reads as the layer whose place it takes.
+        let row = tuohy_model::soft::stack_row(self.stack_len, self.extra_row);
         {
             let w = &mut self.world;
             w.dt_ns = dt_ns;
@@ -472,7 +503,7 @@ impl Trainer {
             w.syringe = self.sample_syringe || self.command_syringe;
             w.plunger = self.sample_plunger || self.command_plunger;
             w.needle_in = needle_tool && m.in_tissue && !(tool == Tool::Tuohy && w.needle_removed);
-            w.needle_layer = if w.needle_in { m.layer } else { None };
+            w.needle_layer = if w.needle_in { m.layer.map(row) } else { None };
             w.needle_entry_mm = w.needle_in.then(|| s.tip_mm - m.axis * m.depth_mm);
         }
         if tool == Tool::Tuohy && !self.world.needle_removed {
@@ -483,7 +514,7 @@ impl Trainer {
                 self.update_catheter_lengths();
             }
             self.world.tuohy_in = m.in_tissue;
-            self.world.tuohy_layer = if m.in_tissue { m.layer } else { None };
+            self.world.tuohy_layer = if m.in_tissue { m.layer.map(row) } else { None };
             self.last_tuohy_depth_mm = m.depth_mm;
             if was_in && !m.in_tissue && threaded {
                 self.world.removed_now = true;
@@ -833,6 +864,21 @@ impl Trainer {
                 Status::Pending => {}
             }
         }
+        let not_applicable = self
+            .not_applicable
+            .iter()
+            .map(|c| ChallengeResult {
+                id: c.id.clone(),
+                name: c.name.clone(),
+                step: c.step,
+                points: c.points,
+                t_s: None,
+                reason: Some(format!(
+                    "not applicable on the {} approach: the path does not cross the ligament it names",
+                    self.config.difficulty.approach.as_str()
+                )),
+            })
+            .collect();
         let goal_done = completed.iter().any(|c| c.id == self.mode.goal);
         let outcome = if self.penalty_zeroes {
             Outcome::DuralPuncture
@@ -850,6 +896,7 @@ impl Trainer {
             completed,
             failed,
             missed,
+            not_applicable,
             aids: self.config.difficulty.aids,
             difficulty: self.config.difficulty,
             blood_in_catheter: self.blood_seen,

@@ -11,8 +11,8 @@ use nalgebra::Vector3;
 use tuohy_model::{NeedleAngles, Params, Patient, ScaledStack};
 use tuohy_trainer::catalogue::BUILTIN;
 use tuohy_trainer::{
-    Catalogue, Command, Difficulty, Mode, Outcome, ProcedureStep, Tool, Trainer, TrainerConfig,
-    TrainerError, TrainerEvent, Warning,
+    Approach, Catalogue, Command, Difficulty, Mode, Outcome, ProcedureStep, Tool, Trainer,
+    TrainerConfig, TrainerError, TrainerEvent, Warning,
 };
 
 // ------------------------------------------------------------------ the data file
@@ -458,6 +458,72 @@ fn a_clean_insertion_completes_every_insertion_challenge() {
     assert_eq!(s.score, 1900);
     assert!(s.failed.is_empty() && s.missed.is_empty(), "{s:?}");
     assert_eq!(rig.trainer.state().step, None);
+}
+
+#[test]
+fn a_clean_paramedian_insertion_scores_as_much_with_the_interspinous_challenges_not_applicable() {
+    let difficulty = Difficulty {
+        approach: Approach::Paramedian,
+        ..Difficulty::default()
+    };
+    let mut rig = Rig::with(Mode::NeedleInsertion, difficulty, 1);
+    let (e, dir) = Rig::paramedian();
+    rig.tool(Tool::Tuohy);
+    rig.aim_along(dir);
+    rig.approach(e);
+    rig.advance_to(e, 1.0, 10.0);
+    for tissue in ["paraspinal_muscle", "ligamentum_flavum", "epidural_space"] {
+        let d = rig.mid_on_path(tissue);
+        rig.advance_to(e, d, 10.0);
+        rig.check_pressure(0.6);
+    }
+    for id in INSERTION {
+        let na = id.contains("interspinous");
+        assert_eq!(rig.completed(id), !na, "{id}");
+    }
+    let s = rig.summary();
+    assert_eq!(s.outcome, Outcome::Success);
+    let na: Vec<&str> = s.not_applicable.iter().map(|c| c.id.as_str()).collect();
+    assert_eq!(na, ["reach_interspinous", "pressure_interspinous"]);
+    assert!(
+        s.not_applicable[0]
+            .reason
+            .as_ref()
+            .unwrap()
+            .contains("paramedian")
+    );
+    // 1,500 points of the 1,900 a midline attempt can earn, made up by the multiplier.
+    assert_eq!(s.points, 1500);
+    assert!(
+        (s.multiplier - 1900.0 / 1500.0).abs() < 1e-12,
+        "{}",
+        s.multiplier
+    );
+    assert_eq!(s.score, 1900);
+    assert!(s.failed.is_empty() && s.missed.is_empty(), "{s:?}");
+}
+
+#[test]
+fn on_the_midline_every_challenge_applies_and_the_paramedian_one_says_what_its_muscle_is() {
+    let mut rig = Rig::new(Mode::NeedleInsertion);
+    rig.clean_insertion();
+    let s = rig.summary();
+    assert!(s.not_applicable.is_empty());
+    assert_eq!(s.multiplier, 1.0);
+    let difficulty = Difficulty {
+        approach: Approach::Paramedian,
+        ..Difficulty::default()
+    };
+    let mut rig = Rig::with(Mode::NeedleInsertion, difficulty, 1);
+    rig.tool(Tool::Tuohy);
+    rig.hold(0.01);
+    let next = rig.trainer.state().next_challenge.unwrap();
+    assert_eq!(next.id, "reach_skin");
+    rig.insert(Rig::site(), 2.0);
+    rig.insert(Rig::site(), rig.top("supraspinous_ligament") - 1.0);
+    let next = rig.trainer.state().next_challenge.unwrap();
+    assert_eq!(next.id, "achieve_muscle");
+    assert!(next.description.contains("paraspinal muscle"), "{next:?}");
 }
 
 #[test]

@@ -113,9 +113,35 @@ impl Rig {
 
     /// Points the needle (as the simulated hand's `Aim` does).
     pub fn aim(&mut self, angles: NeedleAngles) {
-        self.dir = angles.direction();
+        self.aim_along(angles.direction());
+    }
+
+    /// Points the needle along the unit `dir` (hub to tip).
+    pub fn aim_along(&mut self, dir: Vector3<f64>) {
+        self.dir = dir;
         self.rotation = UnitQuaternion::rotation_between(&Vector3::new(0.0, 0.0, -1.0), &self.dir)
             .unwrap_or_else(UnitQuaternion::identity);
+    }
+
+    /// The paramedian approach to the target interspace as the anatomy allows it: the entry 12 mm
+    /// right of the midline and 10 mm caudal, the needle 8 degrees medial and 15 cephalad.
+    pub fn paramedian() -> (Vector3<f64>, Vector3<f64>) {
+        let (medial, cephalad) = (8f64.to_radians(), 15f64.to_radians());
+        (
+            Vector3::new(12.0, -10.0, 0.0),
+            Vector3::new(-medial.tan(), cephalad.tan(), -1.0).normalize(),
+        )
+    }
+
+    /// The middle of the first run of `tissue` along the current track's path, mm from the entry.
+    pub fn mid_on_path(&self, tissue: &str) -> f64 {
+        let path = self.model.path().expect("a track with a path");
+        let i = path
+            .layers()
+            .iter()
+            .position(|l| self.model.layer_name(l.tissue) == tissue)
+            .unwrap_or_else(|| panic!("no {tissue} on the path"));
+        path.layers()[i].top_mm + 0.5 * path.thickness_mm(i)
     }
 
     /// One tick with the tip at `tip`.
