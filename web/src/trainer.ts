@@ -203,7 +203,7 @@ export function metricRows(m: Metrics): Array<[string, string]> {
 
 export interface ChallengeRow {
   id: string;
-  status: "done" | "failed" | "missed";
+  status: "done" | "failed" | "missed" | "not_applicable";
   text: string;
   /** Why it failed; when it happened. */
   detail: string;
@@ -211,13 +211,20 @@ export interface ChallengeRow {
 
 function row(c: ChallengeResult, status: ChallengeRow["status"]): ChallengeRow {
   const when = c.t_s === null ? "" : `at ${c.t_s.toFixed(1)} s`;
-  const pts = status === "done" ? signed(c.points) : status === "failed" ? `0 of ${points(c.points)}` : `${points(c.points)} missed`;
+  const pts =
+    status === "done" ? signed(c.points) : status === "failed" ? `0 of ${points(c.points)}` : status === "missed" ? `${points(c.points)} missed` : "not applicable";
   return { id: c.id, status, text: `${c.name} (${pts})`, detail: [c.reason ?? "", when].filter(Boolean).join(", ") };
 }
 
-/** Completed, then failed, then missed challenges, each with its points. */
+/** Completed, then failed, then missed challenges, each with its points; then those the approach
+ * cannot complete (a summary from before the approach existed has none). */
 export function challengeRows(s: Summary): ChallengeRow[] {
-  return [...s.completed.map((c) => row(c, "done")), ...s.failed.map((c) => row(c, "failed")), ...s.missed.map((c) => row(c, "missed"))];
+  return [
+    ...s.completed.map((c) => row(c, "done")),
+    ...s.failed.map((c) => row(c, "failed")),
+    ...s.missed.map((c) => row(c, "missed")),
+    ...(s.not_applicable ?? []).map((c) => row(c, "not_applicable")),
+  ];
 }
 
 /** "1,900 points × 1.00 = 1,900". */

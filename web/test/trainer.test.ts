@@ -71,6 +71,11 @@ describe("the summary's rows", () => {
       { id: "pressure_flavum", status: "failed", text: "Measure LF pressure (kPa) (0 of 200)", detail: "no check, at 7.1 s" },
       { id: "fix", status: "missed", text: "Fix the catheter (100 missed)", detail: "" },
     ]);
+    // A paramedian attempt lists the challenges its path cannot complete, last; an old summary has none.
+    const reason = "not applicable on the paramedian approach: the path does not cross the ligament it names";
+    const paramedian = { ...m.summary, not_applicable: [{ id: "reach_interspinous", name: "Reach interspinous ligament (ISL)", step: "epidural_insertion" as const, points: 200, t_s: null, reason }] };
+    expect(challengeRows(paramedian).at(-1)).toEqual({ id: "reach_interspinous", status: "not_applicable", text: "Reach interspinous ligament (ISL) (not applicable)", detail: reason });
+    expect(challengeRows(m.summary).some((r) => r.status === "not_applicable")).toBe(false);
   });
 
   it("word the score, the metrics, the aids and the standing", () => {

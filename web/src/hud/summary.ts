@@ -45,7 +45,7 @@ export function showSummary(store: Store, display: string[]): void {
     const d = s.difficulty;
     setText(
       el("s-difficulty"),
-      `Difficulty: ${d.patient.preset} patient, the ${d.interspace} interspace, spine flexion ${d.spine_flexion.toFixed(2)}, ${d.false_lor ? "a false loss of resistance" : "no false loss of resistance"}, blood in the catheter ${Math.round(d.blood_probability * 100)} %${s.blood_in_catheter ? " (it happened)" : ""}.`,
+      `Difficulty: ${d.patient.preset} patient, the ${d.interspace} interspace by the ${d.approach ?? "midline"} approach, spine flexion ${d.spine_flexion.toFixed(2)}, ${d.false_lor ? "a false loss of resistance" : "no false loss of resistance"}, blood in the catheter ${Math.round(d.blood_probability * 100)} %${s.blood_in_catheter ? " (it happened)" : ""}.`,
     );
   } else {
     const why = interrupted ? "The session was interrupted; the server sent no summary for it." : "Waiting for the trainer's summary from the server…";
