@@ -449,6 +449,8 @@ struct Paths {
     bone_law: [Option<usize>; 2],
     /// The interspinous ligament's stack index.
     interspinous: Option<usize>,
+    /// Whether the second variant is its own (else it is the whole profile again).
+    has_variant: bool,
     /// The current track's path, the variant it follows and its map.
     path: PathLayers,
     variant: usize,
@@ -543,6 +545,14 @@ impl Model {
         );
         let pressures = SessionPressures::draw(params, &stack, config.seed, config.false_lor);
         let false_lor_centre_mm = pressures.false_lor.map(|f| f.centre_mm);
+        // The trainer's profile (its knots are put on a stack) has a variant for paths that miss
+        // the interspinous ligament; it is built from the same files, so it builds when the
+        // profile did (if it did not, such paths keep the whole profile).
+        let without_interspinous = (profile.naming == Naming::ByStack
+            && !profile.knot_specs.is_empty()
+            && profile.law_index(INTERSPINOUS).is_some())
+        .then(|| Profile::training_without(params, &stack, Some(INTERSPINOUS)).ok())
+        .flatten();
         let mut model = Self {
             epidural_layer: stack.index_of(crate::params::EPIDURAL_SPACE),
             dura_law: profile.law_index("dura_mater"),
@@ -563,7 +573,7 @@ impl Model {
             spine: None,
             paths: None,
             false_lor_centre_mm,
-            without_interspinous: None,
+            without_interspinous,
             extra_row: like,
             tissue_properties,
             bone: BoneProxy::default(),
@@ -580,13 +590,7 @@ impl Model {
         config: ModelConfig,
     ) -> Result<Self, TrainingError> {
         let profile = Profile::training(params, &stack)?;
-        let without = profile
-            .law_index(INTERSPINOUS)
-            .map(|_| Profile::training_without(params, &stack, Some(INTERSPINOUS)))
-            .transpose()?;
-        let mut model = Self::new(params, profile, stack, config)?;
-        model.without_interspinous = without;
-        Ok(model)
+        Ok(Self::new(params, profile, stack, config)?)
     }
 
     /// The same model with the spine's bone felt wherever the needle meets it (section "The needle
@@ -613,6 +617,7 @@ impl Model {
                 bone_law: [full.law_index("bone"), without.law_index("bone")],
                 variants: [full, without],
                 interspinous: self.stack.index_of(INTERSPINOUS),
+                has_variant: self.without_interspinous.is_some(),
                 path: PathLayers::default(),
                 variant: 0,
                 map,
@@ -721,7 +726,7 @@ impl Model {
         let path = paths.path;
         if front_mm.is_none() {
             let crossed = paths.interspinous.map_or(0.0, |i| path.total_mm(i));
-            paths.variant = usize::from(crossed < MIN_INTERSPINOUS_MM);
+            paths.variant = usize::from(paths.has_variant && crossed < MIN_INTERSPINOUS_MM);
         }
         let row = crate::soft::stack_row(self.stack.layers.len(), self.extra_row);
         let profile = &paths.variants[paths.variant];
