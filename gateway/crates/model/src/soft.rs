@@ -8,8 +8,9 @@
 //! the dural sac and what it holds fill the canal; the bone layer is a vertebral body. Off those
 //! widths lie the tissues the midline never meets: the thoracolumbar fascia under the fat and the
 //! paraspinal muscle (multifidus, erector spinae) beneath it, down to the bone. Craniocaudally the
-//! slabs run the length of the spine: where a process or a lamina is, the bone proxy stops the
-//! needle first.
+//! flavum lies in the interlaminar window only, and the canal's contents are reached through the
+//! window or beneath the laminae: over a lamina the muscle goes down to the bone. The other slabs
+//! run the length of the spine: where a process is, the bone proxy stops the needle first.
 //!
 //! The slabs are parallel to the skin, and their depths are the stack's measured along the
 //! posterior elements' channel (`gap_tilt_deg`, the cephalad path the bones were placed on): a
@@ -21,7 +22,7 @@ use nalgebra::Vector3;
 
 use crate::params::StackFile;
 use crate::patient::ScaledStack;
-use crate::spine::{SpineError, SpineFile};
+use crate::spine::{InterspaceGeometry, SpineError, SpineFile};
 
 /// The aponeurosis under the fat, lateral of the supraspinous ligament.
 pub const FASCIA: &str = "thoracolumbar_fascia";
@@ -133,6 +134,17 @@ struct Widths {
     body: f64,
 }
 
+/// Where a stack layer may lie craniocaudally.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Reach {
+    /// The length of the spine.
+    Open,
+    /// The interlaminar window only (the flavum).
+    Window,
+    /// Through the window, or deeper than the laminae (the canal's contents).
+    Canal,
+}
+
 /// The slabs under one interspace.
 #[derive(Debug, Clone, PartialEq)]
 struct Level {
@@ -140,6 +152,12 @@ struct Level {
     y_mm: f64,
     /// Each stack layer's half-width, mm (infinite: the whole back).
     half_width_mm: Vec<f64>,
+    /// Half the interlaminar window's height, across the channel, mm.
+    window_half_mm: f64,
+    /// The laminae's front on the midline, along the channel, mm, and how much deeper it lies per
+    /// mm off the midline.
+    lamina_front_mm: f64,
+    lamina_slope: f64,
 }
 
 /// The soft tissue of one patient's back: the stack's slabs and the tissues beside them.
@@ -151,8 +169,11 @@ pub struct SoftTissue {
     /// The fat's bottom and the fascia's, along the channel, mm.
     fat_bottom_mm: f64,
     fascia_bottom_mm: f64,
-    /// `cos(gap_tilt)`: a depth along the channel is `-z / cos`.
+    /// Where each stack layer may lie craniocaudally.
+    reach: Vec<Reach>,
+    /// `cos(gap_tilt)`: a depth along the channel is `-z / cos`; and `sin(gap_tilt)`.
     cos_tilt: f64,
+    sin_tilt: f64,
     /// The number of stack layers: the extra tissues' indices follow.
     stack_len: usize,
 }
@@ -175,7 +196,7 @@ impl SoftTissue {
     pub fn build(
         file: &SpineFile,
         stack: &ScaledStack,
-        level_y_mm: &[f64],
+        levels: &[InterspaceGeometry],
     ) -> Result<Self, SpineError> {
         let bottom = |name: &'static str| {
             stack
@@ -184,14 +205,17 @@ impl SoftTissue {
                 .ok_or(SpineError::MissingLayer(name))
         };
         let fat_bottom_mm = bottom("fat")?;
+        let lamina_mm = stack
+            .index_of("ligamentum_flavum")
+            .map(|i| stack.layers[i].top_mm)
+            .ok_or(SpineError::MissingLayer("ligamentum_flavum"))?;
         let mut boundaries_mm: Vec<f64> = stack.layers.iter().map(|l| l.top_mm).collect();
         boundaries_mm.push(stack.layers.last().map_or(0.0, |l| l.bottom_mm()));
         let n = file.vertebrae.len();
-        let levels = level_y_mm
+        let levels = levels
             .iter()
-            .zip(&file.interspaces)
             .enumerate()
-            .map(|(k, (&y_mm, _))| {
+            .map(|(k, gap)| {
                 // An interspace between vertebrae k and k + 1 (L5-S1: L5 alone).
                 let (above, below) = (
                     &file.vertebrae[k.min(n - 1)],
@@ -204,13 +228,22 @@ impl SoftTissue {
                     canal: 0.25 * (above.canal_width_mm + below.canal_width_mm),
                     body: 0.25 * (above.body_width_mm + below.body_width_mm),
                 };
+                let beta = |v: &crate::spine::VertebraSpec| {
+                    (0.5 * (180.0 - v.interlaminar_angle_deg))
+                        .to_radians()
+                        .tan()
+                };
                 Level {
-                    y_mm,
+                    y_mm: gap.y_mm,
                     half_width_mm: stack
                         .layers
                         .iter()
                         .map(|l| half_width(&l.name, &widths))
                         .collect(),
+                    window_half_mm: 0.5 * gap.interlaminar_mm,
+                    lamina_front_mm: lamina_mm
+                        + 0.5 * (above.lamina_thickness_mm + below.lamina_thickness_mm),
+                    lamina_slope: 0.5 * (beta(above) + beta(below)),
                 }
             })
             .collect();
@@ -219,7 +252,19 @@ impl SoftTissue {
             levels,
             fat_bottom_mm,
             fascia_bottom_mm: fat_bottom_mm + file.fascia_thickness_mm,
+            reach: stack
+                .layers
+                .iter()
+                .map(|l| match l.name.as_str() {
+                    "ligamentum_flavum" => Reach::Window,
+                    "epidural_space" | "dura_mater" | "cerebrospinal_fluid" | "spinal_cord" => {
+                        Reach::Canal
+                    }
+                    _ => Reach::Open,
+                })
+                .collect(),
             cos_tilt: file.gap_tilt_deg.to_radians().cos(),
+            sin_tilt: file.gap_tilt_deg.to_radians().sin(),
             stack_len: stack.layers.len(),
         })
     }
@@ -239,12 +284,21 @@ impl SoftTissue {
         best
     }
 
-    /// The tissue at lateral offset `x_mm` and channel depth `d_mm` under `level`.
-    fn tissue_at(&self, level: &Level, x_mm: f64, d_mm: f64) -> Tissue {
+    /// The tissue at lateral offset `x_mm`, channel depth `d_mm` and craniocaudal offset across
+    /// the channel `w_mm` under `level`.
+    fn tissue_at(&self, level: &Level, x_mm: f64, d_mm: f64, w_mm: f64) -> Tissue {
         let i = self.boundaries_mm[..self.stack_len]
             .partition_point(|top| *top <= d_mm)
             .saturating_sub(1);
-        if x_mm.abs() <= level.half_width_mm[i] {
+        let in_window = w_mm.abs() <= level.window_half_mm;
+        let reached = match self.reach[i] {
+            Reach::Open => true,
+            Reach::Window => in_window,
+            Reach::Canal => {
+                in_window || d_mm >= level.lamina_front_mm + level.lamina_slope * x_mm.abs()
+            }
+        };
+        if reached && x_mm.abs() <= level.half_width_mm[i] {
             i
         } else if d_mm < self.fascia_bottom_mm {
             self.extra(0)
@@ -271,6 +325,12 @@ impl SoftTissue {
         // Along the path, channel depth d(t) = d0 + t dd and lateral offset x(t) = x0 + t dx.
         let (d0, dd) = (-entry_mm.z / self.cos_tilt, -axis.z / self.cos_tilt);
         let (x0, dx) = (entry_mm.x, axis.x);
+        // Across the channel at this level: w(t) = w0 + t dw.
+        let (c, s) = (self.cos_tilt, self.sin_tilt);
+        let (w0, dw) = (
+            (entry_mm.y - level.y_mm) * c + entry_mm.z * s,
+            axis.y * c + axis.z * s,
+        );
         let mut cuts = [0.0f64; 2 * MAX_PATH_LAYERS + 8];
         let mut n = 0;
         let cut = |t: f64, cuts: &mut [f64], n: &mut usize| {
@@ -296,6 +356,19 @@ impl SoftTissue {
                 }
             }
         }
+        if dw.abs() > 1e-12 {
+            for h in [level.window_half_mm, -level.window_half_mm] {
+                cut((h - w0) / dw, &mut cuts, &mut n);
+            }
+        }
+        // The laminae's front, d - slope |x| = front, on either side of the midline.
+        for side in [1.0, -1.0] {
+            let rate = dd - level.lamina_slope * side * dx;
+            if rate.abs() > 1e-12 {
+                let t = (level.lamina_front_mm - d0 + level.lamina_slope * side * x0) / rate;
+                cut(t, &mut cuts, &mut n);
+            }
+        }
         let cuts = &mut cuts[..n];
         // Insertion sort: a few dozen values, no allocation.
         for i in 1..cuts.len() {
@@ -309,7 +382,10 @@ impl SoftTissue {
         for &to in cuts.iter().chain([length_mm].iter()) {
             if to - from > 1e-9 {
                 let mid = 0.5 * (from + to);
-                out.push(self.tissue_at(level, x0 + mid * dx, d0 + mid * dd), from);
+                out.push(
+                    self.tissue_at(level, x0 + mid * dx, d0 + mid * dd, w0 + mid * dw),
+                    from,
+                );
                 from = to;
             }
         }

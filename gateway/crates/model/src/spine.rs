@@ -803,8 +803,7 @@ impl Spine {
             return Err(SpineError::TooManyPieces(pieces.len()));
         }
         let grid = Grid::new(&aabbs);
-        let level_y_mm: Vec<f64> = interspaces.iter().map(|s| s.y_mm).collect();
-        let soft = SoftTissue::build(file, stack, &level_y_mm)?;
+        let soft = SoftTissue::build(file, stack, &interspaces)?;
         Ok(Self {
             pieces,
             geometry,

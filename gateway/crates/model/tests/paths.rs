@@ -35,7 +35,7 @@ fn model_with_spine(stack: &ScaledStack, seed: u64) -> Model {
         .with_spine(spine(stack))
 }
 
-/// A needle's direction tilted `medial_deg` towards the midline from the right (`x > 0`) and
+/// A needle's direction tilted `medial_deg` towards the midline from the patient's left (`x > 0`) and
 /// `cephalad_deg` towards the head, each in its own plane.
 fn direction(medial_deg: f64, cephalad_deg: f64) -> Vector3<f64> {
     Vector3::new(
@@ -46,7 +46,7 @@ fn direction(medial_deg: f64, cephalad_deg: f64) -> Vector3<f64> {
     .normalize()
 }
 
-/// The paramedian approach to L3-L4 as this anatomy allows it: 12 mm right of the midline and
+/// The paramedian approach to L3-L4 as this anatomy allows it: 12 mm left of the midline and
 /// 10 mm caudal, 8 degrees medial and 15 cephalad. (With the interspinous ligament as thick as a
 /// spinous process, 8 mm, a needle from 1 cm lateral angled 15 degrees medially crosses the midline
 /// above the flavum and goes through the ligament: the approach needs the shallower angle.)
@@ -171,4 +171,72 @@ fn the_paramedian_path_meets_fascia_and_muscle_then_the_flavum_and_no_spinous_li
         "{}",
         muscle.tissue_pressure_kpa
     );
+}
+
+#[test]
+fn over_a_lamina_the_muscle_goes_down_to_the_bone_with_no_flavum_or_space_before_it() {
+    let st = average();
+    let s = spine(&st);
+    let tilt = s.gap_tilt_deg();
+    for vertebra in 1..4 {
+        let entry = Vector3::new(8.0, s.vertebra_y_mm()[vertebra], 0.0);
+        let dir = direction(0.0, tilt);
+        let bone = s.cast_segment(&entry, &(entry + dir * 90.0)).unwrap();
+        let bone_mm = bone.fraction * 90.0;
+        let m = model_with_spine(&st, 1);
+        let mut path = PathLayers::default();
+        s.soft().cast(&entry, &dir, 120.0, &mut path);
+        let before: Vec<String> = names(&m, &path)
+            .into_iter()
+            .zip(path.layers())
+            .filter(|(_, l)| l.top_mm < bone_mm)
+            .map(|(n, _)| n)
+            .collect();
+        assert_eq!(
+            before,
+            ["skin", "fat", "thoracolumbar_fascia", "paraspinal_muscle"],
+            "L{} at {bone_mm} mm",
+            vertebra + 1
+        );
+        let mut m = model_with_spine(&st, 1);
+        let out = insert(&mut m, entry, dir, bone_mm + 3.0);
+        let contact = out
+            .iter()
+            .position(|o| o.events.has(Events::BONE_CONTACT))
+            .expect("the lamina is struck");
+        assert!(
+            !out[..=contact]
+                .iter()
+                .any(|o| o.events.has(Events::LOSS_OF_RESISTANCE))
+        );
+    }
+}
+
+#[test]
+fn a_needle_that_turns_in_the_muscle_is_cast_again_and_keeps_what_it_has_cut() {
+    let st = average();
+    let (entry, dir) = paramedian();
+    let mut m = model_with_spine(&st, 1);
+    // In 25 mm along the paramedian line, then turned 6 degrees further medially, held.
+    let out = insert(&mut m, entry, dir, 25.0);
+    let before = *m.path().unwrap();
+    let front = out.last().unwrap().front_mm;
+    let turned = direction(14.0, 15.0);
+    let tip = entry + dir * 25.0;
+    let o = m.step(&ModelInput {
+        dt_s: DT_S,
+        tip_mm: tip,
+        direction: turned,
+        velocity_mm_s: Vector3::zeros(),
+        syringe_fitted: false,
+        plunger_pressed: false,
+    });
+    let after = *m.path().unwrap();
+    assert_ne!(before, after, "the path is cast again");
+    assert!(
+        o.in_tissue && (o.front_mm - front).abs() < 1e-9,
+        "the front stays"
+    );
+    assert_eq!(m.layer_name(o.layer.unwrap()), "paraspinal_muscle");
+    assert!(o.force.axial_n.is_finite() && o.force.axial_n.abs() < 10.0);
 }
