@@ -94,7 +94,7 @@ fn trajectory(model: &Model) -> Vec<ModelInput> {
             plunger_pressed: false,
         });
     }
-    // Paramedian: 12 mm right and 10 mm caudal, turning from 3 to 14 degrees medial on the way
+    // Paramedian: 12 mm left of the midline (x is the patient's left) and 10 mm caudal, turning from 3 to 14 degrees medial on the way
     // in (a path cast again every 2 degrees), and straight out.
     let entry = Vector3::new(12.0, -10.0, 0.0);
     let depth = 55.0;

@@ -124,7 +124,7 @@ impl Rig {
     }
 
     /// The paramedian approach to the target interspace as the anatomy allows it: the entry 12 mm
-    /// right of the midline and 10 mm caudal, the needle 8 degrees medial and 15 cephalad.
+    /// left of the midline and 10 mm caudal, the needle 8 degrees medial and 15 cephalad.
     pub fn paramedian() -> (Vector3<f64>, Vector3<f64>) {
         let (medial, cephalad) = (8f64.to_radians(), 15f64.to_radians());
         (
