@@ -415,13 +415,20 @@ proptest! {
         wobble in 0.0f64..3.0,
         speed in 5.0f64..200.0,
         flexion in 0.0f64..1.0,
+        turn in -8.0f64..8.0,
     ) {
         let mut m = model_with_spine(flexion);
         let s = spine(&average(), flexion);
-        let dir = NeedleAngles { vertical_deg: vertical, horizontal_deg: horizontal }.direction();
         let entry = Vector3::new(x, y, 0.0);
+        let dir = NeedleAngles { vertical_deg: vertical, horizontal_deg: horizontal }.direction();
         let mut from = entry - dir * 3.0;
         for leg in 0..4 {
+            // Each leg turns the needle a little more (its path is cast again in soft tissue).
+            let dir = NeedleAngles {
+                vertical_deg: vertical + turn * f64::from(leg),
+                horizontal_deg: horizontal - turn * f64::from(leg),
+            }
+            .direction();
             let sideways = Vector3::new(wobble * f64::from(leg % 2) , -wobble, 0.0);
             let to = entry + dir * (25.0 + 15.0 * f64::from(leg)) + sideways;
             for (_, o) in drive(&mut m, from, to, dir, speed) {
