@@ -152,6 +152,8 @@ struct Level {
     y_mm: f64,
     /// Each stack layer's half-width, mm (infinite: the whole back).
     half_width_mm: Vec<f64>,
+    /// The distinct finite ones: where a path is cut.
+    cut_widths_mm: Vec<f64>,
     /// Half the interlaminar window's height, across the channel, mm.
     window_half_mm: f64,
     /// The laminae's front on the midline, along the channel, mm, and how much deeper it lies per
@@ -233,13 +235,22 @@ impl SoftTissue {
                         .to_radians()
                         .tan()
                 };
+                let half_width_mm: Vec<f64> = stack
+                    .layers
+                    .iter()
+                    .map(|l| half_width(&l.name, &widths))
+                    .collect();
+                let mut cut_widths_mm: Vec<f64> = half_width_mm
+                    .iter()
+                    .copied()
+                    .filter(|w| w.is_finite())
+                    .collect();
+                cut_widths_mm.sort_by(f64::total_cmp);
+                cut_widths_mm.dedup();
                 Level {
                     y_mm: gap.y_mm,
-                    half_width_mm: stack
-                        .layers
-                        .iter()
-                        .map(|l| half_width(&l.name, &widths))
-                        .collect(),
+                    half_width_mm,
+                    cut_widths_mm,
                     window_half_mm: 0.5 * gap.interlaminar_mm,
                     lamina_front_mm: lamina_mm
                         + 0.5 * (above.lamina_thickness_mm + below.lamina_thickness_mm),
@@ -349,11 +360,9 @@ impl SoftTissue {
             }
         }
         if dx.abs() > 1e-12 {
-            for &w in &level.half_width_mm {
-                if w.is_finite() {
-                    cut((w - x0) / dx, &mut cuts, &mut n);
-                    cut((-w - x0) / dx, &mut cuts, &mut n);
-                }
+            for &w in &level.cut_widths_mm {
+                cut((w - x0) / dx, &mut cuts, &mut n);
+                cut((-w - x0) / dx, &mut cuts, &mut n);
             }
         }
         if dw.abs() > 1e-12 {
