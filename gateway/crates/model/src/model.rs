@@ -732,22 +732,42 @@ impl Model {
         let profile = &paths.variants[paths.variant];
         // A knot on a layer's bottom goes where the path first meets a tissue of a later row (its
         // top: of that row or later), so that absent tissues and the order of the laws hold.
-        let knots = profile.knot_specs.iter().filter_map(|k| {
-            path.layers()
-                .iter()
-                .find(|l| {
-                    let r = row(l.tissue);
-                    if k.bottom { r > k.layer } else { r >= k.layer }
-                })
-                .map(|l| (l.top_mm, k.r_mm))
-        });
+        let knots = |shift: f64| {
+            profile.knot_specs.iter().filter_map(move |k| {
+                path.layers()
+                    .iter()
+                    .find(|l| {
+                        let r = row(l.tissue);
+                        if k.bottom { r > k.layer } else { r >= k.layer }
+                    })
+                    .map(|l| (l.top_mm + shift, k.r_mm))
+            })
+        };
+        // A turned needle keeps what it has cut; what it has not yet cut keeps its thickness: the
+        // new path's map beyond the front is moved so that the front's reference depth is where
+        // the front is (a needle walked off a lamina into the window, its tip already past the
+        // flavum's top, meets the whole flavum, not its law squeezed into what is left).
+        let shift = match front_mm {
+            None => 0.0,
+            Some(front) => {
+                let r_front = paths.map.to_reference(front);
+                front - DepthMap::depth_on(knots(0.0), paths.map.tail_slope(), r_front)
+            }
+        };
         match front_mm {
-            None => paths.map.set_knots(knots),
-            Some(front) => paths.map.set_knots_beyond(front, knots),
+            None => paths.map.set_knots(knots(0.0)),
+            Some(front) => paths.map.set_knots_beyond(front, knots(shift)),
         }
+        // The tissues not yet reached move with their laws when they move deeper (shallower,
+        // the tissue as cast names them, a little ahead of the laws).
+        let reached = front_mm.map_or(0.0, |front| front - shift);
+        let deeper = shift.max(0.0);
         self.layers.fill(
-            path.layers().iter().map(|l| (l.tissue, l.top_mm)),
-            path.end_mm(),
+            path.layers().iter().map(|l| {
+                let moved = if l.top_mm > reached { deeper } else { 0.0 };
+                (l.tissue, l.top_mm + moved)
+            }),
+            path.end_mm() + deeper,
             &self.tissue_properties,
         );
         self.false_lor_centre_mm = self.pressures.false_lor.and_then(|f| {

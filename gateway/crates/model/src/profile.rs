@@ -251,6 +251,27 @@ impl DepthMap {
         &self.knots
     }
 
+    /// `dr/dd` past the last knot.
+    pub fn tail_slope(&self) -> f64 {
+        self.tail_slope
+    }
+
+    /// The needle depth of reference depth `r_mm` on a map made of `(0, 0)`, `knots` (kept as
+    /// [`DepthMap::set_knots`] keeps them) and `tail_slope` past them, without building it.
+    pub fn depth_on(knots: impl Iterator<Item = (f64, f64)>, tail_slope: f64, r_mm: f64) -> f64 {
+        let mut last = (0.0, 0.0);
+        for (d, r) in knots {
+            if !(d > last.0 && r > last.1 && d.is_finite()) {
+                continue;
+            }
+            if r_mm < r {
+                return last.0 + (r_mm - last.1) * (d - last.0) / (r - last.1);
+            }
+            last = (d, r);
+        }
+        last.0 + (r_mm - last.1) / tail_slope
+    }
+
     /// Makes room for `extra` more knots, so that putting the map on a path allocates nothing.
     pub fn reserve(&mut self, extra: usize) {
         self.knots.reserve(extra);
