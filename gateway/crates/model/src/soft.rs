@@ -9,7 +9,9 @@
 //! widths lie the tissues the midline never meets: the thoracolumbar fascia under the fat and the
 //! paraspinal muscle (multifidus, erector spinae) beneath it, down to the bone. Craniocaudally the
 //! flavum lies in the interlaminar window only, and the canal's contents are reached through the
-//! window or beneath the laminae: over a lamina the muscle goes down to the bone. The other slabs
+//! window or beneath the laminae: over a lamina the muscle goes down to the bone. From the flavum
+//! inwards the slabs follow the laminae, deeper off the midline at their slope (a V, as the
+//! flavum's halves meet at the midline), so a needle walked off a lamina meets the flavum. The other slabs
 //! run the length of the spine: where a process is, the bone proxy stops the needle first.
 //!
 //! The slabs are parallel to the skin, and their depths are the stack's measured along the
@@ -168,6 +170,9 @@ pub struct SoftTissue {
     /// Each stack layer's top along the channel, mm, and the last one's bottom.
     boundaries_mm: Vec<f64>,
     levels: Vec<Level>,
+    /// The flavum's top on the midline, along the channel, mm: from it inwards the slabs follow
+    /// the laminae's slope.
+    window_top_mm: f64,
     /// The fat's bottom and the fascia's, along the channel, mm.
     fat_bottom_mm: f64,
     fascia_bottom_mm: f64,
@@ -263,6 +268,7 @@ impl SoftTissue {
             levels,
             fat_bottom_mm,
             fascia_bottom_mm: fat_bottom_mm + file.fascia_thickness_mm,
+            window_top_mm: lamina_mm,
             reach: stack
                 .layers
                 .iter()
@@ -285,10 +291,20 @@ impl SoftTissue {
         self.stack_len + k
     }
 
-    fn level_near(&self, y_mm: f64) -> &Level {
+    /// The level whose interlaminar window the path comes nearest to where it reaches the
+    /// flavum's depth (its widths then apply along the whole path).
+    fn level_for(&self, entry_mm: &Vector3<f64>, axis: &Vector3<f64>) -> &Level {
+        let dd = -axis.z / self.cos_tilt;
+        let t = if dd > 1e-12 {
+            (self.window_top_mm + entry_mm.z / self.cos_tilt) / dd
+        } else {
+            0.0
+        };
+        let at = entry_mm + axis * t.max(0.0);
+        let w = |l: &Level| ((at.y - l.y_mm) * self.cos_tilt + at.z * self.sin_tilt).abs();
         let mut best = &self.levels[0];
         for l in &self.levels {
-            if (l.y_mm - y_mm).abs() < (best.y_mm - y_mm).abs() {
+            if w(l) < w(best) {
                 best = l;
             }
         }
@@ -298,16 +314,21 @@ impl SoftTissue {
     /// The tissue at lateral offset `x_mm`, channel depth `d_mm` and craniocaudal offset across
     /// the channel `w_mm` under `level`.
     fn tissue_at(&self, level: &Level, x_mm: f64, d_mm: f64, w_mm: f64) -> Tissue {
+        // From the flavum inwards, the depth the slabs are laid out in is the laminae's: less
+        // by their slope off the midline (above the V, the layer just over the flavum's place).
+        let d_slab = if d_mm >= self.window_top_mm {
+            (d_mm - level.lamina_slope * x_mm.abs()).max(self.window_top_mm - 1e-9)
+        } else {
+            d_mm
+        };
         let i = self.boundaries_mm[..self.stack_len]
-            .partition_point(|top| *top <= d_mm)
+            .partition_point(|top| *top <= d_slab)
             .saturating_sub(1);
         let in_window = w_mm.abs() <= level.window_half_mm;
         let reached = match self.reach[i] {
             Reach::Open => true,
             Reach::Window => in_window,
-            Reach::Canal => {
-                in_window || d_mm >= level.lamina_front_mm + level.lamina_slope * x_mm.abs()
-            }
+            Reach::Canal => in_window || d_slab >= level.lamina_front_mm,
         };
         if reached && x_mm.abs() <= level.half_width_mm[i] {
             i
@@ -332,7 +353,7 @@ impl SoftTissue {
             end_mm: length_mm,
             ..PathLayers::default()
         };
-        let level = self.level_near(entry_mm.y);
+        let level = self.level_for(entry_mm, axis);
         // Along the path, channel depth d(t) = d0 + t dd and lateral offset x(t) = x0 + t dx.
         let (d0, dd) = (-entry_mm.z / self.cos_tilt, -axis.z / self.cos_tilt);
         let (x0, dx) = (entry_mm.x, axis.x);
@@ -342,7 +363,7 @@ impl SoftTissue {
             (entry_mm.y - level.y_mm) * c + entry_mm.z * s,
             axis.y * c + axis.z * s,
         );
-        let mut cuts = [0.0f64; 2 * MAX_PATH_LAYERS + 8];
+        let mut cuts = [0.0f64; 3 * MAX_PATH_LAYERS];
         let mut n = 0;
         let cut = |t: f64, cuts: &mut [f64], n: &mut usize| {
             if t > 0.0 && t < length_mm && *n < cuts.len() {
@@ -350,14 +371,31 @@ impl SoftTissue {
                 *n += 1;
             }
         };
+        // Where d - slope |x| = b, on either side of the midline.
+        let v_cut = |b: f64, cuts: &mut [f64], n: &mut usize| {
+            for side in [1.0, -1.0] {
+                let rate = dd - level.lamina_slope * side * dx;
+                if rate.abs() > 1e-12 {
+                    cut((b - d0 + level.lamina_slope * side * x0) / rate, cuts, n);
+                }
+            }
+        };
         if dd.abs() > 1e-12 {
             for &b in self
                 .boundaries_mm
                 .iter()
                 .chain([self.fascia_bottom_mm].iter())
+                .filter(|b| **b <= self.window_top_mm)
             {
                 cut((b - d0) / dd, &mut cuts, &mut n);
             }
+        }
+        for &b in self
+            .boundaries_mm
+            .iter()
+            .filter(|b| **b >= self.window_top_mm)
+        {
+            v_cut(b, &mut cuts, &mut n);
         }
         if dx.abs() > 1e-12 {
             for &w in &level.cut_widths_mm {
@@ -370,14 +408,7 @@ impl SoftTissue {
                 cut((h - w0) / dw, &mut cuts, &mut n);
             }
         }
-        // The laminae's front, d - slope |x| = front, on either side of the midline.
-        for side in [1.0, -1.0] {
-            let rate = dd - level.lamina_slope * side * dx;
-            if rate.abs() > 1e-12 {
-                let t = (level.lamina_front_mm - d0 + level.lamina_slope * side * x0) / rate;
-                cut(t, &mut cuts, &mut n);
-            }
-        }
+        v_cut(level.lamina_front_mm, &mut cuts, &mut n);
         let cuts = &mut cuts[..n];
         // Insertion sort: a few dozen values, no allocation.
         for i in 1..cuts.len() {

@@ -240,3 +240,56 @@ fn a_needle_that_turns_in_the_muscle_is_cast_again_and_keeps_what_it_has_cut() {
     assert_eq!(m.layer_name(o.layer.unwrap()), "paraspinal_muscle");
     assert!(o.force.axial_n.is_finite() && o.force.axial_n.abs() < 10.0);
 }
+
+#[test]
+fn a_needle_walked_off_a_lamina_into_the_window_meets_the_whole_flavum() {
+    let st = average();
+    let s = spine(&st);
+    let tilt = s.gap_tilt_deg();
+    // Onto L3's lamina 8 mm off the midline, pressed 2 mm into it.
+    let entry = Vector3::new(8.0, s.vertebra_y_mm()[2], 0.0);
+    let mut cephalad = tilt;
+    let dir = direction(0.0, cephalad);
+    let bone_mm = s
+        .cast_segment(&entry, &(entry + dir * 90.0))
+        .unwrap()
+        .fraction
+        * 90.0;
+    let mut m = model_with_spine(&st, 1);
+    let mut out = insert(&mut m, entry, dir, bone_mm + 2.0);
+    assert!(out.last().unwrap().bone_piece.is_some(), "on the lamina");
+    // Turned caudally a quarter of a degree at a time about the entry, the tip pressed on, until
+    // it slips off into the L3-L4 window; then in 10 mm more.
+    let mut along = bone_mm + 2.0;
+    let mut off = None;
+    for i in 0..4000 {
+        if off.is_none() {
+            cephalad -= 0.01;
+        } else {
+            along += 0.01;
+        }
+        let dir = direction(0.0, cephalad);
+        let o = m.step(&ModelInput {
+            dt_s: DT_S,
+            tip_mm: entry + dir * along,
+            direction: dir,
+            velocity_mm_s: dir * 10.0,
+            syringe_fitted: false,
+            plunger_pressed: false,
+        });
+        if off.is_none() && o.bone_piece.is_none() {
+            off = Some(i);
+        }
+        out.push(o);
+        if off.is_some_and(|k| i > k + 1000) {
+            break;
+        }
+    }
+    let k = off.expect("the needle slips off the lamina") + 1;
+    let after = &out[out.len() - 1000..];
+    let names = met(&m, after);
+    assert!(names.iter().any(|n| n == "ligamentum_flavum"), "{names:?}");
+    let peak = after.iter().map(|o| o.force.axial_n).fold(0.0, f64::max);
+    assert!(peak > 8.0, "the flavum resists as a flavum: {peak} N");
+    assert!(k < out.len());
+}
