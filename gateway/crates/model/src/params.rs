@@ -1082,6 +1082,20 @@ mod tests {
         assert_eq!(old.spine_for(&stack, 0.5).unwrap(), None);
         let e = Params::from_files(&p.files[..6]).unwrap_err();
         assert!(e.problem.starts_with("6 files where 8 are needed"), "{e}");
+        // A recording from the spine's first version, before the soft tissue off the midline, is
+        // refused with the field it lacks (its paths would not be the ones it recorded).
+        let mut first = p.files.clone();
+        first[7].1 = first[7]
+            .1
+            .lines()
+            .filter(|l| {
+                !l.starts_with("supraspinous_width_mm =") && !l.starts_with("fascia_thickness_mm =")
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let e = Params::from_files(&first).unwrap_err();
+        assert_eq!(e.file, "assets/anatomy/lumbar-spine.toml");
+        assert!(e.to_string().contains("supraspinous_width_mm"), "{e}");
     }
 
     #[test]
