@@ -376,7 +376,11 @@ impl SoftTissue {
             for side in [1.0, -1.0] {
                 let rate = dd - level.lamina_slope * side * dx;
                 if rate.abs() > 1e-12 {
-                    cut((b - d0 + level.lamina_slope * side * x0) / rate, cuts, n);
+                    // A crossing on the side the path is not on at that point is none.
+                    let t = (b - d0 + level.lamina_slope * side * x0) / rate;
+                    if (x0 + t * dx) * side >= 0.0 {
+                        cut(t, cuts, n);
+                    }
                 }
             }
         };
@@ -410,14 +414,7 @@ impl SoftTissue {
         }
         v_cut(level.lamina_front_mm, &mut cuts, &mut n);
         let cuts = &mut cuts[..n];
-        // Insertion sort: a few dozen values, no allocation.
-        for i in 1..cuts.len() {
-            let mut j = i;
-            while j > 0 && cuts[j - 1] > cuts[j] {
-                cuts.swap(j - 1, j);
-                j -= 1;
-            }
-        }
+        cuts.sort_unstable_by(f64::total_cmp); // in place: no allocation
         let mut from = 0.0;
         for &to in cuts.iter().chain([length_mm].iter()) {
             if to - from > 1e-9 {
