@@ -2,7 +2,7 @@
 // downloaded browser), and a tuohy server of our own when a test needs one.
 import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
-import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
+import { mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
 import { createServer } from "node:net";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
@@ -37,7 +37,10 @@ export async function startServer({ bin, config, webDir, instructors = [], remot
   writeFileSync(join(dir, "tuohy.toml"), cfg);
   for (const i of instructors) {
     const r = spawnSync(bin, ["instructor", "add", i.name, ...i.cohorts.flatMap((c) => ["--cohort", c]), "--data", dir], { input: `${i.password}\n`, encoding: "utf8" });
-    if (r.status !== 0) throw new Error(`tuohy instructor add ${i.name}: ${r.stderr}`);
+    if (r.status !== 0) {
+      rmSync(dir, { recursive: true, force: true });
+      throw new Error(`tuohy instructor add ${i.name}: ${r.stderr}`);
+    }
   }
   const args = ["serve", "--device", "sim", "--listen", `127.0.0.1:${port}`, "--data", dir, "--config", join(dir, "tuohy.toml")];
   let remoteUrl = null;
@@ -55,16 +58,25 @@ export async function startServer({ bin, config, webDir, instructors = [], remot
   child.stderr.on("data", (d) => (log += d));
   const url = `http://127.0.0.1:${port}`;
   for (let i = 0; i < 100; i++) {
-    if (child.exitCode !== null) throw new Error(`tuohy serve exited: ${log}`);
+    if (child.exitCode !== null) {
+      rmSync(dir, { recursive: true, force: true });
+      throw new Error(`tuohy serve exited: ${log}`);
+    }
     try {
-      if ((await fetch(`${url}/api/health`)).ok) return { url, remoteUrl, child, dir, stop: () => stop(child), log: () => log };
+      if ((await fetch(`${url}/api/health`)).ok) return { url, remoteUrl, child, dir, stop: () => stopAndRemove(child, dir), log: () => log };
     } catch {
       /* not up yet */
     }
     await new Promise((r) => setTimeout(r, 100));
   }
-  stop(child);
+  await stopAndRemove(child, dir);
   throw new Error(`tuohy serve did not answer on ${url}: ${log}`);
+}
+
+/** Stops the server, then removes its data folder (its database and recordings are the test's). */
+async function stopAndRemove(child, dir) {
+  await stop(child);
+  rmSync(dir, { recursive: true, force: true });
 }
 
 function stop(child) {
