@@ -1,8 +1,9 @@
 //! The lumbar anatomy the scene and the cross-section draw, in the patient frame (x to the
 //! patient's left, y towards the head, z out of the back; skin at the insertion site is z = 0;
 //! millimetres). The session's `anatomy` from the server (interspaces, spinous processes, the
-//! tutorial's markers, the gap's tilt) replaces the constants below through `spineGeometry`; the
-//! constants are the fallback before a session. Pure data and arithmetic: no DOM, no three.js.
+//! tutorial's markers, the gap's tilt, the back's raise over the processes and the iliac crests)
+//! replaces the constants below through `spineGeometry`; the constants are the fallback before a
+//! session. Pure data and arithmetic: no DOM, no three.js.
 
 import type { BonePiece } from "./bones";
 import type { Anatomy, LayerMsg, PatientView } from "./net/protocol";
@@ -206,6 +207,87 @@ export interface SpineGeometry {
    * the procedural spine from `processes` and the layers is drawn then.
    */
   bones: BonePiece[];
+  /**
+   * The back's surface as palpation feels it (`backHeightMm`); null before a session (a flat
+   * back at z = 0).
+   */
+  back: BackSurface | null;
+}
+
+/**
+ * What the back's surface is made of: a Gaussian bump over each spinous process and one over
+ * each iliac crest's top, as the gateway's palpation has them (the session's `anatomy`).
+ */
+export interface BackSurface {
+  /** The processes' centres along y, mm. */
+  process_y_mm: number[];
+  /** How far the processes raise the skin, mm. */
+  bump_height_mm: number;
+  /** The bumps' spread along y and x (Gaussian sigmas), mm. */
+  bump_sigma_mm: [number, number];
+  /** Where Tuffier's line (the crests' tops) crosses the midline, y, mm. */
+  tuffier_y_mm: number;
+  /** The crests' tops, x either side, mm. */
+  crest_x_mm: number;
+  /** How far the crests raise the skin, mm; 0: no crests (a recording made before them). */
+  crest_height_mm: number;
+}
+
+/**
+ * The crests' spread across (x) and along (y) the back, Gaussian sigmas, mm: the gateway's
+ * `CREST_SIGMA_MM` (gateway/crates/trainer/src/anatomy.rs), which the anatomy does not carry.
+ * Change both together, or what is drawn is not what the finger feels.
+ */
+export const CREST_SIGMA_MM: readonly [number, number] = [18, 14];
+
+/** The processes' and the crests' raise of the skin at (x, y), before the offset, mm. */
+function raiseMm(b: BackSurface, x: number, y: number): number {
+  let z = 0;
+  if (b.bump_height_mm > 0) {
+    const [sy, sx] = b.bump_sigma_mm;
+    const ex = Math.exp(-(x * x) / (2 * sx * sx));
+    for (const py of b.process_y_mm) {
+      const dy = y - py;
+      z += b.bump_height_mm * ex * Math.exp(-(dy * dy) / (2 * sy * sy));
+    }
+  }
+  if (b.crest_height_mm > 0) {
+    const [cx, cy] = CREST_SIGMA_MM;
+    const dy = y - b.tuffier_y_mm;
+    for (const side of [1, -1]) {
+      const dx = x - side * b.crest_x_mm;
+      z += b.crest_height_mm * Math.exp(-(dx * dx) / (2 * cx * cx) - (dy * dy) / (2 * cy * cy));
+    }
+  }
+  return z;
+}
+
+/**
+ * The back's surface height at (x, y), mm: 0 at the frame's origin (the L3-L4 interspace's
+ * centre), raised over the spinous processes and the iliac crests. The gateway's
+ * `Anatomy::surface_z_mm`, the surface the palpation tool pushes back from, term for term, so
+ * that what the finger feels is what is drawn; 0 everywhere without a surface.
+ */
+export function backHeightMm(b: BackSurface | null, x: number, y: number): number {
+  return b ? raiseMm(b, x, y) - raiseMm(b, 0, 0) : 0;
+}
+
+/**
+ * The back's surface of a session's anatomy. A recording made before the crests has none of
+ * their fields (no crests then); a field that is not a number, or a spread that is not
+ * positive, raises nothing rather than drawing NaNs.
+ */
+export function backSurface(a: Anatomy): BackSurface {
+  const num = (v: unknown) => (typeof v === "number" && Number.isFinite(v) ? v : 0);
+  const sigma: [number, number] = [num(a.bump_sigma_mm?.[0]), num(a.bump_sigma_mm?.[1])];
+  return {
+    process_y_mm: a.spinous_processes.map((p) => p.y_mm),
+    bump_height_mm: sigma[0] > 0 && sigma[1] > 0 ? num(a.bump_height_mm) : 0,
+    bump_sigma_mm: sigma,
+    tuffier_y_mm: num(a.tuffier_y_mm),
+    crest_x_mm: num(a.crest_x_mm),
+    crest_height_mm: num(a.crest_height_mm),
+  };
 }
 
 /** The vertebrae the tutorial marks (tinted, labelled): L3 and L4. */
@@ -225,6 +307,7 @@ export function spineGeometry(a: Anatomy | null): SpineGeometry {
       slope: SPINOUS_SLOPE,
       markers: MARKED.map((v) => ({ vertebra: v, position_mm: [0, vertebraY(v), 0] as [number, number, number] })),
       bones: [],
+      back: null,
     };
   }
   const marked = new Set(a.markers.map((m) => m.vertebra));
@@ -247,6 +330,7 @@ export function spineGeometry(a: Anatomy | null): SpineGeometry {
     markers: a.markers.map((m) => ({ vertebra: m.vertebra, position_mm: m.position_mm })),
     // A recording made before the spine has no `bones` at all.
     bones: a.bones ?? [],
+    back: backSurface(a),
   };
 }
 

@@ -98,6 +98,16 @@ describe("decoding bad frames", () => {
     expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's capsule needs a_mm, b_mm and a positive radius_mm" });
   });
 
+  it("takes the iliac crests, and an anatomy without them (a recording from before the crests)", () => {
+    const sn = JSON.parse(read("server-snapshot.json"));
+    for (const k of ["tuffier_y_mm", "crest_x_mm", "crest_height_mm"]) delete sn.anatomy[k];
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: true, known: true });
+    Object.assign(sn.anatomy, { tuffier_y_mm: -40.3, crest_x_mm: 60, crest_height_mm: 8.4 });
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: true, known: true });
+    sn.anatomy.crest_height_mm = "tall";
+    expect(decodeServer(JSON.stringify(sn))).toMatchObject({ ok: false, error: "snapshot: anatomy's crest_height_mm is not a number" });
+  });
+
   it("accepts a newer server's extra fields", () => {
     const w = JSON.parse(read("server-welcome.json"));
     w.trainer = { version: 1 };

@@ -121,6 +121,8 @@ function checkAnatomy(a: unknown): asserts a is Anatomy {
   }
   for (const i of o.interspaces as unknown[]) need(isObj(i) && typeof i.name === "string" && isNum(i.y_mm), "anatomy's interspace needs name and y_mm");
   for (const m of o.markers as unknown[]) need(isObj(m) && typeof m.vertebra === "string" && isVec3(m.position_mm), "anatomy's marker needs vertebra and position_mm");
+  // The crests: absent in a recording made before them (then none are drawn).
+  for (const k of ["tuffier_y_mm", "crest_x_mm", "crest_height_mm"]) need(o[k] === undefined || isNum(o[k]), `anatomy's ${k} is not a number`);
   // Absent in a recording made before the model had a spine (then the procedural one is drawn).
   need(o.bones === undefined || Array.isArray(o.bones), "anatomy.bones is not a list");
   for (const b of (o.bones ?? []) as unknown[]) {
