@@ -297,6 +297,8 @@ describe("the web trainer", () => {
     // Before a session there is no bone from the model: the procedural spine stands in.
     const before = await until(() => p.evaluate(() => window.__tuohyScene.built), 5000, "the scene's first build");
     assert.deepEqual(before, { source: "procedural", pieces: 0, meshes: 3, labels: ["L1", "L2", "L3", "L4", "L5"] });
+    // Nor a back from a session's anatomy: the back is flat, no crests.
+    assert.deepEqual(await p.evaluate(() => window.__tuohyScene.back), { crests: false, crest_raise_mm: 0 });
     await p.fill("#trainee", "e2e-spine");
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
@@ -307,6 +309,10 @@ describe("the web trainer", () => {
     assert.equal(built.pieces, 5 * 8 + 5 * 2 + 2, JSON.stringify(built));
     assert.equal(built.meshes, 3);
     assert.deepEqual(built.labels, ["L1", "L2", "L3", "L4", "L5"]);
+    // The back is raised over the iliac crests as palpation feels them: near a crest's top the
+    // skin stands several millimetres out (10 mm over the scale factor: about 8 for this patient).
+    const back = await until(() => p.evaluate(() => (window.__tuohyScene.back?.crests ? window.__tuohyScene.back : null)), 5000, "the back built with the crests");
+    assert.ok(back.crest_raise_mm > 4, `the skin near a crest's top is raised ${back.crest_raise_mm} mm`);
 
     // The overlays: four long toasts (the most the page keeps) and the alarm shown at once.
     await p.evaluate(() => {

@@ -1,7 +1,9 @@
 import { readFileSync } from "node:fs";
 import { join } from "node:path";
 import { describe, expect, it } from "vitest";
-import { anglesOf, directionOf, interspaceBelowY, layerAt, layerSpans, torsoShape, vertebraY } from "../src/anatomy";
+import { anglesOf, backHeightMm, directionOf, interspaceBelowY, layerAt, layerSpans, spineGeometry, torsoShape, vertebraY } from "../src/anatomy";
+import type { Anatomy } from "../src/net/protocol";
+import { torsoGeometry, type BackBuilt } from "../src/scene/patient";
 import type { PatientView } from "../src/net/protocol";
 import { dimpleMm } from "../src/scene/dimple";
 import { spineDepths } from "../src/scene/spine";
@@ -96,5 +98,75 @@ describe("the skin dimple (eqs. 22-23)", () => {
     expect(dimpleMm(2, 0, 0.8, 4)).toBe(2);
     expect(dimpleMm(0, 0, 0.8, 4)).toBe(0);
     expect(dimpleMm(-1, 0, 0.8, 4)).toBe(0);
+  });
+});
+
+/** The example session's anatomy (the average patient's; made before the crests: none of their fields). */
+function exampleAnatomy(): Anatomy {
+  return JSON.parse(readFileSync(join(__dirname, "../../shared-schema/examples/server-session.json"), "utf8")).anatomy;
+}
+
+describe("the back's surface", () => {
+  // The gateway's palpation surface (gateway/crates/trainer/src/anatomy.rs, `bumps_and_slopes`
+  // and `surface_z_mm`), worked by hand for the example's anatomy: bump height 3.3672 mm, sigmas
+  // 7.3333 (y) and 6 (x), processes at y = 90, 54, 18, -18, -54; with crests, Tuffier's line at
+  // y = -40.3, the tops at x = +-60, 10 / 1.18794 = 8.4179 mm high, sigmas 18 (x) and 14 (y):
+  //   raise(x, y) = sum_p 3.3672 e^(-x^2/72) e^(-(y-p)^2/107.56)
+  //               + sum_(+-) 8.4179 e^(-(x-+60)^2/648 - (y+40.3)^2/392)
+  //   z(x, y) = raise(x, y) - raise(0, 0)
+  // raise(0, 0) = 2 * 3.3672 (e^(-3.0124) + e^(-27.11)) + 2 * 8.4179 e^(-5.5556 - 4.1431) = 0.331152 + 0.001033.
+  const withCrests = (): Anatomy => ({ ...exampleAnatomy(), tuffier_y_mm: -40.3, crest_x_mm: 60, crest_height_mm: 10 / 1.187942824188499 });
+
+  it("is the gateway's surface: the processes' bumps and the crests, 0 at the origin", () => {
+    const back = spineGeometry(withCrests()).back;
+    const at = (x: number, y: number) => backHeightMm(back, x, y);
+    expect(at(0, 0)).toBe(0);
+    // A crest's top: 8.4179 (1 + e^(-22.2)) + the processes' tails (e^(-50) and less) - 0.332185.
+    expect(at(60, -40.3)).toBeCloseTo(8.085728544, 8);
+    expect(at(-60, -40.3)).toBeCloseTo(8.085728544, 8);
+    // One sigma medial of it (x = 42) and one cephalad (y = -26.3): 8.4179 e^(-1/2) - 0.332185.
+    expect(at(42, -40.3)).toBeCloseTo(4.773538546, 8);
+    expect(at(60, -26.3)).toBeCloseTo(4.773537651, 8);
+    // Between the crest and the spine: 8.4179 e^(-900/648 - 388.09/392) - 0.332185 + a process's tail.
+    expect(at(30, -60)).toBeCloseTo(0.447764617, 8);
+    // Over L3's and L4's processes (L4's is nearer the crests: 8.4179 e^(-5.5556 - 1.2158) each side).
+    expect(at(0, 18)).toBeCloseTo(3.035030951, 8);
+    expect(at(0, -18)).toBeCloseTo(3.053323646, 8);
+  });
+
+  it("has no crests for a recording made before them, and is then the gateway's marker height", () => {
+    const a = exampleAnatomy();
+    expect(a.crest_height_mm).toBeUndefined();
+    const back = spineGeometry(a).back;
+    expect(back?.crest_height_mm).toBe(0);
+    // The gateway put L3's marker on its surface: z(0, 18) as it computed it.
+    const m = a.markers.find((m) => m.vertebra === "L3")!.position_mm;
+    expect(backHeightMm(back, m[0], m[1])).toBeCloseTo(m[2], 12);
+    expect(backHeightMm(back, 60, -40.3)).toBeCloseTo(-0.331151851, 8);
+    // Before a session the back is flat.
+    expect(spineGeometry(null).back).toBeNull();
+    expect(backHeightMm(null, 60, -40.3)).toBe(0);
+  });
+
+  it("raises the torso's back by it, not the flanks or the front", () => {
+    const back = spineGeometry(withCrests()).back;
+    const flat = torsoGeometry(average, 70, 60).getAttribute("position");
+    const g = torsoGeometry(average, 70, 60, back);
+    const raised = g.getAttribute("position");
+    let front = 0;
+    for (let i = 0; i < flat.count; i++) {
+      const [x, y, dz] = [flat.getX(i), flat.getY(i), raised.getZ(i) - flat.getZ(i)];
+      expect(raised.getX(i)).toBe(x);
+      if (flat.getZ(i) < -40) {
+        front++;
+        expect(dz).toBe(0);
+      } else if (flat.getZ(i) > -20) expect(dz).toBeCloseTo(backHeightMm(back, x, y), 4);
+    }
+    expect(front).toBeGreaterThan(1000);
+    // A vertex lies within 10 mm of each crest's top, raised nearly all of the crest's height.
+    const built = g.userData.back as BackBuilt;
+    expect(built.crests).toBe(true);
+    expect(built.crest_raise_mm).toBeGreaterThan(0.9 * 8.0857);
+    expect((torsoGeometry(average, 70, 60, spineGeometry(exampleAnatomy()).back).userData.back as BackBuilt).crests).toBe(false);
   });
 });

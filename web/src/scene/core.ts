@@ -16,14 +16,14 @@ import {
   Scene,
   WebGLRenderer,
 } from "three";
-import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
+import { backHeightMm, DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { Frame, SceneLayer } from "./layer";
 import { MarksLayer } from "./marks";
 import type { SceneCommand } from "./messages";
 import { NeedleLayer } from "./needle";
 import { PathLayer } from "./path";
-import { PatientLayer } from "./patient";
+import { PatientLayer, type BackBuilt } from "./patient";
 import { patientFrame, postureEuler, presetPose, type CameraPreset, type Posture } from "./pose";
 import { SpineLayer, type SpineBuilt } from "./spine";
 import { TissueLayer } from "./tissue";
@@ -47,6 +47,7 @@ export class SceneCore {
   private readonly layers: SceneLayer[];
   private readonly trail: TrailLayer;
   private readonly spine: SpineLayer;
+  private readonly patient: PatientLayer;
   private readonly clip: Plane[] = [];
   private readonly site: Mesh<RingGeometry, MeshBasicMaterial>;
   private postureName: Posture = "sitting";
@@ -72,8 +73,9 @@ export class SceneCore {
 
     this.trail = new TrailLayer();
     this.spine = new SpineLayer(this.clip);
+    this.patient = new PatientLayer(this.clip, software);
     this.layers = [
-      new PatientLayer(this.clip, software),
+      this.patient,
       this.spine,
       new TissueLayer(this.clip),
       new NeedleLayer(),
@@ -105,13 +107,18 @@ export class SceneCore {
 
   rebuild(patient: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry = DEFAULT_SPINE): void {
     for (const l of this.layers) l.rebuild?.(patient, spans, spine);
-    this.site.position.set(0, spine.target_y_mm, 0.3);
+    this.site.position.set(0, spine.target_y_mm, backHeightMm(spine.back, 0, spine.target_y_mm) + 0.3);
     this.trail.clear();
   }
 
   /** What the spine was last built of (the browser tests read it through the view). */
   get spineBuilt(): SpineBuilt {
     return this.spine.built;
+  }
+
+  /** What the back's surface was last built with (likewise). */
+  get backBuilt(): BackBuilt {
+    return this.patient.built;
   }
 
   /** Compiles the scene's shaders ahead of the first draw (without blocking, where it can). */

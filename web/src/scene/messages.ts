@@ -4,6 +4,7 @@ import type { LayerSpan, SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { CameraPose } from "./core";
 import type { Frame, PathDraw } from "./layer";
+import type { BackBuilt } from "./patient";
 import type { SpineBuilt } from "./spine";
 import type { CameraPreset, Posture } from "./pose";
 
@@ -25,6 +26,6 @@ export type FromWorker =
   | { kind: "ready" }
   | { kind: "drawn"; seq: number; ms: number; animating: boolean }
   | { kind: "compiled" }
-  /** After a rebuild: what the spine is made of. */
-  | { kind: "built"; spine: SpineBuilt }
+  /** After a rebuild: what the spine is made of, and the back's surface. */
+  | { kind: "built"; spine: SpineBuilt; back: BackBuilt }
   | { kind: "error"; message: string };

@@ -14,7 +14,7 @@ import {
   CylinderGeometry,
   type Plane,
 } from "three";
-import { layerStyle, torsoShape, type LayerSpan } from "../anatomy";
+import { backHeightMm, layerStyle, torsoShape, type BackSurface, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import { dimpleUniforms, injectDimple, type DimpleUniforms } from "./dimple";
 import type { Frame, SceneLayer } from "./layer";
@@ -22,14 +22,20 @@ import type { Frame, SceneLayer } from "./layer";
 /** t in [-1, 1] to [-1, 1], dense near 0: fine vertices where the needle meets the skin. */
 const warp = (t: number, a: number) => a * t + (1 - a) * t * t * t;
 
-/** The torso's surface: a stack of superellipse rings along y whose backs lie in the plane z = 0. */
-export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120): BufferGeometry {
+/**
+ * The torso's surface: a stack of superellipse rings along y whose backs lie in the plane z = 0,
+ * raised where `back` says (the spinous processes and the iliac crests, `backHeightMm`: the
+ * height palpation feels, added to each vertex of the back, `backWeight`).
+ */
+export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120, back: BackSurface | null = null): BufferGeometry {
   const shape = p ? torsoShape(p) : { halfWidth_mm: 160, halfDepth_mm: 110, length_mm: 610 };
   const yBottom = -0.38 * shape.length_mm;
   const yTop = 0.62 * shape.length_mm;
   const pos = new Float32Array((nu + 1) * (nv + 1) * 3);
   const idx: number[] = [];
   const n = 2.6; // superellipse exponent: a flatter back and flanks than an ellipse
+  const crests = !!back && back.crest_height_mm > 0;
+  let crestRaise = 0;
   let k = 0;
   for (let j = 0; j <= nv; j++) {
     // y dense around the insertion site (y = 0).
@@ -48,9 +54,11 @@ export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120): Buffer
       const c = Math.cos(th);
       const x = w * Math.sign(s) * Math.abs(s) ** (2 / n);
       const z = -d + d * Math.sign(c) * Math.abs(c) ** (2 / n);
+      const raise = backWeight(z) * backHeightMm(back, x, y);
+      if (crests && Math.hypot(Math.abs(x) - back.crest_x_mm, y - back.tuffier_y_mm) < CREST_NEAR_MM) crestRaise = Math.max(crestRaise, raise);
       pos[k++] = x;
       pos[k++] = y;
-      pos[k++] = z;
+      pos[k++] = z + raise;
     }
   }
   for (let j = 0; j < nv; j++) {
@@ -64,7 +72,31 @@ export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120): Buffer
   g.setAttribute("position", new BufferAttribute(pos, 3));
   g.setIndex(idx);
   g.computeVertexNormals();
+  const built: BackBuilt = { crests, crest_raise_mm: crestRaise };
+  g.userData.back = built;
   return g;
+}
+
+/**
+ * How much of the back's raise a vertex of the unraised torso at `z` takes: all of it within
+ * 20 mm of the back's plane, none from 40 mm in (the flanks and the front), smoothly between, so
+ * that the torso stays closed and smooth (the raise is `surface_z_mm`, which is not 0 away from
+ * the bumps: minus their height at the origin, a few tenths of a millimetre).
+ */
+export function backWeight(z: number): number {
+  const t = Math.min(1, Math.max(0, (z + 40) / 20));
+  return t * t * (3 - 2 * t);
+}
+
+/** How near a crest's top a vertex counts in `BackBuilt.crest_raise_mm`, mm. */
+const CREST_NEAR_MM = 10;
+
+/** What the torso's back was built with, for the browser tests (through the view's `back`). */
+export interface BackBuilt {
+  /** Whether it was given the iliac crests. */
+  crests: boolean;
+  /** The most a vertex within 10 mm of a crest's top was raised, mm (0 without crests). */
+  crest_raise_mm: number;
 }
 
 export class PatientLayer implements SceneLayer {
@@ -108,9 +140,14 @@ export class PatientLayer implements SceneLayer {
     this.head.position.set(0, top + 150, -shape.halfDepth_mm * 1.15);
   }
 
-  rebuild(p: PatientView | null, _spans: readonly LayerSpan[]): void {
+  /** What the back was last built with. */
+  get built(): BackBuilt {
+    return { ...(this.torso.geometry.userData.back as BackBuilt) };
+  }
+
+  rebuild(p: PatientView | null, _spans: readonly LayerSpan[], spine: SpineGeometry): void {
     this.torso.geometry.dispose();
-    this.torso.geometry = torsoGeometry(p, ...this.res);
+    this.torso.geometry = torsoGeometry(p, ...this.res, spine.back);
     this.place(p);
   }
 

@@ -9,6 +9,7 @@ import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import { ObservedSize } from "../hud/size";
 import type { PatientView } from "../net/protocol";
 import { SceneCore, type CameraPose } from "./core";
+import type { BackBuilt } from "./patient";
 import type { SpineBuilt } from "./spine";
 import type { Frame, PathDraw } from "./layer";
 import type { FromWorker, SceneCommand, ToWorker } from "./messages";
@@ -26,8 +27,8 @@ export interface ViewOptions {
   onDraw?: (ms: number) => void;
   /** The renderer failed after it started (the worker's WebGL, say). */
   onError?: (message: string) => void;
-  /** The scene was rebuilt: what its spine is made of. */
-  onBuilt?: (spine: SpineBuilt) => void;
+  /** The scene was rebuilt: what its spine is made of, and its back. */
+  onBuilt?: (spine: SpineBuilt, back: BackBuilt) => void;
 }
 
 /** Where the drawing happens. */
@@ -56,6 +57,8 @@ export class SceneView {
   drawn = 0;
   /** What the spine was last built of (null before the renderer says): for the browser tests. */
   built: SpineBuilt | null = null;
+  /** What the back's surface was last built with (null likewise): for the browser tests. */
+  back: BackBuilt | null = null;
   /** Draws asked for, and those finished: `whenDrawn` waits for the one asked for last. */
   private asked = 0;
   private finished = 0;
@@ -72,9 +75,10 @@ export class SceneView {
         options.onDraw?.(ms);
       },
       onError: options.onError,
-      onBuilt: (spine) => {
+      onBuilt: (spine, back) => {
         this.built = spine;
-        options.onBuilt?.(spine);
+        this.back = back;
+        options.onBuilt?.(spine, back);
       },
     };
     const pixelRatio = this.software ? 0.5 : Math.min(2, window.devicePixelRatio || 1);
@@ -197,7 +201,7 @@ class PageRenderer implements Renderer {
   send(m: SceneCommand | { kind: "dispose" }): void {
     if (m.kind !== "dispose") {
       this.core?.apply(m);
-      if (m.kind === "rebuild" && this.core) this.options.onBuilt?.(this.core.spineBuilt);
+      if (m.kind === "rebuild" && this.core) this.options.onBuilt?.(this.core.spineBuilt, this.core.backBuilt);
     } else {
       this.core?.dispose();
       this.core = null;
@@ -258,7 +262,7 @@ class WorkerRenderer implements Renderer {
           this.post(next);
         }
       } else if (m.kind === "built") {
-        options.onBuilt?.(m.spine);
+        options.onBuilt?.(m.spine, m.back);
       } else if (m.kind === "compiled") {
         for (const f of this.compiled.splice(0)) f();
       } else if (m.kind === "error") {

@@ -42,7 +42,7 @@ self.onmessage = (e: MessageEvent<ToWorker>) => {
       case "rebuild":
         if (!core) return;
         core.apply(m);
-        post({ kind: "built", spine: core.spineBuilt });
+        post({ kind: "built", spine: core.spineBuilt, back: core.backBuilt });
         return;
       case "draw": {
         if (!core) return;
