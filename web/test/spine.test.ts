@@ -1,7 +1,8 @@
 import { describe, expect, it } from "vitest";
-import { Vector3 } from "three";
-import type { BonePiece } from "../src/bones";
-import { discBoxes, pieceGeometry } from "../src/scene/spine";
+import { CapsuleGeometry, Matrix4, Quaternion, Vector3, type BufferGeometry } from "three";
+import { RoundedBoxGeometry } from "three/examples/jsm/geometries/RoundedBoxGeometry.js";
+import type { BonePiece, BoneShape } from "../src/bones";
+import { boxRoundMm, discBoxes, pieceGeometry, piecesGeometry } from "../src/scene/spine";
 
 const box = (centre: [number, number, number], axes: BonePiece["shape"] & { kind: "box" } extends { axes: infer A } ? A : never, half: [number, number, number]) =>
   ({ kind: "box", centre_mm: centre, axes, half_extents_mm: half }) as const;
@@ -56,6 +57,36 @@ describe("the bone pieces' geometry", () => {
     expect(g.boundingBox!.min.toArray()).toEqual([16, 1, -54].map((v) => expect.closeTo(v, 5)));
     expect(g.boundingBox!.max.toArray()).toEqual([44, 9, -46].map((v) => expect.closeTo(v, 5)));
     g.dispose();
+  });
+
+  it("is three's rounded box and capsule, vertex for vertex, without a geometry per piece", () => {
+    /** Each vertex (position and normal, rounded to 1e-4) of a geometry, as a sorted list. */
+    const vertices = (g: BufferGeometry) => {
+      const p = g.getAttribute("position");
+      const n = g.getAttribute("normal");
+      const key = (a: typeof p, i: number) => [a.getX(i), a.getY(i), a.getZ(i)].map((v) => (Math.round(v * 1e4) / 1e4 + 0).toFixed(4)).join(",");
+      return [...new Set(Array.from({ length: p.count }, (_, i) => `${key(p, i)}|${key(n, i)}`))].sort();
+    };
+    const c = Math.cos(0.3);
+    const s = Math.sin(0.3);
+    const axes: [[number, number, number], [number, number, number], [number, number, number]] = [[c, s, 0], [-s, c, 0], [0, 0, 1]];
+    const shape = box([3, -20, -40], axes, [6, 10, 2.5]);
+    const ours = pieceGeometry(shape);
+    const theirs = new RoundedBoxGeometry(12, 20, 5, 2, boxRoundMm(shape.half_extents_mm));
+    theirs.applyMatrix4(new Matrix4().makeBasis(...(axes.map((a) => new Vector3(...a)) as [Vector3, Vector3, Vector3])).setPosition(3, -20, -40));
+    expect(vertices(ours)).toEqual(vertices(theirs));
+    // Indexed: a quarter of RoundedBoxGeometry's vertices, the same triangles.
+    expect(ours.getAttribute("position").count * 4).toBeLessThanOrEqual(theirs.getAttribute("position").count);
+    expect(ours.index!.count).toBe(theirs.getAttribute("position").count);
+    const cap: BoneShape = { kind: "capsule", a_mm: [20, 5, -50], b_mm: [30, 12, -45], radius_mm: 4 };
+    const axis = new Vector3(10, 7, 5);
+    const three = new CapsuleGeometry(4, axis.length(), 4, 16);
+    three.applyMatrix4(new Matrix4().compose(new Vector3(25, 8.5, -47.5), new Quaternion().setFromUnitVectors(new Vector3(0, 1, 0), axis.normalize()), new Vector3(1, 1, 1)));
+    expect(vertices(pieceGeometry(cap))).toEqual(vertices(three));
+    // Several pieces: one geometry, each piece's vertices where its own would be.
+    const both = piecesGeometry([shape, cap]);
+    expect(both.getAttribute("position").count).toBe(ours.getAttribute("position").count + pieceGeometry(cap).getAttribute("position").count);
+    expect(Math.max(...both.index!.array)).toBe(both.getAttribute("position").count - 1);
   });
 
   it("puts a disc in each gap between the bodies, the sacrum's body the last", () => {

@@ -8,6 +8,7 @@
 //! labelled for the tutorial either way; one merged mesh per material.
 
 import {
+  BufferAttribute,
   BoxGeometry,
   CanvasTexture,
   CapsuleGeometry,
@@ -21,12 +22,11 @@ import {
   SRGBColorSpace,
   Sprite,
   SpriteMaterial,
-  type BufferGeometry,
+  BufferGeometry,
   Vector3,
   type Material,
   type Plane,
 } from "three";
-import { RoundedBoxGeometry } from "three/examples/jsm/geometries/RoundedBoxGeometry.js";
 import { mergeGeometries } from "three/examples/jsm/utils/BufferGeometryUtils.js";
 import { layerTop, markedVertebrae, type LayerSpan, type SpineGeometry } from "../anatomy";
 import { pieceTop, type BonePiece, type BoneShape } from "../bones";
@@ -54,6 +54,8 @@ export function spineDepths(spans: readonly LayerSpan[]) {
 export function boxRoundMm(half_mm: readonly [number, number, number]): number {
   return Math.min(3, 0.45 * Math.min(...half_mm));
 }
+/** A rounded box's segments per rounded edge (RoundedBoxGeometry's `segments`). */
+const BOX_SEGMENTS = 2;
 /** A capsule's rings per cap and faces around. */
 const CAPSULE_CAP_SEGMENTS = 4;
 const CAPSULE_RADIAL_SEGMENTS = 16;
@@ -61,28 +63,155 @@ const CAPSULE_RADIAL_SEGMENTS = 16;
 type Box = Extract<BoneShape, { kind: "box" }>;
 
 /**
- * A piece's geometry in the patient frame: a box as a rounded box whose extents are the piece's
+ * A shape's mesh once, for every piece of that kind: per vertex the part that moves with the
+ * piece's size (`corner`: a box's corner signs, a capsule's end) and the unit normal, which does
+ * not; and the triangles. A piece's vertex is `corner * (its size less its rounding) + normal *
+ * its rounding`, in its own axes: the rounded box of RoundedBoxGeometry (whose normals do not
+ * depend on the size either) and three's capsule, without building a geometry per piece.
+ */
+interface Template {
+  corner: Float32Array;
+  normal: Float32Array;
+  index: Uint16Array;
+  vertices: number;
+}
+
+let boxTemplate: Template | null = null;
+let capsuleTemplate: Template | null = null;
+
+function template(g: BufferGeometry, corner: (p: Vector3, n: Vector3) => [number, number, number], normal: (p: Vector3, n: Vector3) => Vector3): Template {
+  const pos = g.getAttribute("position");
+  const nor = g.getAttribute("normal");
+  const t: Template = { corner: new Float32Array(pos.count * 3), normal: new Float32Array(pos.count * 3), index: new Uint16Array(g.index!.array), vertices: pos.count };
+  const p = new Vector3();
+  const n = new Vector3();
+  for (let i = 0; i < pos.count; i++) {
+    p.fromBufferAttribute(pos, i);
+    n.fromBufferAttribute(nor, i);
+    t.corner.set(corner(p, n), i * 3);
+    t.normal.set(normal(p, n).toArray(), i * 3);
+  }
+  g.dispose();
+  return t;
+}
+
+/** The rounded box's template: a unit box of 2 x 2 + 1 segments a side, each vertex pushed out
+ * from its corner's inner point, as RoundedBoxGeometry does (but indexed: a quarter of the vertices). */
+function boxShape(): Template {
+  const segments = 2 * BOX_SEGMENTS + 1;
+  const half = 0.5 / segments;
+  boxTemplate ??= template(
+    new BoxGeometry(1, 1, 1, segments, segments, segments),
+    (p) => [Math.sign(p.x), Math.sign(p.y), Math.sign(p.z)],
+    (p) => new Vector3(p.x - Math.sign(p.x) * half, p.y - Math.sign(p.y) * half, p.z - Math.sign(p.z) * half).normalize(),
+  );
+  return boxTemplate;
+}
+
+/** The capsule's template: three's capsule of radius 1 whose caps' centres are at y = -1 and +1. */
+function capsuleShape(): Template {
+  capsuleTemplate ??= template(
+    new CapsuleGeometry(1, 2, CAPSULE_CAP_SEGMENTS, CAPSULE_RADIAL_SEGMENTS),
+    (p) => [0, Math.sign(p.y), 0],
+    (_p, n) => n.clone(),
+  );
+  return capsuleTemplate;
+}
+
+/** How many vertices and indices a piece's mesh has. */
+export function pieceSize(shape: BoneShape): { vertices: number; indices: number } {
+  const t = shape.kind === "box" ? boxShape() : capsuleShape();
+  return { vertices: t.vertices, indices: t.index.length };
+}
+
+/**
+ * Writes a piece's mesh in the patient frame into `out` from vertex `at` (positions, normals and
+ * indices; the indices at `indexAt`): a box as a rounded box whose extents are the piece's
  * (rounding stays inside them) with its centre and axes, a capsule along its segment.
  */
-export function pieceGeometry(shape: BoneShape): BufferGeometry {
+export function writePiece(shape: BoneShape, out: { position: Float32Array; normal: Float32Array; index: Uint32Array }, at: number, indexAt: number): void {
+  let t: Template;
+  /** The piece's frame: its centre, axes, the size its corners move by and its rounding. */
+  const c = new Vector3();
+  const ax = new Vector3();
+  const ay = new Vector3();
+  const az = new Vector3();
+  const size = new Vector3();
+  let round: number;
   if (shape.kind === "box") {
-    const [hx, hy, hz] = shape.half_extents_mm;
-    const g = new RoundedBoxGeometry(2 * hx, 2 * hy, 2 * hz, 2, boxRoundMm(shape.half_extents_mm));
-    const [ax, ay, az] = shape.axes.map((a) => new Vector3(...a)) as [Vector3, Vector3, Vector3];
+    t = boxShape();
+    const h = shape.half_extents_mm;
+    round = Math.min(boxRoundMm(h), h[0], h[1], h[2]);
+    size.set(h[0] - round, h[1] - round, h[2] - round);
+    c.fromArray(shape.centre_mm);
+    ax.fromArray(shape.axes[0]);
+    ay.fromArray(shape.axes[1]);
+    az.fromArray(shape.axes[2]);
     // A left-handed set of axes would mirror the mesh and turn its faces inside out; the box is
     // symmetric, so its z axis reversed is the same box.
     if (new Vector3().crossVectors(ax, ay).dot(az) < 0) az.negate();
-    g.applyMatrix4(new Matrix4().makeBasis(ax, ay, az).setPosition(...shape.centre_mm));
-    return g;
+  } else {
+    t = capsuleShape();
+    const a = new Vector3().fromArray(shape.a_mm);
+    const b = new Vector3().fromArray(shape.b_mm);
+    c.addVectors(a, b).multiplyScalar(0.5);
+    const axis = b.sub(a);
+    const length = axis.length();
+    ay.copy(length > 1e-9 ? axis.divideScalar(length) : new Vector3(0, 1, 0));
+    // Any two axes square to it and to each other, right-handed: a capsule is round about its axis.
+    ax.set(1, 0, 0).applyQuaternion(new Quaternion().setFromUnitVectors(new Vector3(0, 1, 0), ay));
+    az.crossVectors(ax, ay);
+    round = shape.radius_mm;
+    size.set(0, length / 2, 0);
   }
-  const a = new Vector3(...shape.a_mm);
-  const b = new Vector3(...shape.b_mm);
-  const axis = new Vector3().subVectors(b, a);
-  const length = axis.length();
-  const g = new CapsuleGeometry(shape.radius_mm, length, CAPSULE_CAP_SEGMENTS, CAPSULE_RADIAL_SEGMENTS);
-  const q = length > 1e-9 ? new Quaternion().setFromUnitVectors(new Vector3(0, 1, 0), axis.divideScalar(length)) : new Quaternion();
-  g.applyMatrix4(new Matrix4().compose(a.clone().add(b).multiplyScalar(0.5), q, new Vector3(1, 1, 1)));
+  const { corner, normal } = t;
+  for (let v = 0; v < t.vertices; v++) {
+    const k = v * 3;
+    const nx = normal[k]!;
+    const ny = normal[k + 1]!;
+    const nz = normal[k + 2]!;
+    const lx = corner[k]! * size.x + nx * round;
+    const ly = corner[k + 1]! * size.y + ny * round;
+    const lz = corner[k + 2]! * size.z + nz * round;
+    const o = (at + v) * 3;
+    out.position[o] = c.x + ax.x * lx + ay.x * ly + az.x * lz;
+    out.position[o + 1] = c.y + ax.y * lx + ay.y * ly + az.y * lz;
+    out.position[o + 2] = c.z + ax.z * lx + ay.z * ly + az.z * lz;
+    out.normal[o] = ax.x * nx + ay.x * ny + az.x * nz;
+    out.normal[o + 1] = ax.y * nx + ay.y * ny + az.y * nz;
+    out.normal[o + 2] = ax.z * nx + ay.z * ny + az.z * nz;
+  }
+  for (let i = 0; i < t.index.length; i++) out.index[indexAt + i] = at + t.index[i]!;
+}
+
+/** The pieces' meshes as one geometry (the spine is static: one draw call per material). */
+export function piecesGeometry(shapes: readonly BoneShape[]): BufferGeometry {
+  let vertices = 0;
+  let indices = 0;
+  for (const s of shapes) {
+    const n = pieceSize(s);
+    vertices += n.vertices;
+    indices += n.indices;
+  }
+  const out = { position: new Float32Array(vertices * 3), normal: new Float32Array(vertices * 3), index: new Uint32Array(indices) };
+  let at = 0;
+  let indexAt = 0;
+  for (const s of shapes) {
+    writePiece(s, out, at, indexAt);
+    const n = pieceSize(s);
+    at += n.vertices;
+    indexAt += n.indices;
+  }
+  const g = new BufferGeometry();
+  g.setAttribute("position", new BufferAttribute(out.position, 3));
+  g.setAttribute("normal", new BufferAttribute(out.normal, 3));
+  g.setIndex(new BufferAttribute(out.index, 1));
   return g;
+}
+
+/** A piece's geometry in the patient frame (`piecesGeometry` of one piece). */
+export function pieceGeometry(shape: BoneShape): BufferGeometry {
+  return piecesGeometry([shape]);
 }
 
 const VERTEBRA_ORDER = ["L1", "L2", "L3", "L4", "L5", "S1"];
@@ -170,8 +299,10 @@ export class SpineLayer implements SceneLayer {
   rebuild(_p: PatientView | null, spans: readonly LayerSpan[], spine: SpineGeometry): void {
     this.clear();
     if (spine.bones.length) this.fromBones(spine);
-    else this.procedural(spans, spine);
-    this.merge();
+    else {
+      this.procedural(spans, spine);
+      this.merge();
+    }
   }
 
   /** What the spine is built of now, for the browser tests (through the view's `built`). */
@@ -179,18 +310,22 @@ export class SpineLayer implements SceneLayer {
     return { ...this.stats };
   }
 
-  /** The model's pieces, each where the model has it. */
+  /** The model's pieces, each where the model has it: written straight into one mesh per material. */
   private fromBones(spine: SpineGeometry): void {
     const marked = markedVertebrae(spine);
-    for (const piece of spine.bones) {
-      const g = pieceGeometry(piece.shape);
+    const byMaterial: Array<[Material, BoneShape[]]> = [
+      [this.bone, []],
+      [this.marked, []],
+      [this.disc, discBoxes(spine.bones)],
+    ];
+    for (const piece of spine.bones) byMaterial[marked.has(piece.vertebra) ? 1 : 0]![1].push(piece.shape);
+    let meshes = 0;
+    for (const [material, shapes] of byMaterial) {
+      if (!shapes.length) continue;
+      const g = piecesGeometry(shapes);
       this.owned.push(g);
-      this.object.add(new Mesh(g, marked.has(piece.vertebra) ? this.marked : this.bone));
-    }
-    for (const d of discBoxes(spine.bones)) {
-      const g = pieceGeometry(d);
-      this.owned.push(g);
-      this.object.add(new Mesh(g, this.disc));
+      this.object.add(new Mesh(g, material));
+      meshes++;
     }
     // A label beside each spinous process's tip.
     const labelled: string[] = [];
@@ -202,7 +337,7 @@ export class SpineLayer implements SceneLayer {
       this.labels.add(label);
       labelled.push(piece.vertebra);
     }
-    this.stats = { source: "bones", pieces: spine.bones.length, meshes: 0, labels: labelled };
+    this.stats = { source: "bones", pieces: spine.bones.length, meshes, labels: labelled };
   }
 
   /** The procedural spine at the stack's depths (no bone pieces from the server). */
