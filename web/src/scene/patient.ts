@@ -7,6 +7,7 @@ import {
   BufferGeometry,
   Color,
   DoubleSide,
+  FrontSide,
   Group,
   Mesh,
   MeshStandardMaterial,
@@ -115,7 +116,11 @@ export class PatientLayer implements SceneLayer {
    */
   private readonly res: [number, number];
 
-  constructor(clip: Plane[], software = false) {
+  constructor(
+    /** The section's clipping planes (shared with the renderer's other layers; empty: no cut). */
+    private readonly clip: Plane[],
+    software = false,
+  ) {
     this.res = software ? [70, 60] : [140, 120];
     this.skin = new MeshStandardMaterial({
       color: new Color(0xe0ac8f),
@@ -153,8 +158,14 @@ export class PatientLayer implements SceneLayer {
 
   update(f: Frame): void {
     const see = f.aids.seeThrough;
-    if (this.skin.transparent !== see) {
+    // See-through and uncut, only the skin's outside is drawn: three.js draws a transparent
+    // double-sided mesh twice (its inside, then its outside), and on a software rasteriser that
+    // second torso was a third of each frame's raster (scripts/bench-playback: the GPU's task per
+    // frame 142 ms at the median, 88 with the outside alone). Opaque or cut open, both sides.
+    const side = see && this.clip.length === 0 ? FrontSide : DoubleSide;
+    if (this.skin.transparent !== see || this.skin.side !== side) {
       this.skin.transparent = see;
+      this.skin.side = side;
       this.skin.depthWrite = !see;
       this.skin.needsUpdate = true;
     }
