@@ -6,10 +6,9 @@
 
 import { TrainerDrawing } from "../draw";
 import { el, h, setAttr, setText } from "../hud/dom";
-import { DEFAULT_SPINE, layerSpans } from "../anatomy";
 import { fetchReferences, type SessionDetailBody } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
-import type { PathDraw } from "../scene/layer";
+import type { Aids, Frame, PathDraw } from "../scene/layer";
 import { modeLabel } from "../trainer";
 import { reviewPanel } from "./comments";
 import { openRecording, type Loaded } from "./loader";
@@ -19,9 +18,13 @@ import { PlaybackState, pressureChecks, timelineMarks } from "./state";
 /** One frame step, s (the section's refresh; a screen shows about two samples' worth per ms). */
 export const FRAME_S = 1 / 30;
 export const SPEEDS = [0.25, 0.5, 1, 2, 4] as const;
+/** How often a frame that shows the same time redraws while the recording loads, ms. */
+const LOADING_REDRAW_MS = 1000;
 
 /** Every aid on: a review shows everything, whatever the trainee had on. */
 const ALL_AIDS: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true };
+/** The 3D view's aids in a review: the skin see-through, the layers and the labels shown. */
+const SCENE_AIDS: Aids = { seeThrough: true, layers: true, labels: true, trail: false };
 
 export interface PlayerHooks {
   ready: Promise<number>;
@@ -86,11 +89,20 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
     firstParts[name] = (firstParts[name] ?? 0) + performance.now() - a;
   };
   // The player draws on the page's thread: a seek waits for its frame, and a frame queued behind
-  // the worker's draw of the loading path made seeks slower (scripts/bench-playback); the live
+  // the worker's draw of the loading path made seeks slower (scripts/bench-playback: seek p50 269
+  // ms against 93 on the page, the first frame later too, on a loaded 2-core machine); the live
   // trainer draws in the worker, where a frame's script time is what counts. ?render=worker
   // tries the worker here too.
-  const drawing = TrainerDrawing.create(part, { worker: new URLSearchParams(location.search).get("render") === "worker" });
+  const drawing = TrainerDrawing.create(part, { worker: params.get("render") === "worker" });
   const { view, plots } = drawing;
+  /** A frame with nothing in it yet but the review's aids (what the shaders depend on). */
+  const bare = (spans: Frame["spans"]): Frame => ({ sample: null, spans, track: null, aids: SCENE_AIDS, trainer: null, t: 0 });
+  // The programs of what the scene has before the recording (the torso, the needle, the tissue)
+  // are made while the recording's first chunk comes (three.js's side of it, about 100 ms here;
+  // a GPU that compiles in parallel starts then too), the spine's once it is built. Both with the
+  // review's aids: the see-through skin is a program of its own, which the first frame made.
+  // (This browser's software GL links a program only at its first use: that wait stays.)
+  void view?.precompile(bare([]));
 
   performance.mark("tuohy:player-start");
   setText(status, "Loading the recording…");
@@ -99,12 +111,6 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
     return null;
   });
   performance.mark("tuohy:detail");
-  // The scene's shaders compile (in the GPU's own process, where the browser can) while the
-  // recording's first chunk comes.
-  if (detail) view?.rebuild(detail.session.patient, layerSpans(detail.session.patient.layers), DEFAULT_SPINE);
-  performance.mark("tuohy:rebuilt");
-  const compiled = view?.precompile() ?? Promise.resolve();
-  performance.mark("tuohy:compile-called");
   let loaded: Loaded;
   try {
     loaded = await pre.loaded;
@@ -119,15 +125,17 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   const session = sessionView(detail, rec.setup);
   const multiplier = detail?.summary?.multiplier ?? 1;
   const state = new PlaybackState(rec, session, multiplier);
-  // The spine the session felt, where the recording carries it (else the procedural one).
+  // The spine and the back the session felt, where the recording carries them (else the
+  // procedural spine and a flat back): the scene is built once, from them.
   const anatomy = rec.setup?.anatomy ?? null;
   if (anatomy) state.setAnatomy(anatomy);
   if (session) {
     const growing = !loaded.indexed && detail?.session.outcome === "running";
     setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · ${growing ? "running: recorded so far" : "recorded"}`);
-    if (!detail || anatomy?.bones.length) view?.rebuild(session.patient, state.spans, state.spine);
+    view?.rebuild(session.patient, state.spans, state.spine);
   }
-  await compiled;
+  performance.mark("tuohy:rebuilt");
+  await (view?.precompile(bare(state.spans)) ?? Promise.resolve());
   performance.mark("tuohy:scene-built");
   if (plots) plots.timeMax_s = rec.duration_s;
   const duration = rec.duration_s;
@@ -297,7 +305,7 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
       const gs = gr ? g.rec.liveSample(gr) : null;
       paths.push({ role: "ghost", positions: g.path, count: g.pathCount, shown: g.pathShown(t), needle: gs && gs.in_tissue ? { tip: gs.tip_mm, dir: gs.direction } : null });
     }
-    const plotted = drawing.draw(now, state, { aids: ALL_AIDS, scene: { seeThrough: true, layers: true, labels: true, trail: false }, pose: state.pose, trainer: state.trainerDraw(), paths, force });
+    const plotted = drawing.draw(now, state, { aids: ALL_AIDS, scene: SCENE_AIDS, pose: state.pose, trainer: state.trainerDraw(), paths, force });
     const s = state.sample;
     // The cursors move with the curves they sit on (the plots redraw ten times a second).
     if (plotted) plots?.setCursor(s ? { depth_mm: s.depth_mm, force_n: s.force.axial_n, t_s: t } : null);
@@ -364,13 +372,15 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
         });
       }
     }
-    // While the rest loads, a frame that shows the same time redraws at most 4 times a second (the
-    // path, the trace and the marks grow): the page's thread stays free for seeks.
-    if (t === drawnT && !resized && now - drawnAt < 250) {
+    // While the rest loads, a frame that shows the same time redraws at most once a second (the
+    // path, the trace and the marks grow): the page's thread stays free for seeks. (On a software
+    // rasteriser each 3D frame holds the page's thread for 100-250 ms when it is committed: at 4
+    // a second they took half of it while the recording loaded, and seeks waited behind them.)
+    if (t === drawnT && !resized && now - drawnAt < LOADING_REDRAW_MS) {
       later ||= setTimeout(() => {
         later = 0;
         schedule();
-      }, 250 - (now - drawnAt));
+      }, LOADING_REDRAW_MS - (now - drawnAt));
     } else {
       drawNow(now, false);
       drawnT = t;

@@ -121,8 +121,12 @@ export class SceneCore {
     return this.patient.built;
   }
 
-  /** Compiles the scene's shaders ahead of the first draw (without blocking, where it can). */
-  precompile(): Promise<void> {
+  /**
+   * Compiles the scene's shaders ahead of the first draw (without blocking, where it can), with
+   * the layers as `frame` sets them (its aids: the see-through skin is a shader of its own).
+   */
+  precompile(frame?: Frame): Promise<void> {
+    if (frame) for (const l of this.layers) l.update(frame);
     return this.renderer.compileAsync(this.scene, this.camera).then(
       () => undefined,
       () => undefined,

@@ -16,7 +16,7 @@ export type ToWorker =
   | { kind: "draw"; seq: number; frame: Frame; camera: CameraPose; width: number; height: number }
   /** Points of a recorded path from `offset` (points); `reset` starts the path over. */
   | { kind: "path"; role: PathDraw["role"]; reset: boolean; offset: number; points: Float32Array }
-  | { kind: "precompile" }
+  | { kind: "precompile"; frame?: Frame }
   | { kind: "dispose" };
 
 /** The messages that only set the scene up: `SceneCore.apply` takes them, on the page or in the worker. */

@@ -8,7 +8,7 @@ import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import { ObservedSize } from "../hud/size";
 import type { PatientView } from "../net/protocol";
-import { SceneCore, type CameraPose } from "./core";
+import type { CameraPose, SceneCore } from "./core";
 import type { BackBuilt } from "./patient";
 import type { SpineBuilt } from "./spine";
 import type { Frame, PathDraw } from "./layer";
@@ -37,7 +37,8 @@ interface Renderer {
   send(m: SceneCommand | { kind: "dispose" }): void;
   /** Draws; `done` runs once the draw is on the canvas (or replaced by a newer one). */
   draw(f: Frame, camera: CameraPose, width: number, height: number, done: () => void): void;
-  precompile(): Promise<void>;
+  /** Compiles the shaders `frame` would draw with (its aids), ahead of drawing it. */
+  precompile(frame?: Frame): Promise<void>;
   animating(): boolean;
 }
 
@@ -85,7 +86,7 @@ export class SceneView {
     this.renderer =
       options.worker !== false && workerCanDraw(canvas)
         ? new WorkerRenderer(canvas, this.software, pixelRatio, drawn)
-        : new PageRenderer(new SceneCore(canvas, this.software, pixelRatio), drawn);
+        : new PageRenderer(canvas, this.software, pixelRatio, drawn, () => (this.dirty = true));
     this.client = new ObservedSize(canvas, () => (this.dirty = true));
     this.controls = new OrbitControls(this.camera, canvas);
     this.controls.enableDamping = false;
@@ -173,9 +174,12 @@ export class SceneView {
     return new Promise((resolve) => this.waiters.push({ seq: this.asked, resolve }));
   }
 
-  /** Compiles the scene's shaders ahead of the first draw (without blocking, where it can). */
-  precompile(): Promise<void> {
-    return this.renderer.precompile();
+  /**
+   * Compiles the scene's shaders ahead of the first draw (without blocking, where it can), as
+   * `frame` would draw it: its aids change materials (the see-through skin is another shader).
+   */
+  precompile(frame?: Frame): Promise<void> {
+    return this.renderer.precompile(frame);
   }
 
   invalidate(): void {
@@ -189,22 +193,51 @@ export class SceneView {
   }
 }
 
-/** Draws on the page's main thread. */
+/**
+ * Draws on the page's main thread. The renderer (three.js's WebGL side, most of its code) is a
+ * chunk of its own, loaded only here: a page that draws in the worker never loads it. Commands
+ * that come before it has loaded wait for it; a draw before it is a frame not drawn (`ready`
+ * then asks for another).
+ */
 class PageRenderer implements Renderer {
   readonly where = "page";
+  private core: SceneCore | null = null;
+  private readonly loaded: Promise<SceneCore | null>;
+  private queued: SceneCommand[] = [];
+  private disposed = false;
 
   constructor(
-    private core: SceneCore | null,
+    canvas: HTMLCanvasElement,
+    software: boolean,
+    pixelRatio: number,
     private readonly options: ViewOptions,
-  ) {}
+    ready: () => void,
+  ) {
+    this.loaded = import("./core")
+      .then((m) => {
+        if (this.disposed) return null;
+        this.core = new m.SceneCore(canvas, software, pixelRatio);
+        for (const c of this.queued.splice(0)) this.send(c);
+        ready();
+        return this.core;
+      })
+      .catch((e: Error) => {
+        // The chunk did not load, or this browser has no WebGL (SceneCore's constructor throws).
+        options.onError?.(e.message);
+        return null;
+      });
+  }
 
   send(m: SceneCommand | { kind: "dispose" }): void {
-    if (m.kind !== "dispose") {
-      this.core?.apply(m);
-      if (m.kind === "rebuild" && this.core) this.options.onBuilt?.(this.core.spineBuilt, this.core.backBuilt);
-    } else {
+    if (m.kind === "dispose") {
+      this.disposed = true;
       this.core?.dispose();
       this.core = null;
+    } else if (!this.core) {
+      if (!this.disposed) this.queued.push(m);
+    } else {
+      this.core.apply(m);
+      if (m.kind === "rebuild") this.options.onBuilt?.(this.core.spineBuilt, this.core.backBuilt);
     }
   }
 
@@ -217,8 +250,8 @@ class PageRenderer implements Renderer {
     done();
   }
 
-  precompile(): Promise<void> {
-    return this.core?.precompile() ?? Promise.resolve();
+  precompile(frame?: Frame): Promise<void> {
+    return this.loaded.then((core) => core?.precompile(frame));
   }
 
   animating(): boolean {
@@ -311,10 +344,10 @@ class WorkerRenderer implements Renderer {
     }
   }
 
-  precompile(): Promise<void> {
+  precompile(frame?: Frame): Promise<void> {
     return new Promise((resolve) => {
       this.compiled.push(resolve);
-      this.post({ kind: "precompile" });
+      this.post({ kind: "precompile", frame });
     });
   }
 

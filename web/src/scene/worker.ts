@@ -56,7 +56,7 @@ self.onmessage = (e: MessageEvent<ToWorker>) => {
         appendPath(m.role, m.reset, m.offset, m.points);
         return;
       case "precompile":
-        void (core?.precompile() ?? Promise.resolve()).then(() => post({ kind: "compiled" }));
+        void (core?.precompile(m.frame) ?? Promise.resolve()).then(() => post({ kind: "compiled" }));
         return;
       case "dispose":
         core?.dispose();
