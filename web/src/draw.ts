@@ -37,9 +37,10 @@ const PLOTS_MS = 100;
 const SECTION_MS = 33;
 
 export class TrainerDrawing {
-  private lastPlots = -Infinity;
-  private lastSection = -Infinity;
-  private lastHud = -Infinity;
+  private readonly hudPart: Periodic = { name: "hud", period_ms: HUD_MS, last: -Infinity };
+  private readonly forcePart: Periodic = { name: "plots", period_ms: PLOTS_MS, last: -Infinity };
+  private readonly pressurePart: Periodic = { name: "pressure", period_ms: PLOTS_MS, last: -Infinity };
+  private readonly sectionPart: Periodic = { name: "section", period_ms: SECTION_MS, last: -Infinity };
 
   constructor(
     readonly hud: Hud,
@@ -76,7 +77,7 @@ export class TrainerDrawing {
     return new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
   }
 
-  /** Draws; returns whether the plots were redrawn this time (their cursors follow them). */
+  /** Draws; returns whether a plot was redrawn this time (their cursors follow them). */
   draw(now: number, src: DrawSource, d: DrawInput): boolean {
     const va = d.aids;
     const s = src.sample;
@@ -88,29 +89,36 @@ export class TrainerDrawing {
     el("p-force").hidden = !forcePlot;
     el("p-force-off").hidden = forcePlot;
     // At most one of the periodic redraws per frame, the most overdue first (all of them for a
-    // seek): the HUD's readouts and the cross-section 30 times a second, the plots and the details
-    // 10. Two or three in one frame made the slow frames; the 3D view draws in its own worker.
-    const hudDue = now - this.lastHud - HUD_MS;
-    const plotsDue = now - this.lastPlots - PLOTS_MS;
-    const sectionDue = now - this.lastSection - SECTION_MS;
-    const most = Math.max(hudDue, plotsDue, sectionDue);
-    const hudNow = d.force || (hudDue >= 0 && hudDue === most);
-    const plotsNow = d.force || (!hudNow && plotsDue >= 0 && plotsDue === most);
-    if (hudNow) {
-      this.lastHud = now;
-      this.part("hud", () => this.hud.update(src));
+    // seek): the HUD's readouts and the cross-section 30 times a second, each plot (the details
+    // with the force plot) 10. Two or three in one frame made the slow frames, and so did both
+    // plots in one (uPlot redraws its axes and grid each time: about half a slow frame's script,
+    // scripts/bench-web's trace); the 3D view draws in its own worker.
+    const periodic: Array<[Periodic, () => void]> = [
+      [this.hudPart, () => this.hud.update(src)],
+      [
+        this.forcePart,
+        () => {
+          this.plots?.updateForce(src, va.layers_visible);
+          this.details.update(src, va);
+        },
+      ],
+      [this.pressurePart, () => this.plots?.updatePressure(src)],
+      [this.sectionPart, () => this.section.draw(s, src.spans, d.pose, { spine: src.spine, layers: va.layers_visible, trainer: d.trainer })],
+    ];
+    let due: Periodic | null = null;
+    for (const [p] of periodic) if (now - p.last >= p.period_ms && (!due || now - p.last - p.period_ms > now - due.last - due.period_ms)) due = p;
+    for (const [p, run] of periodic) {
+      if (!d.force && p !== due) continue;
+      p.last = now;
+      this.part(p.name, run);
     }
-    if (plotsNow) {
-      this.lastPlots = now;
-      this.part("plots", () => {
-        this.plots?.update(src, va.layers_visible);
-        this.details.update(src, va);
-      });
-    }
-    if (d.force || (!hudNow && !plotsNow && sectionDue >= 0)) {
-      this.lastSection = now;
-      this.part("section", () => this.section.draw(s, src.spans, d.pose, { spine: src.spine, layers: va.layers_visible, trainer: d.trainer }));
-    }
-    return plotsNow;
+    return d.force || due === this.forcePart || due === this.pressurePart;
   }
+}
+
+/** A part of the screen redrawn every `period_ms` at the most, and when it last was. */
+interface Periodic {
+  readonly name: string;
+  readonly period_ms: number;
+  last: number;
 }

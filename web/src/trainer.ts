@@ -96,8 +96,10 @@ export const outcomeLabel = (o: AttemptOutcome): string => OUTCOMES[o] ?? words(
 
 /** 1,900 (the protocol types i64 as bigint; on the wire it is a JSON number). */
 export function points(n: number | bigint): string {
-  return Math.round(Number(n)).toLocaleString("en-GB");
+  return POINTS.format(Math.round(Number(n)));
 }
+/** Made once: `toLocaleString` makes a formatter at every call (a third of the HUD's script time). */
+const POINTS = new Intl.NumberFormat("en-GB");
 const signed = (n: number) => `${n > 0 ? "+" : n < 0 ? "−" : ""}${points(Math.abs(n))}`;
 
 /** The aids that were on, as a sentence's list; "none" when none. */

@@ -116,8 +116,8 @@ export class Plots {
     this.pressure.setSize(size(this.pressureHost));
   }
 
-  /** `layers`: the layer boundaries drawn (the layers aid). */
-  update(store: PlotSource, layers = true): void {
+  /** The force-depth plot, if its data changed; `layers`: the layer boundaries drawn (the layers aid). */
+  updateForce(store: PlotSource, layers = true): void {
     const spans = layers ? store.spans : [];
     if (spans !== this.spans && (layers || this.spans.length)) {
       this.spans = spans;
@@ -130,6 +130,10 @@ export class Plots {
       const idx = d.map((_, i) => i).sort((a, b) => d[a]! - d[b]!);
       this.force.setData([idx.map((i) => d[i]!), idx.map((i) => f[i]!)]);
     }
+  }
+
+  /** The pressure trace, if its data changed. */
+  updatePressure(store: PlotSource): void {
     if (store.pressureTime.version !== this.lastLen[1]) {
       this.lastLen[1] = store.pressureTime.version;
       const [t, p] = store.pressureTime.columns(this.pt) as [number[], number[]];

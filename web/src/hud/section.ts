@@ -243,11 +243,15 @@ export class SectionView {
     g.drawImage(this.bg, 0, 0);
     // The skin line, dimpled while the skin is pressed and not yet punctured (eqs. 22-23).
     const press = sample && sample.in_tissue && sample.layer === "skin" && sample.stage === "pre" ? sample.depth_mm : 0;
-    g.strokeStyle = hex(layerStyle("skin").color);
+    const skin = layerStyle("skin");
+    g.strokeStyle = hex(skin.color);
     g.lineWidth = 2 * Math.min(2, window.devicePixelRatio || 1);
     g.beginPath();
-    for (let y = -60; y <= 60; y += 0.5) {
-      const dz0 = dimpleMm(press, Math.abs(y - entry[1]), layerStyle("skin").stiffness, 4);
+    // Unpressed, the skin is straight: its two ends (241 points every frame were most of the
+    // section's script time in scripts/bench-web's trace).
+    const step = press > 0 ? 0.5 : 120;
+    for (let y = -60; y <= 60; y += step) {
+      const dz0 = dimpleMm(press, Math.abs(y - entry[1]), skin.stiffness, 4);
       const [x1, y1] = this.px(y, -dz0);
       if (y === -60) g.moveTo(x1, y1);
       else g.lineTo(x1, y1);
