@@ -77,7 +77,9 @@ export class Plots {
     const place = (e: HTMLElement, u: uPlot, x: number, y: number | null) => {
       const px = u.valToPos(x, "x");
       const py = y === null ? 0 : u.valToPos(y, "y");
-      const inside = Number.isFinite(px) && px >= 0 && px <= u.over.clientWidth;
+      // The plot area's width from uPlot's own box (device pixels): reading the element's would
+      // make the browser lay the page out again, in the middle of a seek's frame.
+      const inside = Number.isFinite(px) && px >= 0 && px <= u.bbox.width / uPlot.pxRatio;
       e.hidden = !inside;
       e.style.left = `${px}px`;
       if (y !== null) e.style.top = `${py}px`;

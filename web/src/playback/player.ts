@@ -312,7 +312,10 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
     el("tl-cursor").style.left = `${(100 * t) / Math.max(duration, 1e-6)}%`;
     setAttr(tl, "aria-valuenow", t.toFixed(2));
     setText(el("pl-time"), `${t.toFixed(3)} s / ${duration.toFixed(1)} s`);
-    drawMarks(now);
+    // A seek's frame does not wait for the marks (their buttons made again as the recording
+    // grows, and the layout after them, were a third of a seek's drawing): they follow at once.
+    if (force) setTimeout(() => drawMarks(performance.now()), 0);
+    else drawMarks(now);
     if (!firstDrawn) {
       firstDrawn = true;
       setText(status, "");
