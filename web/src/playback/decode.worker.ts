@@ -1,7 +1,7 @@
 //! The recording's background load, off the main thread: fetches the chunks in order by Range
-//! requests (a batch at a time), decodes each (zstd, the samples into typed arrays) and transfers
-//! the block to the page. The page decodes the first chunk and a seek's chunk itself; it says
-//! which chunks it has so the worker skips them.
+//! requests (the first `lead` alone, for the first frame, then a batch at a time), decodes each
+//! (zstd, the samples into typed arrays) and transfers the block to the page. The page decodes a
+//! seek's chunk itself; it says which chunks it has so the worker skips them.
 
 import { chunkMessages, decodeMessages } from "./recording";
 
@@ -14,6 +14,8 @@ export interface LoadRequest {
   /** The recording's start, ns, as a decimal string (a bigint does not clone everywhere). */
   t0_ns: string;
   from: number;
+  /** How many chunks from `from` to fetch alone, before the batches (the first frame's). */
+  lead: number;
   batch: number;
 }
 export type WorkerIn = LoadRequest | { type: "have"; k: number } | { type: "pause" } | { type: "resume" };
@@ -29,8 +31,8 @@ const post = (m: WorkerOut, transfer: Transferable[] = []) => (self as unknown a
 async function load(r: LoadRequest): Promise<void> {
   const topics = new Map(r.topics);
   const t0 = BigInt(r.t0_ns);
-  for (let k = r.from; k < r.chunks.length; k += r.batch) {
-    const last = Math.min(r.chunks.length, k + r.batch) - 1;
+  for (let k = r.from, size = r.lead > 0 ? r.lead : r.batch; k < r.chunks.length; k += size, size = r.batch) {
+    const last = Math.min(r.chunks.length, k + size) - 1;
     let from = k;
     while (from <= last && have.has(from)) from++;
     if (from > last) continue;

@@ -164,10 +164,19 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
     }
     return p;
   };
-  // The first frame: the first chunk (the set-up and the first second of samples).
-  await fetchOne(0);
-
-  const done = typeof Worker === "undefined" ? loadHere() : loadInWorker();
+  // The first frame needs the first chunk (the set-up and the first second of samples). With a
+  // worker, the worker fetches and decodes it first, alone, then the rest: the page's thread is
+  // loading and starting the player meanwhile (decoding it here, cold, was some 140 ms of that
+  // thread's time before the first frame, scripts/bench-playback's trace).
+  let done: Promise<void>;
+  if (typeof Worker === "undefined") {
+    await fetchOne(0);
+    done = loadHere();
+  } else {
+    const w = loadInWorker();
+    done = w.done;
+    await w.first;
+  }
   /** The rest in the page itself (no workers: the unit tests' node), a chunk per task. */
   async function loadHere(): Promise<void> {
     for (let k = 1; k < chunks.length; k += BATCH) {
@@ -187,12 +196,25 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
       }
     }
   }
-  /** The rest in a worker: the page's thread stays free for frames and seeks. */
-  function loadInWorker(): Promise<void> {
+  /**
+   * Everything in a worker, the first chunk first (`first`: it is in): the page's thread stays
+   * free for frames and seeks.
+   */
+  function loadInWorker(): { first: Promise<void>; done: Promise<void> } {
     const w = new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
     haveChunk = (k) => w.postMessage({ type: "have", k } satisfies WorkerIn);
     holdBackground = (d) => w.postMessage({ type: d > 0 ? "pause" : "resume" } satisfies WorkerIn);
-    return new Promise<void>((resolve, reject) => {
+    let firstIn = () => {};
+    let firstFailed = (_e: Error) => {};
+    const first = new Promise<void>((resolve, reject) => {
+      firstIn = resolve;
+      firstFailed = reject;
+    });
+    const done = new Promise<void>((resolve, reject) => {
+      const fail = (e: Error) => {
+        firstFailed(e);
+        reject(e);
+      };
       w.onmessage = (e: MessageEvent<WorkerOut>) => {
         const m = e.data;
         if (m.type === "chunk") {
@@ -201,24 +223,27 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
             rec.addDecoded(m.k, m.decoded);
             onProgress();
           }
+          if (m.k === 0) firstIn();
         } else {
           w.terminate();
           if (m.type === "done") resolve();
-          else reject(new Error(m.message));
+          else fail(new Error(m.message));
         }
       };
-      w.onerror = (e) => reject(new Error(e.message || "the recording's worker failed"));
+      w.onerror = (e) => fail(new Error(e.message || "the recording's worker failed"));
       const req: WorkerIn = {
         type: "load",
         url: new URL(url, location.href).href,
         chunks: chunks.map((c) => ({ offset: Number(c.offset), length: Number(c.length) })),
         topics: [...topics],
         t0_ns: String(t0),
-        from: 1,
+        from: 0,
+        lead: 1,
         batch: BATCH,
       };
       w.postMessage(req);
     });
+    return { first, done };
   }
   done.catch((e) => console.error(`the recording did not load: ${(e as Error).message}`));
   return { recording: rec, indexed: true, done, need: (t_s) => fetchOne(rec.chunkAt(t_s)) };
