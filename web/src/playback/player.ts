@@ -132,8 +132,8 @@ export async function startPlayer(id: number, pre: Preload): Promise<void> {
   if (session) {
     const growing = !loaded.indexed && detail?.session.outcome === "running";
     setText(el("session-label"), `Session ${session.id} · ${session.trainee} · ${modeLabel(session.mode)} · ${growing ? "running: recorded so far" : "recorded"}`);
-    view?.rebuild(session.patient, state.spans, state.spine);
   }
+  view?.rebuild(session?.patient ?? null, state.spans, state.spine);
   performance.mark("tuohy:rebuilt");
   await (view?.precompile(bare(state.spans)) ?? Promise.resolve());
   performance.mark("tuohy:scene-built");

@@ -130,7 +130,9 @@ export class PatientLayer implements SceneLayer {
       clippingPlanes: clip,
     });
     injectDimple(this.skin, this.dimple);
-    this.torso = new Mesh(torsoGeometry(null, ...this.res), this.skin);
+    // Built by the first rebuild (the renderer's owner sends one before its first draw): a torso
+    // built here would be thrown away unseen.
+    this.torso = new Mesh(new BufferGeometry(), this.skin);
     this.torso.renderOrder = 10;
     this.head = new Mesh(new SphereGeometry(95, 32, 24), this.skin);
     this.neck = new Mesh(new CylinderGeometry(50, 58, 110, 24), this.skin);
@@ -147,7 +149,7 @@ export class PatientLayer implements SceneLayer {
 
   /** What the back was last built with. */
   get built(): BackBuilt {
-    return { ...(this.torso.geometry.userData.back as BackBuilt) };
+    return { ...((this.torso.geometry.userData.back as BackBuilt | undefined) ?? { crests: false, crest_raise_mm: 0 }) };
   }
 
   rebuild(p: PatientView | null, _spans: readonly LayerSpan[], spine: SpineGeometry): void {
