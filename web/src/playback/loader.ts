@@ -110,20 +110,28 @@ export interface Loaded {
  */
 export async function openRecording(url: string, progress: (() => void) | { progress: () => void } = () => {}): Promise<Loaded> {
   const onProgress = typeof progress === "function" ? progress : () => progress.progress();
-  const probe = await probeRecording(url, PROBE_BYTES);
+  // The decoding worker starts (its thread, its code) while the probe and the summary come: the
+  // first chunk is its first job.
+  const worker = typeof Worker === "undefined" ? null : new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
+  const probe = await probeRecording(url, PROBE_BYTES).catch((e: Error) => {
+    worker?.terminate();
+    throw e;
+  });
   performance.mark("tuohy:probed");
   if (probe.finished) {
     try {
-      return await openIndexed(url, probe, onProgress);
+      return await openIndexed(url, probe, onProgress, worker);
     } catch (e) {
       // An interrupted session's file can be torn (no summary): read it as a stream.
       console.warn(`reading the recording as a stream: ${(e as Error).message}`);
     }
   }
+  worker?.terminate();
   return openStreamed(url, onProgress);
 }
 
-async function openIndexed(url: string, probe: Probe, onProgress: () => void): Promise<Loaded> {
+/** A finished file, through its index; `worker` (a decode.worker.ts, or none: then the page) loads its chunks. */
+async function openIndexed(url: string, probe: Probe, onProgress: () => void, worker: Worker | null): Promise<Loaded> {
   const readable = new RangeReadable(url, probe.size, probe.held);
   const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers: { zstd: (b, n) => decompressChunk("zstd", b, Number(n)) } });
   const topics = new Map<number, string>();
@@ -169,11 +177,11 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
   // loading and starting the player meanwhile (decoding it here, cold, was some 140 ms of that
   // thread's time before the first frame, scripts/bench-playback's trace).
   let done: Promise<void>;
-  if (typeof Worker === "undefined") {
+  if (!worker) {
     await fetchOne(0);
     done = loadHere();
   } else {
-    const w = loadInWorker();
+    const w = loadInWorker(worker);
     done = w.done;
     await w.first;
   }
@@ -200,8 +208,7 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
    * Everything in a worker, the first chunk first (`first`: it is in): the page's thread stays
    * free for frames and seeks.
    */
-  function loadInWorker(): { first: Promise<void>; done: Promise<void> } {
-    const w = new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
+  function loadInWorker(w: Worker): { first: Promise<void>; done: Promise<void> } {
     haveChunk = (k) => w.postMessage({ type: "have", k } satisfies WorkerIn);
     holdBackground = (d) => w.postMessage({ type: d > 0 ? "pause" : "resume" } satisfies WorkerIn);
     let firstIn = () => {};
