@@ -272,6 +272,13 @@ export function backHeightMm(b: BackSurface | null, x: number, y: number): numbe
   return b ? raiseMm(b, x, y) - raiseMm(b, 0, 0) : 0;
 }
 
+/** `backHeightMm` of one surface at many points (its height at the origin worked out once). */
+export function backHeights(b: BackSurface | null): (x: number, y: number) => number {
+  if (!b) return () => 0;
+  const offset = raiseMm(b, 0, 0);
+  return (x, y) => raiseMm(b, x, y) - offset;
+}
+
 /**
  * The back's surface of a session's anatomy. A recording made before the crests has none of
  * their fields (no crests then); a field that is not a number, or a spread that is not

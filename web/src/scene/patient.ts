@@ -15,7 +15,7 @@ import {
   CylinderGeometry,
   type Plane,
 } from "three";
-import { backHeightMm, layerStyle, torsoShape, type BackSurface, type LayerSpan, type SpineGeometry } from "../anatomy";
+import { backHeights, layerStyle, torsoShape, type BackSurface, type LayerSpan, type SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import { dimpleUniforms, injectDimple, type DimpleUniforms } from "./dimple";
 import type { Frame, SceneLayer } from "./layer";
@@ -36,6 +36,7 @@ export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120, back: B
   const idx: number[] = [];
   const n = 2.6; // superellipse exponent: a flatter back and flanks than an ellipse
   const crests = !!back && back.crest_height_mm > 0;
+  const height = backHeights(back);
   let crestRaise = 0;
   let k = 0;
   for (let j = 0; j <= nv; j++) {
@@ -55,7 +56,7 @@ export function torsoGeometry(p: PatientView | null, nu = 140, nv = 120, back: B
       const c = Math.cos(th);
       const x = w * Math.sign(s) * Math.abs(s) ** (2 / n);
       const z = -d + d * Math.sign(c) * Math.abs(c) ** (2 / n);
-      const raise = backWeight(z) * backHeightMm(back, x, y);
+      const raise = backWeight(z) * height(x, y);
       if (crests && Math.hypot(Math.abs(x) - back.crest_x_mm, y - back.tuffier_y_mm) < CREST_NEAR_MM) crestRaise = Math.max(crestRaise, raise);
       pos[k++] = x;
       pos[k++] = y;
