@@ -110,20 +110,28 @@ export interface Loaded {
  */
 export async function openRecording(url: string, progress: (() => void) | { progress: () => void } = () => {}): Promise<Loaded> {
   const onProgress = typeof progress === "function" ? progress : () => progress.progress();
-  const probe = await probeRecording(url, PROBE_BYTES);
+  // The decoding worker starts (its thread, its code) while the probe and the summary come: the
+  // first chunk is its first job.
+  const worker = typeof Worker === "undefined" ? null : new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
+  const probe = await probeRecording(url, PROBE_BYTES).catch((e: Error) => {
+    worker?.terminate();
+    throw e;
+  });
   performance.mark("tuohy:probed");
   if (probe.finished) {
     try {
-      return await openIndexed(url, probe, onProgress);
+      return await openIndexed(url, probe, onProgress, worker);
     } catch (e) {
       // An interrupted session's file can be torn (no summary): read it as a stream.
       console.warn(`reading the recording as a stream: ${(e as Error).message}`);
     }
   }
+  worker?.terminate();
   return openStreamed(url, onProgress);
 }
 
-async function openIndexed(url: string, probe: Probe, onProgress: () => void): Promise<Loaded> {
+/** A finished file, through its index; `worker` (a decode.worker.ts, or none: then the page) loads its chunks. */
+async function openIndexed(url: string, probe: Probe, onProgress: () => void, worker: Worker | null): Promise<Loaded> {
   const readable = new RangeReadable(url, probe.size, probe.held);
   const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers: { zstd: (b, n) => decompressChunk("zstd", b, Number(n)) } });
   const topics = new Map<number, string>();
@@ -164,10 +172,19 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
     }
     return p;
   };
-  // The first frame: the first chunk (the set-up and the first second of samples).
-  await fetchOne(0);
-
-  const done = typeof Worker === "undefined" ? loadHere() : loadInWorker();
+  // The first frame needs the first chunk (the set-up and the first second of samples). With a
+  // worker, the worker fetches and decodes it first, alone, then the rest: the page's thread is
+  // loading and starting the player meanwhile (decoding it here, cold, was some 140 ms of that
+  // thread's time before the first frame, scripts/bench-playback's trace).
+  let done: Promise<void>;
+  if (!worker) {
+    await fetchOne(0);
+    done = loadHere();
+  } else {
+    const w = loadInWorker(worker);
+    done = w.done;
+    await w.first;
+  }
   /** The rest in the page itself (no workers: the unit tests' node), a chunk per task. */
   async function loadHere(): Promise<void> {
     for (let k = 1; k < chunks.length; k += BATCH) {
@@ -187,12 +204,24 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
       }
     }
   }
-  /** The rest in a worker: the page's thread stays free for frames and seeks. */
-  function loadInWorker(): Promise<void> {
-    const w = new Worker(new URL("./decode.worker.ts", import.meta.url), { type: "module" });
+  /**
+   * Everything in a worker, the first chunk first (`first`: it is in): the page's thread stays
+   * free for frames and seeks.
+   */
+  function loadInWorker(w: Worker): { first: Promise<void>; done: Promise<void> } {
     haveChunk = (k) => w.postMessage({ type: "have", k } satisfies WorkerIn);
     holdBackground = (d) => w.postMessage({ type: d > 0 ? "pause" : "resume" } satisfies WorkerIn);
-    return new Promise<void>((resolve, reject) => {
+    let firstIn = () => {};
+    let firstFailed = (_e: Error) => {};
+    const first = new Promise<void>((resolve, reject) => {
+      firstIn = resolve;
+      firstFailed = reject;
+    });
+    const done = new Promise<void>((resolve, reject) => {
+      const fail = (e: Error) => {
+        firstFailed(e);
+        reject(e);
+      };
       w.onmessage = (e: MessageEvent<WorkerOut>) => {
         const m = e.data;
         if (m.type === "chunk") {
@@ -201,24 +230,27 @@ async function openIndexed(url: string, probe: Probe, onProgress: () => void): P
             rec.addDecoded(m.k, m.decoded);
             onProgress();
           }
+          if (m.k === 0) firstIn();
         } else {
           w.terminate();
           if (m.type === "done") resolve();
-          else reject(new Error(m.message));
+          else fail(new Error(m.message));
         }
       };
-      w.onerror = (e) => reject(new Error(e.message || "the recording's worker failed"));
+      w.onerror = (e) => fail(new Error(e.message || "the recording's worker failed"));
       const req: WorkerIn = {
         type: "load",
         url: new URL(url, location.href).href,
         chunks: chunks.map((c) => ({ offset: Number(c.offset), length: Number(c.length) })),
         topics: [...topics],
         t0_ns: String(t0),
-        from: 1,
+        from: 0,
+        lead: 1,
         batch: BATCH,
       };
       w.postMessage(req);
     });
+    return { first, done };
   }
   done.catch((e) => console.error(`the recording did not load: ${(e as Error).message}`));
   return { recording: rec, indexed: true, done, need: (t_s) => fetchOne(rec.chunkAt(t_s)) };

@@ -4,6 +4,7 @@ import type { LayerSpan, SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
 import type { CameraPose } from "./core";
 import type { Frame, PathDraw } from "./layer";
+import type { BackBuilt } from "./patient";
 import type { SpineBuilt } from "./spine";
 import type { CameraPreset, Posture } from "./pose";
 
@@ -15,7 +16,7 @@ export type ToWorker =
   | { kind: "draw"; seq: number; frame: Frame; camera: CameraPose; width: number; height: number }
   /** Points of a recorded path from `offset` (points); `reset` starts the path over. */
   | { kind: "path"; role: PathDraw["role"]; reset: boolean; offset: number; points: Float32Array }
-  | { kind: "precompile" }
+  | { kind: "precompile"; frame?: Frame }
   | { kind: "dispose" };
 
 /** The messages that only set the scene up: `SceneCore.apply` takes them, on the page or in the worker. */
@@ -25,6 +26,6 @@ export type FromWorker =
   | { kind: "ready" }
   | { kind: "drawn"; seq: number; ms: number; animating: boolean }
   | { kind: "compiled" }
-  /** After a rebuild: what the spine is made of. */
-  | { kind: "built"; spine: SpineBuilt }
+  /** After a rebuild: what the spine is made of, and the back's surface. */
+  | { kind: "built"; spine: SpineBuilt; back: BackBuilt }
   | { kind: "error"; message: string };
