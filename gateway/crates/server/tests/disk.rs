@@ -135,16 +135,7 @@ async fn a_full_disk_stops_the_attempt_with_the_force_off_and_a_sentence() {
     let ended = wait_event(&mut watch, 3.0, EventKind::SessionEnded).await;
     assert!(ended.detail.contains("interrupted"), "{}", ended.detail);
     let after = ended.time.as_ns() + 1_500_000;
-    let mut seen = 0;
-    while seen < 20 {
-        if let ServerMessage::State { sample, .. } = next_msg(&mut watch).await
-            && sample.time.as_ns() > after
-        {
-            assert_eq!(sample.safety_gain, 0.0);
-            assert_eq!(sample.rendered_force_n, [0.0; 3]);
-            seen += 1;
-        }
-    }
+    common::expect_no_force_after(&mut watch, after, 20).await;
     // Health says so.
     let health = common::http(server.addr, "GET", "/api/health", &[], None)
         .await

@@ -215,16 +215,7 @@ async fn losing_the_controller_zeroes_the_force_and_interrupts_the_session() {
     assert!(event.detail.contains("interrupted"), "{}", event.detail);
     // Every sample from one tick after the session ended renders nothing.
     let after = event.time.as_ns() + 1_500_000;
-    let mut seen = 0;
-    while seen < 20 {
-        if let ServerMessage::State { sample, .. } = next_msg(&mut watch).await
-            && sample.time.as_ns() > after
-        {
-            assert_eq!(sample.safety_gain, 0.0);
-            assert_eq!(sample.rendered_force_n, [0.0; 3]);
-            seen += 1;
-        }
-    }
+    common::expect_no_force_after(&mut watch, after, 20).await;
     server.stop().await;
 }
 

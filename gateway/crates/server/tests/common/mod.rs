@@ -168,6 +168,20 @@ pub async fn wait_for(
     }
 }
 
+/// The next `count` state samples later than `after_ns` render nothing: no safety gain, no force.
+pub async fn expect_no_force_after(ws: &mut Ws, after_ns: u64, count: usize) {
+    let mut seen = 0;
+    while seen < count {
+        if let ServerMessage::State { sample, .. } = next_msg(ws).await
+            && sample.time.as_ns() > after_ns
+        {
+            assert_eq!(sample.safety_gain, 0.0);
+            assert_eq!(sample.rendered_force_n, [0.0; 3]);
+            seen += 1;
+        }
+    }
+}
+
 /// Waits for the next event of `kind`, up to `secs`, and returns it.
 pub async fn wait_event(
     ws: &mut Ws,
