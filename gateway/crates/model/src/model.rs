@@ -1122,7 +1122,7 @@ impl Model {
             && let Some(centre_mm) = self.false_lor_centre_mm
         {
             if track.false_lor_entered_s.is_none()
-                && (depth_mm - centre_mm).abs() <= f.half_width_mm
+                && f.contains(centre_mm, depth_mm)
                 && depth_mm >= track.front_mm
             {
                 track.false_lor_entered_s = Some(self.t_s);

@@ -29,9 +29,10 @@ pub struct FalseLor {
 }
 
 impl FalseLor {
-    /// Whether `depth_mm` is inside the pocket.
-    pub fn contains(&self, depth_mm: f64) -> bool {
-        (depth_mm - self.centre_mm).abs() <= self.half_width_mm
+    /// Whether `depth_mm` is inside the pocket centred at `centre_mm`: [`FalseLor::centre_mm`]
+    /// on the stack, or its place along a track's path.
+    pub fn contains(&self, centre_mm: f64, depth_mm: f64) -> bool {
+        (depth_mm - centre_mm).abs() <= self.half_width_mm
     }
 
     /// The pressure's multiplier `elapsed_s` after the pocket was entered.
