@@ -712,7 +712,11 @@ tool: Tool, } | { "type": "set_syringe",
 /**
  * Fitted or not.
  */
-fitted: boolean, } | { "type": "set_plunger", 
+fitted: boolean, 
+/**
+ * What the syringe fitted holds; absent: what the last one held (saline at first).
+ */
+contents?: SyringeContents, } | { "type": "set_plunger", 
 /**
  * Pressed or not.
  */
@@ -777,6 +781,35 @@ damping_n: number,
 bending_n: number, };
 
 export type StageMsg = "pre" | "post";
+
+export type SyringeContents = "saline" | "air";
+
+export type SyringeState = { 
+/**
+ * What it holds.
+ */
+contents: SyringeContents, 
+/**
+ * The barrel's pressure above atmospheric, kPa: the gauge.
+ */
+pressure_kpa: number, 
+/**
+ * The plunger's travel into the barrel since the syringe was fitted, mm (negative: drawn
+ * back).
+ */
+plunger_mm: number, 
+/**
+ * The space in front of the plunger, mL.
+ */
+barrel_ml: number, 
+/**
+ * The contents' force on the thumb, N (the barrel's pressure times the plunger's area).
+ */
+force_n: number, 
+/**
+ * What has left through the needle since it was fitted, mL.
+ */
+injected_ml: number, };
 
 export type LiveSample = { 
 /**
@@ -851,6 +884,10 @@ syringe_fitted: boolean,
  * Whether the plunger is pressed.
  */
 plunger_pressed: boolean, 
+/**
+ * The syringe, while one is fitted (recordings made before the physical syringe have none).
+ */
+syringe?: SyringeState, 
 /**
  * The instrument in hand.
  */

@@ -81,8 +81,10 @@ pub trait Device: Send {
 /// The loop's state at a recorded frame, as [`Device::recorded_inputs`] gives it back.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RecordedInputs {
-    /// Whether the saline syringe was fitted.
+    /// Whether the syringe was fitted.
     pub syringe_fitted: Option<bool>,
+    /// What it held (recordings before the physical syringe have none: saline).
+    pub syringe_contents: Option<tuohy_model::syringe::Contents>,
     /// Whether the plunger was pressed.
     pub plunger_pressed: Option<bool>,
     /// The sliders, when they changed at this frame.

@@ -12,6 +12,7 @@ pub mod rt;
 pub mod servo;
 pub mod sim;
 pub mod stats;
+pub mod syringe;
 pub mod touch;
 
 pub use device::{

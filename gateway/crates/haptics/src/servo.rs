@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
 use nalgebra::{Similarity3, Vector3};
+use tuohy_model::syringe::{Contents, SyringeError, SyringeFile};
 use tuohy_model::{Influences, Model, ModelInput, ModelOutput};
 
 use crate::clock::Clock;
@@ -21,6 +22,7 @@ use crate::device::{BUTTON_1, BUTTON_2, Device, DeviceCommand, DeviceError};
 use crate::render::{FaultCause, ForceMap, Safety, SafetyConfig, SafetyState};
 use crate::rt::{self, SchedClass};
 use crate::stats::LoopStats;
+use crate::syringe::SyringeHand;
 
 pub use tuohy_tick::{Sample, Surface};
 
@@ -29,8 +31,10 @@ pub use tuohy_tick::{Sample, Surface};
 pub enum Command {
     /// New slider positions (already checked with [`Influences::check`]).
     SetInfluences(Influences),
-    /// Fits (true) or removes the saline syringe (the keyboard's equivalent of button 1).
+    /// Fits a full syringe (true) or removes it (the keyboard's equivalent of button 1).
     SetSyringe(bool),
+    /// What the next syringe fitted holds (the fitted one keeps its contents).
+    SetContents(Contents),
     /// Presses or releases the plunger (the keyboard's equivalent of holding button 2).
     SetPlunger(bool),
     /// Feels the patient's surface (palpation, swabbing) instead of the needle model, or back.
@@ -135,6 +139,9 @@ pub enum ServoError {
         /// The device's, through the motion scale.
         device: f64,
     },
+    /// The syringe cannot be built for the model.
+    #[error("the syringe: {0}")]
+    Syringe(#[from] SyringeError),
 }
 
 /// The gateway's ends of the loop's rings.
@@ -187,7 +194,7 @@ pub struct Servo<C: Clock> {
     tick: u64,
     last_start_ns: Option<u64>,
     late_streak: u32,
-    syringe_fitted: bool,
+    syringe: SyringeHand,
     plunger_command: bool,
     last_buttons: u8,
     model_generation: u32,
@@ -221,6 +228,7 @@ impl<C: Clock> Servo<C> {
         let (retired_tx, retired_rx) = rtrb::RingBuffer::new(4);
         let (surfaces_tx, surfaces_rx) = rtrb::RingBuffer::new(2);
         let (retired_surfaces_tx, retired_surfaces_rx) = rtrb::RingBuffer::new(4);
+        let syringe = SyringeHand::new(SyringeFile::builtin(), &model)?;
         let stats = Arc::new(LoopStats::default());
         let armed = ArmSwitch(Arc::new(AtomicBool::new(config.start_armed)));
         let servo = Self {
@@ -243,7 +251,7 @@ impl<C: Clock> Servo<C> {
             tick: 0,
             last_start_ns: None,
             late_streak: 0,
-            syringe_fitted: false,
+            syringe,
             plunger_command: false,
             last_buttons: 0,
             model_generation: 0,
@@ -305,7 +313,8 @@ impl<C: Clock> Servo<C> {
                     // Checked by the sender; a bad one is refused here too, never applied.
                     let _refused = self.model.set_influences(i).is_err();
                 }
-                Command::SetSyringe(on) => self.syringe_fitted = on,
+                Command::SetSyringe(on) => self.syringe.fit(on),
+                Command::SetContents(c) => self.syringe.set_contents(c),
                 Command::SetPlunger(on) => self.plunger_command = on,
                 Command::SetPalpation(on) => self.palpating = on,
                 Command::Device(c) => device.command(&c),
@@ -320,6 +329,8 @@ impl<C: Clock> Servo<C> {
         {
             let old = std::mem::replace(&mut self.model, new);
             self.model_generation = self.model_generation.wrapping_add(1);
+            // Checked by the sender (`syringe::check_model`); one that is not keeps the old table.
+            let _covered = self.syringe.take_model(&self.model);
             self.take_surface();
             if let Err(rtrb::PushError::Full(old)) = self.retired.push(old) {
                 // Cannot happen (a slot was free); never free a model here: leak it instead.
@@ -379,13 +390,16 @@ impl<C: Clock> Servo<C> {
         let velocity_mm_s = xf.isometry.rotation * state.velocity_mm_s * xf.scaling();
         let pressed_1 = state.buttons & BUTTON_1 != 0 && self.last_buttons & BUTTON_1 == 0;
         if pressed_1 {
-            self.syringe_fitted = !self.syringe_fitted;
+            self.syringe.fit(!self.syringe.is_fitted());
         }
         self.last_buttons = state.buttons;
         let mut plunger_pressed = self.plunger_command || state.buttons & BUTTON_2 != 0;
         let recorded = device.recorded_inputs();
+        if let Some(contents) = recorded.syringe_contents {
+            self.syringe.set_contents(contents);
+        }
         if let Some(fitted) = recorded.syringe_fitted {
-            self.syringe_fitted = fitted;
+            self.syringe.fit(fitted);
         }
         if let Some(pressed) = recorded.plunger_pressed {
             plunger_pressed = pressed;
@@ -406,7 +420,7 @@ impl<C: Clock> Servo<C> {
             tip_mm,
             direction,
             velocity_mm_s,
-            syringe_fitted: self.syringe_fitted,
+            syringe_fitted: self.syringe.is_fitted(),
             plunger_pressed,
         };
         let limit = self.map.limit_n(state.motor_temperature);
@@ -442,6 +456,9 @@ impl<C: Clock> Servo<C> {
             }
         };
         self.last_in_tissue = out.in_tissue;
+        let syringe = self
+            .syringe
+            .step(dt_s, &out, if plunger_pressed { 1.0 } else { 0.0 });
         if !force_patient.iter().all(|f| f.is_finite()) || !model_force.is_finite() {
             self.cut(FaultCause::NonFinite);
             force_patient = Vector3::zeros();
@@ -471,8 +488,10 @@ impl<C: Clock> Servo<C> {
             tip_mm: if palpating { tip_mm } else { out.tip_mm },
             model: out,
             rendered_force_n: force_device,
-            syringe_fitted: self.syringe_fitted,
+            syringe_fitted: self.syringe.is_fitted(),
             plunger_pressed,
+            syringe,
+            syringe_contents: self.syringe.contents(),
             palpating,
             safety_gain: gain,
             force_cut: gain == 0.0,

@@ -10,6 +10,7 @@ use nalgebra::Vector3;
 use tuohy_haptics::clock::FakeClock;
 use tuohy_haptics::servo::{Command, Servo, ServoConfig};
 use tuohy_haptics::sim::{HandParams, Script, SimDevice};
+use tuohy_model::syringe::Contents;
 use tuohy_model::{
     Influences, Model, ModelConfig, NeedleAngles, Params, Patient, ScaledStack, Terms, TipType,
 };
@@ -51,7 +52,10 @@ fn ten_thousand_ticks_allocate_nothing() {
         false_lor: true,
         max_stable_stiffness_n_per_mm: 1.0,
     };
-    let model = Model::training(&p, stack, config).unwrap();
+    let model = Model::training(&p, stack.clone(), config).unwrap();
+    // A second patient, swapped in mid-run: the syringe takes its tissues' resistances in the tick.
+    let next = Box::new(Model::training(&p, stack, config).unwrap());
+    let mut next = Some(next);
     let depth = model.stack().dse_mm() + 2.0;
     let clock = FakeClock::at(1);
     let (mut servo, mut ch) = Servo::new(
@@ -82,6 +86,17 @@ fn ten_thousand_ticks_allocate_nothing() {
             ch.commands
                 .push(Command::SetPlunger(i % 2000 == 0))
                 .unwrap();
+            // Fitted, taken off and fitted again with the other contents: each one a full syringe.
+            ch.commands
+                .push(Command::SetContents(if i % 4000 == 0 {
+                    Contents::Air
+                } else {
+                    Contents::Saline
+                }))
+                .unwrap();
+            ch.commands
+                .push(Command::SetSyringe(i % 3000 != 0))
+                .unwrap();
             ch.commands
                 .push(Command::SetInfluences(Influences {
                     damping: 0.5,
@@ -89,12 +104,19 @@ fn ten_thousand_ticks_allocate_nothing() {
                 }))
                 .unwrap();
         }
+        if i == 1 {
+            ch.models.push(next.take().unwrap()).unwrap();
+        }
         servo.tick(&mut dev);
         while let Ok(s) = ch.samples.pop() {
             seen += usize::from(s.model.in_tissue);
         }
     }
     WATCHING.store(false, Ordering::SeqCst);
+    assert!(
+        ch.retired.pop().is_ok(),
+        "the second patient was swapped in"
+    );
     assert!(seen > 3000, "{seen} ticks in tissue");
     assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
 }

@@ -97,6 +97,7 @@ fn frames(samples: &[Sample]) -> Vec<ReplayFrame> {
                 state: s.device,
                 inputs: RecordedInputs {
                     syringe_fitted: Some(s.syringe_fitted),
+                    syringe_contents: Some(s.syringe_contents),
                     plunger_pressed: Some(s.plunger_pressed),
                     influences: changed,
                     palpating: Some(s.palpating),

@@ -223,10 +223,14 @@ pub enum ClientMessage {
         /// The new one.
         tool: Tool,
     },
-    /// Fits or removes the saline syringe (button 1's equivalent).
+    /// Fits a full loss-of-resistance syringe or removes it (button 1's equivalent).
     SetSyringe {
         /// Fitted or not.
         fitted: bool,
+        /// What the syringe fitted holds; absent: what the last one held (saline at first).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[ts(optional)]
+        contents: Option<SyringeContents>,
     },
     /// Presses or releases the plunger (holding button 2's equivalent).
     SetPlunger {
@@ -300,6 +304,35 @@ pub enum StageMsg {
     Post,
 }
 
+/// What a loss-of-resistance syringe holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum SyringeContents {
+    /// Saline: the plunger stands firm in a ligament.
+    #[default]
+    Saline,
+    /// Air: it compresses, and the plunger bounces back when the thumb lets go.
+    Air,
+}
+
+/// The fitted syringe in one tick: what the gauge shows and where the plunger is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
+pub struct SyringeState {
+    /// What it holds.
+    pub contents: SyringeContents,
+    /// The barrel's pressure above atmospheric, kPa: the gauge.
+    pub pressure_kpa: f64,
+    /// The plunger's travel into the barrel since the syringe was fitted, mm (negative: drawn
+    /// back).
+    pub plunger_mm: f64,
+    /// The space in front of the plunger, mL.
+    pub barrel_ml: f64,
+    /// The contents' force on the thumb, N (the barrel's pressure times the plunger's area).
+    pub force_n: f64,
+    /// What has left through the needle since it was fitted, mL.
+    pub injected_ml: f64,
+}
+
 /// One servo sample, as the HUD needs it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, TS)]
 pub struct LiveSample {
@@ -339,6 +372,10 @@ pub struct LiveSample {
     pub syringe_fitted: bool,
     /// Whether the plunger is pressed.
     pub plunger_pressed: bool,
+    /// The syringe, while one is fitted (recordings made before the physical syringe have none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[ts(optional)]
+    pub syringe: Option<SyringeState>,
     /// The instrument in hand.
     pub tool: Tool,
     /// The safety layer's gain (0 to 1).
@@ -670,6 +707,8 @@ pub fn generate() -> Vec<(&'static str, String)> {
         ClientMessage::decl(&cfg),
         ForceParts::decl(&cfg),
         StageMsg::decl(&cfg),
+        SyringeContents::decl(&cfg),
+        SyringeState::decl(&cfg),
         LiveSample::decl(&cfg),
         SampleColumns::decl(&cfg),
         Health::decl(&cfg),

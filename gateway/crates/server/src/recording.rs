@@ -29,6 +29,7 @@ use tuohy_haptics::replay::ReplayFrame;
 use tuohy_haptics::servo::Sample;
 use tuohy_haptics::{DeviceState, RecordedInputs};
 use tuohy_model::Influences;
+use tuohy_model::syringe::Contents;
 use tuohy_protocol as proto;
 
 /// How often the current chunk is written out, ns: the most a crash can lose.
@@ -135,6 +136,10 @@ pub struct Setup {
     /// draws the same; absent in a recording made before it was recorded.
     #[serde(default)]
     pub anatomy: Option<tuohy_trainer::Anatomy>,
+    /// Whether the samples carry the physical syringe's state while it is fitted (false in a
+    /// recording made before the syringe was a physical one: its replay checks the gauge alone).
+    #[serde(default)]
+    pub records_syringe: bool,
 }
 
 /// The `input` field of every recorded sample: the tick's device input at the loop's resolution
@@ -194,6 +199,9 @@ pub struct RecordedSample {
     pub syringe_fitted: bool,
     /// Whether the plunger is pressed.
     pub plunger_pressed: bool,
+    /// The syringe, while one is fitted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub syringe: Option<proto::SyringeState>,
     /// The instrument in hand.
     pub tool: proto::Tool,
     /// The safety layer's gain (0 to 1).
@@ -218,6 +226,7 @@ impl RecordedSample {
             buttons: live.buttons,
             syringe_fitted: live.syringe_fitted,
             plunger_pressed: live.plunger_pressed,
+            syringe: live.syringe,
             tool: live.tool,
             safety_gain: live.safety_gain,
             input,
@@ -255,6 +264,8 @@ pub struct DeviceInput {
     pub syringe_fitted: bool,
     /// Whether the plunger was pressed.
     pub plunger_pressed: bool,
+    /// What the fitted syringe held, where the recording says.
+    pub syringe_contents: Option<proto::SyringeContents>,
     /// The period the model was stepped by, ns.
     pub dt_ns: u64,
     /// The rest of the tick's input.
@@ -268,7 +279,23 @@ struct InputFields {
     buttons: u8,
     syringe_fitted: bool,
     plunger_pressed: bool,
+    #[serde(default)]
+    syringe: Option<SyringeContentsField>,
     input: TickInput,
+}
+
+/// The model's syringe contents for the wire's.
+pub fn contents_of(c: proto::SyringeContents) -> Contents {
+    match c {
+        proto::SyringeContents::Saline => Contents::Saline,
+        proto::SyringeContents::Air => Contents::Air,
+    }
+}
+
+/// The part of a recorded syringe state that is the tick's input.
+#[derive(Deserialize)]
+struct SyringeContentsField {
+    contents: proto::SyringeContents,
 }
 
 impl DeviceInput {
@@ -290,6 +317,7 @@ impl DeviceInput {
             },
             inputs: RecordedInputs {
                 syringe_fitted: Some(self.syringe_fitted),
+                syringe_contents: self.syringe_contents.map(contents_of),
                 plunger_pressed: Some(self.plunger_pressed),
                 influences: i.influences.map(influences_of),
                 palpating: Some(i.palpating),
@@ -680,6 +708,7 @@ pub fn read_bytes(bytes: &[u8], name: &str) -> Result<ReadBack, ReadError> {
                     buttons: f.buttons,
                     syringe_fitted: f.syringe_fitted,
                     plunger_pressed: f.plunger_pressed,
+                    syringe_contents: f.syringe.map(|s| s.contents),
                     input: f.input,
                 });
                 samples.push(SampleData {

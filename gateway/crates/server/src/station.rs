@@ -23,7 +23,7 @@ use tuohy_haptics::stats::LoopStats;
 use tuohy_haptics::{Device, clock::MonotonicClock};
 use tuohy_model::{
     Events, Influences, Model, ModelConfig, Needle, NeedleAngles, Params, Patient, ScaledStack,
-    Stage, Terms, TipType,
+    Stage, Terms, TipType, syringe::Contents,
 };
 use tuohy_protocol as proto;
 
@@ -253,6 +253,8 @@ struct Replaying {
     /// Every recorded tick's model force, gauge pressure and depth, as recorded, to compare the
     /// replay against.
     expected: Vec<Expected>,
+    /// Whether the recording holds the physical syringe's state.
+    syringe_recorded: bool,
     /// The recorded commands.
     commands: Vec<crate::recording::CommandRecord>,
 }
@@ -263,6 +265,9 @@ struct Expected {
     model_force_n: [f64; 3],
     pressure_kpa: Option<f64>,
     depth_mm: f64,
+    /// The physical syringe, while fitted (absent from recordings made before it).
+    #[serde(default)]
+    syringe: Option<proto::SyringeState>,
 }
 
 /// A replay's progress and its agreement with the recording, tick by tick.
@@ -285,6 +290,8 @@ pub struct ReplayStatus {
 struct ReplayCheck {
     session: u32,
     expected: Vec<Expected>,
+    /// Whether the recording holds the physical syringe's state (made since it was added).
+    syringe_recorded: bool,
     replayed: std::sync::atomic::AtomicU64,
     mismatched: std::sync::atomic::AtomicU64,
     first_mismatch: std::sync::atomic::AtomicU64,
@@ -301,6 +308,8 @@ impl ReplayCheck {
                 .plunger_pressed
                 .then(|| round_to(s.model.pressure_kpa, PRESSURE_STEP_KPA)),
             depth_mm: round_to(s.model.depth_mm, LENGTH_STEP_MM),
+            // A recording made before the physical syringe has none to agree with.
+            syringe: syringe_state(s).filter(|_| self.syringe_recorded),
         };
         if usize::try_from(i).ok().and_then(|i| self.expected.get(i)) != Some(&got) {
             self.mismatched.fetch_add(1, Ordering::Relaxed);
@@ -362,6 +371,7 @@ impl Replaying {
         }
         let ticks = rec.inputs.len().min(expected.len());
         expected.truncate(ticks);
+        let syringe_recorded = rec.setup.records_syringe;
         let frames = rec.inputs[..ticks]
             .iter()
             .map(crate::recording::DeviceInput::frame)
@@ -371,6 +381,7 @@ impl Replaying {
             params: Arc::new(params),
             frames,
             expected,
+            syringe_recorded,
             commands: rec.commands,
         })
     }
@@ -485,7 +496,7 @@ fn trainer_command(m: &proto::ClientMessage) -> Option<tuohy_trainer::Command> {
     use tuohy_trainer::Command as C;
     Some(match *m {
         M::SetTool { tool } => C::SetTool { tool },
-        M::SetSyringe { fitted } => C::SetSyringe { fitted },
+        M::SetSyringe { fitted, .. } => C::SetSyringe { fitted },
         M::SetPlunger { pressed } => C::SetPlunger { pressed },
         M::Mark {} => C::Mark,
         M::RotateBevel { deg } => C::RotateBevel { deg },
@@ -896,6 +907,7 @@ impl Station {
             models_pushed: AtomicU32::new(0),
             replay_check: replaying.as_mut().map(|r| ReplayCheck {
                 session: r.setup.session.id,
+                syringe_recorded: r.syringe_recorded,
                 expected: std::mem::take(&mut r.expected),
                 replayed: std::sync::atomic::AtomicU64::new(0),
                 mismatched: std::sync::atomic::AtomicU64::new(0),
@@ -1271,7 +1283,12 @@ impl Station {
                 }
                 self.attempt_running()?
             }
-            M::SetSyringe { fitted } => self.command(Command::SetSyringe(fitted)),
+            M::SetSyringe { fitted, contents } => {
+                let contents_sent = contents.is_none_or(|c| {
+                    self.command(Command::SetContents(crate::recording::contents_of(c)))
+                });
+                contents_sent && self.command(Command::SetSyringe(fitted))
+            }
             M::SetPlunger { pressed } => self.command(Command::SetPlunger(pressed)),
             M::SetInfluences { influences: i } => {
                 let inf = crate::recording::influences_of(i);
@@ -1372,6 +1389,12 @@ impl Station {
             stiffness,
             options.spine_flexion,
         )?;
+        // The loop's syringe needs every tissue the tip can be in: a model it does not cover
+        // would be felt with the previous patient's resistances.
+        tuohy_haptics::syringe::check_model(&model).map_err(|e| Refusal {
+            code: "syringe",
+            message: e.to_string(),
+        })?;
         let trainer_mode = parse_mode(&mode)?;
         // The seed and the sex it draws are kept with the session (and its recording), so that a
         // replay builds the same patient.
@@ -1627,6 +1650,7 @@ impl Station {
             software_version: env!("CARGO_PKG_VERSION").to_owned(),
             parameter_files: self.params.files.clone(),
             anatomy: Some(anatomy.clone()),
+            records_syringe: true,
         };
         let mut recorder = crate::recording::Recorder::create(&path, &setup, view.started.as_ns())
             .map_err(|e| refuse(e.to_string()))?;
@@ -1834,8 +1858,9 @@ impl Station {
                     t_ns: s.t_ns,
                     depth_mm: s.model.depth_mm as f32,
                     force_n: s.model.force.axial_n as f32,
-                    pressure_kpa: if s.plunger_pressed {
-                        s.model.pressure_kpa as f32
+                    // The gauge: the syringe barrel's pressure while the plunger is held.
+                    pressure_kpa: if s.plunger_pressed && s.syringe_fitted {
+                        s.syringe.pressure_kpa as f32
                     } else {
                         0.0
                     },
@@ -2129,9 +2154,28 @@ pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> pro
         buttons: s.device.buttons,
         syringe_fitted: s.syringe_fitted,
         plunger_pressed: s.plunger_pressed,
+        syringe: syringe_state(s),
         tool,
         safety_gain: round_to(s.safety_gain, 1e-4),
     }
+}
+
+/// The fitted syringe as the HUD and the recording see it: pressure to 10 Pa, the plunger to
+/// 1 um, force to 1 mN, volumes to 0.1 uL (finer than the digits carry meaning, coarse enough
+/// that a held plunger's samples repeat and a recording's compression stores them once).
+fn syringe_state(s: &Sample) -> Option<proto::SyringeState> {
+    let y = &s.syringe;
+    s.syringe_fitted.then(|| proto::SyringeState {
+        contents: match s.syringe_contents {
+            Contents::Saline => proto::SyringeContents::Saline,
+            Contents::Air => proto::SyringeContents::Air,
+        },
+        pressure_kpa: round_to(y.pressure_kpa, 1e-2),
+        plunger_mm: round_to(y.plunger_mm, LENGTH_STEP_MM),
+        barrel_ml: round_to(y.barrel_ml, 1e-4),
+        force_n: round_to(y.force_n, FORCE_STEP_N),
+        injected_ml: round_to(y.injected_ml, 1e-4),
+    })
 }
 
 /// A small stand-in for anyhow inside the library: errors as sentences.

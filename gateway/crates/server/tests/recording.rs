@@ -42,6 +42,7 @@ fn setup() -> Setup {
         software_version: "0.1.0".into(),
         parameter_files: vec![("tissues/holton2001.toml".into(), "source = \"...\"".into())],
         anatomy: None,
+        records_syringe: true,
     }
 }
 
@@ -66,6 +67,7 @@ fn sample(i: u64, t_ns: u64) -> RecordedSample {
         buttons: 0,
         syringe_fitted: false,
         plunger_pressed: false,
+        syringe: None,
         tool: proto::Tool::Tuohy,
         safety_gain: 1.0,
     };

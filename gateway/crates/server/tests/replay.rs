@@ -67,7 +67,14 @@ async fn record_session(data: std::path::PathBuf) -> std::path::PathBuf {
         },
     )
     .await;
-    send(&mut ws, &ClientMessage::SetSyringe { fitted: true }).await;
+    send(
+        &mut ws,
+        &ClientMessage::SetSyringe {
+            fitted: true,
+            contents: None,
+        },
+    )
+    .await;
     for i in 0..180 {
         send(&mut ws, &target(y0, -3.0 + f64::from(i) * 0.33)).await;
         match i {
@@ -176,7 +183,14 @@ async fn a_replay_steps_the_model_exactly_as_the_recorded_session() {
     let mut ws = connect(&server.url()).await;
     send(&mut ws, &hello(Role::Control)).await;
     next_msg(&mut ws).await;
-    send(&mut ws, &ClientMessage::SetSyringe { fitted: false }).await;
+    send(
+        &mut ws,
+        &ClientMessage::SetSyringe {
+            fitted: false,
+            contents: None,
+        },
+    )
+    .await;
     match wait_for(&mut ws, 3.0, |m| matches!(m, ServerMessage::Error { .. })).await {
         ServerMessage::Error { code, .. } => assert_eq!(code, "replay"),
         _ => unreachable!(),

@@ -39,11 +39,20 @@ struct Seen {
     layer: Option<String>,
     completed: Vec<String>,
     summary: Option<(tuohy_trainer::Summary, tuohy_trainer::Status)>,
+    /// The plunger's force while pressed, N, by the tissue at the tip.
+    plunger_n: Vec<(String, f64)>,
 }
 
 fn note(seen: &mut Seen, m: &ServerMessage) {
     match m {
-        ServerMessage::State { sample, .. } => seen.layer = sample.layer.clone(),
+        ServerMessage::State { sample, .. } => {
+            seen.layer = sample.layer.clone();
+            if let (true, Some(y), Some(layer)) =
+                (sample.plunger_pressed, sample.syringe, &sample.layer)
+            {
+                seen.plunger_n.push((layer.clone(), y.force_n));
+            }
+        }
         ServerMessage::Trainer {
             event: TrainerEvent::ChallengeCompleted { id, .. },
             ..
@@ -150,7 +159,14 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         ..Seen::default()
     };
     send(&mut ws, &ClientMessage::SetTool { tool: Tool::Tuohy }).await;
-    send(&mut ws, &ClientMessage::SetSyringe { fitted: true }).await;
+    send(
+        &mut ws,
+        &ClientMessage::SetSyringe {
+            fitted: true,
+            contents: None,
+        },
+    )
+    .await;
     let mut depth = -4.0;
     for layer in [
         "supraspinous_ligament",
@@ -184,6 +200,28 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         note(&mut seen, &next_msg(&mut ws).await);
     }
     let (summary, status) = seen.summary.take().unwrap();
+    // The thumb on the plunger: the flavum pushes back with most of its press, the epidural space
+    // lets it go (the syringe's physics, streamed with every state frame).
+    let most = |layer: &str| {
+        seen.plunger_n
+            .iter()
+            .filter(|(l, _)| l == layer)
+            .map(|&(_, f)| f)
+            .fold(f64::NAN, f64::max)
+    };
+    let least = |layer: &str| {
+        seen.plunger_n
+            .iter()
+            .filter(|(l, _)| l == layer)
+            .map(|&(_, f)| f)
+            .fold(f64::NAN, f64::min)
+    };
+    assert!(most("ligamentum_flavum") > 9.0, "{:?}", seen.plunger_n);
+    assert!(
+        least("epidural_space") < 0.3 * most("ligamentum_flavum"),
+        "{:?}",
+        seen.plunger_n
+    );
     // The simulated hand pops through thin layers at its own pace: the checks in the ligaments
     // may land a layer on, but the space is reached and tested.
     for id in [

@@ -6,6 +6,7 @@
 pub mod device;
 
 use nalgebra::Vector3;
+use tuohy_model::syringe::{Contents, SyringeOutput};
 use tuohy_model::{Influences, ModelOutput};
 
 use crate::device::DeviceState;
@@ -38,6 +39,11 @@ pub struct Sample {
     pub syringe_fitted: bool,
     /// Whether the plunger is pressed.
     pub plunger_pressed: bool,
+    /// The fitted syringe: the barrel's pressure (the gauge), the plunger's travel and force, what
+    /// has been injected; all zero with no syringe fitted.
+    pub syringe: SyringeOutput,
+    /// What the fitted syringe holds (or the next one fitted will).
+    pub syringe_contents: Contents,
     /// Whether the stylus felt the patient's surface (palpation) instead of the needle model.
     pub palpating: bool,
     /// The safety layer's gain this tick (0 to 1).

@@ -32,6 +32,7 @@ fn sample(i: u64) -> proto::LiveSample {
         buttons: 2,
         syringe_fitted: true,
         plunger_pressed: true,
+        syringe: None,
         tool: proto::Tool::Tuohy,
         safety_gain: 1.0,
     }
@@ -84,6 +85,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
         software_version: "0.1.0".into(),
         parameter_files: tuohy_model::Params::builtin().files,
         anatomy: None,
+        records_syringe: true,
     };
     let mut rec = Recorder::create(&data.join("recordings/s.mcap"), &setup, 1_000_000_000).unwrap();
     for i in 0..2500 {

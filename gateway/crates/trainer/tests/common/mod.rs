@@ -176,6 +176,8 @@ impl Rig {
             rendered_force_n: Vector3::zeros(),
             syringe_fitted: self.syringe,
             plunger_pressed: self.plunger,
+            syringe: Default::default(),
+            syringe_contents: tuohy_model::syringe::Contents::Saline,
             palpating: false,
             safety_gain: 1.0,
             force_cut: false,

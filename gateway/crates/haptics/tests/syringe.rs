@@ -1,0 +1,239 @@
+//! The loss-of-resistance syringe in the servo tick: the simulated thumb pressing the plunger
+//! while the simulated hand inserts the needle, the barrel's pressure as the gauge, the plunger
+//! standing firm in the ligaments and giving way in the epidural space, air bouncing back, and a
+//! syringe refilled each time it is fitted.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+use nalgebra::Vector3;
+use tuohy_haptics::clock::FakeClock;
+use tuohy_haptics::servo::{Command, Sample, Servo, ServoChannels, ServoConfig, TickOutcome};
+use tuohy_haptics::sim::{HandParams, Script, SimDevice};
+use tuohy_model::syringe::Contents;
+use tuohy_model::{
+    Influences, Model, ModelConfig, NeedleAngles, Params, Patient, ScaledStack, Terms, TipType,
+};
+
+fn model() -> Model {
+    let p = Params::builtin();
+    let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
+    let config = ModelConfig {
+        needle: tuohy_model::Needle::from_gauge(&p.needles, TipType::Beveled, "18G").unwrap(),
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed: 5,
+        false_lor: false,
+        max_stable_stiffness_n_per_mm: SimDevice::touch_like_facts().max_stiffness_n_per_mm,
+    };
+    Model::training(&p, stack, config).unwrap()
+}
+
+/// The loop, its rings, its clock, and the tissues' names by index.
+fn servo() -> (Servo<FakeClock>, ServoChannels, FakeClock, Vec<String>) {
+    let clock = FakeClock::at(1_000_000_000);
+    let m = model();
+    let names = (0..32)
+        .map(|i| m.layer_name(i).to_owned())
+        .take_while(|n| !n.is_empty())
+        .collect();
+    let (s, ch) = Servo::new(
+        clock.clone(),
+        m,
+        &SimDevice::touch_like_facts(),
+        ServoConfig::default(),
+    )
+    .unwrap();
+    (s, ch, clock, names)
+}
+
+fn tick(
+    s: &mut Servo<FakeClock>,
+    ch: &mut ServoChannels,
+    clock: &FakeClock,
+    dev: &mut SimDevice,
+) -> Sample {
+    clock.advance(1_000_000);
+    assert_eq!(s.tick(dev), TickOutcome::Continue);
+    let mut last = None;
+    while let Ok(sample) = ch.samples.pop() {
+        last = Some(sample);
+    }
+    last.unwrap()
+}
+
+fn layer<'a>(s: &Sample, names: &'a [String]) -> &'a str {
+    s.model
+        .layer
+        .filter(|_| s.model.in_tissue)
+        .map_or("", |i| names[i].as_str())
+}
+
+/// A midline insertion to a few mm past the space at 5 mm/s; the syringe (`contents`) is fitted
+/// and the thumb presses once the tip is in the interspinous ligament. Every sample from then on.
+fn insertion_pressing(contents: Contents) -> (Vec<Sample>, Vec<String>) {
+    let (mut s, mut ch, clock, names) = servo();
+    let depth = model().stack().dse_mm() + 4.0;
+    let angles = NeedleAngles {
+        vertical_deg: 10.0,
+        horizontal_deg: 0.0,
+    };
+    let mut dev = SimDevice::scripted(
+        HandParams::default(),
+        Script::insertion(Vector3::zeros(), angles, depth, 5.0, 1.0),
+    );
+    let mut out = Vec::new();
+    for _ in 0..60_000 {
+        let x = tick(&mut s, &mut ch, &clock, &mut dev);
+        if out.is_empty() && layer(&x, &names) == "interspinous_ligament" {
+            ch.commands.push(Command::SetContents(contents)).unwrap();
+            ch.commands.push(Command::SetSyringe(true)).unwrap();
+            ch.commands.push(Command::SetPlunger(true)).unwrap();
+        }
+        if x.syringe_fitted {
+            out.push(x);
+        }
+        if out.len() > 1 && layer(&x, &names) == "epidural_space" {
+            let entered = out
+                .iter()
+                .position(|y| layer(y, &names) == "epidural_space")
+                .unwrap();
+            if out.len() > entered + 600 {
+                break;
+            }
+        }
+    }
+    (out, names)
+}
+
+#[test]
+fn the_thumbs_plunger_stands_firm_in_the_flavum_and_gives_way_in_the_space() {
+    let (samples, names) = insertion_pressing(Contents::Saline);
+    let entered = samples
+        .iter()
+        .position(|y| layer(y, &names) == "epidural_space")
+        .expect("the needle reaches the epidural space");
+    let flavum: Vec<&Sample> = samples[..entered]
+        .iter()
+        .filter(|y| layer(y, &names) == "ligamentum_flavum")
+        .collect();
+    assert!(flavum.len() > 300, "{} ticks in the flavum", flavum.len());
+    let last = &flavum[flavum.len() - 100..];
+    let before_n = last.iter().map(|y| y.syringe.force_n).sum::<f64>() / 100.0;
+    let after: Vec<f64> = samples[entered + 300..entered + 500]
+        .iter()
+        .map(|y| y.syringe.force_n)
+        .collect();
+    let after_n = after.iter().sum::<f64>() / after.len() as f64;
+    let drop = 1.0 - after_n / before_n;
+    // The thumb's full press (12 N) on saline in a ligament: the plunger meets nearly all of it.
+    assert!(
+        before_n > 9.0,
+        "the flavum pushes back with only {before_n} N"
+    );
+    assert!(
+        drop >= 0.70,
+        "the force falls by {:.0} % ({before_n} -> {after_n} N)",
+        drop * 100.0
+    );
+    // The gauge is the barrel: pressure times the plunger's area is the force.
+    let y = last[50];
+    assert!(
+        (y.syringe.force_n - y.syringe.pressure_kpa * 0.1651).abs() < 0.01,
+        "{y:?}"
+    );
+    // Firm: a fraction of a millimetre over the flavum; then it runs in.
+    let firm = last[99].syringe.plunger_mm - flavum[0].syringe.plunger_mm;
+    let runs = samples[entered + 500].syringe.plunger_mm - samples[entered].syringe.plunger_mm;
+    assert!(firm < 0.5, "the plunger went {firm} mm in the flavum");
+    assert!(
+        runs > 2.0,
+        "the plunger went only {runs} mm in the space's first 500 ms"
+    );
+    assert!(samples[entered + 500].syringe.injected_ml > 0.3);
+    assert!(
+        samples
+            .iter()
+            .all(|y| y.syringe_contents == Contents::Saline)
+    );
+}
+
+#[test]
+fn air_bounces_back_when_the_thumb_lets_go_and_saline_does_not() {
+    let rebound = |contents| {
+        let (mut s, mut ch, clock, names) = servo();
+        // The hand holds the needle in the interspinous ligament.
+        let depth = model().stack().dse_mm() - 12.0;
+        let angles = NeedleAngles {
+            vertical_deg: 10.0,
+            horizontal_deg: 0.0,
+        };
+        let mut dev = SimDevice::scripted(
+            HandParams::default(),
+            Script::insertion(Vector3::zeros(), angles, depth, 5.0, 30.0),
+        );
+        let mut x = tick(&mut s, &mut ch, &clock, &mut dev);
+        while layer(&x, &names) != "interspinous_ligament"
+            || x.model.axial_velocity_mm_s.abs() > 0.01
+        {
+            x = tick(&mut s, &mut ch, &clock, &mut dev);
+        }
+        ch.commands.push(Command::SetContents(contents)).unwrap();
+        ch.commands.push(Command::SetSyringe(true)).unwrap();
+        ch.commands.push(Command::SetPlunger(true)).unwrap();
+        let pressed: Vec<Sample> = (0..500)
+            .map(|_| tick(&mut s, &mut ch, &clock, &mut dev))
+            .collect();
+        ch.commands.push(Command::SetPlunger(false)).unwrap();
+        let released: Vec<Sample> = (0..500)
+            .map(|_| tick(&mut s, &mut ch, &clock, &mut dev))
+            .collect();
+        assert!(
+            pressed
+                .iter()
+                .chain(&released)
+                .all(|y| layer(y, &names) == "interspinous_ligament")
+        );
+        let deepest = pressed.last().unwrap().syringe.plunger_mm;
+        let back = deepest - released.last().unwrap().syringe.plunger_mm;
+        (deepest, back)
+    };
+    let (air_in, air_back) = rebound(Contents::Air);
+    let (saline_in, saline_back) = rebound(Contents::Saline);
+    // Air compresses under the thumb and gives most of it back; saline hardly moves at all.
+    assert!(air_in > 3.0, "the air compressed by only {air_in} mm");
+    assert!(
+        air_back > 0.5 * air_in,
+        "air gave back {air_back} of {air_in} mm"
+    );
+    assert!(saline_in < 0.2, "saline went {saline_in} mm in a ligament");
+    assert!(saline_back < 0.05, "saline came back {saline_back} mm");
+}
+
+#[test]
+fn each_syringe_fitted_is_full_and_without_one_nothing_is_pressed() {
+    let (mut s, mut ch, clock, _) = servo();
+    let mut dev = SimDevice::new(HandParams::default());
+    // Outside the body, a pressed plunger empties the syringe into the air.
+    ch.commands.push(Command::SetSyringe(true)).unwrap();
+    ch.commands.push(Command::SetPlunger(true)).unwrap();
+    let mut x = tick(&mut s, &mut ch, &clock, &mut dev);
+    for _ in 0..1000 {
+        x = tick(&mut s, &mut ch, &clock, &mut dev);
+    }
+    assert!(x.syringe.injected_ml > 1.0, "{:?}", x.syringe);
+    ch.commands.push(Command::SetSyringe(false)).unwrap();
+    let off = tick(&mut s, &mut ch, &clock, &mut dev);
+    assert!(!off.syringe_fitted);
+    assert_eq!(off.syringe.force_n, 0.0);
+    assert_eq!(off.syringe.plunger_mm, 0.0);
+    ch.commands.push(Command::SetPlunger(false)).unwrap();
+    ch.commands.push(Command::SetSyringe(true)).unwrap();
+    let refit = tick(&mut s, &mut ch, &clock, &mut dev);
+    assert!(refit.syringe_fitted);
+    assert_eq!(refit.syringe.injected_ml, 0.0);
+    assert!(
+        (refit.syringe.barrel_ml - 4.0).abs() < 1e-6,
+        "{:?}",
+        refit.syringe
+    );
+}
