@@ -165,19 +165,34 @@ describe("the simulated stylus", () => {
     expect(st.tick(0.01, 1001)).toEqual([]);
   });
 
-  it("never leads the tip by more than a hand would push, and fits the syringe on 1", () => {
+  it("never leads the tip by more than a hand would push, and fits a saline syringe on 1", () => {
     const st = new Stylus();
     st.sample = { ...(example("server-state.json") as Extract<ServerMessage, { type: "state" }>).sample, depth_mm: 20, syringe_fitted: false };
     st.pose.depth = 40;
     st.keyDown("1", false, false);
     const out = st.tick(0.01, 0);
     expect(st.pose.depth).toBe(20 + MAX_LEAD_MM);
-    expect(out[0]).toEqual({ type: "set_syringe", fitted: true });
+    expect(out[0]).toEqual({ type: "set_syringe", fitted: true, contents: "saline" });
     st.keyDown(" ", false, false);
     st.releaseAll();
     expect(st.tick(0.01, 10).filter((m) => m.type === "set_plunger")).toEqual([
       { type: "set_plunger", pressed: true },
       { type: "set_plunger", pressed: false },
     ]);
+  });
+
+  it("fits an air syringe on 9, and either key takes a fitted syringe off", () => {
+    const st = new Stylus();
+    const sample = (example("server-state.json") as Extract<ServerMessage, { type: "state" }>).sample;
+    st.sample = { ...sample, syringe_fitted: false };
+    st.keyDown("9", false, false);
+    expect(st.tick(0.01, 0)[0]).toEqual({ type: "set_syringe", fitted: true, contents: "air" });
+    st.keyUp("9", false);
+    st.sample = { ...sample, syringe_fitted: true };
+    st.keyDown("9", false, false);
+    expect(st.tick(0.01, 10)[0]).toEqual({ type: "set_syringe", fitted: false });
+    st.keyUp("9", false);
+    st.keyDown("1", false, false);
+    expect(st.tick(0.01, 20)[0]).toEqual({ type: "set_syringe", fitted: false });
   });
 });

@@ -6,7 +6,7 @@
 //! store, never three.js.
 
 import { TARGET_HORIZONTAL_DEG, TARGET_VERTICAL_DEG, type LayerSpan } from "../anatomy";
-import type { VisualAids } from "../net/protocol";
+import type { LiveSample, VisualAids } from "../net/protocol";
 import type { Store } from "../state/store";
 import type { TrackPose } from "../state/track";
 import { hudLines, toolLabel } from "../trainer";
@@ -120,7 +120,7 @@ export class Hud {
     setText(this.horiz, a.angles ? fmt.angle(s.horizontal_deg) : OFF);
     setAttr(this.horiz, "data-verdict", a.angles ? fmt.verdict(s.horizontal_deg, TARGET_HORIZONTAL_DEG) : null);
     // The gauge.
-    setText(this.gSyringe, s.tool !== "tuohy" ? `${toolLabel(s.tool).toLowerCase()} in hand` : s.syringe_fitted ? (s.plunger_pressed ? "plunger pressed" : "fitted — hold 2 to press") : "not fitted — press 1");
+    setText(this.gSyringe, s.tool !== "tuohy" ? `${toolLabel(s.tool).toLowerCase()} in hand` : syringeLine(s));
     const g = store.gauge();
     if (g) {
       const state = g.lor ? "lor" : "pressing";
@@ -143,4 +143,14 @@ export class Hud {
       setAttr(li, "data-here", s.in_tissue && s.layer === name && this.showTissue ? "true" : "false");
     }
   }
+}
+
+/** The syringe's line under the gauge: what it holds, where the plunger is, what it pushes back with. */
+export function syringeLine(s: LiveSample): string {
+  if (!s.syringe_fitted) return "not fitted — 1 saline, 9 air";
+  const y = s.syringe;
+  if (!y) return s.plunger_pressed ? "plunger pressed" : "fitted — hold 2 to press";
+  const what = `${y.contents} ${y.barrel_ml.toFixed(1)} mL`;
+  const plunger = `plunger ${y.plunger_mm.toFixed(1)} mm, ${y.force_n.toFixed(1)} N`;
+  return s.plunger_pressed ? `${what} · ${plunger}` : `${what} · hold 2 to press`;
 }

@@ -5,7 +5,7 @@
 //! "keyboard equivalents" of buttons 1 and 2), so they work with a real Touch too. No three.js.
 
 import { directionOf } from "../anatomy";
-import type { ClientMessage, LiveSample } from "../net/protocol";
+import type { ClientMessage, LiveSample, SyringeContents } from "../net/protocol";
 
 /** Speeds: mm/s along the axis, degrees/s of tilt, mm/s of the entry point. */
 export const ADVANCE_MM_S = 4;
@@ -44,14 +44,15 @@ export class Stylus {
   enabled = true;
 
   /** Keys the stylus uses (the page does not scroll or type with them while it has focus). */
-  static readonly KEYS = new Set(["w", "s", "i", "k", "j", "l", "arrowleft", "arrowright", "arrowup", "arrowdown", "1", "2", " "]);
+  static readonly KEYS = new Set(["w", "s", "i", "k", "j", "l", "arrowleft", "arrowright", "arrowup", "arrowdown", "1", "2", "9", " "]);
 
   keyDown(key: string, shift: boolean, repeat: boolean): boolean {
     const k = key.toLowerCase();
     if (!Stylus.KEYS.has(k)) return false;
     this.held[k] = true;
     this.held.shift = shift;
-    if (k === "1" && !repeat) this.toggleSyringe();
+    if (k === "1" && !repeat) this.toggleSyringe("saline");
+    if (k === "9" && !repeat) this.toggleSyringe("air");
     if ((k === "2" || k === " ") && !this.plungerKeys) {
       this.plungerKeys = true;
       this.out.push({ type: "set_plunger", pressed: true });
@@ -92,9 +93,10 @@ export class Stylus {
     this.dragTilt += deg;
   }
 
-  private toggleSyringe(): void {
+  /** Takes the syringe off, or fits a full one holding `contents`. */
+  private toggleSyringe(contents: SyringeContents): void {
     const fitted = this.sample?.syringe_fitted ?? false;
-    this.out.push({ type: "set_syringe", fitted: !fitted });
+    this.out.push(fitted ? { type: "set_syringe", fitted: false } : { type: "set_syringe", fitted: true, contents });
   }
 
   reset(): void {
@@ -132,7 +134,7 @@ export class Stylus {
     if (b(15)) p.x += SLIDE_MM_S * dt;
     if (b(12)) p.y += SLIDE_MM_S * dt;
     if (b(13)) p.y -= SLIDE_MM_S * dt;
-    if (b(0) && !this.padA) this.toggleSyringe();
+    if (b(0) && !this.padA) this.toggleSyringe("saline");
     this.padA = b(0);
     const plunger = (pad.buttons[7]?.value ?? 0) > 0.5 || b(1);
     if (plunger !== this.padPlunger) {

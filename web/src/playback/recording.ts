@@ -5,7 +5,7 @@
 
 import { decompress as zstdDecompress } from "fzstd";
 import { anglesOf } from "../anatomy";
-import type { Anatomy, Event, LiveSample, SessionView, StageMsg, Time, TissuePath, Tool, TrainerEvent } from "../net/protocol";
+import type { Anatomy, Event, LiveSample, SessionView, StageMsg, SyringeState, Time, TissuePath, Tool, TrainerEvent } from "../net/protocol";
 
 /** What a recording starts with, as far as the player reads it: the session and, in a recording
  * made since the spine was recorded, the anatomy the session felt (its bone pieces). */
@@ -31,11 +31,16 @@ export interface TimedTissuePath {
 /** The tools, by the code a block stores (protocol order). */
 export const TOOL_CODES: readonly Tool[] = ["tuohy", "anaesthetic_syringe", "swab", "palpation", "catheter"];
 
+/** `SampleBlock.syringe`'s numbers per sample. */
+const SYRINGE_FIELDS = 5;
+
 /** Flag bits of `SampleBlock.flags`. */
 export const F_IN_TISSUE = 1;
 export const F_SYRINGE = 2;
 export const F_PLUNGER = 4;
 export const F_POST = 8;
+/** The fitted syringe holds air. */
+export const F_AIR = 16;
 
 /** One message as read from a chunk or a stream. */
 export interface RawMessage {
@@ -58,6 +63,7 @@ interface RecordedSample {
   buttons: number;
   syringe_fitted: boolean;
   plunger_pressed: boolean;
+  syringe?: SyringeState;
   tool: Tool;
   safety_gain: number;
   input: { rotation_xyzw: [number, number, number, number] };
@@ -71,8 +77,13 @@ export class SampleBlock {
   /** The deepest depth on the track so far (recomputed with the block before: `carryFront`). */
   readonly front_mm: Float32Array;
   readonly axial_n: Float32Array;
-  /** kPa; NaN while the plunger is up. */
+  /** The gauge, kPa (the syringe barrel's, where recorded); NaN while the plunger is up. */
   readonly pressure_kpa: Float32Array;
+  /**
+   * The syringe per sample: the barrel's pressure (kPa), the plunger's travel (mm), the space in
+   * front of it (mL), its force (N) and what has been injected (mL); NaN pressure: none recorded.
+   */
+  readonly syringe: Float32Array;
   /** x, y, z per sample. */
   readonly tip_mm: Float32Array;
   readonly dir: Float32Array;
@@ -94,6 +105,7 @@ export class SampleBlock {
     this.front_mm = new Float32Array(capacity);
     this.axial_n = new Float32Array(capacity);
     this.pressure_kpa = new Float32Array(capacity);
+    this.syringe = new Float32Array(capacity * SYRINGE_FIELDS);
     this.tip_mm = new Float32Array(capacity * 3);
     this.dir = new Float32Array(capacity * 3);
     this.model_force_n = new Float32Array(capacity * 3);
@@ -111,7 +123,7 @@ export class SampleBlock {
 
   /** The typed arrays' buffers, for a transfer to another thread. */
   buffers(): ArrayBuffer[] {
-    return [this.t_s, this.tick, this.depth_mm, this.front_mm, this.axial_n, this.pressure_kpa, this.tip_mm, this.dir, this.model_force_n, this.safety_gain, this.layer, this.flags, this.tool, this.buttons].map((a) => a.buffer as ArrayBuffer);
+    return [this.t_s, this.tick, this.depth_mm, this.front_mm, this.axial_n, this.pressure_kpa, this.syringe, this.tip_mm, this.dir, this.model_force_n, this.safety_gain, this.layer, this.flags, this.tool, this.buttons].map((a) => a.buffer as ArrayBuffer);
   }
 
   layerCode(name: string | null): number {
@@ -334,6 +346,7 @@ export class Recording {
     const g = b.safety_gain[i]!;
     const p = b.pressure_kpa[i]!;
     const axial = b.axial_n[i]!;
+    const y = b.syringe.subarray(i * SYRINGE_FIELDS, (i + 1) * SYRINGE_FIELDS);
     return {
       tick: b.tick[i]!,
       time: timeOf(b.t_s[i]!),
@@ -353,6 +366,7 @@ export class Recording {
       buttons: b.buttons[i]!,
       syringe_fitted: (f & F_SYRINGE) !== 0,
       plunger_pressed: (f & F_PLUNGER) !== 0,
+      ...(Number.isNaN(y[0]!) ? {} : { syringe: { contents: f & F_AIR ? "air" : "saline", pressure_kpa: y[0]!, plunger_mm: y[1]!, barrel_ml: y[2]!, force_n: y[3]!, injected_ml: y[4]! } }),
       tool: TOOL_CODES[b.tool[i]!] ?? "tuohy",
       safety_gain: g,
     };
@@ -405,13 +419,15 @@ function pushSample(b: SampleBlock, m: RawMessage, t0_ns: bigint): void {
   b.tick[i] = s.tick;
   b.depth_mm[i] = s.depth_mm;
   b.axial_n[i] = s.axial_n;
-  b.pressure_kpa[i] = s.pressure_kpa ?? Number.NaN;
+  const y = s.syringe;
+  b.pressure_kpa[i] = (s.plunger_pressed && y ? y.pressure_kpa : s.pressure_kpa) ?? Number.NaN;
+  b.syringe.set(y ? [y.pressure_kpa, y.plunger_mm, y.barrel_ml, y.force_n, y.injected_ml] : [Number.NaN, 0, 0, 0, 0], i * SYRINGE_FIELDS);
   b.tip_mm.set(s.tip_mm, i * 3);
   b.dir.set(directionOf(s.input.rotation_xyzw), i * 3);
   b.model_force_n.set(s.model_force_n, i * 3);
   b.safety_gain[i] = s.safety_gain;
   b.layer[i] = b.layerCode(s.layer);
-  b.flags[i] = (s.in_tissue ? F_IN_TISSUE : 0) | (s.syringe_fitted ? F_SYRINGE : 0) | (s.plunger_pressed ? F_PLUNGER : 0) | (s.stage === "post" ? F_POST : 0);
+  b.flags[i] = (s.in_tissue ? F_IN_TISSUE : 0) | (s.syringe_fitted ? F_SYRINGE : 0) | (s.plunger_pressed ? F_PLUNGER : 0) | (s.stage === "post" ? F_POST : 0) | (y?.contents === "air" ? F_AIR : 0);
   b.tool[i] = Math.max(0, TOOL_CODES.indexOf(s.tool));
   b.buttons[i] = s.buttons;
 }

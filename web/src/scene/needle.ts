@@ -20,6 +20,10 @@ import type { Frame, SceneLayer } from "./layer";
 /** Drawn radius, mm: an 18G needle is 1.27 mm across; drawn a little thicker to be seen. */
 const SHAFT_R = 0.85;
 const FWD = new Vector3(0, 0, -1);
+/** The syringe's bore: mL per mm of barrel (a 14.5 mm bore, assets/syringe/lor-syringe.toml). */
+const BARREL_ML_PER_MM = (Math.PI * 0.25 * 14.5 * 14.5) / 1000;
+/** Where the drawn barrel's contents begin, mm along the needle from its tip. */
+const BARREL_NOZZLE_Z = SHAFT_MM + 22;
 
 export class NeedleLayer implements SceneLayer {
   readonly object = new Group();
@@ -32,6 +36,9 @@ export class NeedleLayer implements SceneLayer {
   private readonly v = new Vector3();
   private plungerTravel = 0;
   private plungerTarget = 0;
+  private readonly fluidMesh: Mesh;
+  private readonly salineMat: MeshStandardMaterial;
+  private readonly airMat: MeshStandardMaterial;
 
   constructor() {
     const steel = this.own(new MeshStandardMaterial({ color: 0xc9d1d9, metalness: 0.85, roughness: 0.25 }));
@@ -41,6 +48,9 @@ export class NeedleLayer implements SceneLayer {
     const rubber = this.own(new MeshStandardMaterial({ color: 0x30363d, roughness: 0.8 }));
     const white = this.own(new MeshStandardMaterial({ color: 0xf4f4f4, roughness: 0.5 }));
     const saline = this.own(new MeshStandardMaterial({ color: 0xa8dcff, transparent: true, opacity: 0.45, depthWrite: false }));
+    const air = this.own(new MeshStandardMaterial({ color: 0xf2f5f8, transparent: true, opacity: 0.18, depthWrite: false }));
+    this.salineMat = saline;
+    this.airMat = air;
 
     // Local frame: tip at the origin, the shaft along +z (towards the hub); the needle points -z.
     const shaft = this.own(new CylinderGeometry(SHAFT_R, SHAFT_R, SHAFT_MM, 12));
@@ -79,10 +89,13 @@ export class NeedleLayer implements SceneLayer {
     barrel.rotateX(Math.PI / 2);
     const barrelMesh = new Mesh(barrel, glass);
     barrelMesh.position.z = SHAFT_MM + 50;
-    const fluid = this.own(new CylinderGeometry(7.4, 7.4, 40, 20));
+    // A unit-long column, stretched to the contents' length each frame.
+    const fluid = this.own(new CylinderGeometry(7.4, 7.4, 1, 20));
     fluid.rotateX(Math.PI / 2);
     const fluidMesh = new Mesh(fluid, saline);
+    fluidMesh.scale.z = 40;
     fluidMesh.position.z = SHAFT_MM + 42;
+    this.fluidMesh = fluidMesh;
     this.saline.add(barrelMesh, fluidMesh);
     const stopper = this.own(new CylinderGeometry(7.6, 7.6, 4, 20));
     stopper.rotateX(Math.PI / 2);
@@ -136,7 +149,23 @@ export class NeedleLayer implements SceneLayer {
     this.tuohy.visible = tuohy;
     this.anaesthetic.visible = s.tool === "anaesthetic_syringe";
     this.saline.visible = tuohy && s.syringe_fitted;
-    // The plunger goes in a little against resistance, freely where resistance is lost.
+    const y = s.syringe;
+    if (y) {
+      // The physical syringe: the contents fill the barrel from its nozzle to the stopper, as
+      // long as their volume over the bore (the drawn barrel is the real one's size).
+      const len = Math.max(0.2, y.barrel_ml / BARREL_ML_PER_MM);
+      this.fluidMesh.scale.z = len;
+      this.fluidMesh.position.z = BARREL_NOZZLE_Z + len / 2;
+      this.fluidMesh.material = y.contents === "air" ? this.airMat : this.salineMat;
+      this.plunger.position.z = BARREL_NOZZLE_Z + len + 2;
+      this.plungerTravel = this.plungerTarget = 0;
+      return;
+    }
+    // A recording made before the physical syringe: the plunger goes in a little against
+    // resistance, freely where resistance is lost.
+    this.fluidMesh.scale.z = 40;
+    this.fluidMesh.position.z = SHAFT_MM + 42;
+    this.fluidMesh.material = this.salineMat;
     const target = s.plunger_pressed ? (s.pressure_kpa !== null && s.pressure_kpa < 12 ? 14 : 3) : 0;
     this.plungerTarget = target;
     this.plungerTravel += (target - this.plungerTravel) * 0.15;

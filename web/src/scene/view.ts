@@ -365,7 +365,7 @@ export function frameKey(f: Frame): string {
   let k = `${+a.seeThrough}${+a.layers}${+a.trail}${+a.labels}`;
   if (s) {
     k += `|${s.tip_mm[0]},${s.tip_mm[1]},${s.tip_mm[2]}|${s.direction[0]},${s.direction[1]},${s.direction[2]}`;
-    k += `|${s.tool}|${+s.syringe_fitted}${+s.plunger_pressed}${+s.in_tissue}|${s.pressure_kpa}|${s.layer}|${s.stage}|${s.depth_mm}|${s.front_mm}`;
+    k += `|${s.tool}|${+s.syringe_fitted}${+s.plunger_pressed}${+s.in_tissue}|${s.pressure_kpa}|${s.syringe?.contents}${s.syringe?.barrel_ml}|${s.layer}|${s.stage}|${s.depth_mm}|${s.front_mm}`;
   }
   for (const p of f.paths ?? []) {
     k += `|${p.role}${p.count},${p.shown}`;

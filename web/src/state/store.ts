@@ -31,12 +31,27 @@ export interface GaugeReading {
   lor: boolean;
 }
 
+/**
+ * What the gauge reads for a sample while the plunger is held, kPa: the syringe barrel's pressure
+ * (recordings made before the physical syringe: the tissue's pressure as the thesis's gauge read
+ * it); null while the plunger is up.
+ */
+export function gaugeKpa(s: LiveSample): number | null {
+  if (!s.syringe_fitted || !s.plunger_pressed) return null;
+  return s.syringe ? s.syringe.pressure_kpa : s.pressure_kpa;
+}
+
 /** The saline gauge for a sample, given the track's peak pressure so far: null while the plunger is up. */
 export function gaugeReading(s: LiveSample | null, peak_kpa: number): GaugeReading | null {
-  // Without the saline syringe on, the plunger presses nothing (the server then sends 0 kPa).
-  if (!s || !s.syringe_fitted || !s.plunger_pressed || s.pressure_kpa === null) return null;
-  const lor = peak_kpa >= LOR_MIN_PEAK_KPA && s.pressure_kpa <= peak_kpa * LOR_FRACTION && s.pressure_kpa < LOR_MAX_KPA && s.in_tissue;
-  return { kpa: s.pressure_kpa, peak: peak_kpa, lor };
+  // Without the syringe on, the plunger presses nothing.
+  const kpa = s ? gaugeKpa(s) : null;
+  if (!s || kpa === null) return null;
+  // The barrel under a thumb reads the thumb's press in every ligament alike, so its fall by half
+  // is the loss; the thesis's gauge read each ligament's own pressure, so it also had to fall
+  // below the ligaments' floor.
+  const below = s.syringe ? true : kpa < LOR_MAX_KPA;
+  const lor = peak_kpa >= LOR_MIN_PEAK_KPA && kpa <= peak_kpa * LOR_FRACTION && below && s.in_tissue;
+  return { kpa, peak: peak_kpa, lor };
 }
 
 /** Something the frame loop shows once: a toast and, maybe, a sound. */
@@ -240,9 +255,10 @@ export class Store {
       }
     }
     // The pressure trace: the plunger's checks, with a gap between them.
-    if (s.plunger_pressed && s.pressure_kpa !== null) {
+    const kpa = gaugeKpa(s);
+    if (kpa !== null) {
       for (let i = 0; i < n; i += 4) this.pressureTime.push(t0 + recent.dt_ms[i]! * 1e-3, recent.pressure_kpa[i]!);
-      if (s.in_tissue) this.peakPressure = Math.max(this.peakPressure, s.pressure_kpa);
+      if (s.in_tissue) this.peakPressure = Math.max(this.peakPressure, kpa);
       if (!this.wasPressed && this.running) this.pressureChecks++;
       this.wasPressed = true;
     } else if (this.wasPressed) {
