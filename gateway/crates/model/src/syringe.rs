@@ -341,6 +341,22 @@ pub enum Drive {
         /// The commanded press, 0..1.
         press: f64,
     },
+    /// A haptic device holds the plunger through a virtual coupling (a spring and a damper from
+    /// the device's travel to the plunger's, Colgate 1995): saline is far stiffer than any
+    /// device renders, so the plunger moves under the coupling's force against the contents, and
+    /// the device is sent the coupling's force back ([`SyringeOutput::device_force_n`]). A
+    /// device behind the plunger (travel less than the plunger's) lets go of it: a thumb pushes,
+    /// it does not pull.
+    Coupled {
+        /// The device's travel into the barrel from where it was at the fill, mm.
+        position_mm: f64,
+        /// Its velocity, mm/s, positive inwards.
+        velocity_mm_s: f64,
+        /// The coupling's stiffness, N/mm (at most the device's stable stiffness).
+        stiffness_n_per_mm: f64,
+        /// The coupling's damping, N s/mm.
+        damping_n_s_per_mm: f64,
+    },
 }
 
 /// One tick's input.
@@ -405,6 +421,9 @@ pub struct SyringeOutput {
     pub injected_ml: f64,
     /// The space in front of the plunger, mL.
     pub barrel_ml: f64,
+    /// The force for a coupled device to render, N, outwards along the syringe's axis (0 for
+    /// the other drives, and while the device is off the plunger).
+    pub device_force_n: f64,
     /// Problems handled this tick.
     pub flags: SyringeFlags,
 }
@@ -613,6 +632,7 @@ impl Syringe {
             outflow_ml_s,
             injected_ml: s.injected_ml,
             barrel_ml: self.barrel_ml(s.x_mm),
+            device_force_n: 0.0,
             flags: SyringeFlags::default(),
         }
     }
@@ -672,6 +692,37 @@ impl Syringe {
                     None
                 }
             }
+            Drive::Coupled {
+                position_mm,
+                velocity_mm_s,
+                stiffness_n_per_mm,
+                damping_n_s_per_mm,
+            } => {
+                if [
+                    position_mm,
+                    velocity_mm_s,
+                    stiffness_n_per_mm,
+                    damping_n_s_per_mm,
+                ]
+                .iter()
+                .all(|v| v.is_finite())
+                {
+                    let k = stiffness_n_per_mm.max(0.0);
+                    let b = damping_n_s_per_mm.max(0.0);
+                    if k != stiffness_n_per_mm || b != damping_n_s_per_mm {
+                        flags |= SyringeFlags::CLAMPED_DRIVE;
+                    }
+                    Some(Drive::Coupled {
+                        position_mm,
+                        velocity_mm_s,
+                        stiffness_n_per_mm: k,
+                        damping_n_s_per_mm: b,
+                    })
+                } else {
+                    flags |= SyringeFlags::BAD_DRIVE;
+                    None
+                }
+            }
             Drive::Thumb { press } => {
                 if press.is_finite() {
                     let p = press.clamp(0.0, 1.0);
@@ -691,6 +742,7 @@ impl Syringe {
         let h = dt / n;
         let x0 = self.state.x_mm;
         let mut out_ml = 0.0;
+        let mut device_n = 0.0;
         for i in 0..n as usize {
             match drive {
                 Some(Drive::Device {
@@ -702,6 +754,20 @@ impl Syringe {
                     self.state.v_mm_s = velocity_mm_s;
                 }
                 Some(Drive::Thumb { press }) => self.move_plunger(h, press),
+                Some(Drive::Coupled {
+                    position_mm,
+                    velocity_mm_s,
+                    stiffness_n_per_mm,
+                    damping_n_s_per_mm,
+                }) => {
+                    device_n += self.couple(
+                        h,
+                        position_mm,
+                        velocity_mm_s,
+                        stiffness_n_per_mm,
+                        damping_n_s_per_mm,
+                    ) / n;
+                }
                 // A drive that cannot be read leaves the plunger free, as if let go.
                 None => self.move_plunger(h, 0.0),
             }
@@ -724,8 +790,39 @@ impl Syringe {
             return out;
         }
         let mut out = self.output(out_ml / dt);
+        out.device_force_n = device_n;
         out.flags = SyringeFlags(flags);
         out
+    }
+
+    /// One substep of the plunger held by a device through a spring `k` and a damper `b` from
+    /// its travel `xd` (velocity `vd`); returns the coupling's force on the device, N (outwards).
+    fn couple(&mut self, h: f64, xd: f64, vd: f64, k: f64, b: f64) -> f64 {
+        let s = self.state;
+        let p = self.pressure_kpa(s.x_mm, s.amount_ml);
+        // The coupling pushes only: a device behind the plunger is off it.
+        let engaged = xd > s.x_mm;
+        let (k, b) = if engaged { (k, b) } else { (0.0, 0.0) };
+        // Semi-implicit in the plunger's velocity for the drag and the damper, and for the
+        // spring's share of the next position, so a stiff coupling on a light plunger is stable.
+        let m = 1e3 * h / self.plunger_kg;
+        let push = k * (xd - s.x_mm) + b * vd - p * self.n_per_kpa;
+        let mut v = (s.v_mm_s + m * push) / (1.0 + m * (self.plunger_n_s_per_mm + b + k * h));
+        let mut x = s.x_mm + v * h;
+        if x >= self.stroke_in_mm {
+            x = self.stroke_in_mm;
+            v = v.min(0.0);
+        } else if x <= -self.stroke_out_mm {
+            x = -self.stroke_out_mm;
+            v = v.max(0.0);
+        }
+        self.state.x_mm = x;
+        self.state.v_mm_s = v;
+        if engaged {
+            (k * (xd - x) + b * (vd - v)).max(0.0)
+        } else {
+            0.0
+        }
     }
 
     /// One substep of the plunger under the thumb's `press` (0: nothing touches it).

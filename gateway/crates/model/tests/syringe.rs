@@ -18,6 +18,7 @@ use lor::{Bench, HOLD_S, rebound, run, thumb_run};
 use proptest::prelude::*;
 use tuohy_model::syringe::{
     Contents, Drive, Resistances, Syringe, SyringeError, SyringeFile, SyringeFlags, SyringeInput,
+    SyringeOutput,
 };
 
 // Allocations are counted on the watching thread only, so tests running beside it do not count.
@@ -433,22 +434,27 @@ fn any_f64() -> impl Strategy<Value = f64> {
 
 fn any_input() -> impl Strategy<Value = SyringeInput> {
     (
-        any::<bool>(),
+        0..3u8,
         any_f64(),
         any_f64(),
         any_f64(),
         any_f64(),
         any_f64(),
     )
-        .prop_map(|(thumb, a, b, dt, kpa, r)| SyringeInput {
+        .prop_map(|(drive, a, b, dt, kpa, r)| SyringeInput {
             dt_s: if dt.is_finite() { dt.abs() * 1e-4 } else { dt },
-            drive: if thumb {
-                Drive::Thumb { press: a / 100.0 }
-            } else {
-                Drive::Device {
+            drive: match drive {
+                0 => Drive::Thumb { press: a / 100.0 },
+                1 => Drive::Device {
                     position_mm: a / 4.0,
                     velocity_mm_s: b,
-                }
+                },
+                _ => Drive::Coupled {
+                    position_mm: a / 4.0,
+                    velocity_mm_s: b,
+                    stiffness_n_per_mm: r / 50.0,
+                    damping_n_s_per_mm: kpa / 1e4,
+                },
             },
             tissue_kpa: kpa,
             tissue_resistance_kpa_s_per_ml: r.abs() * 10.0,
@@ -472,10 +478,130 @@ proptest! {
         for i in &inputs {
             let o = s.step(i);
             prop_assert!(o.force_n.is_finite() && o.pressure_kpa.is_finite(), "{o:?}");
+            prop_assert!(o.device_force_n.is_finite() && o.device_force_n >= 0.0, "{o:?}");
             prop_assert!(o.stiffness_n_per_mm.is_finite() && o.stiffness_n_per_mm >= 0.0);
             prop_assert!(o.plunger_mm <= stroke_in + 1e-9 && o.plunger_mm >= -stroke_out - 1e-9);
             prop_assert!(o.injected_ml >= 0.0 && o.injected_ml.is_finite());
             prop_assert!(o.pressure_kpa >= -f.fluids.atmospheric_kpa - 1e-9);
         }
     }
+}
+
+/// A device pushed `to_mm` into the barrel over 200 ms and held there for `hold_ms`, through a
+/// coupling of 0.9 N/mm (a Touch's stable stiffness with its margin), in tissue holding `kpa`
+/// with resistance `r`: the syringe's outputs, tick by tick.
+fn coupled(
+    contents: Contents,
+    to_mm: f64,
+    hold_ms: usize,
+    kpa: f64,
+    r: f64,
+) -> (Syringe, Vec<SyringeOutput>) {
+    let mut s = Syringe::new(&file(), contents);
+    let mut out = Vec::new();
+    for i in 0..200 + hold_ms {
+        let (x, v) = if i < 200 {
+            (to_mm * (i + 1) as f64 / 200.0, to_mm / 0.2)
+        } else {
+            (to_mm, 0.0)
+        };
+        let drive = Drive::Coupled {
+            position_mm: x,
+            velocity_mm_s: v,
+            stiffness_n_per_mm: 0.9,
+            damping_n_s_per_mm: 0.002,
+        };
+        out.push(s.step(&input(drive, kpa, r)));
+    }
+    (s, out)
+}
+
+#[test]
+fn a_coupled_device_meets_saline_as_the_devices_own_stiffest_wall_and_feels_it_give_in_the_space() {
+    // In the flavum (47 kPa, a ligament's resistance) the plunger hardly moves: the device 5 mm in
+    // is held back by the coupling's spring, 0.9 N/mm x 5 mm.
+    let (mut s, out) = coupled(Contents::Saline, 5.0, 300, 47.0, 2000.0);
+    let held = out.last().unwrap();
+    assert!(held.plunger_mm < 0.1, "{held:?}");
+    assert!(
+        (held.device_force_n - 0.9 * (5.0 - held.plunger_mm)).abs() < 0.05,
+        "{held:?}"
+    );
+    // The contents balance the coupling: pressure times area is the device's force.
+    assert!((held.force_n - held.device_force_n).abs() < 0.1, "{held:?}");
+    assert!(
+        out.iter()
+            .all(|o| o.device_force_n.is_finite() && o.device_force_n >= 0.0)
+    );
+    // The tip enters the space (8.5 kPa, next to no resistance) and the device is held where it
+    // is: the plunger runs in to meet it and the force falls with the time constant of the
+    // needle's resistance through the coupling's spring, R A^2 / k = 6.1 x 0.0273 / 0.9 = 0.19 s
+    // (a hand that keeps pressing follows the plunger in: bench-lor's thumb runs).
+    let before = held.device_force_n;
+    let drive = Drive::Coupled {
+        position_mm: 5.0,
+        velocity_mm_s: 0.0,
+        stiffness_n_per_mm: 0.9,
+        damping_n_s_per_mm: 0.002,
+    };
+    let space: Vec<SyringeOutput> = (0..1000).map(|_| s.step(&input(drive, 8.5, 0.5))).collect();
+    let half = space
+        .iter()
+        .position(|o| o.device_force_n < 0.5 * before)
+        .expect("the force falls");
+    assert!((100..300).contains(&half), "{half} ms to half");
+    // It settles at what the space's own pressure pushes on the plunger: 8.5 kPa x 1.65 cm2.
+    let last = space.last().unwrap();
+    assert!((last.device_force_n - 8.5 * 0.1651).abs() < 0.1, "{last:?}");
+    assert!(last.plunger_mm > 3.0, "{last:?}");
+}
+
+#[test]
+fn a_coupled_device_feels_air_softer_and_nothing_when_it_backs_off() {
+    let (_, saline) = coupled(Contents::Saline, 5.0, 50, 47.0, 2000.0);
+    let (_, air) = coupled(Contents::Air, 5.0, 50, 47.0, 2000.0);
+    let (s, a) = (saline.last().unwrap(), air.last().unwrap());
+    // Air compresses in series with the coupling: the plunger goes in, the force is less.
+    assert!(a.plunger_mm > 1.5, "{a:?}");
+    assert!(
+        a.device_force_n < 0.75 * s.device_force_n,
+        "{a:?} against {s:?}"
+    );
+    // A device drawn back behind the plunger is off it: no force, and air pushes the plunger out.
+    let mut syr = Syringe::new(&file(), Contents::Air);
+    for _ in 0..200 {
+        syr.step(&input(
+            Drive::Coupled {
+                position_mm: 5.0,
+                velocity_mm_s: 0.0,
+                stiffness_n_per_mm: 0.9,
+                damping_n_s_per_mm: 0.0,
+            },
+            47.0,
+            2000.0,
+        ));
+    }
+    let off = syr.step(&input(
+        Drive::Coupled {
+            position_mm: -1.0,
+            velocity_mm_s: -50.0,
+            stiffness_n_per_mm: 0.9,
+            damping_n_s_per_mm: 0.0,
+        },
+        47.0,
+        2000.0,
+    ));
+    assert_eq!(off.device_force_n, 0.0);
+    // Bad coupling numbers: flagged, never a non-finite force.
+    let bad = syr.step(&input(
+        Drive::Coupled {
+            position_mm: f64::NAN,
+            velocity_mm_s: 0.0,
+            stiffness_n_per_mm: 0.9,
+            damping_n_s_per_mm: 0.0,
+        },
+        47.0,
+        2000.0,
+    ));
+    assert!(bad.flags.has(SyringeFlags::BAD_DRIVE) && bad.device_force_n == 0.0);
 }
