@@ -95,8 +95,8 @@ function stop(child) {
  */
 export async function insertToLossOfResistance(p, { holdMs = 600, ms = 30000 } = {}) {
   await slideToTarget(p);
-  if ((await p.textContent("#g-syringe")).startsWith("not fitted")) await p.keyboard.press("1");
-  await until(() => p.textContent("#g-syringe").then((x) => x.startsWith("fitted")), 3000, "the syringe fitted");
+  if ((await p.getAttribute("#g-syringe", "data-syringe")) !== "saline") await p.keyboard.press("1");
+  await until(() => p.getAttribute("#g-syringe", "data-syringe").then((x) => x === "saline"), 3000, "the saline syringe fitted");
   await p.keyboard.down("Shift");
   await p.keyboard.down("w");
   await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "interspinous_ligament"), ms, "the interspinous ligament");

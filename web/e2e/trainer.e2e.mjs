@@ -70,7 +70,7 @@ describe("the web trainer", () => {
     await p.waitForTimeout(300);
     // Button 1: fit the saline syringe.
     await p.keyboard.press("1");
-    await until(() => p.textContent("#g-syringe").then((t) => t.startsWith("fitted")), 3000, "the syringe fitted");
+    await until(() => p.getAttribute("#g-syringe", "data-syringe").then((x) => x === "saline"), 3000, "the saline syringe fitted");
 
     // Advance fast to the interspinous ligament, watching the tissue the HUD names.
     const seen = [];
@@ -106,6 +106,11 @@ describe("the web trainer", () => {
     const epiduralKpa = parseFloat(await p.textContent("#g-value"));
     assert.ok(ligamentKpa >= 14, `the ligaments read ${ligamentKpa} kPa`);
     assert.ok(epiduralKpa <= ligamentKpa / 2, `the epidural space reads ${epiduralKpa} kPa against ${ligamentKpa} kPa in the ligaments`);
+    // The syringe's own line: saline gone out of the barrel through the needle, the plunger in.
+    const line = await p.textContent("#g-syringe");
+    const m = /^saline (\d+\.\d) mL · plunger (\d+\.\d) mm, (\d+\.\d) N$/.exec(line);
+    assert.ok(m, `the syringe's line: ${line}`);
+    assert.ok(parseFloat(m[1]) < 4 && parseFloat(m[2]) > 0.5, `the plunger went in as the space took saline: ${line}`);
     await p.screenshot({ path: join(SHOTS, "3-loss-of-resistance.png") });
     // The 3D view draws in its worker (OffscreenCanvas), and the worker has drawn the insertion.
     assert.equal(await p.getAttribute("#scene", "data-draws-in"), "worker");
@@ -178,8 +183,8 @@ describe("the web trainer", () => {
     // clinician does, until the loss of resistance.
     // (The station keeps the syringe from the attempt before: 1 toggles it, so fit it only if off.)
     await p.waitForTimeout(300);
-    if ((await p.textContent("#g-syringe")).startsWith("not fitted")) await p.keyboard.press("1");
-    await until(() => p.textContent("#g-syringe").then((x) => x.startsWith("fitted")), 3000, "the syringe fitted");
+    if ((await p.getAttribute("#g-syringe", "data-syringe")) !== "saline") await p.keyboard.press("1");
+    await until(() => p.getAttribute("#g-syringe", "data-syringe").then((x) => x === "saline"), 3000, "the saline syringe fitted");
     const layer = () => p.getAttribute("#hud", "data-layer");
     const check = async () => {
       await p.keyboard.down("2");

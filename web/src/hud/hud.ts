@@ -121,6 +121,7 @@ export class Hud {
     setAttr(this.horiz, "data-verdict", a.angles ? fmt.verdict(s.horizontal_deg, TARGET_HORIZONTAL_DEG) : null);
     // The gauge.
     setText(this.gSyringe, s.tool !== "tuohy" ? `${toolLabel(s.tool).toLowerCase()} in hand` : syringeLine(s));
+    setAttr(this.gSyringe, "data-syringe", s.syringe_fitted ? (s.syringe?.contents ?? "saline") : "off");
     const g = store.gauge();
     if (g) {
       const state = g.lor ? "lor" : "pressing";
