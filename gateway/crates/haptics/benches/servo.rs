@@ -16,7 +16,7 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use tuohy_haptics::clock::MonotonicClock;
 use tuohy_haptics::rt;
-use tuohy_haptics::servo::{Servo, ServoConfig, ServoThread, ThreadOptions};
+use tuohy_haptics::servo::{Servo, ServoChannels, ServoConfig, ServoThread, ThreadOptions};
 use tuohy_haptics::sim::{HandParams, Script, SimDevice};
 use tuohy_haptics::stats::Histogram;
 use tuohy_model::{
@@ -72,6 +72,32 @@ fn script(m: &Model) -> Script {
     .repeated()
 }
 
+/// The second device's hand, with `--devices 2`: a thumb pushing the syringe's stylus 8 mm into
+/// the barrel at 20 mm/s, holding half a second, letting go, and again.
+fn thumb() -> SimDevice {
+    SimDevice::scripted(
+        HandParams::default(),
+        Script::insertion(Vector3::zeros(), NeedleAngles::default(), 8.0, 20.0, 0.5).repeated(),
+    )
+}
+
+/// The loop for `m`, with the syringe fitted and held by a second device when `pair`.
+fn servo_for<C: tuohy_haptics::clock::Clock>(
+    clock: C,
+    m: Model,
+    pair: bool,
+) -> (Servo<C>, ServoChannels) {
+    let (mut servo, mut ch) =
+        Servo::new(clock, m, device_facts(), ServoConfig::default()).expect("a valid loop");
+    if pair {
+        servo.hold_syringe_with(device_facts());
+        ch.commands
+            .push(tuohy_haptics::servo::Command::SetSyringe(true))
+            .expect("an empty command ring");
+    }
+    (servo, ch)
+}
+
 /// A fixed workload: `rounds` of a dependent multiply-add chain, as the baseline's "tick".
 fn workload(rounds: u64) -> u64 {
     let mut x: u64 = 1;
@@ -83,18 +109,22 @@ fn workload(rounds: u64) -> u64 {
 
 /// How many rounds of [`workload`] take about as long as the loop's median tick: the median of
 /// 5,000 ticks of the same model and hand on a fake clock, against the workload's own cost.
-fn calibrate() -> (u64, f64) {
+fn calibrate(pair: bool) -> (u64, f64) {
     use tuohy_haptics::clock::FakeClock;
     let m = model();
     let mut device = SimDevice::scripted(HandParams::default(), script(&m));
+    let mut syringe = thumb();
     let clock = FakeClock::at(1_000_000_000);
-    let (mut servo, mut ch) =
-        Servo::new(clock.clone(), m, device_facts(), ServoConfig::default()).expect("a valid loop");
+    let (mut servo, mut ch) = servo_for(clock.clone(), m, pair);
     let mut costs = Vec::with_capacity(5_000);
     for _ in 0..5_000 {
         clock.advance(PERIOD_NS);
         let t0 = rt::monotonic_ns();
-        std::hint::black_box(servo.tick(&mut device));
+        std::hint::black_box(if pair {
+            servo.tick_pair(&mut device, &mut syringe)
+        } else {
+            servo.tick(&mut device)
+        });
         costs.push(rt::monotonic_ns() - t0);
         while ch.samples.pop().is_ok() {}
     }
@@ -170,6 +200,18 @@ fn main() {
         })
         .unwrap_or(if benchmarking { 60.0 } else { 1.0 });
     let load = args.iter().any(|a| a == "--load");
+    let devices = args
+        .iter()
+        .position(|a| a == "--devices")
+        .and_then(|i| args.get(i + 1))
+        .map_or(1, |s| match s.as_str() {
+            "1" => 1,
+            "2" => 2,
+            _ => panic!(
+                "--devices takes 1 (the needle) or 2 (the needle and the syringe), not `{s}`"
+            ),
+        });
+    let pair = devices == 2;
 
     let mut burn = if load { burner() } else { None };
     if load && burn.is_none() {
@@ -177,26 +219,33 @@ fn main() {
     }
     std::thread::sleep(Duration::from_millis(200));
 
-    let (rounds, tick_ns) = calibrate();
+    let (rounds, tick_ns) = calibrate(pair);
     eprintln!(
         "baseline: the timer loop with a fixed workload of {rounds} rounds (the tick's median, {:.1} us) for {seconds} s on CPU {LOOP_CPU}",
         tick_ns / 1000.0
     );
     let (base, base_compute) = baseline(seconds, rounds);
 
-    eprintln!("servo: the loop with the scripted hand for {seconds} s on CPU {LOOP_CPU}");
+    eprintln!(
+        "servo: the loop with the scripted hand{} for {seconds} s on CPU {LOOP_CPU}",
+        if pair {
+            " and a thumb on the syringe's device"
+        } else {
+            ""
+        }
+    );
     let m = model();
     let device = SimDevice::scripted(HandParams::default(), script(&m));
-    let (servo, mut ch) = Servo::new(MonotonicClock, m, device_facts(), ServoConfig::default())
-        .expect("a valid loop");
-    let thread = ServoThread::spawn(
-        servo,
-        Box::new(device),
-        ThreadOptions {
-            realtime_priority: Some(80),
-            cpu: Some(LOOP_CPU),
-        },
-    )
+    let (servo, mut ch) = servo_for(MonotonicClock, m, pair);
+    let options = ThreadOptions {
+        realtime_priority: Some(80),
+        cpu: Some(LOOP_CPU),
+    };
+    let thread = if pair {
+        ServoThread::spawn_pair(servo, Box::new(device), Box::new(thumb()), options)
+    } else {
+        ServoThread::spawn(servo, Box::new(device), options)
+    }
     .expect("spawn the servo thread");
     eprintln!("servo thread: {}", thread.sched_class());
     // The async side's consumer, as the server will have: it drains the ring every few ms.
@@ -205,19 +254,21 @@ fn main() {
     let consumer = std::thread::spawn(move || {
         let mut in_tissue = 0u64;
         let mut lor = 0u64;
+        let mut pressed = 0u64;
         while !flag.load(Ordering::Relaxed) {
             while let Ok(s) = ch.samples.pop() {
                 in_tissue += u64::from(s.model.in_tissue);
+                pressed += u64::from(s.plunger_pressed && s.syringe_device.is_some());
                 lor += u64::from(s.model.events.has(tuohy_model::Events::LOSS_OF_RESISTANCE));
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        (in_tissue, lor, ch.stats)
+        (in_tissue, lor, pressed, ch.stats)
     });
     std::thread::sleep(Duration::from_secs_f64(seconds));
     let stop = thread.stop();
     done.store(true, Ordering::Relaxed);
-    let (in_tissue, lor, stats) = consumer.join().expect("the consumer thread");
+    let (in_tissue, lor, pressed, stats) = consumer.join().expect("the consumer thread");
     if let Some(child) = burn.as_mut() {
         let _ = child.kill().and_then(|()| child.wait().map(|_| ()));
     }
@@ -226,9 +277,13 @@ fn main() {
     let late = stats.period.count_above(LATE_NS + 1);
     let base_p99 = us(base.quantile_ns(0.99));
     eprintln!(
-        "stopped: {stop:?}; {} ticks, {in_tissue} in tissue, {lor} losses of resistance",
+        "stopped: {stop:?}; {} ticks, {in_tissue} in tissue, {lor} losses of resistance, {pressed} with the syringe's device pressing",
         s.ticks
     );
+    if pair && pressed == 0 {
+        eprintln!("error: the syringe's device never pressed the plunger: not a two-device run");
+        std::process::exit(1);
+    }
     println!(
         "load: {}",
         if load {
@@ -237,6 +292,7 @@ fn main() {
             "none"
         }
     );
+    println!("devices: {devices}");
     println!("ticks: {}", s.ticks);
     println!("baseline_period_p50_us: {:.1}", us(base.quantile_ns(0.5)));
     println!(

@@ -91,6 +91,8 @@ pub struct RecordedInputs {
     pub influences: Option<tuohy_model::Influences>,
     /// Whether the stylus felt the patient's surface instead of the needle model.
     pub palpating: Option<bool>,
+    /// The syringe's device at this frame, where a second device held the plunger.
+    pub syringe_device: Option<DeviceState>,
 }
 
 /// Commands that only some backends act on.

@@ -22,7 +22,7 @@ use crate::device::{BUTTON_1, BUTTON_2, Device, DeviceCommand, DeviceError};
 use crate::render::{FaultCause, ForceMap, Safety, SafetyConfig, SafetyState};
 use crate::rt::{self, SchedClass};
 use crate::stats::LoopStats;
-use crate::syringe::SyringeHand;
+use crate::syringe::{Coupling, DEVICE_PRESS_N, SyringeHand};
 
 pub use tuohy_tick::{Sample, Surface};
 
@@ -195,6 +195,10 @@ pub struct Servo<C: Clock> {
     last_start_ns: Option<u64>,
     late_streak: u32,
     syringe: SyringeHand,
+    /// A second device holding the syringe's plunger: its coupling and its force limits.
+    syringe_device: Option<(Coupling, ForceMap)>,
+    /// Whether that device pushed the plunger at the end of the last tick.
+    device_pressing: bool,
     plunger_command: bool,
     last_buttons: u8,
     model_generation: u32,
@@ -252,6 +256,8 @@ impl<C: Clock> Servo<C> {
             last_start_ns: None,
             late_streak: 0,
             syringe,
+            syringe_device: None,
+            device_pressing: false,
             plunger_command: false,
             last_buttons: 0,
             model_generation: 0,
@@ -272,6 +278,17 @@ impl<C: Clock> Servo<C> {
     /// The loop's statistics.
     pub fn stats(&self) -> &Arc<LoopStats> {
         &self.stats
+    }
+
+    /// A second device holds the syringe's plunger (a Touch with the printed barrel, or its
+    /// replay): ticks then take it ([`Servo::tick_pair`], or a replay's recorded frames), couple
+    /// it to the plunger at its own stable stiffness and render the plunger's force on it. The
+    /// keys' and buttons' plunger is ignored from then on.
+    pub fn hold_syringe_with(&mut self, facts: &crate::device::DeviceFacts) {
+        self.syringe_device = Some((
+            Coupling::for_stiffness(facts.max_stiffness_n_per_mm),
+            ForceMap::for_device(facts),
+        ));
     }
 
     /// Takes the previous tick to have started at `t_ns`, so that the first tick's period (the
@@ -356,6 +373,21 @@ impl<C: Clock> Servo<C> {
     /// One tick, on whatever thread drives the device. Writes exactly one force to the device
     /// for every successful read.
     pub fn tick(&mut self, device: &mut dyn Device) -> TickOutcome {
+        self.tick_devices(device, None)
+    }
+
+    /// One tick of two devices, the needle's and the syringe's (which [`Servo::hold_syringe_with`]
+    /// declared), read in that order and written in that order. Each device read is written once
+    /// (zero if the other failed); a failure on either is a fault for both.
+    pub fn tick_pair(&mut self, needle: &mut dyn Device, syringe: &mut dyn Device) -> TickOutcome {
+        self.tick_devices(needle, Some(syringe))
+    }
+
+    fn tick_devices(
+        &mut self,
+        device: &mut dyn Device,
+        mut syringe_device: Option<&mut dyn Device>,
+    ) -> TickOutcome {
         // The loop keeps time in whole microseconds: far finer than its jitter, and a recording
         // holds each tick's time in a few digits.
         let start_ns = self.clock.now_ns() / 1000 * 1000;
@@ -384,6 +416,18 @@ impl<C: Clock> Servo<C> {
                 return self.device_error(e);
             }
         };
+        let syringe_state = match syringe_device.as_deref_mut().map(|d| d.read(start_ns)) {
+            None => None,
+            Some(Ok(s)) => Some(s.quantized()),
+            Some(Err(e)) => {
+                // Both frames end with zero force; the syringe's error is the one reported.
+                let _ = device.write(Vector3::zeros()).is_ok();
+                if let Some(d) = syringe_device {
+                    let _ = d.write(Vector3::zeros()).is_ok();
+                }
+                return self.device_error(e);
+            }
+        };
         let xf = self.config.patient_from_device;
         let tip_mm = xf.transform_point(&state.position_mm.into()).coords;
         let direction = xf.isometry.rotation * state.direction();
@@ -404,12 +448,20 @@ impl<C: Clock> Servo<C> {
         if let Some(pressed) = recorded.plunger_pressed {
             plunger_pressed = pressed;
         }
+        // A device on the plunger presses it, not the keys: the model hears the press as the
+        // device's coupling had it at the end of the last tick (a replay rebuilds it from the
+        // recorded frames of that device, not from the recorded flag).
+        if self.syringe_device.is_some() {
+            plunger_pressed = self.device_pressing;
+        }
         if let Some(influences) = recorded.influences {
             let _refused = self.model.set_influences(influences).is_err();
         }
         if let Some(on) = recorded.palpating {
             self.palpating = on;
         }
+        // The syringe device: the live one, or a replay's recorded frame of it.
+        let syringe_state = syringe_state.or(recorded.syringe_device);
         if self.surface.is_none() {
             self.take_surface(); // the first one needs no model to come with it
         }
@@ -456,9 +508,27 @@ impl<C: Clock> Servo<C> {
             }
         };
         self.last_in_tissue = out.in_tissue;
-        let syringe = self
-            .syringe
-            .step(dt_s, &out, if plunger_pressed { 1.0 } else { 0.0 });
+        let (syringe, syringe_force) = match (self.syringe_device, &syringe_state) {
+            (Some((coupling, map)), Some(held)) => {
+                let (y, f) = self.syringe.step_device(dt_s, &out, held, coupling);
+                // A device on the plunger presses it when it pushes; the keys do not.
+                self.device_pressing = y.device_force_n > DEVICE_PRESS_N;
+                plunger_pressed = self.device_pressing;
+                let limit = map.limit_n(held.motor_temperature);
+                let n = f.norm();
+                let f = if n > limit && n > 0.0 {
+                    f * (limit / n)
+                } else {
+                    f
+                };
+                (y, f)
+            }
+            _ => (
+                self.syringe
+                    .step(dt_s, &out, if plunger_pressed { 1.0 } else { 0.0 }),
+                Vector3::zeros(),
+            ),
+        };
         if !force_patient.iter().all(|f| f.is_finite()) || !model_force.is_finite() {
             self.cut(FaultCause::NonFinite);
             force_patient = Vector3::zeros();
@@ -476,6 +546,17 @@ impl<C: Clock> Servo<C> {
             self.stats.clamped_ticks.fetch_add(1, Ordering::Relaxed);
         }
         let write = device.write(force_device);
+        // The syringe's device after the needle's, with the same safety gain: a fault on either
+        // cuts both.
+        let syringe_write = syringe_device.map_or(Ok(()), |d| {
+            let f = syringe_force * gain;
+            d.write(if f.iter().all(|v| v.is_finite()) {
+                f
+            } else {
+                Vector3::zeros()
+            })
+        });
+        let write = write.and(syringe_write);
 
         let sample = Sample {
             tick: self.tick,
@@ -492,6 +573,7 @@ impl<C: Clock> Servo<C> {
             plunger_pressed,
             syringe,
             syringe_contents: self.syringe.contents(),
+            syringe_device: syringe_state,
             palpating,
             safety_gain: gain,
             force_cut: gain == 0.0,
@@ -568,8 +650,29 @@ impl ServoThread {
     /// deadlines (start + n * period) of the monotonic clock. A tick that runs past the next
     /// deadline does not make the loop burst: it re-anchors on the next deadline in the future.
     pub fn spawn<C: Clock + 'static>(
+        servo: Servo<C>,
+        device: Box<dyn Device>,
+        options: ThreadOptions,
+    ) -> std::io::Result<Self> {
+        Self::spawn_with(servo, device, None, options)
+    }
+
+    /// As [`ServoThread::spawn`], with a second device holding the syringe's plunger (declared to
+    /// the loop with [`Servo::hold_syringe_with`]): both are ticked together ([`Servo::tick_pair`])
+    /// and both are left with zero force.
+    pub fn spawn_pair<C: Clock + 'static>(
+        servo: Servo<C>,
+        needle: Box<dyn Device>,
+        syringe: Box<dyn Device>,
+        options: ThreadOptions,
+    ) -> std::io::Result<Self> {
+        Self::spawn_with(servo, needle, Some(syringe), options)
+    }
+
+    fn spawn_with<C: Clock + 'static>(
         mut servo: Servo<C>,
         mut device: Box<dyn Device>,
+        mut syringe: Option<Box<dyn Device>>,
         options: ThreadOptions,
     ) -> std::io::Result<Self> {
         let stop = Arc::new(AtomicBool::new(false));
@@ -596,7 +699,11 @@ impl ServoThread {
                     }
                     n += 1;
                     rt::sleep_until(start + n * period);
-                    match catch_unwind(AssertUnwindSafe(|| servo.tick(device.as_mut()))) {
+                    let tick = || match syringe.as_deref_mut() {
+                        Some(s) => servo.tick_pair(device.as_mut(), s),
+                        None => servo.tick(device.as_mut()),
+                    };
+                    match catch_unwind(AssertUnwindSafe(tick)) {
                         Ok(TickOutcome::Continue) => {}
                         Ok(TickOutcome::Stop(reason)) => break reason,
                         Err(payload) => {
@@ -615,6 +722,9 @@ impl ServoThread {
                 // Whatever stopped the loop, the last word to the device is zero force.
                 let _zeroed =
                     catch_unwind(AssertUnwindSafe(|| servo.zero(device.as_mut()))).is_ok();
+                if let Some(s) = syringe.as_deref_mut() {
+                    let _zeroed = catch_unwind(AssertUnwindSafe(|| servo.zero(s))).is_ok();
+                }
                 reason
             })?;
         let sched = sched_rx.recv().unwrap_or(SchedClass::Other);

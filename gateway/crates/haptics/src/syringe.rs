@@ -6,11 +6,59 @@
 //! Everything is built with the loop; a tick copies a fresh syringe when one is fitted and looks
 //! up fixed tables: no allocation, no lock.
 
+use nalgebra::Vector3;
 use tuohy_model::syringe::{
     Contents, Drive, Resistances, Syringe, SyringeError, SyringeFile, SyringeInput, SyringeOutput,
     TipTissue,
 };
 use tuohy_model::{Model, ModelOutput};
+
+use crate::device::DeviceState;
+
+/// The fraction of a syringe device's stable stiffness its coupling to the plunger uses (ours: the
+/// margin the needle's restriction spring keeps too, so that a hand's own stiffness in series
+/// never makes it ring).
+pub const COUPLING_STIFFNESS_FRACTION: f64 = 0.9;
+/// The coupling's damping over its stiffness, s (ours: a 2 ms time constant settles the stopper on
+/// saline without the device feeling sticky; from the stiffness alone, so that a recording's
+/// device view is enough to rebuild it).
+pub const COUPLING_DAMPING_S: f64 = 0.002;
+/// The coupling's force above which a syringe device counts as pressing the plunger, N (ours: well
+/// above a hand resting on it, well below any press that tests a tissue).
+pub const DEVICE_PRESS_N: f64 = 1.0;
+
+/// How a second device holds the plunger: the coupling from its facts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coupling {
+    /// N/mm.
+    pub stiffness_n_per_mm: f64,
+    /// N s/mm.
+    pub damping_n_s_per_mm: f64,
+}
+
+impl Coupling {
+    /// The coupling for a device that renders `max_stiffness_n_per_mm` stably.
+    pub fn for_stiffness(max_stiffness_n_per_mm: f64) -> Self {
+        let k = if max_stiffness_n_per_mm.is_finite() {
+            COUPLING_STIFFNESS_FRACTION * max_stiffness_n_per_mm.max(0.0)
+        } else {
+            0.0
+        };
+        Self {
+            stiffness_n_per_mm: k,
+            damping_n_s_per_mm: k * COUPLING_DAMPING_S,
+        }
+    }
+}
+
+/// Where the syringe device's stylus was when the syringe was fitted: the plunger's travel is
+/// measured from there along the stylus's direction then (the printed barrel lies still in its
+/// cradle; the stylus carries the stopper).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct DeviceOrigin {
+    position_mm: Vector3<f64>,
+    axis: Vector3<f64>,
+}
 
 /// The syringe in the trainee's other hand, for one loop.
 pub(crate) struct SyringeHand {
@@ -28,6 +76,8 @@ pub(crate) struct SyringeHand {
     resistances: Resistances,
     /// The tissue at the tip, followed tick by tick.
     tip: TipTissue,
+    /// The syringe device's stylus at the fit, while a syringe held by one is fitted.
+    origin: Option<DeviceOrigin>,
 }
 
 impl SyringeHand {
@@ -41,6 +91,7 @@ impl SyringeHand {
             contents: Contents::Saline,
             fitted: None,
             tip: TipTissue::default(),
+            origin: None,
         })
     }
 
@@ -78,6 +129,7 @@ impl SyringeHand {
             Contents::Saline => self.full_saline.clone(),
             Contents::Air => self.full_air.clone(),
         });
+        self.origin = None;
     }
 
     /// Whether a syringe is fitted.
@@ -98,6 +150,39 @@ impl SyringeHand {
             tissue_kpa,
             tissue_resistance_kpa_s_per_ml: r,
         })
+    }
+
+    /// One tick with a second device holding the plunger through `coupling`: the syringe, and
+    /// the force for that device (its own frame). Without a syringe, nothing and no force.
+    pub(crate) fn step_device(
+        &mut self,
+        dt_s: f64,
+        out: &ModelOutput,
+        device: &DeviceState,
+        coupling: Coupling,
+    ) -> (SyringeOutput, Vector3<f64>) {
+        let (tissue_kpa, r) = self.tip.update(out, &self.resistances);
+        let Some(syringe) = self.fitted.as_mut() else {
+            return (SyringeOutput::default(), Vector3::zeros());
+        };
+        let origin = *self.origin.get_or_insert_with(|| DeviceOrigin {
+            position_mm: device.position_mm,
+            axis: device.direction(),
+        });
+        let travel_mm = (device.position_mm - origin.position_mm).dot(&origin.axis);
+        let y = syringe.step(&SyringeInput {
+            dt_s,
+            drive: Drive::Coupled {
+                position_mm: travel_mm,
+                velocity_mm_s: device.velocity_mm_s.dot(&origin.axis),
+                stiffness_n_per_mm: coupling.stiffness_n_per_mm,
+                damping_n_s_per_mm: coupling.damping_n_s_per_mm,
+            },
+            tissue_kpa,
+            tissue_resistance_kpa_s_per_ml: r,
+        });
+        // Outwards: back along the stylus, towards the thumb.
+        (y, -origin.axis * y.device_force_n)
     }
 }
 

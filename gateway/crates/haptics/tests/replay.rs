@@ -35,9 +35,10 @@ fn period_ns(i: u64) -> u64 {
 }
 
 /// Runs a live session: an idle model first, then the session's model swapped in, an insertion
-/// past the epidural space, sliders moved, the syringe fitted and the plunger pressed. Returns
-/// the session's samples (those of the swapped-in model).
-fn live_session() -> Vec<Sample> {
+/// past the epidural space, sliders moved, the syringe fitted and the plunger pressed (by the keys'
+/// thumb, or with `pair` by a second device pushing the syringe's stylus). Returns the session's
+/// samples (those of the swapped-in model).
+fn live_session(pair: bool) -> Vec<Sample> {
     let clock = FakeClock::at(5_000_000_000);
     let facts = SimDevice::touch_like_facts();
     let config = ServoConfig {
@@ -45,6 +46,14 @@ fn live_session() -> Vec<Sample> {
         ..ServoConfig::default()
     };
     let (mut servo, mut ch) = Servo::new(clock.clone(), model(1), &facts, config).unwrap();
+    if pair {
+        servo.hold_syringe_with(&facts);
+    }
+    // The syringe's stylus, pressed 6 mm in and let go twice.
+    let mut thumb = SimDevice::scripted(
+        HandParams::default(),
+        Script::insertion(Vector3::zeros(), NeedleAngles::default(), 6.0, 12.0, 1.0).repeated(),
+    );
     let depth = model(77).stack().dse_mm() + 6.0;
     let angles = NeedleAngles {
         vertical_deg: 12.0,
@@ -72,7 +81,12 @@ fn live_session() -> Vec<Sample> {
             3600 | 8000 => ch.commands.push(Command::SetPlunger(false)).unwrap(),
             _ => {}
         }
-        if servo.tick(&mut dev) != TickOutcome::Continue {
+        let outcome = if pair {
+            servo.tick_pair(&mut dev, &mut thumb)
+        } else {
+            servo.tick(&mut dev)
+        };
+        if outcome != TickOutcome::Continue {
             break;
         }
         while let Ok(s) = ch.samples.pop() {
@@ -101,13 +115,14 @@ fn frames(samples: &[Sample]) -> Vec<ReplayFrame> {
                     plunger_pressed: Some(s.plunger_pressed),
                     influences: changed,
                     palpating: Some(s.palpating),
+                    syringe_device: s.syringe_device,
                 },
             }
         })
         .collect()
 }
 
-fn replay(frames: Vec<ReplayFrame>) -> Vec<Sample> {
+fn replay(frames: Vec<ReplayFrame>, pair: bool) -> Vec<Sample> {
     let mut dev = ReplayDevice::new(SimDevice::touch_like_facts(), frames);
     let config = ServoConfig {
         patient_from_device: nalgebra::Similarity3::from_scaling(1.5),
@@ -115,6 +130,9 @@ fn replay(frames: Vec<ReplayFrame>) -> Vec<Sample> {
     };
     let (mut servo, mut ch) = Servo::new(dev.clock(), model(77), dev.facts(), config).unwrap();
     servo.continue_from(dev.previous_tick_ns().unwrap());
+    if pair {
+        servo.hold_syringe_with(dev.facts());
+    }
     let mut out = Vec::new();
     loop {
         let outcome = servo.tick(&mut dev);
@@ -131,7 +149,23 @@ fn replay(frames: Vec<ReplayFrame>) -> Vec<Sample> {
 
 #[test]
 fn a_replayed_session_steps_the_model_exactly_as_recorded() {
-    let recorded = live_session();
+    replays_exactly(false);
+}
+
+#[test]
+fn a_replayed_session_with_the_syringe_on_a_second_device_steps_both_exactly() {
+    let recorded = replays_exactly(true);
+    // The second device pressed the plunger, and its frames came back from the recording alone.
+    assert!(
+        recorded
+            .iter()
+            .any(|s| s.plunger_pressed && s.syringe.device_force_n > 1.0)
+    );
+    assert!(recorded.iter().all(|s| s.syringe_device.is_some()));
+}
+
+fn replays_exactly(pair: bool) -> Vec<Sample> {
+    let recorded = live_session(pair);
     assert!(recorded.len() > 8900, "{} session samples", recorded.len());
     assert!(
         recorded
@@ -142,7 +176,7 @@ fn a_replayed_session_steps_the_model_exactly_as_recorded() {
         recorded.iter().any(|s| s.model.layer == Some(5)),
         "the epidural space is reached"
     );
-    let replayed = replay(frames(&recorded));
+    let replayed = replay(frames(&recorded), pair);
     assert_eq!(replayed.len(), recorded.len());
     for (r, p) in recorded.iter().zip(&replayed) {
         assert_eq!(r.t_ns, p.t_ns);
@@ -152,12 +186,14 @@ fn a_replayed_session_steps_the_model_exactly_as_recorded() {
             (r.syringe_fitted, r.plunger_pressed),
             (p.syringe_fitted, p.plunger_pressed)
         );
+        assert_eq!(r.syringe, p.syringe, "the syringe at {} ns", r.t_ns);
     }
+    recorded
 }
 
 #[test]
 fn a_replay_that_runs_out_ends_the_loop_cleanly() {
-    let recorded = live_session();
+    let recorded = live_session(false);
     let mut dev = ReplayDevice::new(SimDevice::touch_like_facts(), frames(&recorded[..3]));
     for _ in 0..3 {
         dev.read(0).unwrap();

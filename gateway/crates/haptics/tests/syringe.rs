@@ -5,9 +5,15 @@
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
-use nalgebra::Vector3;
+use std::sync::{Arc, Mutex};
+
+use nalgebra::{UnitQuaternion, Vector3};
 use tuohy_haptics::clock::FakeClock;
-use tuohy_haptics::servo::{Command, Sample, Servo, ServoChannels, ServoConfig, TickOutcome};
+use tuohy_haptics::device::{Device, DeviceCommand, DeviceError, DeviceFacts, DeviceState};
+use tuohy_haptics::render::{FaultCause, SafetyState};
+use tuohy_haptics::servo::{
+    Command, Sample, Servo, ServoChannels, ServoConfig, StopReason, TickOutcome,
+};
 use tuohy_haptics::sim::{HandParams, Script, SimDevice};
 use tuohy_model::syringe::Contents;
 use tuohy_model::{
@@ -236,4 +242,236 @@ fn each_syringe_fitted_is_full_and_without_one_nothing_is_pressed() {
         "{:?}",
         refit.syringe
     );
+}
+
+/// What the two devices were asked, in order, shared by both wrappers.
+type Log = Arc<Mutex<Vec<(&'static str, &'static str)>>>;
+
+/// A simulated device that logs its calls, keeps what it was sent, and fails where told.
+struct Logged {
+    name: &'static str,
+    inner: SimDevice,
+    log: Log,
+    written: Vec<Vector3<f64>>,
+    reads: usize,
+    fatal_at: Option<usize>,
+    force_error_at: Option<usize>,
+}
+
+impl Logged {
+    fn new(name: &'static str, inner: SimDevice, log: &Log) -> Self {
+        Self {
+            name,
+            inner,
+            log: Arc::clone(log),
+            written: Vec::new(),
+            reads: 0,
+            fatal_at: None,
+            force_error_at: None,
+        }
+    }
+}
+
+impl Device for Logged {
+    fn facts(&self) -> &DeviceFacts {
+        self.inner.facts()
+    }
+
+    fn read(&mut self, t_ns: u64) -> Result<DeviceState, DeviceError> {
+        self.log.lock().unwrap().push((self.name, "read"));
+        self.reads += 1;
+        if self.fatal_at == Some(self.reads) {
+            return Err(DeviceError::Fatal(
+                "injected: the syringe's Touch went away".into(),
+            ));
+        }
+        self.inner.read(t_ns)
+    }
+
+    fn write(&mut self, force_n: Vector3<f64>) -> Result<(), DeviceError> {
+        self.log.lock().unwrap().push((self.name, "write"));
+        self.written.push(force_n);
+        self.inner.write(force_n)?;
+        if self.force_error_at == Some(self.reads) {
+            return Err(DeviceError::Force("injected: exceeded max force"));
+        }
+        Ok(())
+    }
+}
+
+fn two_devices() -> (
+    Servo<FakeClock>,
+    ServoChannels,
+    FakeClock,
+    Vec<String>,
+    Logged,
+    Logged,
+    Log,
+) {
+    let (mut s, ch, clock, names) = servo();
+    s.hold_syringe_with(&SimDevice::touch_like_facts());
+    let depth = model().stack().dse_mm() + 4.0;
+    let angles = NeedleAngles {
+        vertical_deg: 10.0,
+        horizontal_deg: 0.0,
+    };
+    let log = Log::default();
+    let needle = Logged::new(
+        "needle",
+        SimDevice::scripted(
+            HandParams::default(),
+            Script::insertion(Vector3::zeros(), angles, depth, 5.0, 1.0),
+        ),
+        &log,
+    );
+    // The syringe's stylus at rest, pointing into the barrel (-z).
+    let syringe = Logged::new("syringe", SimDevice::new(HandParams::default()), &log);
+    (s, ch, clock, names, needle, syringe, log)
+}
+
+fn tick_pair(
+    s: &mut Servo<FakeClock>,
+    ch: &mut ServoChannels,
+    clock: &FakeClock,
+    needle: &mut Logged,
+    syringe: &mut Logged,
+) -> (TickOutcome, Option<Sample>) {
+    clock.advance(1_000_000);
+    let outcome = s.tick_pair(needle, syringe);
+    let mut last = None;
+    while let Ok(sample) = ch.samples.pop() {
+        last = Some(sample);
+    }
+    (outcome, last)
+}
+
+#[test]
+fn a_second_device_on_the_plunger_feels_the_flavum_as_a_wall_and_the_space_give_way() {
+    let (mut s, mut ch, clock, names, mut needle, mut syringe, log) = two_devices();
+    let mut samples = Vec::new();
+    for _ in 0..60_000 {
+        let (outcome, x) = tick_pair(&mut s, &mut ch, &clock, &mut needle, &mut syringe);
+        assert_eq!(outcome, TickOutcome::Continue);
+        let x = x.unwrap();
+        if samples.is_empty() && layer(&x, &names) == "interspinous_ligament" {
+            ch.commands.push(Command::SetSyringe(true)).unwrap();
+            // The thumb pushes the stylus 8 mm into the barrel and keeps pushing.
+            syringe.inner.command(&DeviceCommand::HandTarget {
+                position_mm: Vector3::new(0.0, 0.0, -8.0),
+                rotation: UnitQuaternion::identity(),
+                buttons: 0,
+            });
+        }
+        if x.syringe_fitted {
+            samples.push((x, *syringe.written.last().unwrap()));
+        }
+        if samples
+            .iter()
+            .filter(|(y, _)| layer(y, &names) == "epidural_space")
+            .count()
+            > 1000
+        {
+            break;
+        }
+    }
+    // Each tick: both read, then both written, needle first.
+    let l = log.lock().unwrap();
+    assert_eq!(
+        l[l.len() - 4..],
+        [
+            ("needle", "read"),
+            ("syringe", "read"),
+            ("needle", "write"),
+            ("syringe", "write")
+        ]
+    );
+    drop(l);
+    let entered = samples
+        .iter()
+        .position(|(y, _)| layer(y, &names) == "epidural_space")
+        .expect("the needle reaches the space");
+    let flavum: Vec<f64> = samples[..entered]
+        .iter()
+        .filter(|(y, _)| layer(y, &names) == "ligamentum_flavum")
+        .map(|(_, f)| f.z)
+        .collect();
+    let before = flavum[flavum.len() - 50..].iter().sum::<f64>() / 50.0;
+    let after = samples[entered + 500..entered + 1000]
+        .iter()
+        .map(|(_, f)| f.z)
+        .sum::<f64>()
+        / 500.0;
+    // The flavum holds the plunger: the device pushes against its own stiffest wall, up to its
+    // peak force (3.3 N), outwards (+z, back towards the thumb).
+    assert!(
+        before > 3.0 && before <= 3.3 + 1e-9,
+        "{before} N in the flavum"
+    );
+    // The space takes the saline: the plunger runs in ahead of the stylus and the force falls
+    // towards the space's own 8.5 kPa on the plunger (1.4 N), as fast as the needle lets the
+    // saline out through the hand's spring and the coupling's in series (a hand that stops
+    // pushing feels the rest).
+    assert!(
+        after < 0.7 * before,
+        "{after} N in the space against {before} N in the flavum"
+    );
+    let last = samples.last().unwrap().1.z;
+    assert!(last < after && last > 1.4, "{last} N at the end");
+    let (y, _) = &samples[entered + 999];
+    assert!(y.plunger_pressed && y.syringe_device.is_some());
+    assert!(
+        y.syringe.plunger_mm > samples[entered].0.syringe.plunger_mm + 1.0,
+        "{:?}",
+        y.syringe
+    );
+}
+
+#[test]
+fn a_fault_on_the_syringes_device_zeroes_both_and_a_failure_stops_the_loop() {
+    let (mut s, mut ch, clock, _, mut needle, mut syringe, _) = two_devices();
+    // Into the tissue, the syringe fitted and pressed, then the syringe's device refuses a force.
+    for _ in 0..4000 {
+        tick_pair(&mut s, &mut ch, &clock, &mut needle, &mut syringe);
+    }
+    ch.commands.push(Command::SetSyringe(true)).unwrap();
+    syringe.inner.command(&DeviceCommand::HandTarget {
+        position_mm: Vector3::new(0.0, 0.0, -8.0),
+        rotation: UnitQuaternion::identity(),
+        buttons: 0,
+    });
+    for _ in 0..500 {
+        tick_pair(&mut s, &mut ch, &clock, &mut needle, &mut syringe);
+    }
+    assert!(needle.written.last().unwrap().norm() > 0.5);
+    assert!(syringe.written.last().unwrap().norm() > 0.5);
+    syringe.force_error_at = Some(syringe.reads + 1);
+    tick_pair(&mut s, &mut ch, &clock, &mut needle, &mut syringe);
+    assert!(matches!(
+        s.safety_state(),
+        SafetyState::Faulted {
+            cause: FaultCause::DeviceForce,
+            ..
+        }
+    ));
+    let (_, x) = tick_pair(&mut s, &mut ch, &clock, &mut needle, &mut syringe);
+    assert!(x.unwrap().force_cut);
+    assert_eq!(*needle.written.last().unwrap(), Vector3::zeros());
+    assert_eq!(*syringe.written.last().unwrap(), Vector3::zeros());
+    // The syringe's Touch goes away: the loop stops, and both frames end with zero force.
+    syringe.fatal_at = Some(syringe.reads + 1);
+    let (outcome, _) = tick_pair(&mut s, &mut ch, &clock, &mut needle, &mut syringe);
+    assert_eq!(
+        outcome,
+        TickOutcome::Stop(StopReason::DeviceFailed(
+            "injected: the syringe's Touch went away".into()
+        ))
+    );
+    assert_eq!(*needle.written.last().unwrap(), Vector3::zeros());
+    assert_eq!(*syringe.written.last().unwrap(), Vector3::zeros());
+    assert_eq!(
+        needle.written.len(),
+        needle.reads,
+        "one write for every read"
+    );
+    assert_eq!(syringe.written.len(), syringe.reads);
 }

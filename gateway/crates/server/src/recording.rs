@@ -140,6 +140,10 @@ pub struct Setup {
     /// recording made before the syringe was a physical one: its replay checks the gauge alone).
     #[serde(default)]
     pub records_syringe: bool,
+    /// The second device that held the syringe's plunger, if one did (its limits rebuild the
+    /// coupling a replay feels the recorded frames through).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub syringe_device: Option<proto::DeviceView>,
 }
 
 /// The `input` field of every recorded sample: the tick's device input at the loop's resolution
@@ -165,6 +169,58 @@ pub struct TickInput {
     /// Whether the stylus felt the patient's back (palpation, swabbing) instead of the needle.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub palpating: bool,
+    /// The second device holding the syringe's plunger, where there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub syringe_device: Option<StylusInput>,
+}
+
+/// A second device's frame as the loop took it (device frame, the loop's resolution).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct StylusInput {
+    /// The stylus tip, mm.
+    pub position_mm: [f64; 3],
+    /// The gimbal's rotation, `[x, y, z, w]`.
+    pub rotation_xyzw: [f64; 4],
+    /// The tip's velocity, mm/s.
+    pub velocity_mm_s: [f64; 3],
+    /// Buttons held.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub buttons: u8,
+    /// The hottest motor's temperature (0..1), if the device reports it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_temperature: Option<f64>,
+}
+
+fn is_zero(b: &u8) -> bool {
+    *b == 0
+}
+
+impl StylusInput {
+    /// A device's state as recorded.
+    pub fn of(d: &DeviceState) -> Self {
+        let c = d.rotation.coords;
+        Self {
+            position_mm: d.position_mm.into(),
+            rotation_xyzw: [c.x, c.y, c.z, c.w],
+            velocity_mm_s: d.velocity_mm_s.into(),
+            buttons: d.buttons,
+            motor_temperature: d.motor_temperature,
+        }
+    }
+
+    /// The device's state again, exactly as the loop took it.
+    pub fn state(&self) -> DeviceState {
+        let [x, y, z, w] = self.rotation_xyzw;
+        DeviceState {
+            position_mm: self.position_mm.into(),
+            rotation: nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                w, x, y, z,
+            )),
+            velocity_mm_s: self.velocity_mm_s.into(),
+            buttons: self.buttons,
+            motor_temperature: self.motor_temperature,
+        }
+    }
 }
 
 /// A `/tuohy/sample` message: what the HUD and the player show of a tick, and the tick's input.
@@ -321,6 +377,7 @@ impl DeviceInput {
                 plunger_pressed: Some(self.plunger_pressed),
                 influences: i.influences.map(influences_of),
                 palpating: Some(i.palpating),
+                syringe_device: i.syringe_device.as_ref().map(StylusInput::state),
             },
         }
     }
@@ -552,6 +609,7 @@ impl Recorder {
                 motor_temperature: s.device.motor_temperature,
                 influences: changed.as_ref().map(influences_msg),
                 palpating: s.palpating,
+                syringe_device: s.syringe_device.as_ref().map(StylusInput::of),
             },
         );
         let mut buf = std::mem::take(&mut self.buffer);

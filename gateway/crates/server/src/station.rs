@@ -334,6 +334,18 @@ impl ReplayCheck {
     }
 }
 
+/// A recorded device's facts: the limits its view keeps, a Touch's for the rest.
+fn facts_of(d: &proto::DeviceView) -> DeviceFacts {
+    DeviceFacts {
+        model: d.model.clone(),
+        serial: d.serial.clone(),
+        nominal_max_force_n: d.nominal_max_force_n,
+        max_continuous_force_n: d.max_continuous_force_n,
+        max_stiffness_n_per_mm: d.max_stiffness_n_per_mm,
+        ..SimDevice::touch_like_facts()
+    }
+}
+
 /// The resolution of forces in samples, N (the Touch renders about 1 mN: its force's DAC steps).
 const FORCE_STEP_N: f64 = 1e-3;
 /// The resolution of lengths in samples, mm (the Touch resolves about 55 um).
@@ -388,15 +400,7 @@ impl Replaying {
 
     /// The recorded device's facts (the limits the session ran with).
     fn facts(&self) -> DeviceFacts {
-        let d = &self.setup.device;
-        DeviceFacts {
-            model: d.model.clone(),
-            serial: d.serial.clone(),
-            nominal_max_force_n: d.nominal_max_force_n,
-            max_continuous_force_n: d.max_continuous_force_n,
-            max_stiffness_n_per_mm: d.max_stiffness_n_per_mm,
-            ..SimDevice::touch_like_facts()
-        }
+        facts_of(&self.setup.device)
     }
 
     /// The session's model, built as the session built it.
@@ -577,6 +581,8 @@ fn tip_type(t: proto::Tip) -> TipType {
 
 /// The station, shared by every connection.
 pub struct Station {
+    /// The second device holding the syringe's plunger, as the recordings describe it.
+    syringe_view: Option<proto::DeviceView>,
     params: Arc<Params>,
     facts: DeviceFacts,
     commands: Mutex<rtrb::Producer<Command>>,
@@ -746,6 +752,10 @@ impl Station {
                 Opened::Replay(Box::new(device))
             }
         };
+        // The second device that holds the syringe's plunger, where there is one.
+        let syringe_view = replaying
+            .as_ref()
+            .and_then(|r| r.setup.syringe_device.clone());
         let facts = match &device {
             Opened::Own(d) => d.facts().clone(),
             Opened::Touch(d) => d.facts().clone(),
@@ -797,6 +807,10 @@ impl Station {
                     Servo::new(device.clock(), model, &facts, servo_config).map_err(servo_error)?;
                 if let Some(t) = device.previous_tick_ns() {
                     servo.continue_from(t);
+                }
+                // A second device held the plunger: its recorded frames, through its coupling.
+                if let Some(view) = &syringe_view {
+                    servo.hold_syringe_with(&facts_of(view));
                 }
                 // The recorded patient's back, for the ticks the trainee palpated.
                 if let Some(r) = &replaying {
@@ -884,6 +898,7 @@ impl Station {
             layer_names: tuohy_model::soft::tissue_names(&params.stack),
             params,
             facts,
+            syringe_view,
             commands: Mutex::new(commands),
             arm,
             models: Mutex::new(models),
@@ -1651,6 +1666,7 @@ impl Station {
             parameter_files: self.params.files.clone(),
             anatomy: Some(anatomy.clone()),
             records_syringe: true,
+            syringe_device: self.syringe_view.clone(),
         };
         let mut recorder = crate::recording::Recorder::create(&path, &setup, view.started.as_ns())
             .map_err(|e| refuse(e.to_string()))?;

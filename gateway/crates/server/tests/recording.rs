@@ -43,6 +43,7 @@ fn setup() -> Setup {
         parameter_files: vec![("tissues/holton2001.toml".into(), "source = \"...\"".into())],
         anatomy: None,
         records_syringe: true,
+        syringe_device: None,
     }
 }
 
@@ -79,6 +80,7 @@ fn sample(i: u64, t_ns: u64) -> RecordedSample {
         motor_temperature: None,
         influences: None,
         palpating: false,
+        syringe_device: None,
     };
     RecordedSample::of(live, input)
 }

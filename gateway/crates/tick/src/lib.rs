@@ -44,6 +44,9 @@ pub struct Sample {
     pub syringe: SyringeOutput,
     /// What the fitted syringe holds (or the next one fitted will).
     pub syringe_contents: Contents,
+    /// The second device holding the syringe's plunger, as it reported itself (device frame), when
+    /// there is one.
+    pub syringe_device: Option<DeviceState>,
     /// Whether the stylus felt the patient's surface (palpation) instead of the needle model.
     pub palpating: bool,
     /// The safety layer's gain this tick (0 to 1).

@@ -86,6 +86,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
         parameter_files: tuohy_model::Params::builtin().files,
         anatomy: None,
         records_syringe: true,
+        syringe_device: None,
     };
     let mut rec = Recorder::create(&data.join("recordings/s.mcap"), &setup, 1_000_000_000).unwrap();
     for i in 0..2500 {
@@ -99,6 +100,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
             motor_temperature: None,
             influences: None,
             palpating: false,
+            syringe_device: None,
         };
         rec.recorded_sample(t, &RecordedSample::of(s, input))
             .unwrap();

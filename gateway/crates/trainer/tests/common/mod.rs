@@ -178,6 +178,7 @@ impl Rig {
             plunger_pressed: self.plunger,
             syringe: Default::default(),
             syringe_contents: tuohy_model::syringe::Contents::Saline,
+            syringe_device: None,
             palpating: false,
             safety_gain: 1.0,
             force_cut: false,
