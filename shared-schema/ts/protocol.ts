@@ -258,6 +258,37 @@ blood_probability: number, };
 
 export type Probing = "none" | "intermittent" | "continuous";
 
+export type PressureCheck = { 
+/**
+ * When it began, s from the attempt's first sample.
+ */
+t_s: number, 
+/**
+ * How long the plunger was held, s.
+ */
+held_s: number, 
+/**
+ * The tissue at the tip when it began (the stack's name for it), if any.
+ */
+layer: string | null, 
+/**
+ * The needle's depth when it began, mm.
+ */
+depth_mm: number, 
+/**
+ * How far the needle went in while the plunger was held, mm: about 0 for a check at a stop,
+ * the distance covered for the continuous technique.
+ */
+advanced_mm: number, 
+/**
+ * The plunger's largest force during the check, N.
+ */
+peak_force_n: number, 
+/**
+ * Its force at the release, N.
+ */
+end_force_n: number, };
+
 export type Metrics = { 
 /**
  * From the first skin entry to the epidural space, s.
@@ -326,7 +357,12 @@ peak_force_n: number,
 /**
  * The attempt's length, s.
  */
-duration_s: number, };
+duration_s: number, 
+/**
+ * The pressure checks, in order (the first [`MAX_CHECKS`]; absent from summaries stored
+ * before they were kept).
+ */
+checks: Array<PressureCheck>, };
 
 export type Summary = { 
 /**

@@ -18,6 +18,7 @@ import type {
   TrainerState,
   VisualAids,
 } from "./net/protocol";
+import { layerStyle } from "./anatomy";
 
 /** What the app holds of the trainer in the current session. */
 export interface TrainerView {
@@ -189,6 +190,7 @@ export function metricRows(m: Metrics): Array<[string, string]> {
   return [
     ["Time to the epidural space", m.time_to_epidural_s === null ? "not reached" : secs(m.time_to_epidural_s)],
     ["Pressure checks", `${m.pressure_checks} (${m.probing === "none" ? "no probing" : `${m.probing} probing`})`],
+    ...checkRows(m),
     ["Overshoot past the space's top", num(m.overshoot_mm, 1, " mm")],
     ["Dural puncture", m.dural_puncture ? "yes" : "no"],
     ["Bone contacts", String(m.bone_contacts)],
@@ -201,6 +203,26 @@ export function metricRows(m: Metrics): Array<[string, string]> {
     ["Peak force", num(m.peak_force_n, 2, " N")],
     ["Duration", secs(m.duration_s)],
   ];
+}
+
+/** The most pressure checks the summary lists one by one. */
+export const CHECKS_LISTED = 12;
+
+/**
+ * Each pressure check on a line of its own: when, in which tissue, at a stop or advancing, how long,
+ * and the plunger's force from its peak to its release (a check that met the loss of resistance
+ * reads as a force that fell away). Summaries stored before the checks were kept have none.
+ */
+export function checkRows(m: Metrics): Array<[string, string]> {
+  const checks = m.checks ?? [];
+  const rows: Array<[string, string]> = checks.slice(0, CHECKS_LISTED).map((c, i) => {
+    const where = c.layer ? layerStyle(c.layer).label.toLowerCase() : "outside the patient";
+    const how = Math.abs(c.advanced_mm) < 0.5 ? "at a stop" : `advancing ${num(c.advanced_mm, 1, " mm")}`;
+    const force = c.peak_force_n > 0 ? ` · plunger ${num(c.peak_force_n, 1, " N")} → ${num(c.end_force_n, 1, " N")}` : "";
+    return [`  check ${i + 1} at ${secs(c.t_s)}`, `${where}, ${how}, held ${secs(c.held_s)}${force}`];
+  });
+  if (checks.length > CHECKS_LISTED) rows.push([`  and ${checks.length - CHECKS_LISTED} more`, ""]);
+  return rows;
 }
 
 export interface ChallengeRow {

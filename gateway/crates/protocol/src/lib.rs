@@ -688,6 +688,7 @@ pub fn generate() -> Vec<(&'static str, String)> {
         tuohy_trainer::Sex::decl(&cfg),
         tuohy_trainer::Difficulty::decl(&cfg),
         tuohy_trainer::Probing::decl(&cfg),
+        tuohy_trainer::PressureCheck::decl(&cfg),
         tuohy_trainer::Metrics::decl(&cfg),
         tuohy_trainer::Summary::decl(&cfg),
         tuohy_trainer::Badge::decl(&cfg),

@@ -217,6 +217,19 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
             .fold(f64::NAN, f64::min)
     };
     assert!(most("ligamentum_flavum") > 9.0, "{:?}", seen.plunger_n);
+    // The summary keeps each check with the plunger's force: the one in the space met a force
+    // that fell away.
+    let checks = &summary.metrics.checks;
+    assert_eq!(checks.len() as u32, summary.metrics.pressure_checks);
+    let space = checks
+        .iter()
+        .rfind(|c| c.layer.as_deref() == Some("epidural_space"))
+        .unwrap_or_else(|| panic!("a check in the space: {checks:?}"));
+    assert!(
+        space.end_force_n < 0.5 * space.peak_force_n.max(most("ligamentum_flavum")),
+        "{space:?}"
+    );
+    assert!(space.held_s > 0.5 && space.held_s < 1.5, "{space:?}");
     assert!(
         least("epidural_space") < 0.3 * most("ligamentum_flavum"),
         "{:?}",

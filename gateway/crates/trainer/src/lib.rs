@@ -75,7 +75,7 @@ pub use anatomy::{Anatomy, Bone, BonePiece, BoneShape};
 pub use catalogue::{Catalogue, CatalogueError, Challenge, Mode, ProcedureStep, Rule};
 pub use cusum::{Cusum, CusumError, CusumParams, cusum};
 pub use error::TrainerError;
-pub use metrics::{Metrics, Probing};
+pub use metrics::{Metrics, PressureCheck, Probing};
 pub use settings::{Approach, Difficulty, PatientPreset, Sex, TargetInterspace, VisualAids};
 pub use status::{Badge, Status, status};
 pub use summary::{ChallengeResult, Outcome, Summary};

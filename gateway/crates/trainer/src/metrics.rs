@@ -21,7 +21,11 @@
 //!   5.2.4) at the entry tick; the vertical deviation is the distance outside 10-15 degrees, the
 //!   horizontal one `|horizontal|`;
 //! - peak force: the largest model force (not the rendered one) on a needle, N;
-//! - duration: from the first sample to the last, s.
+//! - duration: from the first sample to the last, s;
+//! - each pressure check, as [`PressureCheck`] says: when, where, how long, how far the needle
+//!   went meanwhile, and the plunger's force (the syringe's, pressure times the plunger's area):
+//!   its largest and its last, so that a check that met the loss of resistance reads as a force
+//!   that fell away. The first [`MAX_CHECKS`] are kept; the count goes on.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -33,6 +37,29 @@ pub const REDIRECT_WITHDRAW_MM: f64 = 5.0;
 pub const REDIRECT_ADVANCE_MM: f64 = 2.0;
 /// The vertical angle's target range (section 5.2.4), degrees.
 pub const VERTICAL_TARGET_DEG: (f64, f64) = (10.0, 15.0);
+/// The pressure checks kept in detail per attempt (ours: far more than any attempt makes, and a
+/// bound on what an attempt's summary holds).
+pub const MAX_CHECKS: usize = 64;
+
+/// One pressure check: the plunger pressed with the syringe fitted and the needle in the tissue.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, ts_rs::TS)]
+pub struct PressureCheck {
+    /// When it began, s from the attempt's first sample.
+    pub t_s: f64,
+    /// How long the plunger was held, s.
+    pub held_s: f64,
+    /// The tissue at the tip when it began (the stack's name for it), if any.
+    pub layer: Option<String>,
+    /// The needle's depth when it began, mm.
+    pub depth_mm: f64,
+    /// How far the needle went in while the plunger was held, mm: about 0 for a check at a stop,
+    /// the distance covered for the continuous technique.
+    pub advanced_mm: f64,
+    /// The plunger's largest force during the check, N.
+    pub peak_force_n: f64,
+    /// Its force at the release, N.
+    pub end_force_n: f64,
+}
 
 /// How the trainee tested for the loss of resistance.
 #[derive(
@@ -85,6 +112,10 @@ pub struct Metrics {
     pub peak_force_n: f64,
     /// The attempt's length, s.
     pub duration_s: f64,
+    /// The pressure checks, in order (the first [`MAX_CHECKS`]; absent from summaries stored
+    /// before they were kept).
+    #[serde(default)]
+    pub checks: Vec<PressureCheck>,
 }
 
 /// The vertical angle's distance outside the target range, degrees.
@@ -142,19 +173,25 @@ pub(crate) struct Tracker {
     peak_mm: f64,
     trough_mm: f64,
     withdrawing: bool,
+    /// The stack's layer names, for the checks' tissues.
+    layer_names: Vec<String>,
+    /// The checks so far, with their tissue as a stack row (named in [`Tracker::metrics`]).
+    checks: Vec<(PressureCheck, Option<usize>)>,
     m: Metrics,
 }
 
 impl Tracker {
     pub(crate) fn new(
         epidural_layer: Option<usize>,
-        stack_len: usize,
+        layer_names: Vec<String>,
         probe_layers: (Option<usize>, Option<usize>),
         target_y_mm: f64,
     ) -> Self {
         Self {
+            stack_len: layer_names.len(),
+            layer_names,
+            checks: Vec::with_capacity(MAX_CHECKS),
             epidural_layer,
-            stack_len,
             probe_layers,
             target_y_mm,
             first_ns: None,
@@ -191,11 +228,13 @@ impl Tracker {
                 horizontal_deviation_deg: None,
                 peak_force_n: 0.0,
                 duration_s: 0.0,
+                checks: Vec::new(),
             },
         }
     }
 
-    pub(crate) fn observe(&mut self, s: &Sample, seen: Seen) {
+    /// `layer` is the tissue at the tip as a stack row (the rules' reading of it).
+    pub(crate) fn observe(&mut self, s: &Sample, seen: Seen, layer: Option<usize>) {
         self.first_ns.get_or_insert(s.t_ns);
         self.last_ns = s.t_ns;
         let out = &s.model;
@@ -242,6 +281,36 @@ impl Tracker {
         let pressing = seen.syringe && seen.plunger && out.in_tissue;
         if pressing && !self.was_pressing {
             self.m.pressure_checks += 1;
+            if self.checks.len() < MAX_CHECKS {
+                let t0 = self.first_ns.unwrap_or(s.t_ns);
+                self.checks.push((
+                    PressureCheck {
+                        t_s: s.t_ns.saturating_sub(t0) as f64 * 1e-9,
+                        held_s: 0.0,
+                        layer: None,
+                        depth_mm: out.depth_mm,
+                        advanced_mm: 0.0,
+                        peak_force_n: 0.0,
+                        end_force_n: 0.0,
+                    },
+                    layer,
+                ));
+            }
+        }
+        // The check being held: the last kept (none once MAX_CHECKS are).
+        let holding = self.m.pressure_checks as usize == self.checks.len();
+        if pressing
+            && holding
+            && let Some((c, _)) = self.checks.last_mut()
+        {
+            let t0 = self.first_ns.unwrap_or(s.t_ns);
+            let f = s.syringe.force_n;
+            c.held_s = s.t_ns.saturating_sub(t0) as f64 * 1e-9 - c.t_s;
+            c.advanced_mm = out.depth_mm - c.depth_mm;
+            if f.is_finite() {
+                c.peak_force_n = c.peak_force_n.max(f);
+                c.end_force_n = f;
+            }
         }
         self.was_pressing = pressing;
         if !out.in_tissue {
@@ -313,6 +382,14 @@ impl Tracker {
 
     pub(crate) fn metrics(&self) -> Metrics {
         let mut m = self.m.clone();
+        m.checks = self
+            .checks
+            .iter()
+            .map(|(c, row)| PressureCheck {
+                layer: row.and_then(|r| self.layer_names.get(r)).cloned(),
+                ..c.clone()
+            })
+            .collect();
         m.duration_s = self
             .first_ns
             .map_or(0.0, |t0| self.last_ns.saturating_sub(t0) as f64 * 1e-9);

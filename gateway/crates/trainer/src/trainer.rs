@@ -357,7 +357,7 @@ impl Trainer {
         };
         let tracker = Tracker::new(
             key.epidural,
-            stack.layers.len(),
+            stack.layers.iter().map(|l| l.name.clone()).collect(),
             (
                 stack.index_of("interspinous_ligament"),
                 stack.index_of("ligamentum_flavum"),
@@ -563,6 +563,7 @@ impl Trainer {
                 in_bone,
                 dural_puncture: dural_now,
             },
+            self.world.needle_layer,
         );
         self.evaluate(out);
     }

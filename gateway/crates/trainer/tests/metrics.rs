@@ -137,12 +137,35 @@ fn pressure_checks_are_counted_and_the_probing_pattern_told_apart() {
     rig.insert(e, isl - 5.0);
     rig.check_pressure(0.6);
     rig.advance_to(e, isl, 10.0);
+    rig.plunger_force_n = 11.5; // the ligament holds the plunger
     rig.check_pressure(0.6);
     rig.advance_to(e, lf, 10.0);
     rig.check_pressure(0.6);
     let m = rig.summary().metrics;
     assert_eq!(m.pressure_checks, 3);
     assert_eq!(m.probing, Probing::Intermittent);
+    // Each check where it was, at a stop, held 0.6 s, with the plunger's force.
+    let layers: Vec<_> = m.checks.iter().map(|c| c.layer.as_deref()).collect();
+    assert_eq!(
+        layers,
+        [
+            Some("interspinous_ligament"),
+            Some("interspinous_ligament"),
+            Some("ligamentum_flavum")
+        ]
+    );
+    for c in &m.checks {
+        assert!(
+            close(c.held_s, 0.6, 0.002) && c.advanced_mm.abs() < 1e-9,
+            "{c:?}"
+        );
+    }
+    assert!(close(m.checks[1].depth_mm, isl, 0.01));
+    assert_eq!(
+        (m.checks[0].peak_force_n, m.checks[1].peak_force_n),
+        (0.0, 11.5)
+    );
+    assert!(m.checks[1].t_s < m.checks[2].t_s);
 
     // Held all the way through the ligaments: one long check, continuous.
     let mut rig = Rig::new(Mode::NeedleInsertion);
@@ -156,6 +179,11 @@ fn pressure_checks_are_counted_and_the_probing_pattern_told_apart() {
     let m = rig.summary().metrics;
     assert_eq!(m.pressure_checks, 1);
     assert_eq!(m.probing, Probing::Continuous);
+    // The one check advanced the needle from the ligament's top to the space's middle.
+    let c = &m.checks[0];
+    assert_eq!(c.layer.as_deref(), Some("interspinous_ligament"));
+    assert!(close(c.advanced_mm, es - top, 0.01), "{c:?}");
+    assert!(c.held_s > (es - top) / 5.0 - 0.01, "{c:?}");
 
     let mut rig = Rig::new(Mode::NeedleInsertion);
     rig.insert(e, es);

@@ -30,6 +30,8 @@ pub struct Rig {
     pub syringe: bool,
     /// The servo's plunger state (button 2 held).
     pub plunger: bool,
+    /// The force the syringe's plunger pushes back with, N.
+    pub plunger_force_n: f64,
 }
 
 pub fn model_for(difficulty: &Difficulty, seed: u64) -> Model {
@@ -93,6 +95,7 @@ impl Rig {
             rotation: UnitQuaternion::identity(),
             syringe: false,
             plunger: false,
+            plunger_force_n: 0.0,
         };
         rig.aim(target_angles());
         rig
@@ -176,7 +179,10 @@ impl Rig {
             rendered_force_n: Vector3::zeros(),
             syringe_fitted: self.syringe,
             plunger_pressed: self.plunger,
-            syringe: Default::default(),
+            syringe: tuohy_model::syringe::SyringeOutput {
+                force_n: self.plunger_force_n,
+                ..Default::default()
+            },
             syringe_contents: tuohy_model::syringe::Contents::Saline,
             syringe_device: None,
             palpating: false,
