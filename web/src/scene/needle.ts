@@ -173,6 +173,11 @@ export class NeedleLayer implements SceneLayer {
     this.plunger.position.z = SHAFT_MM + 64 - this.plungerTravel;
   }
 
+  /** What the drawn syringe shows: its contents' length in the barrel (mm), the stopper's place along the needle from the tip (mm), and whether it holds air. */
+  syringeDrawn(): { visible: boolean; contents_mm: number; stopper_z_mm: number; air: boolean } {
+    return { visible: this.saline.visible, contents_mm: this.fluidMesh.scale.z, stopper_z_mm: this.plunger.position.z, air: this.fluidMesh.material === this.airMat };
+  }
+
   animating(): boolean {
     return this.object.visible && this.plungerTravel !== this.plungerTarget;
   }
