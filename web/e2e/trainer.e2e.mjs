@@ -375,6 +375,46 @@ describe("the web trainer", () => {
     assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
   });
 
+  it("draws an air syringe compressed under the thumb in a ligament, and given back when let go", async (t) => {
+    const { p, errors } = await page();
+    t.after(() => p.close());
+    await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
+    await p.fill("#trainee", "e2e-air");
+    await p.click("#start");
+    await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
+    await p.waitForTimeout(300);
+    // Off with any syringe left on, then 9: a full syringe of air.
+    if ((await p.getAttribute("#g-syringe", "data-syringe")) !== "off") await p.keyboard.press("1");
+    await until(() => p.getAttribute("#g-syringe", "data-syringe").then((x) => x === "off"), 3000, "no syringe");
+    await p.keyboard.press("9");
+    await until(() => p.getAttribute("#g-syringe", "data-syringe").then((x) => x === "air"), 3000, "the air syringe fitted");
+    await slideToTarget(p);
+    await p.keyboard.down("Shift");
+    await p.keyboard.down("w");
+    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "interspinous_ligament"), 20000, "the interspinous ligament");
+    await p.keyboard.up("w");
+    await p.keyboard.up("Shift");
+    const line = () => p.textContent("#g-syringe");
+    const read = (x) => /^air (\d+\.\d) mL · (?:plunger (\d+\.\d) mm, (\d+\.\d) N|hold 2 to press)$/.exec(x);
+    // Held a second: the air compresses (the plunger goes in, nothing much leaves a ligament).
+    await p.keyboard.down("2");
+    await p.waitForTimeout(1000);
+    const pressed = read(await line());
+    assert.ok(pressed && pressed[2] !== undefined, `the pressed line: ${await line()}`);
+    assert.ok(parseFloat(pressed[2]) > 3 && parseFloat(pressed[1]) < 3.5 && parseFloat(pressed[3]) > 5, `air under the thumb: ${pressed[0]}`);
+    await p.click("[data-cam=lateral]");
+    await p.waitForTimeout(600);
+    await p.evaluate(() => window.__tuohyScene.whenDrawn());
+    await p.screenshot({ path: join(SHOTS, "25-air-syringe-pressed.png") });
+    // Let go: the air gives the plunger back.
+    await p.keyboard.up("2");
+    await until(async () => {
+      const m = read(await line());
+      return m && m[2] === undefined && parseFloat(m[1]) > 3.8;
+    }, 3000, "the air to give the plunger back");
+    assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
+  });
+
   it("a second browser follows as a watcher and says so", async (t) => {
     const a = await page();
     t.after(() => a.p.close());
