@@ -756,7 +756,12 @@ contents?: SyringeContents, } | { "type": "set_plunger",
 /**
  * Pressed or not.
  */
-pressed: boolean, } | { "type": "set_influences", 
+pressed: boolean, 
+/**
+ * How hard the simulated thumb presses, 0 to 1 (a gamepad trigger's travel); absent: a
+ * full press.
+ */
+press?: number, } | { "type": "set_influences", 
 /**
  * The new influences.
  */

@@ -1,6 +1,6 @@
 import { readFileSync } from "node:fs";
 import { join } from "node:path";
-import { describe, expect, it } from "vitest";
+import { describe, expect, it, vi } from "vitest";
 import { decodeServer, type LiveSample, type ServerMessage } from "../src/net/protocol";
 import { Store } from "../src/state/store";
 import { Stylus, ADVANCE_MM_S, MAX_LEAD_MM } from "../src/input/stylus";
@@ -179,6 +179,31 @@ describe("the simulated stylus", () => {
       { type: "set_plunger", pressed: true },
       { type: "set_plunger", pressed: false },
     ]);
+  });
+
+  it("presses the plunger as hard as the gamepad's trigger is pulled, in tenths", () => {
+    const target = new EventTarget();
+    const buttons = Array.from({ length: 16 }, () => ({ pressed: false, value: 0 }));
+    const pad = { connected: true, axes: [0, 0, 0, 0], buttons };
+    vi.stubGlobal("window", target);
+    vi.stubGlobal("navigator", { getGamepads: () => [pad] });
+    try {
+      const st = new Stylus();
+      st.tick(0.01, 0); // listens for pads
+      target.dispatchEvent(new Event("gamepadconnected"));
+      // The pad is read during a tick; what it asks goes with the next.
+      const plunger = (ms: number) => [...st.tick(0.01, ms), ...st.tick(0.01, ms + 5)].filter((m) => m.type === "set_plunger");
+      buttons[7] = { pressed: true, value: 0.47 };
+      expect(plunger(10)).toEqual([{ type: "set_plunger", pressed: true, press: 0.5 }]);
+      buttons[7] = { pressed: true, value: 0.52 }; // the same tenth: nothing
+      expect(plunger(20)).toEqual([]);
+      buttons[7] = { pressed: true, value: 1 };
+      expect(plunger(30)).toEqual([{ type: "set_plunger", pressed: true }]);
+      buttons[7] = { pressed: false, value: 0.04 };
+      expect(plunger(40)).toEqual([{ type: "set_plunger", pressed: false }]);
+    } finally {
+      vi.unstubAllGlobals();
+    }
   });
 
   it("fits an air syringe on 9, and either key takes a fitted syringe off", () => {

@@ -36,6 +36,8 @@ export class Stylus {
   private dragTilt = 0;
   private padA = false;
   private padPlunger = false;
+  /** How hard the pad presses the plunger, 0..1, in tenths. */
+  private padPress = 0;
   private plungerKeys = false;
   /** Commands to send this frame besides the hand target (syringe, plunger). */
   private out: ClientMessage[] = [];
@@ -69,7 +71,7 @@ export class Stylus {
     if (k === "w" && this.sample?.in_tissue) this.pose.depth = Math.min(this.pose.depth, this.sample.depth_mm + 0.5);
     if ((k === "2" || k === " ") && this.plungerKeys && !this.held["2"] && !this.held[" "]) {
       this.plungerKeys = false;
-      this.out.push({ type: "set_plunger", pressed: this.padPlunger });
+      this.out.push(this.padPlunger && this.padPress < 1 ? { type: "set_plunger", pressed: true, press: this.padPress } : { type: "set_plunger", pressed: this.padPlunger });
     }
     return true;
   }
@@ -136,10 +138,15 @@ export class Stylus {
     if (b(13)) p.y -= SLIDE_MM_S * dt;
     if (b(0) && !this.padA) this.toggleSyringe("saline");
     this.padA = b(0);
-    const plunger = (pad.buttons[7]?.value ?? 0) > 0.5 || b(1);
-    if (plunger !== this.padPlunger) {
+    // The right trigger presses the plunger as hard as it is pulled (in steps of a tenth, so a
+    // resting finger's tremble sends nothing); B presses fully.
+    const trigger = Math.round((pad.buttons[7]?.value ?? 0) * 10) / 10;
+    const press = b(1) ? 1 : trigger;
+    const plunger = press >= 0.1;
+    if (plunger !== this.padPlunger || (plunger && press !== this.padPress)) {
       this.padPlunger = plunger;
-      if (!this.plungerKeys) this.out.push({ type: "set_plunger", pressed: plunger });
+      this.padPress = press;
+      if (!this.plungerKeys) this.out.push(plunger && press < 1 ? { type: "set_plunger", pressed: true, press } : { type: "set_plunger", pressed: plunger });
     }
   }
 

@@ -93,6 +93,8 @@ pub struct RecordedInputs {
     pub palpating: Option<bool>,
     /// The syringe's device at this frame, where a second device held the plunger.
     pub syringe_device: Option<DeviceState>,
+    /// How hard the simulated thumb pressed, where the recording says (a full press otherwise).
+    pub thumb_press: Option<f64>,
 }
 
 /// Commands that only some backends act on.

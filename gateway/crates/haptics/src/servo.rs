@@ -37,6 +37,9 @@ pub enum Command {
     SetContents(Contents),
     /// Presses or releases the plunger (the keyboard's equivalent of holding button 2).
     SetPlunger(bool),
+    /// How hard the simulated thumb presses while the plunger is pressed, 0..1 (a gamepad
+    /// trigger's travel; 1, a full press, for the keys and the buttons). Checked by the sender.
+    SetPress(f64),
     /// Feels the patient's surface (palpation, swabbing) instead of the needle model, or back.
     SetPalpation(bool),
     /// For the device itself (the simulated hand's target).
@@ -199,6 +202,8 @@ pub struct Servo<C: Clock> {
     syringe_device: Option<(Coupling, ForceMap)>,
     /// Whether that device pushed the plunger at the end of the last tick.
     device_pressing: bool,
+    /// How hard the simulated thumb presses while the plunger is pressed, 0..1.
+    thumb_press: f64,
     plunger_command: bool,
     last_buttons: u8,
     model_generation: u32,
@@ -258,6 +263,7 @@ impl<C: Clock> Servo<C> {
             syringe,
             syringe_device: None,
             device_pressing: false,
+            thumb_press: 1.0,
             plunger_command: false,
             last_buttons: 0,
             model_generation: 0,
@@ -333,6 +339,11 @@ impl<C: Clock> Servo<C> {
                 Command::SetSyringe(on) => self.syringe.fit(on),
                 Command::SetContents(c) => self.syringe.set_contents(c),
                 Command::SetPlunger(on) => self.plunger_command = on,
+                Command::SetPress(p) => {
+                    if (0.0..=1.0).contains(&p) {
+                        self.thumb_press = p;
+                    }
+                }
                 Command::SetPalpation(on) => self.palpating = on,
                 Command::Device(c) => device.command(&c),
             }
@@ -448,6 +459,9 @@ impl<C: Clock> Servo<C> {
         if let Some(pressed) = recorded.plunger_pressed {
             plunger_pressed = pressed;
         }
+        if let Some(p) = recorded.thumb_press {
+            self.thumb_press = p;
+        }
         // A device on the plunger presses it, not the keys: the model hears the press as the
         // device's coupling had it at the end of the last tick (a replay rebuilds it from the
         // recorded frames of that device, not from the recorded flag).
@@ -524,8 +538,15 @@ impl<C: Clock> Servo<C> {
                 (y, f)
             }
             _ => (
-                self.syringe
-                    .step(dt_s, &out, if plunger_pressed { 1.0 } else { 0.0 }),
+                self.syringe.step(
+                    dt_s,
+                    &out,
+                    if plunger_pressed {
+                        self.thumb_press
+                    } else {
+                        0.0
+                    },
+                ),
                 Vector3::zeros(),
             ),
         };
@@ -574,6 +595,7 @@ impl<C: Clock> Servo<C> {
             syringe,
             syringe_contents: self.syringe.contents(),
             syringe_device: syringe_state,
+            thumb_press: self.thumb_press,
             palpating,
             safety_gain: gain,
             force_cut: gain == 0.0,

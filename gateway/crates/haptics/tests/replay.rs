@@ -77,7 +77,12 @@ fn live_session(pair: bool) -> Vec<Sample> {
                 ch.commands.push(Command::SetInfluences(inf)).unwrap();
             }
             3000 => ch.commands.push(Command::SetSyringe(true)).unwrap(),
-            3100 | 6000 => ch.commands.push(Command::SetPlunger(true)).unwrap(),
+            3100 => ch.commands.push(Command::SetPlunger(true)).unwrap(),
+            6000 => {
+                // A trigger pulled two thirds of the way.
+                ch.commands.push(Command::SetPress(0.65)).unwrap();
+                ch.commands.push(Command::SetPlunger(true)).unwrap();
+            }
             3600 | 8000 => ch.commands.push(Command::SetPlunger(false)).unwrap(),
             _ => {}
         }
@@ -116,6 +121,7 @@ fn frames(samples: &[Sample]) -> Vec<ReplayFrame> {
                     influences: changed,
                     palpating: Some(s.palpating),
                     syringe_device: s.syringe_device,
+                    thumb_press: Some(s.thumb_press),
                 },
             }
         })

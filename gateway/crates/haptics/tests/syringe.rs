@@ -76,7 +76,7 @@ fn layer<'a>(s: &Sample, names: &'a [String]) -> &'a str {
 
 /// A midline insertion to a few mm past the space at 5 mm/s; the syringe (`contents`) is fitted
 /// and the thumb presses once the tip is in the interspinous ligament. Every sample from then on.
-fn insertion_pressing(contents: Contents) -> (Vec<Sample>, Vec<String>) {
+fn insertion_pressing(contents: Contents, press: f64) -> (Vec<Sample>, Vec<String>) {
     let (mut s, mut ch, clock, names) = servo();
     let depth = model().stack().dse_mm() + 4.0;
     let angles = NeedleAngles {
@@ -93,6 +93,7 @@ fn insertion_pressing(contents: Contents) -> (Vec<Sample>, Vec<String>) {
         if out.is_empty() && layer(&x, &names) == "interspinous_ligament" {
             ch.commands.push(Command::SetContents(contents)).unwrap();
             ch.commands.push(Command::SetSyringe(true)).unwrap();
+            ch.commands.push(Command::SetPress(press)).unwrap();
             ch.commands.push(Command::SetPlunger(true)).unwrap();
         }
         if x.syringe_fitted {
@@ -113,7 +114,7 @@ fn insertion_pressing(contents: Contents) -> (Vec<Sample>, Vec<String>) {
 
 #[test]
 fn the_thumbs_plunger_stands_firm_in_the_flavum_and_gives_way_in_the_space() {
-    let (samples, names) = insertion_pressing(Contents::Saline);
+    let (samples, names) = insertion_pressing(Contents::Saline, 1.0);
     let entered = samples
         .iter()
         .position(|y| layer(y, &names) == "epidural_space")
@@ -474,4 +475,25 @@ fn a_fault_on_the_syringes_device_zeroes_both_and_a_failure_stops_the_loop() {
         "one write for every read"
     );
     assert_eq!(syringe.written.len(), syringe.reads);
+}
+
+#[test]
+fn a_trigger_half_pulled_presses_with_half_the_thumb() {
+    // The flavum holds a saline plunger against whatever presses it: half a press (a gamepad
+    // trigger half pulled) meets half the force of a full one.
+    let flavum_n = |press| {
+        let (samples, names) = insertion_pressing(Contents::Saline, press);
+        let f: Vec<f64> = samples
+            .iter()
+            .filter(|y| layer(y, &names) == "ligamentum_flavum")
+            .map(|y| y.syringe.force_n)
+            .collect();
+        assert!(samples.iter().all(|y| y.thumb_press == press));
+        f[f.len() - 100..].iter().sum::<f64>() / 100.0
+    };
+    let (full, half) = (flavum_n(1.0), flavum_n(0.5));
+    assert!(
+        (half / full - 0.5).abs() < 0.05,
+        "{half} N against {full} N"
+    );
 }

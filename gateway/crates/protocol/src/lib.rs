@@ -236,6 +236,11 @@ pub enum ClientMessage {
     SetPlunger {
         /// Pressed or not.
         pressed: bool,
+        /// How hard the simulated thumb presses, 0 to 1 (a gamepad trigger's travel); absent: a
+        /// full press.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[ts(optional)]
+        press: Option<f64>,
     },
     /// Moves the sliders.
     SetInfluences {

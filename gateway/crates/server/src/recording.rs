@@ -172,6 +172,9 @@ pub struct TickInput {
     /// The second device holding the syringe's plunger, where there is one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub syringe_device: Option<StylusInput>,
+    /// How hard the simulated thumb pressed, 0..1, where it was not a full press.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thumb_press: Option<f64>,
 }
 
 /// A second device's frame as the loop took it (device frame, the loop's resolution).
@@ -378,6 +381,7 @@ impl DeviceInput {
                 influences: i.influences.map(influences_of),
                 palpating: Some(i.palpating),
                 syringe_device: i.syringe_device.as_ref().map(StylusInput::state),
+                thumb_press: Some(i.thumb_press.unwrap_or(1.0)),
             },
         }
     }
@@ -610,6 +614,7 @@ impl Recorder {
                 influences: changed.as_ref().map(influences_msg),
                 palpating: s.palpating,
                 syringe_device: s.syringe_device.as_ref().map(StylusInput::of),
+                thumb_press: (s.thumb_press != 1.0).then_some(s.thumb_press),
             },
         );
         let mut buf = std::mem::take(&mut self.buffer);

@@ -501,7 +501,7 @@ fn trainer_command(m: &proto::ClientMessage) -> Option<tuohy_trainer::Command> {
     Some(match *m {
         M::SetTool { tool } => C::SetTool { tool },
         M::SetSyringe { fitted, .. } => C::SetSyringe { fitted },
-        M::SetPlunger { pressed } => C::SetPlunger { pressed },
+        M::SetPlunger { pressed, .. } => C::SetPlunger { pressed },
         M::Mark {} => C::Mark,
         M::RotateBevel { deg } => C::RotateBevel { deg },
         M::AdvanceCatheter { mm } => C::AdvanceCatheter { mm },
@@ -1304,7 +1304,13 @@ impl Station {
                 });
                 contents_sent && self.command(Command::SetSyringe(fitted))
             }
-            M::SetPlunger { pressed } => self.command(Command::SetPlunger(pressed)),
+            M::SetPlunger { pressed, press } => {
+                let press = press.unwrap_or(1.0);
+                if !(press.is_finite() && (0.0..=1.0).contains(&press)) {
+                    return Err(Refusal::bad("press must be a number from 0 to 1"));
+                }
+                self.command(Command::SetPress(press)) && self.command(Command::SetPlunger(pressed))
+            }
             M::SetInfluences { influences: i } => {
                 let inf = crate::recording::influences_of(i);
                 inf.check().map_err(|e| Refusal::bad(e.to_string()))?;

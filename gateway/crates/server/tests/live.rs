@@ -174,7 +174,14 @@ async fn a_second_controller_is_refused_with_a_reason() {
     // Watching is fine.
     let mut watcher = connect(&server.url()).await;
     welcomed(&mut watcher, Role::Watch).await;
-    send(&mut watcher, &ClientMessage::SetPlunger { pressed: true }).await;
+    send(
+        &mut watcher,
+        &ClientMessage::SetPlunger {
+            pressed: true,
+            press: None,
+        },
+    )
+    .await;
     let err = wait_for(&mut watcher, 2.0, |m| {
         matches!(m, ServerMessage::Error { .. })
     })
@@ -246,7 +253,14 @@ async fn bad_input_gets_an_error_or_a_close_with_a_reason() {
     );
     // Not a hello first.
     let mut ws = connect(&server.url()).await;
-    send(&mut ws, &ClientMessage::SetPlunger { pressed: true }).await;
+    send(
+        &mut ws,
+        &ClientMessage::SetPlunger {
+            pressed: true,
+            press: None,
+        },
+    )
+    .await;
     assert!(matches!(
         next(&mut ws).await,
         Next::Closed(close::HELLO_EXPECTED, _)
@@ -292,6 +306,20 @@ async fn bad_input_gets_an_error_or_a_close_with_a_reason() {
     .await;
     let e = wait_for(&mut ws, 2.0, |m| matches!(m, ServerMessage::Error { .. })).await;
     assert!(matches!(&e, ServerMessage::Error { code, .. } if code == "bad_value"));
+    // A thumb pressing harder than it can.
+    send(
+        &mut ws,
+        &ClientMessage::SetPlunger {
+            pressed: true,
+            press: Some(1.5),
+        },
+    )
+    .await;
+    let e = wait_for(&mut ws, 2.0, |m| matches!(m, ServerMessage::Error { .. })).await;
+    assert!(
+        matches!(&e, ServerMessage::Error { code, message } if code == "bad_value" && message == "press must be a number from 0 to 1"),
+        "{e:?}"
+    );
     // Oversized: closed.
     ws.send(Message::Text("x".repeat(100_000).into()))
         .await

@@ -81,6 +81,7 @@ fn sample(i: u64, t_ns: u64) -> RecordedSample {
         influences: None,
         palpating: false,
         syringe_device: None,
+        thumb_press: None,
     };
     RecordedSample::of(live, input)
 }

@@ -88,8 +88,26 @@ async fn record_session(data: std::path::PathBuf) -> std::path::PathBuf {
                 )
                 .await;
             }
-            90 | 150 => send(&mut ws, &ClientMessage::SetPlunger { pressed: true }).await,
-            120 => send(&mut ws, &ClientMessage::SetPlunger { pressed: false }).await,
+            90 | 150 => {
+                send(
+                    &mut ws,
+                    &ClientMessage::SetPlunger {
+                        pressed: true,
+                        press: None,
+                    },
+                )
+                .await
+            }
+            120 => {
+                send(
+                    &mut ws,
+                    &ClientMessage::SetPlunger {
+                        pressed: false,
+                        press: None,
+                    },
+                )
+                .await
+            }
             _ => {}
         }
         tokio::time::sleep(Duration::from_millis(10)).await;

@@ -87,9 +87,23 @@ async fn hold(ws: &mut Ws, seen: &mut Seen, ms: u64) {
 }
 
 async fn pressure_check(ws: &mut Ws, seen: &mut Seen) {
-    send(ws, &ClientMessage::SetPlunger { pressed: true }).await;
+    send(
+        ws,
+        &ClientMessage::SetPlunger {
+            pressed: true,
+            press: None,
+        },
+    )
+    .await;
     hold(ws, seen, 800).await;
-    send(ws, &ClientMessage::SetPlunger { pressed: false }).await;
+    send(
+        ws,
+        &ClientMessage::SetPlunger {
+            pressed: false,
+            press: None,
+        },
+    )
+    .await;
     hold(ws, seen, 100).await;
 }
 

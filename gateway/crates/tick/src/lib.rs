@@ -47,6 +47,8 @@ pub struct Sample {
     /// The second device holding the syringe's plunger, as it reported itself (device frame), when
     /// there is one.
     pub syringe_device: Option<DeviceState>,
+    /// How hard the simulated thumb presses while the plunger is pressed, 0..1.
+    pub thumb_press: f64,
     /// Whether the stylus felt the patient's surface (palpation) instead of the needle model.
     pub palpating: bool,
     /// The safety layer's gain this tick (0 to 1).

@@ -101,6 +101,7 @@ fn export_writes_the_thesis_logs_and_the_summary() {
             influences: None,
             palpating: false,
             syringe_device: None,
+            thumb_press: None,
         };
         rec.recorded_sample(t, &RecordedSample::of(s, input))
             .unwrap();

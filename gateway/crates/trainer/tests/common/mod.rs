@@ -185,6 +185,7 @@ impl Rig {
             },
             syringe_contents: tuohy_model::syringe::Contents::Saline,
             syringe_device: None,
+            thumb_press: 1.0,
             palpating: false,
             safety_gain: 1.0,
             force_cut: false,
