@@ -3,6 +3,10 @@
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
+mod common;
+
+use common::model;
+
 use std::sync::{Arc, Mutex};
 
 use nalgebra::Vector3;
@@ -14,24 +18,7 @@ use tuohy_haptics::servo::{
     TickOutcome,
 };
 use tuohy_haptics::sim::{HandParams, Script, SimDevice};
-use tuohy_model::{
-    Events, Influences, Model, ModelConfig, NeedleAngles, Params, Patient, ScaledStack, Terms,
-    TipType,
-};
-
-fn model() -> Model {
-    let p = Params::builtin();
-    let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.70, 30.0).unwrap());
-    let config = ModelConfig {
-        needle: tuohy_model::Needle::from_gauge(&p.needles, TipType::Beveled, "18G").unwrap(),
-        influences: Influences::default(),
-        terms: Terms::ALL,
-        seed: 5,
-        false_lor: false,
-        max_stable_stiffness_n_per_mm: SimDevice::touch_like_facts().max_stiffness_n_per_mm,
-    };
-    Model::training(&p, stack, config).unwrap()
-}
+use tuohy_model::{Events, NeedleAngles};
 
 fn insertion_to_epidural() -> SimDevice {
     let m = model();

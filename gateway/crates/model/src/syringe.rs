@@ -807,22 +807,28 @@ impl Syringe {
         // spring's share of the next position, so a stiff coupling on a light plunger is stable.
         let m = 1e3 * h / self.plunger_kg;
         let push = k * (xd - s.x_mm) + b * vd - p * self.n_per_kpa;
-        let mut v = (s.v_mm_s + m * push) / (1.0 + m * (self.plunger_n_s_per_mm + b + k * h));
-        let mut x = s.x_mm + v * h;
-        if x >= self.stroke_in_mm {
-            x = self.stroke_in_mm;
-            v = v.min(0.0);
-        } else if x <= -self.stroke_out_mm {
-            x = -self.stroke_out_mm;
-            v = v.max(0.0);
-        }
-        self.state.x_mm = x;
-        self.state.v_mm_s = v;
+        let v = (s.v_mm_s + m * push) / (1.0 + m * (self.plunger_n_s_per_mm + b + k * h));
+        let x = self.move_to(s.x_mm + v * h, v);
         if engaged {
-            (k * (xd - x) + b * (vd - v)).max(0.0)
+            (k * (xd - x) + b * (vd - self.state.v_mm_s)).max(0.0)
         } else {
             0.0
         }
+    }
+
+    /// Puts the plunger at `x` moving at `v`, held within its stroke (stopped against either
+    /// end); returns where it is.
+    fn move_to(&mut self, x: f64, v: f64) -> f64 {
+        let (x, v) = if x >= self.stroke_in_mm {
+            (self.stroke_in_mm, v.min(0.0))
+        } else if x <= -self.stroke_out_mm {
+            (-self.stroke_out_mm, v.max(0.0))
+        } else {
+            (x, v)
+        };
+        self.state.x_mm = x;
+        self.state.v_mm_s = v;
+        x
     }
 
     /// One substep of the plunger under the thumb's `press` (0: nothing touches it).
@@ -849,16 +855,7 @@ impl Syringe {
             v = (s.v_mm_s - 1e3 * h / self.plunger_kg * p * self.n_per_kpa)
                 / (1.0 + 1e3 * h / self.plunger_kg * self.plunger_n_s_per_mm);
         }
-        let mut x = s.x_mm + v * h;
-        if x >= self.stroke_in_mm {
-            x = self.stroke_in_mm;
-            v = v.min(0.0);
-        } else if x <= -self.stroke_out_mm {
-            x = -self.stroke_out_mm;
-            v = v.max(0.0);
-        }
-        self.state.x_mm = x;
-        self.state.v_mm_s = v;
+        self.move_to(s.x_mm + v * h, v);
     }
 
     /// One substep of outflow into tissue holding `tissue_kpa` through resistance `r`: the
