@@ -96,10 +96,13 @@ fn build(defines: &[&str]) -> PathBuf {
     out
 }
 
-/// One test's private copy of the fake libHD, with its control functions.
+/// One test's private copy of the fake libHD, with its control functions for one of its devices
+/// (the default device, or the second one: [`Fake::syringe`]).
 struct Fake {
     path: PathBuf,
-    lib: Library,
+    lib: Arc<Library>,
+    /// The device the per-device control functions act on: 0 (the default), 1 ("Syringe").
+    dev: c_int,
 }
 
 fn fake(test: &str) -> Fake {
@@ -116,8 +119,8 @@ fn fake_variant(test: &str, defines: &[&str]) -> Fake {
     let _ = std::fs::remove_file(&path);
     std::fs::copy(built, &path).unwrap();
     // SAFETY: the fake is our own C library with no initialisers.
-    let lib = unsafe { Library::new(&path) }.unwrap();
-    Fake { path, lib }
+    let lib = Arc::new(unsafe { Library::new(&path) }.unwrap());
+    Fake { path, lib, dev: 0 }
 }
 
 macro_rules! control {
@@ -132,6 +135,15 @@ macro_rules! control {
 // SAFETY (for every `unsafe` call below): the control functions take plain values or pointers
 // to buffers of the documented size, which the callers provide.
 impl Fake {
+    /// The same fake's second device, configured as "Syringe".
+    fn syringe(&self) -> Fake {
+        Fake {
+            path: self.path.clone(),
+            lib: Arc::clone(&self.lib),
+            dev: 1,
+        }
+    }
+
     fn hd(&self) -> HdLibrary {
         HdLibrary::load(Some(&self.path)).unwrap()
     }
@@ -163,6 +175,7 @@ impl Fake {
             self,
             "fake_hd_set_facts",
             fn(
+                c_int,
                 *const c_char,
                 *const c_char,
                 c_double,
@@ -177,6 +190,7 @@ impl Fake {
         let (m, s) = (CString::new(model).unwrap(), CString::new(serial).unwrap());
         unsafe {
             f(
+                self.dev,
                 m.as_ptr(),
                 s.as_ptr(),
                 max_force,
@@ -191,20 +205,32 @@ impl Fake {
     }
 
     fn set_temperature(&self, t: [f64; 6], supported: bool) {
-        let f = control!(self, "fake_hd_set_temperature", fn(*const c_double, c_int));
-        unsafe { f(t.as_ptr(), c_int::from(supported)) }
+        let f = control!(
+            self,
+            "fake_hd_set_temperature",
+            fn(c_int, *const c_double, c_int)
+        );
+        unsafe { f(self.dev, t.as_ptr(), c_int::from(supported)) }
     }
 
     fn set_poses(&self, poses: &[([f64; 16], [f64; 3], c_int)]) {
         let f = control!(
             self,
             "fake_hd_set_poses",
-            fn(*const c_double, *const c_double, *const c_int, c_int)
+            fn(c_int, *const c_double, *const c_double, *const c_int, c_int)
         );
         let m: Vec<f64> = poses.iter().flat_map(|p| p.0).collect();
         let v: Vec<f64> = poses.iter().flat_map(|p| p.1).collect();
         let b: Vec<c_int> = poses.iter().map(|p| p.2).collect();
-        unsafe { f(m.as_ptr(), v.as_ptr(), b.as_ptr(), poses.len() as c_int) }
+        unsafe {
+            f(
+                self.dev,
+                m.as_ptr(),
+                v.as_ptr(),
+                b.as_ptr(),
+                poses.len() as c_int,
+            )
+        }
     }
 
     fn fail_init(&self, code: u32, times: c_int) {
@@ -213,13 +239,17 @@ impl Fake {
     }
 
     fn set_calibration(&self, status: u32, after_update: u32, styles: c_int) {
-        let f = control!(self, "fake_hd_set_calibration", fn(c_uint, c_uint, c_int));
-        unsafe { f(status, after_update, styles) }
+        let f = control!(
+            self,
+            "fake_hd_set_calibration",
+            fn(c_int, c_uint, c_uint, c_int)
+        );
+        unsafe { f(self.dev, status, after_update, styles) }
     }
 
     fn error_at_frame(&self, code: u32, frame: c_long) {
-        let f = control!(self, "fake_hd_error_at_frame", fn(c_uint, c_long));
-        unsafe { f(code, frame) }
+        let f = control!(self, "fake_hd_error_at_frame", fn(c_int, c_uint, c_long));
+        unsafe { f(self.dev, code, frame) }
     }
 
     fn fail_schedule(&self, code: u32) {
@@ -232,27 +262,39 @@ impl Fake {
         unsafe { f(code) }
     }
 
-    fn int(&self, name: &str) -> c_int {
+    /// A value of the whole library (its scheduler, error stack, init calls).
+    fn global(&self, name: &str) -> c_int {
         // SAFETY: every `fake_hd_*` queried through here is `int fake_hd_x(void)` (fake_hd.c).
         let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_int>(name) }.unwrap();
         unsafe { f() }
     }
 
+    /// A value of this device.
+    fn int(&self, name: &str) -> c_int {
+        // SAFETY: every `fake_hd_*` queried through here is `int fake_hd_x(int dev)`.
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn(c_int) -> c_int>(name) }.unwrap();
+        unsafe { f(self.dev) }
+    }
+
     fn long(&self, name: &str) -> c_long {
-        // SAFETY: every `fake_hd_*` queried through here is `long fake_hd_x(void)` (fake_hd.c).
-        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_long>(name) }.unwrap();
-        unsafe { f() }
+        // SAFETY: every `fake_hd_*` queried through here is `long fake_hd_x(int dev)`.
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn(c_int) -> c_long>(name) }.unwrap();
+        unsafe { f(self.dev) }
     }
 
     fn double(&self, name: &str) -> f64 {
-        // SAFETY: every `fake_hd_*` queried through here is `double fake_hd_x(void)`.
-        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_double>(name) }.unwrap();
-        unsafe { f() }
+        // SAFETY: every `fake_hd_*` queried through here is `double fake_hd_x(int dev)`.
+        let f = unsafe {
+            self.lib
+                .get::<unsafe extern "C" fn(c_int) -> c_double>(name)
+        }
+        .unwrap();
+        unsafe { f(self.dev) }
     }
 
     fn is_enabled(&self, cap: u32) -> bool {
-        let f = control!(self, "fake_hd_is_enabled", fn(c_uint) -> c_int);
-        unsafe { f(cap) != 0 }
+        let f = control!(self, "fake_hd_is_enabled", fn(c_int, c_uint) -> c_int);
+        unsafe { f(self.dev, cap) != 0 }
     }
 
     fn last_priority(&self) -> u32 {
@@ -273,10 +315,10 @@ impl Fake {
         let f = control!(
             self,
             "fake_hd_forces",
-            fn(c_long, c_long, *mut c_double) -> c_long
+            fn(c_int, c_long, c_long, *mut c_double) -> c_long
         );
         let mut buf = vec![0.0; 3 * n as usize];
-        let got = unsafe { f(first, n, buf.as_mut_ptr()) };
+        let got = unsafe { f(self.dev, first, n, buf.as_mut_ptr()) };
         buf.chunks(3)
             .take(got as usize)
             .map(|c| Vector3::new(c[0], c[1], c[2]))
@@ -341,27 +383,27 @@ fn open_start_stop_call_the_hd_api_in_order() {
     assert_in_order(
         &f.call_log(),
         &[
-            "hdInitDevice(HD_DEFAULT_DEVICE)",
-            "hdEnable(HD_MAX_FORCE_CLAMPING)",
-            "hdEnable(HD_SOFTWARE_FORCE_LIMIT)",
-            "hdEnable(HD_FORCE_RAMPING)",
-            "hdEnable(HD_FORCE_OUTPUT)",
-            "hdCheckCalibration",
+            "hdInitDevice(HD_DEFAULT_DEVICE) @0",
+            "hdEnable(HD_MAX_FORCE_CLAMPING) @0",
+            "hdEnable(HD_SOFTWARE_FORCE_LIMIT) @0",
+            "hdEnable(HD_FORCE_RAMPING) @0",
+            "hdEnable(HD_FORCE_OUTPUT) @0",
+            "hdCheckCalibration @0",
             "hdScheduleAsynchronous(priority=65535)",
             "hdStartScheduler",
             "hdStopScheduler",
             "hdUnschedule",
-            "hdDisable(HD_FORCE_OUTPUT)",
-            "hdDisableDevice",
+            "hdDisable(HD_FORCE_OUTPUT) @0",
+            "hdDisableDevice @0",
         ],
     );
     assert_eq!(f.last_priority(), u32::from(HD_MAX_SCHEDULER_PRIORITY));
-    assert_eq!(f.int("fake_hd_scheduler_running"), 0);
-    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
     assert_eq!(f.int("fake_hd_initialised"), 0);
     assert_eq!(f.int("fake_hd_in_frame"), 0);
     assert!(!f.is_enabled(HD_FORCE_OUTPUT));
-    assert_eq!(f.int("fake_hd_pending_errors"), 0, "{}", f.call_log());
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
 }
 
 #[test]
@@ -453,7 +495,7 @@ fn forces_written_in_the_tick_are_rendered() {
     assert_eq!(rendered, expected);
     assert!((f.double("fake_hd_max_force_norm") - force(99).norm()).abs() < 1e-12);
     assert_eq!(
-        f.int("fake_hd_scheduled"),
+        f.global("fake_hd_scheduled"),
         0,
         "DONE unschedules the callback"
     );
@@ -675,7 +717,7 @@ fn a_panic_in_the_tick_is_caught_and_renders_zero_force() {
     let forces = f.forces(9, 2);
     assert_eq!(forces, vec![Vector3::new(0.3, 0.0, 0.0), Vector3::zeros()]);
     assert_eq!(f.int("fake_hd_in_frame"), 0, "the frame was ended");
-    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
     running.stop().unwrap();
     assert_eq!(f.int("fake_hd_initialised"), 0);
 }
@@ -706,7 +748,7 @@ fn already_initiated_is_retried() {
     let f = fake("retry");
     f.fail_init(HD_DEVICE_ALREADY_INITIATED, 2);
     let device = f.open();
-    assert_eq!(f.int("fake_hd_init_calls"), 3);
+    assert_eq!(f.global("fake_hd_init_calls"), 3);
     drop(device);
     assert_eq!(
         f.int("fake_hd_initialised"),
@@ -722,7 +764,7 @@ fn already_initiated_is_retried() {
     };
     assert_eq!(*code, HD_DEVICE_ALREADY_INITIATED);
     assert!(message.contains("5 attempts"), "{message}");
-    assert_eq!(f.int("fake_hd_init_calls"), 5);
+    assert_eq!(f.global("fake_hd_init_calls"), 5);
 }
 
 #[test]
@@ -782,9 +824,9 @@ fn calibration_needing_an_update_is_updated_with_the_supported_style() {
     assert_in_order(
         &f.call_log(),
         &[
-            "hdCheckCalibration",
-            "hdUpdateCalibration(4)",
-            "hdCheckCalibration",
+            "hdCheckCalibration @0",
+            "hdUpdateCalibration(4) @0",
+            "hdCheckCalibration @0",
         ],
     );
 
@@ -878,7 +920,7 @@ fn scheduler_errors_fail_start_and_shut_the_device_down() {
         "{e}"
     );
     assert_eq!(f.int("fake_hd_initialised"), 0);
-    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
 
     let f = fake("start_fails");
     f.fail_start(HD_TIMER_ERROR);
@@ -894,7 +936,7 @@ fn scheduler_errors_fail_start_and_shut_the_device_down() {
         "{e}"
     );
     assert_eq!(
-        f.int("fake_hd_scheduled"),
+        f.global("fake_hd_scheduled"),
         0,
         "unscheduled after the failed start"
     );
@@ -908,15 +950,15 @@ fn dropping_the_running_loop_stops_it() {
     let running = f.open().start(idle).unwrap();
     assert!(wait_until(Duration::from_secs(2), || running.frames() >= 5));
     drop(running);
-    assert_eq!(f.int("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.global("fake_hd_scheduler_running"), 0);
     assert_eq!(f.int("fake_hd_initialised"), 0);
     assert_in_order(
         &f.call_log(),
         &[
             "hdStopScheduler",
             "hdUnschedule",
-            "hdDisable(HD_FORCE_OUTPUT)",
-            "hdDisableDevice",
+            "hdDisable(HD_FORCE_OUTPUT) @0",
+            "hdDisableDevice @0",
         ],
     );
 }
