@@ -1132,3 +1132,371 @@ fn a_fatal_error_in_the_servo_loop_is_reported_and_ends_on_zero_force() {
     );
     running.stop().unwrap();
 }
+
+// ---------------------------------------------------------------------------------------------
+// Two devices: the needle's Touch and the syringe's, in one scheduler callback
+
+impl Fake {
+    fn log_servo_ticks(&self, ticks: c_long) {
+        let f = control!(self, "fake_hd_log_servo_ticks", fn(c_long));
+        unsafe { f(ticks) }
+    }
+
+    /// The needle's device (the default one) and the syringe's ("Syringe"), both open.
+    fn open_pair(&self) -> (TouchDevice, TouchDevice) {
+        let needle = self.open();
+        let syringe = needle.open_another("Syringe").unwrap();
+        (needle, syringe)
+    }
+}
+
+/// The calls logged after the line `from` up to (not including) the line `to`.
+fn log_between(log: &str, from: &str, to: &str) -> Vec<String> {
+    log.lines()
+        .skip_while(|l| *l != from)
+        .skip(1)
+        .take_while(|l| *l != to)
+        .map(str::to_owned)
+        .collect()
+}
+
+/// A pair tick that reads both and renders `needle` and `syringe` newtons along x, forever.
+fn idle_pair(needle: &mut TouchFrame<'_>, syringe: &mut TouchFrame<'_>) -> bool {
+    if needle.read(0).is_ok() && syringe.read(0).is_ok() {
+        let _ = needle.write(Vector3::zeros());
+        let _ = syringe.write(Vector3::zeros());
+    }
+    true
+}
+
+#[test]
+fn a_second_device_opens_by_its_name_with_its_own_handle_and_facts() {
+    let f = fake("pair_open");
+    f.syringe().set_facts(
+        "Fake Touch (syringe)",
+        "SYR-2",
+        2.5,
+        0.7,
+        0.9,
+        0.002,
+        [-70.0, -50.0, -30.0, 70.0, 50.0, 30.0],
+        (6, 3),
+    );
+    let (needle, syringe) = f.open_pair();
+    assert_ne!(needle.handle(), syringe.handle());
+    assert_eq!(syringe.facts().model, "Fake Touch (syringe)");
+    assert_eq!(syringe.facts().nominal_max_force_n, 2.5);
+    assert_eq!(
+        needle.facts().nominal_max_force_n,
+        3.3,
+        "the needle keeps its own"
+    );
+    for d in [&f, &f.syringe()] {
+        assert_eq!(d.int("fake_hd_initialised"), 1);
+        assert!(d.is_enabled(HD_FORCE_OUTPUT) && d.is_enabled(HD_MAX_FORCE_CLAMPING));
+    }
+    let log = f.call_log();
+    assert_in_order(
+        &log,
+        &[
+            "hdInitDevice(HD_DEFAULT_DEVICE) @0",
+            "hdEnable(HD_FORCE_OUTPUT) @0",
+            "hdInitDevice(Syringe) @1",
+            "hdMakeCurrentDevice @1",
+            "hdGetDoublev(0x2603) @1",
+            "hdEnable(HD_FORCE_OUTPUT) @1",
+            "hdCheckCalibration @1",
+        ],
+    );
+    drop(syringe);
+    assert_eq!(f.syringe().int("fake_hd_initialised"), 0);
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        1,
+        "closing the syringe's device leaves the needle's"
+    );
+    drop(needle);
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+#[test]
+fn a_name_the_library_does_not_know_is_a_clear_refusal() {
+    let f = fake("pair_unknown_name");
+    let needle = f.open();
+    let e = needle.open_another("Left Syringe").unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            TouchError::Init {
+                code: HD_COMM_CONFIG_ERROR,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let text = e.to_string();
+    for want in [
+        "Left Syringe",
+        "HD_COMM_CONFIG_ERROR",
+        "Touch_Setup",
+        "tuohy doctor",
+    ] {
+        assert!(text.contains(want), "`{want}` missing from: {text}");
+    }
+    assert_eq!(f.syringe().int("fake_hd_initialised"), 0);
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        1,
+        "the needle's device is untouched"
+    );
+    assert!(f.is_enabled(HD_FORCE_OUTPUT));
+}
+
+#[test]
+fn a_two_device_tick_makes_each_device_current_in_turn() {
+    let f = fake("pair_order");
+    f.log_servo_ticks(3);
+    let (needle, syringe) = f.open_pair();
+    let running = needle
+        .start_pair(syringe, |n, s| {
+            let i = n.tick_index();
+            assert_eq!(s.tick_index(), i);
+            n.read(0).unwrap();
+            s.read(0).unwrap();
+            n.write(Vector3::new(0.1 * (i + 1) as f64, 0.0, 0.0))
+                .unwrap();
+            s.write(Vector3::new(0.0, 0.0, -0.05 * (i + 1) as f64))
+                .unwrap();
+            i < 9
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+
+    let log = f.call_log();
+    let want: Vec<String> = [
+        "hdMakeCurrentDevice @0",
+        "hdBeginFrame @0",
+        "hdGetDoublev(0x2052) @0",
+        "hdGetDoublev(0x2051) @0",
+        "hdGetIntegerv(0x2000) @0",
+        "hdGetDoublev(0x2605) @0",
+        "hdMakeCurrentDevice @1",
+        "hdBeginFrame @1",
+        "hdGetDoublev(0x2052) @1",
+        "hdGetDoublev(0x2051) @1",
+        "hdGetIntegerv(0x2000) @1",
+        "hdGetDoublev(0x2605) @1",
+        "hdMakeCurrentDevice @0",
+        "hdSetDoublev(0x2700) @0",
+        "hdEndFrame @0",
+        "hdMakeCurrentDevice @1",
+        "hdSetDoublev(0x2700) @1",
+        "hdEndFrame @1",
+    ]
+    .map(String::from)
+    .to_vec();
+    assert_eq!(log_between(&log, "tick 1", "tick 2"), want, "{log}");
+    assert_eq!(
+        log.matches("hdScheduleAsynchronous").count(),
+        1,
+        "one callback for both"
+    );
+    // Each device rendered its own forces: 10 ticks, then the zero frame of the stop.
+    let rendered = |force: fn(f64) -> Vector3<f64>| {
+        let mut v: Vec<_> = (1..=10).map(|i| force(f64::from(i))).collect();
+        v.push(Vector3::zeros());
+        v
+    };
+    assert_eq!(
+        f.forces(0, 11),
+        rendered(|i| Vector3::new(0.1 * i, 0.0, 0.0))
+    );
+    assert_eq!(
+        f.syringe().forces(0, 11),
+        rendered(|i| Vector3::new(0.0, 0.0, -0.05 * i))
+    );
+    assert_eq!(f.frames(), 11);
+    assert_eq!(f.syringe().frames(), 11);
+}
+
+#[test]
+fn a_device_the_tick_leaves_alone_still_gets_a_zero_frame() {
+    let f = fake("pair_unframed");
+    let (needle, syringe) = f.open_pair();
+    let running = needle
+        .start_pair(syringe, |n, s| {
+            let i = n.tick_index();
+            n.read(0).unwrap();
+            n.write(Vector3::new(0.2, 0.0, 0.0)).unwrap();
+            // As the servo does when the needle's read fails: the syringe is not touched.
+            if i != 5 {
+                s.read(0).unwrap();
+                s.write(Vector3::new(0.0, 0.3, 0.0)).unwrap();
+            }
+            i < 9
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    let s = f.syringe();
+    assert_eq!(
+        s.frames(),
+        11,
+        "a frame every tick, and the closing zero frame"
+    );
+    let forces = s.forces(4, 3);
+    assert_eq!(
+        forces,
+        vec![
+            Vector3::new(0.0, 0.3, 0.0),
+            Vector3::zeros(),
+            Vector3::new(0.0, 0.3, 0.0)
+        ]
+    );
+    assert_eq!(s.int("fake_hd_in_frame"), 0);
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+#[test]
+fn stopping_two_devices_stops_the_scheduler_once_and_disables_both() {
+    let f = fake("pair_shutdown");
+    let (needle, syringe) = f.open_pair();
+    let running = needle.start_pair(syringe, idle_pair).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || running.frames() >= 20));
+    assert_eq!(running.syringe_facts().unwrap().serial, "FAKE-0002");
+    let before = f.call_log().len();
+    running.stop().unwrap();
+    let log = f.call_log()[before..].to_owned();
+    let lines: Vec<&str> = log.lines().collect();
+    assert_eq!(
+        lines,
+        [
+            "hdStopScheduler",
+            "hdUnschedule",
+            "hdMakeCurrentDevice @0",
+            "hdDisable(HD_FORCE_OUTPUT) @0",
+            "hdMakeCurrentDevice @1",
+            "hdDisable(HD_FORCE_OUTPUT) @1",
+            "hdDisableDevice @1",
+            "hdDisableDevice @0",
+        ],
+        "{log}"
+    );
+    for d in [&f, &f.syringe()] {
+        assert_eq!(d.int("fake_hd_initialised"), 0);
+        assert_eq!(d.int("fake_hd_in_frame"), 0);
+        assert!(!d.is_enabled(HD_FORCE_OUTPUT));
+    }
+    assert_eq!(f.global("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+/// The training model for a device's facts.
+fn training_model(facts: &DeviceFacts) -> tuohy_model::Model {
+    use tuohy_model::{
+        Influences, Model, ModelConfig, Needle, Params, Patient, ScaledStack, Terms, TipType,
+    };
+    let p = Params::builtin();
+    let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.7, 30.0).unwrap());
+    let config = ModelConfig {
+        needle: Needle::from_gauge(&p.needles, TipType::Beveled, "18G").unwrap(),
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed: 1,
+        false_lor: false,
+        max_stable_stiffness_n_per_mm: facts.max_stiffness_n_per_mm,
+    };
+    Model::training(&p, stack, config).unwrap()
+}
+
+/// The needle's stylus entering the skin along -z at 20 mm/s from 1 mm above it.
+fn inserting() -> Vec<([f64; 16], [f64; 3], c_int)> {
+    (0..1500)
+        .map(|i| {
+            let mut m = IDENTITY;
+            m[14] = 1.0 - 0.02 * i as f64;
+            (m, [0.0, 0.0, -20.0], 0)
+        })
+        .collect()
+}
+
+#[test]
+fn a_fault_on_the_syringes_device_zeroes_both_and_a_fatal_one_stops_both() {
+    use tuohy_haptics::clock::MonotonicClock;
+    use tuohy_haptics::servo::{Servo, ServoConfig, StopReason};
+
+    let f = fake("pair_fault");
+    f.set_poses(&inserting());
+    let s = f.syringe();
+    s.error_at_frame(HD_EXCEEDED_MAX_FORCE, 400);
+    s.error_at_frame(HD_COMM_ERROR, 700);
+    let (needle, syringe) = f.open_pair();
+    let facts = needle.facts().clone();
+    let (mut servo, _ch) = Servo::new(
+        MonotonicClock,
+        training_model(&facts),
+        &facts,
+        ServoConfig::default(),
+    )
+    .unwrap();
+    servo.hold_syringe_with(syringe.facts());
+    let (running, reason) = needle.run_servo_pair(syringe, servo).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || !running.is_running()));
+    assert!(
+        matches!(reason.get(), Some(StopReason::DeviceFailed(m))
+            if m.contains("HD_COMM_ERROR") && m.contains("syringe")),
+        "{:?}",
+        reason.get()
+    );
+    running.stop().unwrap();
+
+    let needle_forces = f.forces(0, f.force_count());
+    assert!(
+        needle_forces[300..400].iter().any(|v| v.norm() > 0.05),
+        "the needle pushed back before the fault"
+    );
+    // The syringe's force error cuts the needle's force from the next tick.
+    assert!(
+        needle_forces[401..451]
+            .iter()
+            .all(|v| *v == Vector3::zeros()),
+        "{:?}",
+        &needle_forces[401..451]
+    );
+    // The fatal error ends both on zero force, each frame closed.
+    assert_eq!(f.frames(), s.frames(), "one frame each, every tick");
+    assert_eq!(f.frames(), 702, "701 ticks and the closing zero frame");
+    for d in [&f, &s] {
+        let n = d.force_count();
+        assert_eq!(d.forces(n - 1, 1)[0], Vector3::zeros());
+        assert_eq!(d.int("fake_hd_in_frame"), 0);
+        assert_eq!(d.int("fake_hd_initialised"), 0);
+    }
+}
+
+#[test]
+fn the_pair_path_allocates_nothing() {
+    let f = fake("pair_no_allocation");
+    f.syringe().error_at_frame(HD_WARM_MOTORS, 100);
+    let (needle, syringe) = f.open_pair();
+    let running = needle
+        .start_pair(syringe, |n, s| {
+            WATCH.with(|w| w.set(true));
+            let a = n.read(0).unwrap();
+            let b = s.read(0).unwrap();
+            let _ = n.write(a.velocity_mm_s * -0.001);
+            let written = s.write(b.velocity_mm_s * -0.001);
+            assert!(
+                written.is_ok() || matches!(written, Err(DeviceError::Force("HD_WARM_MOTORS")))
+            );
+            n.tick_index() < 199
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    assert_eq!(f.syringe().force_count(), 201);
+    assert_eq!(WATCHED_ALLOCATIONS.load(Ordering::SeqCst), 0);
+}

@@ -6,9 +6,12 @@
 //! enables force output and refuses to arm unless the device is calibrated.
 //! [`TouchDevice::start`] schedules our tick in OpenHaptics' own 1 kHz servo thread
 //! (`hdScheduleAsynchronous` at `HD_MAX_SCHEDULER_PRIORITY`): each tick gets a [`TouchFrame`],
-//! a [`Device`] whose `read` begins the HD frame and whose `write` renders the force, ends the
-//! frame and classifies `hdGetError` into [`DeviceError::Force`] or [`DeviceError::Fatal`].
-//! [`doctor`] checks the installation step by step.
+//! a [`Device`] whose `read` makes its device current and begins the HD frame and whose `write`
+//! makes it current again, renders the force, ends the frame and classifies `hdGetError` into
+//! [`DeviceError::Force`] or [`DeviceError::Fatal`]. A second Touch (the syringe's, opened by its
+//! configuration name with [`TouchDevice::open_another`]) runs in the same callback
+//! ([`TouchDevice::start_pair`]): one scheduler, a frame for each device every tick, both
+//! stopped and disabled together. [`doctor`] checks the installation step by step.
 //!
 //! Nothing on the servo path allocates, locks or formats, except to describe an error.
 
@@ -149,7 +152,7 @@ pub enum TouchError {
 struct HdFns {
     init_device: FnInitDevice,
     disable_device: FnDevice,
-    get_current_device: FnGetCurrentDevice,
+    make_current_device: FnDevice,
     begin_frame: FnDevice,
     end_frame: FnDevice,
     get_error: FnGetError,
@@ -304,6 +307,13 @@ impl HdFns {
         // SAFETY: `hdDisableDevice(HHD)` with the handle `hdInitDevice` returned.
         unsafe { (self.disable_device)(hhd) }
     }
+
+    /// Makes `hhd` the device that `hdGet*`, `hdSet*`, `hdEnable` and the calibration calls act on.
+    fn make_current(&self, hhd: Hhd) {
+        // SAFETY: `hdMakeCurrentDevice(HHD)` with a handle `hdInitDevice` returned (a bad one
+        // sets an error).
+        unsafe { (self.make_current_device)(hhd) }
+    }
 }
 
 /// The loaded `libHD` and its HD API function pointers.
@@ -385,7 +395,7 @@ impl HdLibrary {
         let fns = HdFns {
             init_device: get(l, p, "hdInitDevice")?,
             disable_device: get(l, p, "hdDisableDevice")?,
-            get_current_device: get(l, p, "hdGetCurrentDevice")?,
+            make_current_device: get(l, p, "hdMakeCurrentDevice")?,
             begin_frame: get(l, p, "hdBeginFrame")?,
             end_frame: get(l, p, "hdEndFrame")?,
             get_error: get(l, p, "hdGetError")?,
@@ -452,8 +462,20 @@ impl TouchDevice {
     /// and software force limit and then force output, and checks calibration (updating it if
     /// the device can do so by itself). Refuses to open an uncalibrated device.
     pub fn open(lib: HdLibrary, config_name: Option<&str>) -> Result<Self, TouchError> {
-        let lib = Arc::new(lib);
+        Self::open_in(Arc::new(lib), config_name)
+    }
+
+    /// Opens a second device, `config_name` (its name in Touch Setup), in the same library, as
+    /// [`TouchDevice::open`] does: the syringe's Touch beside the needle's, for
+    /// [`TouchDevice::start_pair`].
+    pub fn open_another(&self, config_name: &str) -> Result<Self, TouchError> {
+        Self::open_in(Arc::clone(&self.lib), Some(config_name))
+    }
+
+    fn open_in(lib: Arc<HdLibrary>, config_name: Option<&str>) -> Result<Self, TouchError> {
         let hhd = init_device(&lib.fns, config_name)?;
+        // hdInitDevice made it current; said again so that nothing below depends on it.
+        lib.fns.make_current(hhd);
         let armed = (|| {
             let facts = read_facts(&lib.fns)?;
             enable_force_output(&lib.fns)?;
@@ -473,7 +495,7 @@ impl TouchDevice {
                 owns_device: true,
             }),
             Err(e) => {
-                shutdown_device(&lib.fns, hhd);
+                shutdown_devices(&lib.fns, &[hhd]);
                 Err(e)
             }
         }
@@ -498,12 +520,22 @@ impl TouchDevice {
     ) -> Result<(RunningTouch, Arc<OnceLock<StopReason>>), TouchError> {
         let reason = Arc::new(OnceLock::new());
         let cell = Arc::clone(&reason);
-        let running = self.start(move |frame| match servo.tick(frame) {
-            TickOutcome::Continue => true,
-            TickOutcome::Stop(why) => {
-                let _first = cell.set(why).is_ok();
-                false
-            }
+        let running = self.start(move |frame| go_on(servo.tick(frame), &cell))?;
+        Ok((running, reason))
+    }
+
+    /// As [`TouchDevice::run_servo`], with `syringe` (the second Touch, which the servo was told
+    /// of with [`Servo::hold_syringe_with`]) on the plunger: one [`Servo::tick_pair`] per servo
+    /// frame, in the one scheduler callback of [`TouchDevice::start_pair`].
+    pub fn run_servo_pair<C: Clock + 'static>(
+        self,
+        syringe: TouchDevice,
+        mut servo: Servo<C>,
+    ) -> Result<(RunningTouch, Arc<OnceLock<StopReason>>), TouchError> {
+        let reason = Arc::new(OnceLock::new());
+        let cell = Arc::clone(&reason);
+        let running = self.start_pair(syringe, move |needle, syringe| {
+            go_on(servo.tick_pair(needle, syringe), &cell)
         })?;
         Ok((running, reason))
     }
@@ -512,9 +544,46 @@ impl TouchDevice {
     /// per servo frame on OpenHaptics' servo thread with a [`TouchFrame`]; it returns true to
     /// continue and false to stop (`HD_CALLBACK_DONE`). A panic in `tick` is caught: zero force
     /// is rendered, the callback stops and [`RunningTouch::panicked`] becomes true.
-    pub fn start<F>(mut self, tick: F) -> Result<RunningTouch, TouchError>
+    pub fn start<F>(self, mut tick: F) -> Result<RunningTouch, TouchError>
     where
         F: FnMut(&mut TouchFrame<'_>) -> bool + Send + 'static,
+    {
+        self.schedule(None, move |needle, _| tick(needle))
+    }
+
+    /// As [`TouchDevice::start`] with two devices in the one callback: `tick` gets this
+    /// device's frame and `syringe`'s, each acting on its own device (made current in turn).
+    /// Every device has one frame every tick: one `tick` did not read or left open is ended
+    /// with zero force. Stopping stops the scheduler once, then turns force output off on both
+    /// devices before disabling them (the syringe's first).
+    pub fn start_pair<F>(
+        self,
+        syringe: TouchDevice,
+        mut tick: F,
+    ) -> Result<RunningTouch, TouchError>
+    where
+        F: FnMut(&mut TouchFrame<'_>, &mut TouchFrame<'_>) -> bool + Send + 'static,
+    {
+        if !Arc::ptr_eq(&self.lib, &syringe.lib) {
+            return Err(TouchError::Scheduler {
+                code: HD_INVALID_OPERATION,
+                message: "the two devices were opened in different libHD instances; open the \
+                          second with TouchDevice::open_another"
+                    .into(),
+            });
+        }
+        self.schedule(Some(syringe), move |needle, syringe| {
+            syringe.is_some_and(|syringe| tick(needle, syringe))
+        })
+    }
+
+    fn schedule<F>(
+        mut self,
+        mut syringe: Option<TouchDevice>,
+        tick: F,
+    ) -> Result<RunningTouch, TouchError>
+    where
+        F: FnMut(&mut TouchFrame<'_>, Option<&mut TouchFrame<'_>>) -> bool + Send + 'static,
     {
         let fns = self.lib.fns;
         let shared = Arc::new(Shared {
@@ -524,13 +593,10 @@ impl TouchDevice {
         });
         let ctx = Box::new(CallbackCtx {
             lib: Arc::clone(&self.lib),
-            facts: self.facts.clone(),
-            has_temperature: self.has_temperature,
-            frame: FrameState {
-                in_frame: false,
-                hhd: self.hhd,
-                tick: 0,
-            },
+            needle: Framed::of(&self, syringe.as_ref().map(|_| "the needle's Touch")),
+            syringe: syringe
+                .as_ref()
+                .map(|s| Framed::of(s, Some("the syringe's Touch"))),
             shared: Arc::clone(&shared),
             finished: false,
             tick,
@@ -575,12 +641,24 @@ impl TouchDevice {
                 message,
             });
         }
-        tracing::info!(model = %self.facts.model, "OpenHaptics servo loop started");
+        let syringe = syringe.as_mut().map(|s| {
+            s.owns_device = false;
+            (s.hhd, s.facts.clone())
+        });
+        match &syringe {
+            Some((_, f)) => tracing::info!(
+                model = %self.facts.model,
+                syringe_model = %f.model,
+                "OpenHaptics servo loop started with two devices"
+            ),
+            None => tracing::info!(model = %self.facts.model, "OpenHaptics servo loop started"),
+        }
         self.owns_device = false;
         Ok(RunningTouch {
             lib: Arc::clone(&self.lib),
             hhd: self.hhd,
             facts: self.facts.clone(),
+            syringe,
             handle,
             ctx: Some(ctx),
             shared,
@@ -588,10 +666,21 @@ impl TouchDevice {
     }
 }
 
+/// Whether the loop goes on after a tick's outcome; the first reason to stop is kept in `cell`.
+fn go_on(outcome: TickOutcome, cell: &OnceLock<StopReason>) -> bool {
+    match outcome {
+        TickOutcome::Continue => true,
+        TickOutcome::Stop(why) => {
+            let _first = cell.set(why).is_ok();
+            false
+        }
+    }
+}
+
 impl Drop for TouchDevice {
     fn drop(&mut self) {
         if self.owns_device {
-            shutdown_device(&self.lib.fns, self.hhd);
+            shutdown_devices(&self.lib.fns, &[self.hhd]);
         }
     }
 }
@@ -902,16 +991,22 @@ fn probe_temperature(fns: &HdFns) -> bool {
     }
 }
 
-/// Disables force output and the device; logs (does not return) errors.
-fn shutdown_device(fns: &HdFns, hhd: Hhd) -> Vec<String> {
+/// Turns force output off on each device, in order, then disables them in the reverse order
+/// (the last opened first); logs and returns the errors. Every step is taken.
+fn shutdown_devices(fns: &HdFns, hhds: &[Hhd]) -> Vec<String> {
     let mut errors = Vec::new();
-    fns.disable_cap(HD_FORCE_OUTPUT);
-    if let Some(e) = fns.describe_pending() {
-        errors.push(format!("hdDisable(HD_FORCE_OUTPUT): {e}"));
+    for &hhd in hhds {
+        fns.make_current(hhd);
+        fns.disable_cap(HD_FORCE_OUTPUT);
+        if let Some(e) = fns.describe_pending() {
+            errors.push(format!("hdDisable(HD_FORCE_OUTPUT) on device {hhd}: {e}"));
+        }
     }
-    fns.disable_device(hhd);
-    if let Some(e) = fns.describe_pending() {
-        errors.push(format!("hdDisableDevice: {e}"));
+    for &hhd in hhds.iter().rev() {
+        fns.disable_device(hhd);
+        if let Some(e) = fns.describe_pending() {
+            errors.push(format!("hdDisableDevice({hhd}): {e}"));
+        }
     }
     for e in &errors {
         tracing::warn!(error = %e, "shutting the device down");
@@ -926,19 +1021,58 @@ struct Shared {
     frames: AtomicU64,
 }
 
-/// The servo thread's per-frame state.
+/// One device's per-frame state on the servo thread.
 struct FrameState {
-    in_frame: bool,
+    /// Its handle: every frame call makes it current first.
     hhd: Hhd,
+    /// Whether an HD frame is open (begun, not yet ended).
+    in_frame: bool,
+    /// Whether this tick has begun a frame on it (a device left without one gets a zero frame).
+    framed: bool,
     tick: u64,
+}
+
+/// One device of the servo callback: what its [`TouchFrame`] is made of.
+struct Framed {
+    facts: DeviceFacts,
+    has_temperature: bool,
+    state: FrameState,
+    /// Which device, in its fatal errors' messages when there are two.
+    role: Option<&'static str>,
+}
+
+impl Framed {
+    fn of(device: &TouchDevice, role: Option<&'static str>) -> Self {
+        Self {
+            facts: device.facts.clone(),
+            has_temperature: device.has_temperature,
+            state: FrameState {
+                hhd: device.hhd,
+                in_frame: false,
+                framed: false,
+                tick: 0,
+            },
+            role,
+        }
+    }
+
+    fn frame<'a>(&'a mut self, fns: &'a HdFns) -> TouchFrame<'a> {
+        TouchFrame {
+            fns,
+            facts: &self.facts,
+            has_temperature: self.has_temperature,
+            state: &mut self.state,
+            role: self.role,
+        }
+    }
 }
 
 /// What the servo callback's `pUserData` points at.
 struct CallbackCtx<F> {
     lib: Arc<HdLibrary>,
-    facts: DeviceFacts,
-    has_temperature: bool,
-    frame: FrameState,
+    needle: Framed,
+    /// The second device, on the syringe's plunger, if there is one.
+    syringe: Option<Framed>,
     shared: Arc<Shared>,
     finished: bool,
     tick: F,
@@ -973,30 +1107,53 @@ unsafe fn free_ctx<F>(ptr: *mut c_void) {
     drop(unsafe { Box::from_raw(ptr.cast::<CallbackCtx<F>>()) });
 }
 
-/// Renders zero force and ends the frame, beginning one if none is open.
+/// Renders zero force on the frame's device and ends the frame, beginning one if none is open.
 fn zero_force_frame(fns: &HdFns, frame: &mut FrameState) {
     let zero = [0.0f64; 3];
-    // SAFETY: HD frame calls on the servo thread with the current device's handle;
+    fns.make_current(frame.hhd);
+    // SAFETY: HD frame calls on the servo thread with the device's own handle, made current;
     // `hdSetDoublev(HD_CURRENT_FORCE, ..)` reads 3 doubles from `zero`.
     unsafe {
         if !frame.in_frame {
-            frame.hhd = (fns.get_current_device)();
             (fns.begin_frame)(frame.hhd);
         }
         (fns.set_doublev)(HD_CURRENT_FORCE, zero.as_ptr());
         (fns.end_frame)(frame.hhd);
     }
     frame.in_frame = false;
+    frame.framed = true;
+}
+
+/// After a tick: a frame left open is ended with zero force, and a device this tick gave no
+/// frame gets one of zero force (the syringe's, when the needle's read failed).
+fn end_tick(fns: &HdFns, frame: &mut FrameState) {
+    if frame.in_frame || !frame.framed {
+        zero_force_frame(fns, frame);
+    }
+    frame.framed = false;
+    frame.tick += 1;
+}
+
+/// Runs `f` on the needle's frame state, then the syringe's.
+fn each_device(
+    needle: &mut Framed,
+    syringe: &mut Option<Framed>,
+    mut f: impl FnMut(&mut FrameState),
+) {
+    f(&mut needle.state);
+    if let Some(s) = syringe {
+        f(&mut s.state);
+    }
 }
 
 /// The `HDSchedulerCallback` that runs the tick.
 ///
 /// # Safety
 /// `user_data` must be the `CallbackCtx<F>` given to `hdScheduleAsynchronous` by
-/// [`TouchDevice::start`].
+/// [`TouchDevice::start`] or [`TouchDevice::start_pair`].
 unsafe extern "C" fn trampoline<F>(user_data: *mut c_void) -> HdCallbackCode
 where
-    F: FnMut(&mut TouchFrame<'_>) -> bool,
+    F: FnMut(&mut TouchFrame<'_>, Option<&mut TouchFrame<'_>>) -> bool,
 {
     if user_data.is_null() {
         return HD_CALLBACK_DONE;
@@ -1010,39 +1167,36 @@ where
     }
     let CallbackCtx {
         lib,
-        facts,
-        has_temperature,
-        frame,
+        needle,
+        syringe,
         shared,
         finished,
         tick,
     } = ctx;
     let fns = &lib.fns;
     let outcome = catch_unwind(AssertUnwindSafe(|| {
-        let mut f = TouchFrame {
-            fns,
-            facts,
-            has_temperature: *has_temperature,
-            state: &mut *frame,
-        };
-        tick(&mut f)
+        let mut n = needle.frame(fns);
+        match syringe.as_mut() {
+            Some(s) => tick(&mut n, Some(&mut s.frame(fns))),
+            None => tick(&mut n, None),
+        }
     }));
-    frame.tick += 1;
     shared.frames.fetch_add(1, Ordering::Relaxed);
     match outcome {
         Ok(go_on) => {
-            if frame.in_frame {
-                // The tick read but did not write (e.g. after a read error): render nothing.
-                zero_force_frame(fns, frame);
-            }
+            // A frame read but not written (e.g. after a read error) renders nothing.
+            each_device(needle, syringe, |frame| end_tick(fns, frame));
             if go_on {
                 return HD_CALLBACK_CONTINUE;
             }
             // Stopping: whatever the last frame rendered, one more frame of zero force.
-            zero_force_frame(fns, frame);
+            each_device(needle, syringe, |frame| zero_force_frame(fns, frame));
         }
         Err(payload) => {
-            zero_force_frame(fns, frame);
+            each_device(needle, syringe, |frame| {
+                zero_force_frame(fns, frame);
+                frame.tick += 1;
+            });
             for _ in 0..ERROR_DRAIN_LIMIT {
                 if fns.pop_error().is_none() {
                     break;
@@ -1058,13 +1212,15 @@ where
     HD_CALLBACK_DONE
 }
 
-/// One servo frame on OpenHaptics' servo thread: [`Device::read`] begins the HD frame and reads
-/// the stylus, [`Device::write`] renders the force, ends the frame and classifies errors.
+/// One servo frame of one device on OpenHaptics' servo thread: [`Device::read`] makes the
+/// device current, begins its HD frame and reads the stylus; [`Device::write`] makes it current
+/// again, renders the force, ends the frame and classifies errors.
 pub struct TouchFrame<'a> {
     fns: &'a HdFns,
     facts: &'a DeviceFacts,
     has_temperature: bool,
     state: &'a mut FrameState,
+    role: Option<&'static str>,
 }
 
 impl TouchFrame<'_> {
@@ -1077,6 +1233,20 @@ impl TouchFrame<'_> {
     pub fn in_frame(&self) -> bool {
         self.state.in_frame
     }
+
+    /// The HD handle of this frame's device.
+    pub fn handle(&self) -> u32 {
+        self.state.hhd
+    }
+
+    /// This frame's errors, a fatal one naming the device when there are two (allocating only
+    /// then).
+    fn errors(&self) -> Result<(), DeviceError> {
+        self.fns.frame_errors().map_err(|e| match (e, self.role) {
+            (DeviceError::Fatal(m), Some(role)) => DeviceError::Fatal(format!("{role}: {m}")),
+            (e, _) => e,
+        })
+    }
 }
 
 impl Device for TouchFrame<'_> {
@@ -1086,13 +1256,13 @@ impl Device for TouchFrame<'_> {
 
     fn read(&mut self, _t_ns: u64) -> Result<DeviceState, DeviceError> {
         let fns = self.fns;
+        fns.make_current(self.state.hhd);
         if !self.state.in_frame {
-            // SAFETY: HD frame calls on the servo thread (hdDevice.h).
-            unsafe {
-                self.state.hhd = (fns.get_current_device)();
-                (fns.begin_frame)(self.state.hhd);
-            }
+            // SAFETY: HD frame calls on the servo thread with the device's own handle
+            // (hdDevice.h).
+            unsafe { (fns.begin_frame)(self.state.hhd) };
             self.state.in_frame = true;
+            self.state.framed = true;
         }
         let mut m = [0.0f64; 16];
         fns.get_doubles(HD_CURRENT_TRANSFORM, &mut m);
@@ -1106,7 +1276,7 @@ impl Device for TouchFrame<'_> {
         } else {
             None
         };
-        fns.frame_errors()?;
+        self.errors()?;
         state_from(&m, &v, buttons, motor_temperature)
     }
 
@@ -1122,14 +1292,16 @@ impl Device for TouchFrame<'_> {
         } else {
             [0.0; 3]
         };
-        // SAFETY: `hdSetDoublev(HD_CURRENT_FORCE, ..)` reads 3 doubles from `f`; `hdEndFrame`
-        // closes the frame `read` began, with the same handle.
+        self.fns.make_current(self.state.hhd);
+        // SAFETY: `hdSetDoublev(HD_CURRENT_FORCE, ..)` reads 3 doubles from `f` and acts on the
+        // device just made current; `hdEndFrame` closes the frame `read` began, with the same
+        // handle.
         unsafe {
             (self.fns.set_doublev)(HD_CURRENT_FORCE, f.as_ptr());
             (self.fns.end_frame)(self.state.hhd);
         }
         self.state.in_frame = false;
-        self.fns.frame_errors()?;
+        self.errors()?;
         if finite {
             Ok(())
         } else {
@@ -1181,6 +1353,8 @@ pub struct RunningTouch {
     lib: Arc<HdLibrary>,
     hhd: Hhd,
     facts: DeviceFacts,
+    /// The syringe's device, when two run in the callback: its handle and facts.
+    syringe: Option<(Hhd, DeviceFacts)>,
     handle: HdSchedulerHandle,
     ctx: Option<CtxBox>,
     shared: Arc<Shared>,
@@ -1190,6 +1364,7 @@ impl std::fmt::Debug for RunningTouch {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RunningTouch")
             .field("hhd", &self.hhd)
+            .field("syringe_hhd", &self.syringe.as_ref().map(|s| s.0))
             .field("running", &self.is_running())
             .field("panicked", &self.panicked())
             .field("frames", &self.frames())
@@ -1215,13 +1390,19 @@ impl RunningTouch {
         self.shared.frames.load(Ordering::Relaxed)
     }
 
-    /// The device's facts.
+    /// The device's facts (the needle's, when there are two).
     pub fn facts(&self) -> &DeviceFacts {
         &self.facts
     }
 
-    /// Stops in order: stop the scheduler, unschedule the callback, disable force output,
-    /// disable the device. Every step is taken even if one reports an error.
+    /// The syringe's device's facts, when it runs in the callback too.
+    pub fn syringe_facts(&self) -> Option<&DeviceFacts> {
+        self.syringe.as_ref().map(|s| &s.1)
+    }
+
+    /// Stops in order: stop the scheduler, unschedule the callback, disable force output (on
+    /// each device), disable the device (the syringe's, then the needle's). Every step is taken
+    /// even if one reports an error.
     pub fn stop(mut self) -> Result<(), TouchError> {
         let errors = self.shutdown();
         if errors.is_empty() {
@@ -1259,7 +1440,9 @@ impl RunningTouch {
         self.shared.running.store(false, Ordering::SeqCst);
         // SAFETY: the scheduler is stopped and the callback unscheduled: nothing calls it again.
         unsafe { ctx.free() };
-        errors.extend(shutdown_device(fns, self.hhd));
+        let devices = [Some(self.hhd), self.syringe.as_ref().map(|s| s.0)];
+        let devices: Vec<Hhd> = devices.into_iter().flatten().collect();
+        errors.extend(shutdown_devices(fns, &devices));
         if self.panicked() {
             tracing::error!(
                 "the servo tick panicked; zero force was rendered and the loop stopped"
