@@ -147,6 +147,8 @@ pub struct ServerConfig {
 pub struct StationConfig {
     /// `sim`, `touch` or `replay:FILE`.
     pub device: String,
+    /// The second device, on the syringe's plunger: empty for none, or `touch:NAME`.
+    pub syringe: String,
     /// Where sessions live.
     pub data_dir: PathBuf,
     /// libHD's path, or empty.
@@ -189,6 +191,13 @@ pub enum DeviceChoice {
     Touch,
     /// A recording's device input.
     Replay(PathBuf),
+}
+
+/// The second device, on the syringe's plunger.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SyringeChoice {
+    /// A second Touch, by its configuration name in Touch Setup, served with the needle's.
+    Touch(String),
 }
 
 /// A configuration that cannot be used.
@@ -325,6 +334,7 @@ impl Config {
             );
         }
         self.device()?;
+        self.syringe()?;
         let r = &self.remote;
         if r.enabled
             && r.tls
@@ -396,6 +406,38 @@ impl Config {
             },
         }
     }
+
+    /// The device on the syringe's plunger asked for, if any. A second Touch needs the needle's
+    /// to be a Touch too: both run in OpenHaptics' one scheduler.
+    pub fn syringe(&self) -> Result<Option<SyringeChoice>, ConfigError> {
+        let value = self.station.syringe.as_str();
+        if value.is_empty() {
+            return Ok(None);
+        }
+        let bad = |message: String| ConfigError::Value {
+            key: "station.syringe",
+            message,
+        };
+        let Some(name) = value.strip_prefix("touch:") else {
+            return Err(bad(format!(
+                "`{value}` is not touch:NAME (a second Touch by its name in Touch Setup) or empty \
+                 for none"
+            )));
+        };
+        if name.trim().is_empty() {
+            return Err(bad(
+                "touch: needs the second Touch's name as Touch Setup gives it, e.g. touch:Syringe"
+                    .into(),
+            ));
+        }
+        if self.device()? != DeviceChoice::Touch {
+            return Err(bad(format!(
+                "`{value}` needs the needle's device to be a Touch too (device touch): both are \
+                 served in one OpenHaptics scheduler"
+            )));
+        }
+        Ok(Some(SyringeChoice::Touch(name.to_owned())))
+    }
 }
 
 #[cfg(test)]
@@ -412,6 +454,21 @@ mod tests {
         );
         assert_eq!(c.remote, RemoteConfig::default());
         assert_eq!(c.device().unwrap(), DeviceChoice::Sim);
+        assert_eq!(
+            c.syringe().unwrap(),
+            None,
+            "no second device unless asked for"
+        );
+    }
+
+    #[test]
+    fn a_second_touch_is_named_after_touch() {
+        let text = "[station]\ndevice = \"touch\"\nsyringe = \"touch:Right Touch\"\n";
+        let c = Config::parse("x.toml", text).unwrap();
+        assert_eq!(
+            c.syringe().unwrap(),
+            Some(SyringeChoice::Touch("Right Touch".into()))
+        );
     }
 
     #[test]
@@ -467,6 +524,24 @@ mod tests {
                 .starts_with("x.toml: server.max_clients: invalid type"),
             "{err}"
         );
+        let err = Config::parse("x.toml", "[station]\nsyringe = \"foo\"\n").unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("station.syringe: `foo` is not touch:NAME"),
+            "{err}"
+        );
+        let err = Config::parse("x.toml", "[station]\nsyringe = \"touch:Syringe\"\n").unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("needs the needle's device to be a Touch too"),
+            "{err}"
+        );
+        let err = Config::parse(
+            "x.toml",
+            "[station]\ndevice = \"touch\"\nsyringe = \"touch:\"\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("e.g. touch:Syringe"), "{err}");
         let text = "[idle_patient]\nweight_kg = 30.0\nheight_m = 2.2\n";
         assert!(
             Config::parse("x.toml", text)

@@ -27,7 +27,7 @@ use tuohy_model::{
 };
 use tuohy_protocol as proto;
 
-use crate::config::{Config, DeviceChoice};
+use crate::config::{Config, DeviceChoice, SyringeChoice};
 use crate::tissue_path::TissuePathCaster;
 
 /// How many recent samples each published snapshot carries for the plots (250 ms at 1 kHz:
@@ -233,7 +233,7 @@ enum Runner {
     Thread(ServoThread),
     /// OpenHaptics' scheduler (touch), and why the tick stopped it, if it did.
     Touch(
-        tuohy_haptics::touch::RunningTouch,
+        Box<tuohy_haptics::touch::RunningTouch>,
         Arc<std::sync::OnceLock<StopReason>>,
     ),
 }
@@ -241,7 +241,11 @@ enum Runner {
 /// A device, opened.
 enum Opened {
     Own(Box<dyn Device>),
-    Touch(tuohy_haptics::touch::TouchDevice),
+    /// A Touch, and the syringe's second Touch if there is one.
+    Touch(
+        Box<tuohy_haptics::touch::TouchDevice>,
+        Option<Box<tuohy_haptics::touch::TouchDevice>>,
+    ),
     Replay(Box<tuohy_haptics::replay::ReplayDevice>),
 }
 
@@ -331,6 +335,18 @@ impl ReplayCheck {
             mismatched_ticks: self.mismatched.load(Ordering::Relaxed),
             first_mismatch: (first != u64::MAX).then_some(first),
         }
+    }
+}
+
+/// A device as the welcome and the recordings describe it.
+fn view_of(f: &DeviceFacts) -> proto::DeviceView {
+    proto::DeviceView {
+        backend: f.backend.to_owned(),
+        model: f.model.clone(),
+        serial: f.serial.clone(),
+        nominal_max_force_n: f.nominal_max_force_n,
+        max_continuous_force_n: f.max_continuous_force_n,
+        max_stiffness_n_per_mm: f.max_stiffness_n_per_mm,
     }
 }
 
@@ -741,7 +757,18 @@ impl Station {
                     .map_err(|e| anyhow_like::msg(format!("{e}; {fix}")))?;
                 let dev = tuohy_haptics::touch::TouchDevice::open(lib, None)
                     .map_err(|e| anyhow_like::msg(format!("{e}; {fix}")))?;
-                Opened::Touch(dev)
+                let syringe = match config
+                    .syringe()
+                    .map_err(|e| anyhow_like::msg(e.to_string()))?
+                {
+                    Some(SyringeChoice::Touch(name)) => {
+                        Some(Box::new(dev.open_another(&name).map_err(|e| {
+                            anyhow_like::msg(format!("the syringe's Touch `{name}`: {e}; {fix}"))
+                        })?))
+                    }
+                    None => None,
+                };
+                Opened::Touch(Box::new(dev), syringe)
             }
             DeviceChoice::Replay(path) => {
                 let mut r = Replaying::load(&path)?;
@@ -753,12 +780,15 @@ impl Station {
             }
         };
         // The second device that holds the syringe's plunger, where there is one.
-        let syringe_view = replaying
-            .as_ref()
-            .and_then(|r| r.setup.syringe_device.clone());
+        let syringe_view = match &device {
+            Opened::Touch(_, Some(syringe)) => Some(view_of(syringe.facts())),
+            _ => replaying
+                .as_ref()
+                .and_then(|r| r.setup.syringe_device.clone()),
+        };
         let facts = match &device {
             Opened::Own(d) => d.facts().clone(),
-            Opened::Touch(d) => d.facts().clone(),
+            Opened::Touch(d, _) => d.facts().clone(),
             Opened::Replay(d) => d.facts().clone(),
         };
         // A replay runs with the recorded parameters and motion scale.
@@ -848,14 +878,21 @@ impl Station {
                 tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
                 (Runner::Thread(thread), channels)
             }
-            Opened::Touch(device) => {
-                let (servo, channels) =
+            Opened::Touch(device, syringe) => {
+                let (mut servo, channels) =
                     Servo::new(MonotonicClock, model, &facts, servo_config).map_err(servo_error)?;
-                let (running, reason) = device
-                    .run_servo(servo)
-                    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+                let (running, reason) = match syringe {
+                    Some(syringe) => {
+                        // Its own limits, from its own facts.
+                        servo.hold_syringe_with(syringe.facts());
+                        tracing::info!(model = %syringe.facts().model, serial = %syringe.facts().serial, "the syringe's Touch opened");
+                        device.run_servo_pair(*syringe, servo)
+                    }
+                    None => device.run_servo(servo),
+                }
+                .map_err(|e| anyhow_like::msg(e.to_string()))?;
                 tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, "device opened, servo loop running in OpenHaptics' scheduler");
-                (Runner::Touch(running, reason), channels)
+                (Runner::Touch(Box::new(running), reason), channels)
             }
         };
         let ServoChannels {
@@ -1012,15 +1049,12 @@ impl Station {
 
     /// The device as the welcome describes it.
     pub fn device_view(&self) -> proto::DeviceView {
-        let f = &self.facts;
-        proto::DeviceView {
-            backend: f.backend.to_owned(),
-            model: f.model.clone(),
-            serial: f.serial.clone(),
-            nominal_max_force_n: f.nominal_max_force_n,
-            max_continuous_force_n: f.max_continuous_force_n,
-            max_stiffness_n_per_mm: f.max_stiffness_n_per_mm,
-        }
+        view_of(&self.facts)
+    }
+
+    /// The second device on the syringe's plunger, as the recordings describe it, if any.
+    pub fn syringe_view(&self) -> Option<&proto::DeviceView> {
+        self.syringe_view.as_ref()
     }
 
     /// The loop's health for a client that has missed `events_lagged` events.

@@ -67,3 +67,50 @@ async fn a_missing_libhd_is_a_clear_refusal() {
         "{text}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_station_runs_the_syringes_touch_beside_the_needles() {
+    let lib = fake_libhd();
+    let server = common::Server::start_with(|c| {
+        c.station.device = "touch".into();
+        c.station.syringe = "touch:Syringe".into();
+        c.station.libhd = lib;
+    })
+    .await;
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let s = server.app.station();
+    let view = s
+        .syringe_view()
+        .expect("the syringe's device, for the recordings");
+    assert_eq!(view.backend, "touch");
+    assert_eq!(view.serial, "FAKE-0002", "the second device's own facts");
+    assert_eq!(s.device_view().serial, "FAKE-0001");
+    let ticks = s.stats().snapshot().ticks;
+    assert!(
+        (200..=400).contains(&ticks),
+        "{ticks} ticks in about 300 ms"
+    );
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_syringe_touch_the_library_does_not_know_is_a_clear_refusal() {
+    let mut config = tuohy_server::Config::defaults();
+    config.station.device = "touch".into();
+    config.station.syringe = "touch:Left Syringe".into();
+    config.station.libhd = fake_libhd();
+    let err = tuohy_server::App::start(
+        config,
+        std::sync::Arc::new(tuohy_model::Params::builtin()),
+        0,
+    )
+    .err()
+    .unwrap();
+    let text = err.to_string();
+    assert!(
+        text.contains("the syringe's Touch `Left Syringe`")
+            && text.contains("HD_COMM_CONFIG_ERROR")
+            && text.contains("tuohy doctor"),
+        "{text}"
+    );
+}

@@ -17,6 +17,10 @@ pub struct ServeArgs {
     /// The device: sim, touch, or replay:FILE.
     #[arg(long, value_name = "DEVICE")]
     device: Option<String>,
+    /// A second device on the syringe's plunger: touch:NAME, a second Touch by its name in Touch
+    /// Setup (with --device touch).
+    #[arg(long, value_name = "DEVICE")]
+    syringe: Option<String>,
     /// Where to listen (loopback unless deliberately otherwise).
     #[arg(long, value_name = "ADDR")]
     listen: Option<SocketAddr>,
@@ -50,6 +54,9 @@ pub fn run(params: Params, args: &ServeArgs) -> anyhow::Result<()> {
     };
     if let Some(d) = &args.device {
         config.station.device = d.clone();
+    }
+    if let Some(d) = &args.syringe {
+        config.station.syringe = d.clone();
     }
     if let Some(l) = args.listen {
         config.server.listen = l;

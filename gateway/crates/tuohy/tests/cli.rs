@@ -467,3 +467,17 @@ fn serve_remote_without_a_certificate_is_refused_with_a_sentence() {
     ]);
     fails(&o, 2, "/nonexistent/cert.pem");
 }
+
+#[test]
+fn serve_with_a_bad_syringe_device_is_refused_with_a_sentence() {
+    let o = tuohy(&["serve", "--syringe", "foo", "--data", "/nonexistent/tuohy"]);
+    fails(&o, 2, "station.syringe: `foo` is not touch:NAME");
+    let o = tuohy(&[
+        "serve",
+        "--syringe",
+        "touch:Syringe",
+        "--data",
+        "/nonexistent/tuohy",
+    ]);
+    fails(&o, 2, "needs the needle's device to be a Touch too");
+}
