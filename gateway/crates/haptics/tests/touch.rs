@@ -976,7 +976,7 @@ fn doctor_passes_the_library_device_and_calibration() {
         [-80.0, -60.0, -35.0, 80.0, 60.0, 35.0],
         (6, 3),
     );
-    let checks = doctor(Some(&f.path));
+    let checks = doctor(Some(&f.path), None);
     let get = |name: &str| {
         checks
             .iter()
@@ -1016,12 +1016,12 @@ fn doctor_passes_the_library_device_and_calibration() {
         HD_CALIBRATION_OK,
         HD_CALIBRATION_INKWELL,
     );
-    let checks = doctor(Some(&f.path));
+    let checks = doctor(Some(&f.path), None);
     let cal = checks.iter().find(|c| c.name == "calibration").unwrap();
     assert_eq!(cal.status, CheckStatus::Fail);
     assert!(cal.message.contains("inkwell"), "{cal}");
 
-    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")));
+    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")), None);
     assert!(
         checks
             .iter()
@@ -1029,6 +1029,78 @@ fn doctor_passes_the_library_device_and_calibration() {
             .all(|c| c.status == CheckStatus::Fail),
         "{checks:?}"
     );
+}
+
+#[test]
+fn doctor_checks_the_syringes_touch_by_its_name() {
+    let f = fake("doctor_pair");
+    f.syringe().set_facts(
+        "Syringe Touch",
+        "S-9",
+        2.5,
+        0.7,
+        0.9,
+        0.002,
+        [-70.0, -50.0, -30.0, 70.0, 50.0, 30.0],
+        (6, 3),
+    );
+    let checks = doctor(Some(&f.path), Some("Syringe"));
+    let get = |checks: &[tuohy_haptics::touch::Check], name: &str| {
+        checks
+            .iter()
+            .find(|c| c.name == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no `{name}` check in {checks:?}"))
+    };
+    assert_eq!(get(&checks, "device initialises").status, CheckStatus::Ok);
+    let init = get(&checks, "syringe device initialises");
+    assert_eq!(init.status, CheckStatus::Ok, "{init}");
+    assert!(
+        init.message
+            .starts_with("`Syringe`: Syringe Touch (serial S-9): 2.5 N peak"),
+        "{init}"
+    );
+    assert_eq!(get(&checks, "syringe calibration").status, CheckStatus::Ok);
+    for d in [&f, &f.syringe()] {
+        assert_eq!(d.int("fake_hd_initialised"), 0, "the doctor disables both");
+    }
+    assert!(!f.call_log().contains("hdEnable(HD_FORCE_OUTPUT)"));
+
+    let f = fake("doctor_pair_inkwell");
+    f.syringe().set_calibration(
+        HD_CALIBRATION_NEEDS_MANUAL_INPUT,
+        HD_CALIBRATION_OK,
+        HD_CALIBRATION_INKWELL,
+    );
+    let checks = doctor(Some(&f.path), Some("Syringe"));
+    assert_eq!(get(&checks, "calibration").status, CheckStatus::Ok);
+    let cal = get(&checks, "syringe calibration");
+    assert_eq!(cal.status, CheckStatus::Fail);
+    assert!(
+        cal.message.starts_with("`Syringe`: ") && cal.message.contains("inkwell"),
+        "{cal}"
+    );
+
+    let f = fake("doctor_pair_unknown");
+    let checks = doctor(Some(&f.path), Some("Left Syringe"));
+    assert_eq!(get(&checks, "device initialises").status, CheckStatus::Ok);
+    let init = get(&checks, "syringe device initialises");
+    assert_eq!(init.status, CheckStatus::Fail);
+    assert!(
+        init.message.starts_with("`Left Syringe`: ")
+            && init.message.contains("HD_COMM_CONFIG_ERROR"),
+        "{init}"
+    );
+    assert_eq!(
+        get(&checks, "syringe calibration").status,
+        CheckStatus::Fail
+    );
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+
+    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")), Some("Syringe"));
+    for name in ["syringe device initialises", "syringe calibration"] {
+        assert_eq!(get(&checks, name).status, CheckStatus::Fail);
+    }
 }
 
 #[test]

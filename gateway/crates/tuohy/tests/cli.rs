@@ -375,6 +375,26 @@ fn doctor_without_openhaptics_says_what_to_install() {
     assert!(err.contains("checks failed"), "{err}");
 }
 
+#[test]
+fn doctor_checks_the_syringes_touch_when_asked() {
+    let o = Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args([
+            "doctor",
+            "--libhd",
+            "/nonexistent/libHD.so",
+            "--syringe",
+            "touch:Syringe",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let out = stdout(&o);
+    assert!(out.contains("[FAIL] syringe device initialises: "), "{out}");
+    assert!(out.contains("[FAIL] syringe calibration: "), "{out}");
+    let o = tuohy(&["doctor", "--syringe", "foo"]);
+    fails(&o, 2, "--syringe: `foo` is not touch:NAME");
+}
+
 fn tuohy_with_stdin(args: &[&str], stdin: &str) -> Output {
     use std::io::Write as _;
     let mut child = Command::new(env!("CARGO_BIN_EXE_tuohy"))

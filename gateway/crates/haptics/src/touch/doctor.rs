@@ -3,7 +3,8 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use super::{HdLibrary, LIBHD_ENV, ensure_calibrated, init_device, read_facts};
+use super::ffi::Hhd;
+use super::{HdFns, HdLibrary, LIBHD_ENV, ensure_calibrated, init_device, read_facts};
 
 /// How a check went.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,9 +65,11 @@ const DRIVER_LIB_DIRS: [&str; 6] = [
 /// Checks, in order: `libHD` (found, and where), `Touch driver library`
 /// (`libPhantomIOLib42.so`), `device configuration` (`$GTDD_HOME/config/*.config`, written by
 /// Touch Setup), `device permissions` (`/dev/ttyACM*` readable and writable), `device
-/// initialises` (`hdInitDevice` and the device's facts) and `calibration`. The device is
-/// initialised and disabled again; force output is never enabled.
-pub fn doctor(path: Option<&Path>) -> Vec<Check> {
+/// initialises` (`hdInitDevice` and the device's facts) and `calibration`; with `syringe` (the
+/// second Touch's name in Touch Setup) also `syringe device initialises` and `syringe
+/// calibration`, with the needle's device still held, as `tuohy serve` holds both. The devices
+/// are initialised and disabled again; force output is never enabled.
+pub fn doctor(path: Option<&Path>, syringe: Option<&str>) -> Vec<Check> {
     let mut checks = Vec::new();
     let lib = match HdLibrary::load(path) {
         Ok(lib) => {
@@ -86,56 +89,97 @@ pub fn doctor(path: Option<&Path>) -> Vec<Check> {
     checks.push(configuration_check());
     checks.push(permissions_check());
 
+    let needle = DeviceChecks {
+        config_name: None,
+        initialises: "device initialises",
+        calibration: "calibration",
+    };
+    let syringe = syringe.map(|name| DeviceChecks {
+        config_name: Some(name),
+        initialises: "syringe device initialises",
+        calibration: "syringe calibration",
+    });
     let Some(lib) = lib else {
         let skipped = format!("not checked: libHD was not loaded (set {LIBHD_ENV} or install it)");
-        checks.push(Check::new(
-            "device initialises",
-            CheckStatus::Fail,
-            skipped.clone(),
-        ));
-        checks.push(Check::new("calibration", CheckStatus::Fail, skipped));
+        for device in std::iter::once(&needle).chain(&syringe) {
+            for name in [device.initialises, device.calibration] {
+                checks.push(Check::new(name, CheckStatus::Fail, skipped.clone()));
+            }
+        }
         return checks;
     };
     let fns = &lib.fns;
-    match init_device(fns, None) {
-        Err(e) => {
-            checks.push(Check::new(
-                "device initialises",
-                CheckStatus::Fail,
-                e.to_string(),
-            ));
-            checks.push(Check::new(
-                "calibration",
-                CheckStatus::Fail,
-                "not checked: the device did not initialise",
-            ));
-        }
-        Ok(hhd) => {
-            checks.push(match read_facts(fns) {
-                Ok(f) => Check::new(
-                    "device initialises",
-                    CheckStatus::Ok,
-                    format!(
-                        "{} (serial {}): {} N peak, {} N continuous, {} in / {} out DOF",
-                        f.model,
-                        f.serial,
-                        f.nominal_max_force_n,
-                        f.max_continuous_force_n,
-                        f.dof_in,
-                        f.dof_out
-                    ),
-                ),
-                Err(e) => Check::new("device initialises", CheckStatus::Fail, e.to_string()),
-            });
-            checks.push(match ensure_calibrated(fns) {
-                Ok(()) => Check::new("calibration", CheckStatus::Ok, "calibrated"),
-                Err(e) => Check::new("calibration", CheckStatus::Fail, e.to_string()),
-            });
-            fns.disable_device(hhd);
-            fns.drain_errors();
-        }
+    let held: Vec<Hhd> = std::iter::once(&needle)
+        .chain(&syringe)
+        .filter_map(|device| device.check(fns, &mut checks))
+        .collect();
+    for &hhd in held.iter().rev() {
+        fns.disable_device(hhd);
+        fns.drain_errors();
     }
     checks
+}
+
+/// One device's checks: which configuration, and the checks' names.
+struct DeviceChecks<'a> {
+    /// Its name in Touch Setup; `None` for the default device.
+    config_name: Option<&'a str>,
+    initialises: &'static str,
+    calibration: &'static str,
+}
+
+impl DeviceChecks<'_> {
+    /// Initialises the device and checks its facts and calibration; returns its handle, still
+    /// initialised, if it initialised.
+    fn check(&self, fns: &HdFns, checks: &mut Vec<Check>) -> Option<Hhd> {
+        // A named device's messages start with its name.
+        let named = |m: String| match self.config_name {
+            Some(name) => format!("`{name}`: {m}"),
+            None => m,
+        };
+        let hhd = match init_device(fns, self.config_name) {
+            Err(e) => {
+                checks.push(Check::new(
+                    self.initialises,
+                    CheckStatus::Fail,
+                    named(e.to_string()),
+                ));
+                checks.push(Check::new(
+                    self.calibration,
+                    CheckStatus::Fail,
+                    named("not checked: the device did not initialise".into()),
+                ));
+                return None;
+            }
+            Ok(hhd) => hhd,
+        };
+        fns.make_current(hhd);
+        checks.push(match read_facts(fns) {
+            Ok(f) => Check::new(
+                self.initialises,
+                CheckStatus::Ok,
+                named(format!(
+                    "{} (serial {}): {} N peak, {} N continuous, {} in / {} out DOF",
+                    f.model,
+                    f.serial,
+                    f.nominal_max_force_n,
+                    f.max_continuous_force_n,
+                    f.dof_in,
+                    f.dof_out
+                )),
+            ),
+            Err(e) => Check::new(self.initialises, CheckStatus::Fail, named(e.to_string())),
+        });
+        checks.push(match ensure_calibrated(fns) {
+            Ok(()) => Check::new(
+                self.calibration,
+                CheckStatus::Ok,
+                named("calibrated".into()),
+            ),
+            Err(e) => Check::new(self.calibration, CheckStatus::Fail, named(e.to_string())),
+        });
+        Some(hhd)
+    }
 }
 
 /// The `*.config` files in `home/config`.
