@@ -1,6 +1,7 @@
 //! The OpenHaptics backend against a fake libHD (`tests/fake_hd/fake_hd.c`, compiled here with
 //! the system C compiler): call order, facts, the 1 kHz servo callback, forces, error classes,
-//! panics, retries, calibration, missing libraries and the doctor.
+//! panics, retries, calibration, missing libraries, the doctor, and two devices (the needle's
+//! and the syringe's) in one callback.
 //!
 //! Each test loads its own copy of the fake (a separate file, so a separate instance with its
 //! own state) and so the tests run in parallel.
