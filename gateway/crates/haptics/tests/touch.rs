@@ -1,6 +1,7 @@
 //! The OpenHaptics backend against a fake libHD (`tests/fake_hd/fake_hd.c`, compiled here with
 //! the system C compiler): call order, facts, the 1 kHz servo callback, forces, error classes,
-//! panics, retries, calibration, missing libraries and the doctor.
+//! panics, retries, calibration, missing libraries, the doctor, and two devices (the needle's
+//! and the syringe's) in one callback.
 //!
 //! Each test loads its own copy of the fake (a separate file, so a separate instance with its
 //! own state) and so the tests run in parallel.
@@ -96,10 +97,13 @@ fn build(defines: &[&str]) -> PathBuf {
     out
 }
 
-/// One test's private copy of the fake libHD, with its control functions.
+/// One test's private copy of the fake libHD, with its control functions for one of its devices
+/// (the default device, or the second one: [`Fake::syringe`]).
 struct Fake {
     path: PathBuf,
-    lib: Library,
+    lib: Arc<Library>,
+    /// The device the per-device control functions act on: 0 (the default), 1 ("Syringe").
+    dev: c_int,
 }
 
 fn fake(test: &str) -> Fake {
@@ -116,8 +120,8 @@ fn fake_variant(test: &str, defines: &[&str]) -> Fake {
     let _ = std::fs::remove_file(&path);
     std::fs::copy(built, &path).unwrap();
     // SAFETY: the fake is our own C library with no initialisers.
-    let lib = unsafe { Library::new(&path) }.unwrap();
-    Fake { path, lib }
+    let lib = Arc::new(unsafe { Library::new(&path) }.unwrap());
+    Fake { path, lib, dev: 0 }
 }
 
 macro_rules! control {
@@ -132,6 +136,15 @@ macro_rules! control {
 // SAFETY (for every `unsafe` call below): the control functions take plain values or pointers
 // to buffers of the documented size, which the callers provide.
 impl Fake {
+    /// The same fake's second device, configured as "Syringe".
+    fn syringe(&self) -> Fake {
+        Fake {
+            path: self.path.clone(),
+            lib: Arc::clone(&self.lib),
+            dev: 1,
+        }
+    }
+
     fn hd(&self) -> HdLibrary {
         HdLibrary::load(Some(&self.path)).unwrap()
     }
@@ -163,6 +176,7 @@ impl Fake {
             self,
             "fake_hd_set_facts",
             fn(
+                c_int,
                 *const c_char,
                 *const c_char,
                 c_double,
@@ -177,6 +191,7 @@ impl Fake {
         let (m, s) = (CString::new(model).unwrap(), CString::new(serial).unwrap());
         unsafe {
             f(
+                self.dev,
                 m.as_ptr(),
                 s.as_ptr(),
                 max_force,
@@ -191,20 +206,32 @@ impl Fake {
     }
 
     fn set_temperature(&self, t: [f64; 6], supported: bool) {
-        let f = control!(self, "fake_hd_set_temperature", fn(*const c_double, c_int));
-        unsafe { f(t.as_ptr(), c_int::from(supported)) }
+        let f = control!(
+            self,
+            "fake_hd_set_temperature",
+            fn(c_int, *const c_double, c_int)
+        );
+        unsafe { f(self.dev, t.as_ptr(), c_int::from(supported)) }
     }
 
     fn set_poses(&self, poses: &[([f64; 16], [f64; 3], c_int)]) {
         let f = control!(
             self,
             "fake_hd_set_poses",
-            fn(*const c_double, *const c_double, *const c_int, c_int)
+            fn(c_int, *const c_double, *const c_double, *const c_int, c_int)
         );
         let m: Vec<f64> = poses.iter().flat_map(|p| p.0).collect();
         let v: Vec<f64> = poses.iter().flat_map(|p| p.1).collect();
         let b: Vec<c_int> = poses.iter().map(|p| p.2).collect();
-        unsafe { f(m.as_ptr(), v.as_ptr(), b.as_ptr(), poses.len() as c_int) }
+        unsafe {
+            f(
+                self.dev,
+                m.as_ptr(),
+                v.as_ptr(),
+                b.as_ptr(),
+                poses.len() as c_int,
+            )
+        }
     }
 
     fn fail_init(&self, code: u32, times: c_int) {
@@ -213,13 +240,17 @@ impl Fake {
     }
 
     fn set_calibration(&self, status: u32, after_update: u32, styles: c_int) {
-        let f = control!(self, "fake_hd_set_calibration", fn(c_uint, c_uint, c_int));
-        unsafe { f(status, after_update, styles) }
+        let f = control!(
+            self,
+            "fake_hd_set_calibration",
+            fn(c_int, c_uint, c_uint, c_int)
+        );
+        unsafe { f(self.dev, status, after_update, styles) }
     }
 
     fn error_at_frame(&self, code: u32, frame: c_long) {
-        let f = control!(self, "fake_hd_error_at_frame", fn(c_uint, c_long));
-        unsafe { f(code, frame) }
+        let f = control!(self, "fake_hd_error_at_frame", fn(c_int, c_uint, c_long));
+        unsafe { f(self.dev, code, frame) }
     }
 
     fn fail_schedule(&self, code: u32) {
@@ -232,27 +263,39 @@ impl Fake {
         unsafe { f(code) }
     }
 
-    fn int(&self, name: &str) -> c_int {
+    /// A value of the whole library (its scheduler, error stack, init calls).
+    fn global(&self, name: &str) -> c_int {
         // SAFETY: every `fake_hd_*` queried through here is `int fake_hd_x(void)` (fake_hd.c).
         let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_int>(name) }.unwrap();
         unsafe { f() }
     }
 
+    /// A value of this device.
+    fn int(&self, name: &str) -> c_int {
+        // SAFETY: every `fake_hd_*` queried through here is `int fake_hd_x(int dev)`.
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn(c_int) -> c_int>(name) }.unwrap();
+        unsafe { f(self.dev) }
+    }
+
     fn long(&self, name: &str) -> c_long {
-        // SAFETY: every `fake_hd_*` queried through here is `long fake_hd_x(void)` (fake_hd.c).
-        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_long>(name) }.unwrap();
-        unsafe { f() }
+        // SAFETY: every `fake_hd_*` queried through here is `long fake_hd_x(int dev)`.
+        let f = unsafe { self.lib.get::<unsafe extern "C" fn(c_int) -> c_long>(name) }.unwrap();
+        unsafe { f(self.dev) }
     }
 
     fn double(&self, name: &str) -> f64 {
-        // SAFETY: every `fake_hd_*` queried through here is `double fake_hd_x(void)`.
-        let f = unsafe { self.lib.get::<unsafe extern "C" fn() -> c_double>(name) }.unwrap();
-        unsafe { f() }
+        // SAFETY: every `fake_hd_*` queried through here is `double fake_hd_x(int dev)`.
+        let f = unsafe {
+            self.lib
+                .get::<unsafe extern "C" fn(c_int) -> c_double>(name)
+        }
+        .unwrap();
+        unsafe { f(self.dev) }
     }
 
     fn is_enabled(&self, cap: u32) -> bool {
-        let f = control!(self, "fake_hd_is_enabled", fn(c_uint) -> c_int);
-        unsafe { f(cap) != 0 }
+        let f = control!(self, "fake_hd_is_enabled", fn(c_int, c_uint) -> c_int);
+        unsafe { f(self.dev, cap) != 0 }
     }
 
     fn last_priority(&self) -> u32 {
@@ -273,10 +316,10 @@ impl Fake {
         let f = control!(
             self,
             "fake_hd_forces",
-            fn(c_long, c_long, *mut c_double) -> c_long
+            fn(c_int, c_long, c_long, *mut c_double) -> c_long
         );
         let mut buf = vec![0.0; 3 * n as usize];
-        let got = unsafe { f(first, n, buf.as_mut_ptr()) };
+        let got = unsafe { f(self.dev, first, n, buf.as_mut_ptr()) };
         buf.chunks(3)
             .take(got as usize)
             .map(|c| Vector3::new(c[0], c[1], c[2]))
@@ -341,27 +384,27 @@ fn open_start_stop_call_the_hd_api_in_order() {
     assert_in_order(
         &f.call_log(),
         &[
-            "hdInitDevice(HD_DEFAULT_DEVICE)",
-            "hdEnable(HD_MAX_FORCE_CLAMPING)",
-            "hdEnable(HD_SOFTWARE_FORCE_LIMIT)",
-            "hdEnable(HD_FORCE_RAMPING)",
-            "hdEnable(HD_FORCE_OUTPUT)",
-            "hdCheckCalibration",
+            "hdInitDevice(HD_DEFAULT_DEVICE) @0",
+            "hdEnable(HD_MAX_FORCE_CLAMPING) @0",
+            "hdEnable(HD_SOFTWARE_FORCE_LIMIT) @0",
+            "hdEnable(HD_FORCE_RAMPING) @0",
+            "hdEnable(HD_FORCE_OUTPUT) @0",
+            "hdCheckCalibration @0",
             "hdScheduleAsynchronous(priority=65535)",
             "hdStartScheduler",
             "hdStopScheduler",
             "hdUnschedule",
-            "hdDisable(HD_FORCE_OUTPUT)",
-            "hdDisableDevice",
+            "hdDisable(HD_FORCE_OUTPUT) @0",
+            "hdDisableDevice @0",
         ],
     );
     assert_eq!(f.last_priority(), u32::from(HD_MAX_SCHEDULER_PRIORITY));
-    assert_eq!(f.int("fake_hd_scheduler_running"), 0);
-    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
     assert_eq!(f.int("fake_hd_initialised"), 0);
     assert_eq!(f.int("fake_hd_in_frame"), 0);
     assert!(!f.is_enabled(HD_FORCE_OUTPUT));
-    assert_eq!(f.int("fake_hd_pending_errors"), 0, "{}", f.call_log());
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
 }
 
 #[test]
@@ -453,7 +496,7 @@ fn forces_written_in_the_tick_are_rendered() {
     assert_eq!(rendered, expected);
     assert!((f.double("fake_hd_max_force_norm") - force(99).norm()).abs() < 1e-12);
     assert_eq!(
-        f.int("fake_hd_scheduled"),
+        f.global("fake_hd_scheduled"),
         0,
         "DONE unschedules the callback"
     );
@@ -675,7 +718,7 @@ fn a_panic_in_the_tick_is_caught_and_renders_zero_force() {
     let forces = f.forces(9, 2);
     assert_eq!(forces, vec![Vector3::new(0.3, 0.0, 0.0), Vector3::zeros()]);
     assert_eq!(f.int("fake_hd_in_frame"), 0, "the frame was ended");
-    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
     running.stop().unwrap();
     assert_eq!(f.int("fake_hd_initialised"), 0);
 }
@@ -706,7 +749,7 @@ fn already_initiated_is_retried() {
     let f = fake("retry");
     f.fail_init(HD_DEVICE_ALREADY_INITIATED, 2);
     let device = f.open();
-    assert_eq!(f.int("fake_hd_init_calls"), 3);
+    assert_eq!(f.global("fake_hd_init_calls"), 3);
     drop(device);
     assert_eq!(
         f.int("fake_hd_initialised"),
@@ -722,7 +765,7 @@ fn already_initiated_is_retried() {
     };
     assert_eq!(*code, HD_DEVICE_ALREADY_INITIATED);
     assert!(message.contains("5 attempts"), "{message}");
-    assert_eq!(f.int("fake_hd_init_calls"), 5);
+    assert_eq!(f.global("fake_hd_init_calls"), 5);
 }
 
 #[test]
@@ -782,9 +825,9 @@ fn calibration_needing_an_update_is_updated_with_the_supported_style() {
     assert_in_order(
         &f.call_log(),
         &[
-            "hdCheckCalibration",
-            "hdUpdateCalibration(4)",
-            "hdCheckCalibration",
+            "hdCheckCalibration @0",
+            "hdUpdateCalibration(4) @0",
+            "hdCheckCalibration @0",
         ],
     );
 
@@ -878,7 +921,7 @@ fn scheduler_errors_fail_start_and_shut_the_device_down() {
         "{e}"
     );
     assert_eq!(f.int("fake_hd_initialised"), 0);
-    assert_eq!(f.int("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
 
     let f = fake("start_fails");
     f.fail_start(HD_TIMER_ERROR);
@@ -894,7 +937,7 @@ fn scheduler_errors_fail_start_and_shut_the_device_down() {
         "{e}"
     );
     assert_eq!(
-        f.int("fake_hd_scheduled"),
+        f.global("fake_hd_scheduled"),
         0,
         "unscheduled after the failed start"
     );
@@ -908,15 +951,15 @@ fn dropping_the_running_loop_stops_it() {
     let running = f.open().start(idle).unwrap();
     assert!(wait_until(Duration::from_secs(2), || running.frames() >= 5));
     drop(running);
-    assert_eq!(f.int("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.global("fake_hd_scheduler_running"), 0);
     assert_eq!(f.int("fake_hd_initialised"), 0);
     assert_in_order(
         &f.call_log(),
         &[
             "hdStopScheduler",
             "hdUnschedule",
-            "hdDisable(HD_FORCE_OUTPUT)",
-            "hdDisableDevice",
+            "hdDisable(HD_FORCE_OUTPUT) @0",
+            "hdDisableDevice @0",
         ],
     );
 }
@@ -934,7 +977,7 @@ fn doctor_passes_the_library_device_and_calibration() {
         [-80.0, -60.0, -35.0, 80.0, 60.0, 35.0],
         (6, 3),
     );
-    let checks = doctor(Some(&f.path));
+    let checks = doctor(Some(&f.path), None);
     let get = |name: &str| {
         checks
             .iter()
@@ -974,12 +1017,12 @@ fn doctor_passes_the_library_device_and_calibration() {
         HD_CALIBRATION_OK,
         HD_CALIBRATION_INKWELL,
     );
-    let checks = doctor(Some(&f.path));
+    let checks = doctor(Some(&f.path), None);
     let cal = checks.iter().find(|c| c.name == "calibration").unwrap();
     assert_eq!(cal.status, CheckStatus::Fail);
     assert!(cal.message.contains("inkwell"), "{cal}");
 
-    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")));
+    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")), None);
     assert!(
         checks
             .iter()
@@ -987,6 +1030,78 @@ fn doctor_passes_the_library_device_and_calibration() {
             .all(|c| c.status == CheckStatus::Fail),
         "{checks:?}"
     );
+}
+
+#[test]
+fn doctor_checks_the_syringes_touch_by_its_name() {
+    let f = fake("doctor_pair");
+    f.syringe().set_facts(
+        "Syringe Touch",
+        "S-9",
+        2.5,
+        0.7,
+        0.9,
+        0.002,
+        [-70.0, -50.0, -30.0, 70.0, 50.0, 30.0],
+        (6, 3),
+    );
+    let checks = doctor(Some(&f.path), Some("Syringe"));
+    let get = |checks: &[tuohy_haptics::touch::Check], name: &str| {
+        checks
+            .iter()
+            .find(|c| c.name == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no `{name}` check in {checks:?}"))
+    };
+    assert_eq!(get(&checks, "device initialises").status, CheckStatus::Ok);
+    let init = get(&checks, "syringe device initialises");
+    assert_eq!(init.status, CheckStatus::Ok, "{init}");
+    assert!(
+        init.message
+            .starts_with("`Syringe`: Syringe Touch (serial S-9): 2.5 N peak"),
+        "{init}"
+    );
+    assert_eq!(get(&checks, "syringe calibration").status, CheckStatus::Ok);
+    for d in [&f, &f.syringe()] {
+        assert_eq!(d.int("fake_hd_initialised"), 0, "the doctor disables both");
+    }
+    assert!(!f.call_log().contains("hdEnable(HD_FORCE_OUTPUT)"));
+
+    let f = fake("doctor_pair_inkwell");
+    f.syringe().set_calibration(
+        HD_CALIBRATION_NEEDS_MANUAL_INPUT,
+        HD_CALIBRATION_OK,
+        HD_CALIBRATION_INKWELL,
+    );
+    let checks = doctor(Some(&f.path), Some("Syringe"));
+    assert_eq!(get(&checks, "calibration").status, CheckStatus::Ok);
+    let cal = get(&checks, "syringe calibration");
+    assert_eq!(cal.status, CheckStatus::Fail);
+    assert!(
+        cal.message.starts_with("`Syringe`: ") && cal.message.contains("inkwell"),
+        "{cal}"
+    );
+
+    let f = fake("doctor_pair_unknown");
+    let checks = doctor(Some(&f.path), Some("Left Syringe"));
+    assert_eq!(get(&checks, "device initialises").status, CheckStatus::Ok);
+    let init = get(&checks, "syringe device initialises");
+    assert_eq!(init.status, CheckStatus::Fail);
+    assert!(
+        init.message.starts_with("`Left Syringe`: ")
+            && init.message.contains("HD_COMM_CONFIG_ERROR"),
+        "{init}"
+    );
+    assert_eq!(
+        get(&checks, "syringe calibration").status,
+        CheckStatus::Fail
+    );
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+
+    let checks = doctor(Some(Path::new("/nonexistent/libHD.so")), Some("Syringe"));
+    for name in ["syringe device initialises", "syringe calibration"] {
+        assert_eq!(get(&checks, name).status, CheckStatus::Fail);
+    }
 }
 
 #[test]
@@ -1089,4 +1204,372 @@ fn a_fatal_error_in_the_servo_loop_is_reported_and_ends_on_zero_force() {
         "the last frame renders zero"
     );
     running.stop().unwrap();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Two devices: the needle's Touch and the syringe's, in one scheduler callback
+
+impl Fake {
+    fn log_servo_ticks(&self, ticks: c_long) {
+        let f = control!(self, "fake_hd_log_servo_ticks", fn(c_long));
+        unsafe { f(ticks) }
+    }
+
+    /// The needle's device (the default one) and the syringe's ("Syringe"), both open.
+    fn open_pair(&self) -> (TouchDevice, TouchDevice) {
+        let needle = self.open();
+        let syringe = needle.open_another("Syringe").unwrap();
+        (needle, syringe)
+    }
+}
+
+/// The calls logged after the line `from` up to (not including) the line `to`.
+fn log_between(log: &str, from: &str, to: &str) -> Vec<String> {
+    log.lines()
+        .skip_while(|l| *l != from)
+        .skip(1)
+        .take_while(|l| *l != to)
+        .map(str::to_owned)
+        .collect()
+}
+
+/// A pair tick that reads both and renders `needle` and `syringe` newtons along x, forever.
+fn idle_pair(needle: &mut TouchFrame<'_>, syringe: &mut TouchFrame<'_>) -> bool {
+    if needle.read(0).is_ok() && syringe.read(0).is_ok() {
+        let _ = needle.write(Vector3::zeros());
+        let _ = syringe.write(Vector3::zeros());
+    }
+    true
+}
+
+#[test]
+fn a_second_device_opens_by_its_name_with_its_own_handle_and_facts() {
+    let f = fake("pair_open");
+    f.syringe().set_facts(
+        "Fake Touch (syringe)",
+        "SYR-2",
+        2.5,
+        0.7,
+        0.9,
+        0.002,
+        [-70.0, -50.0, -30.0, 70.0, 50.0, 30.0],
+        (6, 3),
+    );
+    let (needle, syringe) = f.open_pair();
+    assert_ne!(needle.handle(), syringe.handle());
+    assert_eq!(syringe.facts().model, "Fake Touch (syringe)");
+    assert_eq!(syringe.facts().nominal_max_force_n, 2.5);
+    assert_eq!(
+        needle.facts().nominal_max_force_n,
+        3.3,
+        "the needle keeps its own"
+    );
+    for d in [&f, &f.syringe()] {
+        assert_eq!(d.int("fake_hd_initialised"), 1);
+        assert!(d.is_enabled(HD_FORCE_OUTPUT) && d.is_enabled(HD_MAX_FORCE_CLAMPING));
+    }
+    let log = f.call_log();
+    assert_in_order(
+        &log,
+        &[
+            "hdInitDevice(HD_DEFAULT_DEVICE) @0",
+            "hdEnable(HD_FORCE_OUTPUT) @0",
+            "hdInitDevice(Syringe) @1",
+            "hdMakeCurrentDevice @1",
+            "hdGetDoublev(0x2603) @1",
+            "hdEnable(HD_FORCE_OUTPUT) @1",
+            "hdCheckCalibration @1",
+        ],
+    );
+    drop(syringe);
+    assert_eq!(f.syringe().int("fake_hd_initialised"), 0);
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        1,
+        "closing the syringe's device leaves the needle's"
+    );
+    drop(needle);
+    assert_eq!(f.int("fake_hd_initialised"), 0);
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+#[test]
+fn a_name_the_library_does_not_know_is_a_clear_refusal() {
+    let f = fake("pair_unknown_name");
+    let needle = f.open();
+    let e = needle.open_another("Left Syringe").unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            TouchError::Init {
+                code: HD_COMM_CONFIG_ERROR,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let text = e.to_string();
+    for want in [
+        "Left Syringe",
+        "HD_COMM_CONFIG_ERROR",
+        "Touch_Setup",
+        "tuohy doctor",
+    ] {
+        assert!(text.contains(want), "`{want}` missing from: {text}");
+    }
+    assert_eq!(f.syringe().int("fake_hd_initialised"), 0);
+    assert_eq!(
+        f.int("fake_hd_initialised"),
+        1,
+        "the needle's device is untouched"
+    );
+    assert!(f.is_enabled(HD_FORCE_OUTPUT));
+}
+
+#[test]
+fn a_two_device_tick_makes_each_device_current_in_turn() {
+    let f = fake("pair_order");
+    f.log_servo_ticks(3);
+    let (needle, syringe) = f.open_pair();
+    let running = needle
+        .start_pair(syringe, |n, s| {
+            let i = n.tick_index();
+            assert_eq!(s.tick_index(), i);
+            n.read(0).unwrap();
+            s.read(0).unwrap();
+            n.write(Vector3::new(0.1 * (i + 1) as f64, 0.0, 0.0))
+                .unwrap();
+            s.write(Vector3::new(0.0, 0.0, -0.05 * (i + 1) as f64))
+                .unwrap();
+            i < 9
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+
+    let log = f.call_log();
+    let want: Vec<String> = [
+        "hdMakeCurrentDevice @0",
+        "hdBeginFrame @0",
+        "hdGetDoublev(0x2052) @0",
+        "hdGetDoublev(0x2051) @0",
+        "hdGetIntegerv(0x2000) @0",
+        "hdGetDoublev(0x2605) @0",
+        "hdMakeCurrentDevice @1",
+        "hdBeginFrame @1",
+        "hdGetDoublev(0x2052) @1",
+        "hdGetDoublev(0x2051) @1",
+        "hdGetIntegerv(0x2000) @1",
+        "hdGetDoublev(0x2605) @1",
+        "hdMakeCurrentDevice @0",
+        "hdSetDoublev(0x2700) @0",
+        "hdEndFrame @0",
+        "hdMakeCurrentDevice @1",
+        "hdSetDoublev(0x2700) @1",
+        "hdEndFrame @1",
+    ]
+    .map(String::from)
+    .to_vec();
+    assert_eq!(log_between(&log, "tick 1", "tick 2"), want, "{log}");
+    assert_eq!(
+        log.matches("hdScheduleAsynchronous").count(),
+        1,
+        "one callback for both"
+    );
+    // Each device rendered its own forces: 10 ticks, then the zero frame of the stop.
+    let rendered = |force: fn(f64) -> Vector3<f64>| {
+        let mut v: Vec<_> = (1..=10).map(|i| force(f64::from(i))).collect();
+        v.push(Vector3::zeros());
+        v
+    };
+    assert_eq!(
+        f.forces(0, 11),
+        rendered(|i| Vector3::new(0.1 * i, 0.0, 0.0))
+    );
+    assert_eq!(
+        f.syringe().forces(0, 11),
+        rendered(|i| Vector3::new(0.0, 0.0, -0.05 * i))
+    );
+    assert_eq!(f.frames(), 11);
+    assert_eq!(f.syringe().frames(), 11);
+}
+
+#[test]
+fn a_device_the_tick_leaves_alone_still_gets_a_zero_frame() {
+    let f = fake("pair_unframed");
+    let (needle, syringe) = f.open_pair();
+    let running = needle
+        .start_pair(syringe, |n, s| {
+            let i = n.tick_index();
+            n.read(0).unwrap();
+            n.write(Vector3::new(0.2, 0.0, 0.0)).unwrap();
+            // As the servo does when the needle's read fails: the syringe is not touched.
+            if i != 5 {
+                s.read(0).unwrap();
+                s.write(Vector3::new(0.0, 0.3, 0.0)).unwrap();
+            }
+            i < 9
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    let s = f.syringe();
+    assert_eq!(
+        s.frames(),
+        11,
+        "a frame every tick, and the closing zero frame"
+    );
+    let forces = s.forces(4, 3);
+    assert_eq!(
+        forces,
+        vec![
+            Vector3::new(0.0, 0.3, 0.0),
+            Vector3::zeros(),
+            Vector3::new(0.0, 0.3, 0.0)
+        ]
+    );
+    assert_eq!(s.int("fake_hd_in_frame"), 0);
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+#[test]
+fn stopping_two_devices_stops_the_scheduler_once_and_disables_both() {
+    let f = fake("pair_shutdown");
+    let (needle, syringe) = f.open_pair();
+    let running = needle.start_pair(syringe, idle_pair).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || running.frames() >= 20));
+    assert_eq!(running.syringe_facts().unwrap().serial, "FAKE-0002");
+    let before = f.call_log().len();
+    running.stop().unwrap();
+    let log = f.call_log()[before..].to_owned();
+    let lines: Vec<&str> = log.lines().collect();
+    assert_eq!(
+        lines,
+        [
+            "hdStopScheduler",
+            "hdUnschedule",
+            "hdMakeCurrentDevice @0",
+            "hdDisable(HD_FORCE_OUTPUT) @0",
+            "hdMakeCurrentDevice @1",
+            "hdDisable(HD_FORCE_OUTPUT) @1",
+            "hdDisableDevice @1",
+            "hdDisableDevice @0",
+        ],
+        "{log}"
+    );
+    for d in [&f, &f.syringe()] {
+        assert_eq!(d.int("fake_hd_initialised"), 0);
+        assert_eq!(d.int("fake_hd_in_frame"), 0);
+        assert!(!d.is_enabled(HD_FORCE_OUTPUT));
+    }
+    assert_eq!(f.global("fake_hd_scheduler_running"), 0);
+    assert_eq!(f.global("fake_hd_scheduled"), 0);
+    assert_eq!(f.global("fake_hd_pending_errors"), 0, "{}", f.call_log());
+}
+
+/// The training model for a device's facts.
+fn training_model(facts: &DeviceFacts) -> tuohy_model::Model {
+    use tuohy_model::{
+        Influences, Model, ModelConfig, Needle, Params, Patient, ScaledStack, Terms, TipType,
+    };
+    let p = Params::builtin();
+    let stack = ScaledStack::for_patient(&p.stack, &Patient::new(70.0, 1.7, 30.0).unwrap());
+    let config = ModelConfig {
+        needle: Needle::from_gauge(&p.needles, TipType::Beveled, "18G").unwrap(),
+        influences: Influences::default(),
+        terms: Terms::ALL,
+        seed: 1,
+        false_lor: false,
+        max_stable_stiffness_n_per_mm: facts.max_stiffness_n_per_mm,
+    };
+    Model::training(&p, stack, config).unwrap()
+}
+
+/// The needle's stylus entering the skin along -z at 20 mm/s from 1 mm above it.
+fn inserting() -> Vec<([f64; 16], [f64; 3], c_int)> {
+    (0..1500)
+        .map(|i| {
+            let mut m = IDENTITY;
+            m[14] = 1.0 - 0.02 * i as f64;
+            (m, [0.0, 0.0, -20.0], 0)
+        })
+        .collect()
+}
+
+#[test]
+fn a_fault_on_the_syringes_device_zeroes_both_and_a_fatal_one_stops_both() {
+    use tuohy_haptics::clock::MonotonicClock;
+    use tuohy_haptics::servo::{Servo, ServoConfig, StopReason};
+
+    let f = fake("pair_fault");
+    f.set_poses(&inserting());
+    let s = f.syringe();
+    s.error_at_frame(HD_EXCEEDED_MAX_FORCE, 400);
+    s.error_at_frame(HD_COMM_ERROR, 700);
+    let (needle, syringe) = f.open_pair();
+    let facts = needle.facts().clone();
+    let (mut servo, _ch) = Servo::new(
+        MonotonicClock,
+        training_model(&facts),
+        &facts,
+        ServoConfig::default(),
+    )
+    .unwrap();
+    servo.hold_syringe_with(syringe.facts());
+    let (running, reason) = needle.run_servo_pair(syringe, servo).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || !running.is_running()));
+    assert!(
+        matches!(reason.get(), Some(StopReason::DeviceFailed(m))
+            if m.contains("HD_COMM_ERROR") && m.contains("syringe")),
+        "{:?}",
+        reason.get()
+    );
+    running.stop().unwrap();
+
+    let needle_forces = f.forces(0, f.force_count());
+    assert!(
+        needle_forces[300..400].iter().any(|v| v.norm() > 0.05),
+        "the needle pushed back before the fault"
+    );
+    // The syringe's force error cuts the needle's force from the next tick.
+    assert!(
+        needle_forces[401..451]
+            .iter()
+            .all(|v| *v == Vector3::zeros()),
+        "{:?}",
+        &needle_forces[401..451]
+    );
+    // The fatal error ends both on zero force, each frame closed.
+    assert_eq!(f.frames(), s.frames(), "one frame each, every tick");
+    assert_eq!(f.frames(), 702, "701 ticks and the closing zero frame");
+    for d in [&f, &s] {
+        let n = d.force_count();
+        assert_eq!(d.forces(n - 1, 1)[0], Vector3::zeros());
+        assert_eq!(d.int("fake_hd_in_frame"), 0);
+        assert_eq!(d.int("fake_hd_initialised"), 0);
+    }
+}
+
+#[test]
+fn the_pair_path_allocates_nothing() {
+    let f = fake("pair_no_allocation");
+    f.syringe().error_at_frame(HD_WARM_MOTORS, 100);
+    let (needle, syringe) = f.open_pair();
+    let running = needle
+        .start_pair(syringe, |n, s| {
+            WATCH.with(|w| w.set(true));
+            let a = n.read(0).unwrap();
+            let b = s.read(0).unwrap();
+            let _ = n.write(a.velocity_mm_s * -0.001);
+            let written = s.write(b.velocity_mm_s * -0.001);
+            assert!(
+                written.is_ok() || matches!(written, Err(DeviceError::Force("HD_WARM_MOTORS")))
+            );
+            n.tick_index() < 199
+        })
+        .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || !running.is_running()));
+    running.stop().unwrap();
+    assert_eq!(f.syringe().force_count(), 201);
+    assert_eq!(WATCHED_ALLOCATIONS.load(Ordering::SeqCst), 0);
 }
