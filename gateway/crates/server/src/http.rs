@@ -1,22 +1,22 @@
 //! The HTTP side: the router, its handlers, one error type that renders as a status with a
 //! message, and the checks every request passes (a Host that names this station).
 
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::net::SocketAddr;
 
 use axum::Json;
 use axum::Router;
 use axum::extract::ws::WebSocketUpgrade;
-use axum::extract::{ConnectInfo, Query, Request, State};
+use axum::extract::{ConnectInfo, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tower_http::services::{ServeDir, ServeFile};
 
 use crate::App;
+use crate::params::Params;
 use crate::station::patient_view;
 
 /// An API error: a status, a sentence and a word, as JSON `{"error": "...", "code": "..."}`
@@ -374,30 +374,23 @@ async fn device(State(app): State<App>) -> Json<DeviceBody> {
     })
 }
 
-fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
-    let raw = q.get(key).ok_or_else(|| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            format!("{key} is required"),
-        )
-    })?;
-    raw.parse::<f64>().map_err(|_| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            format!("{key} `{raw}` is not a number"),
-        )
-    })
+/// `/api/patient`'s parameters: the body's measures.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct PatientParams {
+    /// Weight, kg (30-250)
+    weight_kg: f64,
+    /// Height, m (1.2-2.2)
+    height_m: f64,
+    /// Age, years (14-100)
+    age_years: f64,
 }
 
 /// The model's view of a patient: scale factor, BMI, layers, skin-to-epidural distance.
 #[utoipa::path(
     get,
     path = "/api/patient",
-    params(
-        ("weight_kg" = f64, Query, description = "Weight, kg (30-250)"),
-        ("height_m" = f64, Query, description = "Height, m (1.2-2.2)"),
-        ("age_years" = f64, Query, description = "Age, years (14-100)"),
-    ),
+    params(PatientParams),
     responses(
         (status = 200, description = "The patient as the model sees it", body = tuohy_protocol::PatientView),
         (status = 422, description = "A measure is missing, not a number, or out of range, or the BMI is outside 15-60", body = ErrorBody),
@@ -405,14 +398,10 @@ fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
 )]
 async fn patient(
     State(app): State<App>,
-    Query(q): Query<HashMap<String, String>>,
+    Params(q): Params<PatientParams>,
 ) -> Result<Json<tuohy_protocol::PatientView>, ApiError> {
-    let p = crate::station::plausible_patient(
-        number(&q, "weight_kg")?,
-        number(&q, "height_m")?,
-        number(&q, "age_years")?,
-    )
-    .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+    let p = crate::station::plausible_patient(q.weight_kg, q.height_m, q.age_years)
+        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     Ok(Json(patient_view(app.station().params(), &p)))
 }
 

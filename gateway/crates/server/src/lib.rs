@@ -10,6 +10,7 @@ pub mod config;
 mod http;
 pub mod listener;
 pub mod live;
+mod params;
 pub mod recording;
 mod review;
 pub mod station;

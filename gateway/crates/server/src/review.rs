@@ -3,17 +3,15 @@
 //! takes the [`Auth`] principal and asks the store within its [`crate::store::Scope`]; what is
 //! out of reach is 404, as if it did not exist. No SQL here, and no decision about passwords or tokens.
 
-use std::collections::HashMap;
-use std::str::FromStr;
-
 use axum::Json;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
 
 use crate::App;
 use crate::auth::Auth;
 use crate::http::{ApiError, Body};
+use crate::params::Params;
 use crate::store::{
     Attempt, Board, BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter,
     SessionListed, Trainee, TraineeListed, now_s, week_start_s,
@@ -38,8 +36,6 @@ pub const OUTCOMES: [&str; 6] = [
     "ended",
 ];
 
-type Q = Query<HashMap<String, String>>;
-
 fn invalid(message: impl Into<String>) -> ApiError {
     ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, message)
 }
@@ -48,37 +44,21 @@ fn not_found(message: impl Into<String>) -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, message)
 }
 
-/// A query parameter parsed, if given; 422 with its name when it does not parse.
-fn param<T: FromStr>(
-    q: &HashMap<String, String>,
-    key: &str,
-    what: &str,
-) -> Result<Option<T>, ApiError> {
-    q.get(key)
-        .map(|raw| {
-            raw.parse::<T>()
-                .map_err(|_| invalid(format!("{key} `{raw}` is not {what}")))
-        })
-        .transpose()
-}
-
-fn one_of(
-    q: &HashMap<String, String>,
-    key: &str,
-    allowed: &[&str],
-) -> Result<Option<String>, ApiError> {
-    match q.get(key) {
-        None => Ok(None),
-        Some(v) if allowed.contains(&v.as_str()) => Ok(Some(v.clone())),
-        Some(v) => Err(invalid(format!(
-            "{key} `{v}` is not one of {}",
+/// A word parameter that must be one of `allowed`: 422 with its name otherwise.
+fn one_of(key: &str, value: String, allowed: &[&str]) -> Result<String, ApiError> {
+    if allowed.contains(&value.as_str()) {
+        Ok(value)
+    } else {
+        Err(invalid(format!(
+            "{key} `{value}` is not one of {}",
             allowed.join(", ")
-        ))),
+        )))
     }
 }
 
-fn limit(q: &HashMap<String, String>, max: u32, default: u32) -> Result<u32, ApiError> {
-    match param::<u32>(q, "limit", "a whole number")? {
+/// `limit`, 1 to `max`, `default` when absent.
+fn limit(asked: Option<u32>, max: u32, default: u32) -> Result<u32, ApiError> {
+    match asked {
         None => Ok(default),
         Some(l) if (1..=max).contains(&l) => Ok(l),
         Some(l) => Err(invalid(format!("limit `{l}` must be 1 to {max}"))),
@@ -177,18 +157,29 @@ pub struct BoardBody {
     board: Board,
 }
 
+/// `/api/board`'s parameters.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct BoardParams {
+    /// tutorial, local_anaesthesia, needle_insertion or full_procedure
+    mode: String,
+    /// guided (default), reduced or unaided
+    difficulty: Option<String>,
+    /// all (default) or week
+    period: Option<String>,
+    /// A time in the week, Unix seconds (default now)
+    week: Option<i64>,
+    /// Default the trainee's, or the instructor's first
+    cohort: Option<String>,
+    /// Top rows, 1-50 (default 10)
+    limit: Option<u32>,
+}
+
 /// A board: each trainee's best for a mode, difficulty and cohort, all time or one week.
 #[utoipa::path(
     get,
     path = "/api/board",
-    params(
-        ("mode" = String, Query, description = "tutorial, local_anaesthesia, needle_insertion or full_procedure"),
-        ("difficulty" = Option<String>, Query, description = "guided (default), reduced or unaided"),
-        ("period" = Option<String>, Query, description = "all (default) or week"),
-        ("week" = Option<i64>, Query, description = "A time in the week, Unix seconds (default now)"),
-        ("cohort" = Option<String>, Query, description = "Default the trainee's, or the instructor's first"),
-        ("limit" = Option<u32>, Query, description = "Top rows, 1-50 (default 10)"),
-    ),
+    params(BoardParams),
     responses(
         (status = 200, description = "The board", body = BoardBody),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
@@ -199,15 +190,19 @@ pub struct BoardBody {
 pub async fn board(
     State(app): State<App>,
     Auth(p): Auth,
-    Query(q): Q,
+    Params(q): Params<BoardParams>,
 ) -> Result<Json<BoardBody>, ApiError> {
-    let mode = one_of(&q, "mode", &MODES)?.ok_or_else(|| invalid("mode is required"))?;
-    let difficulty = one_of(&q, "difficulty", &DIFFICULTIES)?.unwrap_or_else(|| "guided".into());
-    let week = one_of(&q, "period", &["all", "week"])?.is_some_and(|p| p == "week");
-    let limit = limit(&q, 50, 10)?;
-    let cohort = cohort_of(&p, q.get("cohort"))?;
+    let mode = one_of("mode", q.mode, &MODES)?;
+    let difficulty = (q.difficulty.map(|d| one_of("difficulty", d, &DIFFICULTIES)))
+        .transpose()?
+        .unwrap_or_else(|| "guided".into());
+    let week = (q.period.map(|p| one_of("period", p, &["all", "week"])))
+        .transpose()?
+        .is_some_and(|p| p == "week");
+    let limit = limit(q.limit, 50, 10)?;
+    let cohort = cohort_of(&p, q.cohort.as_ref())?;
     let period = if week {
-        let t = param::<i64>(&q, "week", "a whole number of seconds")?.unwrap_or(now_s() as i64);
+        let t = q.week.unwrap_or(now_s() as i64);
         Period::Week {
             start_s: week_start_s(t),
         }
@@ -243,11 +238,19 @@ pub async fn board(
     }))
 }
 
+/// `/api/trainees`' parameters.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct TraineesParams {
+    /// One of the instructor's cohorts
+    cohort: Option<String>,
+}
+
 /// The trainees within reach: an instructor's cohorts (or one of them), or the trainee themself.
 #[utoipa::path(
     get,
     path = "/api/trainees",
-    params(("cohort" = Option<String>, Query, description = "One of the instructor's cohorts")),
+    params(TraineesParams),
     responses(
         (status = 200, description = "The trainees, by name", body = Vec<TraineeListed>),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
@@ -257,9 +260,9 @@ pub async fn board(
 pub async fn trainees(
     State(app): State<App>,
     Auth(p): Auth,
-    Query(q): Q,
+    Params(q): Params<TraineesParams>,
 ) -> Result<Json<Vec<TraineeListed>>, ApiError> {
-    let cohort = match q.get("cohort") {
+    let cohort = match &q.cohort {
         Some(c) => Some(cohort_of(&p, Some(c))?),
         None => None,
     };
@@ -285,17 +288,25 @@ pub struct TraineePage {
     cusum: tuohy_trainer::Cusum,
 }
 
+/// `/api/trainees/{id}`'s parameters: the CUSUM's.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct CusumParams {
+    /// Acceptable failure rate (0.2)
+    p0: Option<f64>,
+    /// Unacceptable failure rate (0.35)
+    p1: Option<f64>,
+    /// Type I error (0.05)
+    alpha: Option<f64>,
+    /// Type II error (0.2)
+    beta: Option<f64>,
+}
+
 /// A trainee's page: standing, attempts with metrics, and the learning curve's CUSUM.
 #[utoipa::path(
     get,
     path = "/api/trainees/{id}",
-    params(
-        ("id" = i64, Path, description = "The trainee's id"),
-        ("p0" = Option<f64>, Query, description = "Acceptable failure rate (0.2)"),
-        ("p1" = Option<f64>, Query, description = "Unacceptable failure rate (0.35)"),
-        ("alpha" = Option<f64>, Query, description = "Type I error (0.05)"),
-        ("beta" = Option<f64>, Query, description = "Type II error (0.2)"),
-    ),
+    params(("id" = i64, Path, description = "The trainee's id"), CusumParams),
     responses(
         (status = 200, description = "The page", body = TraineePage),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
@@ -307,15 +318,15 @@ pub async fn trainee(
     State(app): State<App>,
     Auth(p): Auth,
     Path(raw): Path<String>,
-    Query(q): Q,
+    Params(q): Params<CusumParams>,
 ) -> Result<Json<TraineePage>, ApiError> {
     let id = path_id(&raw, "trainee")?;
     let d = tuohy_trainer::CusumParams::default();
     let params = tuohy_trainer::CusumParams {
-        p0: param(&q, "p0", "a number")?.unwrap_or(d.p0),
-        p1: param(&q, "p1", "a number")?.unwrap_or(d.p1),
-        alpha: param(&q, "alpha", "a number")?.unwrap_or(d.alpha),
-        beta: param(&q, "beta", "a number")?.unwrap_or(d.beta),
+        p0: q.p0.unwrap_or(d.p0),
+        p1: q.p1.unwrap_or(d.p1),
+        alpha: q.alpha.unwrap_or(d.alpha),
+        beta: q.beta.unwrap_or(d.beta),
     };
     params.check().map_err(|e| invalid(e.to_string()))?;
     let store = app.station().store();
@@ -342,19 +353,31 @@ pub async fn trainee(
     }))
 }
 
+/// `/api/sessions`' parameters: its filters.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct SessionsParams {
+    /// One trainee's
+    trainee: Option<i64>,
+    /// One mode's
+    mode: Option<String>,
+    /// success, failed, dural_puncture, running, interrupted or ended
+    outcome: Option<String>,
+    /// Started at or after, Unix seconds
+    from: Option<f64>,
+    /// Started before, Unix seconds
+    to: Option<f64>,
+    /// Older than this session (paging)
+    before: Option<i64>,
+    /// At most this many (1-1000, default 100)
+    limit: Option<u32>,
+}
+
 /// Sessions within reach, newest first, filtered.
 #[utoipa::path(
     get,
     path = "/api/sessions",
-    params(
-        ("trainee" = Option<i64>, Query, description = "One trainee's"),
-        ("mode" = Option<String>, Query, description = "One mode's"),
-        ("outcome" = Option<String>, Query, description = "success, failed, dural_puncture, running, interrupted or ended"),
-        ("from" = Option<f64>, Query, description = "Started at or after, Unix seconds"),
-        ("to" = Option<f64>, Query, description = "Started before, Unix seconds"),
-        ("before" = Option<i64>, Query, description = "Older than this session (paging)"),
-        ("limit" = Option<u32>, Query, description = "At most this many (1-1000, default 100)"),
-    ),
+    params(SessionsParams),
     responses(
         (status = 200, description = "The sessions", body = Vec<SessionListed>),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
@@ -364,17 +387,17 @@ pub async fn trainee(
 pub async fn sessions(
     State(app): State<App>,
     Auth(p): Auth,
-    Query(q): Q,
+    Params(q): Params<SessionsParams>,
 ) -> Result<Json<Vec<SessionListed>>, ApiError> {
     let filter = SessionFilter {
-        trainee: param(&q, "trainee", "a trainee's id")?,
-        mode: one_of(&q, "mode", &MODES)?,
-        outcome: one_of(&q, "outcome", &OUTCOMES)?,
-        from_s: param(&q, "from", "a number of seconds")?,
-        to_s: param(&q, "to", "a number of seconds")?,
+        trainee: q.trainee,
+        mode: q.mode.map(|m| one_of("mode", m, &MODES)).transpose()?,
+        outcome: (q.outcome.map(|o| one_of("outcome", o, &OUTCOMES))).transpose()?,
+        from_s: q.from,
+        to_s: q.to,
         reference_only: false,
-        before: param(&q, "before", "a session's id")?,
-        limit: limit(&q, 1000, 100)?,
+        before: q.before,
+        limit: limit(q.limit, 1000, 100)?,
     };
     app.station()
         .store()
@@ -383,11 +406,19 @@ pub async fn sessions(
         .map_err(ApiError::internal)
 }
 
+/// `/api/references`' parameters.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ReferencesParams {
+    /// One mode's
+    mode: Option<String>,
+}
+
 /// The reference attempts within reach (an instructor's cohorts; a trainee's cohort).
 #[utoipa::path(
     get,
     path = "/api/references",
-    params(("mode" = Option<String>, Query, description = "One mode's")),
+    params(ReferencesParams),
     responses(
         (status = 200, description = "Reference attempts, newest first", body = Vec<SessionListed>),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
@@ -396,10 +427,10 @@ pub async fn sessions(
 pub async fn references(
     State(app): State<App>,
     Auth(p): Auth,
-    Query(q): Q,
+    Params(q): Params<ReferencesParams>,
 ) -> Result<Json<Vec<SessionListed>>, ApiError> {
     let filter = SessionFilter {
-        mode: one_of(&q, "mode", &MODES)?,
+        mode: q.mode.map(|m| one_of("mode", m, &MODES)).transpose()?,
         reference_only: true,
         limit: 1000,
         ..SessionFilter::default()

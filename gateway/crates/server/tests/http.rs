@@ -140,6 +140,20 @@ async fn the_openapi_document_describes_every_route() {
         .map(|p| p["name"].as_str().unwrap())
         .collect();
     assert_eq!(params, ["weight_kg", "height_m", "age_years"]);
+    let board = &v["paths"]["/api/board"]["get"]["parameters"];
+    let named = |name: &str| {
+        board
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("/api/board has no parameter {name}"))
+    };
+    assert_eq!(named("mode")["required"], true);
+    assert_eq!(named("mode")["in"], "query");
+    assert_eq!(named("limit")["required"], false);
+    assert_eq!(named("limit")["schema"]["type"], "integer");
     assert!(v["paths"]["/api/patient"]["get"]["responses"]["422"].is_object());
     assert!(v["components"]["schemas"]["PatientView"]["properties"]["dse_mm"].is_object());
 }

@@ -372,6 +372,14 @@ async fn cohorts_are_isolated_and_nobody_gets_401() {
     assert_eq!(board["top"][0]["is_me"], true);
     assert_eq!(board["me"]["rank"], 1);
     assert_eq!(as_amy("/api/board?mode=epidural".into()).await.status, 422);
+    let ten = as_amy("/api/board?mode=needle_insertion&limit=ten".into()).await;
+    assert_eq!(ten.status, 422);
+    assert_eq!(ten.json()["error"], "limit `ten` is not a whole number");
+    let before = as_amy("/api/sessions?before=yesterday".into()).await;
+    assert_eq!(
+        before.json()["error"],
+        "before `yesterday` is not a whole number"
+    );
     let r = common::http(
         addr,
         "POST",
