@@ -10,6 +10,8 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use ts_rs::TS;
 
+pub mod api;
+
 /// The protocol's version. A client that speaks another is refused with a reason.
 pub const VERSION: u32 = 1;
 

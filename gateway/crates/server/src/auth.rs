@@ -18,12 +18,13 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use base64::Engine as _;
 use rand::TryRngCore as _;
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use sha2::Digest as _;
 
 use crate::App;
 use crate::http::{ApiError, Body};
-use crate::store::{Instructor, Principal, PrincipalId, Trainee, now_s};
+use crate::store::{Principal, PrincipalId, Trainee, now_s};
+pub use tuohy_protocol::api::{Me, SignIn, SignedIn, StationTrainee};
 
 /// The instructor's cookie.
 pub const SESSION_COOKIE: &str = "tuohy_session";
@@ -465,26 +466,6 @@ fn json_body<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, ApiError> {
     })
 }
 
-/// `POST /api/auth/sign-in`'s body.
-#[derive(Deserialize, utoipa::ToSchema)]
-pub struct SignIn {
-    /// The instructor's name.
-    name: String,
-    /// Their password.
-    password: String,
-}
-
-/// A successful sign-in.
-#[derive(Serialize, utoipa::ToSchema)]
-pub struct SignedIn {
-    /// The token: as `Authorization: Bearer TOKEN`, or the cookie set with it.
-    token: String,
-    /// Who signed in.
-    instructor: Instructor,
-    /// When the token expires, Unix seconds.
-    expires_at_s: f64,
-}
-
 /// An instructor signs in.
 #[utoipa::path(
     post,
@@ -589,22 +570,6 @@ pub async fn sign_out(
         .into_response())
 }
 
-/// Who is signed in.
-#[derive(Serialize, utoipa::ToSchema)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Me {
-    /// An instructor.
-    Instructor {
-        /// Who.
-        instructor: Instructor,
-    },
-    /// The station trainee.
-    Trainee {
-        /// Who.
-        trainee: Trainee,
-    },
-}
-
 /// The principal of this request.
 #[utoipa::path(
     get,
@@ -619,17 +584,6 @@ pub async fn me(Auth(p): Auth) -> Json<Me> {
         Principal::Instructor(instructor) => Me::Instructor { instructor },
         Principal::Trainee(trainee) => Me::Trainee { trainee },
     })
-}
-
-/// `PUT /api/station/trainee`'s body.
-#[derive(Deserialize, utoipa::ToSchema)]
-pub struct StationTrainee {
-    /// The trainee's name (1 to 64 printable characters).
-    name: String,
-    /// Their cohort (kept as it is when absent; `unassigned` for a new trainee).
-    cohort: Option<String>,
-    /// What boards show instead of the name (empty: none).
-    alias: Option<String>,
 }
 
 fn printable(what: &str, s: &str, min: usize) -> Result<(), ApiError> {

@@ -18,6 +18,7 @@ use tower_http::services::{ServeDir, ServeFile};
 use crate::App;
 use crate::params::Params;
 use crate::station::patient_view;
+pub use tuohy_protocol::api::ErrorBody;
 
 /// An API error: a status, a sentence and a word, as JSON `{"error": "...", "code": "..."}`
 /// (and `Retry-After` when rate-limited).
@@ -284,15 +285,6 @@ async fn check_remote_host(State(app): State<App>, request: Request, next: Next)
         )
         .into_response()
     }
-}
-
-/// The error body of every failed request.
-#[derive(Serialize, utoipa::ToSchema)]
-pub struct ErrorBody {
-    /// What went wrong, in a sentence.
-    error: String,
-    /// What went wrong, in a word (`unauthenticated`, `not_found`, `invalid`...).
-    code: String,
 }
 
 /// `/api/health`'s answer.

@@ -6,16 +6,17 @@
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::App;
 use crate::auth::Auth;
 use crate::http::{ApiError, Body};
 use crate::params::Params;
 use crate::store::{
-    Attempt, Board, BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter,
-    SessionListed, Trainee, TraineeListed, now_s, week_start_s,
+    BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter, SessionListed,
+    TraineeListed, now_s, week_start_s,
 };
+pub use tuohy_protocol::api::{BoardBody, NewComment, ReferenceMark, TraineePage};
 
 /// The trainer's modes, as boards name them.
 pub const MODES: [&str; 4] = [
@@ -139,24 +140,6 @@ pub async fn cohorts(Auth(p): Auth) -> Json<Vec<String>> {
     })
 }
 
-/// `/api/board`'s answer.
-#[derive(Serialize, utoipa::ToSchema)]
-pub struct BoardBody {
-    /// The mode.
-    mode: String,
-    /// The difficulty level.
-    difficulty: String,
-    /// `all` or `week`.
-    period: &'static str,
-    /// The cohort.
-    cohort: String,
-    /// The week's Monday 00:00 UTC, Unix seconds (null for `all`).
-    week_start_s: Option<i64>,
-    /// The ranked board.
-    #[serde(flatten)]
-    board: Board,
-}
-
 /// `/api/board`'s parameters.
 #[derive(Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -271,21 +254,6 @@ pub async fn trainees(
         .trainees(&p.scope(), cohort.as_deref())
         .map(Json)
         .map_err(ApiError::internal)
-}
-
-/// A trainee's page.
-#[derive(Serialize, utoipa::ToSchema)]
-pub struct TraineePage {
-    /// The trainee.
-    trainee: Trainee,
-    /// Title, badges, total.
-    #[schema(value_type = Object)]
-    status: tuohy_trainer::Status,
-    /// Their ended sessions, oldest first.
-    attempts: Vec<Attempt>,
-    /// The CUSUM of their successes and failures.
-    #[schema(value_type = Object)]
-    cusum: tuohy_trainer::Cusum,
 }
 
 /// `/api/trainees/{id}`'s parameters: the CUSUM's.
@@ -462,13 +430,6 @@ pub async fn session(
     visible_session(&app, &p, &raw).map(Json)
 }
 
-/// `POST /api/sessions/{id}/comments`'s body.
-#[derive(Deserialize, utoipa::ToSchema)]
-pub struct NewComment {
-    /// 1 to 2,000 characters.
-    text: String,
-}
-
 /// The most characters a comment may have.
 pub const MAX_COMMENT_CHARS: usize = 2000;
 /// The largest comment body, bytes: 2,000 characters, each escaped in JSON, fit.
@@ -533,13 +494,6 @@ pub async fn comment(
 /// text read in another order than it is stored.
 fn is_bidi_control(c: char) -> bool {
     matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}')
-}
-
-/// `PUT /api/sessions/{id}/reference`'s body and answer.
-#[derive(Serialize, Deserialize, utoipa::ToSchema)]
-pub struct ReferenceMark {
-    /// Whether the attempt is a reference (a ghost to compare with).
-    reference: bool,
 }
 
 /// An instructor marks an attempt as a reference, or unmarks it.

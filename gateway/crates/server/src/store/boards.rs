@@ -2,6 +2,7 @@
 //! ranked from it and cached until a write changes one. Reads only; the writes are the sessions'.
 
 use super::*;
+pub use tuohy_protocol::api::{Board, BoardEntry, BoardMe};
 
 /// Keeps `board_bests` (each trainee's best per mode and difficulty, with when it was set and
 /// the best before it) up to date with one more scored session. SQLite evaluates every `SET`
@@ -65,59 +66,6 @@ pub struct BoardQuery {
     pub limit: usize,
     /// The station trainee, for `is_me`, the window and `me`.
     pub me: Option<i64>,
-}
-
-/// A row of a board.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct BoardEntry {
-    /// Competition rank: equal best scores share it, the next skips (1, 2, 2, 4).
-    pub rank: usize,
-    /// The trainee.
-    pub trainee_id: i64,
-    /// Their alias or name.
-    pub display: String,
-    /// Their best score on the board.
-    pub best_score: i64,
-    /// Their scored attempts on the board.
-    pub attempts: i64,
-    /// Their title (from every attempt).
-    pub title: String,
-    /// Their badges, in the order earned.
-    pub badges: Vec<String>,
-    /// Whether this is the station trainee.
-    pub is_me: bool,
-    /// The session of the best score.
-    pub best_session_id: i64,
-}
-
-/// The station trainee's own standing on a board.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct BoardMe {
-    /// Their rank.
-    pub rank: usize,
-    /// Their best.
-    pub best_score: i64,
-    /// Their scored attempts.
-    pub attempts: i64,
-    /// Their best before the current one, if they had one.
-    pub previous_best: Option<i64>,
-    /// The best less the previous best.
-    pub improvement: Option<i64>,
-    /// When the current best was set (the session's start), Unix seconds.
-    pub personal_best_at_s: f64,
-}
-
-/// A board: its size, top rows, the station trainee's window and standing.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Board {
-    /// Trainees on the board.
-    pub entries: usize,
-    /// The top rows.
-    pub top: Vec<BoardEntry>,
-    /// The station trainee's row and up to three above and three below.
-    pub window: Vec<BoardEntry>,
-    /// The station trainee's standing.
-    pub me: Option<BoardMe>,
 }
 
 /// The most boards kept ranked at once.

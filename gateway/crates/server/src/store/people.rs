@@ -2,21 +2,7 @@
 //! password hashes); who may see what ([`Scope`]). Never a password, only its PHC hash.
 
 use super::*;
-
-/// A trainee as the review routes show them.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Trainee {
-    /// The trainee's id.
-    pub id: i64,
-    /// Their name (boards show `display`; only they and instructors see this).
-    pub name: String,
-    /// What boards show instead of the name, if they chose one.
-    pub alias: Option<String>,
-    /// The alias, or else the name.
-    pub display: String,
-    /// Their cohort (`unassigned` unless placed).
-    pub cohort: String,
-}
+pub use tuohy_protocol::api::{Attempt, AttemptMetrics, Instructor, Trainee, TraineeListed};
 
 /// A trainee's row as [`SqliteStore::TRAINEE`] reads it, by column name; the API's [`Trainee`]
 /// is made from it.
@@ -48,17 +34,6 @@ impl From<TraineeRecord> for Trainee {
             cohort: t.cohort,
         }
     }
-}
-
-/// An instructor: who signs in remotely and sees the trainees of their cohorts.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Instructor {
-    /// The instructor's id.
-    pub id: i64,
-    /// Their sign-in name.
-    pub name: String,
-    /// The cohorts they see, by name.
-    pub cohorts: Vec<String>,
 }
 
 /// Who is asking: an instructor, or the trainee signed in at the station.
@@ -167,63 +142,6 @@ impl Conditions {
             self.sql.join(" AND ")
         }
     }
-}
-
-/// A trainee with their standing, as `/api/trainees` lists them.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct TraineeListed {
-    /// The trainee.
-    #[serde(flatten)]
-    pub trainee: Trainee,
-    /// Their title, badges and total.
-    #[schema(value_type = Object)]
-    pub status: tuohy_trainer::Status,
-    /// Their ended sessions.
-    pub attempts: i64,
-    /// Their last session's start, if any.
-    pub last_at_s: Option<f64>,
-}
-
-/// One ended attempt on a trainee's page.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Attempt {
-    /// The session.
-    pub session_id: i64,
-    /// Its start, Unix seconds.
-    pub started_at_s: f64,
-    /// Its mode.
-    pub mode: String,
-    /// Its difficulty level.
-    pub difficulty: String,
-    /// Its score, if the trainer summed it up.
-    pub score: Option<i64>,
-    /// `success`, `failed` or `dural_puncture`, if summed up.
-    pub attempt_outcome: Option<String>,
-    /// Whether the outcome is `success` (CUSUM counts every other attempt as a failure).
-    pub success: bool,
-    /// The debriefing's metrics (nulls when the attempt has no summary).
-    pub metrics: AttemptMetrics,
-}
-
-/// The metrics a trainee's page shows for each attempt.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct AttemptMetrics {
-    /// From the first skin entry to the epidural space, s.
-    pub time_to_epidural_s: Option<f64>,
-    /// Past the epidural space's top, mm.
-    pub overshoot_mm: Option<f64>,
-    /// Withdraw-and-re-advance on one track.
-    pub redirections: Option<u32>,
-    /// How far the vertical angle was outside 10-15 degrees.
-    pub vertical_deviation_deg: Option<f64>,
-    /// The horizontal angle's distance from 0, degrees.
-    pub horizontal_deviation_deg: Option<f64>,
-    /// Plunger presses with the syringe fitted, in the tissue.
-    pub pressure_checks: Option<u32>,
-    /// Entries into bone.
-    pub bone_contacts: Option<u32>,
-    /// Whether the dura was punctured.
-    pub dural_puncture: Option<bool>,
 }
 
 impl SqliteStore {

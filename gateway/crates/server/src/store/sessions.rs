@@ -2,75 +2,7 @@
 //! their events, challenges, comments and reference marks; listed and read within a scope.
 
 use super::*;
-
-/// A session as listed.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct SessionRow {
-    /// The session's id.
-    pub id: i64,
-    /// Trainee.
-    pub trainee: String,
-    /// Mode.
-    pub mode: String,
-    /// `running`, `ended` or `interrupted`.
-    pub outcome: String,
-    /// Start, seconds of wall-clock time since 1970.
-    pub started_at_s: f64,
-    /// End, if it ended.
-    pub ended_at_s: Option<f64>,
-    /// The patient, as the session had it.
-    #[schema(value_type = Object)]
-    pub patient: serde_json::Value,
-    /// The session's options.
-    #[schema(value_type = Object)]
-    pub options: serde_json::Value,
-    /// The recording's file name.
-    pub recording: String,
-    /// The attempt's score (0 after a dural puncture), once summed up by the trainer.
-    pub score: Option<i64>,
-    /// The attempt's outcome: `success`, `failed` or `dural_puncture`.
-    pub attempt_outcome: Option<String>,
-    /// Samples the recorder had no room for (0 under normal load), once the session ended.
-    pub dropped_samples: Option<i64>,
-}
-
-/// A challenge's result in a session.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct ChallengeRow {
-    /// The challenge's id (assets/trainer/challenges.toml).
-    pub challenge: String,
-    /// Its name.
-    pub name: String,
-    /// Its step.
-    pub step: String,
-    /// Its points (table 15).
-    pub points: i64,
-    /// `completed`, `failed` or `missed`.
-    pub status: String,
-    /// Why it failed.
-    pub detail: Option<String>,
-}
-
-/// A session with its events.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct SessionDetail {
-    /// The session.
-    pub session: SessionRow,
-    /// Its events in order.
-    #[schema(value_type = Vec<Object>)]
-    pub events: Vec<proto::Event>,
-    /// Its challenges: completed, failed and missed.
-    pub challenges: Vec<ChallengeRow>,
-    /// The trainer's summary of the attempt (score, challenges, metrics, aids), if it has one.
-    #[schema(value_type = Object)]
-    pub summary: Option<serde_json::Value>,
-    /// Instructors' comments, oldest first.
-    pub comments: Vec<Comment>,
-    /// Whether an instructor marked it as a reference attempt.
-    pub reference: bool,
-    /// Its difficulty level (`guided`, `reduced`, `unaided`), fixed when it started.
-    pub difficulty: String,
-}
+pub use tuohy_protocol::api::{ChallengeRow, Comment, SessionDetail, SessionListed, SessionRow};
 
 /// Which sessions a list wants (every field optional).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -92,37 +24,6 @@ pub struct SessionFilter {
     pub before: Option<i64>,
     /// At most this many.
     pub limit: u32,
-}
-
-/// A session as the review routes list it.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct SessionListed {
-    /// The session.
-    #[serde(flatten)]
-    pub session: SessionRow,
-    /// Its trainee's id.
-    pub trainee_id: i64,
-    /// Its trainee's alias or name.
-    pub display: String,
-    /// Its difficulty level.
-    pub difficulty: String,
-    /// Whether an instructor marked it as a reference.
-    pub reference: bool,
-    /// Its instructors' comments.
-    pub comments: i64,
-}
-
-/// An instructor's comment on an attempt.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Comment {
-    /// The comment's id.
-    pub id: i64,
-    /// The instructor's name.
-    pub instructor: String,
-    /// What they wrote.
-    pub text: String,
-    /// When, Unix seconds.
-    pub at_s: f64,
 }
 
 /// A finished session written in one go (imports, and the benchmark's generated store).

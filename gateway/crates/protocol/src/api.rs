@@ -1,0 +1,356 @@
+//! The HTTP API's bodies (`docs/review.md`): what the review, sign-in and station routes answer
+//! and take. The server's handlers and its store build these; the web app reads them through the
+//! TypeScript generated from them. No handler, no SQL.
+
+use serde::{Deserialize, Serialize};
+
+// ---- People: trainees and instructors. ------------------------------------------------------
+
+/// A trainee as the review routes show them.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Trainee {
+    /// The trainee's id.
+    pub id: i64,
+    /// Their name (boards show `display`; only they and instructors see this).
+    pub name: String,
+    /// What boards show instead of the name, if they chose one.
+    pub alias: Option<String>,
+    /// The alias, or else the name.
+    pub display: String,
+    /// Their cohort (`unassigned` unless placed).
+    pub cohort: String,
+}
+
+/// An instructor: who signs in remotely and sees the trainees of their cohorts.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Instructor {
+    /// The instructor's id.
+    pub id: i64,
+    /// Their sign-in name.
+    pub name: String,
+    /// The cohorts they see, by name.
+    pub cohorts: Vec<String>,
+}
+
+/// A trainee with their standing, as `/api/trainees` lists them.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct TraineeListed {
+    /// The trainee.
+    #[serde(flatten)]
+    pub trainee: Trainee,
+    /// Their title, badges and total.
+    #[schema(value_type = Object)]
+    pub status: tuohy_trainer::Status,
+    /// Their ended sessions.
+    pub attempts: i64,
+    /// Their last session's start, if any.
+    pub last_at_s: Option<f64>,
+}
+
+/// One ended attempt on a trainee's page.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Attempt {
+    /// The session.
+    pub session_id: i64,
+    /// Its start, Unix seconds.
+    pub started_at_s: f64,
+    /// Its mode.
+    pub mode: String,
+    /// Its difficulty level.
+    pub difficulty: String,
+    /// Its score, if the trainer summed it up.
+    pub score: Option<i64>,
+    /// `success`, `failed` or `dural_puncture`, if summed up.
+    pub attempt_outcome: Option<String>,
+    /// Whether the outcome is `success` (CUSUM counts every other attempt as a failure).
+    pub success: bool,
+    /// The debriefing's metrics (nulls when the attempt has no summary).
+    pub metrics: AttemptMetrics,
+}
+
+/// The metrics a trainee's page shows for each attempt.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct AttemptMetrics {
+    /// From the first skin entry to the epidural space, s.
+    pub time_to_epidural_s: Option<f64>,
+    /// Past the epidural space's top, mm.
+    pub overshoot_mm: Option<f64>,
+    /// Withdraw-and-re-advance on one track.
+    pub redirections: Option<u32>,
+    /// How far the vertical angle was outside 10-15 degrees.
+    pub vertical_deviation_deg: Option<f64>,
+    /// The horizontal angle's distance from 0, degrees.
+    pub horizontal_deviation_deg: Option<f64>,
+    /// Plunger presses with the syringe fitted, in the tissue.
+    pub pressure_checks: Option<u32>,
+    /// Entries into bone.
+    pub bone_contacts: Option<u32>,
+    /// Whether the dura was punctured.
+    pub dural_puncture: Option<bool>,
+}
+
+// ---- Sessions, as listed and as read one at a time. -----------------------------------------
+
+/// A session as listed.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SessionRow {
+    /// The session's id.
+    pub id: i64,
+    /// Trainee.
+    pub trainee: String,
+    /// Mode.
+    pub mode: String,
+    /// `running`, `ended` or `interrupted`.
+    pub outcome: String,
+    /// Start, seconds of wall-clock time since 1970.
+    pub started_at_s: f64,
+    /// End, if it ended.
+    pub ended_at_s: Option<f64>,
+    /// The patient, as the session had it.
+    #[schema(value_type = Object)]
+    pub patient: serde_json::Value,
+    /// The session's options.
+    #[schema(value_type = Object)]
+    pub options: serde_json::Value,
+    /// The recording's file name.
+    pub recording: String,
+    /// The attempt's score (0 after a dural puncture), once summed up by the trainer.
+    pub score: Option<i64>,
+    /// The attempt's outcome: `success`, `failed` or `dural_puncture`.
+    pub attempt_outcome: Option<String>,
+    /// Samples the recorder had no room for (0 under normal load), once the session ended.
+    pub dropped_samples: Option<i64>,
+}
+
+/// A challenge's result in a session.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct ChallengeRow {
+    /// The challenge's id (assets/trainer/challenges.toml).
+    pub challenge: String,
+    /// Its name.
+    pub name: String,
+    /// Its step.
+    pub step: String,
+    /// Its points (table 15).
+    pub points: i64,
+    /// `completed`, `failed` or `missed`.
+    pub status: String,
+    /// Why it failed.
+    pub detail: Option<String>,
+}
+
+/// A session with its events.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SessionDetail {
+    /// The session.
+    pub session: SessionRow,
+    /// Its events in order.
+    #[schema(value_type = Vec<Object>)]
+    pub events: Vec<crate::Event>,
+    /// Its challenges: completed, failed and missed.
+    pub challenges: Vec<ChallengeRow>,
+    /// The trainer's summary of the attempt (score, challenges, metrics, aids), if it has one.
+    #[schema(value_type = Object)]
+    pub summary: Option<serde_json::Value>,
+    /// Instructors' comments, oldest first.
+    pub comments: Vec<Comment>,
+    /// Whether an instructor marked it as a reference attempt.
+    pub reference: bool,
+    /// Its difficulty level (`guided`, `reduced`, `unaided`), fixed when it started.
+    pub difficulty: String,
+}
+
+/// A session as the review routes list it.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SessionListed {
+    /// The session.
+    #[serde(flatten)]
+    pub session: SessionRow,
+    /// Its trainee's id.
+    pub trainee_id: i64,
+    /// Its trainee's alias or name.
+    pub display: String,
+    /// Its difficulty level.
+    pub difficulty: String,
+    /// Whether an instructor marked it as a reference.
+    pub reference: bool,
+    /// Its instructors' comments.
+    pub comments: i64,
+}
+
+/// An instructor's comment on an attempt.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Comment {
+    /// The comment's id.
+    pub id: i64,
+    /// The instructor's name.
+    pub instructor: String,
+    /// What they wrote.
+    pub text: String,
+    /// When, Unix seconds.
+    pub at_s: f64,
+}
+
+// ---- Boards. --------------------------------------------------------------------------------
+
+/// A row of a board.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BoardEntry {
+    /// Competition rank: equal best scores share it, the next skips (1, 2, 2, 4).
+    pub rank: usize,
+    /// The trainee.
+    pub trainee_id: i64,
+    /// Their alias or name.
+    pub display: String,
+    /// Their best score on the board.
+    pub best_score: i64,
+    /// Their scored attempts on the board.
+    pub attempts: i64,
+    /// Their title (from every attempt).
+    pub title: String,
+    /// Their badges, in the order earned.
+    pub badges: Vec<String>,
+    /// Whether this is the station trainee.
+    pub is_me: bool,
+    /// The session of the best score.
+    pub best_session_id: i64,
+}
+
+/// The station trainee's own standing on a board.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BoardMe {
+    /// Their rank.
+    pub rank: usize,
+    /// Their best.
+    pub best_score: i64,
+    /// Their scored attempts.
+    pub attempts: i64,
+    /// Their best before the current one, if they had one.
+    pub previous_best: Option<i64>,
+    /// The best less the previous best.
+    pub improvement: Option<i64>,
+    /// When the current best was set (the session's start), Unix seconds.
+    pub personal_best_at_s: f64,
+}
+
+/// A board: its size, top rows, the station trainee's window and standing.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Board {
+    /// Trainees on the board.
+    pub entries: usize,
+    /// The top rows.
+    pub top: Vec<BoardEntry>,
+    /// The station trainee's row and up to three above and three below.
+    pub window: Vec<BoardEntry>,
+    /// The station trainee's standing.
+    pub me: Option<BoardMe>,
+}
+
+// ---- The review routes' own bodies. ---------------------------------------------------------
+
+/// `/api/board`'s answer.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct BoardBody {
+    /// The mode.
+    pub mode: String,
+    /// The difficulty level.
+    pub difficulty: String,
+    /// `all` or `week`.
+    pub period: &'static str,
+    /// The cohort.
+    pub cohort: String,
+    /// The week's Monday 00:00 UTC, Unix seconds (null for `all`).
+    pub week_start_s: Option<i64>,
+    /// The ranked board.
+    #[serde(flatten)]
+    pub board: Board,
+}
+
+/// A trainee's page.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct TraineePage {
+    /// The trainee.
+    pub trainee: Trainee,
+    /// Title, badges, total.
+    #[schema(value_type = Object)]
+    pub status: tuohy_trainer::Status,
+    /// Their ended sessions, oldest first.
+    pub attempts: Vec<Attempt>,
+    /// The CUSUM of their successes and failures.
+    #[schema(value_type = Object)]
+    pub cusum: tuohy_trainer::Cusum,
+}
+
+/// `POST /api/sessions/{id}/comments`'s body.
+#[derive(Deserialize, utoipa::ToSchema)]
+pub struct NewComment {
+    /// 1 to 2,000 characters.
+    pub text: String,
+}
+
+/// `PUT /api/sessions/{id}/reference`'s body and answer.
+#[derive(Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ReferenceMark {
+    /// Whether the attempt is a reference (a ghost to compare with).
+    pub reference: bool,
+}
+
+// ---- Signing in. ----------------------------------------------------------------------------
+
+/// `POST /api/auth/sign-in`'s body.
+#[derive(Deserialize, utoipa::ToSchema)]
+pub struct SignIn {
+    /// The instructor's name.
+    pub name: String,
+    /// Their password.
+    pub password: String,
+}
+
+/// A successful sign-in.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct SignedIn {
+    /// The token: as `Authorization: Bearer TOKEN`, or the cookie set with it.
+    pub token: String,
+    /// Who signed in.
+    pub instructor: Instructor,
+    /// When the token expires, Unix seconds.
+    pub expires_at_s: f64,
+}
+
+/// Who is signed in.
+#[derive(Serialize, utoipa::ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Me {
+    /// An instructor.
+    Instructor {
+        /// Who.
+        instructor: Instructor,
+    },
+    /// The station trainee.
+    Trainee {
+        /// Who.
+        trainee: Trainee,
+    },
+}
+
+/// `PUT /api/station/trainee`'s body.
+#[derive(Deserialize, utoipa::ToSchema)]
+pub struct StationTrainee {
+    /// The trainee's name (1 to 64 printable characters).
+    pub name: String,
+    /// Their cohort (kept as it is when absent; `unassigned` for a new trainee).
+    pub cohort: Option<String>,
+    /// What boards show instead of the name (empty: none).
+    pub alias: Option<String>,
+}
+
+// ---- Errors. --------------------------------------------------------------------------------
+
+/// The error body of every failed request.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// What went wrong, in a sentence.
+    pub error: String,
+    /// What went wrong, in a word (`unauthenticated`, `not_found`, `invalid`...).
+    pub code: String,
+}
