@@ -1,13 +1,15 @@
 //! The HTTP API's bodies (`docs/review.md`): what the review, sign-in and station routes answer
 //! and take. The server's handlers and its store build these; the web app reads them through the
-//! TypeScript generated from them. No handler, no SQL.
+//! TypeScript generated from them ([`typescript`], `shared-schema/ts/api.ts`). No handler, no
+//! SQL.
 
 use serde::{Deserialize, Serialize};
+use ts_rs::TS;
 
 // ---- People: trainees and instructors. ------------------------------------------------------
 
 /// A trainee as the review routes show them.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct Trainee {
     /// The trainee's id.
     pub id: i64,
@@ -22,7 +24,7 @@ pub struct Trainee {
 }
 
 /// An instructor: who signs in remotely and sees the trainees of their cohorts.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct Instructor {
     /// The instructor's id.
     pub id: i64,
@@ -33,7 +35,7 @@ pub struct Instructor {
 }
 
 /// A trainee with their standing, as `/api/trainees` lists them.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct TraineeListed {
     /// The trainee.
     #[serde(flatten)]
@@ -48,7 +50,7 @@ pub struct TraineeListed {
 }
 
 /// One ended attempt on a trainee's page.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct Attempt {
     /// The session.
     pub session_id: i64,
@@ -69,7 +71,7 @@ pub struct Attempt {
 }
 
 /// The metrics a trainee's page shows for each attempt.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct AttemptMetrics {
     /// From the first skin entry to the epidural space, s.
     pub time_to_epidural_s: Option<f64>,
@@ -92,7 +94,7 @@ pub struct AttemptMetrics {
 // ---- Sessions, as listed and as read one at a time. -----------------------------------------
 
 /// A session as listed.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct SessionRow {
     /// The session's id.
     pub id: i64,
@@ -106,11 +108,14 @@ pub struct SessionRow {
     pub started_at_s: f64,
     /// End, if it ended.
     pub ended_at_s: Option<f64>,
-    /// The patient, as the session had it.
+    /// The patient, as the session had it (null for an imported session). Kept as it was
+    /// written, so a row from an older server still reads.
     #[schema(value_type = Object)]
+    #[ts(as = "Option<crate::PatientView>")]
     pub patient: serde_json::Value,
-    /// The session's options.
+    /// The session's options (null for an imported session), as written.
     #[schema(value_type = Object)]
+    #[ts(as = "Option<crate::SessionOptions>")]
     pub options: serde_json::Value,
     /// The recording's file name.
     pub recording: String,
@@ -123,7 +128,7 @@ pub struct SessionRow {
 }
 
 /// A challenge's result in a session.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct ChallengeRow {
     /// The challenge's id (assets/trainer/challenges.toml).
     pub challenge: String,
@@ -140,7 +145,7 @@ pub struct ChallengeRow {
 }
 
 /// A session with its events.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct SessionDetail {
     /// The session.
     pub session: SessionRow,
@@ -151,6 +156,7 @@ pub struct SessionDetail {
     pub challenges: Vec<ChallengeRow>,
     /// The trainer's summary of the attempt (score, challenges, metrics, aids), if it has one.
     #[schema(value_type = Object)]
+    #[ts(as = "Option<tuohy_trainer::Summary>")]
     pub summary: Option<serde_json::Value>,
     /// Instructors' comments, oldest first.
     pub comments: Vec<Comment>,
@@ -161,7 +167,7 @@ pub struct SessionDetail {
 }
 
 /// A session as the review routes list it.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct SessionListed {
     /// The session.
     #[serde(flatten)]
@@ -179,7 +185,7 @@ pub struct SessionListed {
 }
 
 /// An instructor's comment on an attempt.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct Comment {
     /// The comment's id.
     pub id: i64,
@@ -194,7 +200,7 @@ pub struct Comment {
 // ---- Boards. --------------------------------------------------------------------------------
 
 /// A row of a board.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct BoardEntry {
     /// Competition rank: equal best scores share it, the next skips (1, 2, 2, 4).
     pub rank: usize,
@@ -217,7 +223,7 @@ pub struct BoardEntry {
 }
 
 /// The station trainee's own standing on a board.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct BoardMe {
     /// Their rank.
     pub rank: usize,
@@ -234,7 +240,7 @@ pub struct BoardMe {
 }
 
 /// A board: its size, top rows, the station trainee's window and standing.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
 pub struct Board {
     /// Trainees on the board.
     pub entries: usize,
@@ -249,7 +255,7 @@ pub struct Board {
 // ---- The review routes' own bodies. ---------------------------------------------------------
 
 /// `/api/board`'s answer.
-#[derive(Serialize, utoipa::ToSchema)]
+#[derive(Serialize, utoipa::ToSchema, TS)]
 pub struct BoardBody {
     /// The mode.
     pub mode: String,
@@ -267,7 +273,7 @@ pub struct BoardBody {
 }
 
 /// A trainee's page.
-#[derive(Serialize, utoipa::ToSchema)]
+#[derive(Serialize, utoipa::ToSchema, TS)]
 pub struct TraineePage {
     /// The trainee.
     pub trainee: Trainee,
@@ -282,14 +288,14 @@ pub struct TraineePage {
 }
 
 /// `POST /api/sessions/{id}/comments`'s body.
-#[derive(Deserialize, utoipa::ToSchema)]
+#[derive(Deserialize, utoipa::ToSchema, TS)]
 pub struct NewComment {
     /// 1 to 2,000 characters.
     pub text: String,
 }
 
 /// `PUT /api/sessions/{id}/reference`'s body and answer.
-#[derive(Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Serialize, Deserialize, utoipa::ToSchema, TS)]
 pub struct ReferenceMark {
     /// Whether the attempt is a reference (a ghost to compare with).
     pub reference: bool,
@@ -298,7 +304,7 @@ pub struct ReferenceMark {
 // ---- Signing in. ----------------------------------------------------------------------------
 
 /// `POST /api/auth/sign-in`'s body.
-#[derive(Deserialize, utoipa::ToSchema)]
+#[derive(Deserialize, utoipa::ToSchema, TS)]
 pub struct SignIn {
     /// The instructor's name.
     pub name: String,
@@ -307,7 +313,7 @@ pub struct SignIn {
 }
 
 /// A successful sign-in.
-#[derive(Serialize, utoipa::ToSchema)]
+#[derive(Serialize, utoipa::ToSchema, TS)]
 pub struct SignedIn {
     /// The token: as `Authorization: Bearer TOKEN`, or the cookie set with it.
     pub token: String,
@@ -318,7 +324,7 @@ pub struct SignedIn {
 }
 
 /// Who is signed in.
-#[derive(Serialize, utoipa::ToSchema)]
+#[derive(Serialize, utoipa::ToSchema, TS)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Me {
     /// An instructor.
@@ -334,23 +340,86 @@ pub enum Me {
 }
 
 /// `PUT /api/station/trainee`'s body.
-#[derive(Deserialize, utoipa::ToSchema)]
+#[derive(Deserialize, utoipa::ToSchema, TS)]
 pub struct StationTrainee {
     /// The trainee's name (1 to 64 printable characters).
     pub name: String,
     /// Their cohort (kept as it is when absent; `unassigned` for a new trainee).
+    #[ts(optional)]
     pub cohort: Option<String>,
     /// What boards show instead of the name (empty: none).
+    #[ts(optional)]
     pub alias: Option<String>,
 }
 
 // ---- Errors. --------------------------------------------------------------------------------
 
 /// The error body of every failed request.
-#[derive(Serialize, utoipa::ToSchema)]
+#[derive(Serialize, utoipa::ToSchema, TS)]
 pub struct ErrorBody {
     /// What went wrong, in a sentence.
     pub error: String,
     /// What went wrong, in a word (`unauthenticated`, `not_found`, `invalid`...).
     pub code: String,
+}
+
+/// `shared-schema/ts/api.ts`: these types in TypeScript, importing from `./protocol` the
+/// WebSocket's types they use.
+pub fn typescript(cfg: &ts_rs::Config) -> String {
+    use std::any::TypeId;
+    // Each with its type's id, to tell the types declared here from those imported.
+    macro_rules! decls {
+        ($($t:ty),* $(,)?) => {
+            [$((TypeId::of::<$t>(), <$t>::decl(cfg), <$t>::dependencies(cfg))),*]
+        };
+    }
+    let decls = decls![
+        Trainee,
+        Instructor,
+        TraineeListed,
+        Attempt,
+        AttemptMetrics,
+        SessionRow,
+        ChallengeRow,
+        SessionDetail,
+        SessionListed,
+        Comment,
+        BoardEntry,
+        BoardMe,
+        Board,
+        BoardBody,
+        tuohy_trainer::Cusum,
+        TraineePage,
+        NewComment,
+        ReferenceMark,
+        SignIn,
+        SignedIn,
+        Me,
+        StationTrainee,
+        ErrorBody,
+    ];
+    let here: Vec<TypeId> = decls.iter().map(|(id, _, _)| *id).collect();
+    let mut imports: Vec<String> = decls
+        .iter()
+        .flat_map(|(_, _, deps)| deps)
+        .filter(|d| !here.contains(&d.type_id))
+        .map(|d| d.ts_name.clone())
+        .collect();
+    imports.sort();
+    imports.dedup();
+    let mut ts = String::from(crate::GENERATED);
+    if !imports.is_empty() {
+        ts.push_str(&format!(
+            "import type {{ {} }} from \"./protocol\";\n\n",
+            imports.join(", ")
+        ));
+    }
+    for (_, decl, _) in decls {
+        ts.push_str("export ");
+        ts.push_str(&decl);
+        ts.push_str("\n\n");
+    }
+    ts.truncate(ts.trim_end().len());
+    ts.push('\n');
+    ts
 }

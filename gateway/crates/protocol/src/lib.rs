@@ -1,6 +1,7 @@
 //! The live WebSocket's messages (`/api/live`): the one contract between the gateway and the web
 //! app. These Rust types are the source of truth; `shared-schema/` holds the JSON Schema and the
-//! TypeScript types generated from them ([`generate`]), and one example of every message.
+//! TypeScript types generated from them ([`generate`]), and one example of every message. The
+//! HTTP API's bodies are in [`api`], generated into TypeScript beside them.
 //!
 //! Rules every message keeps: JSON with a `type` tag; no 64-bit integers (JavaScript's numbers
 //! cannot hold them): times are [`Time`] (seconds and nanoseconds, as Foxglove's), counters are
@@ -666,15 +667,17 @@ pub mod close {
     pub const SILENT: u16 = 4006;
 }
 
+/// The first line of every generated TypeScript file.
+const GENERATED: &str =
+    "// Generated from gateway/crates/protocol by scripts/gen-schema. Do not edit.\n\n";
+
 /// The generated files: `(path under shared-schema/, content)`.
 pub fn generate() -> Vec<(&'static str, String)> {
     let schema = |s: schemars::Schema| serde_json::to_string_pretty(&s).unwrap_or_default() + "\n";
     // JSON numbers: 64-bit integers arrive as numbers (exact up to 2^53: scores, nanoseconds
     // for 104 days), not as the BigInts ts-rs assumes by default.
     let cfg = ts_rs::Config::default().with_large_int("number");
-    let mut ts = String::from(
-        "// Generated from gateway/crates/protocol by scripts/gen-schema. Do not edit.\n\n",
-    );
+    let mut ts = String::from(GENERATED);
     let decls = [
         Time::decl(&cfg),
         Role::decl(&cfg),
@@ -747,5 +750,6 @@ pub fn generate() -> Vec<(&'static str, String)> {
             schema(schemars::schema_for!(ServerMessage)),
         ),
         ("ts/protocol.ts", ts),
+        ("ts/api.ts", api::typescript(&cfg)),
     ]
 }

@@ -128,3 +128,21 @@ fn the_schema_refuses_what_the_decoder_refuses() {
         );
     }
 }
+
+#[test]
+fn what_the_api_imports_the_protocol_declares() {
+    let files = tuohy_protocol::generate();
+    let file = |name: &str| &files.iter().find(|(n, _)| *n == name).unwrap().1;
+    let api = file("ts/api.ts");
+    let imports = api
+        .lines()
+        .find_map(|l| l.strip_prefix("import type { "))
+        .and_then(|l| l.strip_suffix(" } from \"./protocol\";"))
+        .unwrap();
+    for name in imports.split(", ") {
+        assert!(
+            file("ts/protocol.ts").contains(&format!("export type {name} ")),
+            "ts/api.ts imports {name}, which ts/protocol.ts does not declare"
+        );
+    }
+}

@@ -56,7 +56,7 @@ pub enum CusumError {
 }
 
 /// The chart: its constants, the sum after each attempt and the first crossings.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, ts_rs::TS)]
 pub struct Cusum {
     /// The acceptable failure rate.
     pub p0: f64,
