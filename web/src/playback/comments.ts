@@ -2,9 +2,9 @@
 //! to add one and the reference mark (a ghost for others to compare with). DOM only.
 
 import { el, h, setText } from "../hud/dom";
-import { addComment, fetchMe, setReference, type Comment, type SessionDetailBody } from "../net/api";
+import { addComment, fetchMe, setReference, type Comment, type SessionDetail } from "../net/api";
 
-export function reviewPanel(id: number, detail: SessionDetailBody | null): void {
+export function reviewPanel(id: number, detail: SessionDetail | null): void {
   const list = el<HTMLOListElement>("pl-comments");
   const count = el("pl-count");
   const comments: Comment[] = [...(detail?.comments ?? [])];

@@ -6,7 +6,7 @@
 
 import { TrainerDrawing } from "../draw";
 import { el, h, setAttr, setText } from "../hud/dom";
-import { fetchReferences, type SessionDetailBody } from "../net/api";
+import { fetchReferences, type SessionDetail } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
 import type { Aids, Frame, PathDraw } from "../scene/layer";
 import { modeLabel } from "../trainer";
@@ -46,18 +46,20 @@ declare global {
   }
 }
 
-/** The session's view as the player needs it, from the stored detail (or the recording's set-up). */
-function sessionView(d: SessionDetailBody | null, setup: { session: SessionView } | null): SessionView | null {
+/** The session's view as the player needs it, from the stored detail (or the recording's set-up);
+ * none for a stored session without its patient or options (an imported one). */
+function sessionView(d: SessionDetail | null, setup: { session: SessionView } | null): SessionView | null {
   if (setup) return setup.session;
   if (!d) return null;
   const s = d.session;
+  if (!s.patient || !s.options) return null;
   return { id: s.id, trainee: s.trainee, mode: s.mode, options: s.options, patient: s.patient, started: { sec: 0, nsec: 0 }, outcome: "ended" };
 }
 
 /** What the route started fetching before the player's code loaded. */
 export interface Preload {
   loaded: Promise<Loaded>;
-  detail: Promise<SessionDetailBody>;
+  detail: Promise<SessionDetail>;
   /** The loader calls `progress` for each chunk that arrives later. */
   hooks: { progress: () => void };
 }

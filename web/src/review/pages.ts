@@ -6,7 +6,7 @@
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 import { el, h, setText } from "../hud/dom";
-import { ApiError, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, signIn, type Board, type BoardRow, type Me, type TraineePage } from "../net/api";
+import { ApiError, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, signIn, type AttemptMetrics, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
 import { badgeLabel, MODES, modeLabel, outcomeLabel } from "../trainer";
 import type { AttemptOutcome, Badge } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
@@ -103,7 +103,7 @@ async function boards(page: HTMLElement): Promise<void> {
   await load();
 }
 
-function boardTable(rows: BoardRow[], caption: string): HTMLTableElement {
+function boardTable(rows: BoardEntry[], caption: string): HTMLTableElement {
   const t = h("table");
   t.append(h("caption", {}, caption));
   const head = h("tr");
@@ -127,7 +127,7 @@ function boardTable(rows: BoardRow[], caption: string): HTMLTableElement {
   return t;
 }
 
-function renderBoard(out: HTMLElement, b: Board): void {
+function renderBoard(out: HTMLElement, b: BoardBody): void {
   const parts: HTMLElement[] = [];
   const week = b.period === "week" && b.week_start_s ? ` · the week from ${new Date(b.week_start_s * 1000).toLocaleDateString()}` : "";
   parts.push(h("p", { class: "muted" }, `${modeLabel(b.mode)} · ${b.difficulty} · ${b.cohort}${week} · ${b.entries} on the board`));
@@ -143,7 +143,8 @@ function renderBoard(out: HTMLElement, b: Board): void {
 
 // ---- A trainee's page ------------------------------------------------------------------------
 
-const METRICS: Array<[string, string]> = [
+/** The trend's choices: the score, or one of an attempt's metrics (the generated `AttemptMetrics`). */
+const METRICS: Array<["score" | keyof AttemptMetrics, string]> = [
   ["score", "Score"],
   ["time_to_epidural_s", "Time to the epidural space, s"],
   ["overshoot_mm", "Overshoot, mm"],
@@ -177,7 +178,7 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     const d = data;
     // Attempts over time: each at its start (uPlot's time axis, seconds).
     const xs = d.attempts.map((a) => a.started_at_s);
-    const key = metric.value;
+    const key = METRICS.find(([k]) => k === metric.value)?.[0] ?? "score";
     const ys = d.attempts.map((a) => {
       const v = key === "score" ? a.score : a.metrics[key];
       return typeof v === "number" ? v : null;
