@@ -24,7 +24,7 @@ use sha2::Digest as _;
 use crate::App;
 use crate::http::{ApiError, Body};
 use crate::store::{Principal, PrincipalId, Trainee, now_s};
-pub use tuohy_protocol::api::{Me, SignIn, SignedIn, StationTrainee};
+use tuohy_protocol::api::{Me, SignIn, SignedIn, StationTrainee};
 
 /// The instructor's cookie.
 pub const SESSION_COOKIE: &str = "tuohy_session";

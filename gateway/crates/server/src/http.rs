@@ -18,6 +18,7 @@ use tower_http::services::{ServeDir, ServeFile};
 use crate::App;
 use crate::params::Params;
 use crate::station::patient_view;
+use tuohy_protocol::api;
 pub use tuohy_protocol::api::ErrorBody;
 
 /// An API error: a status, a sentence and a word, as JSON `{"error": "...", "code": "..."}`
@@ -604,27 +605,27 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         ErrorBody,
         tuohy_protocol::PatientView,
         tuohy_protocol::DeviceView,
-        crate::store::SessionRow,
-        crate::store::SessionDetail,
-        crate::store::ChallengeRow,
-        crate::store::Trainee,
-        crate::store::Instructor,
-        crate::store::Board,
-        crate::store::BoardEntry,
-        crate::store::BoardMe,
-        crate::store::Comment,
-        crate::store::SessionListed,
-        crate::store::TraineeListed,
-        crate::store::Attempt,
-        crate::store::AttemptMetrics,
-        crate::auth::SignIn,
-        crate::auth::SignedIn,
-        crate::auth::Me,
-        crate::auth::StationTrainee,
-        crate::review::BoardBody,
-        crate::review::TraineePage,
-        crate::review::NewComment,
-        crate::review::ReferenceMark
+        api::SessionRow,
+        api::SessionDetail,
+        api::ChallengeRow,
+        api::Trainee,
+        api::Instructor,
+        api::Board,
+        api::BoardEntry,
+        api::BoardMe,
+        api::Comment,
+        api::SessionListed,
+        api::TraineeListed,
+        api::Attempt,
+        api::AttemptMetrics,
+        api::SignIn,
+        api::SignedIn,
+        api::Me,
+        api::StationTrainee,
+        api::BoardBody,
+        api::TraineePage,
+        api::NewComment,
+        api::ReferenceMark
     ))
 )]
 struct ApiDoc;

@@ -16,7 +16,7 @@ use crate::store::{
     BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter, SessionListed,
     TraineeListed, now_s, week_start_s,
 };
-pub use tuohy_protocol::api::{BoardBody, NewComment, ReferenceMark, TraineePage};
+use tuohy_protocol::api::{BoardBody, NewComment, ReferenceMark, TraineePage};
 
 /// The trainer's modes, as boards name them.
 pub const MODES: [&str; 4] = [
