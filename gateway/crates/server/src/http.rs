@@ -1,23 +1,25 @@
 //! The HTTP side: the router, its handlers, one error type that renders as a status with a
 //! message, and the checks every request passes (a Host that names this station).
 
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::net::SocketAddr;
 
 use axum::Json;
 use axum::Router;
 use axum::extract::ws::WebSocketUpgrade;
-use axum::extract::{ConnectInfo, Query, Request, State};
+use axum::extract::{ConnectInfo, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tower_http::services::{ServeDir, ServeFile};
 
 use crate::App;
+use crate::params::Params;
 use crate::station::patient_view;
+use tuohy_protocol::api;
+pub use tuohy_protocol::api::ErrorBody;
 
 /// An API error: a status, a sentence and a word, as JSON `{"error": "...", "code": "..."}`
 /// (and `Retry-After` when rate-limited).
@@ -286,15 +288,6 @@ async fn check_remote_host(State(app): State<App>, request: Request, next: Next)
     }
 }
 
-/// The error body of every failed request.
-#[derive(Serialize, utoipa::ToSchema)]
-pub struct ErrorBody {
-    /// What went wrong, in a sentence.
-    error: String,
-    /// What went wrong, in a word (`unauthenticated`, `not_found`, `invalid`...).
-    code: String,
-}
-
 /// `/api/health`'s answer.
 #[derive(Serialize, utoipa::ToSchema)]
 struct HealthBody {
@@ -374,30 +367,23 @@ async fn device(State(app): State<App>) -> Json<DeviceBody> {
     })
 }
 
-fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
-    let raw = q.get(key).ok_or_else(|| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            format!("{key} is required"),
-        )
-    })?;
-    raw.parse::<f64>().map_err(|_| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            format!("{key} `{raw}` is not a number"),
-        )
-    })
+/// `/api/patient`'s parameters: the body's measures.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct PatientParams {
+    /// Weight, kg (30-250)
+    weight_kg: f64,
+    /// Height, m (1.2-2.2)
+    height_m: f64,
+    /// Age, years (14-100)
+    age_years: f64,
 }
 
 /// The model's view of a patient: scale factor, BMI, layers, skin-to-epidural distance.
 #[utoipa::path(
     get,
     path = "/api/patient",
-    params(
-        ("weight_kg" = f64, Query, description = "Weight, kg (30-250)"),
-        ("height_m" = f64, Query, description = "Height, m (1.2-2.2)"),
-        ("age_years" = f64, Query, description = "Age, years (14-100)"),
-    ),
+    params(PatientParams),
     responses(
         (status = 200, description = "The patient as the model sees it", body = tuohy_protocol::PatientView),
         (status = 422, description = "A measure is missing, not a number, or out of range, or the BMI is outside 15-60", body = ErrorBody),
@@ -405,14 +391,10 @@ fn number(q: &HashMap<String, String>, key: &str) -> Result<f64, ApiError> {
 )]
 async fn patient(
     State(app): State<App>,
-    Query(q): Query<HashMap<String, String>>,
+    Params(q): Params<PatientParams>,
 ) -> Result<Json<tuohy_protocol::PatientView>, ApiError> {
-    let p = crate::station::plausible_patient(
-        number(&q, "weight_kg")?,
-        number(&q, "height_m")?,
-        number(&q, "age_years")?,
-    )
-    .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+    let p = crate::station::plausible_patient(q.weight_kg, q.height_m, q.age_years)
+        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     Ok(Json(patient_view(app.station().params(), &p)))
 }
 
@@ -623,27 +605,27 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         ErrorBody,
         tuohy_protocol::PatientView,
         tuohy_protocol::DeviceView,
-        crate::store::SessionRow,
-        crate::store::SessionDetail,
-        crate::store::ChallengeRow,
-        crate::store::Trainee,
-        crate::store::Instructor,
-        crate::store::Board,
-        crate::store::BoardEntry,
-        crate::store::BoardMe,
-        crate::store::Comment,
-        crate::store::SessionListed,
-        crate::store::TraineeListed,
-        crate::store::Attempt,
-        crate::store::AttemptMetrics,
-        crate::auth::SignIn,
-        crate::auth::SignedIn,
-        crate::auth::Me,
-        crate::auth::StationTrainee,
-        crate::review::BoardBody,
-        crate::review::TraineePage,
-        crate::review::NewComment,
-        crate::review::ReferenceMark
+        api::SessionRow,
+        api::SessionDetail,
+        api::ChallengeRow,
+        api::Trainee,
+        api::Instructor,
+        api::Board,
+        api::BoardEntry,
+        api::BoardMe,
+        api::Comment,
+        api::SessionListed,
+        api::TraineeListed,
+        api::Attempt,
+        api::AttemptMetrics,
+        api::SignIn,
+        api::SignedIn,
+        api::Me,
+        api::StationTrainee,
+        api::BoardBody,
+        api::TraineePage,
+        api::NewComment,
+        api::ReferenceMark
     ))
 )]
 struct ApiDoc;
