@@ -8,7 +8,17 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
+/// The fake libHD is one library with one state per process, and compiling it rewrites the file
+/// another test may be loading: the tests that use it take this first, one at a time.
+static FAKE_HD: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+/// The fake libHD, compiled once per run of these tests.
 fn fake_libhd() -> String {
+    static LIB: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    LIB.get_or_init(compile_fake_libhd).clone()
+}
+
+fn compile_fake_libhd() -> String {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../haptics/tests/fake_hd/fake_hd.c");
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("server-fake-hd");
     std::fs::create_dir_all(&out).unwrap();
@@ -31,6 +41,7 @@ fn fake_libhd() -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_station_runs_a_touch_in_openhaptics_scheduler() {
+    let _fake = FAKE_HD.lock().await;
     let lib = fake_libhd();
     let server = common::Server::start_with(|c| {
         c.station.device = "touch".into();
@@ -70,6 +81,7 @@ async fn a_missing_libhd_is_a_clear_refusal() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_station_runs_the_syringes_touch_beside_the_needles() {
+    let _fake = FAKE_HD.lock().await;
     let lib = fake_libhd();
     let server = common::Server::start_with(|c| {
         c.station.device = "touch".into();
@@ -95,6 +107,7 @@ async fn the_station_runs_the_syringes_touch_beside_the_needles() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_syringe_touch_the_library_does_not_know_is_a_clear_refusal() {
+    let _fake = FAKE_HD.lock().await;
     let mut config = tuohy_server::Config::defaults();
     config.station.device = "touch".into();
     config.station.syringe = "touch:Left Syringe".into();
