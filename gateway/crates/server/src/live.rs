@@ -6,11 +6,14 @@
 
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
-use futures_util::{SinkExt, StreamExt};
+use futures_util::{Sink, SinkExt, Stream, StreamExt};
+// tokio's clock, not std's: a test pauses and moves it (`tokio::time::pause`), and every timer
+// here (the frames, the pings, the hello's deadline) already runs on it.
 use tokio::sync::broadcast::error::RecvError;
+use tokio::time::Instant;
 use tuohy_protocol::{self as proto, ClientMessage, Role, ServerMessage, close};
 
 use crate::App;
@@ -20,10 +23,7 @@ use crate::App;
 const SEND_DEADLINE: Duration = Duration::from_secs(1);
 
 /// Sends one message within [`SEND_DEADLINE`]; false if the client is gone or stuck.
-async fn put(
-    tx: &mut futures_util::stream::SplitSink<WebSocket, Message>,
-    message: Message,
-) -> bool {
+async fn put<Tx: Sink<Message> + Unpin>(tx: &mut Tx, message: Message) -> bool {
     matches!(
         tokio::time::timeout(SEND_DEADLINE, tx.send(message)).await,
         Ok(Ok(()))
@@ -168,8 +168,24 @@ pub(crate) async fn client(
     peer: SocketAddr,
     pending: crate::ClientSlot,
 ) {
+    let (tx, rx) = socket.split();
+    serve(app, tx, rx, peer, pending).await;
+}
+
+/// [`client`] over any pair of message sink and stream: a socket's halves, or channels in a test
+/// (what the client sends comes out of `rx`; what it is sent goes into `tx`).
+pub(crate) async fn serve<Tx, Rx, E>(
+    app: App,
+    mut tx: Tx,
+    mut rx: Rx,
+    peer: SocketAddr,
+    pending: crate::ClientSlot,
+) where
+    Tx: Sink<Message> + Unpin,
+    Rx: Stream<Item = Result<Message, E>> + Unpin,
+    E: std::fmt::Display,
+{
     let id = app.next_client_id();
-    let (mut tx, mut rx) = socket.split();
     let station = Arc::clone(app.station());
 
     // The hello.
@@ -400,6 +416,154 @@ pub(crate) async fn client(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A station on the simulated device with its own data folder, and a client served over
+    /// channels: what the test sends in, and what the client is sent.
+    struct Rig {
+        app: App,
+        data: std::path::PathBuf,
+        to_client: tokio::sync::mpsc::Sender<Message>,
+        from_client: tokio::sync::mpsc::Receiver<Message>,
+        task: tokio::task::JoinHandle<()>,
+    }
+
+    impl Rig {
+        fn start(name: &str, role: Role) -> Self {
+            let data =
+                std::env::temp_dir().join(format!("tuohy-live-{name}-{}", std::process::id()));
+            let mut config = crate::config::Config::defaults();
+            config.servo.realtime_priority = 0;
+            config.station.data_dir = data.clone();
+            let app = App::start(config, Arc::new(tuohy_model::Params::builtin()), 0)
+                .expect("a station on the simulated device");
+            let (to_client, rx) = tokio::sync::mpsc::channel::<Message>(64);
+            let (tx, from_client) = tokio::sync::mpsc::channel::<Message>(1024);
+            let rx = futures_util::stream::unfold(rx, |mut rx| async move {
+                rx.recv()
+                    .await
+                    .map(|m| (Ok::<_, std::convert::Infallible>(m), rx))
+            });
+            let tx = futures_util::sink::unfold(tx, |tx, m: Message| async move {
+                tx.send(m).await.map(|()| tx)
+            });
+            let slot = app.admit(crate::SlotKind::Pending).expect("a pending slot");
+            let hello = ClientMessage::Hello {
+                version: proto::VERSION,
+                role,
+                rate_hz: Some(30),
+            };
+            to_client
+                .try_send(Message::Text(serde_json::to_string(&hello).unwrap().into()))
+                .unwrap();
+            let peer: SocketAddr = "127.0.0.1:50000".parse().unwrap();
+            let task = tokio::spawn(serve(app.clone(), Box::pin(tx), Box::pin(rx), peer, slot));
+            Self {
+                app,
+                data,
+                to_client,
+                from_client,
+                task,
+            }
+        }
+
+        /// The next message the client is sent that `keep` keeps.
+        async fn next(&mut self, keep: impl Fn(&Message) -> bool) -> Message {
+            loop {
+                let m = self
+                    .from_client
+                    .recv()
+                    .await
+                    .expect("the client's task is alive");
+                if keep(&m) {
+                    return m;
+                }
+            }
+        }
+
+        fn stop(self) {
+            self.task.abort();
+            let _stopped = self.app.station().shutdown();
+            let _ = std::fs::remove_dir_all(&self.data);
+        }
+    }
+
+    fn closed(m: &Message) -> Option<(u16, String)> {
+        match m {
+            Message::Close(Some(f)) => Some((f.code, f.reason.to_string())),
+            _ => None,
+        }
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_silent_controller_is_pinged_then_released_after_two_seconds_of_the_clock() {
+        let mut rig = Rig::start("silent", Role::Control);
+        let t0 = Instant::now();
+        rig.next(|m| matches!(m, Message::Text(t) if t.contains("\"welcome\"")))
+            .await;
+        // Nothing from the client: pings every 500 ms, then the close, all on the paused clock
+        // (the test takes no real two seconds).
+        let mut pings = 0;
+        let close = loop {
+            match rig
+                .next(|m| matches!(m, Message::Ping(_) | Message::Close(_)))
+                .await
+            {
+                Message::Ping(_) => pings += 1,
+                m => break closed(&m).expect("a close frame"),
+            }
+        };
+        let after = Instant::now().duration_since(t0);
+        assert_eq!(close.0, close::SILENT, "{close:?}");
+        assert!(close.1.contains("control released, force off"), "{close:?}");
+        assert!(pings >= 3, "{pings} pings");
+        assert!(
+            after >= CONTROLLER_SILENCE && after < CONTROLLER_SILENCE + CONTROLLER_PING * 2,
+            "{after:?}"
+        );
+        // Control is free again.
+        assert!(rig.app.station().claim_control(999));
+        rig.stop();
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_client_over_its_rate_is_refused_then_closed_a_second_later() {
+        let mut rig = Rig::start("flood", Role::Watch);
+        rig.next(|m| matches!(m, Message::Text(t) if t.contains("\"welcome\"")))
+            .await;
+        let rate = rig.app.config().server.max_messages_per_second;
+        // Twice the rate: a message every half a period of the clock.
+        let every = Duration::from_secs_f64(0.5 / f64::from(rate));
+        let t0 = Instant::now();
+        let (mut refusals, mut close) = (0u32, None);
+        while close.is_none() {
+            assert!(
+                Instant::now().duration_since(t0) < Duration::from_secs(10),
+                "never closed"
+            );
+            let m = Message::Text(r#"{"type":"end_session"}"#.into());
+            rig.to_client.send(m).await.unwrap();
+            tokio::time::advance(every).await;
+            tokio::task::yield_now().await;
+            while let Ok(m) = rig.from_client.try_recv() {
+                if matches!(&m, Message::Text(t) if t.contains("rate_limited")) {
+                    refusals += 1;
+                }
+                close = close.or_else(|| closed(&m));
+            }
+        }
+        let (code, reason) = close.unwrap();
+        assert_eq!(code, close::LIMIT, "{reason}");
+        assert!(
+            reason.starts_with("over the message rate for a second"),
+            "{reason}"
+        );
+        // The full bucket lasts a second at twice the rate; the close comes a second after the
+        // first refusal.
+        let at = Instant::now().duration_since(t0).as_secs_f64();
+        assert!((1.9..2.2).contains(&at), "closed after {at} s");
+        assert!(refusals > rate / 2, "{refusals} refusals");
+        rig.stop();
+    }
 
     #[test]
     fn a_long_close_reason_is_cut_on_a_character_boundary() {
