@@ -481,6 +481,13 @@ mod tests {
         }
 
         fn stop(self) {
+            drop(self);
+        }
+    }
+
+    /// The station stopped and its folder removed however the test ends, failed ones too.
+    impl Drop for Rig {
+        fn drop(&mut self) {
             self.task.abort();
             let _stopped = self.app.station().shutdown();
             let _ = std::fs::remove_dir_all(&self.data);
