@@ -79,13 +79,18 @@ impl ForceMap {
         lateral_n: &Vector3<f64>,
         limit_n: f64,
     ) -> (Vector3<f64>, bool) {
+        self.limit(-axis * self.axial_n(axial_n) + lateral_n, limit_n)
+    }
+
+    /// `f` (N) cut to `limit_n`, and never past the device's nominal maximum. Returns the force
+    /// and whether the limit cut it.
+    pub fn limit(&self, f: Vector3<f64>, limit_n: f64) -> (Vector3<f64>, bool) {
         // A NaN or oversized limit never lifts the cap; a non-finite force renders as nothing.
         let limit_n = if limit_n.is_finite() {
             limit_n.clamp(0.0, self.max_n)
         } else {
             0.0
         };
-        let f = -axis * self.axial_n(axial_n) + lateral_n;
         let norm = f.norm();
         if norm <= limit_n {
             (f, false)

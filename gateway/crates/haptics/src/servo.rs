@@ -528,13 +528,7 @@ impl<C: Clock> Servo<C> {
                 // A device on the plunger presses it when it pushes; the keys do not.
                 self.device_pressing = y.device_force_n > DEVICE_PRESS_N;
                 plunger_pressed = self.device_pressing;
-                let limit = map.limit_n(held.motor_temperature);
-                let n = f.norm();
-                let f = if n > limit && n > 0.0 {
-                    f * (limit / n)
-                } else {
-                    f
-                };
+                let (f, _clamped) = map.limit(f, map.limit_n(held.motor_temperature));
                 (y, f)
             }
             _ => (
@@ -569,14 +563,7 @@ impl<C: Clock> Servo<C> {
         let write = device.write(force_device);
         // The syringe's device after the needle's, with the same safety gain: a fault on either
         // cuts both.
-        let syringe_write = syringe_device.map_or(Ok(()), |d| {
-            let f = syringe_force * gain;
-            d.write(if f.iter().all(|v| v.is_finite()) {
-                f
-            } else {
-                Vector3::zeros()
-            })
-        });
+        let syringe_write = syringe_device.map_or(Ok(()), |d| d.write(syringe_force * gain));
         let write = write.and(syringe_write);
 
         let sample = Sample {
