@@ -3,8 +3,8 @@
 //! by the simulated thumb (a key, a stylus button or a gamepad's trigger held), emptying into the
 //! tissue the needle's tip is in. The barrel's pressure is what the gauge shows.
 //!
-//! Everything is built with the loop; a tick copies a fresh syringe when one is fitted and looks
-//! up fixed tables: no allocation, no lock.
+//! Everything is built with the loop; a tick builds a full syringe from the file's numbers when
+//! one is fitted and looks up fixed tables: no allocation, no lock.
 
 use nalgebra::Vector3;
 use tuohy_model::syringe::{
@@ -62,12 +62,8 @@ struct DeviceOrigin {
 
 /// The syringe in the trainee's other hand, for one loop.
 pub(crate) struct SyringeHand {
-    /// The syringe file, for each new model's resistance table.
+    /// The syringe file: each syringe fitted, and each new model's resistance table.
     file: SyringeFile,
-    /// A full syringe of saline, copied each time one is fitted.
-    full_saline: Syringe,
-    /// A full syringe of air, likewise.
-    full_air: Syringe,
     /// What the next syringe fitted holds.
     contents: Contents,
     /// The fitted syringe, when one is.
@@ -85,8 +81,6 @@ impl SyringeHand {
     pub(crate) fn new(file: SyringeFile, model: &Model) -> Result<Self, SyringeError> {
         Ok(Self {
             resistances: Resistances::for_model(&file, model)?,
-            full_saline: Syringe::new(&file, Contents::Saline),
-            full_air: Syringe::new(&file, Contents::Air),
             file,
             contents: Contents::Saline,
             fitted: None,
@@ -125,10 +119,7 @@ impl SyringeHand {
         if on == self.fitted.is_some() {
             return;
         }
-        self.fitted = on.then(|| match self.contents {
-            Contents::Saline => self.full_saline.clone(),
-            Contents::Air => self.full_air.clone(),
-        });
+        self.fitted = on.then(|| Syringe::new(&self.file, self.contents));
         self.origin = None;
     }
 
@@ -140,16 +131,7 @@ impl SyringeHand {
     /// One tick: the thumb presses with `press` (0..1) while the model's tip is where `out`
     /// says. Without a syringe, nothing (all zero).
     pub(crate) fn step(&mut self, dt_s: f64, out: &ModelOutput, press: f64) -> SyringeOutput {
-        let (tissue_kpa, r) = self.tip.update(out, &self.resistances);
-        let Some(syringe) = self.fitted.as_mut() else {
-            return SyringeOutput::default();
-        };
-        syringe.step(&SyringeInput {
-            dt_s,
-            drive: Drive::Thumb { press },
-            tissue_kpa,
-            tissue_resistance_kpa_s_per_ml: r,
-        })
+        self.step_with(dt_s, out, Drive::Thumb { press })
     }
 
     /// One tick with a second device holding the plunger through `coupling`: the syringe, and
@@ -161,28 +143,42 @@ impl SyringeHand {
         device: &DeviceState,
         coupling: Coupling,
     ) -> (SyringeOutput, Vector3<f64>) {
-        let (tissue_kpa, r) = self.tip.update(out, &self.resistances);
-        let Some(syringe) = self.fitted.as_mut() else {
-            return (SyringeOutput::default(), Vector3::zeros());
-        };
+        if self.fitted.is_none() {
+            // Nothing to push: the tissue at the tip is still followed.
+            let y = self.step_with(dt_s, out, Drive::Thumb { press: 0.0 });
+            return (y, Vector3::zeros());
+        }
         let origin = *self.origin.get_or_insert_with(|| DeviceOrigin {
             position_mm: device.position_mm,
             axis: device.direction(),
         });
-        let travel_mm = (device.position_mm - origin.position_mm).dot(&origin.axis);
-        let y = syringe.step(&SyringeInput {
+        let y = self.step_with(
             dt_s,
-            drive: Drive::Coupled {
-                position_mm: travel_mm,
+            out,
+            Drive::Coupled {
+                position_mm: (device.position_mm - origin.position_mm).dot(&origin.axis),
                 velocity_mm_s: device.velocity_mm_s.dot(&origin.axis),
                 stiffness_n_per_mm: coupling.stiffness_n_per_mm,
                 damping_n_s_per_mm: coupling.damping_n_s_per_mm,
             },
-            tissue_kpa,
-            tissue_resistance_kpa_s_per_ml: r,
-        });
+        );
         // Outwards: back along the stylus, towards the thumb.
         (y, -origin.axis * y.device_force_n)
+    }
+
+    /// One tick of `drive` on the fitted syringe (all zero without one), the tissue at the tip
+    /// followed either way.
+    fn step_with(&mut self, dt_s: f64, out: &ModelOutput, drive: Drive) -> SyringeOutput {
+        let (tissue_kpa, r) = self.tip.update(out, &self.resistances);
+        let Some(syringe) = self.fitted.as_mut() else {
+            return SyringeOutput::default();
+        };
+        syringe.step(&SyringeInput {
+            dt_s,
+            drive,
+            tissue_kpa,
+            tissue_resistance_kpa_s_per_ml: r,
+        })
     }
 }
 
