@@ -351,6 +351,14 @@ pub fn contents_of(c: proto::SyringeContents) -> Contents {
     }
 }
 
+/// The wire's syringe contents for the model's.
+pub fn contents_msg(c: Contents) -> proto::SyringeContents {
+    match c {
+        Contents::Saline => proto::SyringeContents::Saline,
+        Contents::Air => proto::SyringeContents::Air,
+    }
+}
+
 /// The part of a recorded syringe state that is the tick's input.
 #[derive(Deserialize)]
 struct SyringeContentsField {
@@ -361,19 +369,17 @@ impl DeviceInput {
     /// The frame a replay gives the loop.
     pub fn frame(&self) -> ReplayFrame {
         let i = &self.input;
-        let [x, y, z, w] = i.rotation_xyzw;
+        let needle = StylusInput {
+            position_mm: i.position_mm,
+            rotation_xyzw: i.rotation_xyzw,
+            velocity_mm_s: i.velocity_mm_s,
+            buttons: self.buttons,
+            motor_temperature: i.motor_temperature,
+        };
         ReplayFrame {
             t_ns: self.t_ns,
             dt_ns: self.dt_ns,
-            state: DeviceState {
-                position_mm: i.position_mm.into(),
-                rotation: nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
-                    w, x, y, z,
-                )),
-                velocity_mm_s: i.velocity_mm_s.into(),
-                buttons: self.buttons,
-                motor_temperature: i.motor_temperature,
-            },
+            state: needle.state(),
             inputs: RecordedInputs {
                 syringe_fitted: Some(self.syringe_fitted),
                 syringe_contents: self.syringe_contents.map(contents_of),
@@ -598,7 +604,7 @@ impl Recorder {
     pub fn tick(&mut self, s: &Sample, live: proto::LiveSample) -> Result<(), RecordError> {
         let changed = (self.last_influences != Some(s.influences)).then_some(s.influences);
         self.last_influences = Some(s.influences);
-        let c = s.device.rotation.coords;
+        let needle = StylusInput::of(&s.device);
         let follows = self
             .last_tick_ns
             .is_some_and(|t| s.t_ns.checked_sub(t) == Some(s.dt_ns));
@@ -607,10 +613,10 @@ impl Recorder {
             live,
             TickInput {
                 dt_ns: (!follows).then_some(s.dt_ns),
-                position_mm: s.device.position_mm.into(),
-                rotation_xyzw: [c.x, c.y, c.z, c.w],
-                velocity_mm_s: s.device.velocity_mm_s.into(),
-                motor_temperature: s.device.motor_temperature,
+                position_mm: needle.position_mm,
+                rotation_xyzw: needle.rotation_xyzw,
+                velocity_mm_s: needle.velocity_mm_s,
+                motor_temperature: needle.motor_temperature,
                 influences: changed.as_ref().map(influences_msg),
                 palpating: s.palpating,
                 syringe_device: s.syringe_device.as_ref().map(StylusInput::of),

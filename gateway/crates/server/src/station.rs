@@ -23,7 +23,7 @@ use tuohy_haptics::stats::LoopStats;
 use tuohy_haptics::{Device, clock::MonotonicClock};
 use tuohy_model::{
     Events, Influences, Model, ModelConfig, Needle, NeedleAngles, Params, Patient, ScaledStack,
-    Stage, Terms, TipType, syringe::Contents,
+    Stage, Terms, TipType,
 };
 use tuohy_protocol as proto;
 
@@ -2222,10 +2222,7 @@ pub fn live_sample(s: &Sample, layer_names: &[String], tool: proto::Tool) -> pro
 fn syringe_state(s: &Sample) -> Option<proto::SyringeState> {
     let y = &s.syringe;
     s.syringe_fitted.then(|| proto::SyringeState {
-        contents: match s.syringe_contents {
-            Contents::Saline => proto::SyringeContents::Saline,
-            Contents::Air => proto::SyringeContents::Air,
-        },
+        contents: crate::recording::contents_msg(s.syringe_contents),
         pressure_kpa: round_to(y.pressure_kpa, 1e-2),
         plunger_mm: round_to(y.plunger_mm, LENGTH_STEP_MM),
         barrel_ml: round_to(y.barrel_ml, 1e-4),
