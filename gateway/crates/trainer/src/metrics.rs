@@ -151,8 +151,6 @@ pub(crate) struct Seen {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Tracker {
     epidural_layer: Option<usize>,
-    /// The number of the stack's layers: tissue indices from it on are the extra tissues.
-    stack_len: usize,
     probe_layers: (Option<usize>, Option<usize>),
     target_y_mm: f64,
     first_ns: Option<u64>,
@@ -173,7 +171,8 @@ pub(crate) struct Tracker {
     peak_mm: f64,
     trough_mm: f64,
     withdrawing: bool,
-    /// The stack's layer names, for the checks' tissues.
+    /// The stack's layer names, for the checks' tissues; tissue indices from their count on are
+    /// the extra tissues.
     layer_names: Vec<String>,
     /// The checks so far, with their tissue as a stack row (named in [`Tracker::metrics`]).
     checks: Vec<(PressureCheck, Option<usize>)>,
@@ -188,7 +187,6 @@ impl Tracker {
         target_y_mm: f64,
     ) -> Self {
         Self {
-            stack_len: layer_names.len(),
             layer_names,
             checks: Vec::with_capacity(MAX_CHECKS),
             epidural_layer,
@@ -279,13 +277,13 @@ impl Tracker {
             }
         }
         let pressing = seen.syringe && seen.plunger && out.in_tissue;
+        let t_s = s.t_ns.saturating_sub(self.first_ns.unwrap_or(s.t_ns)) as f64 * 1e-9;
         if pressing && !self.was_pressing {
             self.m.pressure_checks += 1;
             if self.checks.len() < MAX_CHECKS {
-                let t0 = self.first_ns.unwrap_or(s.t_ns);
                 self.checks.push((
                     PressureCheck {
-                        t_s: s.t_ns.saturating_sub(t0) as f64 * 1e-9,
+                        t_s,
                         held_s: 0.0,
                         layer: None,
                         depth_mm: out.depth_mm,
@@ -303,9 +301,8 @@ impl Tracker {
             && holding
             && let Some((c, _)) = self.checks.last_mut()
         {
-            let t0 = self.first_ns.unwrap_or(s.t_ns);
             let f = s.syringe.force_n;
-            c.held_s = s.t_ns.saturating_sub(t0) as f64 * 1e-9 - c.t_s;
+            c.held_s = t_s - c.t_s;
             c.advanced_mm = out.depth_mm - c.depth_mm;
             if f.is_finite() {
                 c.peak_force_n = c.peak_force_n.max(f);
@@ -339,7 +336,7 @@ impl Tracker {
         // Past the space: the stack's layers from it inwards (an extra tissue's index, such as
         // the paraspinal muscle's, follows the stack's but lies outside the canal).
         if let (Some(l), Some(e)) = (out.layer, self.epidural_layer)
-            && (e..self.stack_len).contains(&l)
+            && (e..self.layer_names.len()).contains(&l)
         {
             if !self.reached_epidural {
                 self.reached_epidural = true;
