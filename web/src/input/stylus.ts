@@ -71,7 +71,7 @@ export class Stylus {
     if (k === "w" && this.sample?.in_tissue) this.pose.depth = Math.min(this.pose.depth, this.sample.depth_mm + 0.5);
     if ((k === "2" || k === " ") && this.plungerKeys && !this.held["2"] && !this.held[" "]) {
       this.plungerKeys = false;
-      this.out.push(this.padPlunger && this.padPress < 1 ? { type: "set_plunger", pressed: true, press: this.padPress } : { type: "set_plunger", pressed: this.padPlunger });
+      this.out.push(this.padPlungerMessage());
     }
     return true;
   }
@@ -93,6 +93,11 @@ export class Stylus {
   /** Mouse drag on the cross-section: degrees of vertical tilt. */
   tiltBy(deg: number): void {
     this.dragTilt += deg;
+  }
+
+  /** The plunger as the pad holds it: pressed as hard as its trigger (a full press says no press), or up. */
+  private padPlungerMessage(): ClientMessage {
+    return this.padPlunger && this.padPress < 1 ? { type: "set_plunger", pressed: true, press: this.padPress } : { type: "set_plunger", pressed: this.padPlunger };
   }
 
   /** Takes the syringe off, or fits a full one holding `contents`. */
@@ -146,7 +151,7 @@ export class Stylus {
     if (plunger !== this.padPlunger || (plunger && press !== this.padPress)) {
       this.padPlunger = plunger;
       this.padPress = press;
-      if (!this.plungerKeys) this.out.push(plunger && press < 1 ? { type: "set_plunger", pressed: true, press } : { type: "set_plunger", pressed: plunger });
+      if (!this.plungerKeys) this.out.push(this.padPlungerMessage());
     }
   }
 
