@@ -1,0 +1,397 @@
+//! The pump: drains the loop's rings, feeds the trainer, the recorder and the clients.
+
+use super::*;
+
+/// How many recent samples each published snapshot carries for the plots (250 ms at 1 kHz:
+/// a client at 30 Hz needs 34).
+pub(super) const WINDOW: usize = 250;
+
+/// A sample's plot values, with its sequence number.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Point {
+    pub(super) seq: u64,
+    pub(super) t_ns: u64,
+    pub(super) depth_mm: f32,
+    pub(super) force_n: f32,
+    pub(super) pressure_kpa: f32,
+}
+
+/// The newest sample, already encoded for the wire, and the samples just before it.
+#[derive(Debug)]
+pub struct Latest {
+    /// Its tick.
+    pub tick: u32,
+    /// The sample as JSON ([`proto::LiveSample`]).
+    pub json: String,
+    /// Its sequence number (every sample the pump has seen, counted).
+    pub seq: u64,
+    /// Whether the needle was in the patient.
+    pub in_tissue: bool,
+    /// The last [`WINDOW`] samples' plot values, oldest first, ending with this one.
+    recent: Arc<[Point]>,
+}
+
+impl Latest {
+    /// The samples after `after_seq` (those still in the window), as columns, and the newest
+    /// sequence number. Lock-free: the window is this snapshot's own.
+    pub fn recent_since(&self, after_seq: u64) -> (proto::SampleColumns, u64) {
+        let mut cols = proto::SampleColumns::default();
+        let first = self.recent.partition_point(|p| p.seq <= after_seq);
+        let Some(p0) = self.recent.get(first) else {
+            return (cols, after_seq.max(self.seq));
+        };
+        cols.t0 = proto::Time::from_ns(p0.t_ns);
+        for p in &self.recent[first..] {
+            cols.dt_ms.push(((p.t_ns - p0.t_ns) as f64 * 1e-6) as f32);
+            cols.depth_mm.push(p.depth_mm);
+            cols.force_n.push(p.force_n);
+            cols.pressure_kpa.push(p.pressure_kpa);
+        }
+        (cols, self.seq)
+    }
+}
+
+/// How the model's event bits read on the wire.
+pub(super) const EVENT_KINDS: [(u32, proto::EventKind, &str); 8] = [
+    (
+        Events::CONTACT,
+        proto::EventKind::Contact,
+        "the needle touched the skin",
+    ),
+    (
+        Events::PUNCTURE,
+        proto::EventKind::Puncture,
+        "a layer was punctured",
+    ),
+    (
+        Events::ENTERED_LAYER,
+        proto::EventKind::EnteredLayer,
+        "the tip reached a new layer",
+    ),
+    (
+        Events::LOSS_OF_RESISTANCE,
+        proto::EventKind::LossOfResistance,
+        "the tip entered the epidural space",
+    ),
+    (
+        Events::DURAL_PUNCTURE,
+        proto::EventKind::DuralPuncture,
+        "the dura was punctured",
+    ),
+    (
+        Events::BONE_CONTACT,
+        proto::EventKind::BoneContact,
+        "the tip met bone",
+    ),
+    (
+        Events::FALSE_LOR,
+        proto::EventKind::FalseLossOfResistance,
+        "a false loss of resistance",
+    ),
+    (
+        Events::EXIT,
+        proto::EventKind::Exit,
+        "the needle left the skin",
+    ),
+];
+
+/// What the pump's trainer is told. The trainer lives on the pump thread and sees the samples
+/// and the trainee's commands in one order, which the recording keeps: a replay gives the same
+/// events, score and metrics.
+pub(super) enum TrainerMsg {
+    /// A new attempt, for the samples of model `generation`.
+    Start {
+        trainer: Box<tuohy_trainer::Trainer>,
+        session: u32,
+        generation: u32,
+        /// The tissues along the needle's path, where the session's model has a spine.
+        path: Option<Box<TissuePathCaster>>,
+    },
+    /// A trainee's command: applied before the next sample (live), or before the first sample
+    /// at or after `at_ns` (a replay, at the recorded point).
+    Command {
+        command: tuohy_trainer::Command,
+        record: crate::recording::CommandRecord,
+        at_ns: Option<u64>,
+    },
+    /// The attempt of `session` ends: its summary, once the samples so far are in.
+    Finish {
+        session: u32,
+        reply: std::sync::mpsc::SyncSender<Option<tuohy_trainer::Summary>>,
+    },
+}
+
+/// The attempt the pump is following.
+pub(super) struct Attempt {
+    pub(super) trainer: Box<tuohy_trainer::Trainer>,
+    pub(super) session: u32,
+    pub(super) generation: u32,
+    pub(super) pending: Vec<(
+        tuohy_trainer::Command,
+        crate::recording::CommandRecord,
+        Option<u64>,
+    )>,
+    pub(super) events: Vec<tuohy_trainer::TrainerEvent>,
+    /// Casts the needle's path for the cross-section (none without the model's spine).
+    pub(super) path: Option<Box<TissuePathCaster>>,
+}
+
+/// The trainer's view for late clients: its state and the patient's anatomy.
+#[derive(Debug, Clone)]
+pub(super) struct TrainerView {
+    pub(super) session: u32,
+    pub(super) state: tuohy_trainer::TrainerState,
+    pub(super) anatomy: tuohy_trainer::Anatomy,
+    /// The last `tissue_path` message sent, as JSON.
+    pub(super) path: Option<Arc<str>>,
+}
+
+impl Station {
+    pub(super) fn sample_events(&self, s: &Sample) {
+        let m = &s.model;
+        for &(bit, kind, detail) in &EVENT_KINDS {
+            if m.events.has(bit) {
+                let layer = self.layer_name(m.layer);
+                let detail = match &layer {
+                    Some(l) => format!("{detail} ({}, {:.1} mm)", l.replace('_', " "), m.depth_mm),
+                    None => detail.to_owned(),
+                };
+                self.publish(proto::Event {
+                    kind,
+                    time: proto::Time::from_ns(s.t_ns),
+                    depth_mm: m.depth_mm,
+                    layer,
+                    detail,
+                });
+            }
+        }
+    }
+
+    /// The pump: drains the loop's rings every 2 ms until stopped.
+    pub(super) fn pump(
+        &self,
+        mut samples: rtrb::Consumer<Sample>,
+        mut retired: rtrb::Consumer<Box<Model>>,
+        mut retired_surfaces: rtrb::Consumer<Box<dyn tuohy_haptics::servo::Surface>>,
+        trainer: Option<std::sync::mpsc::Receiver<TrainerMsg>>,
+    ) {
+        let mut attempt: Option<Attempt> = None;
+        let mut seen_generation: Option<u32> = None;
+        let mut seq: u64 = 0;
+        let mut passes: u64 = 0;
+        let mut window: VecDeque<Point> = VecDeque::with_capacity(WINDOW);
+        while !self.pump_stop.load(Ordering::Relaxed) {
+            // Never wait for a reader here: a reader preempted while holding the lock would stall
+            // the newest sample for everyone.
+            if passes.is_multiple_of(100) {
+                let health = self.read_health();
+                if let Ok(mut h) = self.health.try_write() {
+                    *h = health;
+                }
+            }
+            passes += 1;
+            let mut newest = None;
+            let mut recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
+            if let Some(rx) = &trainer {
+                self.trainer_messages(rx, &mut attempt, recorder.as_ref());
+            }
+            while let Ok(s) = samples.pop() {
+                seq += 1;
+                if let Some(check) = &self.replay_check {
+                    check.check(&s);
+                }
+                // The first sample of a newer model: its attempt's start is already sent.
+                if let Some(rx) = &trainer
+                    && seen_generation != Some(s.model_generation)
+                {
+                    seen_generation = Some(s.model_generation);
+                    self.trainer_messages(rx, &mut attempt, recorder.as_ref());
+                    // Its recording was opened before its model went to the loop.
+                    recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
+                }
+                if let Some(a) = attempt
+                    .as_mut()
+                    .filter(|a| a.generation == s.model_generation)
+                {
+                    self.attempt_sample(a, &s, recorder.as_ref());
+                    self.attempt_path(a, &s, recorder.as_ref());
+                }
+                if let Some(tx) = &recorder
+                    && tx.try_send(RecMsg::Sample(Box::new(s))).is_err()
+                {
+                    self.recorder_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                if s.model.events.0 != 0 {
+                    self.sample_events(&s);
+                }
+                if window.len() == WINDOW {
+                    window.pop_front();
+                }
+                window.push_back(Point {
+                    seq,
+                    t_ns: s.t_ns,
+                    depth_mm: s.model.depth_mm as f32,
+                    force_n: s.model.force.axial_n as f32,
+                    // The gauge: the syringe barrel's pressure while the plunger is held.
+                    pressure_kpa: if s.plunger_pressed && s.syringe_fitted {
+                        s.syringe.pressure_kpa as f32
+                    } else {
+                        0.0
+                    },
+                });
+                newest = Some(s);
+            }
+            if let Some(s) = newest {
+                let sample = self.live_sample(&s);
+                // Encoded once here rather than once per client; the window is the snapshot's
+                // own, so no client ever holds a lock the pump needs.
+                let json = serde_json::to_string(&sample).unwrap_or_default();
+                let recent: Arc<[Point]> = window.iter().copied().collect();
+                self.latest.send_replace(Some(Arc::new(Latest {
+                    tick: sample.tick,
+                    json,
+                    seq,
+                    recent,
+                    in_tissue: s.model.in_tissue,
+                })));
+            }
+            while let Ok(old) = retired.pop() {
+                drop(old); // freed here, off the servo thread
+            }
+            while let Ok(old) = retired_surfaces.pop() {
+                drop(old);
+            }
+            // A replay played to its end: its attempt is summed up.
+            if let Some(check) = &self.replay_check
+                && check.replayed.load(Ordering::Relaxed) >= check.expected.len() as u64
+                && let Some(a) = attempt.take()
+                && let Ok(mut s) = self.replay_summary.lock()
+            {
+                *s = Some(a.trainer.finish());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Takes the trainer's messages waiting for the pump.
+    pub(super) fn trainer_messages(
+        &self,
+        rx: &std::sync::mpsc::Receiver<TrainerMsg>,
+        attempt: &mut Option<Attempt>,
+        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
+    ) {
+        while let Ok(m) = rx.try_recv() {
+            match m {
+                TrainerMsg::Start {
+                    trainer,
+                    session,
+                    generation,
+                    path,
+                } => {
+                    *attempt = Some(Attempt {
+                        trainer,
+                        session,
+                        generation,
+                        pending: Vec::new(),
+                        events: Vec::new(),
+                        path,
+                    });
+                }
+                TrainerMsg::Command {
+                    command,
+                    record,
+                    at_ns,
+                } => {
+                    if let Some(a) = attempt.as_mut() {
+                        a.pending.push((command, record, at_ns));
+                    }
+                }
+                TrainerMsg::Finish { session, reply } => {
+                    let summary = attempt
+                        .take_if(|a| a.session == session)
+                        .map(|a| a.trainer.finish());
+                    // The recording ends where the trainer's attempt ended: a replay of it sums
+                    // up the same samples.
+                    if let Some(tx) = recorder {
+                        let _gone = tx.try_send(RecMsg::EndOfSamples).is_err();
+                    }
+                    let _gone = reply.try_send(summary).is_err();
+                }
+            }
+        }
+    }
+
+    /// One sample of the running attempt: the commands due before it, then the sample; the
+    /// trainer's events go to every client and into the recording.
+    pub(super) fn attempt_sample(
+        &self,
+        a: &mut Attempt,
+        s: &Sample,
+        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
+    ) {
+        let mut k = 0;
+        let mut commanded = false;
+        while k < a.pending.len() {
+            if a.pending[k].2.is_none_or(|t| t <= s.t_ns) {
+                commanded = true;
+                let (command, mut record, _) = a.pending.remove(k);
+                a.trainer.on_command(command, &mut a.events);
+                record.time = proto::Time::from_ns(s.t_ns);
+                if let Some(tx) = recorder {
+                    let _full = tx.try_send(RecMsg::Command(record)).is_err();
+                }
+            } else {
+                k += 1;
+            }
+        }
+        a.trainer.on_sample(s, &mut a.events);
+        if a.events.is_empty() && !commanded {
+            return;
+        }
+        let state = a.trainer.state();
+        if let Ok(mut v) = self.trainer_view.try_write()
+            && let Some(v) = v.as_mut().filter(|v| v.session == a.session)
+        {
+            v.state = state.clone();
+        }
+        if a.events.is_empty() {
+            self.notify(&proto::ServerMessage::TrainerState { state });
+            return;
+        }
+        for event in a.events.drain(..) {
+            if let Some(tx) = recorder {
+                let _full = tx.try_send(RecMsg::Trainer(s.t_ns, event.clone())).is_err();
+            }
+            self.notify(&proto::ServerMessage::Trainer {
+                event,
+                state: state.clone(),
+            });
+        }
+    }
+
+    /// The tissues along the needle's path after one sample of the running attempt, when the
+    /// track starts or the needle turns: to every client, kept for late ones, and recorded.
+    pub(super) fn attempt_path(
+        &self,
+        a: &mut Attempt,
+        s: &Sample,
+        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
+    ) {
+        let Some(path) = a.path.as_mut().and_then(|p| p.on_sample(&s.model, s.t_ns)) else {
+            return;
+        };
+        if let Some(tx) = recorder {
+            let _full = tx.try_send(RecMsg::TissuePath(path.clone())).is_err();
+        }
+        let Ok(json) = serde_json::to_string(&proto::ServerMessage::TissuePath { path }) else {
+            return;
+        };
+        let json: Arc<str> = Arc::from(json);
+        if let Ok(mut v) = self.trainer_view.try_write()
+            && let Some(v) = v.as_mut().filter(|v| v.session == a.session)
+        {
+            v.path = Some(Arc::clone(&json));
+        }
+        let _nobody = self.notices.send(json).is_err();
+    }
+}

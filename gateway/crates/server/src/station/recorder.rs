@@ -1,0 +1,177 @@
+//! A session's recording: its folder probed, its recorder thread fed and finished.
+
+use super::*;
+
+/// The recording of the session in progress: its thread and the channel that feeds it.
+pub(super) struct Recording {
+    /// The station's count of samples the recorder had no room for, when this one began.
+    pub(super) dropped_before: u64,
+    pub(super) tx: std::sync::mpsc::SyncSender<RecMsg>,
+    pub(super) thread:
+        std::thread::JoinHandle<Result<std::path::PathBuf, crate::recording::RecordError>>,
+}
+
+/// What the recorder thread is given.
+pub(super) enum RecMsg {
+    Sample(Box<Sample>),
+    Event(proto::Event),
+    Command(crate::recording::CommandRecord),
+    Trainer(u64, tuohy_trainer::TrainerEvent),
+    TissuePath(proto::TissuePath),
+    /// The attempt has ended: no more samples belong to this recording.
+    EndOfSamples,
+}
+
+/// The probe a session's start writes to its recordings' folder, bytes: an attempt needs room.
+pub(super) const PROBE_BYTES: usize = 64 * 1024;
+
+/// How many messages may wait for the recorder (4 s of samples).
+pub(super) const RECORDER_QUEUE: usize = 4096;
+
+impl Station {
+    pub(super) fn record(&self, msg: RecMsg) {
+        if let Some(tx) = self.recording_tx.read().ok().and_then(|t| t.clone()) {
+            let _full = tx.try_send(msg).is_err();
+        }
+    }
+
+    /// Checks that the recordings' folder takes a file: a probe of [`PROBE_BYTES`] written and
+    /// removed (a full disk refuses the write itself: the filesystem reserves the blocks then,
+    /// so no fsync is needed, and none holds up the caller). A folder that cannot be made or
+    /// written, or a disk with less room than the probe, refuses the attempt before it starts.
+    pub(super) fn probe_recordings(&self) -> Result<(), Refusal> {
+        use std::io::Write as _;
+        let dir = &self.recordings_dir;
+        let refuse = |e: std::io::Error| Refusal {
+            code: "recording",
+            message: format!(
+                "cannot record a session in {}: {e}; the attempt was not started",
+                dir.display()
+            ),
+        };
+        std::fs::create_dir_all(dir).map_err(refuse)?;
+        let probe = dir.join(".probe");
+        let written =
+            std::fs::File::create(&probe).and_then(|mut f| f.write_all(&[0u8; PROBE_BYTES]));
+        let removed = std::fs::remove_file(&probe);
+        written.map_err(refuse)?;
+        removed.map_err(refuse)
+    }
+
+    /// Opens the session's MCAP file and starts its recorder thread.
+    pub(super) fn start_recording(
+        &self,
+        view: &proto::SessionView,
+        file: &str,
+        generation: u32,
+        anatomy: &tuohy_trainer::Anatomy,
+    ) -> Result<(), Refusal> {
+        let refuse = |e: String| Refusal {
+            code: "recording",
+            message: format!("cannot record the session: {e}"),
+        };
+        std::fs::create_dir_all(&self.recordings_dir)
+            .map_err(|e| refuse(format!("{}: {e}", self.recordings_dir.display())))?;
+        let path = self.recordings_dir.join(file);
+        let setup = crate::recording::Setup {
+            session: view.clone(),
+            device: self.device_view(),
+            motion_scale: self.servo_config.patient_from_device.scaling(),
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+            parameter_files: self.params.files.clone(),
+            anatomy: Some(anatomy.clone()),
+            records_syringe: true,
+            syringe_device: self.syringe_view.clone(),
+        };
+        let mut recorder = crate::recording::Recorder::create(&path, &setup, view.started.as_ns())
+            .map_err(|e| refuse(e.to_string()))?;
+        let station = self
+            .this
+            .get()
+            .and_then(std::sync::Weak::upgrade)
+            .ok_or_else(|| refuse("the station is shutting down".into()))?;
+        // The session's samples are those of its own model, which the loop swaps in at the next
+        // tick with the needle out: the previous patient's last ticks are not this session's.
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RecMsg>(RECORDER_QUEUE);
+        let session = view.id;
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                let mut samples_ended = false;
+                let written = rx.iter().try_for_each(|msg: RecMsg| match msg {
+                    RecMsg::Sample(s) if s.model_generation == generation && !samples_ended => {
+                        recorder.tick(&s, station.live_sample(&s))
+                    }
+                    RecMsg::Sample(_) => Ok(()),
+                    RecMsg::EndOfSamples => {
+                        samples_ended = true;
+                        Ok(())
+                    }
+                    RecMsg::Event(e) => recorder.event(&e),
+                    RecMsg::Command(c) => recorder.command(&c),
+                    RecMsg::Trainer(t_ns, e) => recorder.trainer(t_ns, &e),
+                    RecMsg::TissuePath(p) => recorder.tissue_path(&p),
+                });
+                let finished = written.and_then(|()| recorder.finish());
+                if let Err(e) = &finished {
+                    // The feed stops here (the pump counts what it can no longer send).
+                    drop(rx);
+                    station.recording_failed(session, e);
+                }
+                finished
+            })
+            .map_err(|e| refuse(e.to_string()))?;
+        if let Ok(mut slot) = self.recording_tx.write() {
+            *slot = Some(tx.clone());
+        }
+        if let Ok(mut slot) = self.recording.lock() {
+            *slot = Some(Recording {
+                dropped_before: self.recorder_dropped.load(Ordering::Relaxed),
+                tx,
+                thread,
+            });
+        }
+        tracing::info!(session = view.id, path = %path.display(), "recording");
+        // A recording runs again: the station is no longer degraded, and force may return.
+        if let Ok(mut p) = self.problem.lock() {
+            *p = None;
+        }
+        if self.disarmed_for_recording.swap(false, Ordering::SeqCst) && self.controlled() {
+            self.arm.arm();
+        }
+        Ok(())
+    }
+
+    /// Closes the recording's feed; its thread writes what is queued, finishes the file and
+    /// says so in the log (joined at shutdown, never on the async side).
+    /// Returns the samples of this recording the recorder had no room for (0 under normal load).
+    pub(super) fn finish_recording(&self) -> u64 {
+        if let Ok(mut slot) = self.recording_tx.write() {
+            *slot = None;
+        }
+        let Some(Recording {
+            dropped_before,
+            tx,
+            thread,
+        }) = self.recording.lock().ok().and_then(|mut r| r.take())
+        else {
+            return 0;
+        };
+        drop(tx);
+        let dropped = self
+            .recorder_dropped
+            .load(Ordering::Relaxed)
+            .saturating_sub(dropped_before);
+        let waiter = std::thread::spawn(move || match thread.join() {
+            Ok(Ok(path)) => {
+                tracing::info!(path = %path.display(), dropped_samples = dropped, "session saved")
+            }
+            Ok(Err(e)) => tracing::error!(error = %e, "the session's recording failed"),
+            Err(_) => tracing::error!("the recorder thread panicked"),
+        });
+        if let Ok(mut f) = self.finishing.lock() {
+            f.push(waiter);
+        }
+        dropped
+    }
+}
