@@ -58,7 +58,7 @@ impl App {
         config: Config,
         params: Arc<Params>,
         port: u16,
-    ) -> Result<Self, station::anyhow_like::Error> {
+    ) -> Result<Self, station::StartError> {
         let station = Station::start(params, &config)?;
         Ok(Self(Arc::new(Inner {
             config,

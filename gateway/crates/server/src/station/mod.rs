@@ -31,6 +31,7 @@ use crate::config::{Config, DeviceChoice, SyringeChoice};
 use crate::tissue_path::TissuePathCaster;
 
 mod device;
+mod error;
 mod pump;
 mod recorder;
 mod recovery;
@@ -38,6 +39,7 @@ mod replay;
 mod session;
 
 use device::*;
+pub use error::{ReplayError, StartError};
 use pump::*;
 use recorder::*;
 use recovery::*;
@@ -157,17 +159,13 @@ fn tool_of(code: u8) -> proto::Tool {
 
 impl Station {
     /// Opens the device, builds the idle patient's model and starts the loop and the pump.
-    pub fn start(params: Arc<Params>, config: &Config) -> anyhow_like::Result<Arc<Self>> {
+    pub fn start(params: Arc<Params>, config: &Config) -> Result<Arc<Self>, StartError> {
         let mut replaying = None;
-        let device = match config
-            .device()
-            .map_err(|e| anyhow_like::msg(e.to_string()))?
-        {
+        let device = match config.device()? {
             DeviceChoice::Sim => Opened::Own(Box::new(SimDevice::new(HandParams::default()))),
             DeviceChoice::SimDemo => {
                 let p = &config.idle_patient;
-                let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)
-                    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+                let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)?;
                 let depth = ScaledStack::for_patient(&params.stack, &idle).dse_mm() + 4.0;
                 let angles = NeedleAngles {
                     vertical_deg: 12.0,
@@ -181,20 +179,15 @@ impl Station {
             DeviceChoice::Touch => {
                 let path = (!config.station.libhd.is_empty())
                     .then(|| std::path::PathBuf::from(&config.station.libhd));
-                let fix = "run `tuohy doctor` to see what to fix";
                 let lib = tuohy_haptics::touch::HdLibrary::load(path.as_deref())
-                    .map_err(|e| anyhow_like::msg(format!("{e}; {fix}")))?;
+                    .map_err(StartError::Touch)?;
                 let dev = tuohy_haptics::touch::TouchDevice::open(lib, None)
-                    .map_err(|e| anyhow_like::msg(format!("{e}; {fix}")))?;
-                let syringe = match config
-                    .syringe()
-                    .map_err(|e| anyhow_like::msg(e.to_string()))?
-                {
-                    Some(SyringeChoice::Touch(name)) => {
-                        Some(Box::new(dev.open_another(&name).map_err(|e| {
-                            anyhow_like::msg(format!("the syringe's Touch `{name}`: {e}; {fix}"))
-                        })?))
-                    }
+                    .map_err(StartError::Touch)?;
+                let syringe = match config.syringe()? {
+                    Some(SyringeChoice::Touch(name)) => match dev.open_another(&name) {
+                        Ok(syringe) => Some(Box::new(syringe)),
+                        Err(source) => return Err(StartError::SyringeTouch { name, source }),
+                    },
                     None => None,
                 };
                 Opened::Touch(Box::new(dev), syringe)
@@ -231,24 +224,23 @@ impl Station {
             ..ServoConfig::default()
         };
         let p = &config.idle_patient;
-        let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)
-            .map_err(|e| anyhow_like::msg(e.to_string()))?;
-        let needle = Needle::from_gauge(&params.needles, TipType::Beveled, "18G")
-            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let idle = Patient::new(p.weight_kg, p.height_m, p.age_years)?;
+        let needle = Needle::from_gauge(&params.needles, TipType::Beveled, "18G")?;
         let stiffness = servo_config.model_stiffness_limit_n_per_mm(facts.max_stiffness_n_per_mm);
         let model = match &replaying {
             Some(r) => r.model(stiffness)?,
             None => model_for(&params, &idle, needle, 1, false, stiffness, 0.5)
-                .map_err(|e| anyhow_like::msg(e.message))?,
+                .map_err(|e| StartError::Model(e.message))?,
         };
         let options = ThreadOptions {
             realtime_priority: (config.servo.realtime_priority > 0)
                 .then_some(config.servo.realtime_priority),
             cpu: usize::try_from(config.servo.cpu).ok(),
         };
-        let servo_error = |e: tuohy_haptics::servo::ServoError| anyhow_like::msg(e.to_string());
-        let thread_error =
-            |e: std::io::Error| anyhow_like::msg(format!("cannot start the servo thread: {e}"));
+        let thread_error = |source| StartError::Thread {
+            thread: "servo",
+            source,
+        };
         let catalogue = tuohy_trainer::Catalogue::builtin();
         let (trainer_tx, trainer_rx) = std::sync::mpsc::channel();
         if let Some(r) = &replaying {
@@ -263,7 +255,7 @@ impl Station {
             Opened::Replay(device) => {
                 // The replay's clock is the recording's: the model steps by the recorded periods.
                 let (mut servo, mut channels) =
-                    Servo::new(device.clock(), model, &facts, servo_config).map_err(servo_error)?;
+                    Servo::new(device.clock(), model, &facts, servo_config)?;
                 if let Some(t) = device.previous_tick_ns() {
                     servo.continue_from(t);
                 }
@@ -274,8 +266,10 @@ impl Station {
                 // The recorded patient's back, for the ticks the trainee palpated.
                 if let Some(r) = &replaying {
                     let o = &r.setup.session;
-                    let stack =
-                        ScaledStack::for_patient(&params.stack, &patient_of(&o.patient.patient)?);
+                    let stack = ScaledStack::for_patient(
+                        &params.stack,
+                        &patient_of(&o.patient.patient).map_err(ReplayError::from)?,
+                    );
                     let spine = r
                         .params
                         .session_spine(
@@ -301,15 +295,14 @@ impl Station {
                 (Runner::Thread(thread), channels)
             }
             Opened::Own(device) => {
-                let (servo, channels) =
-                    Servo::new(MonotonicClock, model, &facts, servo_config).map_err(servo_error)?;
+                let (servo, channels) = Servo::new(MonotonicClock, model, &facts, servo_config)?;
                 let thread = ServoThread::spawn(servo, device, options).map_err(thread_error)?;
                 tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, sched = %thread.sched_class(), "device opened, servo loop running");
                 (Runner::Thread(thread), channels)
             }
             Opened::Touch(device, syringe) => {
                 let (mut servo, channels) =
-                    Servo::new(MonotonicClock, model, &facts, servo_config).map_err(servo_error)?;
+                    Servo::new(MonotonicClock, model, &facts, servo_config)?;
                 let (running, reason) = match syringe {
                     Some(syringe) => {
                         // Its own limits, from its own facts.
@@ -319,7 +312,7 @@ impl Station {
                     }
                     None => device.run_servo(servo),
                 }
-                .map_err(|e| anyhow_like::msg(e.to_string()))?;
+                .map_err(StartError::Scheduler)?;
                 tracing::info!(backend = facts.backend, model = %facts.model, serial = %facts.serial, "device opened, servo loop running in OpenHaptics' scheduler");
                 (Runner::Touch(Box::new(running), reason), channels)
             }
@@ -334,22 +327,22 @@ impl Station {
             retired_surfaces,
             stats,
         } = channels;
-        std::fs::create_dir_all(&config.station.data_dir).map_err(|e| {
-            anyhow_like::msg(format!(
-                "cannot create the data directory {}: {e}",
-                config.station.data_dir.display()
-            ))
+        std::fs::create_dir_all(&config.station.data_dir).map_err(|source| {
+            StartError::DataDir {
+                path: config.station.data_dir.clone(),
+                source,
+            }
         })?;
         let db = config.station.data_dir.join("tuohy.db");
-        let store: Box<dyn crate::store::SessionStore> = Box::new(
-            crate::store::SqliteStore::open(&db)
-                .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?,
-        );
+        let store_error = |source| StartError::Store {
+            path: db.clone(),
+            source,
+        };
+        let store: Box<dyn crate::store::SessionStore> =
+            Box::new(crate::store::SqliteStore::open(&db).map_err(store_error)?);
         // Only a live station owns the store's running sessions (a replay may run beside one).
         let recovered = if replaying.is_none() {
-            store
-                .interrupt_running()
-                .map_err(|e| anyhow_like::msg(format!("{}: {e}", db.display())))?
+            store.interrupt_running().map_err(store_error)?
         } else {
             Vec::new()
         };
@@ -428,7 +421,10 @@ impl Station {
                     let trainer = station.trainer_rx.lock().ok().and_then(|mut r| r.take());
                     station.pump(samples, retired, retired_surfaces, trainer)
                 })
-                .map_err(|e| anyhow_like::msg(format!("cannot start the pump thread: {e}")))?
+                .map_err(|source| StartError::Thread {
+                    thread: "pump",
+                    source,
+                })?
         };
         if let Ok(mut slot) = station.pump.lock() {
             *slot = Some(pump);
@@ -759,20 +755,4 @@ fn syringe_state(s: &Sample) -> Option<proto::SyringeState> {
         force_n: round_to(y.force_n, FORCE_STEP_N),
         injected_ml: round_to(y.injected_ml, 1e-4),
     })
-}
-
-/// A small stand-in for anyhow inside the library: errors as sentences.
-pub mod anyhow_like {
-    /// A failure, as a sentence.
-    #[derive(Debug, thiserror::Error)]
-    #[error("{0}")]
-    pub struct Error(pub String);
-
-    /// The result type.
-    pub type Result<T> = std::result::Result<T, Error>;
-
-    /// An error from a sentence.
-    pub fn msg(s: String) -> Error {
-        Error(s)
-    }
 }

@@ -92,31 +92,30 @@ impl ReplayCheck {
 }
 
 impl Replaying {
-    pub(super) fn load(path: &std::path::Path) -> anyhow_like::Result<Self> {
-        let rec = crate::recording::read(path).map_err(|e| anyhow_like::msg(e.to_string()))?;
+    pub(super) fn load(path: &std::path::Path) -> Result<Self, ReplayError> {
+        let rec = crate::recording::read(path)?;
         if rec.inputs.is_empty() {
-            return Err(anyhow_like::msg(format!(
-                "{} has no device input to replay (no /tuohy/input messages)",
-                path.display()
-            )));
+            return Err(ReplayError::NoInput {
+                path: path.to_owned(),
+            });
         }
         if !rec.finished {
             tracing::warn!(path = %path.display(), ticks = rec.inputs.len(), "the recording was not finished (a crashed session): replaying what it holds");
         }
-        let params = Params::from_files(&rec.setup.parameter_files).map_err(|e| {
-            anyhow_like::msg(format!(
-                "{}: the recorded parameter files do not parse: {e}",
-                path.display()
-            ))
+        let params = Params::from_files(&rec.setup.parameter_files).map_err(|source| {
+            ReplayError::Params {
+                path: path.to_owned(),
+                source,
+            }
         })?;
         let mut expected = Vec::with_capacity(rec.samples.len());
-        for (i, data) in rec.samples.iter().enumerate() {
-            let f: Expected = serde_json::from_slice(&data.json).map_err(|e| {
-                anyhow_like::msg(format!(
-                    "{}: sample {i} does not decode: {e}",
-                    path.display()
-                ))
-            })?;
+        for (index, data) in rec.samples.iter().enumerate() {
+            let f: Expected =
+                serde_json::from_slice(&data.json).map_err(|source| ReplayError::Sample {
+                    path: path.to_owned(),
+                    index,
+                    source,
+                })?;
             expected.push(f);
         }
         let ticks = rec.inputs.len().min(expected.len());
@@ -142,21 +141,15 @@ impl Replaying {
     }
 
     /// The session's model, built as the session built it.
-    pub(super) fn model(&self, stiffness: f64) -> anyhow_like::Result<Model> {
+    pub(super) fn model(&self, stiffness: f64) -> Result<Model, ReplayError> {
         let s = &self.setup.session;
-        let p = &s.patient.patient;
-        let patient = Patient::new(p.weight_kg, p.height_m, p.age_years)
-            .map_err(|e| anyhow_like::msg(e.to_string()))?;
+        let patient = patient_of(&s.patient.patient)?;
         let needle = Needle::from_gauge(
             &self.params.needles,
             tip_type(s.options.tip),
             &s.options.gauge,
-        )
-        .map_err(|e| anyhow_like::msg(e.to_string()))?;
-        let seed = s
-            .options
-            .seed
-            .ok_or_else(|| anyhow_like::msg("the recording has no pressure seed".into()))?;
+        )?;
+        let seed = s.options.seed.ok_or(ReplayError::NoSeed)?;
         model_for(
             &self.params,
             &patient,
@@ -166,7 +159,7 @@ impl Replaying {
             stiffness,
             s.options.spine_flexion,
         )
-        .map_err(|e| anyhow_like::msg(e.message))
+        .map_err(|e| ReplayError::Model(e.message))
     }
 }
 
@@ -177,27 +170,23 @@ pub(super) fn start_replay_attempt(
     catalogue: &tuohy_trainer::Catalogue,
     patient_from_device: UnitQuaternion<f64>,
     tx: &std::sync::mpsc::Sender<TrainerMsg>,
-) -> anyhow_like::Result<()> {
+) -> Result<(), ReplayError> {
     let s = &r.setup.session;
     let Ok(mode) = parse_mode(&s.mode) else {
         return Ok(()); // a mode the trainer does not know: replay the loop alone
     };
     let stack = ScaledStack::for_patient(&r.params.stack, &patient_of(&s.patient.patient)?);
-    let spine = r
-        .params
-        .session_spine(
-            &stack,
-            s.options.spine_flexion,
-            u64::from(s.options.seed.unwrap_or(0)),
-        )
-        .map_err(|e| anyhow_like::msg(e.to_string()))?;
+    let spine = r.params.session_spine(
+        &stack,
+        s.options.spine_flexion,
+        u64::from(s.options.seed.unwrap_or(0)),
+    )?;
     let trainer = tuohy_trainer::Trainer::new(
         trainer_config(mode, &s.patient.patient, &s.options, patient_from_device),
         catalogue,
         &stack,
         spine.as_ref(),
-    )
-    .map_err(|e| anyhow_like::msg(e.to_string()))?;
+    )?;
     let path = spine.as_ref().map(|spine| {
         let names = tuohy_model::soft::tissue_names(&r.params.stack);
         Box::new(TissuePathCaster::new(spine, names, stack_bottom_mm(&stack)))

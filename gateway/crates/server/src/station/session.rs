@@ -41,8 +41,10 @@ pub(super) fn parse_mode(mode: &str) -> Result<tuohy_trainer::Mode, Refusal> {
     })
 }
 
-pub(super) fn patient_of(p: &proto::PatientSpec) -> anyhow_like::Result<Patient> {
-    Patient::new(p.weight_kg, p.height_m, p.age_years).map_err(|e| anyhow_like::msg(e.to_string()))
+pub(super) fn patient_of(
+    p: &proto::PatientSpec,
+) -> Result<Patient, tuohy_model::patient::PatientError> {
+    Patient::new(p.weight_kg, p.height_m, p.age_years)
 }
 
 /// The trainer's set-up from a session's patient and options.
