@@ -80,7 +80,12 @@ fn record(a: &Args, dir: &std::path::Path) {
     config.station.device = "sim-demo".into();
     config.station.data_dir = dir.to_path_buf();
     let app = App::start(config, Arc::new(tuohy_model::Params::builtin()), 0).unwrap();
-    let station = Arc::clone(app.station());
+    let station = app.station().clone();
+    // The station's requests are answered on channels a runtime awaits.
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     let start = proto::ClientMessage::StartSession {
         trainee: "bench".into(),
         patient: proto::PatientSpec {
@@ -92,10 +97,10 @@ fn record(a: &Args, dir: &std::path::Path) {
         options: proto::SessionOptions::default(),
     };
     // As a connected controller does: force on.
-    assert!(station.claim_control(1));
+    assert!(rt.block_on(station.claim_control(1)));
     // The scripted hand goes in and out: start when the needle is out.
     let until = Instant::now() + Duration::from_secs(30);
-    while let Err(e) = station.control(1, start.clone()) {
+    while let Err(e) = rt.block_on(station.control(1, start.clone())) {
         assert!(
             Instant::now() < until,
             "the session did not start: {}",
@@ -108,8 +113,7 @@ fn record(a: &Args, dir: &std::path::Path) {
     std::thread::sleep(Duration::from_secs_f64(a.seconds));
     let cpu = thread_cpu_s("recorder").expect("the recorder thread is running") - cpu0;
     let wall = t0.elapsed().as_secs_f64();
-    station
-        .control(1, proto::ClientMessage::EndSession {})
+    rt.block_on(station.control(1, proto::ClientMessage::EndSession {}))
         .unwrap();
     let dropped = station.recorder_dropped();
     let servo_dropped = station.stats().snapshot().dropped_samples;

@@ -26,7 +26,7 @@ use tuohy_model::Params;
 
 pub use config::Config;
 pub use http::{remote_router, router};
-pub use station::Station;
+pub use station::StationHandle;
 
 /// The application's shared state: cheap to clone.
 #[derive(Clone)]
@@ -34,7 +34,7 @@ pub struct App(Arc<Inner>);
 
 struct Inner {
     config: Config,
-    station: Arc<Station>,
+    station: StationHandle,
     cancel: CancellationToken,
     /// Live sockets that have not said hello yet (`server.max_pending_clients`).
     pending: AtomicUsize,
@@ -59,7 +59,7 @@ impl App {
         params: Arc<Params>,
         port: u16,
     ) -> Result<Self, station::StartError> {
-        let station = Station::start(params, &config)?;
+        let station = StationHandle::start(params, &config)?;
         Ok(Self(Arc::new(Inner {
             config,
             station,
@@ -81,7 +81,7 @@ impl App {
     }
 
     /// The station.
-    pub fn station(&self) -> &Arc<Station> {
+    pub fn station(&self) -> &StationHandle {
         &self.0.station
     }
 
@@ -262,7 +262,7 @@ pub async fn serve(
         tracing::warn!(%local, "listening beyond loopback: make sure this is deliberate (the control socket still accepts only the station itself)");
     }
     tracing::info!(%local, "serving");
-    let station = Arc::clone(app.station());
+    let station = app.station().clone();
     let cancel = app.cancel_token();
     let stopping = cancel.clone();
     tokio::spawn(async move {
@@ -271,8 +271,7 @@ pub async fn serve(
             () = stopping.cancelled() => {}
         }
         tracing::info!("shutting down: force to zero first");
-        let st = Arc::clone(&station);
-        let _stopped = tokio::task::spawn_blocking(move || st.shutdown())
+        let _stopped = tokio::task::spawn_blocking(move || station.shutdown())
             .await
             .is_ok();
         stopping.cancel();

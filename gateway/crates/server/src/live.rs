@@ -5,7 +5,6 @@
 //! close with a reason; nothing a client sends can reach the loop unchecked.
 
 use std::net::SocketAddr;
-use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
@@ -16,7 +15,7 @@ use tokio::sync::broadcast::error::RecvError;
 use tokio::time::Instant;
 use tuohy_protocol::{self as proto, ClientMessage, Role, ServerMessage, close};
 
-use crate::App;
+use crate::{App, StationHandle};
 
 /// How long one frame may take to leave: a client that stops reading is dropped (and, if it
 /// controls the station, released: force off) rather than stalling its task.
@@ -28,6 +27,16 @@ async fn put<Tx: Sink<Message> + Unpin>(tx: &mut Tx, message: Message) -> bool {
         tokio::time::timeout(SEND_DEADLINE, tx.send(message)).await,
         Ok(Ok(()))
     )
+}
+
+/// Sends the session so far and, while the attempt has one, its last `tissue_path`.
+async fn put_snapshot<Tx: Sink<Message> + Unpin>(tx: &mut Tx, station: &StationHandle) -> bool {
+    let snapshot = station.snapshot().await;
+    let mut ok = put(tx, encode(&snapshot.message)).await;
+    if let Some(path) = snapshot.tissue_path {
+        ok = ok && put(tx, Message::Text(path.as_ref().into())).await;
+    }
+    ok
 }
 
 /// How long a client has to say hello.
@@ -186,7 +195,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
     E: std::fmt::Display,
 {
     let id = app.next_client_id();
-    let station = Arc::clone(app.station());
+    let station = app.station().clone();
 
     // The hello.
     let hello = match tokio::time::timeout(HELLO_TIMEOUT, rx.next()).await {
@@ -276,7 +285,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
                     .is_err();
                 return;
             };
-            if !station.claim_control(id) {
+            if !station.claim_control(id).await {
                 let _gone = tx
                     .send(refuse(close::CONTROL_TAKEN, taken.to_owned()))
                     .await
@@ -297,11 +306,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
     let mut events = station.events();
     let mut notices = station.notices();
     let mut latest = station.latest();
-    let mut ok =
-        put(&mut tx, encode(&welcome)).await && put(&mut tx, encode(&station.snapshot())).await;
-    if let Some(path) = station.tissue_path() {
-        ok = ok && put(&mut tx, Message::Text(path.as_ref().into())).await;
-    }
+    let mut ok = put(&mut tx, encode(&welcome)).await && put_snapshot(&mut tx, &station).await;
 
     let mut frames = tokio::time::interval(Duration::from_secs_f64(1.0 / f64::from(rate_hz)));
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -345,12 +350,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
             }
             notice = notices.recv() => match notice {
                 Ok(json) => ok = put(&mut tx, Message::Text(json.as_ref().into())).await,
-                Err(RecvError::Lagged(_)) => {
-                    ok = put(&mut tx, encode(&station.snapshot())).await;
-                    if let Some(path) = station.tissue_path() {
-                        ok = ok && put(&mut tx, Message::Text(path.as_ref().into())).await;
-                    }
-                }
+                Err(RecvError::Lagged(_)) => ok = put_snapshot(&mut tx, &station).await,
                 Err(RecvError::Closed) => break,
             },
             event = events.recv() => match event {
@@ -358,7 +358,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
                 Err(RecvError::Lagged(n)) => {
                     lagged = lagged.saturating_add(u32::try_from(n).unwrap_or(u32::MAX));
                     tracing::warn!(client = id, missed = n, "slow client missed events; sending a snapshot");
-                    ok = put(&mut tx, encode(&station.snapshot())).await;
+                    ok = put(&mut tx, encode(&station.snapshot().await.message)).await;
                 }
                 Err(RecvError::Closed) => break,
             },
@@ -388,7 +388,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
                             Err(e) => Some(error("bad_message", e)),
                             Ok(ClientMessage::Hello { .. }) => Some(error("bad_message", "hello is only the first message")),
                             Ok(_) if !controller => Some(error("not_controller", "this client watches; only the controlling client may send commands")),
-                            Ok(m) => station.control(id, m).err().map(|r| error(r.code, r.message)),
+                            Ok(m) => station.control(id, m).await.err().map(|r| error(r.code, r.message)),
                         };
                         if let Some(reply) = reply {
                             ok = put(&mut tx, reply).await;
@@ -415,6 +415,8 @@ pub(crate) async fn serve<Tx, Rx, E>(
 
 #[cfg(test)]
 mod tests {
+    use std::sync::Arc;
+
     use super::*;
 
     /// A station on the simulated device with its own data folder, and a client served over
@@ -527,15 +529,26 @@ mod tests {
             after >= CONTROLLER_SILENCE && after < CONTROLLER_SILENCE + CONTROLLER_PING * 2,
             "{after:?}"
         );
-        // Control is free again.
-        assert!(rig.app.station().claim_control(999));
+        // Control is free again, once the station thread has taken the release (sent after
+        // the close frame).
+        let mut claimed = false;
+        for _ in 0..100 {
+            claimed = rig.app.station().claim_control(999).await;
+            if claimed {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        assert!(claimed, "control was not released");
         rig.stop();
     }
 
     #[tokio::test(flavor = "current_thread", start_paused = true)]
     async fn a_client_over_its_rate_is_refused_then_closed_a_second_later() {
         let mut rig = Rig::start("flood", Role::Watch);
-        rig.next(|m| matches!(m, Message::Text(t) if t.contains("\"welcome\"")))
+        // The snapshot, which the station thread answers in real time, comes before the client's
+        // bucket is filled and its loop starts.
+        rig.next(|m| matches!(m, Message::Text(t) if t.contains("\"snapshot\"")))
             .await;
         let rate = rig.app.config().server.max_messages_per_second;
         // Twice the rate: a message every half a period of the clock.

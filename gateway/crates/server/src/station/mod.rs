@@ -1,18 +1,27 @@
 //! The station: the device, the servo loop, and the async side's view of them.
 //!
-//! The loop's rings are drained by a pump thread every millisecond: each sample goes into a short ring
-//! of recent samples (for the plots), its events into a broadcast channel and the session's
-//! event log, and the newest sample into a latest-value channel (a slow client skips to the
-//! newest state). Commands from the controlling client reach the loop through its command ring.
-//! Nothing here ever waits on the servo thread, and the servo thread never waits on anything here.
+//! Three threads besides the servo loop's own, none waiting on it and none on the async side:
+//! - the **station thread** ([`Station`]) owns the session's state alone: who controls, the
+//!   session and its event log, the recording, the loop's command, model and surface rings. The
+//!   async side reaches it through a [`StationHandle`]: requests over a channel, each answered on
+//!   a one-shot channel, so a session's end (which waits for the pump, writes the store and
+//!   reads the trainee's history) never blocks a tokio worker.
+//! - the **pump** ([`pump`]) drains the loop's sample ring every millisecond: each sample goes
+//!   to the trainer, the recorder, a short window of recent samples (for the plots) and a
+//!   latest-value channel (a slow client skips to the newest state); its events to a broadcast
+//!   channel and to the station thread's log.
+//! - a **recorder** per session writes its MCAP file from a bounded queue.
+//!
+//! What every side reads without asking ([`Shared`]) is set once at the start or kept in atomics
+//! and channels: no lock is shared between threads.
 
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock, mpsc};
+use std::time::{Duration, Instant};
 
 use nalgebra::{UnitQuaternion, Vector3};
-use tokio::sync::{broadcast, watch};
+use tokio::sync::{broadcast, oneshot, watch};
 use tuohy_haptics::device::{DeviceCommand, DeviceFacts, round_to};
 use tuohy_haptics::servo::{
     ArmSwitch, Command, Sample, Servo, ServoChannels, ServoConfig, ServoThread, StopReason,
@@ -28,6 +37,7 @@ use tuohy_model::{
 use tuohy_protocol as proto;
 
 use crate::config::{Config, DeviceChoice, SyringeChoice};
+use crate::store::SessionStore;
 use crate::tissue_path::TissuePathCaster;
 
 mod device;
@@ -67,6 +77,14 @@ impl Refusal {
             message: message.into(),
         }
     }
+
+    /// The station thread has stopped (the server is shutting down).
+    fn stopped() -> Self {
+        Self {
+            code: "stopped",
+            message: "the station is shutting down".into(),
+        }
+    }
 }
 
 /// The resolution of forces in samples, N (the Touch renders about 1 mN: its force's DAC steps).
@@ -78,67 +96,151 @@ const LENGTH_STEP_MM: f64 = 1e-3;
 /// The resolution of pressures in samples, kPa.
 const PRESSURE_STEP_KPA: f64 = 1e-3;
 
-/// The station, shared by every connection.
-pub struct Station {
-    /// The second device holding the syringe's plunger, as the recordings describe it.
-    syringe_view: Option<proto::DeviceView>,
+/// How often the station thread reads the loop's health (its quantiles scan the histograms:
+/// ten times a second, not every client every frame).
+const HEALTH_PERIOD: Duration = Duration::from_millis(100);
+
+/// What every thread of the station reads without asking the station thread: set at the start,
+/// or atomics and channels.
+pub(super) struct Shared {
     params: Arc<Params>,
     facts: DeviceFacts,
-    commands: Mutex<rtrb::Producer<Command>>,
-    arm: ArmSwitch,
-    models: Mutex<rtrb::Producer<Box<Model>>>,
-    /// New patients' backs for palpation, to the loop with their models.
-    surfaces: Mutex<rtrb::Producer<Box<dyn tuohy_haptics::servo::Surface>>>,
-    stats: Arc<LoopStats>,
-    latest: watch::Sender<Option<Arc<Latest>>>,
-    health: RwLock<proto::Health>,
-    events: broadcast::Sender<proto::Event>,
-    sessions: Mutex<Sessions>,
-    /// The controlling client's id (0: none).
-    controller: Mutex<u64>,
-    tool: AtomicU8,
+    /// The second device holding the syringe's plunger, as the recordings describe it.
+    syringe_view: Option<proto::DeviceView>,
     layer_names: Vec<String>,
     servo_config: ServoConfig,
-    pump_stop: Arc<AtomicBool>,
-    runner: Mutex<Option<Runner>>,
-    pump: Mutex<Option<std::thread::JoinHandle<()>>>,
+    arm: ArmSwitch,
+    stats: Arc<LoopStats>,
     started_ns: u64,
-    sessions_started: AtomicU32,
-    /// Table 15's challenges and the modes.
-    catalogue: tuohy_trainer::Catalogue,
-    /// To the pump's trainer.
-    trainer_tx: std::sync::mpsc::Sender<TrainerMsg>,
-    /// The pump's end, until the pump takes it.
-    trainer_rx: Mutex<Option<std::sync::mpsc::Receiver<TrainerMsg>>>,
-    /// The running attempt's trainer state and anatomy (for snapshots).
-    trainer_view: RwLock<Option<TrainerView>>,
+    /// Where recordings go.
+    recordings_dir: std::path::PathBuf,
+    /// The session store.
+    store: Arc<dyn SessionStore>,
+    /// The newest sample (the pump's).
+    latest: watch::Sender<Option<Arc<Latest>>>,
+    /// The loop's health (the station thread's, ten times a second).
+    health: watch::Sender<proto::Health>,
+    events: broadcast::Sender<proto::Event>,
     /// Messages for every client besides samples and events (session, trainer, summary), as JSON.
     notices: broadcast::Sender<Arc<str>>,
-    /// The replay's own attempt summary, once the recording has been played to its end.
-    replay_summary: Mutex<Option<tuohy_trainer::Summary>>,
+    /// Why the station is degraded (health says so), if it is: the last recording that failed.
+    problem: watch::Sender<Option<String>>,
+    /// The controlling client's id (0: none); written by the station thread alone.
+    controller: AtomicU64,
+    /// The tool in hand, as [`tool_code`] numbers it.
+    tool: AtomicU8,
+    sessions_started: AtomicU32,
+    /// Samples the recorder had no room for (must stay 0).
+    recorder_dropped: AtomicU64,
     /// The recorded session a replay station plays (it takes no commands).
     replaying: Option<proto::SessionView>,
     /// The replay's tick-by-tick comparison with the recording.
     replay_check: Option<ReplayCheck>,
+    /// The replay's own attempt summary, once the recording has been played to its end.
+    replay_summary: OnceLock<tuohy_trainer::Summary>,
+}
+
+impl Shared {
+    fn notify(&self, message: &proto::ServerMessage) {
+        if let Ok(json) = serde_json::to_string(message) {
+            let _nobody = self.notices.send(Arc::from(json)).is_err();
+        }
+    }
+
+    fn layer_name(&self, layer: Option<usize>) -> Option<String> {
+        layer.and_then(|i| self.layer_names.get(i)).cloned()
+    }
+
+    fn live_sample(&self, s: &Sample) -> proto::LiveSample {
+        live_sample(
+            s,
+            &self.layer_names,
+            tool_of(self.tool.load(Ordering::Relaxed)),
+        )
+    }
+}
+
+/// What the station thread is asked, by the async side, the pump and the recorders.
+pub(super) enum Request {
+    /// Client `client` takes control (force on); false if another has it.
+    Claim {
+        client: u64,
+        reply: oneshot::Sender<bool>,
+    },
+    /// Client `client` lets go: the session ends as interrupted.
+    Release { client: u64 },
+    /// A controller's message (other than hello).
+    Control {
+        client: u64,
+        message: proto::ClientMessage,
+        reply: oneshot::Sender<Result<(), Refusal>>,
+    },
+    /// The session so far, for a client that arrives or has fallen behind.
+    Snapshot { reply: oneshot::Sender<Snapshot> },
+    /// The recording of `session` could not be written (its recorder, which cut the force).
+    RecordingFailed { session: u32, error: String },
+    /// An event of the loop's, for the running session's log (the pump).
+    Logged(proto::Event),
+    /// The attempt's trainer state changed (the pump).
+    TrainerState {
+        session: u32,
+        state: tuohy_trainer::TrainerState,
+    },
+    /// The attempt's `tissue_path` message, as JSON (the pump).
+    TissuePath { session: u32, json: Arc<str> },
+    /// Force to zero, the session closed, the loop, the pump and the recorders stopped.
+    Shutdown {
+        reply: mpsc::SyncSender<Option<StopReason>>,
+    },
+}
+
+/// The session so far: the `snapshot` message and, while an attempt has one, its last
+/// `tissue_path` message (JSON), which follows the snapshot.
+pub struct Snapshot {
+    /// The `snapshot` message.
+    pub message: proto::ServerMessage,
+    /// The running attempt's last `tissue_path`.
+    pub tissue_path: Option<Arc<str>>,
+}
+
+/// The async side's station: cheap to clone. Reads go to what every side shares; anything that
+/// changes the session is a request to the station thread.
+#[derive(Clone)]
+pub struct StationHandle {
+    shared: Arc<Shared>,
+    requests: mpsc::Sender<Request>,
+}
+
+/// The station thread's own state: nothing here is shared.
+pub(super) struct Station {
+    shared: Arc<Shared>,
+    /// Its requests; a sender is kept for the recorders it starts.
+    requests: mpsc::Receiver<Request>,
+    to_self: mpsc::Sender<Request>,
+    /// Requests that came while a session was ending, answered after.
+    deferred: VecDeque<Request>,
+    commands: rtrb::Producer<Command>,
+    models: rtrb::Producer<Box<Model>>,
+    /// New patients' backs for palpation, to the loop with their models.
+    surfaces: rtrb::Producer<Box<dyn tuohy_haptics::servo::Surface>>,
+    sessions: Sessions,
+    /// The running attempt's trainer state and anatomy (for snapshots).
+    trainer_view: Option<TrainerView>,
     /// Models sent to the loop: the generation the next session's samples carry.
-    models_pushed: AtomicU32,
-    /// Where recordings go.
-    recordings_dir: std::path::PathBuf,
-    /// The session store.
-    store: Box<dyn crate::store::SessionStore>,
-    /// The feed of the recording in progress (read by the pump once a pass).
-    recording_tx: RwLock<Option<std::sync::mpsc::SyncSender<RecMsg>>>,
-    recording: Mutex<Option<Recording>>,
+    models_pushed: u32,
+    /// Table 15's challenges and the modes.
+    catalogue: tuohy_trainer::Catalogue,
+    /// To the pump.
+    to_pump: mpsc::Sender<PumpMsg>,
+    recording: Option<Recording>,
     /// Recorder threads finishing their files; joined at shutdown.
-    finishing: Mutex<Vec<std::thread::JoinHandle<()>>>,
-    /// Samples the recorder had no room for (must stay 0).
-    recorder_dropped: std::sync::atomic::AtomicU64,
-    /// This station, for the threads it starts.
-    this: std::sync::OnceLock<std::sync::Weak<Station>>,
-    /// Why the station is degraded (health says so), if it is: the last recording that failed.
-    problem: Mutex<Option<String>>,
+    finishing: Vec<std::thread::JoinHandle<()>>,
     /// The force was cut because a recording failed; the next session that records re-arms it.
-    disarmed_for_recording: AtomicBool,
+    disarmed_for_recording: bool,
+    runner: Option<Runner>,
+    pump: Option<std::thread::JoinHandle<()>>,
+    pump_stop: Arc<AtomicBool>,
+    health_read: Instant,
 }
 
 const TOOLS: [proto::Tool; 5] = [
@@ -157,9 +259,10 @@ fn tool_of(code: u8) -> proto::Tool {
     TOOLS.get(usize::from(code)).copied().unwrap_or_default()
 }
 
-impl Station {
-    /// Opens the device, builds the idle patient's model and starts the loop and the pump.
-    pub fn start(params: Arc<Params>, config: &Config) -> Result<Arc<Self>, StartError> {
+impl StationHandle {
+    /// Opens the device, builds the idle patient's model and starts the loop, the pump and the
+    /// station thread.
+    pub fn start(params: Arc<Params>, config: &Config) -> Result<Self, StartError> {
         let mut replaying = None;
         let device = match config.device()? {
             DeviceChoice::Sim => Opened::Own(Box::new(SimDevice::new(HandParams::default()))),
@@ -242,13 +345,13 @@ impl Station {
             source,
         };
         let catalogue = tuohy_trainer::Catalogue::builtin();
-        let (trainer_tx, trainer_rx) = std::sync::mpsc::channel();
+        let (to_pump, pump_rx) = mpsc::channel();
         if let Some(r) = &replaying {
             start_replay_attempt(
                 r,
                 &catalogue,
                 servo_config.patient_from_device.isometry.rotation,
-                &trainer_tx,
+                &to_pump,
             )?;
         }
         let (runner, channels) = match device {
@@ -338,8 +441,8 @@ impl Station {
             path: db.clone(),
             source,
         };
-        let store: Box<dyn crate::store::SessionStore> =
-            Box::new(crate::store::SqliteStore::open(&db).map_err(store_error)?);
+        let store: Arc<dyn SessionStore> =
+            Arc::new(crate::store::SqliteStore::open(&db).map_err(store_error)?);
         // Only a live station owns the store's running sessions (a replay may run beside one).
         let recovered = if replaying.is_none() {
             store.interrupt_running().map_err(store_error)?
@@ -353,335 +456,383 @@ impl Station {
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
         let (notices, _) = broadcast::channel(256);
-        let station = Arc::new(Self {
+        let (health, _) = watch::channel(proto::Health {
+            loop_running: true,
+            ..proto::Health::default()
+        });
+        let (problem, _) = watch::channel(None);
+        let shared = Arc::new(Shared {
             layer_names: tuohy_model::soft::tissue_names(&params.stack),
             params,
             facts,
             syringe_view,
-            commands: Mutex::new(commands),
-            arm,
-            models: Mutex::new(models),
-            surfaces: Mutex::new(surfaces),
-            stats,
-            latest,
-            health: RwLock::new(proto::Health {
-                loop_running: true,
-                ..proto::Health::default()
-            }),
-            events,
-            sessions: Mutex::new(Sessions::default()),
-            controller: Mutex::new(0),
-            tool: AtomicU8::new(0),
             servo_config,
-            pump_stop: Arc::new(AtomicBool::new(false)),
-            runner: Mutex::new(Some(runner)),
-            pump: Mutex::new(None),
+            arm,
+            stats,
             started_ns: tuohy_haptics::rt::monotonic_ns(),
+            recordings_dir,
+            store,
+            latest,
+            health,
+            events,
+            notices,
+            problem,
+            controller: AtomicU64::new(0),
+            tool: AtomicU8::new(0),
             sessions_started: AtomicU32::new(0),
-            models_pushed: AtomicU32::new(0),
+            recorder_dropped: AtomicU64::new(0),
+            replaying: replaying.as_ref().map(|r| r.setup.session.clone()),
             replay_check: replaying.as_mut().map(|r| ReplayCheck {
                 session: r.setup.session.id,
                 syringe_recorded: r.syringe_recorded,
                 expected: std::mem::take(&mut r.expected),
-                replayed: std::sync::atomic::AtomicU64::new(0),
-                mismatched: std::sync::atomic::AtomicU64::new(0),
-                first_mismatch: std::sync::atomic::AtomicU64::new(u64::MAX),
+                replayed: AtomicU64::new(0),
+                mismatched: AtomicU64::new(0),
+                first_mismatch: AtomicU64::new(u64::MAX),
             }),
-            catalogue,
-            trainer_tx,
-            trainer_rx: Mutex::new(Some(trainer_rx)),
-            trainer_view: RwLock::new(None),
-            notices,
-            replay_summary: Mutex::new(None),
-            replaying: replaying.as_ref().map(|r| r.setup.session.clone()),
-            recordings_dir,
-            store,
-            recording_tx: RwLock::new(None),
-            recording: Mutex::new(None),
-            finishing: Mutex::new(Vec::new()),
-            recorder_dropped: std::sync::atomic::AtomicU64::new(0),
-            problem: Mutex::new(None),
-            disarmed_for_recording: AtomicBool::new(false),
-            this: std::sync::OnceLock::new(),
+            replay_summary: OnceLock::new(),
         });
-        let _set = station.this.set(Arc::downgrade(&station)).is_ok();
-
-        let pump = {
-            let station = Arc::clone(&station);
-            // Below the servo loop, above the web side: the newest sample must not wait for a CPU
-            // busy encoding frames.
-            let priority = (config.servo.realtime_priority > 10)
-                .then_some(config.servo.realtime_priority - 10);
-            std::thread::Builder::new()
-                .name("pump".into())
-                .spawn(move || {
-                    if let Some(p) = priority {
-                        tuohy_haptics::rt::try_realtime(p);
-                    }
-                    let trainer = station.trainer_rx.lock().ok().and_then(|mut r| r.take());
-                    station.pump(samples, retired, retired_surfaces, trainer)
-                })
-                .map_err(|source| StartError::Thread {
-                    thread: "pump",
-                    source,
-                })?
+        let (requests_tx, requests) = mpsc::channel();
+        let pump_stop = Arc::new(AtomicBool::new(false));
+        let pump = Pump::new(
+            Arc::clone(&shared),
+            requests_tx.clone(),
+            pump_rx,
+            Arc::clone(&pump_stop),
+        );
+        // Below the servo loop, above the web side: the newest sample must not wait for a CPU
+        // busy encoding frames.
+        let priority =
+            (config.servo.realtime_priority > 10).then_some(config.servo.realtime_priority - 10);
+        let pump = std::thread::Builder::new()
+            .name("pump".into())
+            .spawn(move || {
+                if let Some(p) = priority {
+                    tuohy_haptics::rt::try_realtime(p);
+                }
+                pump.run(samples, retired, retired_surfaces);
+            })
+            .map_err(|source| StartError::Thread {
+                thread: "pump",
+                source,
+            })?;
+        let station = Station {
+            shared: Arc::clone(&shared),
+            requests,
+            to_self: requests_tx.clone(),
+            deferred: VecDeque::new(),
+            commands,
+            models,
+            surfaces,
+            sessions: Sessions::default(),
+            trainer_view: None,
+            models_pushed: 0,
+            catalogue,
+            to_pump,
+            recording: None,
+            finishing: Vec::new(),
+            disarmed_for_recording: false,
+            runner: Some(runner),
+            pump: Some(pump),
+            pump_stop,
+            health_read: Instant::now(),
         };
-        if let Ok(mut slot) = station.pump.lock() {
-            *slot = Some(pump);
-        }
-        Ok(station)
+        std::thread::Builder::new()
+            .name("station".into())
+            .spawn(move || station.run())
+            .map_err(|source| StartError::Thread {
+                thread: "station",
+                source,
+            })?;
+        Ok(Self {
+            shared,
+            requests: requests_tx,
+        })
+    }
+
+    /// Asks the station thread; `None` once it has stopped.
+    async fn ask<T>(&self, request: impl FnOnce(oneshot::Sender<T>) -> Request) -> Option<T> {
+        let (reply, answer) = oneshot::channel();
+        self.requests.send(request(reply)).ok()?;
+        answer.await.ok()
     }
 
     /// The device's facts.
     pub fn facts(&self) -> &DeviceFacts {
-        &self.facts
+        &self.shared.facts
     }
 
     /// The parameters.
     pub fn params(&self) -> &Params {
-        &self.params
+        &self.shared.params
     }
 
     /// The loop's statistics.
     pub fn stats(&self) -> &LoopStats {
-        &self.stats
+        &self.shared.stats
     }
 
     /// Seconds since the station started.
     pub fn uptime_s(&self) -> f64 {
-        tuohy_haptics::rt::monotonic_ns().saturating_sub(self.started_ns) as f64 * 1e-9
+        tuohy_haptics::rt::monotonic_ns().saturating_sub(self.shared.started_ns) as f64 * 1e-9
     }
 
     /// Samples the recorder had no room for since the station started (must stay 0).
     pub fn recorder_dropped(&self) -> u64 {
-        self.recorder_dropped.load(Ordering::Relaxed)
+        self.shared.recorder_dropped.load(Ordering::Relaxed)
     }
 
     /// Sessions started since the station did.
     pub fn sessions_started(&self) -> u32 {
-        self.sessions_started.load(Ordering::Relaxed)
+        self.shared.sessions_started.load(Ordering::Relaxed)
     }
 
     /// The newest sample, as a receiver that wakes on each new one.
     pub fn latest(&self) -> watch::Receiver<Option<Arc<Latest>>> {
-        self.latest.subscribe()
+        self.shared.latest.subscribe()
     }
 
     /// The events, as they happen.
     pub fn events(&self) -> broadcast::Receiver<proto::Event> {
-        self.events.subscribe()
+        self.shared.events.subscribe()
+    }
+
+    /// Messages for every client besides samples and events (session, trainer, summary).
+    pub fn notices(&self) -> broadcast::Receiver<Arc<str>> {
+        self.shared.notices.subscribe()
     }
 
     /// The device as the welcome describes it.
     pub fn device_view(&self) -> proto::DeviceView {
-        view_of(&self.facts)
+        view_of(&self.shared.facts)
     }
 
     /// The second device on the syringe's plunger, as the recordings describe it, if any.
     pub fn syringe_view(&self) -> Option<&proto::DeviceView> {
-        self.syringe_view.as_ref()
+        self.shared.syringe_view.as_ref()
     }
 
     /// The loop's health for a client that has missed `events_lagged` events.
     pub fn health(&self, events_lagged: u32) -> proto::Health {
-        let cached = self.health.read().map(|h| *h).unwrap_or_default();
         proto::Health {
             events_lagged,
-            ..cached
-        }
-    }
-
-    /// Reads the loop's statistics (their quantiles scan the histograms: the pump does it ten
-    /// times a second, not every client every frame).
-    fn read_health(&self) -> proto::Health {
-        let s = self.stats.snapshot();
-        let c = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
-        proto::Health {
-            ticks: c(s.ticks),
-            late_ticks: c(s.late_ticks),
-            dropped_samples: c(s.dropped_samples),
-            period_p99_us: s.period_p99_us,
-            events_lagged: 0,
-            loop_running: self.loop_running(),
+            ..*self.shared.health.borrow()
         }
     }
 
     /// A replay's progress and agreement with its recording; `None` unless replaying.
     pub fn replay_status(&self) -> Option<ReplayStatus> {
-        self.replay_check.as_ref().map(ReplayCheck::status)
-    }
-
-    /// Whether the servo loop is still running (a busy lock counts as running: the answer is
-    /// refreshed ten times a second).
-    fn loop_running(&self) -> bool {
-        match self.runner.try_lock() {
-            Ok(r) => match r.as_ref() {
-                Some(Runner::Thread(t)) => !t.is_finished(),
-                Some(Runner::Touch(_, why)) => why.get().is_none(),
-                None => false,
-            },
-            Err(_) => true,
-        }
-    }
-
-    /// The session so far.
-    pub fn snapshot(&self) -> proto::ServerMessage {
-        let (session, events) = match self.sessions.lock() {
-            Ok(s) => (s.current.clone(), s.events.iter().cloned().collect()),
-            Err(_) => (None, Vec::new()),
-        };
-        let view = self.trainer_view.read().ok().and_then(|v| v.clone());
-        let view = view.filter(|v| session.as_ref().is_some_and(|s| s.id == v.session));
-        proto::ServerMessage::Snapshot {
-            session,
-            events,
-            trainer: view.as_ref().map(|v| v.state.clone()),
-            anatomy: view.map(|v| v.anatomy),
-        }
-    }
-
-    /// Messages for every client besides samples and events (session, trainer, summary).
-    pub fn notices(&self) -> broadcast::Receiver<Arc<str>> {
-        self.notices.subscribe()
-    }
-
-    fn notify(&self, message: &proto::ServerMessage) {
-        if let Ok(json) = serde_json::to_string(message) {
-            let _nobody = self.notices.send(Arc::from(json)).is_err();
-        }
+        self.shared.replay_check.as_ref().map(ReplayCheck::status)
     }
 
     /// The replay's attempt summary, once the recording has been played to its end.
     pub fn replay_summary(&self) -> Option<tuohy_trainer::Summary> {
-        self.replay_summary.lock().ok().and_then(|s| s.clone())
-    }
-
-    /// Claims control for client `id`; false if another client has it.
-    pub fn claim_control(&self, id: u64) -> bool {
-        let Ok(mut c) = self.controller.lock() else {
-            return false;
-        };
-        if *c != 0 && *c != id {
-            return false;
-        }
-        // Armed under the lock: a release racing with this claim cannot disarm the new
-        // controller after it has armed.
-        *c = id;
-        self.arm.arm();
-        drop(c);
-        tracing::info!(client = id, "controller connected; force armed");
-        true
-    }
-
-    /// Releases control held by `id`: zero force at once, and the session ends as interrupted.
-    pub fn release_control(&self, id: u64) {
-        let Ok(mut c) = self.controller.lock() else {
-            return;
-        };
-        if *c != id {
-            return;
-        }
-        *c = 0;
-        self.arm.disarm();
-        self.command(Command::SetPlunger(false));
-        // The session ends under the lock too, so a new controller's session is never the one
-        // interrupted.
-        self.finish_session(proto::Outcome::Interrupted);
-        drop(c);
-        tracing::info!(client = id, "controller left; force zeroed");
+        self.shared.replay_summary.get().cloned()
     }
 
     /// Why the station is degraded, if it is (`/api/health` says `degraded` with this reason):
     /// the last attempt whose recording could not be written, until a recording starts again.
     pub fn problem(&self) -> Option<String> {
-        self.problem.lock().ok().and_then(|p| p.clone())
+        self.shared.problem.borrow().clone()
     }
 
     /// Whether any client controls the station (its force is armed).
     pub fn controlled(&self) -> bool {
-        self.controller.lock().is_ok_and(|c| *c != 0)
+        self.shared.controller.load(Ordering::SeqCst) != 0
     }
 
     /// Whether `id` controls the station.
     pub fn is_controller(&self, id: u64) -> bool {
-        self.controller.lock().is_ok_and(|c| *c == id)
-    }
-
-    fn command(&self, command: Command) -> bool {
-        match self.commands.lock() {
-            Ok(mut q) => q.push(command).is_ok(),
-            Err(_) => false,
-        }
+        self.shared.controller.load(Ordering::SeqCst) == id
     }
 
     /// The session store.
-    pub fn store(&self) -> &dyn crate::store::SessionStore {
-        self.store.as_ref()
+    pub fn store(&self) -> &dyn SessionStore {
+        self.shared.store.as_ref()
     }
 
     /// Where recordings are.
     pub fn recordings_dir(&self) -> &std::path::Path {
-        &self.recordings_dir
+        &self.shared.recordings_dir
     }
 
-    fn layer_name(&self, layer: Option<usize>) -> Option<String> {
-        layer.and_then(|i| self.layer_names.get(i)).cloned()
+    /// Claims control for client `id` (force on); false if another client has it.
+    pub async fn claim_control(&self, id: u64) -> bool {
+        self.ask(|reply| Request::Claim { client: id, reply })
+            .await
+            .unwrap_or(false)
     }
 
-    fn live_sample(&self, s: &Sample) -> proto::LiveSample {
-        live_sample(
-            s,
-            &self.layer_names,
-            tool_of(self.tool.load(Ordering::Relaxed)),
-        )
+    /// Releases control held by `id`: zero force at once, here, and the session ends as
+    /// interrupted on the station thread. No other client can have armed meanwhile: the station
+    /// thread gives control to nobody else while `id` holds it.
+    pub fn release_control(&self, id: u64) {
+        if self.is_controller(id) {
+            self.shared.arm.disarm();
+        }
+        let _stopped = self.requests.send(Request::Release { client: id }).is_err();
     }
 
-    /// The running session's last `tissue_path` message (JSON), for a client that arrives
-    /// mid-session: it follows the snapshot.
-    pub fn tissue_path(&self) -> Option<Arc<str>> {
-        let running = self
-            .sessions
-            .lock()
-            .ok()
-            .and_then(|s| s.current.as_ref().map(|v| v.id));
-        let view = self.trainer_view.read().ok()?;
-        view.as_ref()
-            .filter(|v| Some(v.session) == running)
-            .and_then(|v| v.path.clone())
+    /// Applies a controller's message (other than hello) from connection `client`, and
+    /// records it in the session's recording, refused or not.
+    pub async fn control(&self, client: u64, message: proto::ClientMessage) -> Result<(), Refusal> {
+        self.ask(|reply| Request::Control {
+            client,
+            message,
+            reply,
+        })
+        .await
+        .unwrap_or_else(|| Err(Refusal::stopped()))
+    }
+
+    /// The session so far, with the running attempt's last `tissue_path`.
+    pub async fn snapshot(&self) -> Snapshot {
+        self.ask(|reply| Request::Snapshot { reply })
+            .await
+            .unwrap_or_else(|| Snapshot {
+                message: proto::ServerMessage::Snapshot {
+                    session: None,
+                    events: Vec::new(),
+                    trainer: None,
+                    anatomy: None,
+                },
+                tissue_path: None,
+            })
     }
 
     /// Shuts the station down: force to zero first, the session closed, then the loop and the
-    /// pump stopped. Returns why the loop stopped.
+    /// pump stopped. Blocks until done (call it off the async workers). Returns why the loop
+    /// stopped; `None` if the station had already stopped.
     pub fn shutdown(&self) -> Option<StopReason> {
-        self.arm.disarm();
+        self.shared.arm.disarm();
+        let (reply, done) = mpsc::sync_channel(1);
+        self.requests.send(Request::Shutdown { reply }).ok()?;
+        done.recv().ok().flatten()
+    }
+}
+
+impl Station {
+    /// Answers requests until shut down; reads the loop's health between them.
+    fn run(mut self) {
+        loop {
+            let request = match self.deferred.pop_front() {
+                Some(r) => Some(r),
+                None => match self.requests.recv_timeout(HEALTH_PERIOD) {
+                    Ok(r) => Some(r),
+                    Err(mpsc::RecvTimeoutError::Timeout) => None,
+                    Err(mpsc::RecvTimeoutError::Disconnected) => return,
+                },
+            };
+            if self.health_read.elapsed() >= HEALTH_PERIOD {
+                self.read_health();
+            }
+            match request {
+                Some(Request::Shutdown { reply }) => {
+                    let reason = self.shutdown();
+                    let _gone = reply.send(reason).is_err();
+                    return;
+                }
+                Some(r) => self.handle(r),
+                None => {}
+            }
+        }
+    }
+
+    fn handle(&mut self, request: Request) {
+        match request {
+            Request::Claim { client, reply } => {
+                let _gone = reply.send(self.claim_control(client)).is_err();
+            }
+            Request::Release { client } => self.release_control(client),
+            Request::Control {
+                client,
+                message,
+                reply,
+            } => {
+                let _gone = reply.send(self.control(client, message)).is_err();
+            }
+            Request::Snapshot { reply } => {
+                let _gone = reply.send(self.snapshot()).is_err();
+            }
+            Request::RecordingFailed { session, error } => self.recording_failed(session, &error),
+            Request::Logged(event) => self.log(event),
+            Request::TrainerState { session, state } => {
+                if let Some(v) = self.trainer_view.as_mut().filter(|v| v.session == session) {
+                    v.state = state;
+                }
+            }
+            Request::TissuePath { session, json } => {
+                if let Some(v) = self.trainer_view.as_mut().filter(|v| v.session == session) {
+                    v.path = Some(json);
+                }
+            }
+            Request::Shutdown { reply } => {
+                // Only `run` stops the thread; a shutdown met while a session ended goes back.
+                self.deferred.push_front(Request::Shutdown { reply });
+            }
+        }
+    }
+
+    /// Takes in what the pump has already sent (its events, the trainer's state): a session
+    /// that ends stores what was published before its end. Anything else waits its turn.
+    fn take_from_pump(&mut self) {
+        while let Ok(r) = self.requests.try_recv() {
+            match r {
+                r @ (Request::Logged(_)
+                | Request::TrainerState { .. }
+                | Request::TissuePath { .. }) => self.handle(r),
+                other => self.deferred.push_back(other),
+            }
+        }
+    }
+
+    /// Reads the loop's statistics and whether it runs.
+    fn read_health(&mut self) {
+        let s = self.shared.stats.snapshot();
+        let c = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
+        let health = proto::Health {
+            ticks: c(s.ticks),
+            late_ticks: c(s.late_ticks),
+            dropped_samples: c(s.dropped_samples),
+            period_p99_us: s.period_p99_us,
+            events_lagged: 0,
+            loop_running: match &self.runner {
+                Some(Runner::Thread(t)) => !t.is_finished(),
+                Some(Runner::Touch(_, why)) => why.get().is_none(),
+                None => false,
+            },
+        };
+        self.shared.health.send_replace(health);
+        self.health_read = Instant::now();
+    }
+
+    fn command(&mut self, command: Command) -> bool {
+        self.commands.push(command).is_ok()
+    }
+
+    /// Force to zero first, the session closed, then the loop and the pump stopped. Returns why
+    /// the loop stopped.
+    fn shutdown(&mut self) -> Option<StopReason> {
+        self.shared.arm.disarm();
         std::thread::sleep(Duration::from_millis(5)); // a few ticks: the disarm has been applied
         self.finish_session(proto::Outcome::Interrupted);
-        let reason = self
-            .runner
-            .lock()
-            .ok()
-            .and_then(|mut r| r.take())
-            .map(|r| match r {
-                Runner::Thread(t) => t.stop(),
-                Runner::Touch(t, why) => {
-                    let stopped = t.stop();
-                    match (why.get(), stopped) {
-                        (Some(reason), _) => reason.clone(),
-                        (None, Ok(())) => StopReason::Requested,
-                        (None, Err(e)) => StopReason::DeviceFailed(e.to_string()),
-                    }
+        let reason = self.runner.take().map(|r| match r {
+            Runner::Thread(t) => t.stop(),
+            Runner::Touch(t, why) => {
+                let stopped = t.stop();
+                match (why.get(), stopped) {
+                    (Some(reason), _) => reason.clone(),
+                    (None, Ok(())) => StopReason::Requested,
+                    (None, Err(e)) => StopReason::DeviceFailed(e.to_string()),
                 }
-            });
+            }
+        });
+        self.read_health();
         self.pump_stop.store(true, Ordering::Relaxed);
-        for f in self
-            .finishing
-            .lock()
-            .map(|mut f| std::mem::take(&mut *f))
-            .unwrap_or_default()
-        {
+        for f in std::mem::take(&mut self.finishing) {
             let _joined = f.join().is_ok();
         }
-        if let Some(p) = self.pump.lock().ok().and_then(|mut p| p.take()) {
+        if let Some(p) = self.pump.take() {
             let _joined = p.join().is_ok();
         }
         tracing::info!(?reason, "servo loop stopped with zero force");

@@ -95,10 +95,10 @@ pub(super) const EVENT_KINDS: [(u32, proto::EventKind, &str); 8] = [
     ),
 ];
 
-/// What the pump's trainer is told. The trainer lives on the pump thread and sees the samples
-/// and the trainee's commands in one order, which the recording keeps: a replay gives the same
-/// events, score and metrics.
-pub(super) enum TrainerMsg {
+/// What the pump is told by the station thread. The trainer lives on the pump thread and sees
+/// the samples and the trainee's commands in one order, which the recording keeps: a replay
+/// gives the same events, score and metrics.
+pub(super) enum PumpMsg {
     /// A new attempt, for the samples of model `generation`.
     Start {
         trainer: Box<tuohy_trainer::Trainer>,
@@ -117,8 +117,11 @@ pub(super) enum TrainerMsg {
     /// The attempt of `session` ends: its summary, once the samples so far are in.
     Finish {
         session: u32,
-        reply: std::sync::mpsc::SyncSender<Option<tuohy_trainer::Summary>>,
+        reply: mpsc::SyncSender<Option<tuohy_trainer::Summary>>,
     },
+    /// The feed of the recording in progress (none between sessions): sent before the session's
+    /// model goes to the loop, so that the recording has its very first sample.
+    Recorder(Option<mpsc::SyncSender<RecMsg>>),
 }
 
 /// The attempt the pump is following.
@@ -146,12 +149,51 @@ pub(super) struct TrainerView {
     pub(super) path: Option<Arc<str>>,
 }
 
-impl Station {
-    pub(super) fn sample_events(&self, s: &Sample) {
+/// The pump thread's own state.
+pub(super) struct Pump {
+    shared: Arc<Shared>,
+    /// To the station thread: the events for its log, the trainer's state for its snapshots.
+    station: mpsc::Sender<Request>,
+    messages: mpsc::Receiver<PumpMsg>,
+    stop: Arc<AtomicBool>,
+    attempt: Option<Attempt>,
+    recorder: Option<mpsc::SyncSender<RecMsg>>,
+}
+
+impl Pump {
+    pub(super) fn new(
+        shared: Arc<Shared>,
+        station: mpsc::Sender<Request>,
+        messages: mpsc::Receiver<PumpMsg>,
+        stop: Arc<AtomicBool>,
+    ) -> Self {
+        Self {
+            shared,
+            station,
+            messages,
+            stop,
+            attempt: None,
+            recorder: None,
+        }
+    }
+
+    /// An event of the loop's: into the recording and the session's log, and to every client.
+    /// The log first: a client that subscribes after the broadcast asks for its snapshot after
+    /// the event reached the station thread, so the snapshot has it.
+    fn publish(&self, event: proto::Event) {
+        if let Some(tx) = &self.recorder {
+            let _full = tx.try_send(RecMsg::Event(event.clone())).is_err();
+        }
+        let _stopped = self.station.send(Request::Logged(event.clone())).is_err();
+        // No receiver is not an error: nobody is watching.
+        let _nobody = self.shared.events.send(event).is_err();
+    }
+
+    fn sample_events(&self, s: &Sample) {
         let m = &s.model;
         for &(bit, kind, detail) in &EVENT_KINDS {
             if m.events.has(bit) {
-                let layer = self.layer_name(m.layer);
+                let layer = self.shared.layer_name(m.layer);
                 let detail = match &layer {
                     Some(l) => format!("{detail} ({}, {:.1} mm)", l.replace('_', " "), m.depth_mm),
                     None => detail.to_owned(),
@@ -167,59 +209,39 @@ impl Station {
         }
     }
 
-    /// The pump: drains the loop's rings every 2 ms until stopped.
-    pub(super) fn pump(
-        &self,
+    /// Drains the loop's rings every millisecond until stopped.
+    pub(super) fn run(
+        mut self,
         mut samples: rtrb::Consumer<Sample>,
         mut retired: rtrb::Consumer<Box<Model>>,
         mut retired_surfaces: rtrb::Consumer<Box<dyn tuohy_haptics::servo::Surface>>,
-        trainer: Option<std::sync::mpsc::Receiver<TrainerMsg>>,
     ) {
-        let mut attempt: Option<Attempt> = None;
         let mut seen_generation: Option<u32> = None;
         let mut seq: u64 = 0;
-        let mut passes: u64 = 0;
         let mut window: VecDeque<Point> = VecDeque::with_capacity(WINDOW);
-        while !self.pump_stop.load(Ordering::Relaxed) {
-            // Never wait for a reader here: a reader preempted while holding the lock would stall
-            // the newest sample for everyone.
-            if passes.is_multiple_of(100) {
-                let health = self.read_health();
-                if let Ok(mut h) = self.health.try_write() {
-                    *h = health;
-                }
-            }
-            passes += 1;
+        while !self.stop.load(Ordering::Relaxed) {
             let mut newest = None;
-            let mut recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
-            if let Some(rx) = &trainer {
-                self.trainer_messages(rx, &mut attempt, recorder.as_ref());
-            }
+            self.take_messages();
             while let Ok(s) = samples.pop() {
                 seq += 1;
-                if let Some(check) = &self.replay_check {
+                if let Some(check) = &self.shared.replay_check {
                     check.check(&s);
                 }
-                // The first sample of a newer model: its attempt's start is already sent.
-                if let Some(rx) = &trainer
-                    && seen_generation != Some(s.model_generation)
-                {
+                // The first sample of a newer model: its attempt's start and its recording's
+                // feed are already sent.
+                if seen_generation != Some(s.model_generation) {
                     seen_generation = Some(s.model_generation);
-                    self.trainer_messages(rx, &mut attempt, recorder.as_ref());
-                    // Its recording was opened before its model went to the loop.
-                    recorder = self.recording_tx.read().ok().and_then(|t| t.clone());
+                    self.take_messages();
                 }
-                if let Some(a) = attempt
-                    .as_mut()
-                    .filter(|a| a.generation == s.model_generation)
-                {
-                    self.attempt_sample(a, &s, recorder.as_ref());
-                    self.attempt_path(a, &s, recorder.as_ref());
+                if let Some(mut a) = self.attempt.take_if(|a| a.generation == s.model_generation) {
+                    self.attempt_sample(&mut a, &s);
+                    self.attempt_path(&mut a, &s);
+                    self.attempt = Some(a);
                 }
-                if let Some(tx) = &recorder
+                if let Some(tx) = &self.recorder
                     && tx.try_send(RecMsg::Sample(Box::new(s))).is_err()
                 {
-                    self.recorder_dropped.fetch_add(1, Ordering::Relaxed);
+                    self.shared.recorder_dropped.fetch_add(1, Ordering::Relaxed);
                 }
                 if s.model.events.0 != 0 {
                     self.sample_events(&s);
@@ -242,12 +264,12 @@ impl Station {
                 newest = Some(s);
             }
             if let Some(s) = newest {
-                let sample = self.live_sample(&s);
+                let sample = self.shared.live_sample(&s);
                 // Encoded once here rather than once per client; the window is the snapshot's
                 // own, so no client ever holds a lock the pump needs.
                 let json = serde_json::to_string(&sample).unwrap_or_default();
                 let recent: Arc<[Point]> = window.iter().copied().collect();
-                self.latest.send_replace(Some(Arc::new(Latest {
+                self.shared.latest.send_replace(Some(Arc::new(Latest {
                     tick: sample.tick,
                     json,
                     seq,
@@ -262,33 +284,27 @@ impl Station {
                 drop(old);
             }
             // A replay played to its end: its attempt is summed up.
-            if let Some(check) = &self.replay_check
+            if let Some(check) = &self.shared.replay_check
                 && check.replayed.load(Ordering::Relaxed) >= check.expected.len() as u64
-                && let Some(a) = attempt.take()
-                && let Ok(mut s) = self.replay_summary.lock()
+                && let Some(a) = self.attempt.take()
             {
-                *s = Some(a.trainer.finish());
+                let _set = self.shared.replay_summary.set(a.trainer.finish()).is_ok();
             }
             std::thread::sleep(Duration::from_millis(1));
         }
     }
 
-    /// Takes the trainer's messages waiting for the pump.
-    pub(super) fn trainer_messages(
-        &self,
-        rx: &std::sync::mpsc::Receiver<TrainerMsg>,
-        attempt: &mut Option<Attempt>,
-        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
-    ) {
-        while let Ok(m) = rx.try_recv() {
+    /// Takes the station thread's messages waiting for the pump.
+    fn take_messages(&mut self) {
+        while let Ok(m) = self.messages.try_recv() {
             match m {
-                TrainerMsg::Start {
+                PumpMsg::Start {
                     trainer,
                     session,
                     generation,
                     path,
                 } => {
-                    *attempt = Some(Attempt {
+                    self.attempt = Some(Attempt {
                         trainer,
                         session,
                         generation,
@@ -297,38 +313,36 @@ impl Station {
                         path,
                     });
                 }
-                TrainerMsg::Command {
+                PumpMsg::Command {
                     command,
                     record,
                     at_ns,
                 } => {
-                    if let Some(a) = attempt.as_mut() {
+                    if let Some(a) = self.attempt.as_mut() {
                         a.pending.push((command, record, at_ns));
                     }
                 }
-                TrainerMsg::Finish { session, reply } => {
-                    let summary = attempt
+                PumpMsg::Finish { session, reply } => {
+                    let summary = self
+                        .attempt
                         .take_if(|a| a.session == session)
                         .map(|a| a.trainer.finish());
                     // The recording ends where the trainer's attempt ended: a replay of it sums
                     // up the same samples.
-                    if let Some(tx) = recorder {
+                    if let Some(tx) = &self.recorder {
                         let _gone = tx.try_send(RecMsg::EndOfSamples).is_err();
                     }
                     let _gone = reply.try_send(summary).is_err();
                 }
+                PumpMsg::Recorder(tx) => self.recorder = tx,
             }
         }
     }
 
     /// One sample of the running attempt: the commands due before it, then the sample; the
     /// trainer's events go to every client and into the recording.
-    pub(super) fn attempt_sample(
-        &self,
-        a: &mut Attempt,
-        s: &Sample,
-        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
-    ) {
+    fn attempt_sample(&self, a: &mut Attempt, s: &Sample) {
+        let recorder = self.recorder.as_ref();
         let mut k = 0;
         let mut commanded = false;
         while k < a.pending.len() {
@@ -349,20 +363,23 @@ impl Station {
             return;
         }
         let state = a.trainer.state();
-        if let Ok(mut v) = self.trainer_view.try_write()
-            && let Some(v) = v.as_mut().filter(|v| v.session == a.session)
-        {
-            v.state = state.clone();
-        }
+        let _stopped = self
+            .station
+            .send(Request::TrainerState {
+                session: a.session,
+                state: state.clone(),
+            })
+            .is_err();
         if a.events.is_empty() {
-            self.notify(&proto::ServerMessage::TrainerState { state });
+            self.shared
+                .notify(&proto::ServerMessage::TrainerState { state });
             return;
         }
         for event in a.events.drain(..) {
             if let Some(tx) = recorder {
                 let _full = tx.try_send(RecMsg::Trainer(s.t_ns, event.clone())).is_err();
             }
-            self.notify(&proto::ServerMessage::Trainer {
+            self.shared.notify(&proto::ServerMessage::Trainer {
                 event,
                 state: state.clone(),
             });
@@ -371,27 +388,24 @@ impl Station {
 
     /// The tissues along the needle's path after one sample of the running attempt, when the
     /// track starts or the needle turns: to every client, kept for late ones, and recorded.
-    pub(super) fn attempt_path(
-        &self,
-        a: &mut Attempt,
-        s: &Sample,
-        recorder: Option<&std::sync::mpsc::SyncSender<RecMsg>>,
-    ) {
+    fn attempt_path(&self, a: &mut Attempt, s: &Sample) {
         let Some(path) = a.path.as_mut().and_then(|p| p.on_sample(&s.model, s.t_ns)) else {
             return;
         };
-        if let Some(tx) = recorder {
+        if let Some(tx) = &self.recorder {
             let _full = tx.try_send(RecMsg::TissuePath(path.clone())).is_err();
         }
         let Ok(json) = serde_json::to_string(&proto::ServerMessage::TissuePath { path }) else {
             return;
         };
         let json: Arc<str> = Arc::from(json);
-        if let Ok(mut v) = self.trainer_view.try_write()
-            && let Some(v) = v.as_mut().filter(|v| v.session == a.session)
-        {
-            v.path = Some(Arc::clone(&json));
-        }
-        let _nobody = self.notices.send(json).is_err();
+        let _stopped = self
+            .station
+            .send(Request::TissuePath {
+                session: a.session,
+                json: Arc::clone(&json),
+            })
+            .is_err();
+        let _nobody = self.shared.notices.send(json).is_err();
     }
 }

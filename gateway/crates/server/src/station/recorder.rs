@@ -4,6 +4,8 @@ use super::*;
 
 /// The recording of the session in progress: its thread and the channel that feeds it.
 pub(super) struct Recording {
+    /// Its session.
+    pub(super) session: u32,
     /// The station's count of samples the recorder had no room for, when this one began.
     pub(super) dropped_before: u64,
     pub(super) tx: std::sync::mpsc::SyncSender<RecMsg>,
@@ -30,8 +32,8 @@ pub(super) const RECORDER_QUEUE: usize = 4096;
 
 impl Station {
     pub(super) fn record(&self, msg: RecMsg) {
-        if let Some(tx) = self.recording_tx.read().ok().and_then(|t| t.clone()) {
-            let _full = tx.try_send(msg).is_err();
+        if let Some(r) = &self.recording {
+            let _full = r.tx.try_send(msg).is_err();
         }
     }
 
@@ -41,7 +43,7 @@ impl Station {
     /// written, or a disk with less room than the probe, refuses the attempt before it starts.
     pub(super) fn probe_recordings(&self) -> Result<(), Refusal> {
         use std::io::Write as _;
-        let dir = &self.recordings_dir;
+        let dir = &self.shared.recordings_dir;
         let refuse = |e: std::io::Error| Refusal {
             code: "recording",
             message: format!(
@@ -60,7 +62,7 @@ impl Station {
 
     /// Opens the session's MCAP file and starts its recorder thread.
     pub(super) fn start_recording(
-        &self,
+        &mut self,
         view: &proto::SessionView,
         file: &str,
         generation: u32,
@@ -70,26 +72,24 @@ impl Station {
             code: "recording",
             message: format!("cannot record the session: {e}"),
         };
-        std::fs::create_dir_all(&self.recordings_dir)
-            .map_err(|e| refuse(format!("{}: {e}", self.recordings_dir.display())))?;
-        let path = self.recordings_dir.join(file);
+        let shared = &self.shared;
+        std::fs::create_dir_all(&shared.recordings_dir)
+            .map_err(|e| refuse(format!("{}: {e}", shared.recordings_dir.display())))?;
+        let path = shared.recordings_dir.join(file);
         let setup = crate::recording::Setup {
             session: view.clone(),
-            device: self.device_view(),
-            motion_scale: self.servo_config.patient_from_device.scaling(),
+            device: view_of(&shared.facts),
+            motion_scale: shared.servo_config.patient_from_device.scaling(),
             software_version: env!("CARGO_PKG_VERSION").to_owned(),
-            parameter_files: self.params.files.clone(),
+            parameter_files: shared.params.files.clone(),
             anatomy: Some(anatomy.clone()),
             records_syringe: true,
-            syringe_device: self.syringe_view.clone(),
+            syringe_device: shared.syringe_view.clone(),
         };
         let mut recorder = crate::recording::Recorder::create(&path, &setup, view.started.as_ns())
             .map_err(|e| refuse(e.to_string()))?;
-        let station = self
-            .this
-            .get()
-            .and_then(std::sync::Weak::upgrade)
-            .ok_or_else(|| refuse("the station is shutting down".into()))?;
+        let shared = Arc::clone(&self.shared);
+        let station = self.to_self.clone();
         // The session's samples are those of its own model, which the loop swaps in at the next
         // tick with the needle out: the previous patient's last ticks are not this session's.
         let (tx, rx) = std::sync::mpsc::sync_channel::<RecMsg>(RECORDER_QUEUE);
@@ -100,7 +100,7 @@ impl Station {
                 let mut samples_ended = false;
                 let written = rx.iter().try_for_each(|msg: RecMsg| match msg {
                     RecMsg::Sample(s) if s.model_generation == generation && !samples_ended => {
-                        recorder.tick(&s, station.live_sample(&s))
+                        recorder.tick(&s, shared.live_sample(&s))
                     }
                     RecMsg::Sample(_) => Ok(()),
                     RecMsg::EndOfSamples => {
@@ -114,30 +114,37 @@ impl Station {
                 });
                 let finished = written.and_then(|()| recorder.finish());
                 if let Err(e) = &finished {
-                    // The feed stops here (the pump counts what it can no longer send).
+                    // The feed stops here (the pump counts what it can no longer send), and the
+                    // force is cut now: the station thread does the rest.
                     drop(rx);
-                    station.recording_failed(session, e);
+                    shared.arm.disarm();
+                    let _stopped = station
+                        .send(Request::RecordingFailed {
+                            session,
+                            error: e.to_string(),
+                        })
+                        .is_err();
                 }
                 finished
             })
             .map_err(|e| refuse(e.to_string()))?;
-        if let Ok(mut slot) = self.recording_tx.write() {
-            *slot = Some(tx.clone());
-        }
-        if let Ok(mut slot) = self.recording.lock() {
-            *slot = Some(Recording {
-                dropped_before: self.recorder_dropped.load(Ordering::Relaxed),
-                tx,
-                thread,
-            });
-        }
+        let _stopped = self
+            .to_pump
+            .send(PumpMsg::Recorder(Some(tx.clone())))
+            .is_err();
+        self.recording = Some(Recording {
+            session,
+            dropped_before: self.shared.recorder_dropped.load(Ordering::Relaxed),
+            tx,
+            thread,
+        });
         tracing::info!(session = view.id, path = %path.display(), "recording");
         // A recording runs again: the station is no longer degraded, and force may return.
-        if let Ok(mut p) = self.problem.lock() {
-            *p = None;
-        }
-        if self.disarmed_for_recording.swap(false, Ordering::SeqCst) && self.controlled() {
-            self.arm.arm();
+        self.shared.problem.send_replace(None);
+        if std::mem::take(&mut self.disarmed_for_recording)
+            && self.shared.controller.load(Ordering::SeqCst) != 0
+        {
+            self.shared.arm.arm();
         }
         Ok(())
     }
@@ -145,20 +152,20 @@ impl Station {
     /// Closes the recording's feed; its thread writes what is queued, finishes the file and
     /// says so in the log (joined at shutdown, never on the async side).
     /// Returns the samples of this recording the recorder had no room for (0 under normal load).
-    pub(super) fn finish_recording(&self) -> u64 {
-        if let Ok(mut slot) = self.recording_tx.write() {
-            *slot = None;
-        }
+    pub(super) fn finish_recording(&mut self) -> u64 {
+        let _stopped = self.to_pump.send(PumpMsg::Recorder(None)).is_err();
         let Some(Recording {
             dropped_before,
             tx,
             thread,
-        }) = self.recording.lock().ok().and_then(|mut r| r.take())
+            ..
+        }) = self.recording.take()
         else {
             return 0;
         };
         drop(tx);
         let dropped = self
+            .shared
             .recorder_dropped
             .load(Ordering::Relaxed)
             .saturating_sub(dropped_before);
@@ -169,9 +176,7 @@ impl Station {
             Ok(Err(e)) => tracing::error!(error = %e, "the session's recording failed"),
             Err(_) => tracing::error!("the recorder thread panicked"),
         });
-        if let Ok(mut f) = self.finishing.lock() {
-            f.push(waiter);
-        }
+        self.finishing.push(waiter);
         dropped
     }
 }

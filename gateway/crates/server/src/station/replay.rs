@@ -169,7 +169,7 @@ pub(super) fn start_replay_attempt(
     r: &Replaying,
     catalogue: &tuohy_trainer::Catalogue,
     patient_from_device: UnitQuaternion<f64>,
-    tx: &std::sync::mpsc::Sender<TrainerMsg>,
+    tx: &mpsc::Sender<PumpMsg>,
 ) -> Result<(), ReplayError> {
     let s = &r.setup.session;
     let Ok(mode) = parse_mode(&s.mode) else {
@@ -192,7 +192,7 @@ pub(super) fn start_replay_attempt(
         Box::new(TissuePathCaster::new(spine, names, stack_bottom_mm(&stack)))
     });
     let _sent = tx
-        .send(TrainerMsg::Start {
+        .send(PumpMsg::Start {
             trainer: Box::new(trainer),
             session: s.id,
             generation: 0,
@@ -202,7 +202,7 @@ pub(super) fn start_replay_attempt(
     for record in &r.commands {
         if let Some(command) = trainer_command(&record.command) {
             let _sent = tx
-                .send(TrainerMsg::Command {
+                .send(PumpMsg::Command {
                     command,
                     record: record.clone(),
                     at_ns: Some(record.time.as_ns()),

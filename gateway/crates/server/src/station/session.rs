@@ -162,7 +162,11 @@ pub fn patient_view(params: &Params, patient: &Patient) -> proto::PatientView {
 impl Station {
     /// Applies a controller's message (other than hello) from connection `client`, and
     /// records it in the session's recording, refused or not.
-    pub fn control(&self, client: u64, message: proto::ClientMessage) -> Result<(), Refusal> {
+    pub(super) fn control(
+        &mut self,
+        client: u64,
+        message: proto::ClientMessage,
+    ) -> Result<(), Refusal> {
         let started = matches!(message, proto::ClientMessage::StartSession { .. });
         let record = crate::recording::CommandRecord {
             time: proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns()),
@@ -180,8 +184,8 @@ impl Station {
         if let (Some(command), Ok(())) = (trainer, &result) {
             // The trainer's commands are recorded where the pump's trainer applies them.
             let _gone = self
-                .trainer_tx
-                .send(TrainerMsg::Command {
+                .to_pump
+                .send(PumpMsg::Command {
                     command,
                     record,
                     at_ns: None,
@@ -205,11 +209,11 @@ impl Station {
 
     /// Ok(true) if a session is running (the trainer's commands need one).
     pub(super) fn attempt_running(&self) -> Result<bool, Refusal> {
-        let running = self.sessions.lock().is_ok_and(|s| {
-            s.current
-                .as_ref()
-                .is_some_and(|v| v.outcome == proto::Outcome::Running)
-        });
+        let running = self
+            .sessions
+            .current
+            .as_ref()
+            .is_some_and(|v| v.outcome == proto::Outcome::Running);
         if running {
             Ok(true)
         } else {
@@ -220,9 +224,9 @@ impl Station {
         }
     }
 
-    pub(super) fn apply(&self, message: proto::ClientMessage) -> Result<(), Refusal> {
+    pub(super) fn apply(&mut self, message: proto::ClientMessage) -> Result<(), Refusal> {
         use proto::ClientMessage as M;
-        if let Some(r) = &self.replaying {
+        if let Some(r) = &self.shared.replaying {
             return Err(Refusal {
                 code: "replay",
                 message: format!(
@@ -249,7 +253,7 @@ impl Station {
                 true
             }
             M::SetTool { tool } => {
-                self.tool.store(tool_code(tool), Ordering::Relaxed);
+                self.shared.tool.store(tool_code(tool), Ordering::Relaxed);
                 // The finger and the swab feel the back's surface; the needles, the model.
                 self.command(Command::SetPalpation(matches!(
                     tool,
@@ -293,8 +297,8 @@ impl Station {
                 horizontal_deg,
                 buttons,
             } => {
-                let p =
-                    Vector3::from(position_mm) / self.servo_config.patient_from_device.scaling();
+                let p = Vector3::from(position_mm)
+                    / self.shared.servo_config.patient_from_device.scaling();
                 if !p.iter().all(|v| v.is_finite() && v.abs() <= 300.0) {
                     return Err(Refusal::bad(
                         "position_mm must be finite and within 300 mm of the insertion site",
@@ -340,7 +344,7 @@ impl Station {
     }
 
     pub(super) fn start_session(
-        &self,
+        &mut self,
         trainee: String,
         patient: proto::PatientSpec,
         mode: String,
@@ -363,17 +367,21 @@ impl Station {
         }
         let p = plausible_patient(patient.weight_kg, patient.height_m, patient.age_years)
             .map_err(Refusal::bad)?;
-        let needle =
-            Needle::from_gauge(&self.params.needles, tip_type(options.tip), &options.gauge)
-                .map_err(|e| Refusal::bad(e.to_string()))?;
+        let needle = Needle::from_gauge(
+            &self.shared.params.needles,
+            tip_type(options.tip),
+            &options.gauge,
+        )
+        .map_err(|e| Refusal::bad(e.to_string()))?;
         let seed = options
             .seed
             .unwrap_or_else(|| (tuohy_haptics::rt::monotonic_ns() % u64::from(u32::MAX)) as u32);
-        let stiffness = self
+        let shared = Arc::clone(&self.shared);
+        let stiffness = shared
             .servo_config
-            .model_stiffness_limit_n_per_mm(self.facts.max_stiffness_n_per_mm);
+            .model_stiffness_limit_n_per_mm(shared.facts.max_stiffness_n_per_mm);
         let model = model_for(
-            &self.params,
+            &shared.params,
             &p,
             needle,
             u64::from(seed),
@@ -404,21 +412,18 @@ impl Station {
                 trainer_mode,
                 &patient,
                 &options,
-                self.servo_config.patient_from_device.isometry.rotation,
+                shared.servo_config.patient_from_device.isometry.rotation,
             ),
             &self.catalogue,
             model.stack(),
             model.spine(),
         )
         .map_err(|e| Refusal::bad(e.to_string()))?;
-        if self.latest.borrow().as_ref().is_some_and(|l| l.in_tissue) {
+        if shared.latest.borrow().as_ref().is_some_and(|l| l.in_tissue) {
             return Err(Refusal { code: "needle_in_patient", message: "withdraw the needle from the patient first: a new patient can only be loaded with the needle out".into() });
         }
-        // The model ring is held from here to the push: a free slot seen now is still free then.
-        let Ok(mut models) = self.models.lock() else {
-            return Err(Refusal::bad("the station is unavailable"));
-        };
-        if models.slots() == 0 {
+        // Only this thread pushes models: a free slot seen now is still free at the push.
+        if self.models.slots() == 0 {
             return Err(Refusal {
                 code: "busy",
                 message: "a new patient is still being loaded; try again".into(),
@@ -429,8 +434,8 @@ impl Station {
         self.probe_recordings()?;
         let started = proto::Time::from_ns(tuohy_haptics::rt::monotonic_ns());
         let recording = format!("session-{}.mcap", (crate::store::now_s() * 1000.0) as u64);
-        let pview = patient_view(&self.params, &p);
-        let stored = self
+        let pview = patient_view(&shared.params, &p);
+        let stored = shared
             .store
             .begin_session(&trainee, &mode, &pview, &options, &recording)
             .map_err(|e| Refusal {
@@ -442,45 +447,37 @@ impl Station {
             message: format!("session id {stored} does not fit the protocol"),
         })?;
         let anatomy = trainer.anatomy().clone();
-        if let Ok(mut v) = self.trainer_view.write() {
-            *v = Some(TrainerView {
-                session: id,
-                state: trainer.state(),
-                anatomy: anatomy.clone(),
-                path: None,
-            });
-        }
+        self.trainer_view = Some(TrainerView {
+            session: id,
+            state: trainer.state(),
+            anatomy: anatomy.clone(),
+            path: None,
+        });
         let path = model.spine().map(|spine| {
             let bottom = stack_bottom_mm(model.stack());
             Box::new(TissuePathCaster::new(
                 spine,
-                self.layer_names.clone(),
+                shared.layer_names.clone(),
                 bottom,
             ))
         });
-        let view = {
-            let Ok(mut s) = self.sessions.lock() else {
-                return Err(Refusal::bad("the session store is unavailable"));
-            };
-            let view = proto::SessionView {
-                id,
-                trainee: trainee.clone(),
-                mode,
-                options,
-                patient: pview,
-                started,
-                outcome: proto::Outcome::Running,
-            };
-            s.current = Some(view.clone());
-            s.events.clear();
-            view
+        let view = proto::SessionView {
+            id,
+            trainee: trainee.clone(),
+            mode,
+            options,
+            patient: pview,
+            started,
+            outcome: proto::Outcome::Running,
         };
+        self.sessions.current = Some(view.clone());
+        self.sessions.events.clear();
         // The recorder and the trainer before the model: both must have its very first sample.
-        let generation = self.models_pushed.load(Ordering::SeqCst).wrapping_add(1);
+        let generation = self.models_pushed.wrapping_add(1);
         self.start_recording(&view, &recording, generation, &anatomy)?;
         let _sent = self
-            .trainer_tx
-            .send(TrainerMsg::Start {
+            .to_pump
+            .send(PumpMsg::Start {
                 trainer: Box::new(trainer),
                 session: id,
                 generation,
@@ -491,18 +488,17 @@ impl Station {
         let _sent = self.command(Command::SetSyringe(false))
             && self.command(Command::SetPlunger(false))
             && self.command(Command::SetPalpation(false));
-        if let Ok(mut q) = self.surfaces.lock() {
-            let _full = q.push(Box::new(anatomy.clone())).is_err(); // then the patient has no back to feel
-        }
-        self.tool
+        // Else the patient has no back to feel.
+        let _full = self.surfaces.push(Box::new(anatomy.clone())).is_err();
+        shared
+            .tool
             .store(tool_code(proto::Tool::Tuohy), Ordering::Relaxed);
-        if models.push(Box::new(model)).is_err() {
+        if self.models.push(Box::new(model)).is_err() {
             return Err(Refusal::bad("the new patient could not be loaded"));
         }
-        self.models_pushed.store(generation, Ordering::SeqCst);
-        drop(models);
-        self.sessions_started.fetch_add(1, Ordering::Relaxed);
-        self.notify(&proto::ServerMessage::Session {
+        self.models_pushed = generation;
+        shared.sessions_started.fetch_add(1, Ordering::Relaxed);
+        shared.notify(&proto::ServerMessage::Session {
             session: view.clone(),
             anatomy: Some(anatomy),
         });
@@ -518,18 +514,13 @@ impl Station {
     }
 
     /// Ends the running session, if any; true if one was running.
-    pub(super) fn finish_session(&self, outcome: proto::Outcome) -> bool {
-        let ended = {
-            let Ok(mut s) = self.sessions.lock() else {
-                return false;
-            };
-            match s.current.as_mut() {
-                Some(view) if view.outcome == proto::Outcome::Running => {
-                    view.outcome = outcome;
-                    Some(view.id)
-                }
-                _ => None,
+    pub(super) fn finish_session(&mut self, outcome: proto::Outcome) -> bool {
+        let ended = match self.sessions.current.as_mut() {
+            Some(view) if view.outcome == proto::Outcome::Running => {
+                view.outcome = outcome;
+                Some(view.id)
             }
+            _ => None,
         };
         let Some(id) = ended else { return false };
         tracing::info!(session = id, ?outcome, "session ended");
@@ -546,38 +537,34 @@ impl Station {
         // The trainer's summary, once the pump has given it every sample so far.
         let (reply, summary) = std::sync::mpsc::sync_channel(1);
         let summary = self
-            .trainer_tx
-            .send(TrainerMsg::Finish { session: id, reply })
+            .to_pump
+            .send(PumpMsg::Finish { session: id, reply })
             .ok()
             .and_then(|()| summary.recv_timeout(Duration::from_secs(2)).ok())
             .flatten();
+        // The events the pump published before it answered are in the log.
+        self.take_from_pump();
         let dropped = self.finish_recording();
-        let (events, view): (Vec<proto::Event>, Option<proto::SessionView>) = self
-            .sessions
-            .lock()
-            .map(|s| (s.events.iter().cloned().collect(), s.current.clone()))
-            .unwrap_or_default();
+        let events: Vec<proto::Event> = self.sessions.events.iter().cloned().collect();
+        let view = self.sessions.current.clone();
+        let shared = Arc::clone(&self.shared);
         if let Err(e) =
-            self.store
+            shared
+                .store
                 .end_session(i64::from(id), outcome, &events, summary.as_ref(), dropped)
         {
             tracing::error!(session = id, error = %e, "the session's end could not be stored");
         }
-        let anatomy = self
-            .trainer_view
-            .write()
-            .ok()
-            .and_then(|mut v| v.take())
-            .map(|v| v.anatomy);
+        let anatomy = self.trainer_view.take().map(|v| v.anatomy);
         if let Some(view) = view {
-            self.notify(&proto::ServerMessage::Session {
+            shared.notify(&proto::ServerMessage::Session {
                 session: view.clone(),
                 anatomy,
             });
             if let Some(summary) = summary {
-                let history = self.store.summaries_of(&view.trainee).unwrap_or_default();
+                let history = shared.store.summaries_of(&view.trainee).unwrap_or_default();
                 tracing::info!(session = id, score = summary.score, outcome = ?summary.outcome, "attempt summed up");
-                self.notify(&proto::ServerMessage::Summary {
+                shared.notify(&proto::ServerMessage::Summary {
                     session: id,
                     status: tuohy_trainer::status(&history),
                     summary,
@@ -587,46 +574,102 @@ impl Station {
         true
     }
 
-    pub(super) fn publish(&self, event: proto::Event) {
-        // Only a running session logs events (and its own end).
-        if let Ok(mut s) = self.sessions.lock()
-            && s.current.as_ref().is_some_and(|v| {
-                v.outcome == proto::Outcome::Running || event.kind == proto::EventKind::SessionEnded
-            })
-        {
+    /// An event of the station's own (a session's start or end): into the session's log and
+    /// its recording, and to every client.
+    pub(super) fn publish(&mut self, event: proto::Event) {
+        self.record(RecMsg::Event(event.clone()));
+        // No receiver is not an error: nobody is watching.
+        let _nobody = self.shared.events.send(event.clone()).is_err();
+        self.log(event);
+    }
+
+    /// Keeps an event in the session's log (for late clients' snapshots and the store): only a
+    /// running session logs events (and its own end).
+    pub(super) fn log(&mut self, event: proto::Event) {
+        let s = &mut self.sessions;
+        if s.current.as_ref().is_some_and(|v| {
+            v.outcome == proto::Outcome::Running || event.kind == proto::EventKind::SessionEnded
+        }) {
             if s.events.len() == SNAPSHOT_EVENTS {
                 s.events.pop_front();
             }
-            s.events.push_back(event.clone());
+            s.events.push_back(event);
         }
-        self.record(RecMsg::Event(event.clone()));
-        // No receiver is not an error: nobody is watching.
-        let _nobody = self.events.send(event).is_err();
+    }
+
+    /// The session so far, with the running attempt's last `tissue_path`.
+    pub(super) fn snapshot(&self) -> Snapshot {
+        let session = self.sessions.current.clone();
+        let view = self
+            .trainer_view
+            .as_ref()
+            .filter(|v| session.as_ref().is_some_and(|s| s.id == v.session));
+        Snapshot {
+            tissue_path: view.and_then(|v| v.path.clone()),
+            message: proto::ServerMessage::Snapshot {
+                session,
+                events: self.sessions.events.iter().cloned().collect(),
+                trainer: view.map(|v| v.state.clone()),
+                anatomy: view.map(|v| v.anatomy.clone()),
+            },
+        }
+    }
+
+    /// Claims control for client `id`; false if another client has it.
+    pub(super) fn claim_control(&mut self, id: u64) -> bool {
+        let c = self.shared.controller.load(Ordering::SeqCst);
+        if c != 0 && c != id {
+            return false;
+        }
+        self.shared.controller.store(id, Ordering::SeqCst);
+        self.shared.arm.arm();
+        tracing::info!(client = id, "controller connected; force armed");
+        true
+    }
+
+    /// Releases control held by `id` (its handle has already zeroed the force): the plunger is
+    /// let go and the session ends as interrupted, before any other client can claim control.
+    pub(super) fn release_control(&mut self, id: u64) {
+        if self.shared.controller.load(Ordering::SeqCst) != id {
+            return;
+        }
+        self.shared.arm.disarm();
+        self.command(Command::SetPlunger(false));
+        self.finish_session(proto::Outcome::Interrupted);
+        self.shared.controller.store(0, Ordering::SeqCst);
+        tracing::info!(client = id, "controller left; force zeroed");
     }
 
     /// A recording could not be written (the disk is full, or refuses): the attempt stops at
     /// once with the force at zero, every client is told in words, health turns degraded with
     /// the reason, and the session is stored as interrupted with what reached the disk.
-    pub(super) fn recording_failed(&self, session: u32, error: &crate::recording::RecordError) {
-        self.arm.disarm();
-        self.disarmed_for_recording.store(true, Ordering::SeqCst);
+    /// The recorder has already cut the force; a failure that comes after its session's
+    /// recording was closed (a newer one runs) gives the force back to that one.
+    pub(super) fn recording_failed(&mut self, session: u32, error: &str) {
+        if self
+            .recording
+            .as_ref()
+            .is_some_and(|r| r.session != session)
+        {
+            tracing::error!(session, %error, "a finished session's recording failed");
+            if self.shared.controller.load(Ordering::SeqCst) != 0 {
+                self.shared.arm.arm();
+            }
+            return;
+        }
+        self.shared.arm.disarm();
+        self.disarmed_for_recording = true;
         self.command(Command::SetPlunger(false));
         let reason = format!("the recording of session {session} failed: {error}");
         tracing::error!(session, %error, "the recording failed: the attempt stops, force off");
-        if let Ok(mut p) = self.problem.lock() {
-            *p = Some(reason);
-        }
-        self.notify(&proto::ServerMessage::Error {
+        self.shared.problem.send_replace(Some(reason));
+        self.shared.notify(&proto::ServerMessage::Error {
             code: "recording_failed".into(),
             message: format!(
                 "The attempt has stopped and the force is off: its recording could not be written ({error}). What was recorded is kept. Free some disk space before starting again."
             ),
         });
-        let running = self
-            .sessions
-            .lock()
-            .ok()
-            .and_then(|s| s.current.as_ref().map(|v| (v.id, v.outcome)));
+        let running = self.sessions.current.as_ref().map(|v| (v.id, v.outcome));
         if running == Some((session, proto::Outcome::Running)) {
             self.finish_session(proto::Outcome::Interrupted);
         }
