@@ -236,8 +236,7 @@ fn main() {
         let mut cold = Vec::new();
         let mut conn = connect(addr).await;
         for (i, q) in queries.iter().enumerate() {
-            app.station()
-                .store()
+            app.store()
                 .import_finished(&[FinishedSession {
                     trainee: "trainee-000".into(),
                     cohort: COHORTS[0].into(),

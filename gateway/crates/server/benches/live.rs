@@ -28,7 +28,7 @@ fn arg(args: &[String], name: &str, default: f64) -> f64 {
 
 /// The loop's period p99 over `seconds`, from the difference of two histogram readings.
 async fn period_p99_us(app: &App, seconds: f64) -> f64 {
-    let h = &app.station().stats().period;
+    let h = &app.station().expect("a station").stats().period;
     let before = h.counts();
     tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
     let after = h.counts();
@@ -156,7 +156,7 @@ fn main() {
         // telling a stale sample from a late delivery.
         let probe_app = app.clone();
         let probe = tokio::spawn(async move {
-            let rx = probe_app.station().latest();
+            let rx = probe_app.station().expect("a station").latest();
             let mut ages = Vec::new();
             for _ in 0..3000 {
                 tokio::time::sleep(Duration::from_millis(1)).await;
@@ -204,7 +204,7 @@ fn main() {
                 .unwrap_or(0) as f64
                 / 1000.0
         };
-        let s = app.station().stats().snapshot();
+        let s = app.station().expect("a station").stats().snapshot();
         println!("sample_to_client_p50_ms: {:.2}", p(0.5));
         println!("sample_to_client_p90_ms: {:.2}", p(0.9));
         println!("sample_to_client_p999_ms: {:.2}", p(0.999));

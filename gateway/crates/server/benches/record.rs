@@ -80,7 +80,7 @@ fn record(a: &Args, dir: &std::path::Path) {
     config.station.device = "sim-demo".into();
     config.station.data_dir = dir.to_path_buf();
     let app = App::start(config, Arc::new(tuohy_model::Params::builtin()), 0).unwrap();
-    let station = app.station().clone();
+    let station = app.station().expect("a station").clone();
     // The station's requests are answered on channels a runtime awaits.
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -414,7 +414,6 @@ fn lookup(app: &App, token: &str) -> Result<Option<Principal>, ApiError> {
         return Ok(Some(p));
     }
     let found = app
-        .station()
         .store()
         .token_principal(&sha, now)
         .map_err(ApiError::internal)?;
@@ -497,7 +496,6 @@ pub async fn sign_in(
             .retry_after(secs)
         })?;
     let found = app
-        .station()
         .store()
         .instructor_credentials(&name)
         .map_err(ApiError::internal)?;
@@ -517,8 +515,7 @@ pub async fn sign_in(
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = now_s() + TOKEN_LIFETIME_S;
-    app.station()
-        .store()
+    app.store()
         .put_token(&sha, PrincipalId::Instructor(instructor.id), expires_at_s)
         .map_err(ApiError::internal)?;
     app.tokens()
@@ -540,10 +537,7 @@ pub async fn sign_in(
 fn revoke(app: &App, token: &str) -> Result<(), ApiError> {
     let sha = token_sha256(token);
     app.tokens().remove(&sha);
-    app.station()
-        .store()
-        .revoke_token(&sha)
-        .map_err(ApiError::internal)
+    app.store().revoke_token(&sha).map_err(ApiError::internal)
 }
 
 /// An instructor signs out: the token is revoked and the cookie cleared.
@@ -653,7 +647,7 @@ pub async fn station_sign_in(
     if let Some(old) = cookie(&headers, STATION_COOKIE) {
         revoke(&app, old)?;
     }
-    let store = app.station().store();
+    let store = app.store();
     let trainee = store
         .sign_in_trainee(&name, cohort.as_deref(), alias.as_deref())
         .map_err(ApiError::internal)?;
@@ -684,8 +678,7 @@ pub async fn station_trainees(
     headers: HeaderMap,
 ) -> Result<Json<Vec<Trainee>>, ApiError> {
     station_only(&app, peer, &headers)?;
-    app.station()
-        .store()
+    app.store()
         .all_trainees()
         .map(Json)
         .map_err(ApiError::internal)

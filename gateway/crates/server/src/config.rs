@@ -155,6 +155,18 @@ pub struct StationConfig {
     pub libhd: String,
 }
 
+impl StationConfig {
+    /// The session store's database in the data directory.
+    pub fn database(&self) -> PathBuf {
+        self.data_dir.join("tuohy.db")
+    }
+
+    /// The sessions' recordings in the data directory.
+    pub fn recordings(&self) -> PathBuf {
+        self.data_dir.join("recordings")
+    }
+}
+
 /// `[servo]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

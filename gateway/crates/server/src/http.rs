@@ -15,9 +15,9 @@ use axum::routing::{get, post, put};
 use serde::{Deserialize, Serialize};
 use tower_http::services::{ServeDir, ServeFile};
 
-use crate::App;
 use crate::params::Params;
 use crate::station::patient_view;
+use crate::{App, StationHandle};
 use tuohy_protocol::api;
 pub use tuohy_protocol::api::ErrorBody;
 
@@ -307,14 +307,15 @@ struct HealthBody {
 #[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = HealthBody)))]
 async fn health(State(app): State<App>) -> Json<HealthBody> {
     let s = app.station();
-    let problem = s.problem();
+    let problem = s.and_then(StationHandle::problem);
     Json(HealthBody {
         status: if problem.is_some() { "degraded" } else { "ok" },
         problem,
         version: env!("CARGO_PKG_VERSION"),
         protocol: tuohy_protocol::VERSION,
-        device: s.facts().backend,
-        uptime_s: s.uptime_s(),
+        // A review-only server has none.
+        device: s.map_or("none", |s| s.facts().backend),
+        uptime_s: app.uptime_s(),
         clients: app.clients(),
     })
 }
@@ -344,11 +345,11 @@ struct DeviceBody {
 
 /// The device's facts and the servo loop's statistics.
 #[utoipa::path(get, path = "/api/device", responses((status = 200, description = "Facts and statistics", body = DeviceBody)))]
-async fn device(State(app): State<App>) -> Json<DeviceBody> {
-    let s = app.station();
+async fn device(State(app): State<App>) -> Result<Json<DeviceBody>, ApiError> {
+    let s = app.station_or_unavailable()?;
     let f = s.facts();
     let st = s.stats().snapshot();
-    Json(DeviceBody {
+    Ok(Json(DeviceBody {
         device: s.device_view(),
         workspace_min_mm: f.workspace_min_mm.into(),
         workspace_max_mm: f.workspace_max_mm.into(),
@@ -364,7 +365,7 @@ async fn device(State(app): State<App>) -> Json<DeviceBody> {
         faults: st.faults,
         recorder_dropped_samples: s.recorder_dropped(),
         replay: s.replay_status(),
-    })
+    }))
 }
 
 /// `/api/patient`'s parameters: the body's measures.
@@ -395,7 +396,10 @@ async fn patient(
 ) -> Result<Json<tuohy_protocol::PatientView>, ApiError> {
     let p = crate::station::plausible_patient(q.weight_kg, q.height_m, q.age_years)
         .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
-    Ok(Json(patient_view(app.station().params(), &p)))
+    Ok(Json(patient_view(
+        app.station_or_unavailable()?.params(),
+        &p,
+    )))
 }
 
 async fn live(
@@ -404,6 +408,10 @@ async fn live(
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     headers: HeaderMap,
 ) -> Response {
+    let station = match app.station_or_unavailable() {
+        Ok(s) => s.clone(),
+        Err(e) => return e.into_response(),
+    };
     match headers
         .get(header::ORIGIN)
         .map(|o| o.to_str().unwrap_or(""))
@@ -436,7 +444,7 @@ async fn live(
     ws.max_message_size(max)
         .max_frame_size(max)
         .on_upgrade(move |socket| async move {
-            crate::live::client(app, socket, peer, slot).await;
+            crate::live::client(app, station, socket, peer, slot).await;
         })
 }
 
@@ -461,10 +469,7 @@ async fn recording(
         Ok(d) => d,
         Err(e) => return e.into_response(),
     };
-    let path = app
-        .station()
-        .recordings_dir()
-        .join(&detail.session.recording);
+    let path = app.recordings_dir().join(&detail.session.recording);
     if !path.is_file() {
         return ApiError::new(
             StatusCode::NOT_FOUND,
@@ -500,8 +505,8 @@ async fn recording(
 
 /// Prometheus' text format.
 #[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain", body = String)))]
-async fn metrics(State(app): State<App>) -> impl IntoResponse {
-    let s = app.station();
+async fn metrics(State(app): State<App>) -> Result<impl IntoResponse, ApiError> {
+    let s = app.station_or_unavailable()?;
     let st = s.stats();
     let mut out = String::new();
     let p = &st.period;
@@ -566,7 +571,7 @@ async fn metrics(State(app): State<App>) -> impl IntoResponse {
         "# HELP tuohy_live_clients Live WebSocket clients.\n# TYPE tuohy_live_clients gauge\ntuohy_live_clients {}",
         app.clients()
     );
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out)
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out))
 }
 
 /// The HTTP API's OpenAPI document, generated from the handlers and their types. (The live

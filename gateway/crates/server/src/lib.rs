@@ -26,7 +26,9 @@ use tuohy_model::Params;
 
 pub use config::Config;
 pub use http::{remote_router, router};
+use station::StartError;
 pub use station::StationHandle;
+use store::SessionStore;
 
 /// The application's shared state: cheap to clone.
 #[derive(Clone)]
@@ -34,7 +36,10 @@ pub struct App(Arc<Inner>);
 
 struct Inner {
     config: Config,
-    station: StationHandle,
+    /// The sessions, trainees, instructors and boards, for the review routes and the station.
+    store: Arc<dyn SessionStore>,
+    /// The device and its loop; none on a review-only server.
+    station: Option<StationHandle>,
     cancel: CancellationToken,
     /// Live sockets that have not said hello yet (`server.max_pending_clients`).
     pending: AtomicUsize,
@@ -44,6 +49,7 @@ struct Inner {
     controllers: AtomicUsize,
     next_client: AtomicU64,
     port: u16,
+    started: std::time::Instant,
     /// Failed sign-ins per address and name.
     limiter: auth::Limiter,
     /// The bounded pool passwords are verified on.
@@ -53,15 +59,30 @@ struct Inner {
 }
 
 impl App {
-    /// Starts the station and prepares the application for a server on `port`.
-    pub fn start(
+    /// Opens the store, starts the station on it and prepares the application for a server on
+    /// `port`.
+    pub fn start(config: Config, params: Arc<Params>, port: u16) -> Result<Self, StartError> {
+        let store = open_store(&config)?;
+        let station = StationHandle::start(params, &config, Arc::clone(&store))?;
+        Ok(Self::new(config, store, Some(station), port))
+    }
+
+    /// The review routes alone on the configured data directory's sessions: no device, no loop,
+    /// no live socket (those routes answer 503).
+    pub fn without_station(config: Config, port: u16) -> Result<Self, StartError> {
+        let store = open_store(&config)?;
+        Ok(Self::new(config, store, None, port))
+    }
+
+    fn new(
         config: Config,
-        params: Arc<Params>,
+        store: Arc<dyn SessionStore>,
+        station: Option<StationHandle>,
         port: u16,
-    ) -> Result<Self, station::StartError> {
-        let station = StationHandle::start(params, &config)?;
-        Ok(Self(Arc::new(Inner {
+    ) -> Self {
+        Self(Arc::new(Inner {
             config,
+            store,
             station,
             cancel: CancellationToken::new(),
             pending: AtomicUsize::new(0),
@@ -69,10 +90,11 @@ impl App {
             controllers: AtomicUsize::new(0),
             next_client: AtomicU64::new(1),
             port,
+            started: std::time::Instant::now(),
             limiter: auth::Limiter::default(),
             verifier: auth::Verifier::default(),
             tokens: auth::TokenCache::default(),
-        })))
+        }))
     }
 
     /// The configuration.
@@ -80,9 +102,34 @@ impl App {
         &self.0.config
     }
 
-    /// The station.
-    pub fn station(&self) -> &StationHandle {
-        &self.0.station
+    /// The station; none on a review-only server.
+    pub fn station(&self) -> Option<&StationHandle> {
+        self.0.station.as_ref()
+    }
+
+    /// The station, or the 503 a review-only server answers for the routes that need one.
+    pub(crate) fn station_or_unavailable(&self) -> Result<&StationHandle, http::ApiError> {
+        self.station().ok_or_else(|| {
+            http::ApiError::new(
+                axum::http::StatusCode::SERVICE_UNAVAILABLE,
+                "this server runs no station: it serves the review routes only",
+            )
+        })
+    }
+
+    /// Seconds since the application started.
+    pub fn uptime_s(&self) -> f64 {
+        self.0.started.elapsed().as_secs_f64()
+    }
+
+    /// The session store.
+    pub fn store(&self) -> &dyn SessionStore {
+        self.0.store.as_ref()
+    }
+
+    /// Where the sessions' recordings are.
+    pub fn recordings_dir(&self) -> std::path::PathBuf {
+        self.0.config.station.recordings()
     }
 
     /// The token every socket watches for shutdown.
@@ -164,6 +211,20 @@ impl App {
         let name = host_name(host);
         matches!(name, "localhost" | "127.0.0.1" | "::1" | "::ffff:127.0.0.1")
             || self.0.config.server.allowed_hosts.iter().any(|h| h == name)
+    }
+}
+
+/// The session store in the configured data directory (made if new).
+fn open_store(config: &Config) -> Result<Arc<dyn SessionStore>, StartError> {
+    let dir = &config.station.data_dir;
+    std::fs::create_dir_all(dir).map_err(|source| StartError::DataDir {
+        path: dir.clone(),
+        source,
+    })?;
+    let db = config.station.database();
+    match store::SqliteStore::open(&db) {
+        Ok(store) => Ok(Arc::new(store)),
+        Err(source) => Err(StartError::Store { path: db, source }),
     }
 }
 
@@ -262,7 +323,7 @@ pub async fn serve(
         tracing::warn!(%local, "listening beyond loopback: make sure this is deliberate (the control socket still accepts only the station itself)");
     }
     tracing::info!(%local, "serving");
-    let station = app.station().clone();
+    let station = app.station().cloned();
     let cancel = app.cancel_token();
     let stopping = cancel.clone();
     tokio::spawn(async move {
@@ -270,10 +331,12 @@ pub async fn serve(
             () = shutdown => {}
             () = stopping.cancelled() => {}
         }
-        tracing::info!("shutting down: force to zero first");
-        let _stopped = tokio::task::spawn_blocking(move || station.shutdown())
-            .await
-            .is_ok();
+        if let Some(station) = station {
+            tracing::info!("shutting down: force to zero first");
+            let _stopped = tokio::task::spawn_blocking(move || station.shutdown())
+                .await
+                .is_ok();
+        }
         stopping.cancel();
     });
     let limits = listener::Limits::from(&app.config().server.connections);

@@ -173,18 +173,20 @@ impl Bucket {
 /// Runs one client until it leaves, misbehaves or the server shuts down.
 pub(crate) async fn client(
     app: App,
+    station: StationHandle,
     socket: WebSocket,
     peer: SocketAddr,
     pending: crate::ClientSlot,
 ) {
     let (tx, rx) = socket.split();
-    serve(app, tx, rx, peer, pending).await;
+    serve(app, station, tx, rx, peer, pending).await;
 }
 
 /// [`client`] over any pair of message sink and stream: a socket's halves, or channels in a test
 /// (what the client sends comes out of `rx`; what it is sent goes into `tx`).
 pub(crate) async fn serve<Tx, Rx, E>(
     app: App,
+    station: StationHandle,
     mut tx: Tx,
     mut rx: Rx,
     peer: SocketAddr,
@@ -195,7 +197,6 @@ pub(crate) async fn serve<Tx, Rx, E>(
     E: std::fmt::Display,
 {
     let id = app.next_client_id();
-    let station = app.station().clone();
 
     // The hello.
     let hello = match tokio::time::timeout(HELLO_TIMEOUT, rx.next()).await {
@@ -458,7 +459,15 @@ mod tests {
                 .try_send(Message::Text(serde_json::to_string(&hello).unwrap().into()))
                 .unwrap();
             let peer: SocketAddr = "127.0.0.1:50000".parse().unwrap();
-            let task = tokio::spawn(serve(app.clone(), Box::pin(tx), Box::pin(rx), peer, slot));
+            let station = app.station().unwrap().clone();
+            let task = tokio::spawn(serve(
+                app.clone(),
+                station,
+                Box::pin(tx),
+                Box::pin(rx),
+                peer,
+                slot,
+            ));
             Self {
                 app,
                 data,
@@ -491,7 +500,7 @@ mod tests {
     impl Drop for Rig {
         fn drop(&mut self) {
             self.task.abort();
-            let _stopped = self.app.station().shutdown();
+            let _stopped = self.app.station().map(StationHandle::shutdown);
             let _ = std::fs::remove_dir_all(&self.data);
         }
     }
@@ -533,7 +542,7 @@ mod tests {
         // the close frame).
         let mut claimed = false;
         for _ in 0..100 {
-            claimed = rig.app.station().claim_control(999).await;
+            claimed = rig.app.station().unwrap().claim_control(999).await;
             if claimed {
                 break;
             }

@@ -84,7 +84,7 @@ pub(crate) fn visible_session(
     raw: &str,
 ) -> Result<SessionDetail, ApiError> {
     let id = path_id(raw, "session")?;
-    let store = app.station().store();
+    let store = app.store();
     let missing = || not_found(format!("no session {id}"));
     if !store
         .session_visible(id, &p.scope())
@@ -197,7 +197,6 @@ pub async fn board(
         Principal::Instructor(_) => None,
     };
     let board = app
-        .station()
         .store()
         .board(&BoardQuery {
             mode: mode.clone(),
@@ -249,8 +248,7 @@ pub async fn trainees(
         Some(c) => Some(cohort_of(&p, Some(c))?),
         None => None,
     };
-    app.station()
-        .store()
+    app.store()
         .trainees(&p.scope(), cohort.as_deref())
         .map(Json)
         .map_err(ApiError::internal)
@@ -297,7 +295,7 @@ pub async fn trainee(
         beta: q.beta.unwrap_or(d.beta),
     };
     params.check().map_err(|e| invalid(e.to_string()))?;
-    let store = app.station().store();
+    let store = app.store();
     let missing = || not_found(format!("no trainee {id}"));
     let trainee = store
         .trainee(id)
@@ -367,8 +365,7 @@ pub async fn sessions(
         before: q.before,
         limit: limit(q.limit, 1000, 100)?,
     };
-    app.station()
-        .store()
+    app.store()
         .find_sessions(&filter, &p.scope())
         .map(Json)
         .map_err(ApiError::internal)
@@ -403,8 +400,7 @@ pub async fn references(
         limit: 1000,
         ..SessionFilter::default()
     };
-    app.station()
-        .store()
+    app.store()
         .find_sessions(&filter, &p.scope())
         .map(Json)
         .map_err(ApiError::internal)
@@ -483,8 +479,7 @@ pub async fn comment(
             u32::from(c)
         )));
     }
-    app.station()
-        .store()
+    app.store()
         .add_comment(session.session.id, instructor, text)
         .map(|c| (StatusCode::CREATED, Json(c)))
         .map_err(ApiError::internal)
@@ -523,8 +518,7 @@ pub async fn reference(
             format!("the body must be {{\"reference\": true|false}}: {e}"),
         )
     })?;
-    app.station()
-        .store()
+    app.store()
         .set_reference(session.session.id, reference)
         .map_err(ApiError::internal)?;
     Ok(Json(ReferenceMark { reference }))

@@ -65,7 +65,7 @@ async fn a_hundred_concurrent_guesses_check_at_most_five_passwords() {
     let server = Server::start().await;
     let addr = server.addr;
     let phc = tuohy_server::auth::hash_password("the right password").unwrap();
-    let store = server.app.station().store();
+    let store = server.app.store();
     for name in ["ida", "ivo"] {
         store
             .add_instructor(name, &phc, &["Year 1".into()])
@@ -342,7 +342,7 @@ async fn raw_close(s: &mut TcpStream) -> (u16, String) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_controller_silent_for_two_seconds_loses_control_and_the_force() {
     let server = Server::start().await;
-    let station = server.app.station();
+    let station = server.app.station().unwrap();
     let mut watch = connect(&server.url()).await;
     send(&mut watch, &hello(Role::Watch)).await;
     let mut ctl = connect(&server.url()).await;
@@ -595,12 +595,11 @@ async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
 
     // A recorded attempt of the station's trainee, to fetch while the flood lasts.
     let cookie = server.station_cookie("amy", Some("Year 1")).await;
-    let recordings = server.app.station().recordings_dir().to_path_buf();
+    let recordings = server.app.recordings_dir().to_path_buf();
     std::fs::create_dir_all(&recordings).unwrap();
     std::fs::write(recordings.join("amy.mcap"), vec![7u8; 100_000]).unwrap();
     server
         .app
-        .station()
         .store()
         .import_finished(&[amys_attempt()])
         .unwrap();
@@ -808,7 +807,7 @@ async fn bodies_bmis_comments_and_remote_tokens_are_refused_with_a_sentence() {
     // Comments: control characters refused; HTML kept as the text it is.
     let token = server.instructor_token("ida", &["Year 1"]).await;
     let bearer = format!("Bearer {token}");
-    let store = server.app.station().store();
+    let store = server.app.store();
     store.import_finished(&[amys_attempt()]).unwrap();
     let sessions = common::http(
         addr,

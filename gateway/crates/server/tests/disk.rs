@@ -85,8 +85,8 @@ async fn an_unwritable_recordings_folder_refuses_the_attempt_before_it_starts() 
         "{message}"
     );
     // No session row, no session running.
-    assert!(server.app.station().store().session(1).unwrap().is_none());
-    assert_eq!(server.app.station().sessions_started(), 0);
+    assert!(server.app.store().session(1).unwrap().is_none());
+    assert_eq!(server.app.station().unwrap().sessions_started(), 0);
     server.stop().await;
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -148,7 +148,7 @@ async fn a_full_disk_stops_the_attempt_with_the_force_off_and_a_sentence() {
         "{problem}"
     );
     // What was recorded is kept: the session is interrupted, with its file as far as it went.
-    let row = server.app.station().store().session(1).unwrap().unwrap();
+    let row = server.app.store().session(1).unwrap().unwrap();
     assert_eq!(row.session.outcome, "interrupted");
     let file = dir.join("recordings").join(&row.session.recording);
     let torn = tuohy_server::recording::read(&file).unwrap();
@@ -170,7 +170,7 @@ async fn a_full_disk_stops_the_attempt_with_the_force_off_and_a_sentence() {
         matches!(&e, ServerMessage::Error { message, .. } if message.contains("No space left on device")),
         "{e:?}"
     );
-    assert_eq!(server.app.station().sessions_started(), 1);
+    assert_eq!(server.app.station().unwrap().sessions_started(), 1);
     server.stop().await;
     drop(tmpfs);
     std::fs::remove_dir_all(&dir).unwrap();

@@ -211,3 +211,57 @@ async fn the_web_app_is_served_with_its_routes_falling_back_to_index() {
     server.stop().await;
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_review_only_server_runs_no_station_and_says_so() {
+    let server = common::Server::review_only().await;
+    let ask = |uri: &'static str| {
+        let app = tuohy_server::router(server.app.clone());
+        async move {
+            let resp = app
+                .oneshot(
+                    Request::get(uri)
+                        .header("Host", "localhost")
+                        .body(Body::empty())
+                        .unwrap(),
+                )
+                .await
+                .unwrap();
+            let status = resp.status();
+            let body = axum::body::to_bytes(resp.into_body(), 1 << 20)
+                .await
+                .unwrap();
+            (status, String::from_utf8(body.to_vec()).unwrap())
+        }
+    };
+    let (s, body) = ask("/api/health").await;
+    assert_eq!(s, StatusCode::OK, "{body}");
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (v["status"].as_str(), v["device"].as_str()),
+        (Some("ok"), Some("none"))
+    );
+    for uri in [
+        "/api/device",
+        "/metrics",
+        "/api/patient?weight_kg=70&height_m=1.7&age_years=30",
+    ] {
+        let (s, body) = ask(uri).await;
+        assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE, "{uri}: {body}");
+        assert!(body.contains("runs no station"), "{uri}: {body}");
+    }
+    // The review routes are there: they ask who is asking.
+    let (s, body) = ask("/api/trainees").await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED, "{body}");
+    // The live socket is refused before it is upgraded.
+    let err = tokio_tungstenite::connect_async(server.url())
+        .await
+        .unwrap_err();
+    match err {
+        tokio_tungstenite::tungstenite::Error::Http(r) => {
+            assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE)
+        }
+        other => panic!("{other}"),
+    }
+    server.stop().await;
+}

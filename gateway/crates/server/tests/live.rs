@@ -331,7 +331,7 @@ async fn bad_input_gets_an_error_or_a_close_with_a_reason() {
     };
     assert!(closed.0 == close::LIMIT || closed.0 == 1009, "{closed:?}");
     // The loop never noticed.
-    assert_eq!(server.app.station().stats().snapshot().faults, 0);
+    assert_eq!(server.app.station().unwrap().stats().snapshot().faults, 0);
     server.stop().await;
 }
 
@@ -371,7 +371,7 @@ async fn a_session_is_recorded_to_an_mcap_file() {
     send(&mut ws, &ClientMessage::EndSession {}).await;
     wait_event(&mut ws, 3.0, EventKind::SessionEnded).await;
     assert_eq!(
-        server.app.station().recorder_dropped(),
+        server.app.station().unwrap().recorder_dropped(),
         0,
         "the recorder kept up"
     );

@@ -115,8 +115,8 @@ async fn record_session(data: std::path::PathBuf) -> std::path::PathBuf {
     tokio::time::sleep(Duration::from_millis(300)).await;
     send(&mut ws, &ClientMessage::EndSession {}).await;
     wait_event(&mut ws, 3.0, EventKind::SessionEnded).await;
-    assert_eq!(server.app.station().recorder_dropped(), 0);
-    let dir = server.app.station().recordings_dir().to_path_buf();
+    assert_eq!(server.app.station().unwrap().recorder_dropped(), 0);
+    let dir = server.app.recordings_dir().to_path_buf();
     server.stop().await; // the recorder finishes the file
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
@@ -215,7 +215,7 @@ async fn a_replay_steps_the_model_exactly_as_the_recorded_session() {
     }
     let until = tokio::time::Instant::now() + Duration::from_secs(20);
     let status = loop {
-        let s = server.app.station().replay_status().unwrap();
+        let s = server.app.station().unwrap().replay_status().unwrap();
         if s.replayed_ticks >= s.recorded_ticks || tokio::time::Instant::now() > until {
             break s;
         }

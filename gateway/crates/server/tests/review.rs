@@ -236,9 +236,9 @@ const REVIEW_ROUTES: [(&str, &str); 11] = [
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cohorts_are_isolated_and_nobody_gets_401() {
-    let server = common::Server::start().await;
+    let server = common::Server::review_only().await;
     let addr = server.addr;
-    let store = server.app.station().store();
+    let store = server.app.store();
     store
         .import_finished(&[
             s("amy", "Year 1", 500, MONDAY),
@@ -274,7 +274,7 @@ async fn cohorts_are_isolated_and_nobody_gets_401() {
             .id
     };
     let (amy_s, ben_s) = (session(amy), session(ben));
-    let recordings = server.app.station().recordings_dir().to_path_buf();
+    let recordings = server.app.recordings_dir().to_path_buf();
     std::fs::create_dir_all(&recordings).unwrap();
     for s in &sessions {
         std::fs::write(recordings.join(&s.session.recording), b"\x89MCAP0\r\n").unwrap();
@@ -466,12 +466,11 @@ async fn cohorts_are_isolated_and_nobody_gets_401() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sign_in_sign_out_and_the_limiter() {
-    let server = common::Server::start().await;
+    let server = common::Server::review_only().await;
     let addr = server.addr;
     let phc = tuohy_server::auth::hash_password("the right password").unwrap();
     server
         .app
-        .station()
         .store()
         .add_instructor("ida", &phc, &["Year 1".into()])
         .unwrap();
@@ -589,9 +588,9 @@ async fn tls_request(
 async fn the_remote_listener_speaks_tls_serves_boards_and_has_no_live_socket() {
     let dir = temp_dir("tls");
     let cert = common::self_signed(&dir);
-    let server = common::Server::start().await;
+    let server = common::Server::review_only().await;
     let phc = tuohy_server::auth::hash_password("the right password").unwrap();
-    let store = server.app.station().store();
+    let store = server.app.store();
     store
         .add_instructor("ida", &phc, &["Year 1".into()])
         .unwrap();
@@ -700,14 +699,14 @@ async fn the_remote_host_check_takes_its_configured_names_or_any() {
             .unwrap()
             .status()
     };
-    let open = common::Server::start().await;
+    let open = common::Server::review_only().await;
     assert_eq!(
         get(open.app.clone(), "review.example").await,
         200,
         "any Host by default"
     );
     open.stop().await;
-    let named = common::Server::start_with(|c| {
+    let named = common::Server::review_only_with(|c| {
         c.remote.allowed_hosts = vec!["review.example".into()];
     })
     .await;
@@ -719,7 +718,7 @@ async fn the_remote_host_check_takes_its_configured_names_or_any() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_remote_listener_closes_a_connection_that_trickles_its_headers() {
     use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
-    let server = common::Server::start().await;
+    let server = common::Server::review_only().await;
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = listener.local_addr().unwrap();
     let remote = tokio::spawn(tuohy_server::serve_remote(

@@ -49,7 +49,7 @@ async fn the_station_runs_a_touch_in_openhaptics_scheduler() {
     })
     .await;
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-    let s = server.app.station();
+    let s = server.app.station().unwrap();
     assert_eq!(s.facts().backend, "touch");
     assert!(s.facts().owns_clock);
     let ticks = s.stats().snapshot().ticks;
@@ -90,7 +90,7 @@ async fn the_station_runs_the_syringes_touch_beside_the_needles() {
     })
     .await;
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-    let s = server.app.station();
+    let s = server.app.station().unwrap();
     let view = s
         .syringe_view()
         .expect("the syringe's device, for the recordings");

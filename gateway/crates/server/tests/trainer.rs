@@ -279,7 +279,6 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     // The store keeps the score, the challenges and the summary.
     let detail = server
         .app
-        .station()
         .store()
         .session(i64::from(session.id))
         .unwrap()
@@ -305,7 +304,6 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     );
     let board = server
         .app
-        .station()
         .store()
         .best_per_trainee("needle_insertion", 10)
         .unwrap();
@@ -313,7 +311,7 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     assert_eq!(board[0].best_score, summary.score);
     // The review board has it too, at the session's difficulty, with the standing kept when
     // the session ended (the same as the summary message's).
-    let store = server.app.station().store();
+    let store = server.app.store();
     assert_eq!(detail.difficulty, summary.difficulty.level());
     let review = store
         .board(&tuohy_server::store::BoardQuery {
@@ -333,11 +331,7 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         status,
         "the cached standing is the summary's"
     );
-    let recording = server
-        .app
-        .station()
-        .recordings_dir()
-        .join(&detail.session.recording);
+    let recording = server.app.recordings_dir().join(&detail.session.recording);
     server.stop().await;
 
     // The recording, replayed, sums the attempt up the same: events, score and metrics.
@@ -352,7 +346,7 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
     .await;
     let until = tokio::time::Instant::now() + Duration::from_secs(60);
     let replayed = loop {
-        if let Some(s) = replay.app.station().replay_summary() {
+        if let Some(s) = replay.app.station().unwrap().replay_summary() {
             break s;
         }
         assert!(tokio::time::Instant::now() < until, "the replay ended");
@@ -362,6 +356,7 @@ async fn an_attempt_is_trained_summed_up_stored_and_replayed_the_same() {
         replay
             .app
             .station()
+            .unwrap()
             .replay_status()
             .unwrap()
             .mismatched_ticks,

@@ -111,7 +111,6 @@ pub(super) struct Shared {
     servo_config: ServoConfig,
     arm: ArmSwitch,
     stats: Arc<LoopStats>,
-    started_ns: u64,
     /// Where recordings go.
     recordings_dir: std::path::PathBuf,
     /// The session store.
@@ -261,8 +260,12 @@ fn tool_of(code: u8) -> proto::Tool {
 
 impl StationHandle {
     /// Opens the device, builds the idle patient's model and starts the loop, the pump and the
-    /// station thread.
-    pub fn start(params: Arc<Params>, config: &Config) -> Result<Self, StartError> {
+    /// station thread, with its sessions in `store`.
+    pub fn start(
+        params: Arc<Params>,
+        config: &Config,
+        store: Arc<dyn SessionStore>,
+    ) -> Result<Self, StartError> {
         let mut replaying = None;
         let device = match config.device()? {
             DeviceChoice::Sim => Opened::Own(Box::new(SimDevice::new(HandParams::default()))),
@@ -430,26 +433,18 @@ impl StationHandle {
             retired_surfaces,
             stats,
         } = channels;
-        std::fs::create_dir_all(&config.station.data_dir).map_err(|source| {
-            StartError::DataDir {
-                path: config.station.data_dir.clone(),
-                source,
-            }
-        })?;
-        let db = config.station.data_dir.join("tuohy.db");
-        let store_error = |source| StartError::Store {
-            path: db.clone(),
-            source,
-        };
-        let store: Arc<dyn SessionStore> =
-            Arc::new(crate::store::SqliteStore::open(&db).map_err(store_error)?);
         // Only a live station owns the store's running sessions (a replay may run beside one).
         let recovered = if replaying.is_none() {
-            store.interrupt_running().map_err(store_error)?
+            store
+                .interrupt_running()
+                .map_err(|source| StartError::Store {
+                    path: config.station.database(),
+                    source,
+                })?
         } else {
             Vec::new()
         };
-        let recordings_dir = config.station.data_dir.join("recordings");
+        let recordings_dir = config.station.recordings();
         for (id, file) in &recovered {
             recover(store.as_ref(), &recordings_dir, *id, file);
         }
@@ -469,7 +464,6 @@ impl StationHandle {
             servo_config,
             arm,
             stats,
-            started_ns: tuohy_haptics::rt::monotonic_ns(),
             recordings_dir,
             store,
             latest,
@@ -572,11 +566,6 @@ impl StationHandle {
         &self.shared.stats
     }
 
-    /// Seconds since the station started.
-    pub fn uptime_s(&self) -> f64 {
-        tuohy_haptics::rt::monotonic_ns().saturating_sub(self.shared.started_ns) as f64 * 1e-9
-    }
-
     /// Samples the recorder had no room for since the station started (must stay 0).
     pub fn recorder_dropped(&self) -> u64 {
         self.shared.recorder_dropped.load(Ordering::Relaxed)
@@ -644,16 +633,6 @@ impl StationHandle {
     /// Whether `id` controls the station.
     pub fn is_controller(&self, id: u64) -> bool {
         self.shared.controller.load(Ordering::SeqCst) == id
-    }
-
-    /// The session store.
-    pub fn store(&self) -> &dyn SessionStore {
-        self.shared.store.as_ref()
-    }
-
-    /// Where recordings are.
-    pub fn recordings_dir(&self) -> &std::path::Path {
-        &self.shared.recordings_dir
     }
 
     /// Claims control for client `id` (force on); false if another client has it.

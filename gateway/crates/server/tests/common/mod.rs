@@ -41,6 +41,20 @@ impl Server {
 
     /// A server listening on `bind` (`[::]:0`: dual-stack).
     pub async fn start_on(bind: &str, edit: impl FnOnce(&mut Config)) -> Self {
+        Self::start_app(bind, edit, true).await
+    }
+
+    /// A review-only server: the store and the review routes, no device and no servo loop.
+    pub async fn review_only() -> Self {
+        Self::review_only_with(|_| {}).await
+    }
+
+    /// A review-only server with its configuration edited.
+    pub async fn review_only_with(edit: impl FnOnce(&mut Config)) -> Self {
+        Self::start_app("127.0.0.1:0", edit, false).await
+    }
+
+    async fn start_app(bind: &str, edit: impl FnOnce(&mut Config), station: bool) -> Self {
         static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let mut config = Config::defaults();
         config.servo.realtime_priority = 0;
@@ -55,11 +69,15 @@ impl Server {
         if addr.ip().is_unspecified() {
             addr.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
         }
-        let app = App::start(
-            config,
-            Arc::new(tuohy_model::Params::builtin()),
-            addr.port(),
-        )
+        let app = if station {
+            App::start(
+                config,
+                Arc::new(tuohy_model::Params::builtin()),
+                addr.port(),
+            )
+        } else {
+            App::without_station(config, addr.port())
+        }
         .unwrap();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let task = tokio::spawn(tuohy_server::serve(app.clone(), listener, async move {
@@ -361,7 +379,6 @@ impl Server {
         let phc = tuohy_server::auth::hash_password("a long enough password").unwrap();
         let cohorts: Vec<String> = cohorts.iter().map(|c| (*c).to_owned()).collect();
         self.app
-            .station()
             .store()
             .add_instructor(name, &phc, &cohorts)
             .unwrap();
