@@ -12,7 +12,7 @@ import { insertToLossOfResistance, launch, until } from "./lib.mjs";
 
 const URL = process.env.TUOHY_URL;
 if (!URL) throw new Error("TUOHY_URL is not set: run scripts/bench-web");
-const dist = join(import.meta.dirname, "../dist/assets");
+const dist = join(import.meta.dirname, "../../web/dist/assets");
 
 const q = (xs, p) => xs[Math.min(xs.length - 1, Math.floor(xs.length * p))];
 

@@ -1,11 +1,15 @@
 // Shared by the browser tests and the bench: Debian's chromium through playwright-core (never a
 // downloaded browser), and a tuohy server of our own when a test needs one.
-import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
 import { mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
+import { createRequire } from "node:module";
 import { createServer } from "node:net";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
+
+// playwright-core is the web app's development dependency: resolved from web/node_modules, which
+// scripts/build-web installs, so these tests need no package of their own.
+const { chromium } = createRequire(new URL("../../web/package.json", import.meta.url))("playwright-core");
 
 export const CHROMIUM = process.env.CHROMIUM ?? "/usr/bin/chromium";
 export const ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"];
