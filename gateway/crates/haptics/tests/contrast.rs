@@ -2,7 +2,7 @@
 //! cephalad, the average patient, 5 mm/s), each tissue transition's relative change of force is
 //! measured in the model and after the device mapping, and compared with the saturating curve
 //! the mapping replaced. `cargo test -p tuohy-haptics --test contrast -- --nocapture` prints the
-//! table the README shows.
+//! table docs/servo.md shows.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 

@@ -593,8 +593,8 @@ impl Model {
         Ok(Self::new(params, profile, stack, config)?)
     }
 
-    /// The same model with the spine's bone felt wherever the needle meets it (section "The needle
-    /// in three dimensions" of the README): a proxy holds the tip on the bone's surface.
+    /// The same model with the spine's bone felt wherever the needle meets it (docs/spine.md): a
+    /// proxy holds the tip on the bone's surface.
     ///
     /// With the trainer's profile, the soft tissue comes from the needle's path too: each track
     /// casts its path through the spine's soft tissue when it starts and again when the needle

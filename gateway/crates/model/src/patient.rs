@@ -207,7 +207,7 @@ mod tests {
     #[test]
     fn dse_is_42_mm_times_the_scale_factor() {
         let p = Params::builtin();
-        // DESIGN.md: the text's "4.99" should be about 4.60 cm (42 mm x 1.095); 7.69 cm is right.
+        // docs/force-model.md: the text's "4.99" should be about 4.60 cm (42 mm x 1.095); 7.69 cm is right.
         let thin = ScaledStack::for_patient(&p.stack, &Patient::new(58.2, 1.72, 19.0).unwrap());
         let obese = ScaledStack::for_patient(&p.stack, &Patient::new(119.5, 1.56, 34.0).unwrap());
         assert!(close(thin.dse_mm(), 46.0, 0.05), "{}", thin.dse_mm());

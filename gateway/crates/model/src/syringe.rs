@@ -1010,7 +1010,7 @@ mod tests {
 
     #[test]
     fn the_plunger_area_and_force_are_designs() {
-        // DESIGN.md: a 14.5 mm bore is 1.65 cm2; table 14's flavum is about 7.8 N, the space
+        // docs/syringe.md: a 14.5 mm bore is 1.65 cm2; table 14's flavum is about 7.8 N, the space
         // about 1.4 N.
         let s = Syringe::new(&SyringeFile::builtin(), Contents::Saline);
         assert!((s.area_mm2() - 165.1).abs() < 0.1, "{}", s.area_mm2());
