@@ -12,6 +12,7 @@ import { Stylus } from "./input/stylus";
 import { fetchDevice } from "./net/api";
 import { LiveClient, liveUrl } from "./net/live";
 import type { ClientMessage, PatientView, Tool, VisualAids } from "./net/protocol";
+import { ACTION_KEYS, TOOL_KEYS, action, type Act } from "./input/keys";
 import { FramePerf } from "./perf";
 import type { Aids, TrainerDraw } from "./scene/layer";
 import { TrainerDrawing } from "./draw";
@@ -307,30 +308,6 @@ window.addEventListener("keydown", (e) =>
     if (stylus.keyDown(e.key, e.shiftKey, e.repeat)) e.preventDefault();
   }),
 );
-/** Tools by key (e.code: the digits whatever Shift does). */
-const TOOL_KEYS: Record<string, Tool> = { Digit3: "tuohy", Digit4: "anaesthetic_syringe", Digit5: "swab", Digit6: "palpation", Digit7: "catheter" };
-type Act = "mark" | "bevel-" | "bevel+" | "cath+" | "cath-" | "remove" | "fix";
-const ACTION_KEYS: Record<string, Act> = { m: "mark", q: "bevel-", e: "bevel+", a: "cath+", z: "cath-", x: "remove", f: "fix" };
-
-function action(a: Act, fine: boolean): ClientMessage {
-  switch (a) {
-    case "mark":
-      return { type: "mark" };
-    case "bevel-":
-      return { type: "rotate_bevel", deg: fine ? -15 : -90 };
-    case "bevel+":
-      return { type: "rotate_bevel", deg: fine ? 15 : 90 };
-    case "cath+":
-      return { type: "advance_catheter", mm: fine ? 1 : 5 };
-    case "cath-":
-      return { type: "withdraw_catheter", mm: fine ? 1 : 5 };
-    case "remove":
-      return { type: "remove_needle" };
-    case "fix":
-      return { type: "fix_catheter" };
-  }
-}
-
 /** Sends a trainer command, or says why it cannot go. */
 function command(m: ClientMessage): void {
   if (!live.controlling) toast(live.state.kind === "open" ? "This browser watches: it cannot drive the station." : "Not connected: the command was not sent.", "bad");
