@@ -27,6 +27,12 @@ export class Sounds {
     }
   }
 
+  /** Closes the audio context (a later `unlock` makes another). */
+  dispose(): void {
+    void this.ctx?.close().catch(() => {});
+    this.ctx = null;
+  }
+
   play(cue: Cue): void {
     const c = this.ctx;
     if (this.muted || !c || c.state !== "running") return;

@@ -81,6 +81,14 @@ export class TrainerDrawing {
     return new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
   }
 
+  /** Disposes what `create` made: the 3D view (its renderer and its worker), the plots, the section's and the details' observers and elements. */
+  dispose(): void {
+    this.view?.dispose();
+    this.plots?.dispose();
+    this.section.dispose();
+    this.details.dispose();
+  }
+
   /** Draws; returns whether a plot was redrawn this time (their cursors follow them). */
   draw(now: number, src: DrawSource, d: DrawInput): boolean {
     const va = d.aids;

@@ -48,6 +48,8 @@ export class Setup {
   private readonly error = el("setup-error");
   private abort: AbortController | null = null;
   private debounce: ReturnType<typeof setTimeout> | null = null;
+  /** Removes the form's listeners (`dispose`). */
+  private readonly listeners = new AbortController();
   /** The station's trainees by name (their cohort and alias fill in when one is picked). */
   private known = new Map<string, Trainee>();
   /** The previewed patient (null while it is being fetched or is invalid). */
@@ -58,23 +60,32 @@ export class Setup {
     private readonly onStart: (c: Choice) => void,
     private readonly storage: Storage | null,
   ) {
+    const { signal } = this.listeners;
     this.trainee.value = storage?.getItem("tuohy.trainee") ?? "";
     el<HTMLInputElement>("cohort").value = storage?.getItem("tuohy.cohort") ?? "";
     el<HTMLInputElement>("alias").value = storage?.getItem("tuohy.alias") ?? "";
     for (const b of this.form.querySelectorAll<HTMLButtonElement>("[data-preset]")) {
-      b.addEventListener("click", () => this.applyPreset(b.dataset.preset ?? "average"));
+      b.addEventListener("click", () => this.applyPreset(b.dataset.preset ?? "average"), { signal });
     }
-    for (const i of [this.height, this.weight, this.age]) i.addEventListener("input", () => this.schedulePreview());
-    this.trainee.addEventListener("change", () => {
-      const t = this.known.get(this.trainee.value.trim());
-      if (!t) return;
-      el<HTMLInputElement>("cohort").value = t.cohort === "unassigned" ? "" : t.cohort;
-      el<HTMLInputElement>("alias").value = t.alias ?? "";
-    });
-    this.form.addEventListener("submit", (e) => {
-      e.preventDefault();
-      this.submit();
-    });
+    for (const i of [this.height, this.weight, this.age]) i.addEventListener("input", () => this.schedulePreview(), { signal });
+    this.trainee.addEventListener(
+      "change",
+      () => {
+        const t = this.known.get(this.trainee.value.trim());
+        if (!t) return;
+        el<HTMLInputElement>("cohort").value = t.cohort === "unassigned" ? "" : t.cohort;
+        el<HTMLInputElement>("alias").value = t.alias ?? "";
+      },
+      { signal },
+    );
+    this.form.addEventListener(
+      "submit",
+      (e) => {
+        e.preventDefault();
+        this.submit();
+      },
+      { signal },
+    );
     for (const [id, fmtv] of [
       ["flexion", (v: number) => v.toFixed(2)],
       ["blood", (v: number) => `${Math.round(v * 100)} %`],
@@ -82,7 +93,7 @@ export class Setup {
       const i = el<HTMLInputElement>(id);
       const out = el(`${id}-v`);
       const show = () => setText(out, fmtv(Number(i.value)));
-      i.addEventListener("input", show);
+      i.addEventListener("input", show, { signal });
       show();
     }
     this.applyPreset("average");
@@ -110,6 +121,14 @@ export class Setup {
     }
     if (this.debounce) clearTimeout(this.debounce);
     this.debounce = setTimeout(() => void this.refreshPreview(), delay);
+  }
+
+  /** Removes the form's listeners, cancels a pending preview and its fetch. */
+  dispose(): void {
+    this.listeners.abort();
+    if (this.debounce) clearTimeout(this.debounce);
+    this.debounce = null;
+    this.abort?.abort();
   }
 
   async refreshPreview(): Promise<void> {

@@ -32,6 +32,7 @@ export const defaultInfluences = (): InfluencesMsg => ({
 export class PropertiesPanel {
   readonly values = defaultInfluences();
   private timer: ReturnType<typeof setTimeout> | null = null;
+  private readonly rows: HTMLElement[] = [];
 
   constructor(send: (v: InfluencesMsg) => boolean) {
     const host = el("sliders");
@@ -51,20 +52,37 @@ export class PropertiesPanel {
       const row = h("label", { class: "slider" });
       row.append(h("span", {}, label), input, out);
       host.append(row);
+      this.rows.push(row);
     }
+  }
+
+  /** Removes the sliders (their listeners with them) and a message not sent yet. */
+  dispose(): void {
+    if (this.timer) clearTimeout(this.timer);
+    this.timer = null;
+    for (const r of this.rows.splice(0)) r.remove();
   }
 }
 
 export class DetailsPanel {
   private readonly cells = new Map<string, HTMLElement>();
+  private readonly terms: HTMLElement[] = [];
 
   constructor() {
     const host = el("dt");
     for (const k of ["Depth", "Front", "Model force", "Rendered force", "Tip", "Direction", "Angles", "Pressure", "Stage", "Safety gain", "Loop", "Ticks"]) {
+      const dt = h("dt", {}, k);
       const dd = h("dd", {}, "—");
-      host.append(h("dt", {}, k), dd);
+      host.append(dt, dd);
+      this.terms.push(dt, dd);
       this.cells.set(k, dd);
     }
+  }
+
+  /** Removes the readouts it added. */
+  dispose(): void {
+    for (const e of this.terms.splice(0)) e.remove();
+    this.cells.clear();
   }
 
   private set(k: string, v: string): void {

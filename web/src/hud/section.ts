@@ -73,6 +73,11 @@ export class SectionView {
     this.client = new ObservedSize(canvas, () => (this.lastKey = ""));
   }
 
+  /** Stops watching the canvas's size. */
+  dispose(): void {
+    this.client.dispose();
+  }
+
   private fit(spans: readonly LayerSpan[]): void {
     const dpr = Math.min(2, window.devicePixelRatio || 1);
     const cw = Math.round(this.client.width * dpr);

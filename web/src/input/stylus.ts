@@ -118,12 +118,20 @@ export class Stylus {
    */
   private pads = 0;
   private listening = false;
+  /** Removes the gamepad listeners (`dispose`). */
+  private readonly listeners = new AbortController();
 
   private listenForPads(): void {
     this.listening = true;
     if (typeof window === "undefined") return;
-    window.addEventListener("gamepadconnected", () => this.pads++);
-    window.addEventListener("gamepaddisconnected", () => (this.pads = Math.max(0, this.pads - 1)));
+    const { signal } = this.listeners;
+    window.addEventListener("gamepadconnected", () => this.pads++, { signal });
+    window.addEventListener("gamepaddisconnected", () => (this.pads = Math.max(0, this.pads - 1)), { signal });
+  }
+
+  /** Removes the gamepad listeners; a tick after this listens no more. */
+  dispose(): void {
+    this.listeners.abort();
   }
 
   private readPad(dt: number, p: Pose): void {
