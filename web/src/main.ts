@@ -1,11 +1,12 @@
 //! The page's router: the trainer at `/` (its live socket, the set-up and the trainer screen), the
 //! review screens and the player under `/review` (no live socket: they only read the HTTP API).
-//! Each route's code is its own bundle chunk, loaded on demand.
+//! Each route's code is its own bundle chunk, loaded on demand. The trainer is one `LiveApp`,
+//! built and started here; its `dispose` takes it down again.
 
 import "./style.css";
 
 if (location.pathname.startsWith("/review")) {
   void import("./review/route").then((m) => m.start());
 } else {
-  void import("./live");
+  void import("./live").then(({ LiveApp }) => LiveApp.forPage(location).start());
 }
