@@ -4,7 +4,8 @@
 import { el, h, setText } from "../hud/dom";
 import { addComment, fetchMe, setReference, type Comment, type SessionDetail } from "../net/api";
 
-export function reviewPanel(id: number, detail: SessionDetail | null): void {
+/** The panel for session `id`; its listeners go when `signal` aborts. */
+export function reviewPanel(id: number, detail: SessionDetail | null, signal?: AbortSignal): void {
   const list = el<HTMLOListElement>("pl-comments");
   const count = el("pl-count");
   const comments: Comment[] = [...(detail?.comments ?? [])];
@@ -21,25 +22,33 @@ export function reviewPanel(id: number, detail: SessionDetail | null): void {
   fetchMe()
     .then((me) => (form.hidden = me.kind !== "instructor"))
     .catch(() => (form.hidden = true));
-  form.addEventListener("submit", (e) => {
-    e.preventDefault();
-    const t = text.value.trim();
-    if (!t) return;
-    setText(err, "");
-    addComment(id, t).then(
-      (c) => {
-        comments.push(c);
-        text.value = "";
-        show();
-      },
-      (x: Error) => setText(err, `The comment was not saved: ${x.message}`),
-    );
-  });
-  ref.addEventListener("change", () => {
-    setText(err, "");
-    setReference(id, ref.checked).catch((x: Error) => {
-      ref.checked = !ref.checked;
-      setText(err, `The reference mark was not saved: ${x.message}`);
-    });
-  });
+  form.addEventListener(
+    "submit",
+    (e) => {
+      e.preventDefault();
+      const t = text.value.trim();
+      if (!t) return;
+      setText(err, "");
+      addComment(id, t).then(
+        (c) => {
+          comments.push(c);
+          text.value = "";
+          show();
+        },
+        (x: Error) => setText(err, `The comment was not saved: ${x.message}`),
+      );
+    },
+    { signal },
+  );
+  ref.addEventListener(
+    "change",
+    () => {
+      setText(err, "");
+      setReference(id, ref.checked).catch((x: Error) => {
+        ref.checked = !ref.checked;
+        setText(err, `The reference mark was not saved: ${x.message}`);
+      });
+    },
+    { signal },
+  );
 }

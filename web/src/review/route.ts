@@ -41,7 +41,7 @@ export function start(): void {
     // beside the player's code rather than after it: the player's view imports it only once
     // its own code has run. The same module then (a failure is the view's to say).
     if (new URLSearchParams(location.search).get("render") !== "worker") import("../scene/core").catch(() => {});
-    void import("../playback/player").then((m) => m.startPlayer(id, { loaded, detail, hooks }));
+    void import("../playback/player").then((m) => new m.PlayerApp(id, { loaded, detail, hooks }).start());
     return;
   }
   void import("./pages").then((m) => m.startPage(path));
