@@ -1,6 +1,6 @@
 //! The live trainer (the `/` route): the live client feeds the store; one coalesced animation frame reads the store,
 //! drives the simulated stylus, updates the HUD, the panels, the plots, the cross-section and the
-//! 3D view. Two screens: the set-up and the trainer, with the summary over the trainer.
+//! 3D view. Two screens: the set-up and the trainer, with the summary over the trainer (`screens.ts`).
 //! `LiveApp` owns all of it: main.ts builds it, `start` opens the socket and starts its clocks,
 //! `dispose` takes down every listener, timer and frame it asked for, the socket and the drawing.
 
@@ -21,6 +21,7 @@ import { TrainerDrawing } from "./draw";
 import { eventToast, modeLabel } from "./trainer";
 import type { CameraPreset, SceneView } from "./scene/view";
 import type { Plots } from "./hud/plots";
+import { onTrainer, type Screens } from "./screens";
 import { Setup, type Choice } from "./setup";
 import { Store, type News } from "./state/store";
 import { Track } from "./state/track";
@@ -33,6 +34,8 @@ export interface LiveAppOptions {
   url: string;
   /** Where the set-up and the sounds keep the user's choices (null: nowhere). */
   storage: Storage | null;
+  /** The page's screens: the app moves them between the set-up, the trainer and the summary. */
+  screens: Screens;
   /** Seam for tests: the socket constructor. */
   socket?: (url: string) => WebSocket;
 }
@@ -57,6 +60,7 @@ export class LiveApp {
   private readonly live: LiveClient;
   private readonly properties: PropertiesPanel;
   private readonly setup: Setup;
+  private readonly screens: Screens;
   /** Every listener this app added goes with it (`dispose`). */
   private readonly listeners = new AbortController();
 
@@ -66,7 +70,6 @@ export class LiveApp {
   private display = { labels: true, trail: true };
   private previewPatient: PatientView | null = null;
   private geometryBuilt = -1;
-  private screen: "setup" | "trainer" = "setup";
   private awaitingStart = false;
   private pendingStart: { start: Choice["start"]; since: number } | null = null;
   private summaryShownFor: number | null = null;
@@ -88,19 +91,20 @@ export class LiveApp {
   private disposed = false;
 
   /** The app for this page: its query, its own server's socket, its local storage (where it may). */
-  static forPage(loc: Location): LiveApp {
+  static forPage(loc: Location, screens: Screens): LiveApp {
     let storage: Storage | null = null;
     try {
       storage = window.localStorage;
     } catch {
       storage = null;
     }
-    return new LiveApp({ params: new URLSearchParams(loc.search), url: liveUrl(loc), storage });
+    return new LiveApp({ params: new URLSearchParams(loc.search), url: liveUrl(loc), storage, screens });
   }
 
   /** Builds the parts on the page's elements and binds their listeners; `start` sets them going. */
   constructor(opts: LiveAppOptions) {
     const params = opts.params;
+    this.screens = opts.screens;
     const perf = new FramePerf(params.has("perf"));
     this.perf = perf;
     if (perf.enabled) (window as unknown as { __tuohyPerf: FramePerf }).__tuohyPerf = perf;
@@ -200,10 +204,9 @@ export class LiveApp {
     return { seeThrough: a.layers_visible, layers: a.layers_visible, labels: this.display.labels, trail: this.display.trail };
   }
 
+  /** Goes to the set-up or the trainer, and readies it. */
   private show(s: "setup" | "trainer"): void {
-    this.screen = s;
-    el("setup").hidden = s !== "setup";
-    el("trainer").hidden = s !== "trainer";
+    if (!this.screens.go(s)) return;
     if (s === "trainer") {
       // One pending is enough: a second would do the same in the same frame.
       this.shownFrame ??= requestAnimationFrame(() => {
@@ -212,7 +215,6 @@ export class LiveApp {
         this.view?.invalidate();
       });
     } else {
-      el("summary").hidden = true;
       this.stylus.releaseAll();
       this.stylus.reset();
       void this.setup.refreshStation();
@@ -250,7 +252,7 @@ export class LiveApp {
   private onNews(n: News): void {
     const store = this.store;
     if (n.kind === "error") {
-      if (this.awaitingStart || this.screen === "setup") {
+      if (this.awaitingStart || this.screens.current === "setup") {
         this.awaitingStart = false;
         this.setup.showError(n.message);
       } else this.toast(n.message, "bad");
@@ -262,7 +264,6 @@ export class LiveApp {
         // A session started (this page's, or the controller's when watching).
         this.awaitingStart = false;
         this.summaryShownFor = null;
-        el("summary").hidden = true;
         this.setAlarm(null);
         this.show("trainer");
       }
@@ -270,7 +271,7 @@ export class LiveApp {
     }
     if (n.kind === "summary") {
       // The summary may come after the session's end was shown: fill it in.
-      if (!el("summary").hidden) showSummary(store, this.displayOn());
+      if (this.screens.current === "summary") showSummary(store, this.displayOn());
       return;
     }
     if (n.kind === "trainer") {
@@ -367,7 +368,7 @@ export class LiveApp {
       message = `The servo loop is unhealthy: ${problem}. Forces may feel wrong.`;
     }
     const s = store.session;
-    if (!message && s?.outcome === "interrupted" && this.screen === "trainer") {
+    if (!message && s?.outcome === "interrupted" && onTrainer(this.screens.current)) {
       tone = "warn";
       message = `Session ${s.id} was interrupted (the controlling client left or a new session replaced it).`;
     }
@@ -460,11 +461,11 @@ export class LiveApp {
 
   private keyDown(e: KeyboardEvent): void {
     this.sounds.unlock();
-    if (this.screen !== "trainer" || typing(e.target)) return;
+    if (!onTrainer(this.screens.current) || typing(e.target)) return;
     const k = e.key.toLowerCase();
     if (k === "escape") {
       if (this.store.running) this.live.send({ type: "end_session" });
-      else if (!el("summary").hidden) this.show("setup");
+      else if (this.screens.current === "summary") this.show("setup");
       return;
     }
     if (k === "c" && !e.repeat) {
@@ -541,11 +542,11 @@ export class LiveApp {
       const pose = this.track.update(s);
       // The session ended: the summary, once.
       const sess = store.session;
-      if (sess && sess.outcome !== "running" && this.summaryShownFor !== sess.id && this.screen === "trainer") {
+      if (sess && sess.outcome !== "running" && this.summaryShownFor !== sess.id && onTrainer(this.screens.current)) {
         this.summaryShownFor = sess.id;
-        showSummary(store, this.displayOn());
+        if (this.screens.go("summary")) showSummary(store, this.displayOn());
       }
-      if (this.screen === "trainer") {
+      if (onTrainer(this.screens.current)) {
         const ts = store.trainer.state;
         const td: TrainerDraw | null = ts
           ? { mark_mm: ts.mark_mm, catheter: this.catheter.update(s, ts.catheter.beyond_tip_mm), needleRemoved: ts.catheter.needle_removed, blood: ts.catheter.blood }
@@ -587,7 +588,7 @@ export class LiveApp {
     this.scheduled = true;
     const frame = (now: number) => this.frame(now);
     // Live: every frame. Otherwise a few times a second (the retry countdown, the banner).
-    if (this.live.state.kind === "open" || this.screen === "trainer") this.nextFrame = requestAnimationFrame(frame);
+    if (this.live.state.kind === "open" || onTrainer(this.screens.current)) this.nextFrame = requestAnimationFrame(frame);
     else
       this.frameWait = setTimeout(() => {
         this.frameWait = null;

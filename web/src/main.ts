@@ -4,9 +4,11 @@
 //! built and started here; its `dispose` takes it down again.
 
 import "./style.css";
+import { Screens } from "./screens";
 
+const screens = new Screens();
 if (location.pathname.startsWith("/review")) {
-  void import("./review/route").then((m) => m.start());
+  void import("./review/route").then((m) => m.start(screens));
 } else {
-  void import("./live").then(({ LiveApp }) => LiveApp.forPage(location).start());
+  void import("./live").then(({ LiveApp }) => LiveApp.forPage(location, screens).start());
 }

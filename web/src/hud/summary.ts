@@ -11,6 +11,7 @@ import { aidsOn, challengeRows, metricRows, modeLabel, outcomeLabel, points, sco
 import { el, h, setAttr, setText } from "./dom";
 import * as fmt from "./format";
 
+/** Fills the summary in (the screens show it: `screens.ts`). */
 export function showSummary(store: Store, display: string[]): void {
   const session = store.session;
   const got = store.trainer.summary;
@@ -69,5 +70,4 @@ export function showSummary(store: Store, display: string[]): void {
       .slice(-60)
       .map((e) => h("li", { "data-kind": e.kind }, `${fmt.clock(timeS(e.time) - t0)}  ${e.kind.replace(/_/g, " ")}${e.layer ? ` — ${layerStyle(e.layer).label}` : ""}${e.depth_mm > 0 ? `, ${fmt.depth(e.depth_mm)}` : ""}`)),
   );
-  el("summary").hidden = false;
 }

@@ -11,6 +11,7 @@ import { el, h, setAttr, setText } from "../hud/dom";
 import { fetchReferences, type SessionDetail } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
 import type { Aids, Frame, PathDraw } from "../scene/layer";
+import type { Screens } from "../screens";
 import { modeLabel } from "../trainer";
 import { reviewPanel } from "./comments";
 import { openRecording, type Loaded } from "./loader";
@@ -79,6 +80,7 @@ export class PlayerApp {
   constructor(
     private readonly id: number,
     private readonly pre: Preload,
+    private readonly screens: Screens,
     /** The page's query: `?t=` the time shown first, `?ghost=` the ghost, `?render=worker`. */
     private readonly params = new URLSearchParams(location.search),
   ) {}
@@ -125,13 +127,7 @@ export class PlayerApp {
     const after = (f: () => void, ms: number) => this.after(f, ms);
     const onFrame = (f: (now: number) => void) => this.onFrame(f);
     performance.mark("tuohy:player-code");
-    el("setup").hidden = true;
-    el("review").hidden = true;
-    const screen = el("trainer");
-    screen.hidden = false;
-    setAttr(screen, "data-mode", "playback");
-    el("player").hidden = false;
-    el("summary").hidden = true;
+    this.screens.go("player");
     setText(el("link"), "Playback");
     setAttr(el("link"), "data-state", "ok");
     const status = el("pl-status");

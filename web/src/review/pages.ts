@@ -10,6 +10,7 @@ import { ApiError, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTra
 import { badgeLabel, MODES, modeLabel, outcomeLabel } from "../trainer";
 import type { AttemptOutcome, Badge } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
+import type { Screens } from "../screens";
 
 const DIFFICULTIES = ["guided", "reduced", "unaided"] as const;
 
@@ -45,9 +46,9 @@ function problem(e: unknown): string {
   return (e as Error).message;
 }
 
-export function startPage(path: string): void {
+export function startPage(path: string, screens: Screens): void {
   const main = el("review");
-  main.hidden = false;
+  screens.go("review");
   setText(el("link"), "Review");
   el("link").setAttribute("data-state", "ok");
   const page = h("div", { class: "page" });

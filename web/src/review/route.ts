@@ -3,6 +3,7 @@
 //! them opens the live socket: they read the HTTP API only.
 
 import { el, h } from "../hud/dom";
+import type { Screens } from "../screens";
 
 /** For a signed-in instructor, their name and a sign-out in the bar. */
 async function signOutLink(): Promise<void> {
@@ -18,12 +19,13 @@ async function signOutLink(): Promise<void> {
   el("nav").append(b);
 }
 
-export function start(): void {
+/** Starts the route's page (the screens blank while its code loads). */
+export function start(screens: Screens): void {
   const path = location.pathname.replace(/\/+$/, "");
   for (const a of document.querySelectorAll<HTMLAnchorElement>("#nav a")) {
     if (a.getAttribute("href") === path || (path.startsWith("/review/sessions") && a.getAttribute("href") === "/review/sessions")) a.setAttribute("aria-current", "page");
   }
-  el("setup").hidden = true;
+  screens.go("blank");
   el("mute").hidden = true;
   if (!path.startsWith("/review/sign-in")) void signOutLink();
   const player = /^\/review\/sessions\/(\d+)$/.exec(path);
@@ -41,8 +43,8 @@ export function start(): void {
     // beside the player's code rather than after it: the player's view imports it only once
     // its own code has run. The same module then (a failure is the view's to say).
     if (new URLSearchParams(location.search).get("render") !== "worker") import("../scene/core").catch(() => {});
-    void import("../playback/player").then((m) => new m.PlayerApp(id, { loaded, detail, hooks }).start());
+    void import("../playback/player").then((m) => new m.PlayerApp(id, { loaded, detail, hooks }, screens).start());
     return;
   }
-  void import("./pages").then((m) => m.startPage(path));
+  void import("./pages").then((m) => m.startPage(path, screens));
 }
