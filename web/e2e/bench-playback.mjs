@@ -54,23 +54,23 @@ try {
     p.on("pageerror", (e) => errors.push(e.message));
     await p.goto(`${URL}/review/sessions/${id}`);
     const first = await p.evaluate(async () => {
-      for (let i = 0; i < 600 && !window.__tuohyPlayer; i++) await new Promise((r) => setTimeout(r, 10));
-      if (!window.__tuohyPlayer) throw new Error("the player did not start");
-      return window.__tuohyPlayer.ready;
+      for (let i = 0; i < 600 && !window.__tuohy?.player; i++) await new Promise((r) => setTimeout(r, 10));
+      if (!window.__tuohy?.player) throw new Error("the player did not start");
+      return window.__tuohy.player.ready;
     });
     firsts.push(first);
     marks.push(await p.evaluate(() => performance.getEntriesByType("mark").filter((m) => m.name.startsWith("tuohy:")).map((m) => `${m.name.slice(6)}=${m.startTime.toFixed(0)}`).join(" ")));
     if (run === 0) {
-      duration = await p.evaluate(() => window.__tuohyPlayer.duration);
+      duration = await p.evaluate(() => window.__tuohy.player.duration);
       const times = Array.from({ length: 20 }, () => rand() * duration);
       seeks = [];
       for (const t of times) {
-        seeks.push(await p.evaluate((t) => window.__tuohyPlayer.seek(t), t));
-        parts.push(await p.evaluate(() => ({ ...window.__tuohyPlayer.lastSeek })));
+        seeks.push(await p.evaluate((t) => window.__tuohy.player.seek(t), t));
+        parts.push(await p.evaluate(() => ({ ...window.__tuohy.player.lastSeek })));
       }
       const t0 = Date.now();
       await p.evaluate(async () => {
-        while (window.__tuohyPlayer.loaded < 1) await new Promise((r) => setTimeout(r, 50));
+        while (window.__tuohy.player.loaded < 1) await new Promise((r) => setTimeout(r, 50));
       });
       loadedAt = (Date.now() - t0) / 1000;
     }

@@ -27,14 +27,14 @@ async function insertion(browser, query) {
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
     await p.waitForTimeout(500);
-    const n0 = await p.evaluate(() => [window.__tuohyPerf.frames.length, window.__tuohyPerf.draws.length]);
+    const n0 = await p.evaluate(() => [window.__tuohy.perf.frames.length, window.__tuohy.perf.draws.length]);
     const t0 = Date.now();
     await insertToLossOfResistance(p, { holdMs: 0, ms: 40000 });
     const seconds = (Date.now() - t0) / 1000;
     const { frames, draws, totals, drawsIn } = await p.evaluate(([f, d]) => ({
-      frames: window.__tuohyPerf.frames.slice(f),
-      draws: window.__tuohyPerf.draws.slice(d),
-      totals: window.__tuohyPerf.totals,
+      frames: window.__tuohy.perf.frames.slice(f),
+      draws: window.__tuohy.perf.draws.slice(d),
+      totals: window.__tuohy.perf.totals,
       drawsIn: document.getElementById("scene").dataset.drawsIn ?? "page",
     }), n0);
     return { seconds, frames: frames.sort((a, b) => a - b), draws: draws.sort((a, b) => a - b), totals, drawsIn };

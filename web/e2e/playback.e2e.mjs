@@ -62,14 +62,14 @@ describe("the player", () => {
     id = await recordInsertion("e2e-playback");
     const { p, errors } = await page(`${URL}/review/sessions/${id}`);
     t.after(() => p.close());
-    const first = await until(() => p.evaluate(() => window.__tuohyPlayer?.ready), 10000, "the player's first frame");
+    const first = await until(() => p.evaluate(() => window.__tuohy?.player?.ready), 10000, "the player's first frame");
     console.log(`# first frame at ${first.toFixed(0)} ms after navigation`);
     assert.equal(await p.isVisible("#player"), true);
     assert.equal(await p.isVisible("#tools"), false, "no station controls in the player");
     assert.match(await p.textContent("#session-label"), new RegExp(`Session ${id} · e2e-playback · .* · recorded`));
-    const duration = await p.evaluate(() => window.__tuohyPlayer.duration);
+    const duration = await p.evaluate(() => window.__tuohy.player.duration);
     assert.ok(duration > 2, `the recording lasts ${duration} s`);
-    await until(() => p.evaluate(() => window.__tuohyPlayer.loaded === 1), 10000, "the whole recording");
+    await until(() => p.evaluate(() => window.__tuohy.player.loaded === 1), 10000, "the whole recording");
     await p.screenshot({ path: join(SHOTS, "9-player.png") });
 
     // The timeline marks the loss of resistance; a click there shows the epidural space.
@@ -86,27 +86,27 @@ describe("the player", () => {
     assert.equal(await p.textContent("#h-tissue"), "Epidural space");
     const passed = await p.$$eval("#h-layers li[data-passed=true]", (lis) => lis.map((li) => li.dataset.layer));
     assert.ok(passed.includes("ligamentum_flavum"), `layers passed: ${passed}`);
-    const lorT = await p.evaluate(() => window.__tuohyPlayer.t);
+    const lorT = await p.evaluate(() => window.__tuohy.player.t);
     await p.screenshot({ path: join(SHOTS, "10-player-loss-of-resistance.png") });
 
     // One sample on: a millisecond later.
     await p.click("#pl-sample-fwd");
-    await until(() => p.evaluate((t0) => Math.abs(window.__tuohyPlayer.t - t0 - 0.001) < 0.0006, lorT), 2000, "one sample on");
+    await until(() => p.evaluate((t0) => Math.abs(window.__tuohy.player.t - t0 - 0.001) < 0.0006, lorT), 2000, "one sample on");
 
     // Play at 4x from the start.
-    await p.evaluate(() => window.__tuohyPlayer.seek(0));
+    await p.evaluate(() => window.__tuohy.player.seek(0));
     await p.selectOption("#pl-speed", "4");
     const wall0 = Date.now();
     await p.click("#pl-play");
     await p.waitForTimeout(1000);
     await p.screenshot({ path: join(SHOTS, "11-player-4x.png") });
-    const tPlayed = await p.evaluate(() => window.__tuohyPlayer.t);
+    const tPlayed = await p.evaluate(() => window.__tuohy.player.t);
     const wall = (Date.now() - wall0) / 1000;
     await p.click("#pl-play");
     assert.ok(tPlayed >= Math.min(duration, 2.5 * wall) && tPlayed <= 4.5 * wall + 0.2, `${tPlayed.toFixed(2)} s played in ${wall.toFixed(2)} s at 4x`);
 
     // The link to this moment.
-    await p.evaluate(() => window.__tuohyPlayer.seek(1.5));
+    await p.evaluate(() => window.__tuohy.player.seek(1.5));
     await p.click("#pl-copy");
     await until(() => p.textContent("#pl-status").then((s) => /\/review\/sessions\/\d+\?t=1\.500/.test(s)), 2000, "the copied link");
     assert.deepEqual(errors, []);
@@ -118,11 +118,11 @@ describe("the player", () => {
     assert.ok(lor.events.some((e) => e.kind === "loss_of_resistance"), "the stored events have the loss of resistance");
     const { p, errors } = await page(`${URL}/review/sessions/${id}?ghost=${id}`);
     t.after(() => p.close());
-    await until(() => p.evaluate(() => window.__tuohyPlayer?.ready), 10000, "the player's first frame");
+    await until(() => p.evaluate(() => window.__tuohy?.player?.ready), 10000, "the player's first frame");
     await until(() => p.textContent("#pl-status").then((s) => s.startsWith("Ghost: session")), 10000, "the ghost");
     const tLor = await p.$eval("#tl-marks .mark[data-kind=loss_of_resistance]", (m) => Number(/at ([\d.]+) s/.exec(m.title)[1]));
     await p.goto(`${URL}/review/sessions/${id}?t=${tLor + 0.05}&ghost=${id}`);
-    await until(() => p.evaluate(() => window.__tuohyPlayer?.ready), 10000, "the share link's first frame");
+    await until(() => p.evaluate(() => window.__tuohy?.player?.ready), 10000, "the share link's first frame");
     await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === "epidural_space"), 5000, "the share link at the epidural space");
     await until(() => p.textContent("#pl-status").then((s) => s.startsWith("Ghost: session")), 10000, "the ghost");
     await p.screenshot({ path: join(SHOTS, "12-player-share-link-ghost.png") });

@@ -139,10 +139,10 @@ describe("remote review", () => {
     await p.locator("#tl-marks .mark[data-kind=loss_of_resistance]").first().click();
     await until(() => p.textContent("#h-tissue").then((x) => x === "Epidural space"), 5000, "the HUD at the loss of resistance");
     // The 3D view has drawn that moment (in its worker).
-    await p.evaluate(() => window.__tuohyScene.whenDrawn());
-    assert.ok((await p.evaluate(() => window.__tuohyScene.drawn)) >= 2, "the 3D view drew the first frame and the seek");
+    await p.evaluate(() => window.__tuohy.scene.whenDrawn());
+    assert.ok((await p.evaluate(() => window.__tuohy.scene.drawn)) >= 2, "the 3D view drew the first frame and the seek");
     // The spine the session felt, from the recording's set-up: the model's bone, not the stand-in.
-    await until(() => p.evaluate(() => window.__tuohyScene.built?.source === "bones"), 5000, "the player's spine built from the recorded bone");
+    await until(() => p.evaluate(() => window.__tuohy.scene.built?.source === "bones"), 5000, "the player's spine built from the recorded bone");
     await p.screenshot({ path: join(SHOTS, "18-remote-player-lor.png") });
 
     // A comment on the attempt and the reference mark, stored by the server.

@@ -138,9 +138,9 @@ describe("the cross-section", () => {
     const row = rows.find((r) => r.trainee === "e2e-paramedian");
     assert.ok(row, "the session in /api/sessions");
     const player = await openPage(context, `${url}/review/sessions/${row.id}`);
-    await until(() => player.p.evaluate(() => window.__tuohyPlayer?.ready), 10000, "the player's first frame");
-    await until(() => player.p.evaluate(() => window.__tuohyPlayer.loaded === 1), 15000, "the whole recording");
-    await player.p.evaluate(() => window.__tuohyPlayer.seek(window.__tuohyPlayer.duration - 0.3));
+    await until(() => player.p.evaluate(() => window.__tuohy?.player?.ready), 10000, "the player's first frame");
+    await until(() => player.p.evaluate(() => window.__tuohy.player.loaded === 1), 15000, "the whole recording");
+    await player.p.evaluate(() => window.__tuohy.player.seek(window.__tuohy.player.duration - 0.3));
     const played = await until(() => section(player.p).then((x) => (x.layersFrom === "path" ? x : null)), 3000, "the player's section drawn from the recorded path");
     assert.equal(played.tissues, d.tissues, "the player draws the path the trainee's section drew");
     await player.p.locator("#section").screenshot({ path: join(SHOTS, "24-section-paramedian-player.png") });

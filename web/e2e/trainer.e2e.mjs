@@ -115,7 +115,7 @@ describe("the web trainer", () => {
     // The 3D view draws in its worker (OffscreenCanvas), and the worker has drawn the insertion.
     assert.equal(await p.getAttribute("#scene", "data-draws-in"), "worker");
     assert.equal(await p.isVisible("#no3d"), false, "no '3D view not available' message");
-    const drawn = await p.evaluate(() => window.__tuohyScene.drawn);
+    const drawn = await p.evaluate(() => window.__tuohy.scene.drawn);
     assert.ok(drawn >= 10, `the worker drew ${drawn} frames of the insertion`);
 
     // The HUD's layers, in order, as the server reported entering them.
@@ -278,23 +278,23 @@ describe("the web trainer", () => {
     t.after(() => p.close());
     await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
     // Before a session there is no bone from the model: the procedural spine stands in.
-    const before = await until(() => p.evaluate(() => window.__tuohyScene.built), 5000, "the scene's first build");
+    const before = await until(() => p.evaluate(() => window.__tuohy.scene.built), 5000, "the scene's first build");
     assert.deepEqual(before, { source: "procedural", pieces: 0, meshes: 3, labels: ["L1", "L2", "L3", "L4", "L5"] });
     // Nor a back from a session's anatomy: the back is flat, no crests.
-    assert.deepEqual(await p.evaluate(() => window.__tuohyScene.back), { crests: false, crest_raise_mm: 0 });
+    assert.deepEqual(await p.evaluate(() => window.__tuohy.scene.back), { crests: false, crest_raise_mm: 0 });
     await p.fill("#trainee", "e2e-spine");
     await p.click("#start");
     await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
     // The scene is built from the session's bone pieces: 8 per lumbar vertebra (spinous process,
     // two laminae, two pedicles, two transverse processes, the body), two articular processes per
     // interspace (5) and the sacrum's two; merged into one mesh per material (bone, L3 and L4, discs).
-    const built = await until(() => p.evaluate(() => (window.__tuohyScene.built?.source === "bones" ? window.__tuohyScene.built : null)), 5000, "the spine built from the model's bone");
+    const built = await until(() => p.evaluate(() => (window.__tuohy.scene.built?.source === "bones" ? window.__tuohy.scene.built : null)), 5000, "the spine built from the model's bone");
     assert.equal(built.pieces, 5 * 8 + 5 * 2 + 2, JSON.stringify(built));
     assert.equal(built.meshes, 3);
     assert.deepEqual(built.labels, ["L1", "L2", "L3", "L4", "L5"]);
     // The back is raised over the iliac crests as palpation feels them: near a crest's top the
     // skin stands several millimetres out (10 mm over the scale factor: about 8 for this patient).
-    const back = await until(() => p.evaluate(() => (window.__tuohyScene.back?.crests ? window.__tuohyScene.back : null)), 5000, "the back built with the crests");
+    const back = await until(() => p.evaluate(() => (window.__tuohy.scene.back?.crests ? window.__tuohy.scene.back : null)), 5000, "the back built with the crests");
     assert.ok(back.crest_raise_mm > 4, `the skin near a crest's top is raised ${back.crest_raise_mm} mm`);
 
     // The overlays: four long toasts (the most the page keeps) and the alarm shown at once.
@@ -349,7 +349,7 @@ describe("the web trainer", () => {
       await p.waitForTimeout(600);
       let full = null;
       for (let i = 0; i < 15; i++) {
-        await p.evaluate(() => window.__tuohyScene.whenDrawn());
+        await p.evaluate(() => window.__tuohy.scene.whenDrawn());
         const shot = await p.locator("#scene").screenshot();
         if (full && shot.equals(full)) break;
         full = shot;
@@ -404,7 +404,7 @@ describe("the web trainer", () => {
     assert.ok(parseFloat(pressed[2]) > 3 && parseFloat(pressed[1]) < 3.5 && parseFloat(pressed[3]) > 5, `air under the thumb: ${pressed[0]}`);
     await p.click("[data-cam=lateral]");
     await p.waitForTimeout(600);
-    await p.evaluate(() => window.__tuohyScene.whenDrawn());
+    await p.evaluate(() => window.__tuohy.scene.whenDrawn());
     await p.screenshot({ path: join(SHOTS, "25-air-syringe-pressed.png") });
     // Let go: the air gives the plunger back.
     await p.keyboard.up("2");

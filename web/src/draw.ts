@@ -3,6 +3,7 @@
 //! source (the live store, or the player's state at its time) and at its own pace (the plots ten
 //! times a second, the HUD and the section thirty, one of them a frame). It draws only: what to draw is the caller's.
 
+import { expose } from "./hook";
 import { el } from "./hud/dom";
 import { Hud, type HudSource } from "./hud/hud";
 import { DetailsPanel } from "./hud/panels";
@@ -53,11 +54,14 @@ export class TrainerDrawing {
     readonly section: SectionView,
     readonly details: DetailsPanel,
     private readonly part: Part = (_n, f) => f(),
+    /** Takes the view off the test hook (`dispose`). */
+    private readonly unexpose: () => void = () => {},
   ) {}
 
   /** The screen's parts on the page's elements; a browser without WebGL gets the rest, and says so. */
   static create(part?: Part, options: ViewOptions = {}): TrainerDrawing {
     let view: SceneView | null = null;
+    let unexpose = () => {};
     const no3d = (why: string) => {
       el("scene").hidden = true;
       const msg = el("no3d");
@@ -68,7 +72,7 @@ export class TrainerDrawing {
       view = new SceneView(el<HTMLCanvasElement>("scene"), { ...options, onError: (why) => (options.onError?.(why), no3d(why)) });
       el("scene").dataset.drawsIn = view.drawsIn;
       // A handle for the browser tests (which renderer, how many frames drawn).
-      (window as unknown as { __tuohyScene: SceneView }).__tuohyScene = view;
+      unexpose = expose("scene", view);
     } catch (e) {
       no3d((e as Error).message);
     }
@@ -78,11 +82,12 @@ export class TrainerDrawing {
     } catch (e) {
       el("p-force").textContent = `Plots unavailable: ${(e as Error).message}`;
     }
-    return new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part);
+    return new TrainerDrawing(new Hud(), view, plots, new SectionView(el<HTMLCanvasElement>("section")), new DetailsPanel(), part, unexpose);
   }
 
   /** Disposes what `create` made: the 3D view (its renderer and its worker), the plots, the section's and the details' observers and elements. */
   dispose(): void {
+    this.unexpose();
     this.view?.dispose();
     this.plots?.dispose();
     this.section.dispose();

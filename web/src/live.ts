@@ -15,6 +15,7 @@ import { fetchDevice } from "./net/api";
 import { LiveClient, liveUrl } from "./net/live";
 import type { ClientMessage, PatientView, Tool, VisualAids } from "./net/protocol";
 import { ACTION_KEYS, TOOL_KEYS, action, type Act } from "./input/keys";
+import { expose } from "./hook";
 import { FramePerf } from "./perf";
 import type { Aids, TrainerDraw } from "./scene/layer";
 import { TrainerDrawing } from "./draw";
@@ -89,6 +90,8 @@ export class LiveApp {
   private shownFrame: number | null = null;
   private readonly toastTimers = new Set<ReturnType<typeof setTimeout>>();
   private disposed = false;
+  /** Takes the frame timings off the test hook. */
+  private unexposePerf = () => {};
 
   /** The app for this page: its query, its own server's socket, its local storage (where it may). */
   static forPage(loc: Location, screens: Screens): LiveApp {
@@ -107,7 +110,7 @@ export class LiveApp {
     this.screens = opts.screens;
     const perf = new FramePerf(params.has("perf"));
     this.perf = perf;
-    if (perf.enabled) (window as unknown as { __tuohyPerf: FramePerf }).__tuohyPerf = perf;
+    if (perf.enabled) this.unexposePerf = expose("perf", perf);
     this.sounds = new Sounds(opts.storage);
     this.drawing = TrainerDrawing.create((name, f) => perf.part(name, f), {
       // ?render=page draws on the page's thread (scripts/bench-web's baseline).
@@ -175,8 +178,7 @@ export class LiveApp {
     this.stylus.dispose();
     this.sounds.dispose();
     this.drawing.dispose();
-    const w = window as unknown as { __tuohyPerf?: FramePerf };
-    if (w.__tuohyPerf === this.perf) delete w.__tuohyPerf;
+    this.unexposePerf();
   }
 
   /** The set-up's choice: the attempt starts once the needle is out. */

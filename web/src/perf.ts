@@ -1,6 +1,6 @@
 //! Main-thread script time per animation frame, for scripts/bench-web: every entry point the app
 //! has (the frame callback, socket messages, keys) adds its time to the frame it falls in. Off
-//! unless the page's URL has `?perf`; then the figures are readable at `window.__tuohyPerf`.
+//! unless the page's URL has `?perf`; then the figures are readable at `window.__tuohy.perf` (`hook.ts`).
 
 export class FramePerf {
   readonly frames: number[] = [];

@@ -2,11 +2,12 @@
 //! own screen (the 3D view, the HUD, the plots, the cross-section, drawn by `draw.ts`), with a
 //! timeline of its events, play and pause at 0.25x to 4x, steps by a sample or a frame, seeks by
 //! a drag or a mark, the needle's whole path, a ghost (a second recording, aligned at its start),
-//! and a link to the moment shown. `window.__tuohyPlayer` serves the benchmark. `PlayerApp` owns
+//! and a link to the moment shown. `window.__tuohy.player` (`hook.ts`) serves the tests and the benchmark. `PlayerApp` owns
 //! it: the review route builds and starts it; `dispose` takes down its listeners, timers, frames
 //! and drawing (a recording still loading goes on loading: the loader has no cancel).
 
 import { TrainerDrawing } from "../draw";
+import { expose } from "../hook";
 import { el, h, setAttr, setText } from "../hud/dom";
 import { fetchReferences, type SessionDetail } from "../net/api";
 import type { SessionView, VisualAids } from "../net/protocol";
@@ -43,12 +44,6 @@ export interface PlayerHooks {
   firstParts: Record<string, number>;
 }
 
-declare global {
-  interface Window {
-    __tuohyPlayer?: PlayerHooks;
-  }
-}
-
 /** The session's view as the player needs it, from the stored detail (or the recording's set-up);
  * none for a stored session without its patient or options (an imported one). */
 function sessionView(d: SessionDetail | null, setup: { session: SessionView } | null): SessionView | null {
@@ -74,7 +69,8 @@ export class PlayerApp {
   private readonly timers = new Set<ReturnType<typeof setTimeout>>();
   private readonly frames = new Set<number>();
   private drawing: TrainerDrawing | null = null;
-  private hooks: PlayerHooks | null = null;
+  /** Takes the controls off the test hook. */
+  private unexpose = () => {};
   private disposed = false;
 
   constructor(
@@ -96,7 +92,7 @@ export class PlayerApp {
     this.pre.hooks.progress = () => {};
     this.drawing?.dispose();
     this.drawing = null;
-    if (window.__tuohyPlayer === this.hooks) delete window.__tuohyPlayer;
+    this.unexpose();
   }
 
   /** setTimeout, kept until it runs (or `dispose` clears it); nothing once disposed. */
@@ -502,7 +498,8 @@ export class PlayerApp {
       (e: Error) => setText(status, `Part of the recording did not load: ${e.message}`),
     );
 
-    this.hooks = window.__tuohyPlayer = {
+    if (this.disposed) return;
+    this.unexpose = expose("player", {
       ready,
       seek,
       duration,
@@ -520,6 +517,6 @@ export class PlayerApp {
       pause: () => setPlaying(false),
       lastSeek,
       firstParts,
-    };
+    });
   }
 }
