@@ -7,7 +7,7 @@
 import { layerSpans, type LayerSpan } from "./anatomy";
 import { el, h, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
-import { ApiError, fetchDevice, fetchPatient, fetchSessions, fetchStationTrainees, putStationTrainee, type Trainee } from "./net/api";
+import { ApiError, fetchDevice, fetchPatient, fetchStationTrainees, putStationTrainee, type Trainee } from "./net/api";
 import type { Approach, ClientMessage, PatientSpec, PatientView, Sex, TargetInterspace, Tip, VisualAids } from "./net/protocol";
 import type { Posture } from "./scene/view";
 
@@ -167,16 +167,10 @@ export class Setup {
 
   private async loadTrainees(): Promise<void> {
     try {
-      // The station's trainees (docs/review.md); a server without the route: the names in past sessions.
+      // The station's trainees (docs/review.md).
       const trainees = await fetchStationTrainees();
-      if (trainees) {
-        this.known = new Map(trainees.map((t) => [t.name, t]));
-        el("trainees").replaceChildren(...trainees.map((t) => h("option", { value: t.name }, t.alias ? `${t.name} (${t.alias}, ${t.cohort})` : `${t.name} (${t.cohort})`)));
-        return;
-      }
-      const rows = await fetchSessions();
-      const names = [...new Set(rows.map((r) => r.trainee))].sort();
-      el("trainees").replaceChildren(...names.map((n) => h("option", { value: n })));
+      this.known = new Map(trainees.map((t) => [t.name, t]));
+      el("trainees").replaceChildren(...trainees.map((t) => h("option", { value: t.name }, t.alias ? `${t.name} (${t.alias}, ${t.cohort})` : `${t.name} (${t.cohort})`)));
     } catch {
       /* no trainees to offer: the field still takes a new name */
     }
@@ -208,7 +202,7 @@ export class Setup {
 
   /**
    * Signs the trainee in at the station (docs/review.md: `PUT /api/station/trainee`, which creates
-   * them). A server without the route yet (404) is fine: the session still names the trainee.
+   * them).
    */
   private async signInTrainee(name: string): Promise<boolean> {
     const cohort = el<HTMLInputElement>("cohort").value.trim();

@@ -76,8 +76,6 @@ async function sendJson<T>(method: string, path: string, body: unknown, signal?:
     const code = body.code !== undefined ? String(body.code) : "";
     throw new ApiError(r.status, msg, code, Number(r.headers.get("retry-after")) || null);
   }
-  // A server without the route answers with the web app's page (its fallback): not the API's.
-  if (text && parsed === null) throw new ApiError(404, `the server has no ${path.split("?")[0]} yet`, "no_route");
   return parsed as T;
 }
 
@@ -107,29 +105,13 @@ export const fetchDevice = () => getJson<DeviceStatus>("/api/device");
 /** One stored session, as /api/sessions/{id} gives it (the row carries the patient's view). */
 export const fetchSession = (id: number) => getJson<SessionDetail>(`/api/sessions/${id}`);
 
-export const fetchSessions = (limit = 200) => getJson<SessionListed[]>(`/api/sessions?limit=${limit}`);
-
 // ---- Review (docs/review.md) -----------------------------------------------------------------
 
-/** Signs the trainee in at the station (creating them); null when the server lacks the route. */
-export async function putStationTrainee(t: StationTrainee): Promise<Trainee | null> {
-  try {
-    return await sendJson<Trainee>("PUT", "/api/station/trainee", t);
-  } catch (e) {
-    if (e instanceof ApiError && (e.status === 404 || e.status === 405)) return null;
-    throw e;
-  }
-}
+/** Signs the trainee in at the station (creating them). */
+export const putStationTrainee = (t: StationTrainee) => sendJson<Trainee>("PUT", "/api/station/trainee", t);
 
-/** Every trainee by name, for the set-up's picker (loopback only); null from a server without it. */
-export async function fetchStationTrainees(): Promise<Trainee[] | null> {
-  try {
-    return await getJson<Trainee[]>("/api/station/trainees");
-  } catch (e) {
-    if (e instanceof ApiError && (e.status === 404 || e.status === 405)) return null;
-    throw e;
-  }
-}
+/** Every trainee by name, for the set-up's picker (loopback only). */
+export const fetchStationTrainees = () => getJson<Trainee[]>("/api/station/trainees");
 
 export const signIn = (name: string, password: string) => sendJson<SignedIn>("POST", "/api/auth/sign-in", { name, password } satisfies SignIn);
 export const signOut = () => sendJson<null>("POST", "/api/auth/sign-out", undefined);

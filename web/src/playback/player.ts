@@ -228,7 +228,7 @@ export class PlayerApp {
           for (const r of refs) if (r.id !== id && r.id !== gParam) ghostSelect.append(h("option", { value: String(r.id) }, `${r.display ?? r.trainee} · session ${r.id}${r.score !== null ? ` · ${r.score}` : ""}`));
         })
         .catch(() => {
-          /* the references route is the server's to add (docs/review.md); the URL's ghost still works */
+          /* no references to offer: the URL's ghost still works */
         });
     }
     ghostSelect.addEventListener("change", () => void setGhost(ghostSelect.value ? Number(ghostSelect.value) : null), { signal });

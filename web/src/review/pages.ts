@@ -39,7 +39,6 @@ function select(id: string, options: ReadonlyArray<[string, string]>, value: str
 
 function problem(e: unknown): string {
   if (e instanceof ApiError) {
-    if (e.status === 404 && e.code === "no_route") return `The server does not have this yet (${e.message}).`;
     if (e.status === 404) return "Not found, or not within your reach.";
     return e.message;
   }
