@@ -1,0 +1,232 @@
+// @vitest-environment happy-dom
+// The live page's app on index.html's own elements (happy-dom: no WebGL, no canvas drawing, so
+// the 3D view says it is unavailable, as a browser without WebGL does), with a fake socket and
+// fake timers: what it binds and asks for while it runs, and that dispose leaves none of it.
+
+import { readFileSync } from "node:fs";
+import { join } from "node:path";
+import { afterEach, beforeEach, describe, expect, it, vi } from "vitest";
+import { LiveApp } from "../src/live";
+import { Screens } from "../src/screens";
+
+/** index.html's body, without its script (the test builds the app itself). */
+function loadPage(): void {
+  const html = readFileSync(join(__dirname, "../index.html"), "utf8");
+  const body = /<body[^>]*>([\s\S]*)<\/body>/.exec(html)?.[1] ?? "";
+  document.body.innerHTML = body.replace(/<script[\s\S]*?<\/script>/g, "");
+}
+
+interface Bound {
+  target: EventTarget;
+  type: string;
+  listener: EventListenerOrEventListenerObject;
+  signal: AbortSignal | undefined;
+}
+
+/** The object that holds `addEventListener` for `o` (happy-dom's EventTarget, or the test's global for `window`). */
+function listenerOwner(o: object): object {
+  let p: object | null = o;
+  while (p && !Object.prototype.hasOwnProperty.call(p, "addEventListener")) p = Object.getPrototypeOf(p) as object | null;
+  if (!p) throw new Error("no addEventListener");
+  return p;
+}
+
+/**
+ * The listeners added to the page since (its elements, the document, the window): `bound()` lists
+ * those still there, that is not removed with removeEventListener nor by their signal's abort,
+ * and on the window, the document or an element still in it (an element taken out of the page
+ * goes with its listeners).
+ */
+function listenerLedger(): () => Bound[] {
+  const added = new Set<Bound>();
+  for (const owner of new Set([listenerOwner(document.body), listenerOwner(window)])) {
+    const o = owner as EventTarget;
+    const add = o.addEventListener;
+    const remove = o.removeEventListener;
+    vi.spyOn(o, "addEventListener").mockImplementation(function (this: EventTarget, type, listener, options) {
+      const signal = typeof options === "object" ? options.signal : undefined;
+      // happy-dom's own abort listeners on the signals are how a signal removes a listener.
+      if (listener && !(this instanceof AbortSignal)) added.add({ target: this, type, listener, signal });
+      return add.call(this, type, listener, options);
+    });
+    vi.spyOn(o, "removeEventListener").mockImplementation(function (this: EventTarget, type, listener, options) {
+      for (const b of added) if (b.target === this && b.type === type && b.listener === listener) added.delete(b);
+      return remove.call(this, type, listener, options);
+    });
+  }
+  return () => [...added].filter((b) => !b.signal?.aborted && (!(b.target instanceof Node) || b.target.isConnected));
+}
+
+const named = (bs: Bound[]) => bs.map((b) => `${b.target === window ? "window" : b.target instanceof Element ? `#${b.target.id || b.target.tagName}` : b.target.constructor.name} ${b.type}`);
+
+/** A 2D context that draws nothing (happy-dom has none): every method a no-op, every field kept. */
+function blankContext(canvas: HTMLCanvasElement): CanvasRenderingContext2D {
+  const fields: Record<string | symbol, unknown> = { canvas };
+  return new Proxy(fields, {
+    get: (f, k) => (k in f ? f[k] : () => ({ width: 0 })),
+    set: (f, k, v) => ((f[k] = v), true),
+  }) as unknown as CanvasRenderingContext2D;
+}
+
+/** A socket that never opens unless told to, and records what it was sent. */
+class FakeSocket {
+  static readonly OPEN = 1;
+  readyState = 0;
+  readonly sent: string[] = [];
+  closed: { code?: number; reason?: string } | null = null;
+  onopen: (() => void) | null = null;
+  onmessage: ((e: { data: string }) => void) | null = null;
+  onclose: ((e: { code: number; reason: string }) => void) | null = null;
+  onerror: (() => void) | null = null;
+  send(data: string): void {
+    this.sent.push(data);
+  }
+  close(code?: number, reason?: string): void {
+    this.closed = { code, reason };
+    this.readyState = 3;
+  }
+}
+
+describe("the live app", () => {
+  let sockets: FakeSocket[];
+  let bound: () => Bound[];
+
+  beforeEach(() => {
+    vi.useFakeTimers();
+    // The set-up's preview, the station's trainees and device: never answered here.
+    vi.stubGlobal("fetch", vi.fn(() => new Promise(() => {})));
+    // The plots and the section draw on a blank 2D context; there is no WebGL.
+    vi.spyOn(HTMLCanvasElement.prototype, "getContext").mockImplementation(function (this: HTMLCanvasElement, kind: string) {
+      return kind === "2d" ? blankContext(this) : null;
+    } as typeof HTMLCanvasElement.prototype.getContext);
+    vi.spyOn(console, "warn").mockImplementation(() => {});
+    loadPage();
+    sockets = [];
+    bound = listenerLedger();
+  });
+
+  afterEach(() => {
+    vi.useRealTimers();
+    vi.unstubAllGlobals();
+    vi.restoreAllMocks();
+    document.body.innerHTML = "";
+  });
+
+  function build(): LiveApp {
+    return new LiveApp({
+      params: new URLSearchParams(""),
+      url: "ws://station/api/live",
+      storage: null,
+      screens: new Screens(),
+      socket: () => {
+        const s = new FakeSocket();
+        sockets.push(s);
+        return s as unknown as WebSocket;
+      },
+    });
+  }
+
+  it("binds its listeners, opens its socket, starts its clocks and shows the set-up", () => {
+    const app = build();
+    app.start();
+    const types = new Set(bound().filter((b) => b.target === window).map((b) => b.type));
+    for (const t of ["keydown", "keyup", "blur", "pointerdown", "resize"]) expect(types).toContain(t);
+    expect(sockets).toHaveLength(1);
+    // The device poll and the stylus's clock, the next frame's wait, the set-up's preview.
+    expect(vi.getTimerCount()).toBeGreaterThanOrEqual(4);
+    expect(document.getElementById("setup")?.hidden).toBe(false);
+    expect(document.getElementById("trainer")?.hidden).toBe(true);
+    app.dispose();
+  });
+
+  it("leaves no listener, timer, interval, frame or open socket once disposed", () => {
+    const before = vi.getTimerCount();
+    const intervals = vi.spyOn(globalThis, "setInterval");
+    const cleared = vi.spyOn(globalThis, "clearInterval");
+    const app = build();
+    app.start();
+    // Some of its life: frames drawn, the stylus ticked, the socket retried once, a toast up.
+    vi.advanceTimersByTime(1000);
+    sockets[0]?.onclose?.({ code: 1006, reason: "" });
+    vi.advanceTimersByTime(1000);
+    document.getElementById("end")?.click();
+    expect(document.querySelector("#toasts .toast")?.textContent).toMatch(/^Not connected/);
+    expect(bound().length).toBeGreaterThan(20);
+    expect(vi.getTimerCount()).toBeGreaterThan(before);
+
+    app.dispose();
+    expect(named(bound())).toEqual([]);
+    expect(vi.getTimerCount()).toBe(before);
+    expect(intervals.mock.calls.map((c) => c[1])).toEqual([3000, 10]);
+    expect(cleared).toHaveBeenCalledTimes(2);
+    // The first socket was lost (its retry opened the second); the one open is closed.
+    expect(sockets).toHaveLength(2);
+    expect(sockets[1]?.closed).toEqual({ code: 1000, reason: "page closed" });
+    // Nothing runs later either: no reconnect, no frame, no clock.
+    const opened = sockets.length;
+    vi.advanceTimersByTime(60_000);
+    expect(sockets).toHaveLength(opened);
+    expect(vi.getTimerCount()).toBe(before);
+  });
+
+  it("follows an attempt through its screens (set-up, trainer, summary, set-up), and leaves nothing once disposed", () => {
+    const example = (f: string) => readFileSync(join(__dirname, "../../shared-schema/examples", f), "utf8");
+    const session = (outcome: string) => {
+      const m = JSON.parse(example("server-session.json")) as { session: { outcome: string } };
+      m.session.outcome = outcome;
+      return JSON.stringify(m);
+    };
+    const before = vi.getTimerCount();
+    const app = build();
+    app.start();
+    const ws = sockets[0]!;
+    ws.readyState = FakeSocket.OPEN;
+    ws.onopen?.();
+    ws.onmessage?.({ data: example("server-welcome.json") });
+    const shown = () => ["setup", "trainer", "summary"].filter((id) => !document.getElementById(id)?.hidden);
+    vi.advanceTimersByTime(500);
+    expect(shown()).toEqual(["setup"]);
+    ws.onmessage?.({ data: session("running") });
+    vi.advanceTimersByTime(500);
+    expect(shown()).toEqual(["trainer"]);
+    ws.onmessage?.({ data: session("ended") });
+    vi.advanceTimersByTime(500);
+    expect(shown()).toEqual(["trainer", "summary"]);
+    expect(document.getElementById("s-title")?.textContent).toMatch(/^Attempt 3/);
+    document.getElementById("again")?.click();
+    expect(shown()).toEqual(["setup"]);
+    ws.onmessage?.({ data: session("running") });
+    // One frame: it shows the trainer, which asks for a frame of its own to size the plots.
+    vi.advanceTimersToNextFrame();
+    expect(shown()).toEqual(["trainer"]);
+    expect(vi.getTimerCount()).toBeGreaterThan(before);
+    app.dispose();
+    expect(named(bound())).toEqual([]);
+    expect(vi.getTimerCount()).toBe(before);
+    expect(ws.closed).toEqual({ code: 1000, reason: "page closed" });
+  });
+
+  it("no longer answers the page once disposed: keys, buttons and the panels' sliders are gone", () => {
+    const app = build();
+    app.start();
+    const sliders = () => document.querySelectorAll("#sliders input").length;
+    const details = () => document.querySelectorAll("#dt dd").length;
+    expect(sliders()).toBe(8);
+    expect(details()).toBe(12);
+    const mute = document.getElementById("mute")!;
+    mute.click();
+    expect(mute.getAttribute("aria-pressed")).toBe("true");
+    app.dispose();
+    mute.click();
+    expect(mute.getAttribute("aria-pressed")).toBe("true");
+    expect(sliders()).toBe(0);
+    expect(details()).toBe(0);
+    // A second app on the same page starts as the first did.
+    const again = build();
+    again.start();
+    expect(sliders()).toBe(8);
+    expect(details()).toBe(12);
+    again.dispose();
+    expect(named(bound())).toEqual([]);
+  });
+});
