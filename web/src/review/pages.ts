@@ -10,6 +10,7 @@ import { ApiError, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTra
 import { badgeLabel, MODES, modeLabel, outcomeLabel } from "../trainer";
 import type { AttemptOutcome, Badge } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
+import type { Screens } from "../screens";
 
 const DIFFICULTIES = ["guided", "reduced", "unaided"] as const;
 
@@ -38,16 +39,15 @@ function select(id: string, options: ReadonlyArray<[string, string]>, value: str
 
 function problem(e: unknown): string {
   if (e instanceof ApiError) {
-    if (e.status === 404 && e.code === "no_route") return `The server does not have this yet (${e.message}).`;
     if (e.status === 404) return "Not found, or not within your reach.";
     return e.message;
   }
   return (e as Error).message;
 }
 
-export function startPage(path: string): void {
+export function startPage(path: string, screens: Screens): void {
   const main = el("review");
-  main.hidden = false;
+  screens.go("review");
   setText(el("link"), "Review");
   el("link").setAttribute("data-state", "ok");
   const page = h("div", { class: "page" });
