@@ -2,7 +2,7 @@
 // at 1280x720. First frame: from navigation to the first drawn frame (the player's `ready`), the
 // median of 3 page loads. Seeks: 20 to random times (a fixed seed), each timed by the player from
 // the seek call to the drawn frame, with the background load still going as a user would meet it.
-// `node --experimental-websocket e2e/bench-playback.mjs record MINUTES` records a session instead.
+// `node --experimental-websocket tests/browser/bench-playback.mjs record MINUTES` records a session instead.
 import { launch } from "./lib.mjs";
 import { recordSession } from "./record.mjs";
 

@@ -1,5 +1,6 @@
-//! The page's one global, `window.__tuohy`: the handle the browser tests (`e2e/*.e2e.mjs`) and
-//! the benchmarks (`e2e/bench*.mjs`, run by scripts/bench-web and scripts/bench-playback) read.
+//! The page's one global, `window.__tuohy`: the handle the browser tests
+//! (`tests/browser/*.e2e.mjs`) and the benchmarks (`tests/browser/bench*.mjs`, run by
+//! scripts/bench-web and scripts/bench-playback) read.
 //! The app itself never reads it. Its entries, each set by its owner and removed when disposed:
 //! - `scene`: the 3D view (`SceneView`: `drawsIn`, `drawn`, `whenDrawn()`, `built`, `back`);
 //! - `perf`: the live page's frame timings (`FramePerf`), only with `?perf`;
