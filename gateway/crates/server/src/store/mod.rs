@@ -30,6 +30,43 @@ use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 use tuohy_protocol as proto;
 
+/// A serde enum kept in a column by its name (`ended`, `dural_puncture`): written and read
+/// through its serde names, so the database and the wire spell it alike, and a row naming what
+/// the enum does not have is an error rather than a string passed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Named<T>(pub T);
+
+impl<T: Serialize> rusqlite::ToSql for Named<T> {
+    fn to_sql(&self) -> rusqlite::Result<rusqlite::types::ToSqlOutput<'_>> {
+        match serde_json::to_value(&self.0) {
+            Ok(serde_json::Value::String(name)) => Ok(name.into()),
+            Ok(other) => Err(rusqlite::Error::ToSqlConversionFailure(
+                format!("{other} is not a name").into(),
+            )),
+            Err(e) => Err(rusqlite::Error::ToSqlConversionFailure(Box::new(e))),
+        }
+    }
+}
+
+impl<T: serde::de::DeserializeOwned> rusqlite::types::FromSql for Named<T> {
+    fn column_result(value: rusqlite::types::ValueRef<'_>) -> rusqlite::types::FromSqlResult<Self> {
+        let name = value.as_str()?;
+        serde_json::from_value(serde_json::Value::String(name.to_owned()))
+            .map(Named)
+            .map_err(|e| rusqlite::types::FromSqlError::Other(Box::new(e)))
+    }
+}
+
+impl<T: Serialize> Named<T> {
+    /// Its name, as the API's string fields carry it.
+    fn name(&self) -> String {
+        match serde_json::to_value(&self.0) {
+            Ok(serde_json::Value::String(name)) => name,
+            _ => String::new(),
+        }
+    }
+}
+
 /// The cohort of a trainee nobody placed.
 pub const DEFAULT_COHORT: &str = "unassigned";
 

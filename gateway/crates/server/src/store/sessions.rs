@@ -74,14 +74,14 @@ struct SessionRecord {
     id: i64,
     trainee: String,
     mode: String,
-    outcome: String,
+    outcome: Named<proto::Outcome>,
     started_at_s: f64,
     ended_at_s: Option<f64>,
     patient_json: String,
     options_json: String,
     recording: String,
     score: Option<i64>,
-    attempt_outcome: Option<String>,
+    attempt_outcome: Option<Named<tuohy_trainer::Outcome>>,
     dropped_samples: Option<i64>,
 }
 
@@ -111,24 +111,16 @@ impl From<SessionRecord> for SessionRow {
             id: s.id,
             trainee: s.trainee,
             mode: s.mode,
-            outcome: s.outcome,
+            outcome: s.outcome.name(),
             started_at_s: s.started_at_s,
             ended_at_s: s.ended_at_s,
             patient: json(&s.patient_json),
             options: json(&s.options_json),
             recording: s.recording,
             score: s.score,
-            attempt_outcome: s.attempt_outcome,
+            attempt_outcome: s.attempt_outcome.as_ref().map(Named::name),
             dropped_samples: s.dropped_samples,
         }
-    }
-}
-
-fn outcome_name(o: proto::Outcome) -> &'static str {
-    match o {
-        proto::Outcome::Running => "running",
-        proto::Outcome::Ended => "ended",
-        proto::Outcome::Interrupted => "interrupted",
     }
 }
 
@@ -264,18 +256,15 @@ impl SqliteStore {
             tx.execute(
                 "UPDATE sessions SET outcome = ?1, ended_at_s = ?2, dropped_samples = ?3 \
                     WHERE id = ?4",
-                params![outcome_name(outcome), now_s(), dropped, id],
+                params![Named(outcome), now_s(), dropped, id],
             )?;
             Self::insert_events(&tx, id, events)?;
             if let Some(s) = summary {
                 let json = serde_json::to_string(s).unwrap_or_default();
-                let attempt = serde_json::to_value(s.outcome)
-                    .ok()
-                    .and_then(|v| v.as_str().map(str::to_owned));
                 tx.execute(
                     "UPDATE sessions SET score = ?1, metrics_json = ?2, attempt_outcome = ?3 \
                         WHERE id = ?4",
-                    params![s.score, json, attempt, id],
+                    params![s.score, json, Named(s.outcome), id],
                 )?;
                 let mut insert = tx.prepare(
                     "INSERT INTO challenges (session_id, challenge, name, step, points, \
@@ -287,12 +276,14 @@ impl SqliteStore {
                     ("missed", &s.missed),
                 ] {
                     for ch in list {
-                        let step = serde_json::to_value(ch.step)
-                            .ok()
-                            .and_then(|v| v.as_str().map(str::to_owned))
-                            .unwrap_or_default();
                         insert.execute(params![
-                            id, ch.id, ch.name, step, ch.points, status, ch.reason
+                            id,
+                            ch.id,
+                            ch.name,
+                            Named(ch.step),
+                            ch.points,
+                            status,
+                            ch.reason
                         ])?;
                     }
                 }
@@ -371,16 +362,16 @@ impl SqliteStore {
                     trainee.execute(params![s.trainee, s.started_at_s, s.cohort])?;
                     let id: i64 = id_of.query_row(params![s.trainee], |r| r.get(0))?;
                     let (outcome, score) = if s.interrupted {
-                        ("interrupted", None)
+                        (proto::Outcome::Interrupted, None)
                     } else {
-                        ("ended", Some(s.score))
+                        (proto::Outcome::Ended, Some(s.score))
                     };
                     insert.execute(params![
                         id,
                         s.mode,
                         s.started_at_s,
                         s.started_at_s + s.duration_s,
-                        outcome,
+                        Named(outcome),
                         score,
                         s.recording,
                         s.difficulty,
@@ -546,7 +537,10 @@ impl SqliteStore {
             wanted.push("s.mode = ?", vec![m.clone().into()]);
         }
         if let Some(o) = &filter.outcome {
-            let sql = if matches!(o.as_str(), "running" | "interrupted" | "ended") {
+            // A session's outcome by its own name; anything else is an attempt's.
+            let session_outcome =
+                serde_json::from_value::<proto::Outcome>(serde_json::Value::String(o.clone()));
+            let sql = if session_outcome.is_ok() {
                 "s.outcome = ?"
             } else {
                 "s.attempt_outcome = ?"
@@ -754,6 +748,51 @@ mod tests {
             )
             .unwrap();
         assert_eq!(store.session(c).unwrap().unwrap().session.trainee, evil);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn outcomes_are_kept_by_their_names_and_a_name_the_enum_lacks_is_an_error() {
+        let dir = std::env::temp_dir().join(format!("tuohy-store-named-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = SqliteStore::open(&dir.join("tuohy.db")).unwrap();
+        let id = store
+            .begin_session(
+                "resident-08",
+                "needle_insertion",
+                &view(),
+                &proto::SessionOptions::default(),
+                "s.mcap",
+            )
+            .unwrap();
+        store
+            .end_session(id, proto::Outcome::Interrupted, &[], None, 0)
+            .unwrap();
+        let (outcome, named): (String, Named<proto::Outcome>) = store
+            .with(|c| {
+                c.query_row(
+                    "SELECT outcome, outcome FROM sessions WHERE id = ?1",
+                    params![id],
+                    |r| Ok((r.get(0)?, r.get(1)?)),
+                )
+            })
+            .unwrap();
+        assert_eq!(
+            (outcome.as_str(), named),
+            ("interrupted", Named(proto::Outcome::Interrupted))
+        );
+        // The attempt's outcome has no CHECK of its own: a name the trainer does not have is
+        // refused when the row is read, not passed on to the API.
+        store
+            .with(|c| {
+                c.execute(
+                    "UPDATE sessions SET attempt_outcome = 'exploded' WHERE id = ?1",
+                    params![id],
+                )
+            })
+            .unwrap();
+        let err = store.session(id).unwrap_err().to_string();
+        assert!(err.contains("exploded"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
