@@ -49,7 +49,7 @@ struct Inner {
     controllers: AtomicUsize,
     next_client: AtomicU64,
     port: u16,
-    started: std::time::Instant,
+    started: tokio::time::Instant,
     /// Failed sign-ins per address and name.
     limiter: auth::Limiter,
     /// The bounded pool passwords are verified on.
@@ -90,7 +90,7 @@ impl App {
             controllers: AtomicUsize::new(0),
             next_client: AtomicU64::new(1),
             port,
-            started: std::time::Instant::now(),
+            started: tokio::time::Instant::now(),
             limiter: auth::Limiter::default(),
             verifier: auth::Verifier::default(),
             tokens: auth::TokenCache::default(),

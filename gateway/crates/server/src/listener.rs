@@ -101,7 +101,7 @@ impl Drop for Slot {
 /// What a connection's watchdog reads: bytes moving, requests in flight.
 #[derive(Debug)]
 struct Activity {
-    epoch: std::time::Instant,
+    epoch: Instant,
     /// When a byte last moved either way, ms since `epoch`.
     last_io_ms: AtomicU64,
     /// Requests whose answers are not finished.
@@ -113,7 +113,7 @@ struct Activity {
 impl Activity {
     fn new() -> Self {
         Self {
-            epoch: std::time::Instant::now(),
+            epoch: Instant::now(),
             last_io_ms: AtomicU64::new(0),
             in_flight: AtomicUsize::new(0),
             idle_since_ms: AtomicU64::new(0),
@@ -136,8 +136,7 @@ impl Activity {
         } else {
             (self.last_io_ms.load(Ordering::Relaxed), stall)
         };
-        let from = self.epoch + Duration::from_millis(from_ms);
-        Instant::from_std(from) + after
+        self.epoch + Duration::from_millis(from_ms) + after
     }
 }
 
@@ -232,7 +231,7 @@ struct Quiet {
 
 impl Quiet {
     /// Counts one; when it is time to say so, how many since the last time.
-    fn tick(&self, epoch: std::time::Instant) -> Option<u64> {
+    fn tick(&self, epoch: Instant) -> Option<u64> {
         self.count.fetch_add(1, Ordering::Relaxed);
         let now = epoch.elapsed().as_secs();
         let next = self.next_s.load(Ordering::Relaxed);
@@ -257,7 +256,7 @@ pub async fn serve(
     let permits = Arc::new(Semaphore::new(limits.max));
     let addresses = Arc::new(PerAddress::default());
     let tracker = TaskTracker::new();
-    let epoch = std::time::Instant::now();
+    let epoch = Instant::now();
     let (refused, failed) = (Quiet::default(), Quiet::default());
     loop {
         let (tcp, peer) = tokio::select! {
