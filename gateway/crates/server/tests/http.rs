@@ -9,10 +9,17 @@ use axum::http::{Request, StatusCode};
 use proptest::prelude::*;
 use tower::ServiceExt;
 
+/// A GET of `uri` on a server of its own with the simulated device.
 async fn get(uri: &str, host: &str) -> (StatusCode, String) {
     let server = common::Server::start().await;
-    let app = tuohy_server::router(server.app.clone());
-    let resp = app
+    let answer = ask(&server.app, uri, host).await;
+    server.stop().await;
+    answer
+}
+
+/// A GET of `uri` through `app`'s router, without a network.
+async fn ask(app: &tuohy_server::App, uri: &str, host: &str) -> (StatusCode, String) {
+    let resp = tuohy_server::router(app.clone())
         .oneshot(
             Request::get(uri)
                 .header("Host", host)
@@ -25,7 +32,6 @@ async fn get(uri: &str, host: &str) -> (StatusCode, String) {
     let body = axum::body::to_bytes(resp.into_body(), 1 << 20)
         .await
         .unwrap();
-    server.stop().await;
     (status, String::from_utf8(body.to_vec()).unwrap())
 }
 
@@ -215,25 +221,7 @@ async fn the_web_app_is_served_with_its_routes_falling_back_to_index() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_review_only_server_runs_no_station_and_says_so() {
     let server = common::Server::review_only().await;
-    let ask = |uri: &'static str| {
-        let app = tuohy_server::router(server.app.clone());
-        async move {
-            let resp = app
-                .oneshot(
-                    Request::get(uri)
-                        .header("Host", "localhost")
-                        .body(Body::empty())
-                        .unwrap(),
-                )
-                .await
-                .unwrap();
-            let status = resp.status();
-            let body = axum::body::to_bytes(resp.into_body(), 1 << 20)
-                .await
-                .unwrap();
-            (status, String::from_utf8(body.to_vec()).unwrap())
-        }
-    };
+    let ask = |uri| ask(&server.app, uri, "localhost");
     let (s, body) = ask("/api/health").await;
     assert_eq!(s, StatusCode::OK, "{body}");
     let v: serde_json::Value = serde_json::from_str(&body).unwrap();
