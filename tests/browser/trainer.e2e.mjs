@@ -234,12 +234,18 @@ describe("the web trainer", () => {
     const metrics = await p.textContent("#s-metrics");
     const checks = Number(/Pressure checks(\d+)/.exec(metrics)?.[1]);
     assert.ok(checks >= 3, `pressure checks in the summary: ${metrics}`);
+    // Each check (up to twelve) a row of its own in the table across the card.
+    const rows = await p.$$eval("#s-checks tbody tr", (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+    assert.equal(rows.length, Math.min(checks, 12), `the checks' table: ${JSON.stringify(rows)}`);
+    assert.ok(rows.every((r, i) => r[0] === String(i + 1) && /^\d+\.\d s$/.test(r[1]) && /at a stop|advancing/.test(r[3])), `the checks' rows: ${JSON.stringify(rows)}`);
     assert.match(metrics, /Time to the epidural space\d+\.\d s/);
     assert.match(metrics, /Dural punctureno/);
     assert.match(await p.textContent("#s-calc"), /points × \d\.\d\d = /);
     assert.match(await p.textContent("#s-aids"), /Visual aids on: depth readout, tissue layers drawn, angle readout, force readout and plot/);
     assert.notEqual(await p.textContent("#s-score"), "—");
     await p.screenshot({ path: join(SHOTS, "7-trainer-summary.png") });
+    await p.locator("#s-checks-box").scrollIntoViewIfNeeded();
+    await p.screenshot({ path: join(SHOTS, "7b-trainer-summary-checks.png") });
     assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
   });
 

@@ -190,7 +190,6 @@ export function metricRows(m: Metrics): Array<[string, string]> {
   return [
     ["Time to the epidural space", m.time_to_epidural_s === null ? "not reached" : secs(m.time_to_epidural_s)],
     ["Pressure checks", `${m.pressure_checks} (${m.probing === "none" ? "no probing" : `${m.probing} probing`})`],
-    ...checkRows(m),
     ["Overshoot past the space's top", num(m.overshoot_mm, 1, " mm")],
     ["Dural puncture", m.dural_puncture ? "yes" : "no"],
     ["Bone contacts", String(m.bone_contacts)],
@@ -208,21 +207,36 @@ export function metricRows(m: Metrics): Array<[string, string]> {
 /** The most pressure checks the summary lists one by one. */
 export const CHECKS_LISTED = 12;
 
+/** One pressure check as the summary's table shows it. */
+export interface CheckRow {
+  /** Its number in the attempt, from 1. */
+  n: number;
+  at: string;
+  /** The tissue at the tip. */
+  where: string;
+  /** At a stop, or advancing (the continuous technique) and how far. */
+  how: string;
+  held: string;
+  /** The plunger's force from its peak to its release (a check that met the loss of resistance
+   * reads as a force that fell away); empty when nothing pressed it. */
+  plunger: string;
+}
+
 /**
- * Each pressure check on a line of its own: when, in which tissue, at a stop or advancing, how long,
- * and the plunger's force from its peak to its release (a check that met the loss of resistance
- * reads as a force that fell away). Summaries stored before the checks were kept have none.
+ * The first [`CHECKS_LISTED`] pressure checks, each a row of its own, and how many more there were.
+ * Summaries stored before the checks were kept have none.
  */
-export function checkRows(m: Metrics): Array<[string, string]> {
+export function checkRows(m: Metrics): { rows: CheckRow[]; more: number } {
   const checks = m.checks ?? [];
-  const rows: Array<[string, string]> = checks.slice(0, CHECKS_LISTED).map((c, i) => {
-    const where = c.layer ? layerStyle(c.layer).label.toLowerCase() : "outside the patient";
-    const how = Math.abs(c.advanced_mm) < 0.5 ? "at a stop" : `advancing ${num(c.advanced_mm, 1, " mm")}`;
-    const force = c.peak_force_n > 0 ? ` · plunger ${num(c.peak_force_n, 1, " N")} → ${num(c.end_force_n, 1, " N")}` : "";
-    return [`  check ${i + 1} at ${secs(c.t_s)}`, `${where}, ${how}, held ${secs(c.held_s)}${force}`];
-  });
-  if (checks.length > CHECKS_LISTED) rows.push([`  and ${checks.length - CHECKS_LISTED} more`, ""]);
-  return rows;
+  const rows = checks.slice(0, CHECKS_LISTED).map((c, i) => ({
+    n: i + 1,
+    at: secs(c.t_s),
+    where: c.layer ? layerStyle(c.layer).label.toLowerCase() : "outside the patient",
+    how: Math.abs(c.advanced_mm) < 0.5 ? "at a stop" : `advancing ${num(c.advanced_mm, 1, " mm")}`,
+    held: secs(c.held_s),
+    plunger: c.peak_force_n > 0 ? `${num(c.peak_force_n, 1, " N")} → ${num(c.end_force_n, 1, " N")}` : "",
+  }));
+  return { rows, more: Math.max(0, checks.length - CHECKS_LISTED) };
 }
 
 export interface ChallengeRow {

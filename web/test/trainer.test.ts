@@ -2,7 +2,7 @@ import { readFileSync } from "node:fs";
 import { join } from "node:path";
 import { describe, expect, it } from "vitest";
 import { decodeServer, type ServerMessage, type TrainerState } from "../src/net/protocol";
-import { aidsOn, bevelLine, catheterLine, challengeRows, eventToast, hudLines, metricRows, scoreLine, statusLines } from "../src/trainer";
+import { aidsOn, bevelLine, catheterLine, challengeRows, checkRows, eventToast, hudLines, metricRows, scoreLine, statusLines } from "../src/trainer";
 
 const example = <T extends ServerMessage["type"]>(f: string, type: T): Extract<ServerMessage, { type: T }> => {
   const d = decodeServer(readFileSync(join(__dirname, "../../shared-schema/examples", f), "utf8"));
@@ -96,18 +96,22 @@ describe("the summary's rows", () => {
       "Duration": "9.0 s",
     });
     expect(Object.fromEntries(metricRows({ ...m.summary.metrics, time_to_epidural_s: null, vertical_deg: null }))).toMatchObject({ "Time to the epidural space": "not reached", "Vertical angle at the skin": "—" });
-    // Each pressure check on its own line: the space's check met a force that fell away.
+    // Each pressure check a row of its own: the space's check met a force that fell away.
     const check = { t_s: 6.2, held_s: 0.8, layer: "ligamentum_flavum", depth_mm: 46.1, advanced_mm: 0, peak_force_n: 11.84, end_force_n: 11.6 };
     const checks = [check, { ...check, t_s: 7.3, layer: "epidural_space", advanced_mm: 2.4, peak_force_n: 11.7, end_force_n: 2.31 }];
-    const withChecks = metricRows({ ...m.summary.metrics, checks });
-    const at = withChecks.findIndex(([k]) => k === "Pressure checks");
-    expect(withChecks.slice(at + 1, at + 3)).toEqual([
-      ["  check 1 at 6.2 s", "ligamentum flavum, at a stop, held 0.8 s · plunger 11.8 N → 11.6 N"],
-      ["  check 2 at 7.3 s", "epidural space, advancing 2.4 mm, held 0.8 s · plunger 11.7 N → 2.3 N"],
-    ]);
-    // A summary stored before the checks were kept lists none.
-    expect(metricRows({ ...m.summary.metrics, checks: undefined as never }).some(([k]) => k.startsWith("  check"))).toBe(false);
-    expect(metricRows({ ...m.summary.metrics, checks: Array(15).fill(check) }).filter(([k]) => k.startsWith("  ")).length).toBe(13);
+    expect(checkRows({ ...m.summary.metrics, checks })).toEqual({
+      rows: [
+        { n: 1, at: "6.2 s", where: "ligamentum flavum", how: "at a stop", held: "0.8 s", plunger: "11.8 N → 11.6 N" },
+        { n: 2, at: "7.3 s", where: "epidural space", how: "advancing 2.4 mm", held: "0.8 s", plunger: "11.7 N → 2.3 N" },
+      ],
+      more: 0,
+    });
+    // The metrics' column keeps the count alone.
+    expect(metricRows({ ...m.summary.metrics, checks }).some(([k]) => /check \d/.test(k))).toBe(false);
+    // A summary stored before the checks were kept lists none; past twelve, the rest are counted.
+    expect(checkRows({ ...m.summary.metrics, checks: undefined as never })).toEqual({ rows: [], more: 0 });
+    const many = checkRows({ ...m.summary.metrics, checks: Array(15).fill(check) });
+    expect([many.rows.length, many.more, many.rows[11]?.n]).toEqual([12, 3, 12]);
     expect(aidsOn(m.summary.aids)).toEqual(["depth readout", "tissue layers drawn", "angle readout", "force readout and plot"]);
     expect(aidsOn({ depth: false, layers_visible: true, angles: false, force_readout: false })).toEqual(["tissue layers drawn"]);
     expect(statusLines(m.status)).toEqual({ title: "Novice: 1,900 in all; 100 more for Resident; 1 clean in a row", badges: ["First success", "First epidural without touching bone"] });

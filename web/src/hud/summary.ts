@@ -7,7 +7,7 @@
 import type { Store } from "../state/store";
 import { timeS } from "../state/store";
 import { layerStyle } from "../anatomy";
-import { aidsOn, challengeRows, metricRows, modeLabel, outcomeLabel, points, scoreLine, statusLines } from "../trainer";
+import { aidsOn, challengeRows, checkRows, metricRows, modeLabel, outcomeLabel, points, scoreLine, statusLines } from "../trainer";
 import { el, h, setAttr, setText } from "./dom";
 import * as fmt from "./format";
 
@@ -41,6 +41,7 @@ export function showSummary(store: Store, display: string[]): void {
         : [h("li", { class: "muted" }, "No challenges in this mode.")]),
     );
     dl.replaceChildren(...metricRows(s.metrics).flatMap(([k, v]) => [h("dt", {}, k), h("dd", {}, v)]));
+    showChecks(checkRows(s.metrics));
     const on = aidsOn(s.aids);
     setText(el("s-aids"), `Visual aids on: ${on.length ? on.join(", ") : "none"}${display.length ? ` (and, not scored: ${display.join(", ")})` : ""}.`);
     const d = s.difficulty;
@@ -58,6 +59,7 @@ export function showSummary(store: Store, display: string[]): void {
     el("s-badges").replaceChildren();
     list.replaceChildren(h("li", { class: "muted" }, why));
     dl.replaceChildren();
+    showChecks({ rows: [], more: 0 });
     setText(el("s-aids"), "");
     setText(el("s-difficulty"), "");
   }
@@ -70,4 +72,19 @@ export function showSummary(store: Store, display: string[]): void {
       .slice(-60)
       .map((e) => h("li", { "data-kind": e.kind }, `${fmt.clock(timeS(e.time) - t0)}  ${e.kind.replace(/_/g, " ")}${e.layer ? ` — ${layerStyle(e.layer).label}` : ""}${e.depth_mm > 0 ? `, ${fmt.depth(e.depth_mm)}` : ""}`)),
   );
+}
+
+/** The pressure checks' table under the columns, one row each (hidden without any). */
+function showChecks({ rows, more }: ReturnType<typeof checkRows>): void {
+  el("s-checks-box").hidden = rows.length === 0;
+  el("s-checks")
+    .querySelector("tbody")
+    ?.replaceChildren(
+      ...rows.map((c) => {
+        const tr = h("tr", { "data-check": String(c.n) });
+        tr.append(...[String(c.n), c.at, c.where, c.how, c.held, c.plunger || "—"].map((v) => h("td", {}, v)));
+        return tr;
+      }),
+    );
+  setText(el("s-checks-more"), more > 0 ? `and ${more} more` : "");
 }
