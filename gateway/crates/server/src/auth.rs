@@ -409,16 +409,15 @@ fn tokens(parts_headers: &HeaderMap, remote: bool) -> Vec<&str> {
     out
 }
 
-fn lookup(app: &App, token: &str) -> Result<Option<Principal>, ApiError> {
+async fn lookup(app: &App, token: &str) -> Result<Option<Principal>, ApiError> {
     let sha = token_sha256(token);
     let now = now_s();
     if let Some(p) = app.tokens().get(&sha, now) {
         return Ok(Some(p));
     }
     let found = app
-        .store()
-        .token_principal(&sha, now)
-        .map_err(ApiError::internal)?;
+        .on_store(move |store| store.token_principal(&sha, now).map_err(ApiError::internal))
+        .await?;
     Ok(found.map(|(p, exp)| {
         app.tokens().put(sha, p.clone(), exp);
         p
@@ -435,7 +434,7 @@ impl FromRequestParts<App> for Auth {
     async fn from_request_parts(parts: &mut Parts, app: &App) -> Result<Self, Self::Rejection> {
         let remote = parts.extensions.get::<Remote>().is_some();
         for t in tokens(&parts.headers, remote) {
-            match lookup(app, t)? {
+            match lookup(app, t).await? {
                 // The station trainee is signed in by the station's own page and is the
                 // station's alone: their token, however it arrives, means nothing remotely.
                 Some(Principal::Trainee(_)) if remote => {}
@@ -497,10 +496,14 @@ pub async fn sign_in(
             )
             .retry_after(secs)
         })?;
+    let asked = name.clone();
     let found = app
-        .store()
-        .instructor_credentials(&name)
-        .map_err(ApiError::internal)?;
+        .on_store(move |store| {
+            store
+                .instructor_credentials(&asked)
+                .map_err(ApiError::internal)
+        })
+        .await?;
     let phc = found.as_ref().map(|(_, h)| h.clone());
     let ok = app.verifier().verify(phc, password).await?;
     let instructor = match found {
@@ -517,9 +520,13 @@ pub async fn sign_in(
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = now_s() + TOKEN_LIFETIME_S;
-    app.store()
-        .put_token(&sha, PrincipalId::Instructor(instructor.id), expires_at_s)
-        .map_err(ApiError::internal)?;
+    let id = PrincipalId::Instructor(instructor.id);
+    app.on_store(move |store| {
+        store
+            .put_token(&sha, id, expires_at_s)
+            .map_err(ApiError::internal)
+    })
+    .await?;
     app.tokens()
         .put(sha, Principal::Instructor(instructor.clone()), expires_at_s);
     tracing::info!(instructor = %instructor.name, "instructor signed in");
@@ -536,10 +543,11 @@ pub async fn sign_in(
         .into_response())
 }
 
-fn revoke(app: &App, token: &str) -> Result<(), ApiError> {
+async fn revoke(app: &App, token: &str) -> Result<(), ApiError> {
     let sha = token_sha256(token);
     app.tokens().remove(&sha);
-    app.store().revoke_token(&sha).map_err(ApiError::internal)
+    app.on_store(move |store| store.revoke_token(&sha).map_err(ApiError::internal))
+        .await
 }
 
 /// An instructor signs out: the token is revoked and the cookie cleared.
@@ -553,7 +561,7 @@ pub async fn sign_out(
         .into_iter()
         .chain(cookie(&headers, SESSION_COOKIE))
     {
-        revoke(&app, t)?;
+        revoke(&app, t).await?;
     }
     let secure = remote.is_some_and(|r| r.tls);
     Ok((
@@ -647,18 +655,22 @@ pub async fn station_sign_in(
         printable("alias", a.trim(), 0)?;
     }
     if let Some(old) = cookie(&headers, STATION_COOKIE) {
-        revoke(&app, old)?;
+        revoke(&app, old).await?;
     }
-    let store = app.store();
-    let trainee = store
-        .sign_in_trainee(&name, cohort.as_deref(), alias.as_deref())
-        .map_err(ApiError::internal)?;
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = now_s() + TOKEN_LIFETIME_S;
-    store
-        .put_token(&sha, PrincipalId::Trainee(trainee.id), expires_at_s)
-        .map_err(ApiError::internal)?;
+    let trainee = app
+        .on_store(move |store| {
+            let trainee = store
+                .sign_in_trainee(&name, cohort.as_deref(), alias.as_deref())
+                .map_err(ApiError::internal)?;
+            store
+                .put_token(&sha, PrincipalId::Trainee(trainee.id), expires_at_s)
+                .map_err(ApiError::internal)?;
+            Ok(trainee)
+        })
+        .await?;
     app.tokens()
         .put(sha, Principal::Trainee(trainee.clone()), expires_at_s);
     let cookie = set_cookie(STATION_COOKIE, &token, TOKEN_LIFETIME_S as u64, false);
@@ -680,10 +692,8 @@ pub async fn station_trainees(
     headers: HeaderMap,
 ) -> Result<Json<Vec<Trainee>>, ApiError> {
     station_only(&app, peer, &headers)?;
-    app.store()
-        .all_trainees()
-        .map(Json)
-        .map_err(ApiError::internal)
+    app.on_store(|store| store.all_trainees().map(Json).map_err(ApiError::internal))
+        .await
 }
 
 /// The station's trainee signs out.
@@ -695,7 +705,7 @@ pub async fn station_sign_out(
 ) -> Result<Response, ApiError> {
     station_only(&app, peer, &headers)?;
     if let Some(old) = cookie(&headers, STATION_COOKIE) {
-        revoke(&app, old)?;
+        revoke(&app, old).await?;
     }
     Ok((
         StatusCode::NO_CONTENT,

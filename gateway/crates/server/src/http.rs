@@ -465,7 +465,7 @@ async fn recording(
     axum::extract::Path(id): axum::extract::Path<String>,
     request: Request,
 ) -> Response {
-    let detail = match crate::review::visible_session(&app, &principal, &id) {
+    let detail = match crate::review::visible_session(&app, &principal, &id).await {
         Ok(d) => d,
         Err(e) => return e.into_response(),
     };

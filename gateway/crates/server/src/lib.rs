@@ -127,6 +127,18 @@ impl App {
         self.0.store.as_ref()
     }
 
+    /// Runs `work` on the session store on tokio's blocking pool (SQLite's calls block, and a
+    /// board or a trainee's history can take milliseconds), never on an async worker.
+    pub(crate) async fn on_store<T: Send + 'static>(
+        &self,
+        work: impl FnOnce(&dyn SessionStore) -> Result<T, http::ApiError> + Send + 'static,
+    ) -> Result<T, http::ApiError> {
+        let store = Arc::clone(&self.0.store);
+        tokio::task::spawn_blocking(move || work(store.as_ref()))
+            .await
+            .map_err(http::ApiError::internal)?
+    }
+
     /// Where the sessions' recordings are.
     pub fn recordings_dir(&self) -> std::path::PathBuf {
         self.0.config.station.recordings()
@@ -341,4 +353,42 @@ pub async fn serve(
     });
     let limits = listener::Limits::from(&app.config().server.connections);
     listener::serve(listener, router(app.clone()), None, limits, cancel).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// On a runtime of one worker, a slow store call leaves the worker free: another task keeps
+    /// its 10 ms beat all through a 300 ms call.
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_store_call_runs_off_the_async_worker() {
+        let dir = std::env::temp_dir().join(format!("tuohy-on-store-{}", std::process::id()));
+        let mut config = Config::defaults();
+        config.station.data_dir = dir.clone();
+        let app = App::without_station(config, 0).unwrap();
+        let beats = Arc::new(AtomicUsize::new(0));
+        let ticker = {
+            let beats = Arc::clone(&beats);
+            tokio::spawn(async move {
+                let mut every = tokio::time::interval(std::time::Duration::from_millis(10));
+                loop {
+                    every.tick().await;
+                    beats.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+        };
+        let trainees = app
+            .on_store(|store| {
+                std::thread::sleep(std::time::Duration::from_millis(300));
+                store.all_trainees().map_err(http::ApiError::internal)
+            })
+            .await
+            .unwrap();
+        ticker.abort();
+        assert!(trainees.is_empty());
+        let n = beats.load(Ordering::Relaxed);
+        assert!(n >= 15, "the other task beat {n} times in 300 ms");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

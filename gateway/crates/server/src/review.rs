@@ -78,24 +78,27 @@ pub(crate) fn path_id(raw: &str, what: &str) -> Result<i64, ApiError> {
 
 /// The session `raw` names, if the principal may see it: 404 otherwise, whether or not it
 /// exists.
-pub(crate) fn visible_session(
+pub(crate) async fn visible_session(
     app: &App,
     p: &Principal,
     raw: &str,
 ) -> Result<SessionDetail, ApiError> {
     let id = path_id(raw, "session")?;
-    let store = app.store();
-    let missing = || not_found(format!("no session {id}"));
-    if !store
-        .session_visible(id, &p.scope())
-        .map_err(ApiError::internal)?
-    {
-        return Err(missing());
-    }
-    store
-        .session(id)
-        .map_err(ApiError::internal)?
-        .ok_or_else(missing)
+    let scope = p.scope();
+    app.on_store(move |store| {
+        let missing = || not_found(format!("no session {id}"));
+        if !store
+            .session_visible(id, &scope)
+            .map_err(ApiError::internal)?
+        {
+            return Err(missing());
+        }
+        store
+            .session(id)
+            .map_err(ApiError::internal)?
+            .ok_or_else(missing)
+    })
+    .await
 }
 
 fn instructor_only(p: &Principal, what: &str) -> Result<i64, ApiError> {
@@ -196,17 +199,17 @@ pub async fn board(
         Principal::Trainee(t) => Some(t.id),
         Principal::Instructor(_) => None,
     };
+    let query = BoardQuery {
+        mode: mode.clone(),
+        difficulty: difficulty.clone(),
+        cohort: cohort.clone(),
+        period,
+        limit: limit as usize,
+        me,
+    };
     let board = app
-        .store()
-        .board(&BoardQuery {
-            mode: mode.clone(),
-            difficulty: difficulty.clone(),
-            cohort: cohort.clone(),
-            period,
-            limit: limit as usize,
-            me,
-        })
-        .map_err(ApiError::internal)?;
+        .on_store(move |store| store.board(&query).map_err(ApiError::internal))
+        .await?;
     Ok(Json(BoardBody {
         mode,
         difficulty,
@@ -248,10 +251,14 @@ pub async fn trainees(
         Some(c) => Some(cohort_of(&p, Some(c))?),
         None => None,
     };
-    app.store()
-        .trainees(&p.scope(), cohort.as_deref())
-        .map(Json)
-        .map_err(ApiError::internal)
+    let scope = p.scope();
+    app.on_store(move |store| {
+        store
+            .trainees(&scope, cohort.as_deref())
+            .map(Json)
+            .map_err(ApiError::internal)
+    })
+    .await
 }
 
 /// `/api/trainees/{id}`'s parameters: the CUSUM's.
@@ -295,28 +302,30 @@ pub async fn trainee(
         beta: q.beta.unwrap_or(d.beta),
     };
     params.check().map_err(|e| invalid(e.to_string()))?;
-    let store = app.store();
-    let missing = || not_found(format!("no trainee {id}"));
-    let trainee = store
-        .trainee(id)
-        .map_err(ApiError::internal)?
-        .ok_or_else(missing)?;
-    let reach = match &p {
-        Principal::Instructor(i) => i.cohorts.contains(&trainee.cohort),
-        Principal::Trainee(t) => t.id == trainee.id,
-    };
-    if !reach {
-        return Err(missing());
-    }
-    let attempts = store.attempts_of(id).map_err(ApiError::internal)?;
-    let successes: Vec<bool> = attempts.iter().map(|a| a.success).collect();
-    let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
-    Ok(Json(TraineePage {
-        status: store.status_of(id).map_err(ApiError::internal)?,
-        trainee,
-        attempts,
-        cusum,
-    }))
+    app.on_store(move |store| {
+        let missing = || not_found(format!("no trainee {id}"));
+        let trainee = store
+            .trainee(id)
+            .map_err(ApiError::internal)?
+            .ok_or_else(missing)?;
+        let reach = match &p {
+            Principal::Instructor(i) => i.cohorts.contains(&trainee.cohort),
+            Principal::Trainee(t) => t.id == trainee.id,
+        };
+        if !reach {
+            return Err(missing());
+        }
+        let attempts = store.attempts_of(id).map_err(ApiError::internal)?;
+        let successes: Vec<bool> = attempts.iter().map(|a| a.success).collect();
+        let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
+        Ok(Json(TraineePage {
+            status: store.status_of(id).map_err(ApiError::internal)?,
+            trainee,
+            attempts,
+            cusum,
+        }))
+    })
+    .await
 }
 
 /// `/api/sessions`' parameters: its filters.
@@ -365,10 +374,7 @@ pub async fn sessions(
         before: q.before,
         limit: limit(q.limit, 1000, 100)?,
     };
-    app.store()
-        .find_sessions(&filter, &p.scope())
-        .map(Json)
-        .map_err(ApiError::internal)
+    find_sessions(&app, filter, &p).await
 }
 
 /// `/api/references`' parameters.
@@ -400,10 +406,23 @@ pub async fn references(
         limit: 1000,
         ..SessionFilter::default()
     };
-    app.store()
-        .find_sessions(&filter, &p.scope())
-        .map(Json)
-        .map_err(ApiError::internal)
+    find_sessions(&app, filter, &p).await
+}
+
+/// The sessions `filter` wants within `p`'s reach.
+async fn find_sessions(
+    app: &App,
+    filter: SessionFilter,
+    p: &Principal,
+) -> Result<Json<Vec<SessionListed>>, ApiError> {
+    let scope = p.scope();
+    app.on_store(move |store| {
+        store
+            .find_sessions(&filter, &scope)
+            .map(Json)
+            .map_err(ApiError::internal)
+    })
+    .await
 }
 
 /// One session with its events, challenges, summary, comments and reference mark.
@@ -423,7 +442,7 @@ pub async fn session(
     Auth(p): Auth,
     Path(raw): Path<String>,
 ) -> Result<Json<SessionDetail>, ApiError> {
-    visible_session(&app, &p, &raw).map(Json)
+    visible_session(&app, &p, &raw).await.map(Json)
 }
 
 /// The most characters a comment may have.
@@ -453,7 +472,7 @@ pub async fn comment(
     Body(body): Body<MAX_COMMENT_BYTES>,
 ) -> Result<(StatusCode, Json<Comment>), ApiError> {
     let instructor = instructor_only(&p, "comment")?;
-    let session = visible_session(&app, &p, &raw)?;
+    let session = visible_session(&app, &p, &raw).await?;
     let NewComment { text } = serde_json::from_slice(&body).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,
@@ -479,10 +498,14 @@ pub async fn comment(
             u32::from(c)
         )));
     }
-    app.store()
-        .add_comment(session.session.id, instructor, text)
-        .map(|c| (StatusCode::CREATED, Json(c)))
-        .map_err(ApiError::internal)
+    let text = text.to_owned();
+    app.on_store(move |store| {
+        store
+            .add_comment(session.session.id, instructor, &text)
+            .map(|c| (StatusCode::CREATED, Json(c)))
+            .map_err(ApiError::internal)
+    })
+    .await
 }
 
 /// Unicode's bidirectional controls (embeddings, overrides, isolates): invisible, and they make
@@ -511,15 +534,18 @@ pub async fn reference(
     Body(body): Body<1024>,
 ) -> Result<Json<ReferenceMark>, ApiError> {
     instructor_only(&p, "mark references")?;
-    let session = visible_session(&app, &p, &raw)?;
+    let session = visible_session(&app, &p, &raw).await?;
     let ReferenceMark { reference } = serde_json::from_slice(&body).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,
             format!("the body must be {{\"reference\": true|false}}: {e}"),
         )
     })?;
-    app.store()
-        .set_reference(session.session.id, reference)
-        .map_err(ApiError::internal)?;
+    app.on_store(move |store| {
+        store
+            .set_reference(session.session.id, reference)
+            .map_err(ApiError::internal)
+    })
+    .await?;
     Ok(Json(ReferenceMark { reference }))
 }
