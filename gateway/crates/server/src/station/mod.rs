@@ -103,13 +103,19 @@ const HEALTH_PERIOD: Duration = Duration::from_millis(100);
 /// What every thread of the station reads without asking the station thread: set at the start,
 /// or atomics and channels.
 pub(super) struct Shared {
+    /// The parameter files the station runs on (a replay's are the recording's).
     params: Arc<Params>,
+    /// The needle's device.
     facts: DeviceFacts,
     /// The second device holding the syringe's plunger, as the recordings describe it.
     syringe_view: Option<proto::DeviceView>,
+    /// The stack's tissue names, by layer index.
     layer_names: Vec<String>,
+    /// The loop's configuration (the motion scale, the stiffness limit).
     servo_config: ServoConfig,
+    /// The loop's force switch: armed while a client controls the station.
     arm: ArmSwitch,
+    /// The loop's statistics, written by the servo thread.
     stats: Arc<LoopStats>,
     /// Where recordings go.
     recordings_dir: std::path::PathBuf,
@@ -119,6 +125,7 @@ pub(super) struct Shared {
     latest: watch::Sender<Option<Arc<Latest>>>,
     /// The loop's health (the station thread's, ten times a second).
     health: watch::Sender<proto::Health>,
+    /// The loop's and the sessions' events, as they happen.
     events: broadcast::Sender<proto::Event>,
     /// Messages for every client besides samples and events (session, trainer, summary), as JSON.
     notices: broadcast::Sender<Arc<str>>,
@@ -128,6 +135,7 @@ pub(super) struct Shared {
     controller: AtomicU64,
     /// The tool in hand, as [`tool_code`] numbers it.
     tool: AtomicU8,
+    /// Sessions started since the station did.
     sessions_started: AtomicU32,
     /// Samples the recorder had no room for (must stay 0).
     recorder_dropped: AtomicU64,
@@ -206,22 +214,29 @@ pub struct Snapshot {
 /// changes the session is a request to the station thread.
 #[derive(Clone)]
 pub struct StationHandle {
+    /// What every side reads.
     shared: Arc<Shared>,
+    /// To the station thread.
     requests: mpsc::Sender<Request>,
 }
 
 /// The station thread's own state: nothing here is shared.
 pub(super) struct Station {
+    /// What every side reads.
     shared: Arc<Shared>,
-    /// Its requests; a sender is kept for the recorders it starts.
+    /// Its requests: the async side's, the pump's and the recorders'.
     requests: mpsc::Receiver<Request>,
+    /// A sender of its own requests, for the recorders it starts (their failures).
     to_self: mpsc::Sender<Request>,
     /// Requests that came while a session was ending, answered after.
     deferred: VecDeque<Request>,
+    /// To the servo loop: commands.
     commands: rtrb::Producer<Command>,
+    /// To the servo loop: each session's model.
     models: rtrb::Producer<Box<Model>>,
     /// New patients' backs for palpation, to the loop with their models.
     surfaces: rtrb::Producer<Box<dyn tuohy_haptics::servo::Surface>>,
+    /// The running (or last) session and its event log.
     sessions: Sessions,
     /// The running attempt's trainer state and anatomy (for snapshots).
     trainer_view: Option<TrainerView>,
@@ -231,14 +246,19 @@ pub(super) struct Station {
     catalogue: tuohy_trainer::Catalogue,
     /// To the pump.
     to_pump: mpsc::Sender<PumpMsg>,
+    /// The running session's recording.
     recording: Option<Recording>,
     /// Recorder threads finishing their files; joined at shutdown.
     finishing: Vec<std::thread::JoinHandle<()>>,
     /// The force was cut because a recording failed; the next session that records re-arms it.
     disarmed_for_recording: bool,
+    /// The servo loop's thread or OpenHaptics' scheduler, until shut down.
     runner: Option<Runner>,
+    /// The pump's thread, until shut down.
     pump: Option<std::thread::JoinHandle<()>>,
+    /// Tells the pump to stop.
     pump_stop: Arc<AtomicBool>,
+    /// When the loop's health was last read.
     health_read: Instant,
 }
 

@@ -151,12 +151,17 @@ pub(super) struct TrainerView {
 
 /// The pump thread's own state.
 pub(super) struct Pump {
+    /// What every side reads; the pump writes the newest sample and the replay's check.
     shared: Arc<Shared>,
     /// To the station thread: the events for its log, the trainer's state for its snapshots.
     station: mpsc::Sender<Request>,
+    /// From the station thread.
     messages: mpsc::Receiver<PumpMsg>,
+    /// Set at shutdown.
     stop: Arc<AtomicBool>,
+    /// The attempt whose samples the trainer follows.
     attempt: Option<Attempt>,
+    /// The running recording's feed.
     recorder: Option<mpsc::SyncSender<RecMsg>>,
 }
 
