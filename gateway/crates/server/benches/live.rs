@@ -132,6 +132,8 @@ fn main() {
             std::env::temp_dir().join(format!("tuohy-bench-live-{}", std::process::id()));
         let data = config.station.data_dir.clone();
         config.server.max_clients = clients + 8;
+        // They all connect at once: each waits for its hello within the pending budget.
+        config.server.max_pending_clients = (clients + 8).min(1000);
         // Every client is on 127.0.0.1: the listener's limits must hold them all.
         let c = &mut config.server.connections;
         c.max = c.max.max(clients + 64);
