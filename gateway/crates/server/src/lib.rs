@@ -363,9 +363,17 @@ mod tests {
     /// its 10 ms beat all through a 300 ms call.
     #[tokio::test(flavor = "current_thread")]
     async fn a_store_call_runs_off_the_async_worker() {
-        let dir = std::env::temp_dir().join(format!("tuohy-on-store-{}", std::process::id()));
+        // The folder goes however the test ends.
+        struct Folder(std::path::PathBuf);
+        impl Drop for Folder {
+            fn drop(&mut self) {
+                let _ = std::fs::remove_dir_all(&self.0);
+            }
+        }
+        let dir =
+            Folder(std::env::temp_dir().join(format!("tuohy-on-store-{}", std::process::id())));
         let mut config = Config::defaults();
-        config.station.data_dir = dir.clone();
+        config.station.data_dir = dir.0.clone();
         let app = App::without_station(config, 0).unwrap();
         let beats = Arc::new(AtomicUsize::new(0));
         let ticker = {
@@ -389,6 +397,5 @@ mod tests {
         assert!(trainees.is_empty());
         let n = beats.load(Ordering::Relaxed);
         assert!(n >= 15, "the other task beat {n} times in 300 ms");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
