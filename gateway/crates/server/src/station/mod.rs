@@ -133,6 +133,14 @@ pub(super) struct Shared {
     problem: watch::Sender<Option<String>>,
     /// The controlling client's id (0: none); written by the station thread alone.
     controller: AtomicU64,
+    /// The controller whose release is on its way to the station thread (0: none): its handle
+    /// has cut the force, and nothing may arm it again for that client.
+    releasing: AtomicU64,
+    /// Set by the handle's shutdown: nothing arms the force or takes control any more.
+    stopping: AtomicBool,
+    /// The session whose recording runs (0: none): a recorder that fails cuts the force only
+    /// while its attempt is the one running.
+    recording_session: AtomicU32,
     /// The tool in hand, as [`tool_code`] numbers it.
     tool: AtomicU8,
     /// Sessions started since the station did.
@@ -184,8 +192,13 @@ pub(super) enum Request {
     },
     /// The session so far, for a client that arrives or has fallen behind.
     Snapshot { reply: oneshot::Sender<Snapshot> },
-    /// The recording of `session` could not be written (its recorder, which cut the force).
-    RecordingFailed { session: u32, error: String },
+    /// The recording of `session` could not be written; `disarmed` if its recorder cut the force
+    /// (its attempt was the one running).
+    RecordingFailed {
+        session: u32,
+        error: String,
+        disarmed: bool,
+    },
     /// An event of the loop's, for the running session's log (the pump).
     Logged(proto::Event),
     /// The attempt's trainer state changed (the pump).
@@ -492,6 +505,9 @@ impl StationHandle {
             notices,
             problem,
             controller: AtomicU64::new(0),
+            releasing: AtomicU64::new(0),
+            stopping: AtomicBool::new(false),
+            recording_session: AtomicU32::new(0),
             tool: AtomicU8::new(0),
             sessions_started: AtomicU32::new(0),
             recorder_dropped: AtomicU64::new(0),
@@ -667,6 +683,7 @@ impl StationHandle {
     /// thread gives control to nobody else while `id` holds it.
     pub fn release_control(&self, id: u64) {
         if self.is_controller(id) {
+            self.shared.releasing.store(id, Ordering::SeqCst);
             self.shared.arm.disarm();
         }
         let _stopped = self.requests.send(Request::Release { client: id }).is_err();
@@ -703,6 +720,7 @@ impl StationHandle {
     /// pump stopped. Blocks until done (call it off the async workers). Returns why the loop
     /// stopped; `None` if the station had already stopped.
     pub fn shutdown(&self) -> Option<StopReason> {
+        self.shared.stopping.store(true, Ordering::SeqCst);
         self.shared.arm.disarm();
         let (reply, done) = mpsc::sync_channel(1);
         self.requests.send(Request::Shutdown { reply }).ok()?;
@@ -753,7 +771,11 @@ impl Station {
             Request::Snapshot { reply } => {
                 let _gone = reply.send(self.snapshot()).is_err();
             }
-            Request::RecordingFailed { session, error } => self.recording_failed(session, &error),
+            Request::RecordingFailed {
+                session,
+                error,
+                disarmed,
+            } => self.recording_failed(session, &error, disarmed),
             Request::Logged(event) => self.log(event),
             Request::TrainerState { session, state } => {
                 if let Some(v) = self.trainer_view.as_mut().filter(|v| v.session == session) {
@@ -809,6 +831,16 @@ impl Station {
         self.commands.push(command).is_ok()
     }
 
+    /// Arms the force for the controlling client, if there is one that is not leaving and the
+    /// station is not stopping.
+    fn arm_controller(&self) {
+        let s = &self.shared;
+        let c = s.controller.load(Ordering::SeqCst);
+        if c != 0 && c != s.releasing.load(Ordering::SeqCst) && !s.stopping.load(Ordering::SeqCst) {
+            s.arm.arm();
+        }
+    }
+
     /// Force to zero first, the session closed, then the loop and the pump stopped. Returns why
     /// the loop stopped.
     fn shutdown(&mut self) -> Option<StopReason> {
@@ -826,6 +858,7 @@ impl Station {
                 }
             }
         });
+        self.shared.controller.store(0, Ordering::SeqCst);
         self.read_health();
         self.pump_stop.store(true, Ordering::Relaxed);
         for f in std::mem::take(&mut self.finishing) {

@@ -117,11 +117,15 @@ impl Station {
                     // The feed stops here (the pump counts what it can no longer send), and the
                     // force is cut now: the station thread does the rest.
                     drop(rx);
-                    shared.arm.disarm();
+                    let running = shared.recording_session.load(Ordering::SeqCst) == session;
+                    if running {
+                        shared.arm.disarm();
+                    }
                     let _stopped = station
                         .send(Request::RecordingFailed {
                             session,
                             error: e.to_string(),
+                            disarmed: running,
                         })
                         .is_err();
                 }
@@ -132,6 +136,9 @@ impl Station {
             .to_pump
             .send(PumpMsg::Recorder(Some(tx.clone())))
             .is_err();
+        self.shared
+            .recording_session
+            .store(session, Ordering::SeqCst);
         self.recording = Some(Recording {
             session,
             dropped_before: self.shared.recorder_dropped.load(Ordering::Relaxed),
@@ -141,10 +148,8 @@ impl Station {
         tracing::info!(session = view.id, path = %path.display(), "recording");
         // A recording runs again: the station is no longer degraded, and force may return.
         self.shared.problem.send_replace(None);
-        if std::mem::take(&mut self.disarmed_for_recording)
-            && self.shared.controller.load(Ordering::SeqCst) != 0
-        {
-            self.shared.arm.arm();
+        if std::mem::take(&mut self.disarmed_for_recording) {
+            self.arm_controller();
         }
         Ok(())
     }
@@ -154,6 +159,7 @@ impl Station {
     /// Returns the samples of this recording the recorder had no room for (0 under normal load).
     pub(super) fn finish_recording(&mut self) -> u64 {
         let _stopped = self.to_pump.send(PumpMsg::Recorder(None)).is_err();
+        self.shared.recording_session.store(0, Ordering::SeqCst);
         let Some(Recording {
             dropped_before,
             tx,

@@ -515,14 +515,24 @@ impl Station {
 
     /// Ends the running session, if any; true if one was running.
     pub(super) fn finish_session(&mut self, outcome: proto::Outcome) -> bool {
-        let ended = match self.sessions.current.as_mut() {
-            Some(view) if view.outcome == proto::Outcome::Running => {
-                view.outcome = outcome;
-                Some(view.id)
-            }
+        let running = match self.sessions.current.as_ref() {
+            Some(view) if view.outcome == proto::Outcome::Running => Some(view.id),
             _ => None,
         };
-        let Some(id) = ended else { return false };
+        let Some(id) = running else { return false };
+        // The trainer's summary, once the pump has given it every sample so far; what the pump
+        // published before it answered goes into the log while the session still runs.
+        let (reply, summary) = std::sync::mpsc::sync_channel(1);
+        let summary = self
+            .to_pump
+            .send(PumpMsg::Finish { session: id, reply })
+            .ok()
+            .and_then(|()| summary.recv_timeout(Duration::from_secs(2)).ok())
+            .flatten();
+        self.take_from_pump();
+        if let Some(view) = self.sessions.current.as_mut() {
+            view.outcome = outcome;
+        }
         tracing::info!(session = id, ?outcome, "session ended");
         self.publish(proto::Event {
             kind: proto::EventKind::SessionEnded,
@@ -534,16 +544,6 @@ impl Station {
                 _ => format!("session {id} ended"),
             },
         });
-        // The trainer's summary, once the pump has given it every sample so far.
-        let (reply, summary) = std::sync::mpsc::sync_channel(1);
-        let summary = self
-            .to_pump
-            .send(PumpMsg::Finish { session: id, reply })
-            .ok()
-            .and_then(|()| summary.recv_timeout(Duration::from_secs(2)).ok())
-            .flatten();
-        // The events the pump published before it answered are in the log.
-        self.take_from_pump();
         let dropped = self.finish_recording();
         let events: Vec<proto::Event> = self.sessions.events.iter().cloned().collect();
         let view = self.sessions.current.clone();
@@ -618,7 +618,7 @@ impl Station {
     /// Claims control for client `id`; false if another client has it.
     pub(super) fn claim_control(&mut self, id: u64) -> bool {
         let c = self.shared.controller.load(Ordering::SeqCst);
-        if c != 0 && c != id {
+        if (c != 0 && c != id) || self.shared.stopping.load(Ordering::SeqCst) {
             return false;
         }
         self.shared.controller.store(id, Ordering::SeqCst);
@@ -637,30 +637,36 @@ impl Station {
         self.command(Command::SetPlunger(false));
         self.finish_session(proto::Outcome::Interrupted);
         self.shared.controller.store(0, Ordering::SeqCst);
+        let _mine =
+            self.shared
+                .releasing
+                .compare_exchange(id, 0, Ordering::SeqCst, Ordering::SeqCst);
         tracing::info!(client = id, "controller left; force zeroed");
     }
 
     /// A recording could not be written (the disk is full, or refuses): the attempt stops at
     /// once with the force at zero, every client is told in words, health turns degraded with
     /// the reason, and the session is stored as interrupted with what reached the disk.
-    /// The recorder has already cut the force; a failure that comes after its session's
-    /// recording was closed (a newer one runs) gives the force back to that one.
-    pub(super) fn recording_failed(&mut self, session: u32, error: &str) {
-        if self
-            .recording
-            .as_ref()
-            .is_some_and(|r| r.session != session)
-        {
+    /// A failure that comes after its session's recording was closed (the file failed as it
+    /// was finished, or the session ended meanwhile) stops nothing: health says so, and a force
+    /// its recorder cut comes back with the next recording (now, if a newer one already runs).
+    pub(super) fn recording_failed(&mut self, session: u32, error: &str, disarmed: bool) {
+        let reason = format!("the recording of session {session} failed: {error}");
+        if self.recording.as_ref().map(|r| r.session) != Some(session) {
             tracing::error!(session, %error, "a finished session's recording failed");
-            if self.shared.controller.load(Ordering::SeqCst) != 0 {
-                self.shared.arm.arm();
+            self.shared.problem.send_replace(Some(reason));
+            if disarmed {
+                if self.recording.is_some() {
+                    self.arm_controller();
+                } else {
+                    self.disarmed_for_recording = true;
+                }
             }
             return;
         }
         self.shared.arm.disarm();
         self.disarmed_for_recording = true;
         self.command(Command::SetPlunger(false));
-        let reason = format!("the recording of session {session} failed: {error}");
         tracing::error!(session, %error, "the recording failed: the attempt stops, force off");
         self.shared.problem.send_replace(Some(reason));
         self.shared.notify(&proto::ServerMessage::Error {
