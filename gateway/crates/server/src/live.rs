@@ -256,9 +256,9 @@ pub(crate) async fn serve<Tx, Rx, E>(
     // Said hello: out of the waiting budget, into the watchers' or the controller's.
     drop(pending);
     let refuse = |code: u16, reason: String| close_frame(code, &reason);
-    let _slot = match role {
+    let (_slot, _control) = match role {
         Role::Watch => match app.admit(crate::SlotKind::Watcher) {
-            Some(slot) => slot,
+            Some(slot) => (slot, None),
             None => {
                 let reason = format!(
                     "the station has its {} watchers; try again later",
@@ -293,7 +293,13 @@ pub(crate) async fn serve<Tx, Rx, E>(
                     .is_err();
                 return;
             }
-            slot
+            (
+                slot,
+                Some(Control {
+                    station: station.clone(),
+                    client: id,
+                }),
+            )
         }
     };
     tracing::info!(client = id, %peer, ?role, rate_hz, "client connected");
@@ -408,10 +414,20 @@ pub(crate) async fn serve<Tx, Rx, E>(
             }
         }
     }
-    if controller {
-        station.release_control(id);
-    }
     tracing::info!(client = id, "client disconnected");
+}
+
+/// The controlling client's hold on the station: let go when its task ends, however it ends
+/// (a task dropped at an await included), before its place among the sockets is given back.
+struct Control {
+    station: StationHandle,
+    client: u64,
+}
+
+impl Drop for Control {
+    fn drop(&mut self) {
+        self.station.release_control(self.client);
+    }
 }
 
 #[cfg(test)]
