@@ -63,6 +63,9 @@ async fn the_station_runs_a_touch_in_openhaptics_scheduler() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_missing_libhd_is_a_clear_refusal() {
     let mut config = tuohy_server::Config::defaults();
+    // The store opens before the device: its folder is the test's.
+    let data = std::env::temp_dir().join(format!("tuohy-touch-nolib-{}", std::process::id()));
+    config.station.data_dir = data.clone();
     config.station.device = "touch".into();
     config.station.libhd = "/nonexistent/libHD.so".into();
     let err = tuohy_server::App::start(
@@ -73,6 +76,7 @@ async fn a_missing_libhd_is_a_clear_refusal() {
     .err()
     .unwrap();
     let text = err.to_string();
+    let _ = std::fs::remove_dir_all(&data);
     assert!(
         text.contains("/nonexistent/libHD.so") && text.contains("tuohy doctor"),
         "{text}"
@@ -109,6 +113,8 @@ async fn the_station_runs_the_syringes_touch_beside_the_needles() {
 async fn a_syringe_touch_the_library_does_not_know_is_a_clear_refusal() {
     let _fake = FAKE_HD.lock().await;
     let mut config = tuohy_server::Config::defaults();
+    let data = std::env::temp_dir().join(format!("tuohy-touch-nosyringe-{}", std::process::id()));
+    config.station.data_dir = data.clone();
     config.station.device = "touch".into();
     config.station.syringe = "touch:Left Syringe".into();
     config.station.libhd = fake_libhd();
@@ -120,6 +126,7 @@ async fn a_syringe_touch_the_library_does_not_know_is_a_clear_refusal() {
     .err()
     .unwrap();
     let text = err.to_string();
+    let _ = std::fs::remove_dir_all(&data);
     assert!(
         text.contains("the syringe's Touch `Left Syringe`")
             && text.contains("HD_COMM_CONFIG_ERROR")
