@@ -743,19 +743,16 @@ impl Station {
             if self.health_read.elapsed() >= HEALTH_PERIOD {
                 self.read_health();
             }
-            match request {
-                Some(Request::Shutdown { reply }) => {
-                    let reason = self.shutdown();
-                    let _gone = reply.send(reason).is_err();
-                    return;
-                }
-                Some(r) => self.handle(r),
-                None => {}
+            if let Some(r) = request
+                && !self.handle(r)
+            {
+                return;
             }
         }
     }
 
-    fn handle(&mut self, request: Request) {
+    /// Answers one request; false once the station has shut down.
+    fn handle(&mut self, request: Request) -> bool {
         match request {
             Request::Claim { client, reply } => {
                 let _gone = reply.send(self.claim_control(client)).is_err();
@@ -788,10 +785,12 @@ impl Station {
                 }
             }
             Request::Shutdown { reply } => {
-                // Only `run` stops the thread; a shutdown met while a session ended goes back.
-                self.deferred.push_front(Request::Shutdown { reply });
+                let reason = self.shutdown();
+                let _gone = reply.send(reason).is_err();
+                return false;
             }
         }
+        true
     }
 
     /// Takes in what the pump has already sent (its events, the trainer's state): a session
@@ -801,7 +800,9 @@ impl Station {
             match r {
                 r @ (Request::Logged(_)
                 | Request::TrainerState { .. }
-                | Request::TissuePath { .. }) => self.handle(r),
+                | Request::TissuePath { .. }) => {
+                    let _running = self.handle(r);
+                }
                 other => self.deferred.push_back(other),
             }
         }
