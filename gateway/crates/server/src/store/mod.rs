@@ -36,34 +36,39 @@ use tuohy_protocol as proto;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Named<T>(pub T);
 
+impl<T: Serialize> Named<T> {
+    /// Its serde name; an error for a value that serializes as anything but a string.
+    fn try_name(&self) -> Result<String, Box<dyn std::error::Error + Send + Sync>> {
+        match serde_json::to_value(&self.0)? {
+            serde_json::Value::String(name) => Ok(name),
+            other => Err(format!("{other} is not a name").into()),
+        }
+    }
+
+    /// Its name, as the API's string fields carry it.
+    fn name(&self) -> String {
+        self.try_name().unwrap_or_default()
+    }
+}
+
+impl<T: serde::de::DeserializeOwned> Named<T> {
+    /// The value a name names, if the enum has it.
+    pub(crate) fn parse(name: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_value(serde_json::Value::String(name.to_owned())).map(Named)
+    }
+}
+
 impl<T: Serialize> rusqlite::ToSql for Named<T> {
     fn to_sql(&self) -> rusqlite::Result<rusqlite::types::ToSqlOutput<'_>> {
-        match serde_json::to_value(&self.0) {
-            Ok(serde_json::Value::String(name)) => Ok(name.into()),
-            Ok(other) => Err(rusqlite::Error::ToSqlConversionFailure(
-                format!("{other} is not a name").into(),
-            )),
-            Err(e) => Err(rusqlite::Error::ToSqlConversionFailure(Box::new(e))),
-        }
+        self.try_name()
+            .map(Into::into)
+            .map_err(rusqlite::Error::ToSqlConversionFailure)
     }
 }
 
 impl<T: serde::de::DeserializeOwned> rusqlite::types::FromSql for Named<T> {
     fn column_result(value: rusqlite::types::ValueRef<'_>) -> rusqlite::types::FromSqlResult<Self> {
-        let name = value.as_str()?;
-        serde_json::from_value(serde_json::Value::String(name.to_owned()))
-            .map(Named)
-            .map_err(|e| rusqlite::types::FromSqlError::Other(Box::new(e)))
-    }
-}
-
-impl<T: Serialize> Named<T> {
-    /// Its name, as the API's string fields carry it.
-    fn name(&self) -> String {
-        match serde_json::to_value(&self.0) {
-            Ok(serde_json::Value::String(name)) => name,
-            _ => String::new(),
-        }
+        Self::parse(value.as_str()?).map_err(|e| rusqlite::types::FromSqlError::Other(Box::new(e)))
     }
 }
 

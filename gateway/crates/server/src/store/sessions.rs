@@ -538,9 +538,7 @@ impl SqliteStore {
         }
         if let Some(o) = &filter.outcome {
             // A session's outcome by its own name; anything else is an attempt's.
-            let session_outcome =
-                serde_json::from_value::<proto::Outcome>(serde_json::Value::String(o.clone()));
-            let sql = if session_outcome.is_ok() {
+            let sql = if Named::<proto::Outcome>::parse(o).is_ok() {
                 "s.outcome = ?"
             } else {
                 "s.attempt_outcome = ?"
