@@ -419,7 +419,7 @@ blood_in_catheter: boolean,
  */
 metrics: Metrics, };
 
-export type Badge = "first_success" | "first_epidural_without_bone" | "ten_clean_in_a_row";
+export type Badge = "first_success" | "first_epidural_without_bone" | "ten_clean_in_a_row" | "competent_guided" | "competent_reduced" | "competent_unaided";
 
 export type Earned = { 
 /**
@@ -431,19 +431,63 @@ badge: Badge,
  */
 attempt: number, };
 
-export type Status = { 
+export type Record = { 
 /**
- * The sum of every attempt's score.
+ * The level (`guided`, `reduced`, `unaided`), or the levels joined by `+`.
  */
-total_score: number, 
+level: string, 
 /**
- * The title of that total.
+ * Needle attempts at it, in all.
+ */
+attempts: number, 
+/**
+ * The 1-based attempt (at this level) at which its CUSUM crossed the competence line.
+ */
+competent_at: number | null, 
+/**
+ * How many of the latest attempts the rates below are over (at most the window asked).
+ */
+recent: number, 
+/**
+ * The share of those that reached their goal; null without any.
+ */
+success_rate: number | null, 
+/**
+ * Dural punctures per attempt among them.
+ */
+dural_punctures_per_attempt: number | null, 
+/**
+ * Bone contacts per attempt among them.
+ */
+bone_contacts_per_attempt: number | null, };
+
+export type NextTitle = { 
+/**
+ * The title.
  */
 title: string, 
 /**
- * The next title and the total it needs.
+ * What is missing, such as "a success rate of 80 % over the last 10 unaided attempts (now 60 %)".
  */
-next_title: [string, number] | null, 
+needs: Array<string>, };
+
+export type Status = { 
+/**
+ * The title the record earns now.
+ */
+title: string, 
+/**
+ * Its place among the titles, 0 for the first: what orders trainees by standing.
+ */
+rank: number, 
+/**
+ * The next title and what it needs; null at the last.
+ */
+next_title: NextTitle | null, 
+/**
+ * The record at each level, easiest first, over the last 10 attempts at it.
+ */
+records: Array<Record>, 
 /**
  * Badges earned, in the order earned.
  */
@@ -451,7 +495,11 @@ badges: Array<Earned>,
 /**
  * Clean attempts at the end of the history, in a row.
  */
-clean_streak: number, };
+clean_streak: number, 
+/**
+ * The sum of every attempt's score: shown, never ranked.
+ */
+total_score: number, };
 
 export type Interspace = { 
 /**

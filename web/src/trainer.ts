@@ -80,6 +80,9 @@ export const BADGES: Record<Badge, string> = {
   first_success: "First success",
   first_epidural_without_bone: "First epidural without touching bone",
   ten_clean_in_a_row: "Ten clean attempts in a row",
+  competent_guided: "Competent, guided (CUSUM)",
+  competent_reduced: "Competent, reduced aids (CUSUM)",
+  competent_unaided: "Competent, unaided (CUSUM)",
 };
 
 const OUTCOMES: Record<AttemptOutcome, string> = {
@@ -271,10 +274,23 @@ export function scoreLine(s: Summary): string {
   return s.outcome === "dural_puncture" ? `${base} (0 after a dural puncture)` : base;
 }
 
-/** The trainee's standing: title, the next one, badges. */
+/** The record at each level as table rows: level, attempts, CUSUM, and the rates over the last ones. */
+export function standingRows(st: Status): string[][] {
+  const pct = (x: number | null) => (x === null ? "—" : `${Math.round(x * 100)} %`);
+  const per = (x: number | null) => (x === null ? "—" : x.toFixed(2));
+  return st.records.map((r) => [
+    r.level,
+    String(r.attempts),
+    r.competent_at === null ? "not yet" : `at attempt ${r.competent_at}`,
+    r.recent ? `${pct(r.success_rate)} of ${r.recent}` : "—",
+    per(r.dural_punctures_per_attempt),
+    per(r.bone_contacts_per_attempt),
+  ]);
+}
+
+/** The trainee's standing: the title their record earns, what the next one needs, badges. */
 export function statusLines(st: Status): { title: string; badges: string[] } {
-  const total = points(st.total_score);
-  const next = st.next_title ? `; ${points(Number(st.next_title[1]) - Number(st.total_score))} more for ${st.next_title[0]}` : "";
+  const next = st.next_title ? `; for ${st.next_title.title}: ${st.next_title.needs.join("; ")}` : "";
   const streak = st.clean_streak > 0 ? `; ${st.clean_streak} clean in a row` : "";
-  return { title: `${st.title}: ${total} in all${next}${streak}`, badges: st.badges.map((b) => badgeLabel(b.badge)) };
+  return { title: `${st.title}${next}${streak}`, badges: st.badges.map((b) => badgeLabel(b.badge)) };
 }

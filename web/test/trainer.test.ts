@@ -2,7 +2,7 @@ import { readFileSync } from "node:fs";
 import { join } from "node:path";
 import { describe, expect, it } from "vitest";
 import { decodeServer, type ServerMessage, type TrainerState } from "../src/net/protocol";
-import { aidsOn, bevelLine, catheterLine, challengeRows, checkRows, eventToast, hudLines, metricRows, scoreLine, statusLines } from "../src/trainer";
+import { aidsOn, bevelLine, catheterLine, challengeRows, checkRows, eventToast, hudLines, metricRows, scoreLine, standingRows, statusLines } from "../src/trainer";
 
 const example = <T extends ServerMessage["type"]>(f: string, type: T): Extract<ServerMessage, { type: T }> => {
   const d = decodeServer(readFileSync(join(__dirname, "../../shared-schema/examples", f), "utf8"));
@@ -114,6 +114,15 @@ describe("the summary's rows", () => {
     expect([many.rows.length, many.more, many.rows[11]?.n]).toEqual([12, 3, 12]);
     expect(aidsOn(m.summary.aids)).toEqual(["depth readout", "tissue layers drawn", "angle readout", "force readout and plot"]);
     expect(aidsOn({ depth: false, layers_visible: true, angles: false, force_readout: false })).toEqual(["tissue layers drawn"]);
-    expect(statusLines(m.status)).toEqual({ title: "Novice: 1,900 in all; 100 more for Resident; 1 clean in a row", badges: ["First success", "First epidural without touching bone"] });
+    expect(statusLines(m.status)).toEqual({ title: "Novice; for Resident: 5 guided or reduced or unaided attempts (now 1); 1 clean in a row", badges: ["First success", "First epidural without touching bone"] });
+    // The points are not the standing: a huge total changes nothing.
+    expect(statusLines({ ...m.status, total_score: 1e9 }).title).toBe(statusLines(m.status).title);
+    const master = { ...m.status, title: "Master", rank: 4, next_title: null, clean_streak: 0, badges: [{ badge: "competent_unaided" as const, attempt: 7 }] };
+    expect(statusLines(master)).toEqual({ title: "Master", badges: ["Competent, unaided (CUSUM)"] });
+    expect(standingRows(m.status)).toEqual([
+      ["guided", "1", "not yet", "100 % of 1", "0.00", "0.00"],
+      ["reduced", "0", "not yet", "—", "—", "—"],
+      ["unaided", "0", "not yet", "—", "—", "—"],
+    ]);
   });
 });

@@ -7,8 +7,8 @@ import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 import { el, h, setText } from "../hud/dom";
 import { ApiError, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, signIn, type AttemptMetrics, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
-import { badgeLabel, MODES, modeLabel, outcomeLabel } from "../trainer";
-import type { AttemptOutcome, Badge } from "../net/protocol";
+import { badgeLabel, MODES, modeLabel, outcomeLabel, standingRows } from "../trainer";
+import type { AttemptOutcome, Badge, Status } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
 import type { Screens } from "../screens";
 
@@ -35,6 +35,23 @@ function select(id: string, options: ReadonlyArray<[string, string]>, value: str
   for (const [v, t] of options) s.append(h("option", { value: v }, t));
   s.value = value;
   return s;
+}
+
+/** A trainee's standing: the title, what the next needs, and the record at each level (`docs/trainer.md`). */
+function standingParts(st: Status): HTMLElement[] {
+  const next = st.next_title;
+  const needs = h("ul", { class: "needs" });
+  needs.append(...(next?.needs ?? []).map((n) => h("li", {}, n)));
+  const tbl = h("table", { id: "rv-records" });
+  const head = h("tr");
+  for (const x of ["Level", "Attempts", "CUSUM competence", "Success, last", "Dural punctures / attempt", "Bone contacts / attempt"]) head.append(h("th", {}, x));
+  tbl.append(head);
+  for (const row of standingRows(st)) {
+    const tr = h("tr");
+    tr.append(...row.map((c) => h("td", {}, c)));
+    tbl.append(tr);
+  }
+  return [h("p", { id: "rv-title" }, next ? `${st.title}. For ${next.title}:` : `${st.title}, the last title.`), needs, tbl];
 }
 
 function problem(e: unknown): string {
@@ -169,7 +186,8 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
   const cusum = h("div", { class: "chart", id: "rv-cusum" });
   const verdict = h("p", { id: "rv-verdict" });
   const list = h("div");
-  page.append(title, facts, filters, err, h("h2", {}, "Trend over attempts"), trend, h("h2", {}, "CUSUM learning curve"), verdict, cusum, h("h2", {}, "Attempts"), list);
+  const standing = h("div", { id: "rv-standing" });
+  page.append(title, facts, standing, filters, err, h("h2", {}, "Trend over attempts"), trend, h("h2", {}, "CUSUM learning curve"), verdict, cusum, h("h2", {}, "Attempts"), list);
   let data: TraineePage | null = null;
   const charts: uPlot[] = [];
   const draw = () => {
@@ -245,7 +263,8 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     }
     const t = data.trainee;
     setText(title, t.display);
-    setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}, ${data.status.total_score} points` : ""} · ${data.attempts.length} attempts`);
+    setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}` : ""} · ${data.attempts.length} attempts`);
+    standing.replaceChildren(...(data.status ? standingParts(data.status) : []));
     const c = data.cusum;
     setText(verdict, c.competent_at !== null ? `Competent at attempt ${c.competent_at} (the curve reached −h0).` : c.unacceptable_at !== null ? `The failure rate was unacceptable at attempt ${c.unacceptable_at} (the curve reached h1).` : "Neither limit reached yet.");
     const tbl = h("table", { id: "rv-attempts" });

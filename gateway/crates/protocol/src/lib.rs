@@ -703,6 +703,8 @@ pub fn generate() -> Vec<(&'static str, String)> {
         tuohy_trainer::Summary::decl(&cfg),
         tuohy_trainer::Badge::decl(&cfg),
         tuohy_trainer::status::Earned::decl(&cfg),
+        tuohy_trainer::status::Record::decl(&cfg),
+        tuohy_trainer::status::NextTitle::decl(&cfg),
         tuohy_trainer::Status::decl(&cfg),
         tuohy_trainer::anatomy::Interspace::decl(&cfg),
         tuohy_trainer::anatomy::SpinousProcess::decl(&cfg),

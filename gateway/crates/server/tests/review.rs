@@ -178,8 +178,8 @@ fn boards_rank_ties_count_ended_scored_sessions_and_split_weeks() {
     // eve is last: the window is her row and the three above.
     let window: Vec<&str> = all.window.iter().map(|r| r.display.as_str()).collect();
     assert_eq!(window, ["al", "bo", "cy", "eve"]);
-    // An imported trainee's title comes from their total.
-    assert_eq!(all.top[0].title, "Resident", "2700 points");
+    // Points earn no title: 2700 of them, imported without summaries, leave dan a Novice.
+    assert_eq!(all.top[0].title, "Novice", "2700 points");
 
     let bo_me = store.board(&q(Period::All, Some(bo))).unwrap();
     let window: Vec<&str> = bo_me.window.iter().map(|r| r.display.as_str()).collect();

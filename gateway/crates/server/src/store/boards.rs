@@ -96,7 +96,7 @@ struct Best {
 }
 
 fn title_or_first(title: Option<String>) -> String {
-    title.unwrap_or_else(|| tuohy_trainer::status::TITLES[0].1.into())
+    title.unwrap_or_else(|| tuohy_trainer::status::FIRST_TITLE.into())
 }
 
 fn badges_of(json: Option<&str>) -> Vec<String> {

@@ -333,4 +333,50 @@ mod tests {
         assert_eq!(rows(&store)[0], ("ana".into(), 950, 4));
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn a_standing_kept_by_an_older_trainer_is_recomputed_when_the_store_opens() {
+        let dir = std::env::temp_dir().join(format!("tuohy-restatus-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let db = dir.join("tuohy.db");
+        {
+            let store = SqliteStore::open(&db).unwrap();
+            let session = FinishedSession {
+                trainee: "ana".into(),
+                mode: "needle_insertion".into(),
+                difficulty: "guided".into(),
+                started_at_s: 1.7e9,
+                duration_s: 60.0,
+                score: 2700,
+                recording: "r.mcap".into(),
+                ..FinishedSession::default()
+            };
+            store.import_finished(&[session]).unwrap();
+            // The standing as the trainer kept it before titles followed skill: 2700 points made
+            // a Resident.
+            let old = r#"{"total_score":2700,"title":"Resident","next_title":["Registrar",10000],"badges":[],"clean_streak":0}"#;
+            let c = Connection::open(&db).unwrap();
+            let n = c
+                .execute(
+                    "UPDATE trainee_status SET title = 'Resident', status_json = ?1",
+                    params![old],
+                )
+                .unwrap();
+            assert_eq!(n, 1);
+        }
+        let store = SqliteStore::open(&db).unwrap();
+        let c = Connection::open(&db).unwrap();
+        let (title, json): (String, String) = c
+            .query_row("SELECT title, status_json FROM trainee_status", [], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })
+            .unwrap();
+        let status: tuohy_trainer::Status = serde_json::from_str(&json).unwrap();
+        assert_eq!((title.as_str(), status.rank), ("Novice", 0));
+        // The points stay the trainee's, and rank nothing.
+        assert_eq!(status.total_score, 2700);
+        drop(store);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -250,6 +250,13 @@ impl SqliteStore {
                 params![i as i64 + 1],
             )?;
         }
+        let refreshed = Self::refresh_stale_status(&tx)?;
+        if refreshed > 0 {
+            tracing::info!(
+                trainees = refreshed,
+                "standing recomputed under the current rules"
+            );
+        }
         tx.commit()?;
         Ok(Self {
             conn: Mutex::new(conn),

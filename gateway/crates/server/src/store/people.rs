@@ -209,6 +209,43 @@ impl SqliteStore {
         rows.collect()
     }
 
+    /// Recomputes the standing of every trainee whose kept one is missing or was written by an
+    /// older trainer (it no longer decodes): run when the store opens, so a change of the rules'
+    /// shape never leaves a stale title on a board.
+    pub(super) fn refresh_stale_status(c: &Connection) -> Result<usize, rusqlite::Error> {
+        let stale: Vec<i64> = {
+            let mut q = c.prepare(
+                "SELECT t.id, ts.status_json FROM trainees t \
+                    LEFT JOIN trainee_status ts ON ts.trainee_id = t.id",
+            )?;
+            let rows = q.query_map([], |r| {
+                Ok((r.get::<_, i64>(0)?, r.get::<_, Option<String>>(1)?))
+            })?;
+            let mut stale = Vec::new();
+            for row in rows {
+                let (id, json) = row?;
+                let fresh =
+                    json.is_some_and(|j| serde_json::from_str::<tuohy_trainer::Status>(&j).is_ok());
+                if !fresh {
+                    stale.push(id);
+                }
+            }
+            stale
+        };
+        for &id in &stale {
+            let total: i64 = c.query_row(
+                "SELECT COALESCE(SUM(MAX(score, 0)), 0) FROM sessions \
+                    WHERE trainee_id = ?1 AND outcome = 'ended' AND score IS NOT NULL",
+                params![id],
+                |r| r.get(0),
+            )?;
+            let mut status = tuohy_trainer::status(&Self::summaries_by_id(c, id)?);
+            status.total_score = total;
+            Self::write_status(c, id, &status)?;
+        }
+        Ok(stale.len())
+    }
+
     fn status_json(json: Option<String>) -> tuohy_trainer::Status {
         json.and_then(|j| serde_json::from_str(&j).ok())
             .unwrap_or_else(|| tuohy_trainer::status(&[]))

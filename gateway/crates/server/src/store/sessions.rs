@@ -390,8 +390,8 @@ impl SqliteStore {
                         *totals.entry(id).or_default() += score.max(0);
                     }
                 }
-                // Imported sessions carry no summaries: their standing is their total and its
-                // title (badges come from summaries).
+                // Imported sessions carry no summaries: they add to the total, and the title and
+                // badges stay those of the summaries the trainee has.
                 for (id, add) in totals {
                     let before: Option<i64> = tx
                         .query_row(
@@ -400,15 +400,8 @@ impl SqliteStore {
                             |r| r.get(0),
                         )
                         .optional()?;
-                    let total = before.unwrap_or(0) + add;
-                    let (title, next_title) = tuohy_trainer::status::title_of(total);
-                    let status = tuohy_trainer::Status {
-                        total_score: total,
-                        title: title.into(),
-                        next_title,
-                        badges: Vec::new(),
-                        clean_streak: 0,
-                    };
+                    let mut status = tuohy_trainer::status(&Self::summaries_by_id(&tx, id)?);
+                    status.total_score = before.unwrap_or(0) + add;
                     Self::write_status(&tx, id, &status)?;
                 }
             }
