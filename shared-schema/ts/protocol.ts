@@ -724,7 +724,13 @@ sex: Sex | null,
 /**
  * The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
  */
-blood_probability: number, };
+blood_probability: number, 
+/**
+ * A practice attempt: the sliders stay free during it, and no board, title or learning
+ * curve counts it (its level is stored as `practice`). Absent: a scored attempt, whose
+ * settings are fixed from its start to its end.
+ */
+practice: boolean, };
 
 export type InfluencesMsg = { 
 /**

@@ -262,6 +262,7 @@ export class LiveApp {
     }
     if (n.kind === "session") {
       const sess = n.session;
+      this.properties.follow(sess);
       if (sess.outcome === "running") {
         // A session started (this page's, or the controller's when watching).
         this.awaitingStart = false;

@@ -246,6 +246,7 @@ export class Setup {
           approach: el<HTMLSelectElement>("approach").value as Approach,
           sex: (el<HTMLSelectElement>("sex").value || null) as Sex | null,
           blood_probability: Number(el<HTMLInputElement>("blood").value),
+          practice: this.checked("practice"),
         },
       },
       display: { labels: this.checked("aid-labels"), trail: this.checked("aid-trail") },

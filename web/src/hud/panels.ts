@@ -33,8 +33,9 @@ export class PropertiesPanel {
   readonly values = defaultInfluences();
   private timer: ReturnType<typeof setTimeout> | null = null;
   private readonly rows: HTMLElement[] = [];
+  private readonly inputs: Array<[keyof InfluencesMsg, HTMLInputElement, HTMLOutputElement]> = [];
 
-  constructor(send: (v: InfluencesMsg) => boolean) {
+  constructor(private readonly send: (v: InfluencesMsg) => boolean) {
     const host = el("sliders");
     for (const { key, label } of INFLUENCES) {
       const out = h("output", {}, "1.00");
@@ -53,6 +54,31 @@ export class PropertiesPanel {
       row.append(h("span", {}, label), input, out);
       host.append(row);
       this.rows.push(row);
+      this.inputs.push([key, input, out]);
+    }
+  }
+
+  /**
+   * Follows the session: a scored attempt runs at the model's own influences (every slider at
+   * 1) and fixes them until it ends (the station refuses a change); a practice attempt keeps the
+   * sliders where they were, sent again to its new model.
+   */
+  follow(session: { outcome: string; options: { practice?: boolean } } | null): void {
+    const running = session?.outcome === "running";
+    const locked = running && !session.options.practice;
+    if (locked) this.show(defaultInfluences());
+    else if (running && INFLUENCES.some(({ key }) => this.values[key] !== 1)) this.send({ ...this.values });
+    for (const [, input] of this.inputs) input.disabled = locked;
+    const note = el("props-note");
+    note.hidden = !locked;
+    setText(note, locked ? "Fixed during a scored attempt. A practice attempt (chosen at the set-up) keeps them free." : "");
+  }
+
+  private show(v: InfluencesMsg): void {
+    for (const [key, input, out] of this.inputs) {
+      this.values[key] = v[key];
+      input.value = String(v[key]);
+      out.textContent = v[key].toFixed(2);
     }
   }
 

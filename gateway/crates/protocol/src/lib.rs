@@ -136,6 +136,11 @@ pub struct SessionOptions {
     /// The chance, 0 to 1, that the catheter meets a vein (blood in the catheter).
     #[serde(default = "default_blood")]
     pub blood_probability: f64,
+    /// A practice attempt: the sliders stay free during it, and no board, title or learning
+    /// curve counts it (its level is stored as `practice`). Absent: a scored attempt, whose
+    /// settings are fixed from its start to its end.
+    #[serde(default)]
+    pub practice: bool,
 }
 
 fn all_aids() -> tuohy_trainer::VisualAids {
@@ -167,6 +172,7 @@ impl Default for SessionOptions {
             approach: tuohy_trainer::Approach::default(),
             sex: None,
             blood_probability: default_blood(),
+            practice: false,
         }
     }
 }

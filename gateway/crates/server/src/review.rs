@@ -316,7 +316,12 @@ pub async fn trainee(
             return Err(missing());
         }
         let attempts = store.attempts_of(id).map_err(ApiError::internal)?;
-        let successes: Vec<bool> = attempts.iter().map(|a| a.success).collect();
+        // Practice attempts are listed, and no learning curve counts them.
+        let successes: Vec<bool> = attempts
+            .iter()
+            .filter(|a| a.difficulty != crate::store::PRACTICE)
+            .map(|a| a.success)
+            .collect();
         let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
         Ok(Json(TraineePage {
             status: store.status_of(id).map_err(ApiError::internal)?,

@@ -454,3 +454,100 @@ async fn the_palpating_finger_feels_the_back_and_marks_the_interspace() {
     }
     server.stop().await;
 }
+
+/// The sliders at these values: stiffness halved.
+fn softer() -> ClientMessage {
+    ClientMessage::SetInfluences {
+        influences: tuohy_protocol::InfluencesMsg {
+            stiffness: 0.5,
+            damping: 1.0,
+            static_friction: 1.0,
+            dynamic_friction: 1.0,
+            pop_through: 1.0,
+            punctured_static_friction: 1.0,
+            punctured_dynamic_friction: 1.0,
+            bending: 1.0,
+        },
+    }
+}
+
+/// The code of the next error the station sends, after `msg` and a message that is always
+/// refused (`hand_target` with buttons it does not have): `bad_value` means `msg` was taken.
+async fn refusal_of(ws: &mut Ws, msg: &ClientMessage) -> String {
+    send(ws, msg).await;
+    send(
+        ws,
+        &ClientMessage::HandTarget {
+            position_mm: [0.0, 0.0, 10.0],
+            vertical_deg: 0.0,
+            horizontal_deg: 0.0,
+            buttons: 9,
+        },
+    )
+    .await;
+    match wait_for(ws, 3.0, |m| matches!(m, ServerMessage::Error { .. })).await {
+        ServerMessage::Error { code, .. } => code,
+        _ => unreachable!(),
+    }
+}
+
+async fn start(ws: &mut Ws, practice: bool) -> u32 {
+    send(
+        ws,
+        &ClientMessage::StartSession {
+            trainee: "resident-07".into(),
+            patient: PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.70,
+                age_years: 30.0,
+            },
+            mode: "needle_insertion".into(),
+            options: SessionOptions {
+                seed: Some(5),
+                practice,
+                ..SessionOptions::default()
+            },
+        },
+    )
+    .await;
+    match wait_for(ws, 3.0, |m| matches!(m, ServerMessage::Session { .. })).await {
+        ServerMessage::Session { session, .. } => session.id,
+        _ => unreachable!(),
+    }
+}
+
+async fn end(ws: &mut Ws) {
+    send(ws, &ClientMessage::EndSession {}).await;
+    wait_for(ws, 5.0, |m| matches!(m, ServerMessage::Summary { .. })).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_scored_attempt_fixes_the_sliders_and_a_practice_attempt_counts_for_nothing() {
+    let server = Server::start().await;
+    let mut ws = connect(&server.url()).await;
+    send(&mut ws, &hello(Role::Control)).await;
+    next_msg(&mut ws).await;
+    next_msg(&mut ws).await;
+    // Between attempts the sliders move.
+    assert_eq!(refusal_of(&mut ws, &softer()).await, "bad_value");
+
+    let scored = start(&mut ws, false).await;
+    assert_eq!(refusal_of(&mut ws, &softer()).await, "settings_locked");
+    end(&mut ws).await;
+    assert_eq!(refusal_of(&mut ws, &softer()).await, "bad_value");
+
+    let practice = start(&mut ws, true).await;
+    assert_eq!(refusal_of(&mut ws, &softer()).await, "bad_value");
+    end(&mut ws).await;
+
+    let store = server.app.store();
+    let level = |id: u32| store.session(i64::from(id)).unwrap().unwrap().difficulty;
+    assert_eq!(level(scored), "guided");
+    assert_eq!(level(practice), "practice");
+    // The standing and the boards know the scored attempt alone.
+    assert_eq!(store.summaries_of("resident-07").unwrap().len(), 1);
+    let board = store.best_per_trainee("needle_insertion", 10).unwrap();
+    assert_eq!(board.len(), 1);
+    assert_eq!(board[0].attempts, 1);
+    server.stop().await;
+}

@@ -208,6 +208,14 @@ impl Station {
     }
 
     /// Ok(true) if a session is running (the trainer's commands need one).
+    /// Whether a scored (not practice) attempt is running: its settings are fixed until it ends.
+    fn scored_attempt_running(&self) -> bool {
+        self.sessions
+            .current
+            .as_ref()
+            .is_some_and(|v| v.outcome == proto::Outcome::Running && !v.options.practice)
+    }
+
     pub(super) fn attempt_running(&self) -> Result<bool, Refusal> {
         let running = self
             .sessions
@@ -289,6 +297,14 @@ impl Station {
             M::SetInfluences { influences: i } => {
                 let inf = crate::recording::influences_of(i);
                 inf.check().map_err(|e| Refusal::bad(e.to_string()))?;
+                if self.scored_attempt_running() {
+                    return Err(Refusal {
+                        code: "settings_locked",
+                        message: "the sliders are fixed during a scored attempt: end it, or \
+                            start a practice attempt to move them"
+                            .into(),
+                    });
+                }
                 self.command(Command::SetInfluences(inf))
             }
             M::HandTarget {

@@ -19,6 +19,10 @@ pub use sessions::{
 };
 pub use tokens::PrincipalId;
 
+/// The level a practice attempt is stored at: no board (they are by `guided`, `reduced` and
+/// `unaided`), no title and no learning curve counts it; the trainee's attempts list it.
+pub const PRACTICE: &str = "practice";
+
 use boards::{BoardCache, UPSERT_BOARD_BEST};
 use migrations::MIGRATIONS;
 use people::{Conditions, Reach};

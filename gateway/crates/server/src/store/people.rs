@@ -151,7 +151,8 @@ impl SqliteStore {
     ) -> Result<Vec<tuohy_trainer::Summary>, rusqlite::Error> {
         let mut q = c.prepare_cached(
             "SELECT metrics_json FROM sessions WHERE trainee_id = ?1 \
-                AND metrics_json IS NOT NULL ORDER BY started_at_s, id",
+                AND metrics_json IS NOT NULL AND difficulty != 'practice' \
+                ORDER BY started_at_s, id",
         )?;
         let rows = q.query_map(params![trainee_id], |r| r.get::<_, String>(0))?;
         let mut out = Vec::new();

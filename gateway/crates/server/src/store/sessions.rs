@@ -199,12 +199,16 @@ impl SqliteStore {
         options: &proto::SessionOptions,
         recording: &str,
     ) -> Result<i64, StoreError> {
-        let difficulty = tuohy_trainer::Difficulty {
-            aids: options.aids,
-            false_lor: options.false_lor,
-            ..tuohy_trainer::Difficulty::default()
-        }
-        .level();
+        let difficulty = if options.practice {
+            PRACTICE
+        } else {
+            tuohy_trainer::Difficulty {
+                aids: options.aids,
+                false_lor: options.false_lor,
+                ..tuohy_trainer::Difficulty::default()
+            }
+            .level()
+        };
         let patient = serde_json::to_string(patient).unwrap_or_default();
         let options = serde_json::to_string(options).unwrap_or_default();
         self.with(|c| {
@@ -301,7 +305,7 @@ impl SqliteStore {
                             ))
                         },
                     )?;
-                if outcome == proto::Outcome::Ended {
+                if outcome == proto::Outcome::Ended && difficulty != PRACTICE {
                     tx.execute(
                         UPSERT_BOARD_BEST,
                         params![trainee, mode, difficulty, s.score, started, id],
