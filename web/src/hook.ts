@@ -2,7 +2,7 @@
 //! (`tests/browser/*.e2e.mjs`) and the benchmarks (`tests/browser/bench*.mjs`, run by
 //! scripts/bench-web and scripts/bench-playback) read.
 //! The app itself never reads it. Its entries, each set by its owner and removed when disposed:
-//! - `scene`: the 3D view (`SceneView`: `drawsIn`, `drawn`, `whenDrawn()`, `built`, `back`);
+//! - `scene`: the 3D view (`SceneView`: `drawsIn`, `drawn`, `whenDrawn()`, `built`, `back`, `shown`);
 //! - `perf`: the live page's frame timings (`FramePerf`), only with `?perf`;
 //! - `player`: the player's controls and timings (`PlayerHooks`), once the recording's first chunk is in.
 

@@ -10,6 +10,7 @@ import {
   HemisphereLight,
   Mesh,
   MeshBasicMaterial,
+  type Object3D,
   PerspectiveCamera,
   Plane,
   RingGeometry,
@@ -28,6 +29,15 @@ import { patientFrame, postureEuler, presetPose, type CameraPreset, type Posture
 import { SpineLayer, type SpineBuilt } from "./spine";
 import { TissueLayer } from "./tissue";
 import { TrailLayer } from "./trail";
+
+/** What a draw showed (`SceneCore.shown`). */
+export interface SceneShown {
+  /** The named objects drawn, parents first. */
+  objects: string[];
+  skinSeeThrough: boolean;
+  /** Whether the section's cut clipped the patient open. */
+  cut: boolean;
+}
 
 /** The camera as the page's orbit left it: enough to draw from it. */
 export interface CameraPose {
@@ -84,12 +94,31 @@ export class SceneCore {
       new PathLayer("own", 0xffa657),
       new PathLayer("ghost", 0xa5d6ff),
     ];
+    // Each layer's name, for what the browser tests read of the scene (`shown`).
+    const names = ["patient", "spine", "tissue layers", "needle", "tip trail", "marks", "own path", "ghost path"];
+    this.layers.forEach((l, i) => (l.object.name = names[i]!));
     for (const l of this.layers) this.frame.add(l.object);
 
     this.site = new Mesh(new RingGeometry(3.5, 5, 32), new MeshBasicMaterial({ color: 0x58a6ff, transparent: true, opacity: 0.8, depthTest: false }));
     this.site.position.set(0, 0, 0.3);
     this.site.renderOrder = 60;
+    this.site.name = "site marker";
     this.frame.add(this.site);
+  }
+
+  /**
+   * What the last draw showed, for the browser tests: the named objects drawn (each with every
+   * parent visible), whether the skin was see-through and whether the section's cut was on.
+   */
+  shown(): SceneShown {
+    const objects: string[] = [];
+    const walk = (o: Object3D) => {
+      if (!o.visible) return;
+      if (o.name) objects.push(o.name);
+      for (const c of o.children) walk(c);
+    };
+    walk(this.frame);
+    return { objects, skinSeeThrough: this.patient.seeThrough, cut: this.clip.length > 0 };
   }
 
   setPosture(p: Posture): void {

@@ -29,6 +29,8 @@ export class MarksLayer implements SceneLayer {
       this.mark.add(bar);
     }
     this.catheter.renderOrder = 45;
+    this.catheter.name = "catheter";
+    this.mark.name = "skin mark";
     this.object.add(this.catheter, this.mark);
   }
 

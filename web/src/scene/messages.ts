@@ -2,7 +2,7 @@
 
 import type { LayerSpan, SpineGeometry } from "../anatomy";
 import type { PatientView } from "../net/protocol";
-import type { CameraPose } from "./core";
+import type { CameraPose, SceneShown } from "./core";
 import type { Frame, PathDraw } from "./layer";
 import type { BackBuilt } from "./patient";
 import type { SpineBuilt } from "./spine";
@@ -24,7 +24,7 @@ export type SceneCommand = Extract<ToWorker, { kind: "posture" | "preset" | "reb
 
 export type FromWorker =
   | { kind: "ready" }
-  | { kind: "drawn"; seq: number; ms: number; animating: boolean }
+  | { kind: "drawn"; seq: number; ms: number; animating: boolean; shown: SceneShown }
   | { kind: "compiled" }
   /** After a rebuild: what the spine is made of, and the back's surface. */
   | { kind: "built"; spine: SpineBuilt; back: BackBuilt }

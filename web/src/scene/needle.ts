@@ -82,6 +82,10 @@ export class NeedleLayer implements SceneLayer {
     const wingMesh = new Mesh(wings, hubMat);
     wingMesh.position.z = SHAFT_MM + 5;
     this.tuohy.add(wingMesh);
+    this.tuohy.name = "Tuohy needle";
+    this.saline.name = "loss-of-resistance syringe";
+    this.plunger.name = "plunger";
+    this.anaesthetic.name = "anaesthetic syringe";
     this.object.add(this.tuohy);
 
     // The saline syringe on the hub: barrel, fluid, plunger.

@@ -149,6 +149,11 @@ export class PatientLayer implements SceneLayer {
   }
 
   /** What the back was last built with. */
+  /** Whether the skin is drawn see-through (the browser tests read it through the view's `shown`). */
+  get seeThrough(): boolean {
+    return this.skin.transparent;
+  }
+
   get built(): BackBuilt {
     return { ...((this.torso.geometry.userData.back as BackBuilt | undefined) ?? { crests: false, crest_raise_mm: 0 }) };
   }

@@ -279,6 +279,7 @@ export class SpineLayer implements SceneLayer {
     this.bone = new MeshStandardMaterial({ color: 0xe6dfcc, roughness: 0.8, clippingPlanes: clip, side: DoubleSide });
     this.marked = new MeshStandardMaterial({ color: 0xd6e4f5, emissive: 0x1d3b66, emissiveIntensity: 0.45, roughness: 0.7, clippingPlanes: clip, side: DoubleSide });
     this.disc = new MeshStandardMaterial({ color: 0x9fb8c8, roughness: 0.9, clippingPlanes: clip });
+    this.labels.name = "vertebra labels";
     this.object.add(this.labels);
   }
 

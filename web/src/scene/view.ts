@@ -8,7 +8,7 @@ import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { DEFAULT_SPINE, type LayerSpan, type SpineGeometry } from "../anatomy";
 import { ObservedSize } from "../hud/size";
 import type { PatientView } from "../net/protocol";
-import type { CameraPose, SceneCore } from "./core";
+import type { CameraPose, SceneCore, SceneShown } from "./core";
 import type { BackBuilt } from "./patient";
 import type { SpineBuilt } from "./spine";
 import type { Frame, PathDraw } from "./layer";
@@ -23,8 +23,8 @@ const ANIMATE_MS = 66;
 export interface ViewOptions {
   /** Draw in a worker when the browser can (default true). */
   worker?: boolean;
-  /** Each draw's time in the renderer, ms (for the bench). */
-  onDraw?: (ms: number) => void;
+  /** Each draw's time in the renderer, ms (for the bench), and what it showed. */
+  onDraw?: (ms: number, shown: SceneShown) => void;
   /** The renderer failed after it started (the worker's WebGL, say). */
   onError?: (message: string) => void;
   /** The scene was rebuilt: what its spine is made of, and its back. */
@@ -56,6 +56,8 @@ export class SceneView {
   preset: CameraPreset = "trainee";
   /** Frames the renderer has finished drawing. */
   drawn = 0;
+  /** What the last frame drawn showed (null before one): for the browser tests. */
+  shown: SceneShown | null = null;
   /** What the spine was last built of (null before the renderer says): for the browser tests. */
   built: SpineBuilt | null = null;
   /** What the back's surface was last built with (null likewise): for the browser tests. */
@@ -71,9 +73,10 @@ export class SceneView {
   constructor(canvas: HTMLCanvasElement, options: ViewOptions = {}) {
     this.software = softwareGl();
     const drawn: ViewOptions = {
-      onDraw: (ms) => {
+      onDraw: (ms, shown) => {
         this.drawn++;
-        options.onDraw?.(ms);
+        this.shown = shown;
+        options.onDraw?.(ms, shown);
       },
       onError: options.onError,
       onBuilt: (spine, back) => {
@@ -245,7 +248,7 @@ class PageRenderer implements Renderer {
     if (this.core) {
       const t0 = performance.now();
       this.core.draw(f, camera, width, height);
-      this.options.onDraw?.(performance.now() - t0);
+      this.options.onDraw?.(performance.now() - t0, this.core.shown());
     }
     done();
   }
@@ -283,7 +286,7 @@ class WorkerRenderer implements Renderer {
       if (m.kind === "drawn") {
         this.busy = false;
         this.layerAnimates = m.animating;
-        options.onDraw?.(m.ms);
+        options.onDraw?.(m.ms, m.shown);
         for (const [seq, done] of this.dones) {
           if (seq > m.seq) break;
           this.dones.delete(seq);

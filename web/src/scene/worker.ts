@@ -49,7 +49,7 @@ self.onmessage = (e: MessageEvent<ToWorker>) => {
         for (const d of m.frame.paths ?? []) d.positions = paths.get(d.role)?.points ?? new Float32Array(0);
         const t0 = performance.now();
         core.draw(m.frame, m.camera, m.width, m.height);
-        post({ kind: "drawn", seq: m.seq, ms: performance.now() - t0, animating: core.animating() });
+        post({ kind: "drawn", seq: m.seq, ms: performance.now() - t0, animating: core.animating(), shown: core.shown() });
         return;
       }
       case "path":
