@@ -108,6 +108,23 @@ describe("the store", () => {
     expect(s.trainer.log).toEqual([]);
   });
 
+  it("says a page that connects during a session has one (a watcher opened mid-attempt follows it), once", () => {
+    const s = new Store();
+    const snap = example("server-snapshot.json") as Extract<ServerMessage, { type: "snapshot" }>;
+    s.apply(snap);
+    expect(s.takeNews().map((n) => (n.kind === "session" ? `${n.kind} ${n.session.id} ${n.session.outcome}` : n.kind))).toEqual([`session ${snap.session?.id} running`]);
+    // A fresh snapshot of the same session (the client lagged) is no news.
+    s.apply(snap);
+    expect(s.takeNews()).toEqual([]);
+    // Nor is a snapshot with an ended session.
+    const ended = structuredClone(snap);
+    ended.session!.id += 1;
+    ended.session!.outcome = "ended";
+    const t = new Store();
+    t.apply(ended);
+    expect(t.takeNews()).toEqual([]);
+  });
+
   it("keeps a dural puncture warning for the banner", () => {
     const s = new Store(() => 0);
     s.apply(example("server-snapshot.json"));

@@ -163,13 +163,18 @@ export class Store {
         this.rateHz = m.rate_hz;
         this.lastStateAt = this.now();
         break;
-      case "snapshot":
+      case "snapshot": {
+        // A page that connects while a session runs (a watcher opened mid-attempt) follows it,
+        // as it does one that starts; a fresh snapshot of the same session (a lag) is no news.
+        const joined = m.session?.outcome === "running" && m.session.id !== this.session?.id;
         this.setSession(m.session, m.anatomy);
+        if (joined && m.session) this.news.push({ kind: "session", session: m.session });
         this.events = m.events.slice(-200);
         this.entered = [];
         for (const e of m.events) if (e.kind === "entered_layer" && e.layer) this.entered.push(e.layer);
         if (m.trainer) this.trainer.state = m.trainer;
         break;
+      }
       case "session":
         this.setSession(m.session, m.anatomy);
         if (m.session.outcome === "running") {
