@@ -4,7 +4,7 @@
 //! times a second, the HUD and the section thirty, one of them a frame). It draws only: what to draw is the caller's.
 
 import { expose } from "./hook";
-import { el } from "./hud/dom";
+import { el, setAttr } from "./hud/dom";
 import { Hud, type HudSource } from "./hud/hud";
 import { DetailsPanel } from "./hud/panels";
 import { Plots, type PlotSource } from "./hud/plots";
@@ -30,6 +30,8 @@ export interface DrawInput {
   pose: TrackPose | null;
   trainer: TrainerDraw | null;
   paths?: PathDraw[];
+  /** A blind attempt (`blind.ts`): the HUD hides what it says; the plots, the details and the section are hidden and not drawn. */
+  blind?: boolean;
   /** Redraw the plots and the section now, whatever their pace (a seek). */
   force?: boolean;
 }
@@ -98,7 +100,11 @@ export class TrainerDrawing {
   draw(now: number, src: DrawSource, d: DrawInput): boolean {
     const va = d.aids;
     const s = src.sample;
+    const blind = d.blind ?? false;
     this.hud.aids = va;
+    this.hud.blind = blind;
+    // The screen's one switch for what CSS hides in a blind attempt (style.css: [data-blind]).
+    setAttr(el("trainer"), "data-blind", blind ? "true" : null);
     const f: Frame = { sample: s, spans: src.spans, track: d.pose, aids: d.scene, trainer: d.trainer, t: now / 1000, paths: d.paths };
     this.part("3d", () => this.view?.render(f));
     // The force-depth plot is the force readout, against depth: hidden when either aid is off.
@@ -126,6 +132,11 @@ export class TrainerDrawing {
     for (const [p] of periodic) if (now - p.last >= p.period_ms && (!due || now - p.last - p.period_ms > now - due.last - due.period_ms)) due = p;
     for (const [p, run] of periodic) {
       if (!d.force && p !== due) continue;
+      // Blind, only the HUD is drawn: the rest is hidden (its time is still taken, so the pace holds).
+      if (blind && p !== this.hudPart) {
+        p.last = now;
+        continue;
+      }
       p.last = now;
       this.part(p.name, run);
     }

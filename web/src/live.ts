@@ -5,7 +5,8 @@
 //! `dispose` takes down every listener, timer and frame it asked for, the socket and the drawing.
 
 import type { LayerSpan } from "./anatomy";
-import { Sounds } from "./audio";
+import { Sounds, type Cue } from "./audio";
+import { BLIND_DURAL, cuePlays, isBlind, presetAllowed, unaided } from "./blind";
 import { el, h, setAttr, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
 import { PropertiesPanel } from "./hud/panels";
@@ -201,9 +202,19 @@ export class LiveApp {
     return this.store.aids ?? this.chosenAids;
   }
 
-  private sceneAids(): Aids {
+  /**
+   * Whether the station's screens are blind now (`blind.ts`): the running session's aids are all
+   * off. Every part asks this, and the summary, once the session ends, shows everything again.
+   */
+  private blind(): boolean {
+    return isBlind(this.store.aids, this.store.running);
+  }
+
+  private sceneAids(blind = this.blind()): Aids {
     const a = this.visualAids();
-    return { seeThrough: a.layers_visible, layers: a.layers_visible, labels: this.display.labels, trail: this.display.trail };
+    // Blind, the page's own display aids are off too: no operator sees vertebra labels or a tip's trail.
+    const display = blind ? { labels: false, trail: false } : this.display;
+    return { seeThrough: a.layers_visible, layers: a.layers_visible, labels: display.labels, trail: display.trail };
   }
 
   /** Goes to the set-up or the trainer, and readies it. */
@@ -226,12 +237,20 @@ export class LiveApp {
   /** The page's own (unscored) display aids that were on, for the summary. */
   private displayOn(): string[] {
     const names: string[] = [];
+    // An unaided session was blind: these were not shown, whatever the set-up chose.
+    const aids = this.store.aids;
+    if (aids && unaided(aids)) return names;
     if (this.display.labels) names.push("vertebra labels");
     if (this.display.trail) names.push("tip trail");
     return names;
   }
 
   // ---- Toasts and sounds -------------------------------------------------------------------
+
+  /** Plays a cue unless a blind attempt holds it back (`BLIND_CUES`). */
+  private cue(c: Cue): void {
+    if (cuePlays(c, this.blind())) this.sounds.play(c);
+  }
 
   private toast(text: string, tone: "ok" | "bad" | "warn" | "info" = "info"): void {
     const t = h("div", { class: "toast", "data-tone": tone }, text);
@@ -278,33 +297,36 @@ export class LiveApp {
     }
     if (n.kind === "trainer") {
       const e = n.event;
-      const t = eventToast(e);
+      // Blind, the trainer says nothing until the summary (its challenges, steps, guidance and
+      // warnings each mark where the needle is); the dural puncture's banner says what is seen.
+      const blind = this.blind();
+      const t = blind ? null : eventToast(e);
       if (e.type === "warning" && e.warning === "dural_puncture") {
-        this.sounds.play("dural");
-        this.setAlarm(e.text);
+        this.cue("dural");
+        this.setAlarm(blind ? BLIND_DURAL : e.text);
       } else if (t) this.toast(t.text, t.tone);
-      if (e.type === "challenge_completed") this.sounds.play("chime");
-      if (e.type === "warning" && e.warning === "blood_in_catheter") this.sounds.play("bone");
+      if (e.type === "challenge_completed") this.cue("chime");
+      if (e.type === "warning" && e.warning === "blood_in_catheter") this.cue("bone");
       return;
     }
     const e = n.event;
     switch (e.kind) {
       case "puncture":
-        this.sounds.play("click");
+        this.cue("click");
         break;
       case "bone_contact":
-        this.sounds.play("bone");
+        this.cue("bone");
         break;
       case "dural_puncture":
         // The trainer's warning carries the banner and the sound; without a trainer, the event does.
         if (!store.trainer.state) {
-          this.sounds.play("dural");
-          this.setAlarm("Dural puncture: withdraw the needle.");
+          this.cue("dural");
+          this.setAlarm(this.blind() ? BLIND_DURAL : "Dural puncture: withdraw the needle.");
         }
         break;
       case "loss_of_resistance": {
         const a = this.visualAids();
-        if (a.layers_visible) this.toast(a.depth ? `Epidural space at ${fmt.depth(e.depth_mm)}` : "Epidural space", "ok");
+        if (a.layers_visible && !this.blind()) this.toast(a.depth ? `Epidural space at ${fmt.depth(e.depth_mm)}` : "Epidural space", "ok");
         break;
       }
     }
@@ -471,7 +493,7 @@ export class LiveApp {
       return;
     }
     if (k === "c" && !e.repeat) {
-      const order: CameraPreset[] = ["trainee", "lateral", "section"];
+      const order = (["trainee", "lateral", "section"] as CameraPreset[]).filter((p) => presetAllowed(p, this.blind()));
       const next = order[(order.indexOf(this.view?.preset ?? "trainee") + 1) % order.length]!;
       this.setCamera(next);
       return;
@@ -502,6 +524,7 @@ export class LiveApp {
   }
 
   private setCamera(p: CameraPreset): void {
+    if (!presetAllowed(p, this.blind())) return;
     this.view?.setPreset(p);
     for (const b of document.querySelectorAll<HTMLButtonElement>("[data-cam]")) b.setAttribute("aria-pressed", String(b.dataset.cam === p));
   }
@@ -561,7 +584,10 @@ export class LiveApp {
           // the trainer says why when one does not apply): the bar stays one line.
           for (const b of document.querySelectorAll<HTMLButtonElement>("#tools [data-for]")) b.hidden = b.dataset.for !== this.shownTool;
         }
-        this.drawing.draw(now, store, { aids: this.visualAids(), scene: this.sceneAids(), pose, trainer: td });
+        const blind = this.blind();
+        // A blind attempt never looks through the section's cut (its button is hidden, C skips it).
+        if (blind && this.view?.preset === "section") this.setCamera("trainee");
+        this.drawing.draw(now, store, { aids: this.visualAids(), scene: this.sceneAids(blind), pose, trainer: td, blind });
       }
       if (now - this.lastStatus > 250) {
         this.lastStatus = now;

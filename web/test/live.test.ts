@@ -6,6 +6,7 @@
 import { readFileSync } from "node:fs";
 import { join } from "node:path";
 import { afterEach, beforeEach, describe, expect, it, vi } from "vitest";
+import { Sounds } from "../src/audio";
 import { LiveApp } from "../src/live";
 import { Screens } from "../src/screens";
 
@@ -204,6 +205,88 @@ describe("the live app", () => {
     expect(named(bound())).toEqual([]);
     expect(vi.getTimerCount()).toBe(before);
     expect(ws.closed).toEqual({ code: 1000, reason: "page closed" });
+  });
+
+  it("is blind while an unaided session runs: no trainer words, readings or sounds; the summary shows everything", () => {
+    const example = (f: string) => JSON.parse(readFileSync(join(__dirname, "../../shared-schema/examples", f), "utf8")) as Record<string, unknown>;
+    const session = (outcome: string, aidsOn: boolean) => {
+      const m = example("server-session.json") as { session: { outcome: string; options: { aids: Record<string, boolean> } } };
+      m.session.outcome = outcome;
+      for (const k of Object.keys(m.session.options.aids)) m.session.options.aids[k] = aidsOn;
+      return JSON.stringify(m);
+    };
+    const event = (kind: string, layer: string) => {
+      const m = example("server-event.json") as { event: { kind: string; layer: string } };
+      m.event.kind = kind;
+      m.event.layer = layer;
+      return JSON.stringify(m);
+    };
+    const played = vi.spyOn(Sounds.prototype, "play");
+    // The plots draw the guided attempt's samples: uPlot's paths on a Path2D that draws nothing (happy-dom has none).
+    vi.stubGlobal(
+      "Path2D",
+      class {
+        constructor() {
+          return new Proxy(this, { get: (t, k) => (k in t ? (t as Record<string | symbol, unknown>)[k] : () => {}) });
+        }
+      },
+    );
+    const app = build();
+    app.start();
+    const ws = sockets[0]!;
+    ws.readyState = FakeSocket.OPEN;
+    ws.onopen?.();
+    const send = (m: unknown) => ws.onmessage?.({ data: typeof m === "string" ? m : JSON.stringify(m) });
+    send(example("server-welcome.json"));
+    const text = (id: string) => document.getElementById(id)?.textContent ?? "";
+    const toasts = () => [...document.querySelectorAll("#toasts .toast")].map((t) => t.textContent);
+    const attempt = (aidsOn: boolean) => {
+      played.mockClear();
+      document.getElementById("toasts")?.replaceChildren();
+      send(session("running", aidsOn));
+      vi.advanceTimersByTime(100);
+      // The needle in the interspinous ligament, the plunger pressed; a puncture, a completed challenge, bone, a dural puncture.
+      const state = example("server-state.json") as { sample: Record<string, unknown> };
+      state.sample.syringe = { contents: "saline", pressure_kpa: 18.2, plunger_mm: 1.5, barrel_ml: 3.2, force_n: 4.1, injected_ml: 0.4 };
+      send(state);
+      send(event("puncture", "interspinous_ligament"));
+      send(example("server-trainer.json"));
+      send(event("bone_contact", "bone"));
+      const dural = example("server-trainer.json") as { event: Record<string, unknown> };
+      dural.event = { type: "warning", warning: "dural_puncture", t_ns: 2_000_000_000, text: "Dural puncture: the needle went through the dura." };
+      send(dural);
+      send(event("loss_of_resistance", "epidural_space"));
+      vi.advanceTimersByTime(500);
+    };
+
+    attempt(false);
+    expect(document.getElementById("trainer")?.dataset.blind).toBe("true");
+    expect(played).not.toHaveBeenCalled();
+    expect(toasts()).toEqual([]);
+    expect(text("alarm")).toBe("⚠ Clear fluid drips back from the needle's hub.");
+    for (const id of ["h-score", "h-step", "h-next"]) expect(text(id), id).toBe("hidden until the summary");
+    for (const id of ["h-depth", "h-force", "h-tissue", "h-vert", "h-horiz"]) expect(text(id), id).toBe("off (aid)");
+    expect(text("h-bevel")).toBe("facing lateral");
+    expect(text("g-syringe")).toBe("saline · plunger pressed");
+    expect(text("g-value")).toBe("—");
+    expect(document.getElementById("gauge")?.dataset.state).toBe("blind");
+    // The end: everything is shown again, and the summary does not list display aids that were not shown.
+    send(session("ended", false));
+    vi.advanceTimersByTime(500);
+    expect(document.getElementById("trainer")?.dataset.blind).toBeUndefined();
+    expect(text("h-score")).toBe("1,900");
+
+    // The same attempt at the guided level: the trainer's words, the readings and the sounds.
+    document.getElementById("again")?.click();
+    attempt(true);
+    expect(document.getElementById("trainer")?.dataset.blind).toBeUndefined();
+    expect(played.mock.calls.map((c) => c[0]).sort()).toEqual(["bone", "chime", "click", "dural"]);
+    expect(toasts()).toEqual(["✓ Reach skin tissue +50", "Epidural space at 49.9 mm"]);
+    expect(text("alarm")).toBe("⚠ Dural puncture: the needle went through the dura.");
+    expect(text("h-score")).toBe("1,900");
+    expect(text("h-tissue")).toBe("Interspinous ligament");
+    expect(text("g-syringe")).toBe("saline 3.2 mL · plunger 1.5 mm, 4.1 N");
+    app.dispose();
   });
 
   it("no longer answers the page once disposed: keys, buttons and the panels' sliders are gone", () => {

@@ -9,6 +9,7 @@ import { TARGET_HORIZONTAL_DEG, TARGET_VERTICAL_DEG, type LayerSpan } from "../a
 import type { LiveSample, VisualAids } from "../net/protocol";
 import type { Store } from "../state/store";
 import type { TrackPose } from "../state/track";
+import { blindHudLines, blindSyringeLine } from "../blind";
 import { hudLines, toolLabel } from "../trainer";
 import { el, h, setAttr, setText } from "./dom";
 import * as fmt from "./format";
@@ -48,6 +49,8 @@ export class Hud {
   private readonly pathSpans = new PathSpans();
   /** The aids on (the session's, or the set-up's before one). */
   aids: VisualAids = { depth: true, layers_visible: true, angles: true, force_readout: true };
+  /** A blind attempt (`blind.ts`): the trainer's lines, the gauge's reading and the syringe's numbers hidden too. */
+  blind = false;
   get showTissue(): boolean {
     return this.aids.layers_visible;
   }
@@ -93,7 +96,10 @@ export class Hud {
     setAttr(this.root, "data-stale", store.staleFor() !== null || store.link.kind !== "open" ? "true" : "false");
     const t = store.trainer.state;
     setAttr(this.root, "data-trainer", t ? "seen" : "absent");
-    const lines = hudLines(t, store.running);
+    const blind = this.blind;
+    const lines = blind ? blindHudLines(hudLines(t, store.running), t) : hudLines(t, store.running);
+    // Blind, the trainer's lines say they are hidden, as an aid switched off does.
+    for (const e of [this.score, this.step, this.next]) setAttr(e, "data-off", blind ? "true" : null);
     setText(this.score, lines.score);
     setText(this.step, lines.step);
     setText(this.next, lines.next);
@@ -120,9 +126,10 @@ export class Hud {
     setText(this.horiz, a.angles ? fmt.angle(s.horizontal_deg) : OFF);
     setAttr(this.horiz, "data-verdict", a.angles ? fmt.verdict(s.horizontal_deg, TARGET_HORIZONTAL_DEG) : null);
     // The gauge.
-    setText(this.gSyringe, s.tool !== "tuohy" ? `${toolLabel(s.tool).toLowerCase()} in hand` : syringeLine(s));
+    setText(this.gSyringe, s.tool !== "tuohy" ? `${toolLabel(s.tool).toLowerCase()} in hand` : blind ? blindSyringeLine(s) : syringeLine(s));
     setAttr(this.gSyringe, "data-syringe", s.syringe_fitted ? (s.syringe?.contents ?? "saline") : "off");
-    const g = store.gauge();
+    // Blind, the gauge reads nothing (its bar, its number and its LOSS OF RESISTANCE would say it).
+    const g = blind ? null : store.gauge();
     if (g) {
       const state = g.lor ? "lor" : "pressing";
       setAttr(this.gauge, "data-state", state);
@@ -130,7 +137,7 @@ export class Hud {
       this.gPeak.style.left = `${Math.min(100, (g.peak / GAUGE_FULL_KPA) * 100)}%`;
       setText(this.gValue, fmt.pressure(g.kpa));
     } else {
-      setAttr(this.gauge, "data-state", "idle");
+      setAttr(this.gauge, "data-state", blind ? "blind" : "idle");
       this.gFill.style.width = "0";
       setText(this.gValue, "—");
     }
