@@ -14,8 +14,9 @@ const { chromium } = createRequire(new URL("../../web/package.json", import.meta
 export const CHROMIUM = process.env.CHROMIUM ?? "/usr/bin/chromium";
 export const ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"];
 
-export function launch() {
-  return chromium.launch({ executablePath: CHROMIUM, args: ARGS, headless: true });
+/** Debian's chromium, headless; `extra` arguments after the usual ones. */
+export function launch(extra = []) {
+  return chromium.launch({ executablePath: CHROMIUM, args: [...ARGS, ...extra], headless: true });
 }
 
 export function freePort() {
