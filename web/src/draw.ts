@@ -132,7 +132,8 @@ export class TrainerDrawing {
     for (const [p] of periodic) if (now - p.last >= p.period_ms && (!due || now - p.last - p.period_ms > now - due.last - due.period_ms)) due = p;
     for (const [p, run] of periodic) {
       if (!d.force && p !== due) continue;
-      // Blind, only the HUD is drawn: the rest is hidden (its time is still taken, so the pace holds).
+      // Blind, only the HUD is drawn: the rest is hidden. A part skipped counts as drawn, so the
+      // HUD still gets its turn; at the summary each is drawn again within its period.
       if (blind && p !== this.hudPart) {
         p.last = now;
         continue;

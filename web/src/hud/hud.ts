@@ -2,8 +2,9 @@
 //! catheter; depth, axial force, tissue, the angles against their targets, the saline gauge (the
 //! loss of resistance unmistakable), and the layers passed, in order: the tissues along the track's
 //! own path when the gateway has cast it for this track (`path.ts`), else the patient's stack. A
-//! visual aid switched off hides its readout (said so, not left blank). DOM only: it reads the
-//! store, never three.js.
+//! visual aid switched off hides its readout (said so, not left blank); a blind attempt
+//! (`blind.ts`) hides the trainer's lines, the gauge's reading and the syringe's numbers too.
+//! DOM only: it reads the store, never three.js.
 
 import { TARGET_HORIZONTAL_DEG, TARGET_VERTICAL_DEG, type LayerSpan } from "../anatomy";
 import type { LiveSample, VisualAids } from "../net/protocol";
