@@ -285,6 +285,37 @@ pub struct TraineePage {
     /// The CUSUM of their successes and failures.
     #[schema(value_type = Object)]
     pub cusum: tuohy_trainer::Cusum,
+    /// Every change of their cohort, oldest first.
+    pub cohort_changes: Vec<CohortChange>,
+}
+
+/// A change of a trainee's cohort, as the roster logs it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema, TS)]
+pub struct CohortChange {
+    /// The trainee.
+    pub trainee_id: i64,
+    /// The cohort they were in.
+    pub from: String,
+    /// The cohort they are in now.
+    pub to: String,
+    /// The instructor who placed them.
+    pub by: String,
+    /// When, Unix seconds.
+    pub at_s: f64,
+}
+
+/// `POST /api/cohorts`' body.
+#[derive(Deserialize, utoipa::ToSchema, TS)]
+pub struct NewCohort {
+    /// 1 to 64 printable characters, not taken.
+    pub name: String,
+}
+
+/// `PUT /api/trainees/{id}/cohort`'s body.
+#[derive(Deserialize, utoipa::ToSchema, TS)]
+pub struct Placement {
+    /// A cohort of the roster that the instructor reviews.
+    pub cohort: String,
 }
 
 /// `POST /api/sessions/{id}/comments`'s body.
@@ -390,6 +421,9 @@ pub fn typescript(cfg: &ts_rs::Config) -> String {
         BoardBody,
         tuohy_trainer::Cusum,
         TraineePage,
+        CohortChange,
+        NewCohort,
+        Placement,
         NewComment,
         ReferenceMark,
         SignIn,

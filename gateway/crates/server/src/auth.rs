@@ -25,7 +25,7 @@ use sha2::Digest as _;
 
 use crate::App;
 use crate::http::{ApiError, Body};
-use crate::store::{Principal, PrincipalId, Trainee, now_s};
+use crate::store::{Principal, PrincipalId, StoreError, Trainee, now_s};
 use tuohy_protocol::api::{Me, SignIn, SignedIn, StationTrainee};
 
 /// The instructor's cookie.
@@ -362,6 +362,14 @@ impl TokenCache {
         }
     }
 
+    /// Forgets every token: the next request of each reads its principal from the store again
+    /// (after a roster change, whose cohorts a principal carries).
+    pub(crate) fn clear(&self) {
+        if let Ok(mut map) = self.tokens.lock() {
+            map.clear();
+        }
+    }
+
     fn remove(&self, sha: &[u8; 32]) {
         if let Ok(mut map) = self.tokens.lock() {
             map.remove(sha);
@@ -629,7 +637,7 @@ fn station_only(app: &App, peer: SocketAddr, headers: &HeaderMap) -> Result<(), 
     request_body = StationTrainee,
     responses(
         (status = 200, description = "Signed in; the cookie tuohy_station is set", body = Trainee),
-        (status = 403, description = "Not the station's own page", body = crate::http::ErrorBody),
+        (status = 403, description = "Not the station's own page, or a cohort other than the trainee's (only an instructor places a trainee)", body = crate::http::ErrorBody),
         (status = 422, description = "A bad name, cohort or alias", body = crate::http::ErrorBody),
     )
 )]
@@ -664,7 +672,13 @@ pub async fn station_sign_in(
         .on_store(move |store| {
             let trainee = store
                 .sign_in_trainee(&name, cohort.as_deref(), alias.as_deref())
-                .map_err(ApiError::internal)?;
+                .map_err(|e| match e {
+                    // The roster is the instructors': the station cannot move a trainee, nor
+                    // start a cohort.
+                    StoreError::Refused(m) => ApiError::new(StatusCode::FORBIDDEN, m),
+                    StoreError::NotFound(m) => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, m),
+                    other => ApiError::internal(other),
+                })?;
             store
                 .put_token(&sha, PrincipalId::Trainee(trainee.id), expires_at_s)
                 .map_err(ApiError::internal)?;

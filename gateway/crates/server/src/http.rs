@@ -136,7 +136,11 @@ fn review_routes() -> Router<App> {
         .route("/api/auth/sign-in", post(auth::sign_in))
         .route("/api/auth/sign-out", post(auth::sign_out))
         .route("/api/auth/me", get(auth::me))
-        .route("/api/cohorts", get(review::cohorts))
+        .route(
+            "/api/cohorts",
+            get(review::cohorts).post(review::create_cohort),
+        )
+        .route("/api/trainees/{id}/cohort", put(review::place_trainee))
         .route("/api/board", get(review::board))
         .route("/api/trainees", get(review::trainees))
         .route("/api/trainees/{id}", get(review::trainee))
@@ -595,6 +599,8 @@ async fn metrics(State(app): State<App>) -> Result<impl IntoResponse, ApiError> 
         crate::auth::station_sign_out,
         crate::auth::station_trainees,
         crate::review::cohorts,
+        crate::review::create_cohort,
+        crate::review::place_trainee,
         crate::review::board,
         crate::review::trainees,
         crate::review::trainee,

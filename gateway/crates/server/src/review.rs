@@ -14,9 +14,11 @@ use crate::http::{ApiError, Body};
 use crate::params::Params;
 use crate::store::{
     BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter, SessionListed,
-    TraineeListed, now_s, week_start_s,
+    StoreError, TraineeListed, now_s, week_start_s,
 };
-use tuohy_protocol::api::{BoardBody, NewComment, ReferenceMark, TraineePage};
+use tuohy_protocol::api::{
+    BoardBody, CohortChange, NewCohort, NewComment, Placement, ReferenceMark, TraineePage,
+};
 
 /// The trainer's modes, as boards name them.
 pub const MODES: [&str; 4] = [
@@ -140,6 +142,107 @@ pub async fn cohorts(Auth(p): Auth) -> Json<Vec<String>> {
     Json(match p {
         Principal::Instructor(i) => i.cohorts,
         Principal::Trainee(t) => vec![t.cohort],
+    })
+}
+
+/// A store's refusal as the HTTP answer it means: 404 for what is not there, 403 for a rule, 409
+/// for a name taken; the rest is the server's fault.
+fn store_answer(e: StoreError) -> ApiError {
+    match e {
+        StoreError::NotFound(m) => not_found(m),
+        StoreError::Refused(m) => ApiError::new(StatusCode::FORBIDDEN, m),
+        StoreError::Exists(what) => {
+            ApiError::new(StatusCode::CONFLICT, format!("{what} exists already"))
+        }
+        other => ApiError::internal(other),
+    }
+}
+
+/// The largest roster body, bytes.
+pub const MAX_ROSTER_BYTES: usize = 4 * 1024;
+
+fn roster_body<T: for<'de> Deserialize<'de>>(body: &[u8], shape: &str) -> Result<T, ApiError> {
+    serde_json::from_slice(body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            format!("the body must be {shape}: {e}"),
+        )
+    })
+}
+
+/// An instructor adds a cohort to the roster (and reviews it from then on).
+#[utoipa::path(
+    post,
+    path = "/api/cohorts",
+    request_body = NewCohort,
+    responses(
+        (status = 201, description = "Created; the instructor's cohorts now", body = Vec<String>),
+        (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
+        (status = 403, description = "Not an instructor, or a name that is not 1 to 64 printable characters", body = crate::http::ErrorBody),
+        (status = 409, description = "The name is taken", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn create_cohort(
+    State(app): State<App>,
+    Auth(p): Auth,
+    Body(body): Body<MAX_ROSTER_BYTES>,
+) -> Result<(StatusCode, Json<Vec<String>>), ApiError> {
+    instructor_only(&p, "add cohorts")?;
+    let Principal::Instructor(i) = p else {
+        unreachable!("instructor_only let an instructor alone through")
+    };
+    let NewCohort { name } = roster_body(&body, r#"{"name": "..."}"#)?;
+    let by = i.name.clone();
+    let cohorts = app
+        .on_store(move |store| {
+            store.create_cohort(&name, &by).map_err(store_answer)?;
+            store
+                .instructor_credentials(&by)
+                .map_err(ApiError::internal)?
+                .map(|(i, _)| i.cohorts)
+                .ok_or_else(|| not_found(format!("no instructor {by}")))
+        })
+        .await?;
+    // Signed-in principals carry their cohorts: they are read again from the store.
+    app.tokens().clear();
+    Ok((StatusCode::CREATED, Json(cohorts)))
+}
+
+/// An instructor places a trainee in a cohort of theirs: logged, with who and when.
+#[utoipa::path(
+    put,
+    path = "/api/trainees/{id}/cohort",
+    params(("id" = i64, Path, description = "The trainee's id")),
+    request_body = Placement,
+    responses(
+        (status = 200, description = "Placed; the change logged", body = CohortChange),
+        (status = 204, description = "The trainee is in that cohort already"),
+        (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
+        (status = 403, description = "Not an instructor, or one who does not review the trainee's cohort or the new one", body = crate::http::ErrorBody),
+        (status = 404, description = "No such trainee, or no such cohort in the roster", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn place_trainee(
+    State(app): State<App>,
+    Auth(p): Auth,
+    Path(raw): Path<String>,
+    Body(body): Body<MAX_ROSTER_BYTES>,
+) -> Result<axum::response::Response, ApiError> {
+    use axum::response::IntoResponse as _;
+    instructor_only(&p, "place trainees in cohorts")?;
+    let Principal::Instructor(i) = p else {
+        unreachable!("instructor_only let an instructor alone through")
+    };
+    let id = path_id(&raw, "trainee")?;
+    let Placement { cohort } = roster_body(&body, r#"{"cohort": "..."}"#)?;
+    let by = i.name.clone();
+    let change = app
+        .on_store(move |store| store.place_trainee(id, &cohort, &by).map_err(store_answer))
+        .await?;
+    app.tokens().clear();
+    Ok(match change {
+        Some(c) => Json(c).into_response(),
+        None => StatusCode::NO_CONTENT.into_response(),
     })
 }
 
@@ -325,6 +428,7 @@ pub async fn trainee(
         let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
         Ok(Json(TraineePage {
             status: store.status_of(id).map_err(ApiError::internal)?,
+            cohort_changes: store.cohort_changes(id).map_err(ApiError::internal)?,
             trainee,
             attempts,
             cusum,

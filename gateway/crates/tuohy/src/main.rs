@@ -4,6 +4,7 @@
 //! command line or bad input, 1 for anything else.
 
 mod assets;
+mod cohort;
 mod doctor;
 mod export;
 mod force_curve;
@@ -44,6 +45,8 @@ enum Command {
     Doctor(doctor::DoctorArgs),
     /// Add or list the instructors who sign in to review remotely.
     Instructor(instructor::InstructorArgs),
+    /// Keep the roster: add cohorts, place trainees in them, list them and their changes.
+    Cohort(cohort::CohortArgs),
 }
 
 /// A patient's body measures.
@@ -119,6 +122,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             &mut std::io::stdout().lock(),
         );
     }
+    if let Command::Cohort(args) = &cli.command {
+        return cohort::run(args, &mut std::io::stdout().lock());
+    }
     let params = assets::load(cli.assets.as_deref())?;
     // The server logs to stderr and must not hold stdout's lock while it runs.
     if let Command::Serve(args) = &cli.command {
@@ -126,7 +132,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     let mut out = std::io::stdout().lock();
     match cli.command {
-        Command::Doctor(_) | Command::Serve(_) | Command::Instructor(_) => {
+        Command::Doctor(_) | Command::Serve(_) | Command::Instructor(_) | Command::Cohort(_) => {
             unreachable!("handled above")
         }
         Command::Export(args) => export::run(&params, &args, &mut out),

@@ -463,6 +463,76 @@ fn instructor_add_reads_the_password_from_stdin_and_lists() {
 }
 
 #[test]
+fn cohort_keeps_the_roster_and_logs_each_placement() {
+    let dir = std::env::temp_dir().join(format!("tuohy-cli-cohort-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = dir.to_str().unwrap();
+    let run = |args: &[&str]| {
+        let mut all = args.to_vec();
+        all.extend(["--data", data]);
+        tuohy(&all)
+    };
+    let o = tuohy_with_stdin(
+        &[
+            "instructor",
+            "add",
+            "ida",
+            "--cohort",
+            "Year 1",
+            "--data",
+            data,
+        ],
+        "correct horse battery\n",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["cohort", "create", "Year 1 nights", "--by", "ida"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        stdout(&o),
+        "added the cohort Year 1 nights (reviewed by ida)\n"
+    );
+    fails(
+        &run(&["cohort", "create", "Year 1 nights", "--by", "ida"]),
+        2,
+        "the cohort Year 1 nights exists already",
+    );
+    fails(
+        &run(&["cohort", "create", "Year 3", "--by", "nobody"]),
+        2,
+        "no instructor nobody",
+    );
+    fails(
+        &run(&["cohort", "place", "amy", "Year 1", "--by", "ida"]),
+        2,
+        "no trainee amy",
+    );
+    // A trainee who signed in at the station, unassigned.
+    {
+        let store = tuohy_server::store::SqliteStore::open(&dir.join("tuohy.db")).unwrap();
+        tuohy_server::store::SessionStore::sign_in_trainee(&store, "amy", None, None).unwrap();
+    }
+    let o = run(&["cohort", "place", "amy", "Year 1 nights", "--by", "ida"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        stdout(&o),
+        "placed amy in Year 1 nights (was unassigned), by ida\n"
+    );
+    fails(
+        &run(&["cohort", "place", "amy", "Year 9", "--by", "ida"]),
+        2,
+        "no cohort Year 9 in the roster",
+    );
+    let o = run(&["cohort", "list"]);
+    assert_eq!(stdout(&o), "Year 1\t0\nYear 1 nights\t1\nunassigned\t0\n");
+    let o = run(&["cohort", "history", "amy"]);
+    let line = stdout(&o);
+    let cols: Vec<&str> = line.trim_end().split('\t').collect();
+    assert_eq!(cols[1..], ["unassigned", "Year 1 nights", "ida"]);
+    assert!(cols[0].ends_with(" UTC"), "{line}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn serve_remote_without_a_certificate_is_refused_with_a_sentence() {
     let o = tuohy(&[
         "serve",

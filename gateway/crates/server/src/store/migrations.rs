@@ -150,6 +150,27 @@ CREATE TABLE auth_tokens (
 DROP TABLE bests;
 CREATE INDEX board_bests_by_mode ON board_bests(mode, trainee_id, best_score, attempts);
 "#,
+    // Issue 17: rosters. The cohorts instructors keep (every cohort named so far joins it), and a
+    // log of every change of a trainee's cohort: who made it and when.
+    r#"
+CREATE TABLE cohorts (
+    name TEXT PRIMARY KEY,
+    created_by INTEGER REFERENCES instructors(id),
+    created_at_s REAL NOT NULL
+);
+INSERT OR IGNORE INTO cohorts (name, created_at_s) VALUES ('unassigned', 0);
+INSERT OR IGNORE INTO cohorts (name, created_at_s) SELECT DISTINCT cohort, 0 FROM trainees;
+INSERT OR IGNORE INTO cohorts (name, created_at_s) SELECT DISTINCT cohort, 0 FROM instructor_cohorts;
+CREATE TABLE cohort_changes (
+    id INTEGER PRIMARY KEY,
+    trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+    from_cohort TEXT NOT NULL,
+    to_cohort TEXT NOT NULL REFERENCES cohorts(name),
+    by_instructor_id INTEGER NOT NULL REFERENCES instructors(id),
+    at_s REAL NOT NULL
+);
+CREATE INDEX cohort_changes_by_trainee ON cohort_changes(trainee_id, at_s);
+"#,
 ];
 
 #[cfg(test)]

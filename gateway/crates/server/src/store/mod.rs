@@ -9,6 +9,7 @@
 mod boards;
 mod migrations;
 mod people;
+mod roster;
 mod sessions;
 mod tokens;
 
@@ -91,6 +92,12 @@ pub enum StoreError {
     /// A name that must be unique is taken.
     #[error("{0} exists already")]
     Exists(String),
+    /// What was asked for is not there (the sentence says what).
+    #[error("{0}")]
+    NotFound(String),
+    /// A rule of the store refuses the change (the sentence says which).
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// The session store on SQLite.
@@ -194,6 +201,22 @@ pub trait SessionStore: Send + Sync {
         cohort: Option<&str>,
         alias: Option<&str>,
     ) -> Result<Trainee, StoreError>;
+    /// A new cohort of the roster, created by the instructor named `by`, who reviews it from now
+    /// on; [`StoreError::Exists`] if the name is taken.
+    fn create_cohort(&self, name: &str, by: &str) -> Result<(), StoreError>;
+    /// Every cohort of the roster, by name.
+    fn roster_cohorts(&self) -> Result<Vec<String>, StoreError>;
+    /// Places a trainee in a cohort, as the instructor named `by` (who must review both the
+    /// trainee's cohort, unless it is `unassigned`, and the new one), logged; `None` if the
+    /// trainee is in it already.
+    fn place_trainee(
+        &self,
+        trainee_id: i64,
+        cohort: &str,
+        by: &str,
+    ) -> Result<Option<proto::api::CohortChange>, StoreError>;
+    /// Every change of a trainee's cohort, oldest first.
+    fn cohort_changes(&self, trainee_id: i64) -> Result<Vec<proto::api::CohortChange>, StoreError>;
     /// Adds an instructor with a PHC-format password hash; [`StoreError::Exists`] if the name is
     /// taken.
     fn add_instructor(
@@ -374,6 +397,23 @@ impl SessionStore for SqliteStore {
         alias: Option<&str>,
     ) -> Result<Trainee, StoreError> {
         SqliteStore::sign_in_trainee(self, name, cohort, alias)
+    }
+    fn create_cohort(&self, name: &str, by: &str) -> Result<(), StoreError> {
+        SqliteStore::create_cohort(self, name, by)
+    }
+    fn roster_cohorts(&self) -> Result<Vec<String>, StoreError> {
+        SqliteStore::roster_cohorts(self)
+    }
+    fn place_trainee(
+        &self,
+        trainee_id: i64,
+        cohort: &str,
+        by: &str,
+    ) -> Result<Option<proto::api::CohortChange>, StoreError> {
+        SqliteStore::place_trainee(self, trainee_id, cohort, by)
+    }
+    fn cohort_changes(&self, trainee_id: i64) -> Result<Vec<proto::api::CohortChange>, StoreError> {
+        SqliteStore::cohort_changes(self, trainee_id)
     }
     fn add_instructor(
         &self,

@@ -375,16 +375,40 @@ impl SqliteStore {
     ) -> Result<Trainee, StoreError> {
         let written = self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
-            tx.execute(
+            // A new trainee joins a cohort of the roster (or `unassigned`); after that the
+            // station signs them in and never moves them: only an instructor does
+            // (`place_trainee`), so a typo at the set-up cannot take a trainee out of their
+            // instructor's sight.
+            let asked = cohort.unwrap_or(DEFAULT_COHORT);
+            let new = tx.execute(
                 "INSERT INTO trainees (name, created_at_s, cohort) VALUES (?1, ?2, ?3) \
                     ON CONFLICT(name) DO NOTHING",
-                params![name, now_s(), cohort.unwrap_or(DEFAULT_COHORT)],
-            )?;
-            if let Some(cohort) = cohort {
-                tx.execute(
-                    "UPDATE trainees SET cohort = ?1 WHERE name = ?2",
-                    params![cohort, name],
+                params![name, now_s(), asked],
+            )? == 1;
+            if new {
+                let roster: Vec<String> = tx
+                    .prepare_cached("SELECT name FROM cohorts ORDER BY name")?
+                    .query_map([], |r| r.get(0))?
+                    .collect::<Result<_, _>>()?;
+                if !roster.iter().any(|c| c == asked) {
+                    return Ok(Err(StoreError::NotFound(format!(
+                        "no cohort {asked} in the roster (it has {}): an instructor adds cohorts",
+                        roster.join(", ")
+                    ))));
+                }
+            } else if let Some(asked) = cohort {
+                let now: String = tx.query_row(
+                    "SELECT cohort FROM trainees WHERE name = ?1",
+                    params![name],
+                    |r| r.get(0),
                 )?;
+                if asked != now {
+                    return Ok(Err(StoreError::Refused(format!(
+                        "{name} is in the cohort {now}: only an instructor places a trainee in \
+                            another cohort ({asked}), on the review pages or with \
+                            `tuohy cohort place`"
+                    ))));
+                }
             }
             if let Some(alias) = alias {
                 let alias = Some(alias.trim()).filter(|a| !a.is_empty());
@@ -399,10 +423,10 @@ impl SqliteStore {
                 Self::trainee_row,
             )?;
             tx.commit()?;
-            Ok(t)
+            Ok(Ok(t))
         });
         self.boards_changed();
-        written
+        written?
     }
 
     pub(super) fn add_instructor(
@@ -429,6 +453,10 @@ impl SqliteStore {
         )?;
         let id = tx.last_insert_rowid();
         for cohort in cohorts {
+            tx.execute(
+                "INSERT OR IGNORE INTO cohorts (name, created_by, created_at_s) VALUES (?1, ?2, ?3)",
+                params![cohort, id, now_s()],
+            )?;
             tx.execute(
                 "INSERT INTO instructor_cohorts (instructor_id, cohort) VALUES (?1, ?2) \
                     ON CONFLICT DO NOTHING",
