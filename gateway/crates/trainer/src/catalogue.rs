@@ -375,6 +375,25 @@ impl Catalogue {
         self.modes.iter().find(|m| m.id == mode)
     }
 
+    /// The checklist an instructor rates an attempt of `mode` on (`docs/review.md`): the
+    /// challenges with positive points of the mode's steps, step by step, each step's in the
+    /// file's order. The penalties (a dural puncture, bone) are not items: the checklist asks
+    /// what the trainee did of the procedure, and the faults are the attempt's events already.
+    /// One place defines it, so the form, the store's checks and the exports agree.
+    pub fn checklist(&self, mode: Mode) -> Vec<&Challenge> {
+        let Some(spec) = self.mode(mode) else {
+            return Vec::new();
+        };
+        spec.steps
+            .iter()
+            .flat_map(|step| {
+                self.challenges
+                    .iter()
+                    .filter(move |c| c.step == *step && !c.is_penalty())
+            })
+            .collect()
+    }
+
     fn validate(&self) -> Result<(), CatalogueError> {
         let err = |field: String, problem: String| CatalogueError::new(&self.file, field, problem);
         for (i, c) in self.challenges.iter().enumerate() {

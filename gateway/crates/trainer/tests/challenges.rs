@@ -149,6 +149,50 @@ fn the_points_are_table_15s() {
     assert_eq!(total, 3550 - 1250);
 }
 
+#[test]
+fn each_modes_checklist_is_its_steps_challenges_in_order_without_the_penalties() {
+    let c = Catalogue::builtin();
+    let ids = |mode: Mode| -> Vec<&str> {
+        c.checklist(mode).iter().map(|ch| ch.id.as_str()).collect()
+    };
+    let local = [
+        "locate_interspace",
+        "clean_region",
+        "insert_anaesthetic_syringe",
+        "apply_local_anaesthesia",
+    ];
+    let insertion = [
+        "reach_skin",
+        "puncture_fat",
+        "achieve_muscle",
+        "pressure_muscle",
+        "reach_interspinous",
+        "pressure_interspinous",
+        "pass_flavum",
+        "pressure_flavum",
+        "achieve_epidural_space",
+        "pressure_epidural",
+    ];
+    assert_eq!(ids(Mode::LocalAnaesthesia), local);
+    assert_eq!(ids(Mode::NeedleInsertion), insertion);
+    assert_eq!(
+        ids(Mode::Tutorial),
+        [
+            "identify_l3",
+            "identify_l4",
+            "tutorial_locate_epidural_space",
+            "tutorial_perforate_dura"
+        ]
+    );
+    let full: Vec<&str> = local
+        .iter()
+        .chain(&insertion)
+        .chain(&["insert_catheter", "remove_needle", "fix_catheter"])
+        .copied()
+        .collect();
+    assert_eq!(ids(Mode::FullProcedure), full);
+}
+
 fn parse_with(from: &str, to: &str) -> tuohy_trainer::CatalogueError {
     let text = BUILTIN.1.replacen(from, to, 1);
     assert_ne!(text, BUILTIN.1, "the replacement applies");
