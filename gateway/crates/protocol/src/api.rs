@@ -197,6 +197,107 @@ pub struct Comment {
     pub at_s: f64,
 }
 
+// ---- Ratings: an instructor's checklist and global rating of an attempt. --------------------
+
+/// An item of a mode's rating checklist (`docs/review.md`): a challenge of one of its steps.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
+pub struct ChecklistItem {
+    /// The challenge's id (`reach_skin`), as a rating's marks name it.
+    pub id: String,
+    /// The procedure's step it belongs to (`local_anaesthesia`, `epidural_insertion`...).
+    pub step: String,
+    /// What the trainee does, as the trainer names it.
+    pub name: String,
+}
+
+/// One checklist item as an instructor marked it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema, TS)]
+#[serde(deny_unknown_fields)]
+pub struct ChecklistMark {
+    /// The item's id.
+    pub item: String,
+    /// Whether the trainee did it.
+    pub done: bool,
+}
+
+/// An instructor's rating of an attempt.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
+pub struct Rating {
+    /// The session rated.
+    pub session_id: i64,
+    /// The instructor's id.
+    pub instructor_id: i64,
+    /// The instructor's name.
+    pub instructor: String,
+    /// Every item of the mode's checklist, in its order, done or not.
+    pub checklist: Vec<ChecklistMark>,
+    /// The global rating, 1 (poor) to 5 (excellent).
+    pub global: u8,
+    /// Their free comment (may be empty).
+    pub comment: String,
+    /// When first saved, Unix seconds.
+    pub created_at_s: f64,
+    /// When last saved, Unix seconds.
+    pub updated_at_s: f64,
+}
+
+/// `PUT /api/sessions/{id}/rating`'s body: the instructor's whole rating, which replaces theirs.
+#[derive(Debug, Clone, Deserialize, utoipa::ToSchema, TS)]
+#[serde(deny_unknown_fields)]
+pub struct NewRating {
+    /// Every item of the mode's checklist once, done or not.
+    pub checklist: Vec<ChecklistMark>,
+    /// 1 to 5.
+    pub global: i64,
+    /// Up to 2,000 characters (none: empty).
+    #[serde(default)]
+    #[ts(optional)]
+    pub comment: Option<String>,
+}
+
+/// `GET /api/sessions/{id}/ratings`'s answer: the mode's checklist and the session's ratings.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
+pub struct SessionRatings {
+    /// The session.
+    pub session_id: i64,
+    /// Its mode.
+    pub mode: String,
+    /// The items a rating marks, in order.
+    pub checklist: Vec<ChecklistItem>,
+    /// Its ratings, first saved first.
+    pub ratings: Vec<Rating>,
+}
+
+/// Two instructors' agreement on one checklist item over a cohort's doubly rated attempts.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
+pub struct ItemAgreement {
+    /// The item's id.
+    pub item: String,
+    /// The attempts whose two ratings both mark it.
+    pub n: usize,
+    /// The fraction of those on which the two agree (null when `n` is 0).
+    pub agreement: Option<f64>,
+}
+
+/// How far a cohort's instructors agree, over the attempts two of them rated (the first two
+/// ratings of each by time); `docs/review.md` gives the formulas.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema, TS)]
+pub struct Agreement {
+    /// The cohort.
+    pub cohort: String,
+    /// Attempts rated by two or more instructors.
+    pub n: usize,
+    /// The fraction of those whose two global ratings are equal (null when `n` is 0).
+    pub exact: Option<f64>,
+    /// The fraction whose two global ratings differ by at most 1 (null when `n` is 0).
+    pub within_one: Option<f64>,
+    /// Cohen's kappa of the global ratings with quadratic weights (null when `n` is 0, or when
+    /// every rating is the same, where it is undefined).
+    pub kappa_quadratic: Option<f64>,
+    /// Each checklist item's percent agreement, in the order items first appear.
+    pub items: Vec<ItemAgreement>,
+}
+
 // ---- Boards. --------------------------------------------------------------------------------
 
 /// A row of a board.
@@ -285,6 +386,8 @@ pub struct TraineePage {
     /// The CUSUM of their successes and failures.
     #[schema(value_type = Object)]
     pub cusum: tuohy_trainer::Cusum,
+    /// Instructors' ratings of their attempts (each names its session), first saved first.
+    pub ratings: Vec<Rating>,
 }
 
 /// `POST /api/sessions/{id}/comments`'s body.
@@ -384,6 +487,13 @@ pub fn typescript(cfg: &ts_rs::Config) -> String {
         SessionDetail,
         SessionListed,
         Comment,
+        ChecklistItem,
+        ChecklistMark,
+        Rating,
+        NewRating,
+        SessionRatings,
+        ItemAgreement,
+        Agreement,
         BoardEntry,
         BoardMe,
         Board,

@@ -319,6 +319,7 @@ pub async fn trainee(
         let successes: Vec<bool> = attempts.iter().map(|a| a.success).collect();
         let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
         Ok(Json(TraineePage {
+            ratings: Vec::new(),
             status: store.status_of(id).map_err(ApiError::internal)?,
             trainee,
             attempts,

@@ -152,9 +152,8 @@ fn the_points_are_table_15s() {
 #[test]
 fn each_modes_checklist_is_its_steps_challenges_in_order_without_the_penalties() {
     let c = Catalogue::builtin();
-    let ids = |mode: Mode| -> Vec<&str> {
-        c.checklist(mode).iter().map(|ch| ch.id.as_str()).collect()
-    };
+    let ids =
+        |mode: Mode| -> Vec<&str> { c.checklist(mode).iter().map(|ch| ch.id.as_str()).collect() };
     let local = [
         "locate_interspace",
         "clean_region",

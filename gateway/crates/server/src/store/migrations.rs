@@ -150,6 +150,24 @@ CREATE TABLE auth_tokens (
 DROP TABLE bests;
 CREATE INDEX board_bests_by_mode ON board_bests(mode, trainee_id, best_score, attempts);
 "#,
+    // Issue 17: instructors' ratings of attempts, one per (session, instructor): the mode's
+    // checklist as JSON (`[{"item": "reach_skin", "done": true}, ...]`), a global rating 1 to 5
+    // and a free comment.
+    r#"
+CREATE TABLE ratings (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    instructor_id INTEGER NOT NULL REFERENCES instructors(id) ON DELETE CASCADE,
+    checklist_json TEXT NOT NULL CHECK (json_valid(checklist_json)
+        AND json_type(checklist_json) = 'array'),
+    global INTEGER NOT NULL CHECK (global BETWEEN 1 AND 5),
+    comment TEXT NOT NULL DEFAULT '',
+    created_at_s REAL NOT NULL,
+    updated_at_s REAL NOT NULL,
+    UNIQUE (session_id, instructor_id)
+);
+CREATE INDEX ratings_by_session ON ratings(session_id, created_at_s, id);
+"#,
 ];
 
 #[cfg(test)]

@@ -9,11 +9,13 @@
 mod boards;
 mod migrations;
 mod people;
+mod ratings;
 mod sessions;
 mod tokens;
 
 pub use boards::{Board, BoardEntry, BoardMe, BoardQuery, BoardRow, Period, week_start_s};
 pub use people::{Attempt, AttemptMetrics, Instructor, Principal, Scope, Trainee, TraineeListed};
+pub use ratings::{ChecklistMark, Rating, RatingMarks};
 pub use sessions::{
     ChallengeRow, Comment, FinishedSession, SessionDetail, SessionFilter, SessionListed, SessionRow,
 };
@@ -23,6 +25,7 @@ use boards::{BoardCache, UPSERT_BOARD_BEST};
 use migrations::MIGRATIONS;
 use people::{Conditions, Reach};
 
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
@@ -182,6 +185,25 @@ pub trait SessionStore: Send + Sync {
     ) -> Result<Comment, StoreError>;
     /// Marks a session as a reference attempt, or unmarks it.
     fn set_reference(&self, session_id: i64, reference: bool) -> Result<(), StoreError>;
+    /// Saves an instructor's rating of a session, replacing theirs if they rated it before (it
+    /// keeps its first save's time); the rating as stored, and whether it is new.
+    fn put_rating(
+        &self,
+        session_id: i64,
+        instructor_id: i64,
+        marks: &RatingMarks,
+    ) -> Result<(Rating, bool), StoreError>;
+    /// A session's ratings, first saved first.
+    fn ratings_of(&self, session_id: i64) -> Result<Vec<Rating>, StoreError>;
+    /// The ratings of many sessions (the exports, a trainee's page), by session, each
+    /// session's first saved first; a session without ratings has no entry.
+    fn ratings_of_sessions(
+        &self,
+        session_ids: &[i64],
+    ) -> Result<BTreeMap<i64, Vec<Rating>>, StoreError>;
+    /// The ratings of the sessions of a cohort's trainees, by session, each session's first
+    /// saved first (for the agreement of its instructors).
+    fn cohort_ratings(&self, cohort: &str) -> Result<BTreeMap<i64, Vec<Rating>>, StoreError>;
     /// The trainee signing in at the station: created if new (cohort `unassigned` unless
     /// given); a given cohort or alias replaces theirs (an empty alias removes it).
     fn sign_in_trainee(
@@ -355,6 +377,26 @@ impl SessionStore for SqliteStore {
     }
     fn set_reference(&self, session_id: i64, reference: bool) -> Result<(), StoreError> {
         SqliteStore::set_reference(self, session_id, reference)
+    }
+    fn put_rating(
+        &self,
+        session_id: i64,
+        instructor_id: i64,
+        marks: &RatingMarks,
+    ) -> Result<(Rating, bool), StoreError> {
+        SqliteStore::put_rating(self, session_id, instructor_id, marks)
+    }
+    fn ratings_of(&self, session_id: i64) -> Result<Vec<Rating>, StoreError> {
+        SqliteStore::ratings_of(self, session_id)
+    }
+    fn ratings_of_sessions(
+        &self,
+        session_ids: &[i64],
+    ) -> Result<BTreeMap<i64, Vec<Rating>>, StoreError> {
+        SqliteStore::ratings_of_sessions(self, session_ids)
+    }
+    fn cohort_ratings(&self, cohort: &str) -> Result<BTreeMap<i64, Vec<Rating>>, StoreError> {
+        SqliteStore::cohort_ratings(self, cohort)
     }
     fn sign_in_trainee(
         &self,
