@@ -319,7 +319,6 @@ pub async fn trainee(
         let successes: Vec<bool> = attempts.iter().map(|a| a.success).collect();
         let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
         Ok(Json(TraineePage {
-            ratings: Vec::new(),
             status: store.status_of(id).map_err(ApiError::internal)?,
             trainee,
             attempts,
@@ -486,19 +485,7 @@ pub async fn comment(
             "a comment has 1 to {MAX_COMMENT_CHARS} characters"
         )));
     }
-    // Line breaks and tabs are text; other control characters (NUL, terminal escapes) are
-    // refused, and so are the bidirectional controls, which make text read in another order
-    // than it is stored. HTML is kept as typed: it is text, and the web app shows it as text
-    // (`textContent`), never as markup.
-    if let Some(c) = text
-        .chars()
-        .find(|c| (c.is_control() && !matches!(c, '\n' | '\t')) || is_bidi_control(*c))
-    {
-        return Err(invalid(format!(
-            "a comment may not contain the control character U+{:04X}",
-            u32::from(c)
-        )));
-    }
+    printable("a comment", text)?;
     let text = text.to_owned();
     app.on_store(move |store| {
         store
@@ -507,6 +494,23 @@ pub async fn comment(
             .map_err(ApiError::internal)
     })
     .await
+}
+
+/// Refuses text with control characters other than line breaks and tabs (NUL, terminal
+/// escapes), and the bidirectional controls, which make text read in another order than it is
+/// stored. HTML is kept as typed: it is text, and the web app shows it as text
+/// (`textContent`), never as markup.
+fn printable(what: &str, text: &str) -> Result<(), ApiError> {
+    match text
+        .chars()
+        .find(|c| (c.is_control() && !matches!(c, '\n' | '\t')) || is_bidi_control(*c))
+    {
+        Some(c) => Err(invalid(format!(
+            "{what} may not contain the control character U+{:04X}",
+            u32::from(c)
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// Unicode's bidirectional controls (embeddings, overrides, isolates): invisible, and they make
