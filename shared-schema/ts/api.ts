@@ -336,6 +336,137 @@ text: string,
  */
 at_s: number, };
 
+export type ChecklistItem = { 
+/**
+ * The challenge's id (`reach_skin`), as a rating's marks name it.
+ */
+id: string, 
+/**
+ * The procedure's step it belongs to (`local_anaesthesia`, `epidural_insertion`...).
+ */
+step: string, 
+/**
+ * What the trainee does, as the trainer names it.
+ */
+name: string, };
+
+export type ChecklistMark = { 
+/**
+ * The item's id.
+ */
+item: string, 
+/**
+ * Whether the trainee did it.
+ */
+done: boolean, };
+
+export type Rating = { 
+/**
+ * The session rated.
+ */
+session_id: number, 
+/**
+ * The instructor's id.
+ */
+instructor_id: number, 
+/**
+ * The instructor's name.
+ */
+instructor: string, 
+/**
+ * Every item of the mode's checklist, in its order, done or not.
+ */
+checklist: Array<ChecklistMark>, 
+/**
+ * The global rating, 1 (poor) to 5 (excellent).
+ */
+global: number, 
+/**
+ * Their free comment (may be empty).
+ */
+comment: string, 
+/**
+ * When first saved, Unix seconds.
+ */
+created_at_s: number, 
+/**
+ * When last saved, Unix seconds.
+ */
+updated_at_s: number, };
+
+export type NewRating = { 
+/**
+ * Every item of the mode's checklist once, done or not.
+ */
+checklist: Array<ChecklistMark>, 
+/**
+ * 1 to 5.
+ */
+global: number, 
+/**
+ * Up to 2,000 characters (none: empty).
+ */
+comment?: string, };
+
+export type SessionRatings = { 
+/**
+ * The session.
+ */
+session_id: number, 
+/**
+ * Its mode.
+ */
+mode: string, 
+/**
+ * The items a rating marks, in order.
+ */
+checklist: Array<ChecklistItem>, 
+/**
+ * Its ratings, first saved first.
+ */
+ratings: Array<Rating>, };
+
+export type ItemAgreement = { 
+/**
+ * The item's id.
+ */
+item: string, 
+/**
+ * The attempts whose two ratings both mark it.
+ */
+n: number, 
+/**
+ * The fraction of those on which the two agree (null when `n` is 0).
+ */
+agreement: number | null, };
+
+export type Agreement = { 
+/**
+ * The cohort.
+ */
+cohort: string, 
+/**
+ * Attempts rated by two or more instructors.
+ */
+n: number, 
+/**
+ * The fraction of those whose two global ratings are equal (null when `n` is 0).
+ */
+exact: number | null, 
+/**
+ * The fraction whose two global ratings differ by at most 1 (null when `n` is 0).
+ */
+within_one: number | null, 
+/**
+ * Cohen's kappa of the global ratings with quadratic weights (null when `n` is 0, or when
+ * every rating is the same, where it is undefined).
+ */
+kappa_quadratic: number | null, 
+/**
+ * Each checklist item's percent agreement, in the order items first appear.
+ */
+items: Array<ItemAgreement>, };
+
 export type BoardEntry = { 
 /**
  * Competition rank: equal best scores share it, the next skips (1, 2, 2, 4).
@@ -514,7 +645,11 @@ attempts: Array<Attempt>,
 /**
  * The CUSUM of their successes and failures.
  */
-cusum: Cusum, };
+cusum: Cusum, 
+/**
+ * Instructors' ratings of their attempts (each names its session), first saved first.
+ */
+ratings: Array<Rating>, };
 
 export type NewComment = { 
 /**

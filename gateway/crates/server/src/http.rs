@@ -145,6 +145,9 @@ fn review_routes() -> Router<App> {
         .route("/api/sessions/{id}/recording", get(recording))
         .route("/api/sessions/{id}/comments", post(review::comment))
         .route("/api/sessions/{id}/reference", put(review::reference))
+        .route("/api/sessions/{id}/ratings", get(review::ratings))
+        .route("/api/sessions/{id}/rating", put(review::rate))
+        .route("/api/cohorts/{cohort}/agreement", get(review::agreement))
         .route("/api/references", get(review::references))
 }
 
@@ -602,7 +605,10 @@ async fn metrics(State(app): State<App>) -> Result<impl IntoResponse, ApiError> 
         crate::review::session,
         crate::review::comment,
         crate::review::reference,
-        crate::review::references
+        crate::review::references,
+        crate::review::ratings,
+        crate::review::rate,
+        crate::review::agreement
     ),
     components(schemas(
         HealthBody,
@@ -630,7 +636,14 @@ async fn metrics(State(app): State<App>) -> Result<impl IntoResponse, ApiError> 
         api::BoardBody,
         api::TraineePage,
         api::NewComment,
-        api::ReferenceMark
+        api::ReferenceMark,
+        api::ChecklistItem,
+        api::ChecklistMark,
+        api::Rating,
+        api::NewRating,
+        api::SessionRatings,
+        api::ItemAgreement,
+        api::Agreement
     ))
 )]
 struct ApiDoc;

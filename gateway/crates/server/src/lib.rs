@@ -5,6 +5,7 @@
 //! a listener the caller binds (tests bind port 0) until the shutdown future resolves, then
 //! closes every socket with a reason.
 
+pub mod agreement;
 pub mod auth;
 pub mod config;
 mod http;

@@ -16,7 +16,10 @@ use crate::store::{
     BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter, SessionListed,
     TraineeListed, now_s, week_start_s,
 };
-use tuohy_protocol::api::{BoardBody, NewComment, ReferenceMark, TraineePage};
+use tuohy_protocol::api::{
+    Agreement, BoardBody, ChecklistItem, NewComment, NewRating, Rating, ReferenceMark,
+    SessionRatings, TraineePage,
+};
 
 /// The trainer's modes, as boards name them.
 pub const MODES: [&str; 4] = [
@@ -318,7 +321,15 @@ pub async fn trainee(
         let attempts = store.attempts_of(id).map_err(ApiError::internal)?;
         let successes: Vec<bool> = attempts.iter().map(|a| a.success).collect();
         let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
+        let ids: Vec<i64> = attempts.iter().map(|a| a.session_id).collect();
+        let ratings = store
+            .ratings_of_sessions(&ids)
+            .map_err(ApiError::internal)?
+            .into_values()
+            .flatten()
+            .collect();
         Ok(Json(TraineePage {
+            ratings,
             status: store.status_of(id).map_err(ApiError::internal)?,
             trainee,
             attempts,
@@ -553,4 +564,199 @@ pub async fn reference(
     })
     .await?;
     Ok(Json(ReferenceMark { reference }))
+}
+
+/// The most characters a rating's comment may have (ours: a comment's).
+pub const MAX_RATING_COMMENT_CHARS: usize = MAX_COMMENT_CHARS;
+/// The largest rating body, bytes: a comment's, and a checklist of a few dozen items.
+pub const MAX_RATING_BYTES: usize = MAX_COMMENT_BYTES + 8 * 1024;
+
+/// The rating checklist of a session's mode (`tuohy_trainer::Catalogue::checklist`); empty for
+/// a mode the trainer does not have.
+fn checklist_of(mode: &str) -> Vec<ChecklistItem> {
+    static CATALOGUE: std::sync::OnceLock<tuohy_trainer::Catalogue> = std::sync::OnceLock::new();
+    let catalogue = CATALOGUE.get_or_init(tuohy_trainer::Catalogue::builtin);
+    let Ok(mode) = serde_json::from_value(serde_json::Value::String(mode.to_owned())) else {
+        return Vec::new();
+    };
+    catalogue
+        .checklist(mode)
+        .into_iter()
+        .map(|c| ChecklistItem {
+            id: c.id.clone(),
+            step: c.step.as_str().to_owned(),
+            // The session's own interspace is in its recording; the checklist names it for any.
+            name: c.name.replace("{target}", "target"),
+        })
+        .collect()
+}
+
+/// A rating's body checked against its mode's checklist: every item once, none other, a global
+/// rating of 1 to 5 and a comment of printable text; the marks in the checklist's order.
+pub(crate) fn checked_rating(
+    mode: &str,
+    body: NewRating,
+) -> Result<crate::store::RatingMarks, ApiError> {
+    let items = checklist_of(mode);
+    let global = u8::try_from(body.global)
+        .ok()
+        .filter(|g| (1..=5).contains(g))
+        .ok_or_else(|| invalid(format!("the global rating `{}` is not 1 to 5", body.global)))?;
+    let mut seen = std::collections::HashSet::new();
+    for mark in &body.checklist {
+        if !items.iter().any(|i| i.id == mark.item) {
+            return Err(invalid(format!(
+                "`{}` is not an item of the {mode} checklist",
+                mark.item
+            )));
+        }
+        if !seen.insert(mark.item.as_str()) {
+            return Err(invalid(format!(
+                "the checklist marks `{}` twice",
+                mark.item
+            )));
+        }
+    }
+    let checklist = items
+        .iter()
+        .map(|item| {
+            body.checklist
+                .iter()
+                .find(|m| m.item == item.id)
+                .cloned()
+                .ok_or_else(|| {
+                    invalid(format!(
+                        "the checklist lacks `{}`: mark every item done or not",
+                        item.id
+                    ))
+                })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let comment = body.comment.unwrap_or_default().trim().to_owned();
+    if comment.chars().count() > MAX_RATING_COMMENT_CHARS {
+        return Err(invalid(format!(
+            "a rating's comment has at most {MAX_RATING_COMMENT_CHARS} characters"
+        )));
+    }
+    printable("a rating's comment", &comment)?;
+    Ok(crate::store::RatingMarks {
+        checklist,
+        global,
+        comment,
+    })
+}
+
+/// A session's rating checklist and its ratings: for the instructors of its trainee's cohort,
+/// and for the trainee, of their own attempts.
+#[utoipa::path(
+    get,
+    path = "/api/sessions/{id}/ratings",
+    params(("id" = i64, Path, description = "The session's id")),
+    responses(
+        (status = 200, description = "The checklist and the ratings", body = SessionRatings),
+        (status = 400, description = "Not an id", body = crate::http::ErrorBody),
+        (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
+        (status = 404, description = "No such session within reach (a trainee: of their own)", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn ratings(
+    State(app): State<App>,
+    Auth(p): Auth,
+    Path(raw): Path<String>,
+) -> Result<Json<SessionRatings>, ApiError> {
+    let detail = visible_session(&app, &p, &raw).await?;
+    // A trainee sees the references of their cohort, not how others' attempts were rated.
+    if let Principal::Trainee(t) = &p
+        && detail.session.trainee != t.name
+    {
+        return Err(not_found(format!("no session {}", detail.session.id)));
+    }
+    let id = detail.session.id;
+    let ratings = app
+        .on_store(move |store| store.ratings_of(id).map_err(ApiError::internal))
+        .await?;
+    Ok(Json(SessionRatings {
+        session_id: id,
+        checklist: checklist_of(&detail.session.mode),
+        mode: detail.session.mode,
+        ratings,
+    }))
+}
+
+/// An instructor rates an attempt of a trainee of their cohorts: the mode's checklist, a global
+/// rating of 1 to 5 and a comment. Their rating replaces their own earlier one; another
+/// instructor's is another rating.
+#[utoipa::path(
+    put,
+    path = "/api/sessions/{id}/rating",
+    params(("id" = i64, Path, description = "The session's id")),
+    request_body = NewRating,
+    responses(
+        (status = 200, description = "Their earlier rating, replaced", body = Rating),
+        (status = 201, description = "Their first rating of it", body = Rating),
+        (status = 400, description = "Not an id, or a body that is not a rating", body = crate::http::ErrorBody),
+        (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
+        (status = 403, description = "Not an instructor", body = crate::http::ErrorBody),
+        (status = 404, description = "No such session within reach", body = crate::http::ErrorBody),
+        (status = 413, description = "A body over 40 kB", body = crate::http::ErrorBody),
+        (status = 422, description = "A global rating out of 1 to 5, an item not of the mode's checklist, one missing or twice, or a comment over 2,000 characters or with control characters", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn rate(
+    State(app): State<App>,
+    Auth(p): Auth,
+    Path(raw): Path<String>,
+    Body(body): Body<MAX_RATING_BYTES>,
+) -> Result<(StatusCode, Json<Rating>), ApiError> {
+    let instructor = instructor_only(&p, "rate attempts")?;
+    let session = visible_session(&app, &p, &raw).await?;
+    let body: NewRating = serde_json::from_slice(&body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            format!(
+                "the body must be {{\"checklist\": [{{\"item\": \"...\", \"done\": true}}, ...], \
+                 \"global\": 1-5, \"comment\": \"...\"}}: {e}"
+            ),
+        )
+    })?;
+    let marks = checked_rating(&session.session.mode, body)?;
+    let id = session.session.id;
+    app.on_store(move |store| {
+        let (rating, created) = store
+            .put_rating(id, instructor, &marks)
+            .map_err(ApiError::internal)?;
+        let status = if created {
+            StatusCode::CREATED
+        } else {
+            StatusCode::OK
+        };
+        Ok((status, Json(rating)))
+    })
+    .await
+}
+
+/// How far a cohort's instructors agree on the attempts two of them rated (`docs/review.md`).
+#[utoipa::path(
+    get,
+    path = "/api/cohorts/{cohort}/agreement",
+    params(("cohort" = String, Path, description = "One of the instructor's cohorts")),
+    responses(
+        (status = 200, description = "The agreement", body = Agreement),
+        (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
+        (status = 403, description = "Not an instructor", body = crate::http::ErrorBody),
+        (status = 404, description = "A cohort out of reach", body = crate::http::ErrorBody),
+    )
+)]
+pub async fn agreement(
+    State(app): State<App>,
+    Auth(p): Auth,
+    Path(cohort): Path<String>,
+) -> Result<Json<Agreement>, ApiError> {
+    instructor_only(&p, "see their agreement")?;
+    let cohort = cohort_of(&p, Some(&cohort))?;
+    app.on_store(move |store| {
+        let ratings = store.cohort_ratings(&cohort).map_err(ApiError::internal)?;
+        Ok(Json(crate::agreement::agreement(&cohort, &ratings)))
+    })
+    .await
 }
