@@ -5,14 +5,18 @@
 
 export type * from "../../../shared-schema/ts/api";
 import type {
+  Agreement,
   BoardBody,
   Comment,
   ErrorBody,
   Me,
   NewComment,
+  NewRating,
+  Rating,
   ReferenceMark,
   SessionDetail,
   SessionListed,
+  SessionRatings,
   SignIn,
   SignedIn,
   StationTrainee,
@@ -126,3 +130,6 @@ export const fetchSessionList = (q: Record<string, string>) => getJson<SessionLi
 export const addComment = (session: number, text: string) => sendJson<Comment>("POST", `/api/sessions/${session}/comments`, { text } satisfies NewComment);
 export const setReference = (session: number, reference: boolean) => sendJson<ReferenceMark>("PUT", `/api/sessions/${session}/reference`, { reference } satisfies ReferenceMark);
 export const fetchReferences = (mode: string) => getJson<SessionListed[]>(`/api/references?mode=${encodeURIComponent(mode)}`);
+export const fetchRatings = (session: number) => getJson<SessionRatings>(`/api/sessions/${session}/ratings`);
+export const putRating = (session: number, body: NewRating) => sendJson<Rating>("PUT", `/api/sessions/${session}/rating`, body);
+export const fetchAgreement = (cohort: string) => getJson<Agreement>(`/api/cohorts/${encodeURIComponent(cohort)}/agreement`);

@@ -15,6 +15,7 @@ import type { Aids, Frame, PathDraw } from "../scene/layer";
 import type { Screens } from "../screens";
 import { modeLabel } from "../trainer";
 import { reviewPanel } from "./comments";
+import { ratingPanel } from "./rating";
 import { openRecording, type Loaded } from "./loader";
 import type { Mark, SampleRef } from "./recording";
 import { PlaybackState, pressureChecks, timelineMarks } from "./state";
@@ -196,6 +197,7 @@ export class PlayerApp {
     setAttr(tl, "aria-valuemax", duration.toFixed(2));
 
     reviewPanel(id, detail, signal);
+    void ratingPanel(id, signal);
 
     // ---- The ghost -------------------------------------------------------------------------
     let ghost: { id: number; state: PlaybackState } | null = null;

@@ -6,10 +6,11 @@
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 import { el, h, setText } from "../hud/dom";
-import { ApiError, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, signIn, type AttemptMetrics, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
+import { ApiError, fetchAgreement, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, signIn, type AttemptMetrics, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
 import { badgeLabel, MODES, modeLabel, outcomeLabel } from "../trainer";
 import type { AttemptOutcome, Badge } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
+import { agreementLines, bySession, percent, ratingLine } from "./rating";
 import type { Screens } from "../screens";
 
 const DIFFICULTIES = ["guided", "reduced", "unaided"] as const;
@@ -56,6 +57,7 @@ export function startPage(path: string, screens: Screens): void {
   if (path === "/review") void boards(page);
   else if (trainee) void traineePage(page, Number(trainee[1]));
   else if (path === "/review/sessions") void sessions(page);
+  else if (path === "/review/agreement") void agreementPage(page);
   else if (path === "/review/sign-in") signInPage(page);
   else page.append(h("p", {}, `There is no review page at ${path}.`));
 }
@@ -78,6 +80,7 @@ async function boards(page: HTMLElement): Promise<void> {
   try {
     me = await fetchMe();
     setText(who, me.kind === "instructor" ? `Signed in as ${me.instructor.name} (instructor)` : `${me.trainee.display}, ${me.trainee.cohort}`);
+    if (me.kind === "instructor") who.append(" · ", h("a", { href: "/review/agreement", id: "rv-agreement-link" }, "Rating agreement"));
   } catch (e) {
     setText(who, problem(e));
   }
@@ -250,13 +253,21 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     setText(verdict, c.competent_at !== null ? `Competent at attempt ${c.competent_at} (the curve reached −h0).` : c.unacceptable_at !== null ? `The failure rate was unacceptable at attempt ${c.unacceptable_at} (the curve reached h1).` : "Neither limit reached yet.");
     const tbl = h("table", { id: "rv-attempts" });
     const head = h("tr");
-    for (const x of ["#", "When", "Mode", "Difficulty", "Score", "Outcome", ""]) head.append(h("th", {}, x));
+    for (const x of ["#", "When", "Mode", "Difficulty", "Score", "Outcome", "Ratings", ""]) head.append(h("th", {}, x));
     tbl.append(head);
+    const rated = bySession(data.ratings);
     data.attempts.forEach((r, i) => {
       const tr = h("tr");
       const play = h("td");
       play.append(sessionLink(r.session_id, "play"));
-      tr.append(h("td", {}, String(i + 1)), h("td", {}, when(r.started_at_s)), h("td", {}, modeLabel(r.mode)), h("td", {}, r.difficulty), h("td", {}, r.score === null ? "—" : String(r.score)), h("td", {}, r.attempt_outcome ? outcomeLabel(r.attempt_outcome as AttemptOutcome) : "—"), play);
+      const ratings = h("td", { class: "ratings" });
+      const these = rated.get(r.session_id) ?? [];
+      if (these.length) {
+        const ul = h("ul");
+        for (const x of these) ul.append(h("li", {}, ratingLine(x)));
+        ratings.append(ul);
+      } else setText(ratings, "—");
+      tr.append(h("td", {}, String(i + 1)), h("td", {}, when(r.started_at_s)), h("td", {}, modeLabel(r.mode)), h("td", {}, r.difficulty), h("td", {}, r.score === null ? "—" : String(r.score)), h("td", {}, r.attempt_outcome ? outcomeLabel(r.attempt_outcome as AttemptOutcome) : "—"), ratings, play);
       tbl.append(tr);
     });
     list.replaceChildren(tbl);
@@ -265,6 +276,54 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
   p0.addEventListener("change", () => void load());
   p1.addEventListener("change", () => void load());
   metric.addEventListener("change", draw);
+  await load();
+}
+
+// ---- A cohort's rating agreement -------------------------------------------------------------
+
+async function agreementPage(page: HTMLElement): Promise<void> {
+  const q = new URLSearchParams(location.search);
+  page.append(h("h1", {}, "Rating agreement"));
+  page.append(h("p", { class: "muted" }, "How far the cohort's instructors agree on the attempts two of them rated (the first two ratings of each)."));
+  const cohort = select("rv-cohort", [], "");
+  const filters = h("div", { class: "filters" });
+  filters.append(field("Cohort", cohort));
+  const out = h("div", { id: "rv-agreement" });
+  page.append(filters, out);
+  try {
+    const cohorts = await fetchCohorts();
+    for (const c of cohorts) cohort.append(h("option", { value: c }, c));
+    cohort.value = q.get("cohort") ?? cohorts[0] ?? "";
+  } catch (e) {
+    out.replaceChildren(h("p", { class: "error" }, problem(e)));
+    return;
+  }
+  const load = async () => {
+    if (!cohort.value) return out.replaceChildren(h("p", { class: "muted" }, "You have no cohorts."));
+    history.replaceState(null, "", `/review/agreement?${new URLSearchParams({ cohort: cohort.value })}`);
+    out.replaceChildren(h("p", { class: "muted" }, "Loading…"));
+    try {
+      const a = await fetchAgreement(cohort.value);
+      const parts: HTMLElement[] = agreementLines(a).map((line) => h("p", {}, line));
+      if (a.items.length) {
+        const t = h("table", { id: "rv-item-agreement" });
+        t.append(h("caption", {}, "Checklist items: how often the two ratings mark an item alike"));
+        const head = h("tr");
+        for (const x of ["Item", "Attempts", "Agreement"]) head.append(h("th", {}, x));
+        t.append(head);
+        for (const i of a.items) {
+          const tr = h("tr");
+          tr.append(h("td", {}, i.item), h("td", {}, String(i.n)), h("td", {}, percent(i.agreement)));
+          t.append(tr);
+        }
+        parts.push(t);
+      }
+      out.replaceChildren(...parts);
+    } catch (e) {
+      out.replaceChildren(h("p", { class: "error" }, e instanceof ApiError && e.status === 403 ? "Only instructors see their agreement." : problem(e)));
+    }
+  };
+  cohort.addEventListener("change", () => void load());
   await load();
 }
 
