@@ -4,7 +4,8 @@
 // a short attempt. Then, in Debian's chromium: a signed-out request is refused; an instructor of
 // Year 1 signs in remotely (a wrong password first, said in words), sees the board with ann, her
 // trainee page's CUSUM curve, the sessions list, opens her recording, seeks by the loss of
-// resistance's mark and sees the HUD show the epidural space, and leaves a comment; ann at the
+// resistance's mark and sees the HUD show the epidural space, leaves a comment and rates the
+// attempt (checklist, global rating, comment; by the keyboard), seen on ann's page; ann at the
 // station cannot reach bob's data; failed sign-ins are rate-limited, in words. Screenshots 16-21.
 // Run by scripts/test-web (TUOHY_BIN, TUOHY_CONFIG, TUOHY_WEB_DIR).
 import assert from "node:assert/strict";
@@ -158,6 +159,37 @@ describe("remote review", () => {
       return d && d.reference === true && d.comments?.some((c) => c.instructor === "ida" && /slow down/.test(c.text));
     }, 5000, "the comment and the reference stored");
     await p.screenshot({ path: join(SHOTS, "19-remote-comment.png") });
+
+    // A rating during playback: the checklist by its labels, the global rating and the comment by
+    // the keyboard, saved and stored; then shown on ann's page, and the agreement page answers.
+    await p.click("#pl-rating summary");
+    await until(() => p.isVisible("#pl-rating-form"), 5000, "the instructor's rating form");
+    assert.equal(await p.$$eval("#pl-checklist input[type=checkbox]", (c) => c.length), 10, "needle insertion's ten checklist items");
+    await p.click("#pl-rating-save");
+    await until(() => p.textContent("#pl-rating-status").then((x) => /Choose a global rating/.test(x)), 3000, "the form refuses a rating without a global one");
+    await p.getByRole("checkbox", { name: "Reach skin tissue", exact: true }).check();
+    await p.getByRole("checkbox", { name: "Achieve epidural space (ES)", exact: true }).check();
+    await p.focus("#pl-global-3");
+    await p.keyboard.press("Space");
+    await p.keyboard.press("ArrowRight"); // the radio group's arrow keys move the choice to 4
+    await p.fill("#pl-rating-comment", "Clean insertion.");
+    await p.keyboard.press("Tab");
+    await p.keyboard.press("Enter"); // the save button, reached by the keyboard
+    await until(() => p.textContent("#pl-rating-status").then((x) => /^Saved at/.test(x)), 5000, "the rating saved");
+    const rated = await (await remote.request.get(`${server.remoteUrl}/api/sessions/${annSession}/ratings`)).json();
+    assert.equal(rated.ratings.length, 1);
+    const [mine] = rated.ratings;
+    assert.equal(mine.instructor, "ida");
+    assert.equal(mine.global, 4);
+    assert.equal(mine.comment, "Clean insertion.");
+    assert.deepEqual(mine.checklist.filter((m) => m.done).map((m) => m.item), ["reach_skin", "achieve_epidural_space"]);
+    assert.match(await p.textContent("#pl-ratings"), /ida: 4\/5, 2 of 10 steps done — Clean insertion\./);
+    await p.screenshot({ path: join(SHOTS, "19b-remote-rating.png") });
+    const ann = (await (await remote.request.get(`${server.remoteUrl}/api/trainees`)).json()).find((t) => t.name === "ann");
+    await p.goto(`${server.remoteUrl}/review/trainees/${ann.id}`);
+    await until(() => p.textContent("#rv-attempts").then((x) => /ida: 4\/5/.test(x)), 8000, "the rating on ann's page");
+    await p.goto(`${server.remoteUrl}/review/agreement?cohort=Year%201`);
+    await until(() => p.textContent("#rv-agreement").then((x) => /No attempt of Year 1 has been rated by two instructors yet/.test(x)), 8000, "the agreement page");
     // Signing out revokes the token: the cookie no longer works.
     await p.click("#sign-out");
     await until(() => p.url().includes("/review/sign-in"), 5000, "the sign-in page after signing out");
