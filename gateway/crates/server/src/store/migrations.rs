@@ -152,12 +152,13 @@ CREATE INDEX board_bests_by_mode ON board_bests(mode, trainee_id, best_score, at
 "#,
     // Issue 17: instructors' ratings of attempts, one per (session, instructor): the mode's
     // checklist as JSON (`[{"item": "reach_skin", "done": true}, ...]`), a global rating 1 to 5
-    // and a free comment.
+    // and a free comment. Like a comment's, its instructor cannot be deleted from under it (no
+    // cascade): a study's ratings are not lost with an instructor's account.
     r#"
 CREATE TABLE ratings (
     id INTEGER PRIMARY KEY,
     session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
-    instructor_id INTEGER NOT NULL REFERENCES instructors(id) ON DELETE CASCADE,
+    instructor_id INTEGER NOT NULL REFERENCES instructors(id),
     checklist_json TEXT NOT NULL CHECK (json_valid(checklist_json)
         AND json_type(checklist_json) = 'array'),
     global INTEGER NOT NULL CHECK (global BETWEEN 1 AND 5),
@@ -252,6 +253,62 @@ mod tests {
         );
         assert_eq!(guided.me.as_ref().unwrap().personal_best_at_s, 40.0);
         assert_eq!(board("unaided").top[0].best_score, 700);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_database_of_before_ratings_gets_the_table_and_keeps_its_sessions() {
+        let dir =
+            std::env::temp_dir().join(format!("tuohy-migrate-ratings-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let db = dir.join("tuohy.db");
+        // Wherever the merge numbers it: the migrations before the one that adds ratings.
+        let before = MIGRATIONS
+            .iter()
+            .position(|m| m.contains("CREATE TABLE ratings"))
+            .unwrap();
+        {
+            let c = Connection::open(&db).unwrap();
+            c.execute_batch("CREATE TABLE schema_version (version INTEGER NOT NULL)")
+                .unwrap();
+            for (i, sql) in MIGRATIONS[..before].iter().enumerate() {
+                c.execute_batch(sql).unwrap();
+                c.execute(
+                    "INSERT INTO schema_version (version) VALUES (?1)",
+                    params![i as i64 + 1],
+                )
+                .unwrap();
+            }
+            c.execute_batch(
+                "INSERT INTO trainees (id, name, created_at_s) VALUES (1, 'ana', 0); \
+                 INSERT INTO sessions (id, trainee_id, mode, patient_json, options_json, \
+                    started_at_s, outcome, score, recording) VALUES (1, 1, 'needle_insertion', \
+                    'null', 'null', 10, 'ended', 500, 'r.mcap'); \
+                 INSERT INTO instructors (id, name, password_phc, created_at_s) \
+                    VALUES (1, 'ida', 'phc', 0);",
+            )
+            .unwrap();
+        }
+        let store = SqliteStore::open(&db).unwrap();
+        let marks = RatingMarks {
+            checklist: vec![ChecklistMark {
+                item: "reach_skin".into(),
+                done: true,
+            }],
+            global: 5,
+            comment: String::new(),
+        };
+        let (rating, created) = store.put_rating(1, 1, &marks).unwrap();
+        assert!(created);
+        assert_eq!((rating.instructor.as_str(), rating.global), ("ida", 5));
+        assert_eq!(store.session(1).unwrap().unwrap().session.score, Some(500));
+        // The instructor of a rating stays: a study's ratings are not deleted with an account.
+        let err = store
+            .with(|c| c.execute("DELETE FROM instructors WHERE id = 1", []))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("FOREIGN KEY"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
