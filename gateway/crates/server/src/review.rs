@@ -593,10 +593,7 @@ fn checklist_of(mode: &str) -> Vec<ChecklistItem> {
 
 /// A rating's body checked against its mode's checklist: every item once, none other, a global
 /// rating of 1 to 5 and a comment of printable text; the marks in the checklist's order.
-pub(crate) fn checked_rating(
-    mode: &str,
-    body: NewRating,
-) -> Result<crate::store::RatingMarks, ApiError> {
+fn checked_rating(mode: &str, body: NewRating) -> Result<crate::store::RatingMarks, ApiError> {
     let items = checklist_of(mode);
     let global = u8::try_from(body.global)
         .ok()
