@@ -7,6 +7,7 @@
 
 pub mod auth;
 pub mod config;
+pub mod export;
 mod http;
 pub mod listener;
 pub mod live;

@@ -7,12 +7,14 @@
 //! the store opens belongs to a server that died, and is marked `interrupted` with its data.
 
 mod boards;
+mod exports;
 mod migrations;
 mod people;
 mod sessions;
 mod tokens;
 
 pub use boards::{Board, BoardEntry, BoardMe, BoardQuery, BoardRow, Period, week_start_s};
+pub use exports::ExportSession;
 pub use people::{Attempt, AttemptMetrics, Instructor, Principal, Scope, Trainee, TraineeListed};
 pub use sessions::{
     ChallengeRow, Comment, FinishedSession, SessionDetail, SessionFilter, SessionListed, SessionRow,
@@ -147,6 +149,14 @@ pub trait SessionStore: Send + Sync {
     fn list_sessions(&self, limit: u32) -> Result<Vec<SessionRow>, StoreError>;
     /// One session with its events, challenges, summary and comments.
     fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError>;
+    /// The study export's sessions: those of `cohort` that are over (ended or interrupted)
+    /// and started in `[from_s, to_s)`, either bound optional, oldest first.
+    fn export_sessions(
+        &self,
+        cohort: &str,
+        from_s: Option<f64>,
+        to_s: Option<f64>,
+    ) -> Result<Vec<ExportSession>, StoreError>;
 
     /// A board: each trainee's best for a mode, difficulty, cohort and period, ranked.
     fn board(&self, q: &BoardQuery) -> Result<Board, StoreError>;
@@ -312,6 +322,14 @@ impl SessionStore for SqliteStore {
     }
     fn session(&self, id: i64) -> Result<Option<SessionDetail>, StoreError> {
         SqliteStore::session(self, id)
+    }
+    fn export_sessions(
+        &self,
+        cohort: &str,
+        from_s: Option<f64>,
+        to_s: Option<f64>,
+    ) -> Result<Vec<ExportSession>, StoreError> {
+        SqliteStore::export_sessions(self, cohort, from_s, to_s)
     }
     fn board(&self, q: &BoardQuery) -> Result<Board, StoreError> {
         SqliteStore::board(self, q)
