@@ -86,7 +86,7 @@ impl Value {
     }
 
     /// The kind a value has (`None` for null).
-    fn kind(&self) -> Option<Kind> {
+    pub fn kind(&self) -> Option<Kind> {
         match self {
             Value::Null => None,
             Value::Int(_) => Some(Kind::Int),

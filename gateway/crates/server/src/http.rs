@@ -146,6 +146,7 @@ fn review_routes() -> Router<App> {
         .route("/api/sessions/{id}/comments", post(review::comment))
         .route("/api/sessions/{id}/reference", put(review::reference))
         .route("/api/references", get(review::references))
+        .route("/api/exports", get(crate::export_route::export))
 }
 
 /// Every route of the station's own (loopback) listener: the review routes, the station's
@@ -602,7 +603,8 @@ async fn metrics(State(app): State<App>) -> Result<impl IntoResponse, ApiError> 
         crate::review::session,
         crate::review::comment,
         crate::review::reference,
-        crate::review::references
+        crate::review::references,
+        crate::export_route::export
     ),
     components(schemas(
         HealthBody,

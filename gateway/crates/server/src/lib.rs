@@ -8,6 +8,7 @@
 pub mod auth;
 pub mod config;
 pub mod export;
+mod export_route;
 mod http;
 pub mod listener;
 pub mod live;

@@ -1,13 +1,17 @@
 //! `tuohy export SESSION`: a recorded session as the thesis's two logs (section 5.1.2: one row a
 //! second and one row a millimetre of depth, `;`-separated, with a header row) and as a JSON
 //! summary, read from the store and the session's MCAP file.
+//!
+//! `tuohy export --cohort C`: the study export (`docs/exports.md`), a cohort's attempts as one
+//! tidy table in CSV or Parquet, the table `tuohy_server::export` builds.
 
-use std::io::Write;
-use std::path::PathBuf;
+use std::io::{IsTerminal as _, Write};
+use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use clap::Args;
 use tuohy_model::Params;
+use tuohy_server::export::{Date, Format, Query};
 use tuohy_server::store::SessionStore as _;
 
 use crate::UsageError;
@@ -15,14 +19,30 @@ use crate::UsageError;
 /// `tuohy export` flags.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// The session's id (see /api/sessions).
-    session: i64,
+    /// The session's id (see /api/sessions); or --cohort for a cohort's attempts.
+    #[arg(required_unless_present = "cohort", conflicts_with = "cohort")]
+    session: Option<i64>,
     /// Write `session-ID-per-second.csv` and `session-ID-per-mm.csv` into this directory.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "cohort")]
     csv: Option<PathBuf>,
     /// Print the session's summary (the store's row and events) as JSON.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "cohort")]
     json: bool,
+    /// Export every attempt of this cohort as one table, a row per attempt (docs/exports.md).
+    #[arg(long, value_name = "COHORT")]
+    cohort: Option<String>,
+    /// With --cohort: attempts started on this UTC day or later.
+    #[arg(long, value_name = "YYYY-MM-DD", requires = "cohort", value_parser = Date::parse)]
+    from: Option<Date>,
+    /// With --cohort: attempts started on this UTC day or earlier.
+    #[arg(long, value_name = "YYYY-MM-DD", requires = "cohort", value_parser = Date::parse)]
+    to: Option<Date>,
+    /// With --cohort: csv (the default) or parquet.
+    #[arg(long, requires = "cohort", value_parser = Format::parse)]
+    format: Option<Format>,
+    /// With --cohort: write the table to this file (default: stdout, for CSV only).
+    #[arg(long, value_name = "FILE", requires = "cohort")]
+    out: Option<PathBuf>,
     /// The data directory (default: the configuration's, `data`).
     #[arg(long, value_name = "DIR", default_value = "data")]
     data: PathBuf,
@@ -101,12 +121,9 @@ fn row(params: &Params, t0: f64, s: &Recorded) -> String {
     )
 }
 
-/// Writes the logs and/or the summary.
-pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Result<()> {
-    if a.csv.is_none() && !a.json {
-        return Err(UsageError("say what to export: --csv DIR and/or --json".into()).into());
-    }
-    let db = a.data.join("tuohy.db");
+/// The store in the data directory; a usage error if there is none.
+fn open_store(data: &Path) -> anyhow::Result<(PathBuf, tuohy_server::store::SqliteStore)> {
+    let db = data.join("tuohy.db");
     if !db.is_file() {
         return Err(UsageError(format!(
             "no session store at {} (pass --data DIR)",
@@ -115,9 +132,63 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
         .into());
     }
     let store = tuohy_server::store::SqliteStore::open(&db)?;
+    Ok((db, store))
+}
+
+/// Writes a cohort's table to --out or stdout; notes go to stderr.
+fn run_cohort(a: &ExportArgs, cohort: &str, out: &mut impl Write) -> anyhow::Result<()> {
+    let format = a.format.unwrap_or(Format::Csv);
+    if format == Format::Parquet && a.out.is_none() && std::io::stdout().is_terminal() {
+        return Err(UsageError(
+            "a Parquet file is binary: pass --out FILE, or redirect stdout to a file".into(),
+        )
+        .into());
+    }
+    let query = Query::new(cohort.to_owned(), a.from, a.to).map_err(UsageError)?;
+    let (db, store) = open_store(&a.data)?;
+    let table = query.table(&store)?;
+    if table.rows.is_empty() {
+        let dates = match (a.from, a.to) {
+            (None, None) => String::new(),
+            (f, t) => format!(
+                " from {} to {}",
+                f.map_or("the start".into(), |d| d.to_string()),
+                t.map_or("now".into(), |d| d.to_string())
+            ),
+        };
+        eprintln!(
+            "tuohy: note: cohort `{cohort}` has no ended or interrupted attempts{dates} in {} \
+             (the table has its header only)",
+            db.display()
+        );
+    }
+    let bytes = table.encode(format)?;
+    match &a.out {
+        Some(path) => {
+            std::fs::write(path, &bytes)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            writeln!(out, "wrote {} ({} rows)", path.display(), table.rows.len())?;
+        }
+        None => out.write_all(&bytes)?,
+    }
+    Ok(())
+}
+
+/// Writes the logs and/or the summary, or a cohort's table.
+pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    if let Some(cohort) = &a.cohort {
+        return run_cohort(a, cohort, out);
+    }
+    let Some(session) = a.session else {
+        return Err(UsageError("say what to export: SESSION or --cohort COHORT".into()).into());
+    };
+    if a.csv.is_none() && !a.json {
+        return Err(UsageError("say what to export: --csv DIR and/or --json".into()).into());
+    }
+    let (db, store) = open_store(&a.data)?;
     let detail = store
-        .session(a.session)?
-        .ok_or_else(|| UsageError(format!("no session {} in {}", a.session, db.display())))?;
+        .session(session)?
+        .ok_or_else(|| UsageError(format!("no session {session} in {}", db.display())))?;
     if a.json {
         serde_json::to_writer_pretty(&mut *out, &detail)?;
         writeln!(out)?;
@@ -127,7 +198,7 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
     if !file.is_file() {
         anyhow::bail!(
             "session {}'s recording {} is missing",
-            a.session,
+            session,
             file.display()
         );
     }
@@ -179,7 +250,7 @@ pub fn run(params: &Params, a: &ExportArgs, out: &mut impl Write) -> anyhow::Res
         }
     }
     for (name, rows) in [("per-second", &per_second), ("per-mm", &per_mm)] {
-        let path = dir.join(format!("session-{}-{name}.csv", a.session));
+        let path = dir.join(format!("session-{}-{name}.csv", session));
         std::fs::write(&path, rows.join("\n") + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
         writeln!(out, "wrote {} ({} rows)", path.display(), rows.len() - 1)?;
