@@ -199,3 +199,174 @@ fn export_writes_the_thesis_logs_and_the_summary() {
     assert!(err.contains("s.mcap") && err.lines().count() == 1, "{err}");
     std::fs::remove_dir_all(&data).unwrap();
 }
+
+/// The server's store of sessions with known values (`docs/exports.md`'s tests share it).
+#[path = "../../server/tests/export_fixture/mod.rs"]
+mod export_fixture;
+
+fn tuohy(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_tuohy"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn export_cohort_writes_a_row_per_attempt_as_csv_and_parquet() {
+    let dir = std::env::temp_dir().join(format!("tuohy-export-cohort-{}", std::process::id()));
+    let data = dir.join("data");
+    let f = export_fixture::write(&data);
+    let d = data.to_str().unwrap();
+
+    // CSV to stdout: the header, then the cohort's six attempts, oldest first.
+    let o = tuohy(&["export", "--cohort", "Year 1", "--data", d]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 1 + 6);
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let cells = |line: &str| line.split(',').map(str::to_owned).collect::<Vec<_>>();
+    let ids: Vec<String> = lines[1..].iter().map(|l| cells(l)[0].clone()).collect();
+    let want: Vec<String> = [f.imported_monday, f.imported_tuesday, f.a, f.b, f.c, f.d]
+        .iter()
+        .map(i64::to_string)
+        .collect();
+    assert_eq!(ids, want);
+    // Attempt a's cells (its checks_json, last, holds commas: it is quoted, so it is left out).
+    let a = cells(lines[3]);
+    for (name, value) in [
+        ("trainee_name", "resident-01"),
+        ("trainee_alias", "R1"),
+        ("cohort", "Year 1"),
+        ("level", "reduced"),
+        ("outcome", "success"),
+        ("session_outcome", "ended"),
+        ("patient_preset", "thin"),
+        ("weight_kg", "58.2"),
+        ("sex", "female"),
+        ("interspace", "L2-L3"),
+        ("approach", "paramedian"),
+        ("false_lor", "true"),
+        ("aid_depth", "false"),
+        ("points", "140"),
+        ("multiplier", "1.5"),
+        ("score", "210"),
+        ("time_to_epidural_s", "41.125"),
+        ("entry_mm_y", "-12.25"),
+        ("probing", "intermittent"),
+        ("peak_force_n", "6.875"),
+        ("recording", "session-a.mcap"),
+    ] {
+        assert_eq!(a[col(name)], value, "{name}");
+    }
+    assert!(a[col("started_at")].ends_with('Z') && a[col("started_at")].contains('T'));
+    // Nulls are empty fields: attempt b never reached the space.
+    let b = cells(lines[4]);
+    assert_eq!(b[col("time_to_epidural_s")], "");
+    assert_eq!(b[col("outcome")], "dural_puncture");
+    assert_eq!(
+        cells(lines[1])[col("started_at")],
+        "2026-12-07T23:59:59.000000Z"
+    );
+
+    // Dates, inclusive, in UTC; --out; Parquet.
+    let out = dir.join("monday.csv");
+    let o = tuohy(&[
+        "export",
+        "--cohort",
+        "Year 1",
+        "--from",
+        "2026-12-07",
+        "--to",
+        "2026-12-07",
+        "--out",
+        out.to_str().unwrap(),
+        "--data",
+        d,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("(1 rows)"));
+    let monday = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(monday.lines().count(), 2);
+    assert!(
+        monday
+            .lines()
+            .nth(1)
+            .unwrap()
+            .starts_with(&format!("{},", f.imported_monday))
+    );
+    let pq = dir.join("year1.parquet");
+    let o = tuohy(&[
+        "export",
+        "--cohort",
+        "Year 1",
+        "--format",
+        "parquet",
+        "--out",
+        pq.to_str().unwrap(),
+        "--data",
+        d,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&pq).unwrap();
+    assert!(bytes.starts_with(b"PAR1") && bytes.ends_with(b"PAR1"));
+
+    // An unknown cohort: the header only, exit 0, and a note on stderr.
+    let o = tuohy(&["export", "--cohort", "Year 9", "--data", d]);
+    assert!(o.status.success());
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 1);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("cohort `Year 9` has no ended or interrupted attempts"),
+        "{err}"
+    );
+
+    // Bad input: exit 2 with one sentence.
+    for (args, says) in [
+        (
+            vec!["--from", "2026-12-08", "--to", "2026-12-07"],
+            "--from 2026-12-08 is after --to 2026-12-07",
+        ),
+        (
+            vec!["--from", "7/12/2026"],
+            "`7/12/2026` is not a date YYYY-MM-DD",
+        ),
+        (
+            vec!["--to", "2026-02-30"],
+            "`2026-02-30` is not a day of the calendar",
+        ),
+        (
+            vec!["--format", "xlsx"],
+            "format `xlsx` is not csv or parquet",
+        ),
+        (vec!["--json"], "cannot be used with"),
+    ] {
+        let mut all = vec!["export", "--cohort", "Year 1", "--data", d];
+        all.extend(args.iter().copied());
+        let o = tuohy(&all);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(o.stdout.is_empty(), "{args:?}");
+    }
+    let o = tuohy(&["export", "3", "--cohort", "Year 1", "--data", d]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = tuohy(&["export", "--from", "2026-12-07", "--data", d]);
+    assert_eq!(o.status.code(), Some(2), "--from without --cohort");
+    let o = tuohy(&[
+        "export",
+        "--cohort",
+        "Year 1",
+        "--data",
+        dir.join("none").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no session store at"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
