@@ -118,6 +118,22 @@ describe("remote review", () => {
     assert.doesNotMatch(await p.textContent("#rv-board"), /bob/);
     await p.screenshot({ path: join(SHOTS, "16-remote-board.png") });
 
+    // The cohort's study export (docs/exports.md), downloaded with the instructor's cookie: ann's
+    // attempt is a row, bob's is not.
+    const csvHref = await p.getAttribute("#rv-export a[data-format='csv']", "href");
+    assert.equal(csvHref, "/api/exports?cohort=Year+1&format=csv");
+    assert.ok(await p.$("#rv-export a[data-format='parquet'][download]"), "the Parquet link");
+    const csv = await p.evaluate(async (href) => {
+      const r = await fetch(href, { credentials: "same-origin" });
+      return { status: r.status, type: r.headers.get("content-type"), text: await r.text() };
+    }, csvHref);
+    assert.equal(csv.status, 200, csv.text);
+    assert.equal(csv.type, "text/csv; charset=utf-8");
+    const lines = csv.text.trim().split("\r\n");
+    assert.ok(lines[0].startsWith("session_id,trainee_id,trainee_name,"), lines[0]);
+    assert.ok(lines.some((l) => l.includes(",ann,")), csv.text);
+    assert.ok(!lines.some((l) => l.includes(",bob,")), csv.text);
+
     // ann's page: her attempts and the CUSUM curve.
     await p.click("#rv-board a[href^='/review/trainees/']");
     await until(() => p.textContent("#rv-verdict").then((x) => x.length > 0), 8000, "ann's page");

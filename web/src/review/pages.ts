@@ -73,7 +73,8 @@ async function boards(page: HTMLElement): Promise<void> {
   const filters = h("div", { class: "filters" });
   filters.append(field("Mode", mode), field("Difficulty", difficulty), field("Period", period), field("Cohort", cohort));
   const out = h("div", { id: "rv-board" });
-  page.append(who, filters, out);
+  const downloads = h("p", { class: "muted", id: "rv-export" });
+  page.append(who, filters, downloads, out);
   let me: Me | null = null;
   try {
     me = await fetchMe();
@@ -92,6 +93,7 @@ async function boards(page: HTMLElement): Promise<void> {
     const params: Record<string, string> = { mode: mode.value, difficulty: difficulty.value, period: period.value, limit: "10" };
     if (cohort.value) params.cohort = cohort.value;
     history.replaceState(null, "", `/review?${new URLSearchParams(params)}`);
+    exportLinks(downloads, me, cohort.value);
     out.replaceChildren(h("p", { class: "muted" }, "Loading…"));
     try {
       renderBoard(out, await fetchBoard(params));
@@ -101,6 +103,14 @@ async function boards(page: HTMLElement): Promise<void> {
   };
   for (const s of [mode, difficulty, period, cohort]) s.addEventListener("change", () => void load());
   await load();
+}
+
+/** For an instructor, the cohort's study export (docs/exports.md): every attempt as CSV or Parquet. */
+function exportLinks(out: HTMLElement, me: Me | null, cohort: string): void {
+  out.replaceChildren();
+  if (me?.kind !== "instructor" || !cohort) return;
+  const link = (format: string, text: string) => h("a", { href: `/api/exports?${new URLSearchParams({ cohort, format })}`, download: "", "data-format": format }, text);
+  out.append(`Download ${cohort}'s attempts, a row each: `, link("csv", "CSV"), " · ", link("parquet", "Parquet"));
 }
 
 function boardTable(rows: BoardEntry[], caption: string): HTMLTableElement {
