@@ -366,13 +366,27 @@ pub struct Query {
     pub to: Option<Date>,
 }
 
+/// A query whose first day is after its last.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("from {from} is after to {to}")]
+pub struct DatesReversed {
+    /// The first day asked.
+    pub from: Date,
+    /// The last day asked.
+    pub to: Date,
+}
+
 impl Query {
-    /// A query; refused with a sentence when `from` is after `to`.
-    pub fn new(cohort: String, from: Option<Date>, to: Option<Date>) -> Result<Self, String> {
-        if let (Some(f), Some(t)) = (from, to)
-            && f > t
+    /// A query; refused when `from` is after `to`.
+    pub fn new(
+        cohort: String,
+        from: Option<Date>,
+        to: Option<Date>,
+    ) -> Result<Self, DatesReversed> {
+        if let (Some(from), Some(to)) = (from, to)
+            && from > to
         {
-            return Err(format!("--from {f} is after --to {t}"));
+            return Err(DatesReversed { from, to });
         }
         Ok(Self { cohort, from, to })
     }
@@ -825,8 +839,8 @@ mod tests {
             Date::parse("2026-12-07").ok(),
         );
         assert_eq!(
-            Query::new("Year 1".into(), a, b).unwrap_err(),
-            "--from 2026-12-08 is after --to 2026-12-07"
+            Query::new("Year 1".into(), a, b).unwrap_err().to_string(),
+            "from 2026-12-08 is after to 2026-12-07"
         );
         assert!(Query::new("Year 1".into(), b, a).is_ok());
         assert_eq!(

@@ -68,8 +68,7 @@ pub async fn export(
     let date = |d: Option<String>| d.map(|d| Date::parse(&d)).transpose().map_err(bad);
     let (from, to) = (date(q.from)?, date(q.to)?);
     let format = Format::parse(q.format.as_deref().unwrap_or("csv")).map_err(bad)?;
-    let query = Query::new(q.cohort, from, to)
-        .map_err(|e| bad(e.replace("--from", "from").replace("--to", "to")))?;
+    let query = Query::new(q.cohort, from, to).map_err(|e| bad(e.to_string()))?;
     let name = query.file_name(format);
     let bytes = app
         .on_store(move |store| {

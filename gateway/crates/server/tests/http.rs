@@ -134,10 +134,18 @@ async fn the_openapi_document_describes_every_route() {
         "/api/sessions/{id}",
         "/api/sessions/{id}/recording",
         "/api/references",
+        "/api/exports",
         "/api/auth/me",
         "/api/station/trainees",
     ] {
         assert!(v["paths"][path]["get"].is_object(), "{path} missing");
+    }
+    let export = &v["paths"]["/api/exports"]["get"];
+    for media in ["text/csv", "application/vnd.apache.parquet"] {
+        assert!(
+            export["responses"]["200"]["content"][media].is_object(),
+            "/api/exports' 200 lacks {media}: {export}"
+        );
     }
     let params: Vec<&str> = v["paths"]["/api/patient"]["get"]["parameters"]
         .as_array()

@@ -144,7 +144,8 @@ fn run_cohort(a: &ExportArgs, cohort: &str, out: &mut impl Write) -> anyhow::Res
         )
         .into());
     }
-    let query = Query::new(cohort.to_owned(), a.from, a.to).map_err(UsageError)?;
+    let query = Query::new(cohort.to_owned(), a.from, a.to)
+        .map_err(|e| UsageError(format!("--from {} is after --to {}", e.from, e.to)))?;
     let (db, store) = open_store(&a.data)?;
     let table = query.table(&store)?;
     if table.rows.is_empty() {
