@@ -355,6 +355,30 @@ fn export_cohort_writes_a_row_per_attempt_as_csv_and_parquet() {
         assert!(err.contains(says), "{args:?}: {err}");
         assert!(o.stdout.is_empty(), "{args:?}");
     }
+    // Parquet to a terminal: refused (util-linux's `script` gives the command a terminal; it is
+    // in Debian's essential bsdutils).
+    let o = Command::new("script")
+        .args([
+            "-qec",
+            &format!(
+                "{} export --cohort 'Year 1' --format parquet --data {d}",
+                env!("CARGO_BIN_EXE_tuohy")
+            ),
+            "/dev/null",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        said.contains("a Parquet file is binary: pass --out FILE"),
+        "{said}"
+    );
     let o = tuohy(&["export", "3", "--cohort", "Year 1", "--data", d]);
     assert_eq!(o.status.code(), Some(2));
     let o = tuohy(&["export", "--from", "2026-12-07", "--data", d]);
