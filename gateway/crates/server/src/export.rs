@@ -251,7 +251,8 @@ pub const SESSION_COLUMNS: &[SessionColumn] = &[
 /// The trainer's metrics' columns (`tuohy_trainer::Metrics`), each with the JSON pointer of its
 /// value in the metrics' serde form: nested arrays of numbers are flattened (`entry_mm` to
 /// `entry_mm_x`, `_y`, `_z`); the list of pressure checks, of any length, is one column of JSON
-/// text. The test `every_metric_is_a_column` fails when a field of `Metrics` is missing here.
+/// text. The test `every_metric_is_a_column` (tests/export.rs) fails when a field of `Metrics`
+/// is missing here.
 pub const METRIC_COLUMNS: &[(&str, Kind, &str)] = &[
     ("time_to_epidural_s", Kind::Float, "/time_to_epidural_s"),
     ("pressure_checks", Kind::Int, "/pressure_checks"),
@@ -709,76 +710,6 @@ mod tests {
     #![allow(clippy::unwrap_used)]
 
     use super::*;
-
-    /// The JSON pointers of a value's leaves: objects are walked, arrays of numbers are
-    /// flattened, any other array is one leaf.
-    fn leaves(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
-        match v {
-            serde_json::Value::Object(m) => {
-                for (k, v) in m {
-                    leaves(v, format!("{at}/{k}"), out);
-                }
-            }
-            serde_json::Value::Array(a) if a.iter().all(serde_json::Value::is_number) => {
-                for (i, v) in a.iter().enumerate() {
-                    leaves(v, format!("{at}/{i}"), out);
-                }
-            }
-            _ => out.push(at),
-        }
-    }
-
-    /// Metrics with every optional field present, so that its serde form names every field.
-    fn full_metrics() -> tuohy_trainer::Metrics {
-        tuohy_trainer::Metrics {
-            time_to_epidural_s: Some(41.5),
-            pressure_checks: 7,
-            probing: tuohy_trainer::Probing::Intermittent,
-            overshoot_mm: Some(1.25),
-            bone_contacts: 1,
-            redirections: 2,
-            reinsertions: 0,
-            dural_puncture: false,
-            entry_mm: Some([0.5, -1.0, 2.0]),
-            entry_from_midline_mm: Some(0.5),
-            entry_from_interspace_mm: Some(3.0),
-            vertical_deg: Some(12.0),
-            horizontal_deg: Some(-2.0),
-            vertical_deviation_deg: Some(0.0),
-            horizontal_deviation_deg: Some(2.0),
-            peak_force_n: 6.5,
-            duration_s: 80.0,
-            checks: vec![tuohy_trainer::PressureCheck {
-                t_s: 10.0,
-                held_s: 1.0,
-                layer: Some("ligamentum_flavum".into()),
-                depth_mm: 40.0,
-                advanced_mm: 0.0,
-                peak_force_n: 9.0,
-                end_force_n: 1.0,
-            }],
-        }
-    }
-
-    #[test]
-    fn every_metric_is_a_column() {
-        let json = serde_json::to_value(full_metrics()).unwrap();
-        let mut fields = Vec::new();
-        leaves(&json, String::new(), &mut fields);
-        fields.sort();
-        let mut listed: Vec<String> = METRIC_COLUMNS.iter().map(|c| c.2.to_owned()).collect();
-        listed.sort();
-        assert_eq!(
-            fields, listed,
-            "tuohy_trainer::Metrics' fields and METRIC_COLUMNS differ: give each new metric a \
-             column (and a line in docs/exports.md)"
-        );
-        // Each column reads a value of its kind from the full metrics.
-        for (name, kind, pointer) in METRIC_COLUMNS {
-            let v = metric(&json, *kind, pointer);
-            assert_eq!(v.kind(), Some(*kind), "{name}: {v:?}");
-        }
-    }
 
     #[test]
     fn column_names_are_unique_snake_case_and_documented() {

@@ -11,7 +11,7 @@ mod export_fixture;
 use std::collections::HashMap;
 
 use export_fixture::MONDAY;
-use tuohy_server::export::{Date, Format, Query, Table, Value, iso8601};
+use tuohy_server::export::{Date, Format, METRIC_COLUMNS, Query, Table, Value, iso8601};
 use tuohy_server::store::SqliteStore;
 
 fn temp_dir(name: &str) -> std::path::PathBuf {
@@ -39,6 +39,42 @@ fn query(cohort: &str, from: Option<&str>, to: Option<&str>) -> Query {
 
 fn text(s: &str) -> Value {
     Value::Text(s.into())
+}
+
+/// The JSON pointers of a value's leaves: objects are walked, arrays of numbers are flattened,
+/// any other array is one leaf.
+fn leaves(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, v) in m {
+                leaves(v, format!("{at}/{k}"), out);
+            }
+        }
+        serde_json::Value::Array(a) if a.iter().all(serde_json::Value::is_number) => {
+            for (i, v) in a.iter().enumerate() {
+                leaves(v, format!("{at}/{i}"), out);
+            }
+        }
+        _ => out.push(at),
+    }
+}
+
+/// `tuohy_trainer::Metrics` gains a field: the fixture's struct literal stops compiling, and
+/// once it names the field, this fails until `METRIC_COLUMNS` has a column for it.
+#[test]
+fn every_metric_is_a_column() {
+    // Metrics A has every optional field present, so its serde form names every field.
+    let json = serde_json::to_value(export_fixture::metrics_a()).unwrap();
+    let mut fields = Vec::new();
+    leaves(&json, String::new(), &mut fields);
+    fields.sort();
+    let mut listed: Vec<String> = METRIC_COLUMNS.iter().map(|c| c.2.to_owned()).collect();
+    listed.sort();
+    assert_eq!(
+        fields, listed,
+        "tuohy_trainer::Metrics' fields and METRIC_COLUMNS differ: give each new metric a column \
+         (and a row in docs/exports.md)"
+    );
 }
 
 #[test]
