@@ -153,6 +153,7 @@ fn review_routes() -> Router<App> {
         .route("/api/sessions/{id}/rating", put(review::rate))
         .route("/api/cohorts/{cohort}/agreement", get(review::agreement))
         .route("/api/references", get(review::references))
+        .route("/api/exports", get(crate::export_route::export))
 }
 
 /// Every route of the station's own (loopback) listener: the review routes, the station's
@@ -614,7 +615,8 @@ async fn metrics(State(app): State<App>) -> Result<impl IntoResponse, ApiError> 
         crate::review::references,
         crate::review::ratings,
         crate::review::rate,
-        crate::review::agreement
+        crate::review::agreement,
+        crate::export_route::export
     ),
     components(schemas(
         HealthBody,
