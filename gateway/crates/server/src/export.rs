@@ -293,12 +293,70 @@ pub const METRIC_COLUMNS: &[(&str, Kind, &str)] = &[
 ];
 
 // ---- Instructors' ratings --------------------------------------------------------------------
-// Issue 17's instructor ratings are being added on another branch. After its merge, their
-// columns go here (after every other, so that the earlier columns keep their places), read from
-// the ratings that `ExportSession` will then carry, and are documented in docs/exports.md.
+// After every other column, so that the earlier ones keep their places. The first two ratings by
+// time have columns of their own (the two raters whose agreement docs/review.md reports); every
+// rating, with its whole checklist, is in `ratings_json`.
 
-/// The instructors' ratings' columns: none until the ratings are merged.
-pub const RATING_COLUMNS: &[SessionColumn] = &[];
+/// The `n`th rating (0-based) of the session, first saved first.
+fn rating(
+    s: &ExportSession,
+    n: usize,
+    f: impl FnOnce(&tuohy_protocol::api::Rating) -> Value,
+) -> Value {
+    s.ratings.get(n).map_or(Value::Null, f)
+}
+
+fn steps_done(r: &tuohy_protocol::api::Rating) -> Value {
+    Value::Int(r.checklist.iter().filter(|m| m.done).count() as i64)
+}
+
+/// A rating's comment; null when it has none (a CSV cannot tell an empty text from a missing one).
+fn comment(r: &tuohy_protocol::api::Rating) -> Value {
+    Value::opt(
+        Some(r.comment.as_str()).filter(|c| !c.is_empty()),
+        Value::text,
+    )
+}
+
+/// The instructors' ratings' columns.
+pub const RATING_COLUMNS: &[SessionColumn] = &[
+    ("ratings", Kind::Int, |s| Value::Int(s.ratings.len() as i64)),
+    ("rating_global_mean", Kind::Float, |s| {
+        if s.ratings.is_empty() {
+            Value::Null
+        } else {
+            let sum: f64 = s.ratings.iter().map(|r| f64::from(r.global)).sum();
+            Value::Float(sum / s.ratings.len() as f64)
+        }
+    }),
+    ("rating_1_instructor", Kind::Text, |s| {
+        rating(s, 0, |r| Value::text(&r.instructor))
+    }),
+    ("rating_1_global", Kind::Int, |s| {
+        rating(s, 0, |r| Value::Int(i64::from(r.global)))
+    }),
+    ("rating_1_steps_done", Kind::Int, |s| {
+        rating(s, 0, steps_done)
+    }),
+    ("rating_1_comment", Kind::Text, |s| rating(s, 0, comment)),
+    ("rating_2_instructor", Kind::Text, |s| {
+        rating(s, 1, |r| Value::text(&r.instructor))
+    }),
+    ("rating_2_global", Kind::Int, |s| {
+        rating(s, 1, |r| Value::Int(i64::from(r.global)))
+    }),
+    ("rating_2_steps_done", Kind::Int, |s| {
+        rating(s, 1, steps_done)
+    }),
+    ("rating_2_comment", Kind::Text, |s| rating(s, 1, comment)),
+    ("ratings_json", Kind::Text, |s| {
+        if s.ratings.is_empty() {
+            Value::Null
+        } else {
+            Value::Text(serde_json::to_string(&s.ratings).unwrap_or_default())
+        }
+    }),
+];
 
 // -----------------------------------------------------------------------------------------------
 

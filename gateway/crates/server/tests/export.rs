@@ -105,8 +105,36 @@ fn the_table_has_a_row_per_attempt_with_the_stored_values() {
         }
     }
 
-    // An attempt with every value: resident-01's first.
+    // The ratings: a's two, in the order saved; the other attempts none.
     let a = &rows[2];
+    for (name, v) in [
+        ("ratings", Value::Int(2)),
+        ("rating_global_mean", Value::Float(3.5)),
+        ("rating_1_instructor", text("ida")),
+        ("rating_1_global", Value::Int(4)),
+        ("rating_1_steps_done", Value::Int(3)),
+        ("rating_1_comment", text("Steady, \"slow\" in the flavum.")),
+        ("rating_2_instructor", text("una")),
+        ("rating_2_global", Value::Int(3)),
+        ("rating_2_steps_done", Value::Int(0)),
+        ("rating_2_comment", Value::Null),
+    ] {
+        assert_eq!(a[name], v, "{name}");
+    }
+    let Value::Text(json) = &a["ratings_json"] else {
+        panic!("ratings_json: {:?}", a["ratings_json"])
+    };
+    let all: serde_json::Value = serde_json::from_str(json).unwrap();
+    assert_eq!(all[1]["instructor"], "una");
+    assert_eq!(all[0]["checklist"].as_array().unwrap().len(), 10);
+    for r in rows.iter().filter(|r| r["session_id"] != Value::Int(f.a)) {
+        assert_eq!(
+            (&r["ratings"], &r["rating_global_mean"], &r["ratings_json"]),
+            (&Value::Int(0), &Value::Null, &Value::Null)
+        );
+    }
+
+    // An attempt with every value: resident-01's first.
     let expect_a = [
         ("trainee_name", text("resident-01")),
         ("trainee_alias", text("R1")),

@@ -44,6 +44,8 @@ pub struct ExportSession {
     pub dropped_samples: Option<i64>,
     /// Marked as a reference attempt.
     pub reference: bool,
+    /// Instructors' ratings of it, first saved first.
+    pub ratings: Vec<proto::api::Rating>,
 }
 
 /// A JSON column decoded; `None` for SQL NULL, JSON `null` or JSON that is not a `T`.
@@ -91,9 +93,18 @@ impl SqliteStore {
                     recording: r.get("recording")?,
                     dropped_samples: r.get("dropped_samples")?,
                     reference: r.get("reference")?,
+                    ratings: Vec::new(),
                 })
             })?;
-            rows.collect()
+            rows.collect::<Result<Vec<_>, _>>()
+        })
+        .and_then(|mut sessions| {
+            let ids: Vec<i64> = sessions.iter().map(|s| s.id).collect();
+            let mut ratings = self.ratings_of_sessions(&ids)?;
+            for s in &mut sessions {
+                s.ratings = ratings.remove(&s.id).unwrap_or_default();
+            }
+            Ok(sessions)
         })
     }
 }

@@ -58,6 +58,7 @@ pub fn options_a() -> proto::SessionOptions {
         approach: tuohy_trainer::Approach::Paramedian,
         sex: Some(tuohy_trainer::Sex::Female),
         blood_probability: 0.25,
+        practice: false,
     }
 }
 
@@ -181,6 +182,17 @@ pub fn write(data: &std::path::Path) -> Fixture {
     let _ = std::fs::remove_dir_all(data);
     std::fs::create_dir_all(data).unwrap();
     let store = SqliteStore::open(&data.join("tuohy.db")).unwrap();
+    // The instructors, whose cohorts make the roster the station's trainees join, and who rate.
+    let ida = store
+        .add_instructor(
+            "ida",
+            "$argon2id$unused",
+            &["Year 1".into(), "Year 2".into()],
+        )
+        .unwrap();
+    let una = store
+        .add_instructor("una", "$argon2id$unused", &["Year 1".into()])
+        .unwrap();
     store
         .sign_in_trainee("resident-01", Some("Year 1"), Some("R1"))
         .unwrap();
@@ -240,6 +252,25 @@ pub fn write(data: &std::path::Path) -> Fixture {
     store
         .end_session(a, proto::Outcome::Ended, &[], Some(&a_summary), 3)
         .unwrap();
+    // Rated by two: ida (4, the first three steps done), then una (3, none, no comment).
+    let catalogue = tuohy_trainer::Catalogue::builtin();
+    let marks = |done: usize, global: u8, comment: &str| tuohy_server::store::RatingMarks {
+        checklist: catalogue
+            .checklist(tuohy_trainer::Mode::NeedleInsertion)
+            .iter()
+            .enumerate()
+            .map(|(i, c)| tuohy_server::store::ChecklistMark {
+                item: c.id.clone(),
+                done: i < done,
+            })
+            .collect(),
+        global,
+        comment: comment.into(),
+    };
+    store
+        .put_rating(a, ida.id, &marks(3, 4, "Steady, \"slow\" in the flavum."))
+        .unwrap();
+    store.put_rating(a, una.id, &marks(0, 3, "")).unwrap();
 
     let b_options = proto::SessionOptions::default();
     let b = store
