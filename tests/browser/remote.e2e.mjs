@@ -38,7 +38,7 @@ before(async () => {
   const config = process.env.TUOHY_CONFIG;
   const webDir = process.env.TUOHY_WEB_DIR;
   assert.ok(bin && config && webDir, "TUOHY_BIN, TUOHY_CONFIG and TUOHY_WEB_DIR are set by scripts/test-web");
-  server = await startServer({ bin, config, webDir, remote: true, instructors: [{ name: "ida", cohorts: ["Year 1"], password: PASSWORD }] });
+  server = await startServer({ bin, config, webDir, remote: true, instructors: [{ name: "ida", cohorts: ["Year 1"], password: PASSWORD }, { name: "una", cohorts: ["Year 2"], password: PASSWORD }] });
   browser = await launch();
   station = await browser.newContext({ viewport: { width: 1280, height: 720 } });
   remote = await browser.newContext({ viewport: { width: 1280, height: 720 }, ignoreHTTPSErrors: true });
@@ -204,6 +204,21 @@ describe("remote review", () => {
     const ann = (await (await remote.request.get(`${server.remoteUrl}/api/trainees`)).json()).find((t) => t.name === "ann");
     await p.goto(`${server.remoteUrl}/review/trainees/${ann.id}`);
     await until(() => p.textContent("#rv-attempts").then((x) => /ida: 4\/5/.test(x)), 8000, "the rating on ann's page");
+    // The roster: ida places ann in a new cohort of hers and back, each change logged on the page.
+    await until(() => p.$("#rv-place-cohort"), 8000, "the instructor's placement form");
+    await p.selectOption("#rv-place-cohort", { label: "A new cohort…" });
+    await p.fill("#rv-new-cohort", "Year 1 nights");
+    await p.click("#rv-place");
+    await until(() => p.textContent("#rv-place-said").then((x) => x === "Placed in Year 1 nights."), 8000, "ann placed in the new cohort");
+    await p.selectOption("#rv-place-cohort", "Year 1");
+    await p.click("#rv-place");
+    await until(() => p.textContent("#rv-place-said").then((x) => x === "Placed in Year 1."), 8000, "ann placed back");
+    const log = await p.$$eval("#rv-cohort-changes li", (li) => li.map((x) => x.textContent));
+    assert.equal(log.length, 2, log.join(" | "));
+    assert.match(log[0], /: Year 1 → Year 1 nights, by ida$/);
+    assert.match(log[1], /: Year 1 nights → Year 1, by ida$/);
+    assert.match(await p.textContent("#rv-standing"), /Novice/);
+    await p.screenshot({ path: join(SHOTS, "19c-remote-roster.png") });
     await p.goto(`${server.remoteUrl}/review/agreement?cohort=Year%201`);
     await until(() => p.textContent("#rv-agreement").then((x) => /No attempt of Year 1 has been rated by two instructors yet/.test(x)), 8000, "the agreement page");
     // Signing out revokes the token: the cookie no longer works.

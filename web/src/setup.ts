@@ -72,8 +72,8 @@ export class Setup {
       "change",
       () => {
         const t = this.known.get(this.trainee.value.trim());
+        this.showCohort(t);
         if (!t) return;
-        el<HTMLInputElement>("cohort").value = t.cohort === "unassigned" ? "" : t.cohort;
         el<HTMLInputElement>("alias").value = t.alias ?? "";
       },
       { signal },
@@ -98,6 +98,17 @@ export class Setup {
     }
     this.applyPreset("average");
     void this.loadTrainees();
+  }
+
+  /**
+   * A known trainee's cohort is theirs, kept by the instructors' roster (docs/review.md,
+   * "Rosters"): shown, not editable. A new trainee may name a cohort of the roster.
+   */
+  private showCohort(t: Trainee | undefined): void {
+    const c = el<HTMLInputElement>("cohort");
+    c.readOnly = t !== undefined;
+    c.title = t ? "Set by an instructor (the roster)" : "A cohort of the roster, or none";
+    if (t) c.value = t.cohort === "unassigned" ? "" : t.cohort;
   }
 
   private applyPreset(name: string): void {
@@ -171,6 +182,7 @@ export class Setup {
       const trainees = await fetchStationTrainees();
       this.known = new Map(trainees.map((t) => [t.name, t]));
       el("trainees").replaceChildren(...trainees.map((t) => h("option", { value: t.name }, t.alias ? `${t.name} (${t.alias}, ${t.cohort})` : `${t.name} (${t.cohort})`)));
+      this.showCohort(this.known.get(this.trainee.value.trim()));
     } catch {
       /* no trainees to offer: the field still takes a new name */
     }
@@ -205,7 +217,8 @@ export class Setup {
    * them).
    */
   private async signInTrainee(name: string): Promise<boolean> {
-    const cohort = el<HTMLInputElement>("cohort").value.trim();
+    // A known trainee is signed in as the roster has them; only a new one names a cohort.
+    const cohort = this.known.has(name) ? "" : el<HTMLInputElement>("cohort").value.trim();
     const alias = el<HTMLInputElement>("alias").value.trim();
     this.storage?.setItem("tuohy.cohort", cohort);
     this.storage?.setItem("tuohy.alias", alias);

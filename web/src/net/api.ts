@@ -7,10 +7,13 @@ export type * from "../../../shared-schema/ts/api";
 import type {
   Agreement,
   BoardBody,
+  CohortChange,
   Comment,
   ErrorBody,
   Me,
+  NewCohort,
   NewComment,
+  Placement,
   NewRating,
   Rating,
   ReferenceMark,
@@ -121,6 +124,10 @@ export const signIn = (name: string, password: string) => sendJson<SignedIn>("PO
 export const signOut = () => sendJson<null>("POST", "/api/auth/sign-out", undefined);
 export const fetchMe = () => getJson<Me>("/api/auth/me");
 export const fetchCohorts = () => getJson<string[]>("/api/cohorts");
+/** Adds a cohort to the roster; the instructor's cohorts after it. */
+export const createCohort = (name: string) => sendJson<string[]>("POST", "/api/cohorts", { name } satisfies NewCohort);
+/** Places a trainee in a cohort: the change logged, or null when they were in it already (204). */
+export const placeTrainee = (id: number, cohort: string) => sendJson<CohortChange | null>("PUT", `/api/trainees/${id}/cohort`, { cohort } satisfies Placement);
 
 export const fetchBoard = (q: Record<string, string>) => getJson<BoardBody>(`/api/board?${new URLSearchParams(q)}`);
 

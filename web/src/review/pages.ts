@@ -6,7 +6,7 @@
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 import { el, h, setText } from "../hud/dom";
-import { ApiError, fetchAgreement, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, signIn, type AttemptMetrics, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
+import { ApiError, createCohort, fetchAgreement, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, placeTrainee, signIn, type AttemptMetrics, type CohortChange, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
 import { badgeLabel, MODES, modeLabel, outcomeLabel, standingRows } from "../trainer";
 import type { AttemptOutcome, Badge, Status } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
@@ -53,6 +53,52 @@ function standingParts(st: Status): HTMLElement[] {
     tbl.append(tr);
   }
   return [h("p", { id: "rv-title" }, next ? `${st.title}. For ${next.title}:` : `${st.title}, the last title.`), needs, tbl];
+}
+
+/** When a roster change was made, in the reader's time. */
+const changedAt = (s: number) => new Date(s * 1000).toLocaleString();
+
+/**
+ * The trainee's cohort changes, and for an instructor a form that places the trainee in one of
+ * their cohorts or a new one (docs/review.md, "Rosters").
+ */
+async function rosterParts(id: number, current: string, changes: CohortChange[], note: string, reload: (note: string) => void): Promise<HTMLElement[]> {
+  const log = h("ul", { id: "rv-cohort-changes" });
+  log.append(...changes.map((c) => h("li", {}, `${changedAt(c.at_s)}: ${c.from} → ${c.to}, by ${c.by}`)));
+  const parts: HTMLElement[] = [h("h2", {}, "Cohort"), changes.length ? log : h("p", { class: "muted" }, `In ${current} since they first signed in.`)];
+  let me: Me;
+  try {
+    me = await fetchMe();
+  } catch {
+    return parts;
+  }
+  if (me.kind !== "instructor") return parts;
+  const NEW = "\u0000new";
+  const choice = select("rv-place-cohort", [...me.instructor.cohorts.map((c): [string, string] => [c, c]), [NEW, "A new cohort…"]], current);
+  const name = h("input", { id: "rv-new-cohort", maxlength: "64", placeholder: "the new cohort's name", hidden: "" });
+  const move = h("button", { id: "rv-place", type: "submit" }, "Place in this cohort");
+  const said = h("p", { id: "rv-place-said", role: "status" }, note);
+  choice.addEventListener("change", () => (name.hidden = choice.value !== NEW));
+  const form = h("form", { class: "filters" });
+  form.append(field("Place in", choice), name, move, said);
+  form.addEventListener("submit", (e) => {
+    e.preventDefault();
+    void (async () => {
+      try {
+        let cohort = choice.value;
+        if (cohort === NEW) {
+          cohort = name.value.trim();
+          await createCohort(cohort);
+        }
+        const change = await placeTrainee(id, cohort);
+        reload(change ? `Placed in ${change.to}.` : `Already in ${cohort}.`);
+      } catch (err) {
+        setText(said, problem(err));
+      }
+    })();
+  });
+  parts.push(form);
+  return parts;
 }
 
 function problem(e: unknown): string {
@@ -200,7 +246,10 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
   const verdict = h("p", { id: "rv-verdict" });
   const list = h("div");
   const standing = h("div", { id: "rv-standing" });
-  page.append(title, facts, standing, filters, err, h("h2", {}, "Trend over attempts"), trend, h("h2", {}, "CUSUM learning curve"), verdict, cusum, h("h2", {}, "Attempts"), list);
+  const roster = h("div", { id: "rv-roster" });
+  // What the last placement said, kept across the reload that shows it.
+  let rosterNote = "";
+  page.append(title, facts, standing, roster, filters, err, h("h2", {}, "Trend over attempts"), trend, h("h2", {}, "CUSUM learning curve"), verdict, cusum, h("h2", {}, "Attempts"), list);
   let data: TraineePage | null = null;
   const charts: uPlot[] = [];
   const draw = () => {
@@ -278,6 +327,10 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     setText(title, t.display);
     setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}` : ""} · ${data.attempts.length} attempts`);
     standing.replaceChildren(...(data.status ? standingParts(data.status) : []));
+    void rosterParts(id, t.cohort, data.cohort_changes, rosterNote, (note) => {
+      rosterNote = note;
+      void load();
+    }).then((parts) => roster.replaceChildren(...parts));
     const c = data.cusum;
     setText(verdict, c.competent_at !== null ? `Competent at attempt ${c.competent_at} (the curve reached −h0).` : c.unacceptable_at !== null ? `The failure rate was unacceptable at attempt ${c.unacceptable_at} (the curve reached h1).` : "Neither limit reached yet.");
     const tbl = h("table", { id: "rv-attempts" });
