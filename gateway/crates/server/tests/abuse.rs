@@ -594,7 +594,7 @@ async fn stalled_connections_are_closed_and_the_station_answers_throughout() {
     );
 
     // A recorded attempt of the station's trainee, to fetch while the flood lasts.
-    let cookie = server.station_cookie("amy", Some("Year 1")).await;
+    let cookie = server.station_cookie("amy", None).await;
     let recordings = server.app.recordings_dir().to_path_buf();
     std::fs::create_dir_all(&recordings).unwrap();
     std::fs::write(recordings.join("amy.mcap"), vec![7u8; 100_000]).unwrap();

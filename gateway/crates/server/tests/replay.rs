@@ -41,9 +41,11 @@ async fn record_session(data: std::path::PathBuf) -> std::path::PathBuf {
                 age_years: 27.0,
             },
             mode: "needle_insertion".into(),
+            // A practice attempt: its sliders move during it, and the replay must follow them.
             options: SessionOptions {
                 seed: Some(41),
                 false_lor: true,
+                practice: true,
                 ..SessionOptions::default()
             },
         },
