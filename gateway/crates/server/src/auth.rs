@@ -465,7 +465,8 @@ fn set_cookie(name: &str, value: &str, max_age_s: u64, secure: bool) -> HeaderVa
     .unwrap_or_else(|_| HeaderValue::from_static(""))
 }
 
-fn json_body<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, ApiError> {
+/// A JSON body as `T`, or 400 with what was wrong.
+pub(crate) fn json_body<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, ApiError> {
     serde_json::from_slice(body).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,

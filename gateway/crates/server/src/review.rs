@@ -162,15 +162,6 @@ fn store_answer(e: StoreError) -> ApiError {
 /// The largest roster body, bytes.
 pub const MAX_ROSTER_BYTES: usize = 4 * 1024;
 
-fn roster_body<T: for<'de> Deserialize<'de>>(body: &[u8], shape: &str) -> Result<T, ApiError> {
-    serde_json::from_slice(body).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            format!("the body must be {shape}: {e}"),
-        )
-    })
-}
-
 /// An instructor adds a cohort to the roster (and reviews it from then on).
 #[utoipa::path(
     post,
@@ -192,7 +183,7 @@ pub async fn create_cohort(
     let Principal::Instructor(i) = p else {
         unreachable!("instructor_only let an instructor alone through")
     };
-    let NewCohort { name } = roster_body(&body, r#"{"name": "..."}"#)?;
+    let NewCohort { name } = crate::auth::json_body(&body)?;
     let by = i.name.clone();
     let cohorts = app
         .on_store(move |store| {
@@ -235,7 +226,7 @@ pub async fn place_trainee(
         unreachable!("instructor_only let an instructor alone through")
     };
     let id = path_id(&raw, "trainee")?;
-    let Placement { cohort } = roster_body(&body, r#"{"cohort": "..."}"#)?;
+    let Placement { cohort } = crate::auth::json_body(&body)?;
     let by = i.name.clone();
     let change = app
         .on_store(move |store| store.place_trainee(id, &cohort, &by).map_err(store_answer))

@@ -58,29 +58,6 @@ fn usage(e: StoreError) -> anyhow::Error {
     }
 }
 
-/// When, as UTC.
-fn utc(at_s: f64) -> String {
-    let secs = at_s.floor() as i64;
-    let days = secs.div_euclid(86_400);
-    let rest = secs.rem_euclid(86_400);
-    // Days since 1970-01-01 to a civil date (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02} UTC",
-        rest / 3600,
-        rest % 3600 / 60,
-        rest % 60
-    )
-}
-
 /// Runs `tuohy cohort ...`.
 pub fn run(args: &CohortArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.data)
@@ -124,21 +101,10 @@ pub fn run(args: &CohortArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         },
         CohortCommand::History { trainee } => {
             for c in store.cohort_changes(trainee_id(trainee)?)? {
-                writeln!(out, "{}\t{}\t{}\t{}", utc(c.at_s), c.from, c.to, c.by)?;
+                let at = tuohy_server::export::iso8601((c.at_s * 1e6).round() as i64);
+                writeln!(out, "{at}\t{}\t{}\t{}", c.from, c.to, c.by)?;
             }
         }
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::utc;
-
-    #[test]
-    fn times_print_as_utc() {
-        assert_eq!(utc(0.0), "1970-01-01 00:00:00 UTC");
-        assert_eq!(utc(1_766_030_400.5), "2025-12-18 04:00:00 UTC");
-        assert_eq!(utc(951_782_400.0), "2000-02-29 00:00:00 UTC");
-    }
 }

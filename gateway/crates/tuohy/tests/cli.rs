@@ -528,7 +528,10 @@ fn cohort_keeps_the_roster_and_logs_each_placement() {
     let line = stdout(&o);
     let cols: Vec<&str> = line.trim_end().split('\t').collect();
     assert_eq!(cols[1..], ["unassigned", "Year 1 nights", "ida"]);
-    assert!(cols[0].ends_with(" UTC"), "{line}");
+    assert!(
+        cols[0].starts_with("20") && cols[0].ends_with('Z'),
+        "{line}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
