@@ -397,7 +397,7 @@ export class LiveApp {
       tone = "warn";
       message = `Session ${s.id} was interrupted (the controlling client left or a new session replaced it).`;
     }
-    setText(el("session-label"), s ? `Session ${s.id} · ${s.trainee} · ${modeLabel(s.mode)}${s.outcome !== "running" ? ` (${s.outcome})` : ""}` : "");
+    setText(el("session-label"), s ? `Session ${s.id} · ${s.trainee} · ${modeLabel(s.mode)}${s.options.practice ? " · practice" : ""}${s.outcome !== "running" ? ` (${s.outcome})` : ""}` : "");
     banner.hidden = !message;
     if (message) {
       setText(banner, message);

@@ -4,6 +4,7 @@
 //! blood in the catheter) and the visual aids (the scored four go to the server in `options`;
 //! the vertebra labels and the trail are this page's own), and the station's device and loop.
 
+import { unaided } from "./blind";
 import { layerSpans, type LayerSpan } from "./anatomy";
 import { el, h, setText } from "./hud/dom";
 import * as fmt from "./hud/format";
@@ -96,6 +97,8 @@ export class Setup {
       i.addEventListener("input", show, { signal });
       show();
     }
+    for (const id of ["aid-depth", "aid-layers", "aid-angles", "aid-force"]) el(id).addEventListener("change", () => this.showBlindPreview(), { signal });
+    this.showBlindPreview();
     this.applyPreset("average");
     void this.loadTrainees();
   }
@@ -109,6 +112,13 @@ export class Setup {
     c.readOnly = t !== undefined;
     c.title = t ? "Set by an instructor (the roster)" : "A cohort of the roster, or none";
     if (t) c.value = t.cohort === "unassigned" ? "" : t.cohort;
+  }
+
+  /** With every aid off the attempt will be blind (blind.ts): the preview keeps the depths to itself. */
+  private showBlindPreview(): void {
+    const blind = unaided(this.aids());
+    el("preview").toggleAttribute("data-blind", blind);
+    el("pv-blind").hidden = !blind;
   }
 
   private applyPreset(name: string): void {

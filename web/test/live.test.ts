@@ -127,6 +127,24 @@ describe("the live app", () => {
     });
   }
 
+  it("keeps the preview's depths to itself when every aid is off at the set-up", () => {
+    const app = build();
+    app.start();
+    const blindNote = () => document.getElementById("pv-blind")!.hidden;
+    expect([blindNote(), document.getElementById("preview")!.hasAttribute("data-blind")]).toEqual([true, false]);
+    for (const id of ["aid-depth", "aid-layers", "aid-angles", "aid-force"]) {
+      const box = document.getElementById(id) as HTMLInputElement;
+      box.checked = false;
+      box.dispatchEvent(new Event("change"));
+    }
+    expect([blindNote(), document.getElementById("preview")!.hasAttribute("data-blind")]).toEqual([false, true]);
+    const one = document.getElementById("aid-angles") as HTMLInputElement;
+    one.checked = true;
+    one.dispatchEvent(new Event("change"));
+    expect(blindNote()).toBe(true);
+    app.dispose();
+  });
+
   it("binds its listeners, opens its socket, starts its clocks and shows the set-up", () => {
     const app = build();
     app.start();

@@ -17,7 +17,8 @@ export function showSummary(store: Store, display: string[]): void {
   const got = store.trainer.summary;
   const sum = got && (!session || got.session === session.id) ? got : null;
   const interrupted = session?.outcome === "interrupted";
-  setText(el("s-title"), `Attempt ${session?.id ?? ""}${session ? ` · ${modeLabel(session.mode)}` : ""}${interrupted ? " (interrupted)" : ""}`);
+  const practice = session?.options.practice ? " · practice: no board, title or learning curve counts it" : "";
+  setText(el("s-title"), `Attempt ${session?.id ?? ""}${session ? ` · ${modeLabel(session.mode)}` : ""}${interrupted ? " (interrupted)" : ""}${practice}`);
   const outcome = el("s-outcome");
   const list = el("s-challenges");
   const dl = el("s-metrics");
