@@ -249,6 +249,35 @@ describe("the web trainer", () => {
     assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
   });
 
+  it("fixes the tissue sliders for a scored attempt and frees them for a practice one", async (t) => {
+    const { p, errors } = await page();
+    t.after(() => p.close());
+    await until(() => p.textContent("#link").then((x) => x === "Connected · controlling"), 5000, "the controlling connection");
+    const slider = '[data-influence="stiffness"]';
+    const attempt = async (practice) => {
+      await p.fill("#trainee", "e2e-sliders");
+      await p.selectOption("#mode", "needle_insertion");
+      await p.setChecked("#practice", practice);
+      await p.click("#start");
+      await until(() => p.textContent("#session-label").then((x) => /Session \d+ · e2e-sliders/.test(x)), 5000, "the session label");
+    };
+    await attempt(false);
+    await p.click("#props summary");
+    assert.equal(await p.$eval(slider, (i) => i.disabled), true, "a scored attempt's sliders are disabled");
+    assert.match(await p.textContent("#props-note"), /Fixed during a scored attempt/);
+    assert.doesNotMatch(await p.textContent("#session-label"), /practice/);
+    await p.click("#end");
+    await until(() => p.isVisible("#summary"), 8000, "the summary");
+    await p.click("#again");
+    await until(() => p.isVisible("#setup"), 5000, "the set-up");
+    await attempt(true);
+    assert.match(await p.textContent("#session-label"), /· practice/);
+    assert.equal(await p.$eval(slider, (i) => i.disabled), false, "a practice attempt's sliders move");
+    assert.equal(await p.isVisible("#props-note"), false);
+    await p.screenshot({ path: join(SHOTS, "7c-practice-sliders.png") });
+    assert.deepEqual(errors.filter((e) => !STATION_TRAINEE_MISSING.test(e)), []);
+  });
+
   it("hides what a visual aid switched off hides, and the summary says which were on", async (t) => {
     const { p } = await page();
     t.after(() => p.close());
