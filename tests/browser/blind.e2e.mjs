@@ -164,6 +164,8 @@ async function attempt(t, { aids, trainee, bone = false, shot }) {
   await p.click("#start");
   await until(() => p.isVisible("#trainer"), 5000, "the trainer screen");
   await until(() => p.getAttribute("#hud", "data-trainer").then((x) => x === "seen"), 5000, "the trainer's first state");
+  // The status line is redrawn four times a second: the first snapshot waits for its label.
+  await until(() => p.textContent("#session-label").then((x) => x.startsWith(`Session `)), 3000, "the session label");
   await p.evaluate(watchTexts, LIVE);
   const snap = () => p.evaluate(snapshot, [LIVE, FIXED]);
   const first = await snap();

@@ -259,7 +259,8 @@ describe("the web trainer", () => {
       await p.selectOption("#mode", "needle_insertion");
       await p.setChecked("#practice", practice);
       await p.click("#start");
-      await until(() => p.textContent("#session-label").then((x) => /Session \d+ · e2e-sliders/.test(x)), 5000, "the session label");
+      // A running session's label (the last one's says "(ended)" until the status line's redraw).
+      await until(() => p.textContent("#session-label").then((x) => /Session \d+ · e2e-sliders · [^(]*$/.test(x)), 5000, "the session label");
     };
     await attempt(false);
     await p.click("#props summary");
