@@ -114,7 +114,7 @@ describe("the summary's rows", () => {
     expect([many.rows.length, many.more, many.rows[11]?.n]).toEqual([12, 3, 12]);
     expect(aidsOn(m.summary.aids)).toEqual(["depth readout", "tissue layers drawn", "angle readout", "force readout and plot"]);
     expect(aidsOn({ depth: false, layers_visible: true, angles: false, force_readout: false })).toEqual(["tissue layers drawn"]);
-    expect(statusLines(m.status)).toEqual({ title: "Novice; for Resident: 5 guided or reduced or unaided attempts (now 1); 1 clean in a row", badges: ["First success", "First epidural without touching bone"] });
+    expect(statusLines(m.status)).toEqual({ title: "Novice; for Resident: 5 attempts at any level (now 1); 1 clean in a row", badges: ["First success", "First epidural without touching bone"] });
     // The points are not the standing: a huge total changes nothing.
     expect(statusLines({ ...m.status, total_score: 1e9 }).title).toBe(statusLines(m.status).title);
     const master = { ...m.status, title: "Master", rank: 4, next_title: null, clean_streak: 0, badges: [{ badge: "competent_unaided" as const, attempt: 7 }] };

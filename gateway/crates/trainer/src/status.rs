@@ -226,15 +226,17 @@ fn percent(x: f64) -> String {
 /// What `rule` still needs of the trainee's attempts (empty: the title is earned).
 fn needs(rule: &TitleRule, attempts: &[Attempt]) -> Vec<String> {
     let (r, _) = record(attempts, rule.levels, rule.window);
-    let levels = rule.levels.join(" or ");
+    // "unaided attempts", "reduced or unaided attempts", "attempts at any level".
+    let attempts = if rule.levels.len() == LEVELS.len() {
+        "attempts at any level".to_owned()
+    } else {
+        format!("{} attempts", rule.levels.join(" or "))
+    };
     let mut needs = Vec::new();
     if r.recent < rule.window {
-        needs.push(format!(
-            "{} {levels} attempts (now {})",
-            rule.window, r.attempts
-        ));
+        needs.push(format!("{} {attempts} (now {})", rule.window, r.attempts));
     }
-    let last = format!("over the last {} {levels} attempts", rule.window);
+    let last = format!("over the last {} {attempts}", rule.window);
     if let Some(rate) = r.success_rate.filter(|&x| x < rule.min_success_rate) {
         needs.push(format!(
             "a success rate of {} {last} (now {})",
@@ -266,7 +268,7 @@ fn needs(rule: &TitleRule, attempts: &[Attempt]) -> Vec<String> {
     }
     if rule.cusum_competent && r.competent_at.is_none() {
         needs.push(format!(
-            "the CUSUM of the {levels} attempts across its competence line"
+            "the CUSUM of the {attempts} across its competence line"
         ));
     }
     needs

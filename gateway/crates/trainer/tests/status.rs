@@ -68,7 +68,7 @@ fn badges_come_from_milestones_and_the_clean_streak() {
     assert!(empty.badges.is_empty());
     assert_eq!(
         empty.next_title.unwrap().needs,
-        ["5 guided or reduced or unaided attempts (now 0)"]
+        ["5 attempts at any level (now 0)"]
     );
 
     let mut history = vec![bone.clone(), clean.clone()];
