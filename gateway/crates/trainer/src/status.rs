@@ -268,7 +268,7 @@ fn needs(rule: &TitleRule, attempts: &[Attempt]) -> Vec<String> {
     }
     if rule.cusum_competent && r.competent_at.is_none() {
         needs.push(format!(
-            "the CUSUM of the {attempts} across its competence line"
+            "the CUSUM of the {attempts} to cross its competence line"
         ));
     }
     needs

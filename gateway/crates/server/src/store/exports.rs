@@ -16,7 +16,7 @@ pub struct ExportSession {
     pub trainee_name: String,
     /// Their alias, if any.
     pub trainee_alias: Option<String>,
-    /// Their cohort (now: the store keeps no history of cohorts).
+    /// Their cohort now (the roster's log, `cohort_changes`, has the moves).
     pub cohort: String,
     /// The mode.
     pub mode: String,
