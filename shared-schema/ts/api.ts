@@ -422,9 +422,14 @@ mode: string,
  */
 checklist: Array<ChecklistItem>, 
 /**
- * Its ratings, first saved first.
+ * Its ratings, first saved first: for an instructor who has not rated it yet, none of the
+ * others' (each rates independently, for the agreement's sake; docs/review.md).
  */
-ratings: Array<Rating>, };
+ratings: Array<Rating>, 
+/**
+ * How many ratings are withheld from this instructor until they save their own.
+ */
+withheld: number, };
 
 export type ItemAgreement = { 
 /**

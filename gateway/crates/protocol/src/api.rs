@@ -264,8 +264,11 @@ pub struct SessionRatings {
     pub mode: String,
     /// The items a rating marks, in order.
     pub checklist: Vec<ChecklistItem>,
-    /// Its ratings, first saved first.
+    /// Its ratings, first saved first: for an instructor who has not rated it yet, none of the
+    /// others' (each rates independently, for the agreement's sake; docs/review.md).
     pub ratings: Vec<Rating>,
+    /// How many ratings are withheld from this instructor until they save their own.
+    pub withheld: usize,
 }
 
 /// Two instructors' agreement on one checklist item over a cohort's doubly rated attempts.

@@ -338,27 +338,51 @@ impl Verifier {
     }
 }
 
+/// How long a principal is taken from the cache before it is read from the store again (ours:
+/// a change made to the store by another process, such as `tuohy cohort place`, reaches
+/// signed-in principals within this; one a minute per signed-in client costs nothing).
+pub const TOKEN_CACHE_S: u64 = 60;
+
 /// Tokens already checked against the store, so a request costs no query (sign-out removes its
-/// token here and in the store).
+/// token here and in the store). A principal carries their cohorts, so a roster change clears it
+/// ([`Self::clear`]), and one read from the store while a change happened is not kept.
 #[derive(Debug, Default)]
 pub struct TokenCache {
-    /// SHA-256 of a token to its principal and its expiry.
-    tokens: Mutex<HashMap<[u8; 32], (Principal, f64)>>,
+    /// SHA-256 of a token to its principal, its expiry and when it was cached.
+    tokens: Mutex<HashMap<[u8; 32], (Principal, f64, std::time::Instant)>>,
+    /// Bumped by every clear: a principal read before one is stale.
+    generation: std::sync::atomic::AtomicU64,
 }
 
 impl TokenCache {
     fn get(&self, sha: &[u8; 32], now_s: f64) -> Option<Principal> {
         let map = self.tokens.lock().ok()?;
         map.get(sha)
-            .filter(|(_, exp)| *exp > now_s)
-            .map(|(p, _)| p.clone())
+            .filter(|(_, exp, at)| {
+                *exp > now_s && at.elapsed() < std::time::Duration::from_secs(TOKEN_CACHE_S)
+            })
+            .map(|(p, _, _)| p.clone())
+    }
+
+    /// The generation now: a principal read from the store after this is kept only if no clear
+    /// came in between ([`Self::put_if`]).
+    fn generation(&self) -> u64 {
+        self.generation.load(std::sync::atomic::Ordering::Acquire)
     }
 
     fn put(&self, sha: [u8; 32], principal: Principal, expires_at_s: f64) {
+        self.put_if(self.generation(), sha, principal, expires_at_s);
+    }
+
+    fn put_if(&self, generation: u64, sha: [u8; 32], principal: Principal, expires_at_s: f64) {
         if let Ok(mut map) = self.tokens.lock() {
+            // Under the lock, which clear takes too: a clear after the read is seen here.
+            if self.generation() != generation {
+                return;
+            }
             let now = now_s();
-            map.retain(|_, (_, exp)| *exp > now);
-            map.insert(sha, (principal, expires_at_s));
+            map.retain(|_, (_, exp, _)| *exp > now);
+            map.insert(sha, (principal, expires_at_s, std::time::Instant::now()));
         }
     }
 
@@ -366,6 +390,8 @@ impl TokenCache {
     /// (after a roster change, whose cohorts a principal carries).
     pub(crate) fn clear(&self) {
         if let Ok(mut map) = self.tokens.lock() {
+            self.generation
+                .fetch_add(1, std::sync::atomic::Ordering::AcqRel);
             map.clear();
         }
     }
@@ -423,11 +449,12 @@ async fn lookup(app: &App, token: &str) -> Result<Option<Principal>, ApiError> {
     if let Some(p) = app.tokens().get(&sha, now) {
         return Ok(Some(p));
     }
+    let generation = app.tokens().generation();
     let found = app
         .on_store(move |store| store.token_principal(&sha, now).map_err(ApiError::internal))
         .await?;
     Ok(found.map(|(p, exp)| {
-        app.tokens().put(sha, p.clone(), exp);
+        app.tokens().put_if(generation, sha, p.clone(), exp);
         p
     }))
 }
@@ -663,9 +690,6 @@ pub async fn station_sign_in(
     if let Some(a) = &alias {
         printable("alias", a.trim(), 0)?;
     }
-    if let Some(old) = cookie(&headers, STATION_COOKIE) {
-        revoke(&app, old).await?;
-    }
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = now_s() + TOKEN_LIFETIME_S;
@@ -686,6 +710,11 @@ pub async fn station_sign_in(
             Ok(trainee)
         })
         .await?;
+    // The trainee signed in before is signed out only now: a refused sign-in (a cohort the
+    // roster lacks, another trainee's cohort) leaves them as they were.
+    if let Some(old) = cookie(&headers, STATION_COOKIE) {
+        revoke(&app, old).await?;
+    }
     app.tokens()
         .put(sha, Principal::Trainee(trainee.clone()), expires_at_s);
     let cookie = set_cookie(STATION_COOKIE, &token, TOKEN_LIFETIME_S as u64, false);

@@ -13,8 +13,8 @@ use crate::auth::Auth;
 use crate::http::{ApiError, Body};
 use crate::params::Params;
 use crate::store::{
-    BoardQuery, Comment, Period, Principal, SessionDetail, SessionFilter, SessionListed,
-    StoreError, TraineeListed, now_s, week_start_s,
+    BoardQuery, Comment, DEFAULT_COHORT, Period, Principal, Scope, SessionDetail, SessionFilter,
+    SessionListed, StoreError, TraineeListed, now_s, week_start_s,
 };
 use tuohy_protocol::api::{
     Agreement, BoardBody, ChecklistItem, CohortChange, NewCohort, NewComment, NewRating, Placement,
@@ -152,6 +152,7 @@ fn store_answer(e: StoreError) -> ApiError {
     match e {
         StoreError::NotFound(m) => not_found(m),
         StoreError::Refused(m) => ApiError::new(StatusCode::FORBIDDEN, m),
+        StoreError::Invalid(m) => invalid(m),
         StoreError::Exists(what) => {
             ApiError::new(StatusCode::CONFLICT, format!("{what} exists already"))
         }
@@ -170,8 +171,9 @@ pub const MAX_ROSTER_BYTES: usize = 4 * 1024;
     responses(
         (status = 201, description = "Created; the instructor's cohorts now", body = Vec<String>),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
-        (status = 403, description = "Not an instructor, or a name that is not 1 to 64 printable characters", body = crate::http::ErrorBody),
+        (status = 403, description = "Not an instructor", body = crate::http::ErrorBody),
         (status = 409, description = "The name is taken", body = crate::http::ErrorBody),
+        (status = 422, description = "A name that is not 1 to 64 printable characters", body = crate::http::ErrorBody),
     )
 )]
 pub async fn create_cohort(
@@ -210,8 +212,8 @@ pub async fn create_cohort(
         (status = 200, description = "Placed; the change logged", body = CohortChange),
         (status = 204, description = "The trainee is in that cohort already"),
         (status = 401, description = "Nobody signed in", body = crate::http::ErrorBody),
-        (status = 403, description = "Not an instructor, or one who does not review the trainee's cohort or the new one", body = crate::http::ErrorBody),
-        (status = 404, description = "No such trainee, or no such cohort in the roster", body = crate::http::ErrorBody),
+        (status = 403, description = "Not an instructor, or one who does not review the new cohort", body = crate::http::ErrorBody),
+        (status = 404, description = "No such trainee within reach (unassigned or in a cohort of theirs), or no such cohort in the roster", body = crate::http::ErrorBody),
     )
 )]
 pub async fn place_trainee(
@@ -346,7 +348,14 @@ pub async fn trainees(
         Some(c) => Some(cohort_of(&p, Some(c))?),
         None => None,
     };
-    let scope = p.scope();
+    // An instructor's list has the unassigned trainees too, whom any instructor may place.
+    let scope = match p.scope() {
+        Scope::Cohorts(mut cohorts) => {
+            cohorts.push(DEFAULT_COHORT.to_owned());
+            Scope::Cohorts(cohorts)
+        }
+        other => other,
+    };
     app.on_store(move |store| {
         store
             .trainees(&scope, cohort.as_deref())
@@ -404,7 +413,10 @@ pub async fn trainee(
             .map_err(ApiError::internal)?
             .ok_or_else(missing)?;
         let reach = match &p {
-            Principal::Instructor(i) => i.cohorts.contains(&trainee.cohort),
+            // Every instructor reaches the unassigned, to place them (docs/review.md, "Rosters").
+            Principal::Instructor(i) => {
+                i.cohorts.contains(&trainee.cohort) || trainee.cohort == DEFAULT_COHORT
+            }
             Principal::Trainee(t) => t.id == trainee.id,
         };
         if !reach {
@@ -419,10 +431,16 @@ pub async fn trainee(
             .collect();
         let cusum = tuohy_trainer::cusum(params, &successes).map_err(|e| invalid(e.to_string()))?;
         let ids: Vec<i64> = attempts.iter().map(|a| a.session_id).collect();
+        // An instructor sees the ratings of the attempts they rated themselves (each rates
+        // independently); the trainee, every rating of theirs.
         let ratings = store
             .ratings_of_sessions(&ids)
             .map_err(ApiError::internal)?
             .into_values()
+            .filter(|of_one| match &p {
+                Principal::Instructor(i) => of_one.iter().any(|r| r.instructor_id == i.id),
+                Principal::Trainee(_) => true,
+            })
             .flatten()
             .collect();
         Ok(Json(TraineePage {
@@ -767,14 +785,21 @@ pub async fn ratings(
         return Err(not_found(format!("no session {}", detail.session.id)));
     }
     let id = detail.session.id;
-    let ratings = app
+    let mut ratings = app
         .on_store(move |store| store.ratings_of(id).map_err(ApiError::internal))
         .await?;
+    let withheld = match &p {
+        Principal::Instructor(i) if !ratings.iter().any(|r| r.instructor_id == i.id) => {
+            std::mem::take(&mut ratings).len()
+        }
+        _ => 0,
+    };
     Ok(Json(SessionRatings {
         session_id: id,
         checklist: checklist_of(&detail.session.mode),
         mode: detail.session.mode,
         ratings,
+        withheld,
     }))
 }
 

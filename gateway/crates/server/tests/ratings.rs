@@ -144,6 +144,33 @@ async fn instructors_rate_attempts_of_their_cohort_and_see_their_agreement() {
     .await;
     assert_eq!(r.status, 200);
     assert_eq!(r.json()["created_at_s"], first["created_at_s"]);
+    // jo has not rated a1: ida's rating is withheld from him (each rates independently), on the
+    // session's ratings and on the trainee's page alike.
+    let v = call(
+        jo.clone(),
+        "GET",
+        format!("/api/sessions/{a1}/ratings"),
+        None,
+    )
+    .await
+    .json();
+    assert_eq!(
+        (v["ratings"].clone(), v["withheld"].clone()),
+        (serde_json::json!([]), serde_json::json!(1))
+    );
+    let amy_id = server
+        .app
+        .store()
+        .all_trainees()
+        .unwrap()
+        .into_iter()
+        .find(|t| t.name == "amy")
+        .unwrap()
+        .id;
+    let page = call(jo.clone(), "GET", format!("/api/trainees/{amy_id}"), None)
+        .await
+        .json();
+    assert_eq!(page["ratings"], serde_json::json!([]));
     // The checklist is stored in its order, whatever the body's.
     let mut reversed: serde_json::Value = serde_json::from_str(&body(8, 4, "")).unwrap();
     reversed["checklist"].as_array_mut().unwrap().reverse();

@@ -97,7 +97,7 @@ async fn an_instructor_keeps_the_roster_and_the_station_cannot_change_it() {
     assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
     assert_eq!(r.json(), serde_json::json!(["Year 2", "Year 2 nights"]));
     assert_eq!(post(&una, r#"{"name": "Year 2 nights"}"#).await.status, 409);
-    assert_eq!(post(&una, r#"{"name": ""}"#).await.status, 403);
+    assert_eq!(post(&una, r#"{"name": ""}"#).await.status, 422);
     assert_eq!(post(&una, r#"{"title": "x"}"#).await.status, 400);
     // The cohorts una may see include the new one without signing in again.
     let r = http(
@@ -142,16 +142,17 @@ async fn an_instructor_keeps_the_roster_and_the_station_cannot_change_it() {
     assert_eq!(cohort("bob"), "Year 2 nights");
     // The same again changes nothing and logs nothing.
     assert_eq!(place(&una, id("bob"), "Year 2 nights").await.status, 204);
-    // una may not take amy out of ida's cohort, nor ida put her in a cohort she does not review.
-    let r = place(&una, id("amy"), "Year 2").await;
+    // amy, of ida's cohort, is not within una's reach: 404 whatever una guesses, so the roster
+    // tells her neither amy's name nor her cohort; ida may not put amy in a cohort she does not
+    // review.
+    for guess in ["Year 1", "Year 2", "Year 9"] {
+        let r = place(&una, id("amy"), guess).await;
+        assert_eq!(r.status, 404, "{guess}");
+        assert_eq!(r.json()["error"], format!("no trainee {}", id("amy")));
+    }
+    let r = place(&ida, id("amy"), "Year 2").await;
     assert_eq!(r.status, 403);
-    assert!(
-        r.json()["error"]
-            .as_str()
-            .unwrap()
-            .contains("amy is in the cohort Year 1, which una does not review")
-    );
-    assert_eq!(place(&ida, id("amy"), "Year 2").await.status, 403);
+    assert_eq!(r.json()["error"], "ida does not review the cohort Year 2");
     assert_eq!(place(&ida, id("amy"), "Year 9").await.status, 404);
     assert_eq!(place(&ida, 9999, "Year 1").await.status, 404);
     assert_eq!(cohort("amy"), "Year 1");
@@ -166,6 +167,82 @@ async fn an_instructor_keeps_the_roster_and_the_station_cannot_change_it() {
     )
     .await;
     assert_eq!(r.status, 403);
+    // A sign-in the roster refuses leaves the station's trainee signed in as they were.
+    let r = http(
+        server.addr,
+        "PUT",
+        "/api/station/trainee",
+        &[("Cookie", &amy)],
+        Some(r#"{"name": "amy", "cohort": "Year 2"}"#),
+    )
+    .await;
+    assert_eq!(r.status, 403);
+    let me = http(
+        server.addr,
+        "GET",
+        "/api/auth/me",
+        &[("Cookie", &amy)],
+        None,
+    )
+    .await;
+    assert_eq!(me.status, 200, "amy is still signed in");
+
+    // An unassigned trainee is in every instructor's list and page, to be placed; once placed,
+    // only in their instructors'.
+    server.station_cookie("cy", None).await;
+    let listed = |who: &str| {
+        let who = who.to_owned();
+        let addr = server.addr;
+        async move {
+            let r = http(
+                addr,
+                "GET",
+                "/api/trainees",
+                &[("Authorization", &who)],
+                None,
+            )
+            .await;
+            let mut names: Vec<String> = r
+                .json()
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|t| t["name"].as_str().unwrap().to_owned())
+                .collect();
+            names.sort();
+            names
+        }
+    };
+    assert_eq!(listed(&ida).await, ["amy", "cy"]);
+    assert_eq!(listed(&una).await, ["bob", "cy"]);
+    let cy = server
+        .app
+        .store()
+        .all_trainees()
+        .unwrap()
+        .into_iter()
+        .find(|t| t.name == "cy")
+        .unwrap()
+        .id;
+    let page = |who: &str, id: i64| {
+        let who = who.to_owned();
+        let addr = server.addr;
+        async move {
+            http(
+                addr,
+                "GET",
+                &format!("/api/trainees/{id}"),
+                &[("Authorization", &who)],
+                None,
+            )
+            .await
+            .status
+        }
+    };
+    assert_eq!((page(&ida, cy).await, page(&una, cy).await), (200, 200));
+    assert_eq!(place(&ida, cy, "Year 1").await.status, 200);
+    assert_eq!((page(&ida, cy).await, page(&una, cy).await), (200, 404));
+    assert_eq!(listed(&una).await, ["bob"]);
 
     // bob's page shows the change to una, who now reviews him.
     let r = http(

@@ -52,7 +52,9 @@ enum CohortCommand {
 /// The store's refusal as the sentence a user can act on (exit code 2).
 fn usage(e: StoreError) -> anyhow::Error {
     match e {
-        StoreError::NotFound(m) | StoreError::Refused(m) => UsageError(m).into(),
+        StoreError::NotFound(m) | StoreError::Refused(m) | StoreError::Invalid(m) => {
+            UsageError(m).into()
+        }
         StoreError::Exists(what) => UsageError(format!("{what} exists already")).into(),
         other => other.into(),
     }

@@ -103,6 +103,9 @@ pub enum StoreError {
     /// A rule of the store refuses the change (the sentence says which).
     #[error("{0}")]
     Refused(String),
+    /// A value the store does not take (the sentence says which and why).
+    #[error("{0}")]
+    Invalid(String),
 }
 
 /// The session store on SQLite.

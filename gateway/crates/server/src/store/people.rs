@@ -236,7 +236,8 @@ impl SqliteStore {
         for &id in &stale {
             let total: i64 = c.query_row(
                 "SELECT COALESCE(SUM(MAX(score, 0)), 0) FROM sessions \
-                    WHERE trainee_id = ?1 AND outcome = 'ended' AND score IS NOT NULL",
+                    WHERE trainee_id = ?1 AND outcome = 'ended' AND score IS NOT NULL \
+                    AND difficulty != 'practice'",
                 params![id],
                 |r| r.get(0),
             )?;

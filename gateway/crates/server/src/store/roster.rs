@@ -10,7 +10,7 @@ use tuohy_protocol::api::CohortChange;
 pub fn check_cohort_name(name: &str) -> Result<&str, StoreError> {
     let name = name.trim();
     if name.is_empty() || name.chars().count() > 64 || name.chars().any(char::is_control) {
-        return Err(StoreError::Refused(
+        return Err(StoreError::Invalid(
             "a cohort's name must be 1 to 64 printable characters".into(),
         ));
     }
@@ -80,16 +80,22 @@ impl SqliteStore {
                 Ok(id) => id,
                 Err(e) => return refuse(e),
             };
-            let Some((name, from)): Option<(String, String)> = tx
+            let Some(from): Option<String> = tx
                 .query_row(
-                    "SELECT name, cohort FROM trainees WHERE id = ?1",
+                    "SELECT cohort FROM trainees WHERE id = ?1",
                     params![trainee_id],
-                    |r| Ok((r.get(0)?, r.get(1)?)),
+                    |r| r.get(0),
                 )
                 .optional()?
             else {
                 return refuse(StoreError::NotFound(format!("no trainee {trainee_id}")));
             };
+            // A trainee of a cohort the instructor does not review is not within their reach:
+            // 404, as any route answers, so the roster tells them nobody's name or cohort.
+            let reviews = Self::cohorts_of(&tx, by_id)?;
+            if from != DEFAULT_COHORT && !reviews.contains(&from) {
+                return refuse(StoreError::NotFound(format!("no trainee {trainee_id}")));
+            }
             let known: Option<String> = tx
                 .query_row(
                     "SELECT name FROM cohorts WHERE name = ?1",
@@ -102,19 +108,13 @@ impl SqliteStore {
                     "no cohort {cohort} in the roster: create it first"
                 )));
             }
-            if from == cohort {
-                return Ok(Ok(None));
-            }
-            let reviews = Self::cohorts_of(&tx, by_id)?;
             if !reviews.iter().any(|c| c == cohort) {
                 return refuse(StoreError::Refused(format!(
                     "{by} does not review the cohort {cohort}"
                 )));
             }
-            if from != DEFAULT_COHORT && !reviews.contains(&from) {
-                return refuse(StoreError::Refused(format!(
-                    "{name} is in the cohort {from}, which {by} does not review"
-                )));
+            if from == cohort {
+                return Ok(Ok(None));
             }
             let at_s = now_s();
             tx.execute(
