@@ -109,6 +109,8 @@ export class Setup {
    */
   private showCohort(t: Trainee | undefined): void {
     const c = el<HTMLInputElement>("cohort");
+    // From a known trainee to a new name: the known one's cohort is not the new one's.
+    if (!t && c.readOnly) c.value = "";
     c.readOnly = t !== undefined;
     c.title = t ? "Set by an instructor (the roster)" : "A cohort of the roster, or none";
     if (t) c.value = t.cohort === "unassigned" ? "" : t.cohort;

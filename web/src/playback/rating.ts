@@ -23,8 +23,11 @@ export async function ratingPanel(id: number, signal?: AbortSignal): Promise<voi
     return;
   }
   const ratings: Rating[] = [...data.ratings];
+  // Other instructors' ratings wait until this one has saved theirs (each rates independently).
+  let withheld = data.withheld ?? 0;
   const show = () => {
-    setText(count, ratings.length ? `(${ratings.length})` : "(none)");
+    const others = withheld ? `${withheld} by other instructors, shown once you save yours` : "";
+    setText(count, ratings.length ? `(${ratings.length}${others ? `; ${others}` : ""})` : others ? `(${others})` : "(none)");
     list.replaceChildren(...ratings.map((r) => h("li", {}, ratingLine(r))));
   };
   show();
@@ -73,10 +76,18 @@ export async function ratingPanel(id: number, signal?: AbortSignal): Promise<voi
       save.disabled = true;
       setText(status, "Saving…");
       putRating(id, ratingBody(items, draft))
-        .then((saved) => {
+        .then(async (saved) => {
           const i = ratings.findIndex((r) => r.instructor_id === saved.instructor_id);
           if (i >= 0) ratings[i] = saved;
           else ratings.push(saved);
+          if (withheld) {
+            // Saved: the others' are theirs to see now.
+            const all = await fetchRatings(id).catch(() => null);
+            if (all) {
+              ratings.splice(0, ratings.length, ...all.ratings);
+              withheld = all.withheld;
+            }
+          }
           show();
           setText(status, `Saved at ${new Date(saved.updated_at_s * 1000).toLocaleTimeString()}.`);
         })
