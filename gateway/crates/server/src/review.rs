@@ -13,8 +13,8 @@ use crate::auth::Auth;
 use crate::http::{ApiError, Body};
 use crate::params::Params;
 use crate::store::{
-    BoardQuery, Comment, DEFAULT_COHORT, Period, Principal, Scope, SessionDetail, SessionFilter,
-    SessionListed, StoreError, TraineeListed, now_s, week_start_s,
+    BoardQuery, Comment, DEFAULT_COHORT, Instructor, Period, Principal, Scope, SessionDetail,
+    SessionFilter, SessionListed, StoreError, TraineeListed, now_s, week_start_s,
 };
 use tuohy_protocol::api::{
     Agreement, BoardBody, ChecklistItem, CohortChange, NewCohort, NewComment, NewRating, Placement,
@@ -105,8 +105,13 @@ pub(crate) async fn visible_session(
 }
 
 fn instructor_only(p: &Principal, what: &str) -> Result<i64, ApiError> {
+    instructor_of(p, what).map(|i| i.id)
+}
+
+/// The instructor asking, or 403 for a trainee: "only instructors {what}".
+fn instructor_of<'a>(p: &'a Principal, what: &str) -> Result<&'a Instructor, ApiError> {
     match p {
-        Principal::Instructor(i) => Ok(i.id),
+        Principal::Instructor(i) => Ok(i),
         Principal::Trainee(_) => Err(ApiError::new(
             StatusCode::FORBIDDEN,
             format!("only instructors {what}"),
@@ -181,21 +186,10 @@ pub async fn create_cohort(
     Auth(p): Auth,
     Body(body): Body<MAX_ROSTER_BYTES>,
 ) -> Result<(StatusCode, Json<Vec<String>>), ApiError> {
-    instructor_only(&p, "add cohorts")?;
-    let Principal::Instructor(i) = p else {
-        unreachable!("instructor_only let an instructor alone through")
-    };
+    let by = instructor_of(&p, "add cohorts")?.name.clone();
     let NewCohort { name } = crate::auth::json_body(&body)?;
-    let by = i.name.clone();
     let cohorts = app
-        .on_store(move |store| {
-            store.create_cohort(&name, &by).map_err(store_answer)?;
-            store
-                .instructor_credentials(&by)
-                .map_err(ApiError::internal)?
-                .map(|(i, _)| i.cohorts)
-                .ok_or_else(|| not_found(format!("no instructor {by}")))
-        })
+        .on_store(move |store| store.create_cohort(&name, &by).map_err(store_answer))
         .await?;
     // Signed-in principals carry their cohorts: they are read again from the store.
     app.tokens().clear();
@@ -223,13 +217,9 @@ pub async fn place_trainee(
     Body(body): Body<MAX_ROSTER_BYTES>,
 ) -> Result<axum::response::Response, ApiError> {
     use axum::response::IntoResponse as _;
-    instructor_only(&p, "place trainees in cohorts")?;
-    let Principal::Instructor(i) = p else {
-        unreachable!("instructor_only let an instructor alone through")
-    };
+    let by = instructor_of(&p, "place trainees in cohorts")?.name.clone();
     let id = path_id(&raw, "trainee")?;
     let Placement { cohort } = crate::auth::json_body(&body)?;
-    let by = i.name.clone();
     let change = app
         .on_store(move |store| store.place_trainee(id, &cohort, &by).map_err(store_answer))
         .await?;

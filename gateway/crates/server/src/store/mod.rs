@@ -237,8 +237,8 @@ pub trait SessionStore: Send + Sync {
         alias: Option<&str>,
     ) -> Result<Trainee, StoreError>;
     /// A new cohort of the roster, created by the instructor named `by`, who reviews it from now
-    /// on; [`StoreError::Exists`] if the name is taken.
-    fn create_cohort(&self, name: &str, by: &str) -> Result<(), StoreError>;
+    /// on: their cohorts after it; [`StoreError::Exists`] if the name is taken.
+    fn create_cohort(&self, name: &str, by: &str) -> Result<Vec<String>, StoreError>;
     /// Every cohort of the roster, by name.
     fn roster_cohorts(&self) -> Result<Vec<String>, StoreError>;
     /// Places a trainee in a cohort, as the instructor named `by` (who must review both the
@@ -461,7 +461,7 @@ impl SessionStore for SqliteStore {
     ) -> Result<Trainee, StoreError> {
         SqliteStore::sign_in_trainee(self, name, cohort, alias)
     }
-    fn create_cohort(&self, name: &str, by: &str) -> Result<(), StoreError> {
+    fn create_cohort(&self, name: &str, by: &str) -> Result<Vec<String>, StoreError> {
         SqliteStore::create_cohort(self, name, by)
     }
     fn roster_cohorts(&self) -> Result<Vec<String>, StoreError> {

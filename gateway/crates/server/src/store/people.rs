@@ -387,10 +387,7 @@ impl SqliteStore {
                 params![name, now_s(), asked],
             )? == 1;
             if new {
-                let roster: Vec<String> = tx
-                    .prepare_cached("SELECT name FROM cohorts ORDER BY name")?
-                    .query_map([], |r| r.get(0))?
-                    .collect::<Result<_, _>>()?;
+                let roster = Self::roster_of(&tx)?;
                 if !roster.iter().any(|c| c == asked) {
                     return Ok(Err(StoreError::NotFound(format!(
                         "no cohort {asked} in the roster (it has {}): an instructor adds cohorts",

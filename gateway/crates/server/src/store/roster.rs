@@ -29,8 +29,9 @@ fn instructor_id(c: &Connection, name: &str) -> Result<Result<i64, StoreError>, 
 }
 
 impl SqliteStore {
-    /// A new cohort of the roster, created by the instructor `by`, who reviews it from now on.
-    pub(super) fn create_cohort(&self, name: &str, by: &str) -> Result<(), StoreError> {
+    /// A new cohort of the roster, created by the instructor `by`, who reviews it from now on:
+    /// their cohorts after it.
+    pub(super) fn create_cohort(&self, name: &str, by: &str) -> Result<Vec<String>, StoreError> {
         let name = check_cohort_name(name)?;
         self.with(|c| {
             let tx = c.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
@@ -50,18 +51,22 @@ impl SqliteStore {
                     ON CONFLICT DO NOTHING",
                 params![by, name],
             )?;
+            let theirs = Self::cohorts_of(&tx, by)?;
             tx.commit()?;
-            Ok(Ok(()))
+            Ok(Ok(theirs))
         })?
+    }
+
+    /// Every cohort of the roster, by name, within `c` (a transaction's too).
+    pub(super) fn roster_of(c: &Connection) -> Result<Vec<String>, rusqlite::Error> {
+        c.prepare_cached("SELECT name FROM cohorts ORDER BY name")?
+            .query_map([], |r| r.get(0))?
+            .collect()
     }
 
     /// Every cohort of the roster, by name.
     pub(super) fn roster_cohorts(&self) -> Result<Vec<String>, StoreError> {
-        self.with(|c| {
-            c.prepare_cached("SELECT name FROM cohorts ORDER BY name")?
-                .query_map([], |r| r.get(0))?
-                .collect()
-        })
+        self.with(|c| Self::roster_of(c))
     }
 
     /// Places a trainee in `cohort`, as the instructor `by`: the change logged, or `None` when
