@@ -460,13 +460,7 @@ fn softer() -> ClientMessage {
     ClientMessage::SetInfluences {
         influences: tuohy_protocol::InfluencesMsg {
             stiffness: 0.5,
-            damping: 1.0,
-            static_friction: 1.0,
-            dynamic_friction: 1.0,
-            pop_through: 1.0,
-            punctured_static_friction: 1.0,
-            punctured_dynamic_friction: 1.0,
-            bending: 1.0,
+            ..tuohy_server::recording::influences_msg(&tuohy_model::Influences::default())
         },
     }
 }
