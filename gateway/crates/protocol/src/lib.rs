@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use ts_rs::TS;
 
 pub mod api;
+pub mod hub;
 
 /// The protocol's version. A client that speaks another is refused with a reason.
 pub const VERSION: u32 = 1;
