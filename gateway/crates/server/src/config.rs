@@ -21,6 +21,30 @@ pub struct Config {
     pub idle_patient: IdlePatient,
     /// The remote review listener (off unless enabled).
     pub remote: RemoteConfig,
+    /// The hub the station sends its attempts to (none unless a URL is set).
+    pub hub: HubLink,
+}
+
+/// `[hub]`: where the station sends its ended attempts (`docs/hub.md`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HubLink {
+    /// The hub's URL (`https://host:port`); empty: no hub.
+    pub url: String,
+    /// The station's token (`$TUOHY_HUB_TOKEN` takes its place when set).
+    pub token: String,
+    /// The size of a recording's pieces, bytes.
+    pub piece_bytes: usize,
+}
+
+impl HubLink {
+    /// The station's token: `$TUOHY_HUB_TOKEN`, else the file's.
+    pub fn token(&self) -> String {
+        std::env::var("TUOHY_HUB_TOKEN")
+            .ok()
+            .filter(|t| !t.is_empty())
+            .unwrap_or_else(|| self.token.clone())
+    }
 }
 
 /// `[remote]`: a second listener for instructors' remote review: the web app, health, sign-in
@@ -327,6 +351,28 @@ impl Config {
         }
         s.connections.check("server.connections")?;
         self.remote.connections.check("remote.connections")?;
+        let h = &self.hub;
+        if !h.url.is_empty() {
+            let ok = url_scheme(&h.url).is_some_and(|s| s == "https" || s == "http");
+            if !ok {
+                return bad(
+                    "hub.url",
+                    format!("{:?} is not an http:// or https:// URL", h.url),
+                );
+            }
+            if h.token().is_empty() {
+                return bad(
+                    "hub.token",
+                    "a hub needs the station's token (`tuohy hub enrol` prints it), or $TUOHY_HUB_TOKEN".into(),
+                );
+            }
+        }
+        if !(64 * 1024..=tuohy_protocol::hub::MAX_CHUNK_BYTES).contains(&h.piece_bytes) {
+            return bad(
+                "hub.piece_bytes",
+                format!("{} must be 65536 to 8388608", h.piece_bytes),
+            );
+        }
         if !(256..=1_048_576).contains(&s.max_message_bytes) {
             return bad(
                 "server.max_message_bytes",
@@ -450,6 +496,12 @@ impl Config {
         }
         Ok(Some(SyringeChoice::Touch(name.to_owned())))
     }
+}
+
+/// The scheme of `url` (what comes before `://`), if it has one.
+fn url_scheme(url: &str) -> Option<&str> {
+    let (scheme, rest) = url.split_once("://")?;
+    (!scheme.is_empty() && !rest.is_empty()).then_some(scheme)
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@ pub mod config;
 pub mod export;
 mod export_route;
 mod http;
+pub mod hub_link;
 pub mod listener;
 pub mod live;
 mod params;
@@ -67,7 +68,23 @@ impl App {
     pub fn start(config: Config, params: Arc<Params>, port: u16) -> Result<Self, StartError> {
         let store = open_store(&config)?;
         let station = StationHandle::start(params, &config, Arc::clone(&store))?;
-        Ok(Self::new(config, store, Some(station), port))
+        let wake = station.hub_wake();
+        let app = Self::new(config, store, Some(station), port);
+        if !app.config().hub.url.is_empty() {
+            match tokio::runtime::Handle::try_current() {
+                Ok(runtime) => {
+                    runtime.spawn(hub_link::run(
+                        Arc::clone(&app.0.store),
+                        app.recordings_dir(),
+                        app.config().hub.clone(),
+                        wake,
+                        app.cancel_token(),
+                    ));
+                }
+                Err(_) => tracing::error!("no async runtime: the hub's sender does not run"),
+            }
+        }
+        Ok(app)
     }
 
     /// The review routes alone on the configured data directory's sessions: no device, no loop,

@@ -8,6 +8,7 @@ mod cohort;
 mod doctor;
 mod export;
 mod force_curve;
+mod hub;
 mod instructor;
 mod patient;
 mod serve;
@@ -47,6 +48,9 @@ enum Command {
     Instructor(instructor::InstructorArgs),
     /// Keep the roster: add cohorts, place trainees in them, list them and their changes.
     Cohort(cohort::CohortArgs),
+    /// Run the hub, the review service for many stations (on PostgreSQL and object storage), or
+    /// enrol its stations.
+    Hub(hub::HubArgs),
 }
 
 /// A patient's body measures.
@@ -125,6 +129,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     if let Command::Cohort(args) = &cli.command {
         return cohort::run(args, &mut std::io::stdout().lock());
     }
+    if let Command::Hub(args) = &cli.command {
+        return hub::run(args, &mut std::io::stdout().lock());
+    }
     let params = assets::load(cli.assets.as_deref())?;
     // The server logs to stderr and must not hold stdout's lock while it runs.
     if let Command::Serve(args) = &cli.command {
@@ -132,7 +139,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     let mut out = std::io::stdout().lock();
     match cli.command {
-        Command::Doctor(_) | Command::Serve(_) | Command::Instructor(_) | Command::Cohort(_) => {
+        Command::Doctor(_)
+        | Command::Serve(_)
+        | Command::Instructor(_)
+        | Command::Cohort(_)
+        | Command::Hub(_) => {
             unreachable!("handled above")
         }
         Command::Export(args) => export::run(&params, &args, &mut out),

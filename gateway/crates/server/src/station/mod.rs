@@ -121,6 +121,8 @@ pub(super) struct Shared {
     recordings_dir: std::path::PathBuf,
     /// The session store.
     store: Arc<dyn SessionStore>,
+    /// Rung when an ended session's recording is sealed for the hub.
+    hub_wake: Arc<crate::hub_link::Wake>,
     /// The newest sample (the pump's).
     latest: watch::Sender<Option<Arc<Latest>>>,
     /// The loop's health (the station thread's, ten times a second).
@@ -481,6 +483,10 @@ impl StationHandle {
         for (id, file) in &recovered {
             recover(store.as_ref(), &recordings_dir, *id, file);
         }
+        // Rows left unsealed when the station stopped (a recording closed, or repaired, since).
+        if replaying.is_none() {
+            crate::hub_link::seal_left_over(store.as_ref(), &recordings_dir);
+        }
         let (latest, _) = watch::channel(None);
         let (events, _) = broadcast::channel(1024);
         let (notices, _) = broadcast::channel(256);
@@ -499,6 +505,7 @@ impl StationHandle {
             stats,
             recordings_dir,
             store,
+            hub_wake: Arc::default(),
             latest,
             health,
             events,
@@ -585,6 +592,11 @@ impl StationHandle {
         let (reply, answer) = oneshot::channel();
         self.requests.send(request(reply)).ok()?;
         answer.await.ok()
+    }
+
+    /// What the hub's sender waits on: rung when an ended session's recording is sealed.
+    pub fn hub_wake(&self) -> Arc<crate::hub_link::Wake> {
+        Arc::clone(&self.shared.hub_wake)
     }
 
     /// The device's facts.

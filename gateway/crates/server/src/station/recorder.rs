@@ -161,10 +161,10 @@ impl Station {
         let _stopped = self.to_pump.send(PumpMsg::Recorder(None)).is_err();
         self.shared.recording_session.store(0, Ordering::SeqCst);
         let Some(Recording {
+            session,
             dropped_before,
             tx,
             thread,
-            ..
         }) = self.recording.take()
         else {
             return 0;
@@ -175,9 +175,17 @@ impl Station {
             .recorder_dropped
             .load(Ordering::Relaxed)
             .saturating_sub(dropped_before);
+        let shared = Arc::clone(&self.shared);
         let waiter = std::thread::spawn(move || match thread.join() {
             Ok(Ok(path)) => {
-                tracing::info!(path = %path.display(), dropped_samples = dropped, "session saved")
+                tracing::info!(path = %path.display(), dropped_samples = dropped, "session saved");
+                // Closed: the hub's outbox row can carry its hash now.
+                match crate::hub_link::seal(shared.store.as_ref(), i64::from(session), &path) {
+                    Ok(()) => shared.hub_wake.ring(),
+                    Err(e) => {
+                        tracing::error!(session, error = %e, "the recording cannot be sealed for the hub")
+                    }
+                }
             }
             Ok(Err(e)) => tracing::error!(error = %e, "the session's recording failed"),
             Err(_) => tracing::error!("the recorder thread panicked"),

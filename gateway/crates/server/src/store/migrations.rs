@@ -190,6 +190,32 @@ CREATE TABLE ratings (
 );
 CREATE INDEX ratings_by_session ON ratings(session_id, created_at_s, id);
 "#,
+    // The hub (docs/hub.md): every session gets the UUID a hub knows it by (v7 for new ones;
+    // a random v4 for those from before, made here), and an outbox row when it ends, sent to
+    // the hub when the station has one. Sessions already over go in the outbox too: a station
+    // that joins a hub sends its history.
+    r#"
+ALTER TABLE sessions ADD COLUMN uuid TEXT;
+UPDATE sessions SET uuid = lower(hex(randomblob(4)) || '-' || hex(randomblob(2)) || '-4' ||
+    substr(hex(randomblob(2)), 2) || '-' || substr('89ab', 1 + (abs(random()) % 4), 1) ||
+    substr(hex(randomblob(2)), 2) || '-' || hex(randomblob(6)));
+CREATE UNIQUE INDEX sessions_by_uuid ON sessions(uuid);
+CREATE TABLE hub_outbox (
+    session_id INTEGER PRIMARY KEY REFERENCES sessions(id) ON DELETE CASCADE,
+    queued_at_s REAL NOT NULL,
+    recording_sha256 TEXT,
+    recording_size INTEGER,
+    sealed_at_s REAL,
+    tries INTEGER NOT NULL DEFAULT 0,
+    next_try_at_s REAL NOT NULL DEFAULT 0,
+    last_error TEXT,
+    hub_received_at_s REAL,
+    done_at_s REAL
+);
+CREATE INDEX hub_outbox_due ON hub_outbox(done_at_s, next_try_at_s);
+INSERT INTO hub_outbox (session_id, queued_at_s)
+    SELECT id, COALESCE(ended_at_s, started_at_s) FROM sessions WHERE outcome != 'running';
+"#,
 ];
 
 #[cfg(test)]

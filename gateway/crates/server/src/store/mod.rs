@@ -9,6 +9,7 @@
 mod boards;
 mod exports;
 mod migrations;
+mod outbox;
 mod people;
 mod ratings;
 mod roster;
@@ -17,6 +18,7 @@ mod tokens;
 
 pub use boards::{Board, BoardEntry, BoardMe, BoardQuery, BoardRow, Period, week_start_s};
 pub use exports::ExportSession;
+pub use outbox::{OutboxCounts, OutboxItem};
 pub use people::{Attempt, AttemptMetrics, Instructor, Principal, Scope, Trainee, TraineeListed};
 pub use ratings::{ChecklistMark, Rating, RatingMarks};
 pub use sessions::{
@@ -283,6 +285,29 @@ pub trait SessionStore: Send + Sync {
     ) -> Result<Option<(Principal, f64)>, StoreError>;
     /// Revokes a token.
     fn revoke_token(&self, sha256: &[u8]) -> Result<(), StoreError>;
+
+    // ---- The hub's outbox (`docs/hub.md`). ----
+    /// Seals session `session_id`'s outbox row with its closed recording's SHA-256 (hex) and
+    /// size: from now on it can be sent.
+    fn seal_outbox(&self, session_id: i64, sha256_hex: &str, size: u64) -> Result<(), StoreError>;
+    /// The outbox rows of sessions that are over whose recordings are not sealed (id and
+    /// recording file).
+    fn unsealed_outbox(&self) -> Result<Vec<(i64, String)>, StoreError>;
+    /// The sealed row due first at `now_s`, if one is due.
+    fn next_outbox(&self, now_s: f64) -> Result<Option<OutboxItem>, StoreError>;
+    /// When the next sealed row is due, if any waits.
+    fn next_outbox_at(&self) -> Result<Option<f64>, StoreError>;
+    /// The hub has confirmed session `session_id` and its recording.
+    fn outbox_done(&self, session_id: i64, hub_received_at_s: f64) -> Result<(), StoreError>;
+    /// Sending session `session_id` failed (`error` says how): tried again at `retry_at_s`.
+    fn outbox_failed(
+        &self,
+        session_id: i64,
+        error: &str,
+        retry_at_s: f64,
+    ) -> Result<(), StoreError>;
+    /// How the outbox stands.
+    fn outbox_counts(&self) -> Result<OutboxCounts, StoreError>;
 }
 
 impl SqliteStore {
@@ -336,6 +361,32 @@ impl SqliteStore {
 }
 
 impl SessionStore for SqliteStore {
+    fn seal_outbox(&self, session_id: i64, sha256_hex: &str, size: u64) -> Result<(), StoreError> {
+        SqliteStore::seal_outbox(self, session_id, sha256_hex, size)
+    }
+    fn unsealed_outbox(&self) -> Result<Vec<(i64, String)>, StoreError> {
+        SqliteStore::unsealed_outbox(self)
+    }
+    fn next_outbox(&self, now_s: f64) -> Result<Option<OutboxItem>, StoreError> {
+        SqliteStore::next_outbox(self, now_s)
+    }
+    fn next_outbox_at(&self) -> Result<Option<f64>, StoreError> {
+        SqliteStore::next_outbox_at(self)
+    }
+    fn outbox_done(&self, session_id: i64, hub_received_at_s: f64) -> Result<(), StoreError> {
+        SqliteStore::outbox_done(self, session_id, hub_received_at_s)
+    }
+    fn outbox_failed(
+        &self,
+        session_id: i64,
+        error: &str,
+        retry_at_s: f64,
+    ) -> Result<(), StoreError> {
+        SqliteStore::outbox_failed(self, session_id, error, retry_at_s)
+    }
+    fn outbox_counts(&self) -> Result<OutboxCounts, StoreError> {
+        SqliteStore::outbox_counts(self)
+    }
     fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError> {
         SqliteStore::interrupt_running(self)
     }

@@ -185,6 +185,9 @@ impl SqliteStore {
                 "UPDATE sessions SET outcome = 'interrupted' WHERE outcome = 'running'",
                 [],
             )?;
+            for (id, _) in &running {
+                Self::queue_for_hub(&tx, *id)?;
+            }
             tx.commit()?;
             Ok(running)
         })
@@ -225,8 +228,8 @@ impl SqliteStore {
             )?;
             tx.execute(
                 "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, \
-                    started_at_s, outcome, recording, difficulty) VALUES (?1, ?2, ?3, ?4, \
-                    ?5, 'running', ?6, ?7)",
+                    started_at_s, outcome, recording, difficulty, uuid) VALUES (?1, ?2, ?3, ?4, \
+                    ?5, 'running', ?6, ?7, ?8)",
                 params![
                     trainee_id,
                     mode,
@@ -234,7 +237,8 @@ impl SqliteStore {
                     options,
                     now_s(),
                     recording,
-                    difficulty
+                    difficulty,
+                    uuid::Uuid::now_v7().to_string()
                 ],
             )?;
             let id = tx.last_insert_rowid();
@@ -262,6 +266,7 @@ impl SqliteStore {
                     WHERE id = ?4",
                 params![Named(outcome), now_s(), dropped, id],
             )?;
+            Self::queue_for_hub(&tx, id)?;
             Self::insert_events(&tx, id, events)?;
             if let Some(s) = summary {
                 let json = serde_json::to_string(s).unwrap_or_default();
@@ -356,8 +361,8 @@ impl SqliteStore {
                 let mut insert = tx.prepare_cached(
                     "INSERT INTO sessions (trainee_id, mode, patient_json, options_json, \
                         started_at_s, ended_at_s, outcome, score, recording, difficulty, \
-                        attempt_outcome) VALUES (?1, ?2, 'null', 'null', ?3, ?4, ?5, ?6, ?7, ?8, \
-                        ?9)",
+                        attempt_outcome, uuid) VALUES (?1, ?2, 'null', 'null', ?3, ?4, ?5, ?6, ?7, \
+                        ?8, ?9, ?10)",
                 )?;
                 let mut board_best = tx.prepare_cached(UPSERT_BOARD_BEST)?;
                 let mut totals: std::collections::HashMap<i64, i64> =
@@ -379,7 +384,8 @@ impl SqliteStore {
                         score,
                         s.recording,
                         s.difficulty,
-                        s.attempt_outcome
+                        s.attempt_outcome,
+                        uuid::Uuid::now_v7().to_string()
                     ])?;
                     let session = tx.last_insert_rowid();
                     if let Some(score) = score {

@@ -1,0 +1,170 @@
+//! Boards across stations and sites: each trainee's best score per board, kept by upsert as
+//! attempts arrive (in the transaction that takes the attempt), so that reading a board reads
+//! its top rows from an index and never ranks the attempts themselves.
+
+use axum::Router;
+use axum::extract::{Query, State};
+use axum::http::HeaderMap;
+use axum::routing::get;
+use serde::Deserialize;
+use tuohy_protocol::hub::{HubBoard, HubBoardRow};
+
+use crate::{Failure, Hub, identity};
+
+/// An attempt's score, for the boards it belongs to.
+pub struct Best<'a> {
+    /// Mode.
+    pub mode: &'a str,
+    /// Level.
+    pub level: &'a str,
+    /// The trainee's cohort.
+    pub cohort: &'a str,
+    /// The station's site.
+    pub site_id: i64,
+    /// The global trainee.
+    pub trainee_id: i64,
+    /// The score.
+    pub score: i64,
+    /// The attempt.
+    pub attempt: uuid::Uuid,
+    /// Its start, station's clock.
+    pub started_at_s: f64,
+}
+
+/// The week an attempt started in, as the boards name it: `week:` and its Monday (UTC).
+const WEEK_OF: &str = "'week:' || to_char(date_trunc('week', to_timestamp($9::float8) AT TIME ZONE 'UTC'), 'YYYY-MM-DD')";
+
+/// Keeps `best` on every board it is on (all time and its week; its cohort and every cohort;
+/// its site and every site) where it beats the trainee's best so far.
+pub async fn keep_best(
+    tx: &tokio_postgres::Transaction<'_>,
+    best: &Best<'_>,
+) -> Result<(), Failure> {
+    let sql = format!(
+        "INSERT INTO best_scores (period, mode, level, cohort, site_id, trainee_id, score, \
+            attempt_uuid, started_at_s) \
+            SELECT p, $1::text, $2::text, c, s, $5::int8, $6::int8, $7::uuid, $9::float8 FROM \
+            unnest(ARRAY['all', {WEEK_OF}]) AS p, unnest(ARRAY[$3::text, '*']) AS c, \
+            unnest(ARRAY[$4::int8, $8::int8]) AS s \
+            ON CONFLICT (period, mode, level, cohort, site_id, trainee_id) DO UPDATE \
+            SET score = EXCLUDED.score, attempt_uuid = EXCLUDED.attempt_uuid, \
+                started_at_s = EXCLUDED.started_at_s \
+            WHERE EXCLUDED.score > best_scores.score"
+    );
+    tx.execute(
+        &sql,
+        &[
+            &best.mode,
+            &best.level,
+            &best.cohort,
+            &best.site_id,
+            &best.trainee_id,
+            &best.score,
+            &best.attempt,
+            &ANY_SITE,
+            &best.started_at_s,
+        ],
+    )
+    .await?;
+    Ok(())
+}
+
+/// The site id of the boards across sites.
+pub const ANY_SITE: i64 = 0;
+
+/// The hub's boards route.
+pub fn routes() -> Router<Hub> {
+    Router::new().route("/api/hub/v1/boards", get(board))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BoardParams {
+    mode: String,
+    level: String,
+    cohort: Option<String>,
+    site: Option<String>,
+    period: Option<String>,
+    limit: Option<u32>,
+}
+
+async fn board(
+    State(hub): State<Hub>,
+    headers: HeaderMap,
+    params: Result<Query<BoardParams>, axum::extract::rejection::QueryRejection>,
+) -> Result<axum::Json<HubBoard>, Failure> {
+    let _station = identity::station(&hub.db, &headers).await?;
+    let Query(p) = params.map_err(|e| Failure::Invalid(format!("the board's query: {e}")))?;
+    let period = p.period.as_deref().unwrap_or("all");
+    let key = match period {
+        "all" => "all".to_owned(),
+        "week" => {
+            let client = hub.db.get().await?;
+            client
+                .query_one(
+                    "SELECT 'week:' || to_char(date_trunc('week', now() AT TIME ZONE 'UTC'), \
+                        'YYYY-MM-DD')",
+                    &[],
+                )
+                .await?
+                .get(0)
+        }
+        other => {
+            return Err(Failure::Invalid(format!(
+                "a board's period is all or week, not {other:?}"
+            )));
+        }
+    };
+    let limit = i64::from(p.limit.unwrap_or(20));
+    if !(1..=100).contains(&limit) {
+        return Err(Failure::Invalid("a board has 1 to 100 rows".into()));
+    }
+    let cohort = p.cohort.unwrap_or_else(|| "*".into());
+    let site = p.site.unwrap_or_else(|| "*".into());
+    let client = hub.db.get().await?;
+    let site_id = if site == "*" {
+        ANY_SITE
+    } else {
+        client
+            .query_opt("SELECT id FROM sites WHERE name = $1", &[&site])
+            .await?
+            .ok_or_else(|| Failure::NotFound(format!("no site {site:?}")))?
+            .get(0)
+    };
+    let rows = client
+        .query(
+            "SELECT b.score, b.attempt_uuid, b.started_at_s, si.name AS site, b.trainee_id, \
+                CASE WHEN $6 = 0 AND si.pseudonymous THEN 'trainee-' || b.trainee_id \
+                    ELSE al.name END AS trainee \
+                FROM best_scores b \
+                JOIN attempts a ON a.uuid = b.attempt_uuid \
+                JOIN sites si ON si.id = a.site_id \
+                JOIN LATERAL (SELECT name FROM trainee_aliases x WHERE x.trainee_id = b.trainee_id \
+                    AND x.site_id = a.site_id ORDER BY name LIMIT 1) al ON TRUE \
+                WHERE b.period = $1 AND b.mode = $2 AND b.level = $3 AND b.cohort = $4 \
+                    AND b.site_id = $6 \
+                ORDER BY b.score DESC, b.started_at_s, b.trainee_id LIMIT $5",
+            &[&key, &p.mode, &p.level, &cohort, &limit, &site_id],
+        )
+        .await?;
+    let rows = rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| HubBoardRow {
+            rank: u32::try_from(i + 1).unwrap_or(u32::MAX),
+            trainee: r.get("trainee"),
+            site: r.get("site"),
+            score: r.get("score"),
+            attempt: r.get::<_, uuid::Uuid>("attempt_uuid").to_string(),
+            started_at_s: r.get("started_at_s"),
+        })
+        .collect();
+    Ok(axum::Json(HubBoard {
+        period: period.into(),
+        mode: p.mode,
+        level: p.level,
+        cohort,
+        site,
+        rows,
+    }))
+}

@@ -1,0 +1,194 @@
+//! `tuohy hub`: the review service for many stations (`docs/hub.md`), and its stations'
+//! enrolment. `tuohy hub --database URL` serves; `tuohy hub enrol|rotate|revoke` manage the
+//! stations' tokens.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::{Args, Subcommand};
+use tuohy_hub::{Failure, Hub, HubConfig};
+
+use crate::UsageError;
+
+/// `tuohy hub`: serve, or manage the stations.
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct HubArgs {
+    #[command(subcommand)]
+    command: Option<HubCommand>,
+    #[command(flatten)]
+    serve: ServeArgs,
+}
+
+/// Where the hub keeps what it has (every subcommand needs the database).
+#[derive(Debug, Clone, Args)]
+struct DatabaseArg {
+    /// PostgreSQL's URL (default: $TUOHY_HUB_DATABASE).
+    #[arg(long, value_name = "URL")]
+    database: Option<String>,
+}
+
+#[derive(Debug, Args)]
+struct ServeArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// Where recordings go: file:///path or s3://bucket/prefix (S3's endpoint and credentials
+    /// from AWS_ENDPOINT, AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, AWS_REGION, AWS_ALLOW_HTTP).
+    #[arg(
+        long,
+        value_name = "URL",
+        default_value = "file:///var/lib/tuohy-hub/recordings"
+    )]
+    store: String,
+    /// Where to listen.
+    #[arg(long, value_name = "ADDR", default_value = "0.0.0.0:8443")]
+    listen: SocketAddr,
+    /// TLS certificate chain (PEM).
+    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// Serve plain HTTP, only behind a reverse proxy on this host that terminates TLS.
+    #[arg(long, conflicts_with_all = ["tls_cert", "tls_key"])]
+    plain: bool,
+}
+
+#[derive(Debug, Subcommand)]
+enum HubCommand {
+    /// Enrol a station of a site (the site is added if new) and print its token, once.
+    Enrol(StationArgs),
+    /// Give a station a new token (the old one stops working) and print it.
+    Rotate(StationArgs),
+    /// Revoke a station's token: the hub refuses it from now on.
+    Revoke(StationArgs),
+}
+
+#[derive(Debug, Args)]
+struct StationArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// The site (a centre).
+    #[arg(long, value_name = "SITE")]
+    site: String,
+    /// The station's name within its site.
+    #[arg(long, value_name = "NAME")]
+    station: String,
+}
+
+impl DatabaseArg {
+    fn url(&self) -> anyhow::Result<String> {
+        self.database
+            .clone()
+            .or_else(|| std::env::var("TUOHY_HUB_DATABASE").ok())
+            .filter(|u| !u.is_empty())
+            .ok_or_else(|| {
+                UsageError(
+                    "the hub needs its database: --database postgres://... or $TUOHY_HUB_DATABASE"
+                        .into(),
+                )
+                .into()
+            })
+    }
+}
+
+/// The hub's refusal as a sentence; a user's mistake exits 2.
+fn failure(e: Failure) -> anyhow::Error {
+    match e {
+        Failure::Invalid(m) | Failure::NotFound(m) | Failure::Conflict(m) | Failure::Config(m) => {
+            UsageError(m).into()
+        }
+        other => anyhow::anyhow!("{other}"),
+    }
+}
+
+/// Runs `tuohy hub`.
+pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let actor = format!(
+        "cli:{}",
+        std::env::var("USER").unwrap_or_else(|_| "unknown".into())
+    );
+    match &args.command {
+        None => {
+            crate::serve::init_logging();
+            runtime.block_on(serve(&args.serve))
+        }
+        Some(HubCommand::Enrol(s)) => {
+            let token = runtime.block_on(async {
+                let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
+                tuohy_hub::db::migrate(&pool).await.map_err(failure)?;
+                tuohy_hub::identity::enrol(&pool, &s.site, &s.station, &actor)
+                    .await
+                    .map_err(failure)
+            })?;
+            writeln!(out, "{token}")?;
+            Ok(())
+        }
+        Some(HubCommand::Rotate(s)) => {
+            let token = runtime.block_on(async {
+                let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
+                tuohy_hub::identity::rotate(&pool, &s.site, &s.station, &actor)
+                    .await
+                    .map_err(failure)
+            })?;
+            writeln!(out, "{token}")?;
+            Ok(())
+        }
+        Some(HubCommand::Revoke(s)) => runtime.block_on(async {
+            let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
+            tuohy_hub::identity::revoke(&pool, &s.site, &s.station, &actor)
+                .await
+                .map_err(failure)?;
+            writeln!(out, "station {:?} of site {:?} revoked", s.station, s.site)?;
+            Ok(())
+        }),
+    }
+}
+
+async fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+    if args.tls_cert.is_none() && !args.plain {
+        return Err(UsageError(
+            "the hub serves over TLS: --tls-cert and --tls-key, or --plain behind a reverse proxy on this host".into(),
+        )
+        .into());
+    }
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some(
+            tuohy_server::remote_tls(c, k)
+                .await
+                .map_err(|e| UsageError(e.to_string()))?,
+        ),
+        _ => None,
+    };
+    // object_store's S3 client talks TLS through rustls with the process's provider (ring).
+    #[allow(deprecated)]
+    let _already = rustls::crypto::ring::default_provider()
+        .install_default()
+        .is_err();
+    let config = HubConfig {
+        database: args.database.url()?,
+        store: args.store.clone(),
+    };
+    let hub = Hub::open(&config).await.map_err(failure)?;
+    let listener = tokio::net::TcpListener::bind(args.listen)
+        .await
+        .with_context(|| format!("cannot listen on {}", args.listen))?;
+    let local = listener.local_addr()?;
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    tracing::info!(url = %format!("{scheme}://{local}"), store = %config.store, "the hub is up");
+    let stop = tokio_util::sync::CancellationToken::new();
+    let on_signal = stop.clone();
+    tokio::spawn(async move {
+        crate::serve::shutdown_signal().await;
+        on_signal.cancel();
+    });
+    let limits = tuohy_server::listener::Limits::from(&tuohy_hub::connection_limits());
+    tuohy_hub::serve(hub, listener, tls, limits, stop)
+        .await
+        .context("the hub failed")
+}
