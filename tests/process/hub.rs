@@ -1,0 +1,794 @@
+//! The hub with real parts (`docs/hub.md`): Debian's PostgreSQL in a temporary folder
+//! (`scripts/postgres`), `tuohy hub` and `tuohy serve --device sim` as processes, the recordings
+//! in a folder (`file://`) or, where `$TUOHY_TEST_S3` names one, an S3 API (scripts/test starts
+//! moto's). Faults: the same attempt twice, a corrupt upload, a station clock an hour off, the hub
+//! killed with SIGKILL in the middle of an upload, the hub away while a station records, and a
+//! station killed with SIGKILL with attempts not yet sent. After each, every attempt is on the
+//! hub once, with a recording whose SHA-256 is the station's.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use sha2::{Digest, Sha256};
+use tokio_tungstenite::tungstenite::Message;
+use tuohy_protocol::hub::{AttemptReceipt, AttemptUpload, HubError, UPLOAD_OFFSET, hex};
+use tuohy_protocol::{ClientMessage, EventKind, PatientSpec, Role, ServerMessage, SessionOptions};
+
+const TUOHY: &str = env!("CARGO_BIN_EXE_tuohy");
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A folder of the test's, removed when dropped.
+struct Folder(PathBuf);
+
+impl Folder {
+    fn new(what: &str) -> Self {
+        static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("tuohy-hub-{what}-{}-{n}", std::process::id()));
+        let _fresh = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+}
+
+impl Drop for Folder {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A throwaway PostgreSQL cluster (scripts/postgres), stopped and removed when dropped.
+struct Postgres {
+    folder: Folder,
+    url: String,
+}
+
+fn script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../scripts")
+        .join(name)
+}
+
+impl Postgres {
+    fn start() -> Self {
+        let folder = Folder::new("pg");
+        let out = Command::new(script("postgres"))
+            .arg("start")
+            .arg(&folder.0)
+            .stderr(Stdio::inherit())
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "scripts/postgres start failed");
+        let url = String::from_utf8(out.stdout).unwrap().trim().to_owned();
+        Self { folder, url }
+    }
+
+    async fn client(&self) -> tokio_postgres::Client {
+        let (client, connection) = tokio_postgres::connect(&self.url, tokio_postgres::NoTls)
+            .await
+            .unwrap();
+        tokio::spawn(connection);
+        client
+    }
+}
+
+impl Drop for Postgres {
+    fn drop(&mut self) {
+        let _ = Command::new(script("postgres"))
+            .arg("stop")
+            .arg(&self.folder.0)
+            .status();
+    }
+}
+
+/// The processes' logs: shown with `TUOHY_TEST_LOGS=1`, else dropped.
+fn logs() -> Stdio {
+    if std::env::var_os("TUOHY_TEST_LOGS").is_some() {
+        Stdio::inherit()
+    } else {
+        Stdio::null()
+    }
+}
+
+/// A child process, killed when dropped.
+struct Proc(Child);
+
+impl Proc {
+    fn kill_9(&mut self) {
+        let _ = self.0.kill(); // SIGKILL
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill_9();
+    }
+}
+
+/// Where the hub keeps recordings in a test: a folder, or an S3 bucket of `$TUOHY_TEST_S3`.
+enum Objects {
+    Folder(Folder),
+    S3 { bucket: String },
+}
+
+impl Objects {
+    fn url(&self) -> String {
+        match self {
+            Self::Folder(f) => format!("file://{}", f.0.display()),
+            Self::S3 { bucket } => format!("s3://{bucket}/hub"),
+        }
+    }
+}
+
+fn s3_env(cmd: &mut Command) {
+    let endpoint = std::env::var("TUOHY_TEST_S3").unwrap();
+    cmd.env("AWS_ENDPOINT", endpoint)
+        .env("AWS_ALLOW_HTTP", "true")
+        .env("AWS_ACCESS_KEY_ID", "test")
+        .env("AWS_SECRET_ACCESS_KEY", "test")
+        .env("AWS_REGION", "us-east-1")
+        .env("AWS_VIRTUAL_HOSTED_STYLE_REQUEST", "false");
+}
+
+struct Hub {
+    port: u16,
+    proc: Proc,
+    database: String,
+    objects_url: String,
+    s3: bool,
+}
+
+impl Hub {
+    fn start(pg: &Postgres, objects: &Objects, port: u16) -> Self {
+        let mut hub = Self {
+            port,
+            proc: Proc(Command::new("true").spawn().unwrap()),
+            database: pg.url.clone(),
+            objects_url: objects.url(),
+            s3: matches!(objects, Objects::S3 { .. }),
+        };
+        hub.restart();
+        hub
+    }
+
+    fn restart(&mut self) {
+        let mut cmd = Command::new(TUOHY);
+        cmd.args([
+            "hub",
+            "--plain",
+            "--database",
+            &self.database,
+            "--store",
+            &self.objects_url,
+        ])
+        .arg("--listen")
+        .arg(format!("127.0.0.1:{}", self.port))
+        .stdout(Stdio::null())
+        .stderr(logs());
+        if self.s3 {
+            s3_env(&mut cmd);
+        }
+        self.proc = Proc(cmd.spawn().unwrap());
+        let until = Instant::now() + Duration::from_secs(20);
+        while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
+            assert!(Instant::now() < until, "the hub came up");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn url(&self) -> String {
+        format!("http://127.0.0.1:{}", self.port)
+    }
+}
+
+fn enrol(pg: &Postgres, site: &str, station: &str) -> String {
+    let out = Command::new(TUOHY)
+        .args([
+            "hub",
+            "enrol",
+            "--database",
+            &pg.url,
+            "--site",
+            site,
+            "--station",
+            station,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap().trim().to_owned()
+}
+
+/// A station (`tuohy serve --device sim`) sending to a hub.
+struct Station {
+    port: u16,
+    data: Folder,
+    proc: Proc,
+}
+
+impl Station {
+    fn start(hub_url: &str, token: &str) -> Self {
+        let data = Folder::new("station");
+        std::fs::write(
+            data.0.join("tuohy.toml"),
+            format!("[hub]\nurl = \"{hub_url}\"\ntoken = \"{token}\"\npiece_bytes = 65536\n"),
+        )
+        .unwrap();
+        let mut s = Self {
+            port: free_port(),
+            data,
+            proc: Proc(Command::new("true").spawn().unwrap()),
+        };
+        s.restart();
+        s
+    }
+
+    fn restart(&mut self) {
+        self.proc = Proc(
+            Command::new(TUOHY)
+                .args(["serve", "--device", "sim", "--listen"])
+                .arg(format!("127.0.0.1:{}", self.port))
+                .arg("--data")
+                .arg(&self.data.0)
+                .arg("--config")
+                .arg(self.data.0.join("tuohy.toml"))
+                .stdout(Stdio::null())
+                .stderr(logs())
+                .spawn()
+                .unwrap(),
+        );
+        let until = Instant::now() + Duration::from_secs(20);
+        while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
+            assert!(Instant::now() < until, "the station came up");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Each session's UUID and its recording's SHA-256, from the station's own store and files.
+    fn attempts(&self) -> Vec<(String, String)> {
+        let db = rusqlite::Connection::open(self.data.0.join("tuohy.db")).unwrap();
+        let mut q = db
+            .prepare("SELECT uuid, recording FROM sessions WHERE outcome != 'running' ORDER BY id")
+            .unwrap();
+        let rows = q
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?)))
+            .unwrap();
+        rows.map(|r| {
+            let (uuid, file) = r.unwrap();
+            let bytes = std::fs::read(self.data.0.join("recordings").join(file)).unwrap();
+            (uuid, hex(&Sha256::digest(&bytes)))
+        })
+        .collect()
+    }
+
+    /// Records one attempt: starts it, pushes the needle in for `ms`, ends it.
+    async fn record(&self, trainee: &str, ms: u64) {
+        let url = format!("ws://127.0.0.1:{}/api/live", self.port);
+        let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+        let send = |m: ClientMessage| Message::Text(serde_json::to_string(&m).unwrap().into());
+        ws.send(send(ClientMessage::Hello {
+            version: tuohy_protocol::VERSION,
+            role: Role::Control,
+            rate_hz: Some(30),
+        }))
+        .await
+        .unwrap();
+        ws.send(send(ClientMessage::StartSession {
+            trainee: trainee.into(),
+            patient: PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.70,
+                age_years: 30.0,
+            },
+            mode: "needle_insertion".into(),
+            options: SessionOptions::default(),
+        }))
+        .await
+        .unwrap();
+        wait_for(&mut ws, EventKind::SessionStarted).await;
+        let started = Instant::now();
+        let mut i = 0.0;
+        while started.elapsed() < Duration::from_millis(ms) {
+            ws.send(send(ClientMessage::HandTarget {
+                position_mm: [0.0, 0.0, 3.0 - i * 0.1],
+                vertical_deg: 10.0,
+                horizontal_deg: 0.0,
+                buttons: 0,
+            }))
+            .await
+            .unwrap();
+            i += 1.0;
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        // Out of the patient, so that the next attempt can load its own.
+        for _ in 0..25 {
+            ws.send(send(ClientMessage::HandTarget {
+                position_mm: [0.0, 0.0, 30.0],
+                vertical_deg: 10.0,
+                horizontal_deg: 0.0,
+                buttons: 0,
+            }))
+            .await
+            .unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        ws.send(send(ClientMessage::EndSession {})).await.unwrap();
+        wait_for(&mut ws, EventKind::SessionEnded).await;
+        let _ = ws.close(None).await;
+    }
+}
+
+async fn wait_for<S>(ws: &mut S, kind: EventKind)
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        assert!(Instant::now() < until, "no {kind:?} came");
+        let t = match tokio::time::timeout(Duration::from_secs(20), ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => t,
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("the socket closed before {kind:?}: {other:?}"),
+        };
+        if let Ok(ServerMessage::Event { event }) = serde_json::from_str(&t)
+            && event.kind == kind
+        {
+            return;
+        }
+        if std::env::var_os("TUOHY_TEST_LOGS").is_some() && !t.contains("\"sample\"") {
+            eprintln!(
+                "waiting for {kind:?}: {}",
+                t.chars().take(300).collect::<String>()
+            );
+        }
+    }
+}
+
+/// What the hub holds: each attempt's UUID, how many rows it has, and the SHA-256 of the
+/// recording it keeps (read back from the store), for confirmed attempts.
+async fn hub_attempts(pg: &Postgres, hub: &Hub) -> Vec<(String, i64, String)> {
+    let client = pg.client().await;
+    let rows = client
+        .query(
+            "SELECT uuid::text, count(*) OVER (PARTITION BY uuid), recording_key FROM attempts \
+                WHERE recording_confirmed_at IS NOT NULL ORDER BY seq",
+            &[],
+        )
+        .await
+        .unwrap();
+    let store = object_store(hub);
+    let mut out = Vec::new();
+    for r in rows {
+        let key: String = r.get(2);
+        let bytes = read_object(&*store, &key).await;
+        out.push((r.get(0), r.get(1), hex(&Sha256::digest(&bytes))));
+    }
+    out
+}
+
+fn object_store(hub: &Hub) -> std::sync::Arc<dyn object_store::ObjectStore> {
+    if hub.s3 {
+        // What the hub was given.
+        let endpoint = std::env::var("TUOHY_TEST_S3").unwrap();
+        let bucket = hub
+            .objects_url
+            .trim_start_matches("s3://")
+            .split('/')
+            .next()
+            .unwrap();
+        let s3 = object_store::aws::AmazonS3Builder::new()
+            .with_endpoint(endpoint)
+            .with_allow_http(true)
+            .with_access_key_id("test")
+            .with_secret_access_key("test")
+            .with_region("us-east-1")
+            .with_bucket_name(bucket)
+            .build()
+            .unwrap();
+        std::sync::Arc::new(object_store::prefix::PrefixStore::new(s3, "hub"))
+    } else {
+        let dir = hub.objects_url.trim_start_matches("file://");
+        std::sync::Arc::new(object_store::local::LocalFileSystem::new_with_prefix(dir).unwrap())
+    }
+}
+
+async fn read_object(store: &dyn object_store::ObjectStore, key: &str) -> Vec<u8> {
+    use object_store::ObjectStoreExt as _;
+    store
+        .get(&object_store::path::Path::from(key))
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap()
+        .to_vec()
+}
+
+/// Waits until the hub has `n` confirmed attempts, and returns them.
+async fn until_hub_has(
+    pg: &Postgres,
+    hub: &Hub,
+    n: usize,
+    within: Duration,
+) -> Vec<(String, i64, String)> {
+    let until = Instant::now() + within;
+    loop {
+        let held = hub_attempts(pg, hub).await;
+        if held.len() >= n || Instant::now() > until {
+            return held;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// Every attempt of `station` is on the hub once, with the station's SHA-256.
+fn assert_all_once(station: &[(String, String)], hub: &[(String, i64, String)]) {
+    assert_eq!(
+        hub.len(),
+        station.len(),
+        "the hub holds every attempt: {hub:?} vs {station:?}"
+    );
+    for (uuid, sha) in station {
+        let on_hub: Vec<_> = hub.iter().filter(|(u, _, _)| u == uuid).collect();
+        assert_eq!(on_hub.len(), 1, "attempt {uuid} is on the hub once");
+        assert_eq!(on_hub[0].1, 1, "attempt {uuid} has one row");
+        assert_eq!(
+            &on_hub[0].2, sha,
+            "attempt {uuid}'s recording is the station's"
+        );
+    }
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    // reqwest's rustls takes the process's provider, as the station's and the hub's do.
+    #[allow(deprecated)]
+    let _already = rustls::crypto::ring::default_provider()
+        .install_default()
+        .is_err();
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+fn stations_send_their_attempts(objects: Objects) {
+    let pg = Postgres::start();
+    let hub = Hub::start(&pg, &objects, free_port());
+    let token = enrol(&pg, "St Elsewhere", "sim-1");
+    let station = Station::start(&hub.url(), &token);
+    rt().block_on(async {
+        station.record("ana", 1500).await;
+        station.record("ben", 800).await;
+        let started = Instant::now();
+        let held = until_hub_has(&pg, &hub, 2, Duration::from_secs(30)).await;
+        assert_all_once(&station.attempts(), &held);
+        // The sync lag with the hub reachable: well under the issue's 5 s.
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{:?}",
+            started.elapsed()
+        );
+        // Both are on the site's board and on the board across sites.
+        let client = pg.client().await;
+        for site in ["site_id = 0", "site_id <> 0"] {
+            let n: i64 = client
+                .query_one(
+                    &format!(
+                        "SELECT count(*) FROM best_scores WHERE period = 'all' AND cohort = '*' \
+                            AND {site}"
+                    ),
+                    &[],
+                )
+                .await
+                .unwrap()
+                .get(0);
+            assert_eq!(n, 2, "{site}");
+        }
+        // The station's outbox says done for both.
+        let db = rusqlite::Connection::open(station.data.0.join("tuohy.db")).unwrap();
+        let done: i64 = db
+            .query_row(
+                "SELECT count(*) FROM hub_outbox WHERE done_at_s IS NOT NULL",
+                [],
+                |r| r.get(0),
+            )
+            .unwrap();
+        assert_eq!(done, 2);
+    });
+}
+
+#[test]
+fn a_station_sends_its_attempts_to_the_hub_with_their_recordings_in_a_folder() {
+    stations_send_their_attempts(Objects::Folder(Folder::new("objects")));
+}
+
+#[test]
+#[ignore = "needs an S3 API in $TUOHY_TEST_S3: scripts/test starts moto's and runs it"]
+fn a_station_sends_its_attempts_to_the_hub_with_their_recordings_in_s3() {
+    let endpoint = std::env::var("TUOHY_TEST_S3").expect("$TUOHY_TEST_S3: an S3 API's URL");
+    let bucket = format!("tuohy-test-{}", std::process::id());
+    // S3's CreateBucket: a PUT of its name (moto takes it unsigned).
+    let made = rt().block_on(async {
+        reqwest::Client::new()
+            .put(format!("{endpoint}/{bucket}"))
+            .send()
+            .await
+            .unwrap()
+            .status()
+    });
+    assert!(made.is_success(), "the S3 API made bucket {bucket}: {made}");
+    stations_send_their_attempts(Objects::S3 { bucket });
+}
+
+#[test]
+fn the_hub_away_while_a_station_records_and_a_station_killed_lose_nothing() {
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let port = free_port();
+    let mut hub = Hub::start(&pg, &objects, port);
+    let token = enrol(&pg, "St Elsewhere", "sim-2");
+    hub.proc.kill_9();
+    let mut station = Station::start(&hub.url(), &token);
+    rt().block_on(async {
+        // The hub is away: the station records as ever.
+        station.record("ana", 600).await;
+        station.record("ana", 600).await;
+        // Killed with attempts not sent; started again, it still holds them.
+        station.proc.kill_9();
+        station.restart();
+        station.record("ben", 600).await;
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        hub.restart();
+        // Backoff is at most a minute; the station catches up after its next try.
+        let held = until_hub_has(&pg, &hub, 3, Duration::from_secs(90)).await;
+        assert_all_once(&station.attempts(), &held);
+    });
+}
+
+/// A station speaking to the hub by hand, to cause what a good station never does.
+struct RawStation {
+    http: reqwest::Client,
+    base: String,
+    token: String,
+}
+
+impl RawStation {
+    async fn put(&self, uuid: &str, upload: &AttemptUpload) -> (u16, String) {
+        let r = self
+            .http
+            .put(format!("{}/api/hub/v1/attempts/{uuid}", self.base))
+            .bearer_auth(&self.token)
+            .json(upload)
+            .send()
+            .await
+            .unwrap();
+        (r.status().as_u16(), r.text().await.unwrap())
+    }
+
+    async fn patch(&self, uuid: &str, offset: u64, bytes: &[u8]) -> (u16, String) {
+        let r = self
+            .http
+            .patch(format!(
+                "{}/api/hub/v1/attempts/{uuid}/recording",
+                self.base
+            ))
+            .bearer_auth(&self.token)
+            .header(UPLOAD_OFFSET, offset)
+            .body(bytes.to_vec())
+            .send()
+            .await
+            .unwrap();
+        (r.status().as_u16(), r.text().await.unwrap())
+    }
+
+    async fn offset(&self, uuid: &str) -> u64 {
+        let r = self
+            .http
+            .head(format!(
+                "{}/api/hub/v1/attempts/{uuid}/recording",
+                self.base
+            ))
+            .bearer_auth(&self.token)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 200);
+        r.headers()[UPLOAD_OFFSET]
+            .to_str()
+            .unwrap()
+            .parse()
+            .unwrap()
+    }
+}
+
+fn upload_of(bytes: &[u8], sent_at_s: f64) -> AttemptUpload {
+    AttemptUpload {
+        trainee: "cara".into(),
+        cohort: "Year 1".into(),
+        mode: "needle_insertion".into(),
+        level: "guided".into(),
+        outcome: "ended".into(),
+        attempt_outcome: Some("success".into()),
+        score: Some(1500),
+        started_at_s: 1.766e9,
+        ended_at_s: 1.766e9 + 90.0,
+        summary: None,
+        recording_sha256: hex(&Sha256::digest(bytes)),
+        recording_size: bytes.len() as u64,
+        sent_at_s,
+    }
+}
+
+fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+#[test]
+fn twice_corrupt_skewed_and_killed_mid_upload_the_hub_keeps_each_attempt_once() {
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let mut hub = Hub::start(&pg, &objects, free_port());
+    let raw = RawStation {
+        http: reqwest::Client::new(),
+        base: hub.url(),
+        token: enrol(&pg, "St Elsewhere", "by-hand"),
+    };
+    let recording: Vec<u8> = (0..300_000u32).map(|i| (i * 7 % 251) as u8).collect();
+    rt().block_on(async {
+        // No token, a wrong one: 401 with a sentence.
+        let stranger = RawStation {
+            token: "tuohy-station-nope".into(),
+            ..RawStation {
+                http: raw.http.clone(),
+                base: raw.base.clone(),
+                token: String::new(),
+            }
+        };
+        let uuid = uuid::Uuid::now_v7().to_string();
+        let (status, body) = stranger.put(&uuid, &upload_of(&recording, now_s())).await;
+        assert_eq!(status, 401, "{body}");
+        let e: HubError = serde_json::from_str(&body).unwrap();
+        assert_eq!(e.code, "unauthorized");
+
+        // A station clock an hour behind: taken, both times kept, the skew logged.
+        let upload = upload_of(&recording, now_s() - 3600.0);
+        let (status, body) = raw.put(&uuid, &upload).await;
+        assert_eq!(status, 201, "{body}");
+        let receipt: AttemptReceipt = serde_json::from_str(&body).unwrap();
+        assert_eq!(receipt.recording_offset, 0);
+        assert!(
+            (receipt.received_at_s - now_s()).abs() < 30.0,
+            "the hub's own receipt time"
+        );
+        let client = pg.client().await;
+        let skew: f64 = client
+            .query_one(
+                "SELECT clock_skew_s FROM attempts WHERE uuid = $1::text::uuid",
+                &[&uuid],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        assert!((skew - 3600.0).abs() < 30.0, "{skew}");
+
+        // The same attempt again (sent later): 200; other content: 409.
+        let (status, _) = raw.put(&uuid, &upload_of(&recording, now_s())).await;
+        assert_eq!(status, 200);
+        let mut other = upload_of(&recording, now_s());
+        other.score = Some(9999);
+        let (status, body) = raw.put(&uuid, &other).await;
+        assert_eq!(status, 409, "{body}");
+
+        // A corrupt upload: the hash does not match, the hub drops it and says so.
+        let mut corrupt = recording.clone();
+        corrupt[123_456] ^= 0x40;
+        let (status, _) = raw.patch(&uuid, 0, &corrupt[..100_000]).await;
+        assert_eq!(status, 204);
+        let (status, body) = raw.patch(&uuid, 100_000, &corrupt[100_000..]).await;
+        assert_eq!(status, 422, "{body}");
+        let e: HubError = serde_json::from_str(&body).unwrap();
+        assert_eq!(e.code, "hash_mismatch");
+        assert_eq!(raw.offset(&uuid).await, 0, "sent again from byte 0");
+
+        // Killed mid-upload: the pieces it holds survive; the upload resumes where it stopped.
+        let (status, _) = raw.patch(&uuid, 0, &recording[..120_000]).await;
+        assert_eq!(status, 204);
+        let (status, body) = raw.patch(&uuid, 0, &recording[..1000]).await;
+        assert_eq!(
+            status, 409,
+            "a piece that does not start at the hub's offset: {body}"
+        );
+        hub.proc.kill_9();
+        hub.restart();
+        assert_eq!(raw.offset(&uuid).await, 120_000);
+        let (status, body) = raw.patch(&uuid, 120_000, &recording[120_000..]).await;
+        assert_eq!(status, 200, "{body}");
+        let receipt: AttemptReceipt = serde_json::from_str(&body).unwrap();
+        assert!(receipt.recording_confirmed);
+        // Delivered once more after all that: 200, and nothing changes.
+        let (status, _) = raw.put(&uuid, &upload_of(&recording, now_s())).await;
+        assert_eq!(status, 200);
+        let held = hub_attempts(&pg, &hub).await;
+        assert_eq!(
+            held,
+            vec![(uuid.clone(), 1, hex(&Sha256::digest(&recording)))]
+        );
+        // No piece is left behind.
+        let left: i64 = client
+            .query_one("SELECT count(*) FROM upload_parts", &[])
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(left, 0);
+    });
+}
+
+#[test]
+fn the_hub_command_refuses_what_it_cannot_run_with_a_sentence() {
+    let run = |args: &[&str]| {
+        let out = Command::new(TUOHY)
+            .args(args)
+            .env_remove("TUOHY_HUB_DATABASE")
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run(&["hub", "--plain"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("the hub needs its database"), "{err}");
+    let (code, err) = run(&["hub", "--database", "postgres://x@127.0.0.1:1/x"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("--tls-cert and --tls-key, or --plain"),
+        "{err}"
+    );
+    let (code, err) = run(&[
+        "hub",
+        "--plain",
+        "--database",
+        "postgres://x@127.0.0.1:1/x",
+        "--store",
+        "ftp://x",
+    ]);
+    assert_eq!(
+        code,
+        Some(1),
+        "a database that cannot be reached comes first: {err}"
+    );
+    assert!(err.starts_with("tuohy: "), "{err}");
+    let (code, err) = run(&[
+        "hub",
+        "enrol",
+        "--database",
+        "not a url",
+        "--site",
+        "S",
+        "--station",
+        "N",
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("the database URL"), "{err}");
+}
