@@ -34,6 +34,7 @@ CREATE TABLE trainee_aliases (
     trainee_id BIGINT NOT NULL REFERENCES trainees(id),
     PRIMARY KEY (site_id, name)
 );
+CREATE INDEX trainee_aliases_by_trainee ON trainee_aliases (trainee_id, site_id);
 
 -- An attempt as its station sent it, once: the station's times and the hub's receipt.
 CREATE TABLE attempts (
@@ -86,7 +87,8 @@ CREATE TABLE best_scores (
     started_at_s DOUBLE PRECISION NOT NULL,
     PRIMARY KEY (period, mode, level, cohort, site_id, trainee_id)
 );
-CREATE INDEX best_scores_ranked ON best_scores (period, mode, level, cohort, site_id, score DESC, started_at_s);
+CREATE INDEX best_scores_ranked ON best_scores
+    (period, mode, level, cohort, site_id, score DESC, started_at_s, trainee_id);
 
 -- What was done, by whom, in the same transaction as the doing. Append-only: the trigger below
 -- refuses every change but an insert.

@@ -34,12 +34,60 @@ pub struct Best<'a> {
 /// The week an attempt started in, as the boards name it: `week:` and its Monday (UTC).
 const WEEK_OF: &str = "'week:' || to_char(date_trunc('week', to_timestamp($9::float8) AT TIME ZONE 'UTC'), 'YYYY-MM-DD')";
 
+/// How long a board's answer is kept when nothing this hub took has changed a board: what
+/// another hub process (on the same database) ingests shows within this long. Ours.
+pub const BOARD_CACHE: std::time::Duration = std::time::Duration::from_secs(1);
+const BOARD_CACHE_MAX: usize = 10_000;
+
+type BoardKey = (String, String, String, String, String, i64);
+type Answers =
+    std::collections::HashMap<BoardKey, (u64, std::time::Instant, std::sync::Arc<HubBoard>)>;
+
+/// Boards already answered, until an attempt this hub takes changes a board (or
+/// [`BOARD_CACHE`] passes): a board read by many does not query the database for each.
+#[derive(Debug, Default)]
+pub struct BoardCache {
+    generation: std::sync::atomic::AtomicU64,
+    answers: std::sync::Mutex<Answers>,
+}
+
+impl BoardCache {
+    /// A board changed (called after the change is committed).
+    pub fn changed(&self) {
+        self.generation
+            .fetch_add(1, std::sync::atomic::Ordering::AcqRel);
+    }
+
+    fn generation(&self) -> u64 {
+        self.generation.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    fn get(&self, key: &BoardKey) -> Option<std::sync::Arc<HubBoard>> {
+        let now = self.generation();
+        let answers = self.answers.lock().ok()?;
+        answers
+            .get(key)
+            .filter(|(g, at, _)| *g == now && at.elapsed() < BOARD_CACHE)
+            .map(|(_, _, b)| std::sync::Arc::clone(b))
+    }
+
+    /// Keeps `board`, read from the database after generation `generation` was current.
+    fn put(&self, key: BoardKey, generation: u64, board: std::sync::Arc<HubBoard>) {
+        if let Ok(mut answers) = self.answers.lock() {
+            if answers.len() >= BOARD_CACHE_MAX {
+                answers.clear();
+            }
+            answers.insert(key, (generation, std::time::Instant::now(), board));
+        }
+    }
+}
+
 /// Keeps `best` on every board it is on (all time and its week; its cohort and every cohort;
-/// its site and every site) where it beats the trainee's best so far.
+/// its site and every site) where it beats the trainee's best so far; whether a board changed.
 pub async fn keep_best(
     tx: &tokio_postgres::Transaction<'_>,
     best: &Best<'_>,
-) -> Result<(), Failure> {
+) -> Result<bool, Failure> {
     let sql = format!(
         "INSERT INTO best_scores (period, mode, level, cohort, site_id, trainee_id, score, \
             attempt_uuid, started_at_s) \
@@ -51,22 +99,23 @@ pub async fn keep_best(
                 started_at_s = EXCLUDED.started_at_s \
             WHERE EXCLUDED.score > best_scores.score"
     );
-    tx.execute(
-        &sql,
-        &[
-            &best.mode,
-            &best.level,
-            &best.cohort,
-            &best.site_id,
-            &best.trainee_id,
-            &best.score,
-            &best.attempt,
-            &ANY_SITE,
-            &best.started_at_s,
-        ],
-    )
-    .await?;
-    Ok(())
+    let changed = tx
+        .execute(
+            &sql,
+            &[
+                &best.mode,
+                &best.level,
+                &best.cohort,
+                &best.site_id,
+                &best.trainee_id,
+                &best.score,
+                &best.attempt,
+                &ANY_SITE,
+                &best.started_at_s,
+            ],
+        )
+        .await?;
+    Ok(changed > 0)
 }
 
 /// The site id of the boards across sites.
@@ -93,58 +142,72 @@ async fn board(
     headers: HeaderMap,
     params: Result<Query<BoardParams>, axum::extract::rejection::QueryRejection>,
 ) -> Result<axum::Json<HubBoard>, Failure> {
-    let _station = identity::station(&hub.db, &headers).await?;
+    let _station = identity::station(&hub, &headers).await?;
     let Query(p) = params.map_err(|e| Failure::Invalid(format!("the board's query: {e}")))?;
     let period = p.period.as_deref().unwrap_or("all");
-    let key = match period {
-        "all" => "all".to_owned(),
-        "week" => {
-            let client = hub.db.get().await?;
-            client
-                .query_one(
-                    "SELECT 'week:' || to_char(date_trunc('week', now() AT TIME ZONE 'UTC'), \
-                        'YYYY-MM-DD')",
-                    &[],
-                )
-                .await?
-                .get(0)
-        }
-        other => {
-            return Err(Failure::Invalid(format!(
-                "a board's period is all or week, not {other:?}"
-            )));
-        }
-    };
+    if !matches!(period, "all" | "week") {
+        return Err(Failure::Invalid(format!(
+            "a board's period is all or week, not {period:?}"
+        )));
+    }
     let limit = i64::from(p.limit.unwrap_or(20));
     if !(1..=100).contains(&limit) {
         return Err(Failure::Invalid("a board has 1 to 100 rows".into()));
     }
     let cohort = p.cohort.unwrap_or_else(|| "*".into());
     let site = p.site.unwrap_or_else(|| "*".into());
+    let key: BoardKey = (
+        period.to_owned(),
+        p.mode.clone(),
+        p.level.clone(),
+        cohort.clone(),
+        site.clone(),
+        limit,
+    );
+    if let Some(board) = hub.boards.get(&key) {
+        return Ok(axum::Json(HubBoard::clone(&board)));
+    }
+    // Read before the database: an answer read after a change committed but cached under the
+    // generation before it would otherwise outlive the change.
+    let generation = hub.boards.generation();
     let client = hub.db.get().await?;
     let site_id = if site == "*" {
         ANY_SITE
     } else {
+        let statement = client
+            .prepare_cached("SELECT id FROM sites WHERE name = $1")
+            .await?;
         client
-            .query_opt("SELECT id FROM sites WHERE name = $1", &[&site])
+            .query_opt(&statement, &[&site])
             .await?
             .ok_or_else(|| Failure::NotFound(format!("no site {site:?}")))?
             .get(0)
     };
-    let rows = client
-        .query(
-            "SELECT b.score, b.attempt_uuid, b.started_at_s, si.name AS site, b.trainee_id, \
-                CASE WHEN $6 = 0 AND si.pseudonymous THEN 'trainee-' || b.trainee_id \
+    // The top rows first, from the index in its order (this week's key is a stable expression
+    // the index takes); the names for those rows only.
+    let statement = client
+        .prepare_cached(
+            "WITH top AS (SELECT score, attempt_uuid, started_at_s, trainee_id FROM best_scores \
+                    WHERE period = CASE WHEN $1::text = 'week' THEN 'week:' || \
+                            to_char(date_trunc('week', now() AT TIME ZONE 'UTC'), 'YYYY-MM-DD') \
+                            ELSE 'all' END \
+                        AND mode = $2 AND level = $3 AND cohort = $4 AND site_id = $6 \
+                    ORDER BY score DESC, started_at_s, trainee_id LIMIT $5) \
+                SELECT b.score, b.attempt_uuid, b.started_at_s, si.name AS site, b.trainee_id, \
+                CASE WHEN $6::int8 = 0 AND si.pseudonymous THEN 'trainee-' || b.trainee_id \
                     ELSE al.name END AS trainee \
-                FROM best_scores b \
+                FROM top b \
                 JOIN attempts a ON a.uuid = b.attempt_uuid \
                 JOIN sites si ON si.id = a.site_id \
                 JOIN LATERAL (SELECT name FROM trainee_aliases x WHERE x.trainee_id = b.trainee_id \
                     AND x.site_id = a.site_id ORDER BY name LIMIT 1) al ON TRUE \
-                WHERE b.period = $1 AND b.mode = $2 AND b.level = $3 AND b.cohort = $4 \
-                    AND b.site_id = $6 \
-                ORDER BY b.score DESC, b.started_at_s, b.trainee_id LIMIT $5",
-            &[&key, &p.mode, &p.level, &cohort, &limit, &site_id],
+                ORDER BY b.score DESC, b.started_at_s, b.trainee_id",
+        )
+        .await?;
+    let rows = client
+        .query(
+            &statement,
+            &[&period, &p.mode, &p.level, &cohort, &limit, &site_id],
         )
         .await?;
     let rows = rows
@@ -159,12 +222,15 @@ async fn board(
             started_at_s: r.get("started_at_s"),
         })
         .collect();
-    Ok(axum::Json(HubBoard {
+    let board = HubBoard {
         period: period.into(),
         mode: p.mode,
         level: p.level,
         cohort,
         site,
         rows,
-    }))
+    };
+    hub.boards
+        .put(key, generation, std::sync::Arc::new(board.clone()));
+    Ok(axum::Json(board))
 }

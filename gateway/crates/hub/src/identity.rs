@@ -174,11 +174,43 @@ fn no_station(site: &str, station: &str) -> Failure {
     Failure::NotFound(format!("no enrolled station {station:?} at site {site:?}"))
 }
 
+/// How long the hub trusts a token it has checked without asking the database again: a
+/// revocation (by `tuohy hub revoke`, another process) takes effect within this long. Ours: a
+/// station's requests come in bursts (a recording's pieces), and each would otherwise cost a
+/// query.
+pub const TOKEN_CACHE: std::time::Duration = std::time::Duration::from_secs(10);
+/// Most tokens remembered at once (only known ones are: a guess is never cached).
+const TOKEN_CACHE_MAX: usize = 10_000;
+
+/// Tokens checked lately, by their SHA-256.
+#[derive(Debug, Default)]
+pub struct TokenCache(
+    std::sync::Mutex<std::collections::HashMap<Vec<u8>, (Station, std::time::Instant)>>,
+);
+
+impl TokenCache {
+    fn get(&self, sha: &[u8]) -> Option<Station> {
+        let map = self.0.lock().ok()?;
+        map.get(sha)
+            .filter(|(_, at)| at.elapsed() < TOKEN_CACHE)
+            .map(|(s, _)| s.clone())
+    }
+
+    fn put(&self, sha: Vec<u8>, station: &Station) {
+        if let Ok(mut map) = self.0.lock() {
+            if map.len() >= TOKEN_CACHE_MAX {
+                map.retain(|_, (_, at)| at.elapsed() < TOKEN_CACHE);
+                if map.len() >= TOKEN_CACHE_MAX {
+                    map.clear();
+                }
+            }
+            map.insert(sha, (station.clone(), std::time::Instant::now()));
+        }
+    }
+}
+
 /// The station whose token `headers` carry (`Authorization: Bearer ...`).
-pub async fn station(
-    pool: &deadpool_postgres::Pool,
-    headers: &HeaderMap,
-) -> Result<Station, Failure> {
+pub async fn station(hub: &crate::Hub, headers: &HeaderMap) -> Result<Station, Failure> {
     let token = headers
         .get(axum::http::header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
@@ -188,24 +220,32 @@ pub async fn station(
         .ok_or_else(|| {
             Failure::Unauthorized("a station's token is needed: Authorization: Bearer ...".into())
         })?;
-    let client = pool.get().await?;
-    let row = client
-        .query_opt(
+    let sha = token_sha256(token);
+    if let Some(station) = hub.tokens.get(&sha) {
+        return Ok(station);
+    }
+    let client = hub.db.get().await?;
+    let statement = client
+        .prepare_cached(
             "SELECT s.id, s.name, s.site_id, si.name AS site FROM stations s \
                 JOIN sites si ON si.id = s.site_id \
                 WHERE s.token_sha256 = $1 AND s.revoked_at IS NULL",
-            &[&token_sha256(token)],
         )
+        .await?;
+    let row = client
+        .query_opt(&statement, &[&sha])
         .await?
         .ok_or_else(|| {
             Failure::Unauthorized(
                 "the hub does not know this station's token (or revoked it)".into(),
             )
         })?;
-    Ok(Station {
+    let station = Station {
         id: row.get("id"),
         name: row.get("name"),
         site_id: row.get("site_id"),
         site: row.get("site"),
-    })
+    };
+    hub.tokens.put(sha, &station);
+    Ok(station)
 }

@@ -177,7 +177,7 @@ async fn put_attempt(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, Failure> {
-    let station = identity::station(&hub.db, &headers).await?;
+    let station = identity::station(&hub, &headers).await?;
     let uuid = parse_uuid(&uuid)?;
     let upload: AttemptUpload =
         serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_slice(&body))
@@ -239,11 +239,12 @@ async fn put_attempt(
         &[&station.id],
     )
     .await?;
+    let mut boards_changed = false;
     if let Some(score) = upload.score
         && upload.outcome == "ended"
         && upload.level != "practice"
     {
-        boards::keep_best(
+        boards_changed = boards::keep_best(
             &tx,
             &boards::Best {
                 mode: &upload.mode,
@@ -259,6 +260,9 @@ async fn put_attempt(
         .await?;
     }
     tx.commit().await?;
+    if boards_changed {
+        hub.boards.changed();
+    }
     let h = held(&client, uuid)
         .await?
         .ok_or_else(|| Failure::NotFound(format!("attempt {uuid} vanished")))?;
@@ -321,7 +325,7 @@ async fn recording_status(
     Path(uuid): Path<String>,
     headers: HeaderMap,
 ) -> Result<Response, Failure> {
-    let station = identity::station(&hub.db, &headers).await?;
+    let station = identity::station(&hub, &headers).await?;
     let uuid = parse_uuid(&uuid)?;
     let client = hub.db.get().await?;
     let h = station_attempt(&client, uuid, &station).await?;
@@ -343,7 +347,7 @@ async fn patch_recording(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, Failure> {
-    let station = identity::station(&hub.db, &headers).await?;
+    let station = identity::station(&hub, &headers).await?;
     let uuid = parse_uuid(&uuid)?;
     let offset: u64 = headers
         .get(UPLOAD_OFFSET)

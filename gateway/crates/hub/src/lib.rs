@@ -24,6 +24,10 @@ pub struct Hub {
     pub db: deadpool_postgres::Pool,
     /// Where recordings and the pieces of their uploads go.
     pub objects: Arc<dyn object_store::ObjectStore>,
+    /// Station tokens checked lately.
+    pub tokens: Arc<identity::TokenCache>,
+    /// Boards answered lately.
+    pub boards: Arc<boards::BoardCache>,
 }
 
 /// A hub's configuration (`tuohy hub`'s options).
@@ -41,7 +45,12 @@ impl Hub {
         let db = db::pool(&config.database)?;
         db::migrate(&db).await?;
         let objects = objects::open(&config.store)?;
-        Ok(Self { db, objects })
+        Ok(Self {
+            db,
+            objects,
+            tokens: Arc::default(),
+            boards: Arc::default(),
+        })
     }
 
     /// The routes stations call.
