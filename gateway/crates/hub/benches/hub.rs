@@ -1,0 +1,633 @@
+//! The hub under load (`scripts/bench-hub`), on a real PostgreSQL (scripts/postgres) and a
+//! folder for its recordings, the hub serving on a loopback port in this process:
+//! - **ingest**: simulated stations (real SQLite stores, the station's own sender,
+//!   `hub_link::run`) each with a backlog of ended attempts holding a real recording (one
+//!   recorded here with the simulated device, hard-linked into every station's folder) send it
+//!   all at once: `hub_ingest_attempts_per_s`;
+//! - **sync lag**: the same stations then end an attempt each every `--pace` seconds; the lag is
+//!   from the attempt's end at the station to its row (and board row, written in the same
+//!   transaction) on the hub: `hub_sync_lag_p50_s`, `hub_sync_lag_p99_s`;
+//! - **boards**: a million attempts over 20,000 trainees, 4 sites and 8 cohorts, the best-score
+//!   table built from them, then concurrent clients asking `/api/hub/v1/boards` (every period,
+//!   level, cohort and site): `hub_board_p50_ms`, `hub_board_p99_ms`; the baseline, the same
+//!   top 20 ranked from the raw attempts in SQL: `hub_board_raw_p50_ms`, `hub_board_raw_p99_ms`.
+//!
+//! Without `--bench` (cargo test's run of every target) it is a smoke run with small numbers.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a benchmark that cannot unwrap has failed
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tuohy_hub::{Hub, HubConfig};
+use tuohy_protocol as proto;
+use tuohy_server::store::{SessionStore, SqliteStore};
+
+struct Args {
+    stations: usize,
+    attempts: usize,
+    live_attempts: usize,
+    pace_s: f64,
+    recording_s: f64,
+    board_attempts: usize,
+    clients: usize,
+    seconds: f64,
+}
+
+fn args() -> Args {
+    let bench = std::env::args().any(|a| a == "--bench");
+    let mut a = if bench {
+        Args {
+            stations: 20,
+            attempts: 500,
+            live_attempts: 10,
+            pace_s: 2.0,
+            recording_s: 3.0,
+            board_attempts: 1_000_000,
+            clients: 50,
+            seconds: 10.0,
+        }
+    } else {
+        Args {
+            stations: 2,
+            attempts: 3,
+            live_attempts: 2,
+            pace_s: 0.5,
+            recording_s: 1.0,
+            board_attempts: 20_000,
+            clients: 4,
+            seconds: 1.0,
+        }
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut number = |name: &str| -> f64 {
+            it.next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{name} takes a number"))
+        };
+        match flag.as_str() {
+            "--stations" => a.stations = number("--stations") as usize,
+            "--attempts" => a.attempts = number("--attempts") as usize,
+            "--live-attempts" => a.live_attempts = number("--live-attempts") as usize,
+            "--pace" => a.pace_s = number("--pace"),
+            "--recording-seconds" => a.recording_s = number("--recording-seconds"),
+            "--board-attempts" => a.board_attempts = number("--board-attempts") as usize,
+            "--clients" => a.clients = number("--clients") as usize,
+            "--seconds" => a.seconds = number("--seconds"),
+            "--bench" => {}
+            other => panic!(
+                "unknown flag {other}: --stations N --attempts N --live-attempts N --pace S \
+                 --recording-seconds S --board-attempts N --clients N --seconds S"
+            ),
+        }
+    }
+    a
+}
+
+/// A folder of the benchmark's, removed when dropped.
+struct Folder(PathBuf);
+
+impl Folder {
+    fn new(what: &str) -> Self {
+        let dir =
+            std::env::temp_dir().join(format!("tuohy-bench-hub-{what}-{}", std::process::id()));
+        let _fresh = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+}
+
+impl Drop for Folder {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../scripts")
+        .join(name)
+}
+
+/// A throwaway PostgreSQL cluster, stopped when dropped.
+struct Postgres {
+    folder: Folder,
+    url: String,
+}
+
+impl Postgres {
+    fn start() -> Self {
+        let folder = Folder::new("pg");
+        let out = std::process::Command::new(script("postgres"))
+            .arg("start")
+            .arg(&folder.0)
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "scripts/postgres start");
+        let url = String::from_utf8(out.stdout).unwrap().trim().to_owned();
+        Self { folder, url }
+    }
+}
+
+impl Drop for Postgres {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new(script("postgres"))
+            .arg("stop")
+            .arg(&self.folder.0)
+            .status();
+    }
+}
+
+/// Records one real attempt with the simulated device; returns its file.
+fn record(seconds: f64, dir: &Path) -> PathBuf {
+    let mut config = tuohy_server::Config::defaults();
+    config.station.device = "sim-demo".into();
+    config.station.data_dir = dir.to_path_buf();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let _guard = rt.enter();
+    let app =
+        tuohy_server::App::start(config, Arc::new(tuohy_model::Params::builtin()), 0).unwrap();
+    let station = app.station().expect("a station").clone();
+    let start = proto::ClientMessage::StartSession {
+        trainee: "bench".into(),
+        patient: proto::PatientSpec {
+            weight_kg: 70.0,
+            height_m: 1.70,
+            age_years: 30.0,
+        },
+        mode: "needle_insertion".into(),
+        options: proto::SessionOptions::default(),
+    };
+    assert!(rt.block_on(station.claim_control(1)));
+    let until = Instant::now() + Duration::from_secs(30);
+    while rt.block_on(station.control(1, start.clone())).is_err() {
+        assert!(Instant::now() < until, "the session started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_secs_f64(seconds));
+    rt.block_on(station.control(1, proto::ClientMessage::EndSession {}))
+        .unwrap();
+    let _ = station.shutdown(); // the file is finished
+    std::fs::read_dir(dir.join("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .unwrap()
+}
+
+/// A simulated station: its own SQLite store and recordings, and the station's own sender.
+struct Station {
+    store: Arc<SqliteStore>,
+    data: Folder,
+    wake: Arc<tuohy_server::hub_link::Wake>,
+    db: PathBuf,
+    n: usize,
+}
+
+impl Station {
+    fn new(i: usize) -> Self {
+        let data = Folder::new(&format!("station-{i}"));
+        std::fs::create_dir_all(data.0.join("recordings")).unwrap();
+        let db = data.0.join("tuohy.db");
+        Self {
+            store: Arc::new(SqliteStore::open(&db).unwrap()),
+            data,
+            wake: Arc::default(),
+            db,
+            n: 0,
+        }
+    }
+
+    /// Ends an attempt whose recording is `recording` (hard-linked), sealed as the station's
+    /// recorder seals it; returns when it ended (the station's clock).
+    fn end_attempt(&mut self, recording: &Path, station: usize) -> f64 {
+        self.n += 1;
+        let file = format!("session-{}.mcap", self.n);
+        std::fs::hard_link(recording, self.data.0.join("recordings").join(&file)).unwrap();
+        let view = proto::PatientView {
+            patient: proto::PatientSpec {
+                weight_kg: 70.0,
+                height_m: 1.7,
+                age_years: 30.0,
+            },
+            scale_factor: 1.188,
+            bmi: 24.2,
+            layers: vec![],
+            dse_mm: 49.9,
+        };
+        let trainee = format!("s{station}-trainee-{}", self.n % 10);
+        let id = self
+            .store
+            .begin_session(
+                &trainee,
+                "needle_insertion",
+                &view,
+                &proto::SessionOptions::default(),
+                &file,
+            )
+            .unwrap();
+        self.store
+            .end_session(id, proto::Outcome::Ended, &[], None, 0)
+            .unwrap();
+        // The trainer's score, which a real attempt's summary carries (none is built here).
+        let c = rusqlite::Connection::open(&self.db).unwrap();
+        c.execute(
+            "UPDATE sessions SET score = ?1, attempt_outcome = 'success' WHERE id = ?2",
+            rusqlite::params![(id * 37 % 1900) + 100, id],
+        )
+        .unwrap();
+        let ended: f64 = c
+            .query_row("SELECT ended_at_s FROM sessions WHERE id = ?1", [id], |r| {
+                r.get(0)
+            })
+            .unwrap();
+        tuohy_server::hub_link::seal(
+            self.store.as_ref(),
+            id,
+            &self.data.0.join("recordings").join(&file),
+        )
+        .unwrap();
+        self.wake.ring();
+        ended
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i]
+}
+
+async fn confirmed(client: &tokio_postgres::Client) -> i64 {
+    client
+        .query_one(
+            "SELECT count(*) FROM attempts WHERE recording_confirmed_at IS NOT NULL",
+            &[],
+        )
+        .await
+        .unwrap()
+        .get(0)
+}
+
+fn main() {
+    let a = args();
+    let pg = Postgres::start();
+    let objects = Folder::new("objects");
+    let scratch = Folder::new("recording");
+    let recording = record(a.recording_s, &scratch.0);
+    let recording_bytes = std::fs::metadata(&recording).unwrap().len();
+    println!(
+        "recording: {:.0} s of the simulated device, {:.2} MB; {} stations x {} attempts",
+        a.recording_s,
+        recording_bytes as f64 / 1e6,
+        a.stations,
+        a.attempts
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    #[allow(deprecated)]
+    let _already = rustls::crypto::ring::default_provider()
+        .install_default()
+        .is_err();
+    rt.block_on(async {
+        let hub = Hub::open(&HubConfig {
+            database: pg.url.clone(),
+            store: format!("file://{}", objects.0.display()),
+        })
+        .await
+        .unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let base = format!("http://{}", listener.local_addr().unwrap());
+        let stop = tokio_util::sync::CancellationToken::new();
+        let limits = tuohy_server::listener::Limits::from(&tuohy_hub::connection_limits());
+        tokio::spawn(tuohy_hub::serve(hub.clone(), listener, None, limits, stop.clone()));
+        let (client, connection) = tokio_postgres::connect(&pg.url, tokio_postgres::NoTls)
+            .await
+            .unwrap();
+        tokio::spawn(connection);
+
+        // ---- Ingest: every station's backlog at once. ----
+        let mut stations = Vec::new();
+        let mut tokens = Vec::new();
+        for i in 0..a.stations {
+            let site = format!("site-{}", i % 4);
+            tokens.push(
+                tuohy_hub::identity::enrol(&hub.db, &site, &format!("station-{i}"), "bench")
+                    .await
+                    .unwrap(),
+            );
+            let mut s = Station::new(i);
+            for _ in 0..a.attempts {
+                s.end_attempt(&recording, i);
+            }
+            stations.push(s);
+        }
+        let total = (a.stations * a.attempts) as i64;
+        let t0 = Instant::now();
+        for (s, token) in stations.iter().zip(&tokens) {
+            let link = tuohy_server::config::HubLink {
+                url: base.clone(),
+                token: token.clone(),
+                piece_bytes: 1 << 20,
+            };
+            let store: Arc<dyn SessionStore> = s.store.clone();
+            tokio::spawn(tuohy_server::hub_link::run(
+                store,
+                s.data.0.join("recordings"),
+                link,
+                Arc::clone(&s.wake),
+                stop.clone(),
+            ));
+        }
+        let until = Instant::now() + Duration::from_secs(3600);
+        while confirmed(&client).await < total {
+            assert!(Instant::now() < until, "the backlog arrived within an hour");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let ingest_s = t0.elapsed().as_secs_f64();
+        println!(
+            "ingest: {total} attempts ({:.1} GB of recordings) in {ingest_s:.1} s",
+            total as f64 * recording_bytes as f64 / 1e9
+        );
+
+        // ---- Sync lag: each station ends an attempt every `pace` seconds. ----
+        let mut ended: Vec<(usize, i64, f64)> = Vec::new(); // station, its session id, end
+        for round in 0..a.live_attempts {
+            let round_start = Instant::now();
+            for (i, s) in stations.iter_mut().enumerate() {
+                let at = s.end_attempt(&recording, i);
+                ended.push((i, i64::try_from(s.n).unwrap(), at));
+                // Spread the stations' ends over the round.
+                tokio::time::sleep(Duration::from_secs_f64(a.pace_s / a.stations as f64)).await;
+            }
+            let _ = round;
+            let left = a.pace_s - round_start.elapsed().as_secs_f64();
+            if left > 0.0 {
+                tokio::time::sleep(Duration::from_secs_f64(left)).await;
+            }
+        }
+        let live_total = total + (a.stations * a.live_attempts) as i64;
+        let until = Instant::now() + Duration::from_secs(600);
+        while confirmed(&client).await < live_total {
+            assert!(Instant::now() < until, "the live attempts arrived");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let mut lags: Vec<f64> = Vec::new();
+        for (i, id, at) in &ended {
+            let uuid: String = rusqlite::Connection::open(&stations[*i].db)
+                .unwrap()
+                .query_row("SELECT uuid FROM sessions WHERE id = ?1", [id], |r| r.get(0))
+                .unwrap();
+            let received: f64 = client
+                .query_one(
+                    "SELECT extract(epoch FROM received_at)::float8 FROM attempts \
+                        WHERE uuid = $1::text::uuid",
+                    &[&uuid],
+                )
+                .await
+                .unwrap()
+                .get(0);
+            lags.push(received - at);
+        }
+        lags.sort_by(f64::total_cmp);
+        stop.cancel();
+
+        // ---- Boards over a million attempts. ----
+        let board_s = populate_boards(&client, a.board_attempts).await;
+        println!(
+            "boards: {} attempts over 20,000 trainees generated in {board_s:.1} s",
+            a.board_attempts
+        );
+        let stop = tokio_util::sync::CancellationToken::new();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let base = format!("http://{}", listener.local_addr().unwrap());
+        let limits = tuohy_server::listener::Limits::from(&tuohy_hub::connection_limits());
+        tokio::spawn(tuohy_hub::serve(hub.clone(), listener, None, limits, stop.clone()));
+        if std::env::var_os("TUOHY_BENCH_EXPLAIN").is_some() {
+            for row in client
+                .query(
+                    "EXPLAIN ANALYZE SELECT score, attempt_uuid, started_at_s, trainee_id FROM best_scores \
+                    WHERE period = 'all' AND mode = 'needle_insertion' AND level = 'guided' AND cohort = '*' \
+                        AND site_id = 0 \
+                    ORDER BY score DESC, started_at_s, trainee_id LIMIT 20",
+                    &[],
+                )
+                .await
+                .unwrap()
+            {
+                println!("{}", row.get::<_, String>(0));
+            }
+            let t = Instant::now();
+            let r = reqwest::Client::new()
+                .get(format!("{base}/api/hub/v1/boards?mode=needle_insertion&level=guided"))
+                .bearer_auth(&tokens[0])
+                .send()
+                .await
+                .unwrap();
+            println!("one board: {} in {:?}", r.status(), t.elapsed());
+        }
+        let raw = raw_board_ms(&client, a.seconds.min(5.0)).await;
+        let board = board_clients(&base, &tokens[0], a.clients, a.seconds, None).await;
+        // The same with every answer from the database (as on a hub taking attempts all the
+        // time, where every one changes some board).
+        let fresh = board_clients(&base, &tokens[0], a.clients, a.seconds, Some(&hub.boards)).await;
+        stop.cancel();
+
+        println!("hub_ingest_attempts_per_s {:.1}", total as f64 / ingest_s);
+        println!("hub_sync_lag_p50_s {:.3}", percentile(&lags, 0.5));
+        println!("hub_sync_lag_p99_s {:.3}", percentile(&lags, 0.99));
+        println!("hub_board_raw_p50_ms {:.2}", percentile(&raw, 0.5));
+        println!("hub_board_raw_p99_ms {:.2}", percentile(&raw, 0.99));
+        println!("hub_board_requests {}", board.len());
+        println!("hub_board_uncached_requests {}", fresh.len());
+        println!("hub_board_uncached_p50_ms {:.2}", percentile(&fresh, 0.5));
+        println!("hub_board_uncached_p99_ms {:.2}", percentile(&fresh, 0.99));
+        println!("hub_board_p50_ms {:.2}", percentile(&board, 0.5));
+        println!("hub_board_p99_ms {:.2}", percentile(&board, 0.99));
+    });
+}
+
+/// Fills the database with `n` generated attempts (20,000 trainees, 4 sites, 8 cohorts, two
+/// levels, over a year) and their best-score rows, as ingest would have kept them.
+async fn populate_boards(client: &tokio_postgres::Client, n: usize) -> f64 {
+    let t = Instant::now();
+    let n = i64::try_from(n).unwrap();
+    client
+        .batch_execute(
+            "INSERT INTO sites (name) SELECT 'gen-site-' || s FROM generate_series(1, 4) s \
+                ON CONFLICT DO NOTHING;
+             INSERT INTO stations (site_id, name, token_sha256) \
+                SELECT id, 'gen-station', sha256(name::bytea) FROM sites WHERE name LIKE 'gen-site-%';
+             CREATE TEMP TABLE gen_trainees AS \
+                SELECT g AS k, (SELECT id FROM sites WHERE name = 'gen-site-' || (1 + g % 4)) AS site_id \
+                FROM generate_series(0, 19999) g;
+             ALTER TABLE gen_trainees ADD COLUMN trainee_id BIGINT;
+             UPDATE gen_trainees SET trainee_id = nextval('trainees_id_seq');
+             INSERT INTO trainees (id) SELECT trainee_id FROM gen_trainees;
+             INSERT INTO trainee_aliases (site_id, name, trainee_id) \
+                SELECT site_id, 'gen-' || k, trainee_id FROM gen_trainees;",
+        )
+        .await
+        .unwrap();
+    client
+        .execute(
+            "INSERT INTO attempts (uuid, site_id, station_id, trainee_id, cohort, mode, level, \
+                outcome, attempt_outcome, score, started_at_s, ended_at_s, sent_at_s, \
+                clock_skew_s, content_sha256, metadata, recording_sha256, recording_size, \
+                recording_key, recording_confirmed_at) \
+             SELECT gen_random_uuid(), t.site_id, st.id, t.trainee_id, 'cohort-' || ((t.k / 4) % 8), \
+                'needle_insertion', CASE WHEN g % 3 = 0 THEN 'unaided' ELSE 'guided' END, \
+                'ended', 'success', (hashint4(g::int4) & 2047)::int8, \
+                extract(epoch FROM now())::float8 - (g % 31536000), \
+                extract(epoch FROM now())::float8 - (g % 31536000) + 90, \
+                extract(epoch FROM now())::float8, 0, '\\x00', '{}'::jsonb, '\\x00', 0, 'none', now() \
+             FROM generate_series(1, $1::int8) g \
+             JOIN gen_trainees t ON t.k = g % 20000 \
+             JOIN stations st ON st.site_id = t.site_id AND st.name = 'gen-station'",
+            &[&n],
+        )
+        .await
+        .unwrap();
+    // The best per board, as keep_best would have kept it attempt by attempt.
+    for (period, cohort, site) in [
+        ("'all'", "a.cohort", "a.site_id"),
+        ("'all'", "'*'", "a.site_id"),
+        ("'all'", "a.cohort", "0"),
+        ("'all'", "'*'", "0"),
+        (WEEK, "a.cohort", "a.site_id"),
+        (WEEK, "'*'", "a.site_id"),
+        (WEEK, "a.cohort", "0"),
+        (WEEK, "'*'", "0"),
+    ] {
+        client
+            .execute(
+                &format!(
+                    "INSERT INTO best_scores (period, mode, level, cohort, site_id, trainee_id, \
+                        score, attempt_uuid, started_at_s) \
+                     SELECT DISTINCT ON (1, 2, 3, 4, 5, 6) {period}, a.mode, a.level, {cohort}, \
+                        {site}, a.trainee_id, a.score, a.uuid, a.started_at_s FROM attempts a \
+                        WHERE a.cohort LIKE 'cohort-%' \
+                        ORDER BY 1, 2, 3, 4, 5, 6, a.score DESC, a.started_at_s \
+                     ON CONFLICT DO NOTHING"
+                ),
+                &[],
+            )
+            .await
+            .unwrap();
+    }
+    client.batch_execute("ANALYZE").await.unwrap();
+    t.elapsed().as_secs_f64()
+}
+
+const WEEK: &str = "'week:' || to_char(date_trunc('week', to_timestamp(a.started_at_s) AT TIME ZONE 'UTC'), 'YYYY-MM-DD')";
+
+/// The baseline: the all-time top 20 of a cohort at a site ranked from the raw attempts, one
+/// client, for `seconds`.
+async fn raw_board_ms(client: &tokio_postgres::Client, seconds: f64) -> Vec<f64> {
+    let sql = "SELECT trainee_id, score FROM ( \
+            SELECT trainee_id, score, started_at_s, row_number() OVER \
+                (PARTITION BY trainee_id ORDER BY score DESC, started_at_s) AS r \
+            FROM attempts WHERE mode = 'needle_insertion' AND level = $1 AND cohort = $2) b \
+        WHERE r = 1 ORDER BY score DESC, started_at_s LIMIT 20";
+    let statement = client.prepare(sql).await.unwrap();
+    let mut times = Vec::new();
+    let until = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut i = 0;
+    while Instant::now() < until || times.len() < 5 {
+        let level = if i % 2 == 0 { "guided" } else { "unaided" };
+        let cohort = format!("cohort-{}", i % 8);
+        let t = Instant::now();
+        let rows = client.query(&statement, &[&level, &cohort]).await.unwrap();
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        assert!(!rows.is_empty());
+        i += 1;
+    }
+    times.sort_by(f64::total_cmp);
+    times
+}
+
+/// `clients` keep-alive clients asking boards for `seconds`; every answer's time, ms, sorted.
+/// With `fresh`, each request first marks the boards changed, so none is answered from the
+/// hub's cache.
+async fn board_clients(
+    base: &str,
+    token: &str,
+    clients: usize,
+    seconds: f64,
+    fresh: Option<&Arc<tuohy_hub::boards::BoardCache>>,
+) -> Vec<f64> {
+    let http = reqwest::Client::builder()
+        .pool_max_idle_per_host(clients)
+        .build()
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut tasks = Vec::new();
+    for c in 0..clients {
+        let (http, base, token) = (http.clone(), base.to_owned(), token.to_owned());
+        let fresh = fresh.cloned();
+        tasks.push(tokio::spawn(async move {
+            let mut times = Vec::new();
+            let mut i = c;
+            while Instant::now() < until {
+                let period = if i % 4 == 0 { "week" } else { "all" };
+                let level = if i % 2 == 0 { "guided" } else { "unaided" };
+                let cohort = match i % 3 {
+                    0 => "*".to_owned(),
+                    _ => format!("cohort-{}", i % 8),
+                };
+                let site = match i % 5 {
+                    0 | 1 => "*".to_owned(),
+                    s => format!("gen-site-{s}"),
+                };
+                if let Some(cache) = &fresh {
+                    cache.changed();
+                }
+                let t = Instant::now();
+                let url = url::Url::parse_with_params(
+                    &format!("{base}/api/hub/v1/boards"),
+                    &[
+                        ("mode", "needle_insertion"),
+                        ("level", level),
+                        ("cohort", &cohort),
+                        ("site", &site),
+                        ("period", period),
+                    ],
+                )
+                .unwrap();
+                let r = http.get(url).bearer_auth(&token).send().await.unwrap();
+                let status = r.status();
+                let body = r.bytes().await.unwrap();
+                assert!(
+                    status.is_success(),
+                    "{status}: {}",
+                    String::from_utf8_lossy(&body)
+                );
+                let board: tuohy_protocol::hub::HubBoard = serde_json::from_slice(&body).unwrap();
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+                assert!(
+                    period == "week" || !board.rows.is_empty(),
+                    "{cohort} {site}"
+                );
+                i += clients;
+            }
+            times
+        }));
+    }
+    let mut all = Vec::new();
+    for t in tasks {
+        all.extend(t.await.unwrap());
+    }
+    all.sort_by(f64::total_cmp);
+    all
+}
