@@ -501,6 +501,47 @@ fn stations_send_their_attempts(objects: Objects) {
                 .get(0);
             assert_eq!(n, 2, "{site}");
         }
+        // The board a station reads: both trainees, by their names at the site; across sites,
+        // by a pseudonym once the site asks for one.
+        let board = |site: &'static str| {
+            let (url, token) = (hub.url(), token.clone());
+            async move {
+                let r = reqwest::Client::new()
+                    .get(format!(
+                        "{url}/api/hub/v1/boards?mode=needle_insertion&level=guided&site={site}"
+                    ))
+                    .bearer_auth(token)
+                    .send()
+                    .await
+                    .unwrap();
+                assert_eq!(r.status().as_u16(), 200);
+                r.json::<tuohy_protocol::hub::HubBoard>().await.unwrap()
+            }
+        };
+        let mut names: Vec<String> = board("St%20Elsewhere")
+            .await
+            .rows
+            .into_iter()
+            .map(|r| r.trainee)
+            .collect();
+        names.sort();
+        assert_eq!(names, ["ana", "ben"]);
+        client
+            .execute("UPDATE sites SET pseudonymous = TRUE", &[])
+            .await
+            .unwrap();
+        // The hub's cached answer lasts a second.
+        tokio::time::sleep(Duration::from_millis(1100)).await;
+        let across = board("*").await;
+        assert_eq!(across.rows.len(), 2);
+        assert!(
+            across
+                .rows
+                .iter()
+                .all(|r| r.trainee.starts_with("trainee-")),
+            "{across:?}"
+        );
+        assert!(across.rows[0].score >= across.rows[1].score);
         // The station's outbox says done for both.
         let db = rusqlite::Connection::open(station.data.0.join("tuohy.db")).unwrap();
         let done: i64 = db
