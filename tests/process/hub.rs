@@ -455,12 +455,17 @@ fn assert_all_once(station: &[(String, String)], hub: &[(String, i64, String)]) 
     }
 }
 
-fn rt() -> tokio::runtime::Runtime {
-    // reqwest's rustls takes the process's provider, as the station's and the hub's do.
+/// An HTTP client; reqwest's rustls takes the process's provider (ring's, as the station's and
+/// the hub's do), installed first.
+fn http() -> reqwest::Client {
     #[allow(deprecated)]
     let _already = rustls::crypto::ring::default_provider()
         .install_default()
         .is_err();
+    reqwest::Client::new()
+}
+
+fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -506,7 +511,7 @@ fn stations_send_their_attempts(objects: Objects) {
         let board = |site: &'static str| {
             let (url, token) = (hub.url(), token.clone());
             async move {
-                let r = reqwest::Client::new()
+                let r = http()
                     .get(format!(
                         "{url}/api/hub/v1/boards?mode=needle_insertion&level=guided&site={site}"
                     ))
@@ -567,7 +572,7 @@ fn a_station_sends_its_attempts_to_the_hub_with_their_recordings_in_s3() {
     let bucket = format!("tuohy-test-{}", std::process::id());
     // S3's CreateBucket: a PUT of its name (moto takes it unsigned).
     let made = rt().block_on(async {
-        reqwest::Client::new()
+        http()
             .put(format!("{endpoint}/{bucket}"))
             .send()
             .await
@@ -690,7 +695,7 @@ fn twice_corrupt_skewed_and_killed_mid_upload_the_hub_keeps_each_attempt_once() 
     let objects = Objects::Folder(Folder::new("objects"));
     let mut hub = Hub::start(&pg, &objects, free_port());
     let raw = RawStation {
-        http: reqwest::Client::new(),
+        http: http(),
         base: hub.url(),
         token: enrol(&pg, "St Elsewhere", "by-hand"),
     };
@@ -832,4 +837,160 @@ fn the_hub_command_refuses_what_it_cannot_run_with_a_sentence() {
     ]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("the database URL"), "{err}");
+}
+
+#[test]
+fn retention_and_erasure_delete_rows_and_recordings_rebuild_boards_and_are_audited() {
+    let pg = Postgres::start();
+    let objects = Folder::new("objects");
+    let store = format!("file://{}", objects.0.display());
+    let mut hub = Hub {
+        port: free_port(),
+        proc: Proc(Command::new("true").spawn().unwrap()),
+        database: pg.url.clone(),
+        objects_url: store.clone(),
+        s3: false,
+    };
+    hub.restart();
+    let raw = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "Old Town", "by-hand"),
+    };
+    let cli = |args: &[&str]| {
+        let mut all = vec!["hub"];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--database", &pg.url]);
+        let out = Command::new(TUOHY).args(&all).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{all:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    rt().block_on(async {
+        let day = 86_400.0;
+        let mut sent = Vec::new();
+        for (trainee, score, age_days) in
+            [("cara", 1800, 40.0), ("cara", 900, 0.0), ("dan", 1200, 0.0)]
+        {
+            let bytes: Vec<u8> = format!("{trainee}{score}").repeat(500).into_bytes();
+            let mut upload = upload_of(&bytes, now_s());
+            upload.trainee = trainee.into();
+            upload.score = Some(score);
+            upload.started_at_s = now_s() - age_days * day - 90.0;
+            upload.ended_at_s = now_s() - age_days * day;
+            let uuid = uuid::Uuid::now_v7().to_string();
+            assert_eq!(raw.put(&uuid, &upload).await.0, 201);
+            assert_eq!(raw.patch(&uuid, 0, &bytes).await.0, 200);
+            sent.push(uuid);
+        }
+        let client = pg.client().await;
+        let best = |trainee: &'static str| {
+            let client = &client;
+            async move {
+                client
+                    .query_opt(
+                        "SELECT b.score FROM best_scores b JOIN trainee_aliases a \
+                            ON a.trainee_id = b.trainee_id WHERE a.name = $1 \
+                            AND b.period = 'all' AND b.cohort = '*' AND b.site_id = 0",
+                        &[&trainee],
+                    )
+                    .await
+                    .unwrap()
+                    .map(|r| r.get::<_, i64>(0))
+            }
+        };
+        assert_eq!(best("cara").await, Some(1800));
+        let key_of = |uuid: String| {
+            let client = &client;
+            async move {
+                client
+                    .query_one(
+                        "SELECT recording_key FROM attempts WHERE uuid = $1::text::uuid",
+                        &[&uuid],
+                    )
+                    .await
+                    .unwrap()
+                    .get::<_, String>(0)
+            }
+        };
+        let old_key = key_of(sent[0].clone()).await;
+        let newer_key = key_of(sent[1].clone()).await;
+        assert!(objects.0.join(&old_key).is_file());
+
+        // Retention at 30 days: the 40-day-old attempt goes, rows and recording; cara's best
+        // falls back to her remaining attempt.
+        cli(&["site", "--site", "Old Town", "--retention-days", "30"]);
+        let said = cli(&["sweep", "--store", &store]);
+        assert_eq!(said.trim(), "retention deleted 1 attempts and 1 recordings");
+        assert!(!objects.0.join(&old_key).exists());
+        assert!(objects.0.join(&newer_key).is_file());
+        assert_eq!(best("cara").await, Some(900));
+        let left: i64 = client
+            .query_one("SELECT count(*) FROM attempts", &[])
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(left, 2);
+
+        // Erasure: cara is gone from the hub, names and all; dan stays.
+        let said = cli(&[
+            "erase",
+            "--site",
+            "Old Town",
+            "--trainee",
+            "cara",
+            "--store",
+            &store,
+        ]);
+        assert!(said.contains("1 attempts, 1 recordings"), "{said}");
+        assert!(!objects.0.join(&newer_key).exists());
+        assert_eq!(best("cara").await, None);
+        assert_eq!(best("dan").await, Some(1200));
+        let aliases: Vec<String> = client
+            .query("SELECT name FROM trainee_aliases ORDER BY name", &[])
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| r.get(0))
+            .collect();
+        assert_eq!(aliases, ["dan"]);
+
+        // Audited, without the erased name; and the audit log cannot be changed.
+        let audit: Vec<(String, String, String)> = client
+            .query(
+                "SELECT action, target, detail::text FROM audit_events ORDER BY id",
+                &[],
+            )
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| (r.get(0), r.get(1), r.get(2)))
+            .collect();
+        let actions: Vec<&str> = audit.iter().map(|(a, _, _)| a.as_str()).collect();
+        assert_eq!(
+            actions,
+            [
+                "station.enrol",
+                "site.settings",
+                "retention.delete",
+                "trainee.erase"
+            ]
+        );
+        assert!(
+            audit
+                .iter()
+                .all(|(_, t, d)| !t.contains("cara") && !d.contains("cara")),
+            "{audit:?}"
+        );
+        assert!(audit[2].2.contains("\"attempts\": 1"), "{audit:?}");
+        let refused = client
+            .execute("DELETE FROM audit_events", &[])
+            .await
+            .unwrap_err();
+        let message = refused.as_db_error().map(|e| e.message().to_owned());
+        assert_eq!(message.as_deref(), Some("audit_events is append-only"));
+    });
 }

@@ -10,6 +10,7 @@ pub mod db;
 pub mod identity;
 pub mod ingest;
 pub mod objects;
+pub mod retention;
 
 use std::sync::Arc;
 

@@ -53,6 +53,10 @@ struct ServeArgs {
     /// Serve plain HTTP, only behind a reverse proxy on this host that terminates TLS.
     #[arg(long, conflicts_with_all = ["tls_cert", "tls_key"])]
     plain: bool,
+    /// Seconds between two passes of retention (sites with `retention_days`; the first pass at
+    /// the start).
+    #[arg(long, value_name = "S", default_value_t = 3600, value_parser = clap::value_parser!(u64).range(1..))]
+    retention_every_s: u64,
 }
 
 #[derive(Debug, Subcommand)]
@@ -63,6 +67,63 @@ enum HubCommand {
     Rotate(StationArgs),
     /// Revoke a station's token: the hub refuses it from now on.
     Revoke(StationArgs),
+    /// Set a site's retention (its attempts deleted after N days) or its pseudonyms on boards
+    /// across sites.
+    Site(SiteArgs),
+    /// Erase a trainee: every attempt of theirs at every site, their recordings, their names.
+    Erase(EraseArgs),
+    /// Run one pass of retention now and say what it deleted.
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, Args)]
+struct SiteArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// The site.
+    #[arg(long, value_name = "SITE")]
+    site: String,
+    /// Delete the site's attempts (rows and recordings) this many days after they end.
+    #[arg(long, value_name = "DAYS", conflicts_with = "keep_forever")]
+    retention_days: Option<i32>,
+    /// Keep the site's attempts for ever (the default).
+    #[arg(long)]
+    keep_forever: bool,
+    /// Show the site's trainees as pseudonyms on boards across sites (true or false).
+    #[arg(long, value_name = "BOOL")]
+    pseudonymous: Option<bool>,
+}
+
+#[derive(Debug, Args)]
+struct EraseArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// The site whose name for the trainee is given.
+    #[arg(long, value_name = "SITE")]
+    site: String,
+    /// The trainee's name at that site.
+    #[arg(long, value_name = "NAME")]
+    trainee: String,
+    /// Where the recordings are (as `tuohy hub --store`).
+    #[arg(
+        long,
+        value_name = "URL",
+        default_value = "file:///var/lib/tuohy-hub/recordings"
+    )]
+    store: String,
+}
+
+#[derive(Debug, Args)]
+struct SweepArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// Where the recordings are (as `tuohy hub --store`).
+    #[arg(
+        long,
+        value_name = "URL",
+        default_value = "file:///var/lib/tuohy-hub/recordings"
+    )]
+    store: String,
 }
 
 #[derive(Debug, Args)]
@@ -139,6 +200,51 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
             writeln!(out, "{token}")?;
             Ok(())
         }
+        Some(HubCommand::Site(s)) => runtime.block_on(async {
+            let retention = match (s.retention_days, s.keep_forever) {
+                (Some(d), _) => Some(Some(d)),
+                (None, true) => Some(None),
+                (None, false) => None,
+            };
+            if retention.is_none() && s.pseudonymous.is_none() {
+                return Err(UsageError(
+                    "nothing to set: --retention-days N, --keep-forever or --pseudonymous BOOL"
+                        .into(),
+                )
+                .into());
+            }
+            let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
+            tuohy_hub::db::migrate(&pool).await.map_err(failure)?;
+            tuohy_hub::retention::set_site(&pool, &s.site, retention, s.pseudonymous, &actor)
+                .await
+                .map_err(failure)?;
+            writeln!(out, "site {:?} set", s.site)?;
+            Ok(())
+        }),
+        Some(HubCommand::Erase(e)) => runtime.block_on(async {
+            let hub = open_hub(&e.database, &e.store).await?;
+            let d = tuohy_hub::retention::erase_trainee(&hub, &e.site, &e.trainee, &actor)
+                .await
+                .map_err(failure)?;
+            writeln!(
+                out,
+                "erased {:?} of site {:?}: {} attempts, {} recordings",
+                e.trainee, e.site, d.attempts, d.recordings
+            )?;
+            Ok(())
+        }),
+        Some(HubCommand::Sweep(w)) => runtime.block_on(async {
+            let hub = open_hub(&w.database, &w.store).await?;
+            let d = tuohy_hub::retention::sweep(&hub, &actor)
+                .await
+                .map_err(failure)?;
+            writeln!(
+                out,
+                "retention deleted {} attempts and {} recordings",
+                d.attempts, d.recordings
+            )?;
+            Ok(())
+        }),
         Some(HubCommand::Revoke(s)) => runtime.block_on(async {
             let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
             tuohy_hub::identity::revoke(&pool, &s.site, &s.station, &actor)
@@ -148,6 +254,20 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
             Ok(())
         }),
     }
+}
+
+/// The hub on `database` and `store`, migrated (for the commands that change what it holds).
+async fn open_hub(database: &DatabaseArg, store: &str) -> anyhow::Result<Hub> {
+    #[allow(deprecated)]
+    let _already = rustls::crypto::ring::default_provider()
+        .install_default()
+        .is_err();
+    Hub::open(&HubConfig {
+        database: database.url()?,
+        store: store.to_owned(),
+    })
+    .await
+    .map_err(failure)
 }
 
 async fn serve(args: &ServeArgs) -> anyhow::Result<()> {
@@ -186,6 +306,22 @@ async fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     tokio::spawn(async move {
         crate::serve::shutdown_signal().await;
         on_signal.cancel();
+    });
+    let (sweeper, every) = (
+        hub.clone(),
+        std::time::Duration::from_secs(args.retention_every_s),
+    );
+    let sweeping = stop.clone();
+    tokio::spawn(async move {
+        loop {
+            if let Err(e) = tuohy_hub::retention::sweep(&sweeper, "hub:retention").await {
+                tracing::error!(error = %e, "a pass of retention failed; it runs again later");
+            }
+            tokio::select! {
+                () = tokio::time::sleep(every) => {}
+                () = sweeping.cancelled() => return,
+            }
+        }
     });
     let limits = tuohy_server::listener::Limits::from(&tuohy_hub::connection_limits());
     tuohy_hub::serve(hub, listener, tls, limits, stop)
