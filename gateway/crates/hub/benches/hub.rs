@@ -312,7 +312,7 @@ fn main() {
         let stop = tokio_util::sync::CancellationToken::new();
         let limits = tuohy_server::listener::Limits::from(&tuohy_hub::connection_limits());
         tokio::spawn(tuohy_hub::serve(hub.clone(), listener, None, limits, stop.clone()));
-        let (client, connection) = tokio_postgres::connect(&pg.url, tokio_postgres::NoTls)
+        let (mut client, connection) = tokio_postgres::connect(&pg.url, tokio_postgres::NoTls)
             .await
             .unwrap();
         tokio::spawn(connection);
@@ -404,7 +404,7 @@ fn main() {
         stop.cancel();
 
         // ---- Boards over a million attempts. ----
-        let board_s = populate_boards(&client, a.board_attempts).await;
+        let board_s = populate_boards(&mut client, a.board_attempts).await;
         println!(
             "boards: {} attempts over 20,000 trainees generated in {board_s:.1} s",
             a.board_attempts
@@ -460,7 +460,7 @@ fn main() {
 
 /// Fills the database with `n` generated attempts (20,000 trainees, 4 sites, 8 cohorts, two
 /// levels, over a year) and their best-score rows, as ingest would have kept them.
-async fn populate_boards(client: &tokio_postgres::Client, n: usize) -> f64 {
+async fn populate_boards(client: &mut tokio_postgres::Client, n: usize) -> f64 {
     let t = Instant::now();
     let n = i64::try_from(n).unwrap();
     client
@@ -499,38 +499,23 @@ async fn populate_boards(client: &tokio_postgres::Client, n: usize) -> f64 {
         )
         .await
         .unwrap();
-    // The best per board, as keep_best would have kept it attempt by attempt.
-    for (period, cohort, site) in [
-        ("'all'", "a.cohort", "a.site_id"),
-        ("'all'", "'*'", "a.site_id"),
-        ("'all'", "a.cohort", "0"),
-        ("'all'", "'*'", "0"),
-        (WEEK, "a.cohort", "a.site_id"),
-        (WEEK, "'*'", "a.site_id"),
-        (WEEK, "a.cohort", "0"),
-        (WEEK, "'*'", "0"),
-    ] {
-        client
-            .execute(
-                &format!(
-                    "INSERT INTO best_scores (period, mode, level, cohort, site_id, trainee_id, \
-                        score, attempt_uuid, started_at_s) \
-                     SELECT DISTINCT ON (1, 2, 3, 4, 5, 6) {period}, a.mode, a.level, {cohort}, \
-                        {site}, a.trainee_id, a.score, a.uuid, a.started_at_s FROM attempts a \
-                        WHERE a.cohort LIKE 'cohort-%' \
-                        ORDER BY 1, 2, 3, 4, 5, 6, a.score DESC, a.started_at_s \
-                     ON CONFLICT DO NOTHING"
-                ),
-                &[],
-            )
-            .await
-            .unwrap();
-    }
+    // The best per board, as keep_best would have kept it attempt by attempt: the rebuild that
+    // retention and erasure use, for every trainee.
+    let trainees: Vec<i64> = client
+        .query("SELECT trainee_id FROM gen_trainees", &[])
+        .await
+        .unwrap()
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
+    let tx = client.transaction().await.unwrap();
+    tuohy_hub::retention::rebuild_bests(&tx, &trainees)
+        .await
+        .unwrap();
+    tx.commit().await.unwrap();
     client.batch_execute("ANALYZE").await.unwrap();
     t.elapsed().as_secs_f64()
 }
-
-const WEEK: &str = "'week:' || to_char(date_trunc('week', to_timestamp(a.started_at_s) AT TIME ZONE 'UTC'), 'YYYY-MM-DD')";
 
 /// The baseline: the all-time top 20 of a cohort at a site ranked from the raw attempts, one
 /// client, for `seconds`.

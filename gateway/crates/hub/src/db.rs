@@ -7,6 +7,9 @@ mod embedded {
     refinery::embed_migrations!("migrations");
 }
 
+/// The hub's pool of PostgreSQL connections.
+pub type Pool = deadpool_postgres::Pool;
+
 /// A pool of connections to the database at `url`.
 pub fn pool(url: &str) -> Result<deadpool_postgres::Pool, Failure> {
     let config: tokio_postgres::Config = url

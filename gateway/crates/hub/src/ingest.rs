@@ -332,7 +332,8 @@ async fn recording_status(
     Ok(answer(StatusCode::OK, uuid, &h))
 }
 
-fn part_path(uuid: uuid::Uuid, offset: u64) -> object_store::path::Path {
+/// Where the piece of attempt `uuid`'s recording from byte `offset` is kept while it uploads.
+pub(crate) fn part_path(uuid: uuid::Uuid, offset: u64) -> object_store::path::Path {
     object_store::path::Path::from(format!("uploads/{uuid}/{offset:020}"))
 }
 

@@ -96,9 +96,12 @@ async fn delete_attempts(
             )
             .await?;
         for p in parts {
-            let start: i64 = p.get(0);
-            let piece = object_store::path::Path::from(format!("uploads/{uuid}/{start:020}"));
-            match hub.objects.delete(&piece).await {
+            let start = u64::try_from(p.get::<_, i64>(0)).unwrap_or(0);
+            match hub
+                .objects
+                .delete(&crate::ingest::part_path(uuid, start))
+                .await
+            {
                 Ok(()) | Err(object_store::Error::NotFound { .. }) => {}
                 Err(e) => return Err(e.into()),
             }

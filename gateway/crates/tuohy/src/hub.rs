@@ -139,6 +139,13 @@ struct StationArgs {
 }
 
 impl DatabaseArg {
+    /// A pool of connections to the database, migrated.
+    async fn pool(&self) -> anyhow::Result<tuohy_hub::db::Pool> {
+        let pool = tuohy_hub::db::pool(&self.url()?).map_err(failure)?;
+        tuohy_hub::db::migrate(&pool).await.map_err(failure)?;
+        Ok(pool)
+    }
+
     fn url(&self) -> anyhow::Result<String> {
         self.database
             .clone()
@@ -181,8 +188,7 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
         }
         Some(HubCommand::Enrol(s)) => {
             let token = runtime.block_on(async {
-                let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
-                tuohy_hub::db::migrate(&pool).await.map_err(failure)?;
+                let pool = s.database.pool().await?;
                 tuohy_hub::identity::enrol(&pool, &s.site, &s.station, &actor)
                     .await
                     .map_err(failure)
@@ -192,7 +198,7 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
         }
         Some(HubCommand::Rotate(s)) => {
             let token = runtime.block_on(async {
-                let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
+                let pool = s.database.pool().await?;
                 tuohy_hub::identity::rotate(&pool, &s.site, &s.station, &actor)
                     .await
                     .map_err(failure)
@@ -213,8 +219,7 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
                 )
                 .into());
             }
-            let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
-            tuohy_hub::db::migrate(&pool).await.map_err(failure)?;
+            let pool = s.database.pool().await?;
             tuohy_hub::retention::set_site(&pool, &s.site, retention, s.pseudonymous, &actor)
                 .await
                 .map_err(failure)?;
@@ -246,7 +251,7 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
             Ok(())
         }),
         Some(HubCommand::Revoke(s)) => runtime.block_on(async {
-            let pool = tuohy_hub::db::pool(&s.database.url()?).map_err(failure)?;
+            let pool = s.database.pool().await?;
             tuohy_hub::identity::revoke(&pool, &s.site, &s.station, &actor)
                 .await
                 .map_err(failure)?;
