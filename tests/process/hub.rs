@@ -1,15 +1,18 @@
 //! The hub with real parts (`docs/hub.md`): Debian's PostgreSQL in a temporary folder
 //! (`scripts/postgres`), `tuohy hub` and `tuohy serve --device sim` as processes, the recordings
 //! in a folder (`file://`) or, where `$TUOHY_TEST_S3` names one, an S3 API (scripts/test starts
-//! moto's). Faults: the same attempt twice, a corrupt upload, a station clock an hour off, the hub
-//! killed with SIGKILL in the middle of an upload, the hub away while a station records, and a
-//! station killed with SIGKILL with attempts not yet sent. After each, every attempt is on the
+//! moto's). Faults: the same attempt twice, a corrupt upload (by hand, and a piece corrupted on
+//! the way from a station), a station clock an hour off, the hub killed with SIGKILL in the middle
+//! of an upload, the hub away while a station records, a station killed with SIGKILL with attempts
+//! not yet sent, and one killed in the middle of an upload. After each, every attempt is on the
 //! hub once, with a recording whose SHA-256 is the station's.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
@@ -382,7 +385,7 @@ async fn hub_attempts(pg: &Postgres, hub: &Hub) -> Vec<(String, i64, String)> {
     out
 }
 
-fn object_store(hub: &Hub) -> std::sync::Arc<dyn object_store::ObjectStore> {
+fn object_store(hub: &Hub) -> Arc<dyn object_store::ObjectStore> {
     if hub.s3 {
         // What the hub was given.
         let endpoint = std::env::var("TUOHY_TEST_S3").unwrap();
@@ -401,10 +404,10 @@ fn object_store(hub: &Hub) -> std::sync::Arc<dyn object_store::ObjectStore> {
             .with_bucket_name(bucket)
             .build()
             .unwrap();
-        std::sync::Arc::new(object_store::prefix::PrefixStore::new(s3, "hub"))
+        Arc::new(object_store::prefix::PrefixStore::new(s3, "hub"))
     } else {
         let dir = hub.objects_url.trim_start_matches("file://");
-        std::sync::Arc::new(object_store::local::LocalFileSystem::new_with_prefix(dir).unwrap())
+        Arc::new(object_store::local::LocalFileSystem::new_with_prefix(dir).unwrap())
     }
 }
 
@@ -992,5 +995,205 @@ fn retention_and_erasure_delete_rows_and_recordings_rebuild_boards_and_are_audit
             .unwrap_err();
         let message = refused.as_db_error().map(|e| e.message().to_owned());
         assert_eq!(message.as_deref(), Some("audit_events is append-only"));
+    });
+}
+
+/// A TCP proxy between a station and its hub that harms what the station sends. It finds the
+/// bodies of the station's `PATCH` requests (a recording's pieces) in the stream and can flip one
+/// bit of the first (`corrupt`), or stop passing the station's bytes once `hold_after` bytes of
+/// pieces have passed, until `release` cuts every connection it holds.
+struct Meddler {
+    port: u16,
+    corrupt: Arc<AtomicBool>,
+    corrupted: Arc<AtomicBool>,
+    hold_after: Arc<AtomicU64>,
+    released: Arc<tokio::sync::Notify>,
+}
+
+impl Meddler {
+    async fn start(hub_port: u16) -> Self {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let m = Self {
+            port: listener.local_addr().unwrap().port(),
+            corrupt: Arc::default(),
+            corrupted: Arc::default(),
+            hold_after: Arc::new(AtomicU64::new(u64::MAX)),
+            released: Arc::default(),
+        };
+        let passed = Arc::new(AtomicU64::new(0));
+        let (corrupt, corrupted, hold_after, released) = (
+            Arc::clone(&m.corrupt),
+            Arc::clone(&m.corrupted),
+            Arc::clone(&m.hold_after),
+            Arc::clone(&m.released),
+        );
+        tokio::spawn(async move {
+            while let Ok((station, _)) = listener.accept().await {
+                let Ok(hub) = tokio::net::TcpStream::connect(("127.0.0.1", hub_port)).await else {
+                    continue;
+                };
+                let (corrupt, corrupted, hold_after, released, passed) = (
+                    Arc::clone(&corrupt),
+                    Arc::clone(&corrupted),
+                    Arc::clone(&hold_after),
+                    Arc::clone(&released),
+                    Arc::clone(&passed),
+                );
+                tokio::spawn(async move {
+                    let (mut from_station, mut to_station) = station.into_split();
+                    let (mut from_hub, mut to_hub) = hub.into_split();
+                    let back = tokio::spawn(async move {
+                        let _ = tokio::io::copy(&mut from_hub, &mut to_station).await;
+                    });
+                    let forth = async {
+                        use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+                        let mut head: Vec<u8> = Vec::new();
+                        let (mut body_left, mut is_piece, mut body_at) = (0usize, false, 0usize);
+                        let mut buf = vec![0u8; 16 * 1024];
+                        loop {
+                            let n = from_station.read(&mut buf).await.ok().filter(|&n| n > 0)?;
+                            let mut out = Vec::with_capacity(n);
+                            for &byte in &buf[..n] {
+                                if body_left == 0 {
+                                    head.push(byte);
+                                    out.push(byte);
+                                    if head.ends_with(b"\r\n\r\n") {
+                                        let text = String::from_utf8_lossy(&head).to_lowercase();
+                                        is_piece = text.starts_with("patch ");
+                                        body_left = text
+                                            .lines()
+                                            .find_map(|l| l.strip_prefix("content-length:"))
+                                            .and_then(|v| v.trim().parse().ok())
+                                            .unwrap_or(0);
+                                        body_at = 0;
+                                        head.clear();
+                                    }
+                                    continue;
+                                }
+                                let mut b = byte;
+                                if is_piece {
+                                    if body_at == 1000 && corrupt.swap(false, Ordering::SeqCst) {
+                                        b ^= 0x10;
+                                        corrupted.store(true, Ordering::SeqCst);
+                                    }
+                                    let total = passed.fetch_add(1, Ordering::SeqCst) + 1;
+                                    if total > hold_after.load(Ordering::SeqCst) {
+                                        to_hub.write_all(&out).await.ok()?;
+                                        // Hold: nothing more passes; the release cuts it.
+                                        released.notified().await;
+                                        return None;
+                                    }
+                                }
+                                body_at += 1;
+                                body_left -= 1;
+                                out.push(b);
+                            }
+                            to_hub.write_all(&out).await.ok()?;
+                        }
+                    };
+                    let _: Option<()> = forth.await;
+                    back.abort();
+                });
+            }
+        });
+        m
+    }
+
+    fn url(&self) -> String {
+        format!("http://127.0.0.1:{}", self.port)
+    }
+
+    /// Cuts every connection held, and holds no more.
+    fn release(&self) {
+        self.hold_after.store(u64::MAX, Ordering::SeqCst);
+        self.released.notify_waiters();
+    }
+}
+
+/// How many bytes of attempt `uuid`'s recording the hub holds, and whether it is confirmed.
+async fn held_on_hub(pg: &Postgres, uuid: &str) -> Option<(i64, bool)> {
+    pg.client()
+        .await
+        .query_opt(
+            "SELECT COALESCE((SELECT sum(size) FROM upload_parts p WHERE p.uuid = a.uuid), 0)::int8, \
+                recording_confirmed_at IS NOT NULL FROM attempts a WHERE uuid = $1::text::uuid",
+            &[&uuid],
+        )
+        .await
+        .unwrap()
+        .map(|r| (r.get(0), r.get(1)))
+}
+
+#[test]
+fn a_piece_corrupted_in_transit_is_refused_and_the_station_sends_the_recording_again() {
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let hub = Hub::start(&pg, &objects, free_port());
+    let token = enrol(&pg, "St Elsewhere", "sim-noisy-line");
+    let rt = rt();
+    let meddler = rt.block_on(Meddler::start(hub.port));
+    meddler.corrupt.store(true, Ordering::SeqCst);
+    let station = Station::start(&meddler.url(), &token);
+    rt.block_on(async {
+        station.record("ana", 3000).await;
+        let held = until_hub_has(&pg, &hub, 1, Duration::from_secs(30)).await;
+        assert!(
+            meddler.corrupted.load(Ordering::SeqCst),
+            "a piece was corrupted on the way"
+        );
+        assert_all_once(&station.attempts(), &held);
+        // Refused once as corrupt, then sent again whole: two tries.
+        let db = rusqlite::Connection::open(station.data.0.join("tuohy.db")).unwrap();
+        let (tries, error): (i64, Option<String>) = db
+            .query_row("SELECT tries, last_error FROM hub_outbox", [], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })
+            .unwrap();
+        assert_eq!((tries, error), (2, None));
+    });
+}
+
+#[test]
+fn a_station_killed_in_the_middle_of_an_upload_resumes_where_the_hub_stopped() {
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let hub = Hub::start(&pg, &objects, free_port());
+    let token = enrol(&pg, "St Elsewhere", "sim-unplugged");
+    let rt = rt();
+    let meddler = rt.block_on(Meddler::start(hub.port));
+    // A piece and a half of 64 KiB, then the line goes quiet.
+    meddler.hold_after.store(100_000, Ordering::SeqCst);
+    let mut station = Station::start(&meddler.url(), &token);
+    rt.block_on(async {
+        station.record("ana", 3000).await;
+        let (uuid, _) = station.attempts().pop().unwrap();
+        let until = Instant::now() + Duration::from_secs(30);
+        let held = loop {
+            if let Some((held, false)) = held_on_hub(&pg, &uuid).await
+                && held > 0
+            {
+                break held;
+            }
+            assert!(Instant::now() < until, "the upload began");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        let size = std::fs::metadata(
+            std::fs::read_dir(station.data.0.join("recordings"))
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .unwrap(),
+        )
+        .unwrap()
+        .len();
+        assert!(
+            held < i64::try_from(size).unwrap(),
+            "mid-upload: {held} of {size} bytes"
+        );
+        station.proc.kill_9();
+        meddler.release();
+        station.restart();
+        let on_hub = until_hub_has(&pg, &hub, 1, Duration::from_secs(60)).await;
+        assert_all_once(&station.attempts(), &on_hub);
     });
 }
