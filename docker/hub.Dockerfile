@@ -67,8 +67,9 @@ ENV RUST_LOG=info USER=tuohy
 # With the default --store (file:///var/lib/tuohy-hub/recordings) recordings land here.
 VOLUME ["/var/lib/tuohy-hub"]
 EXPOSE 8443
-# The hub has no health route yet: a TCP connect to the listening port through bash's /dev/tcp
-# (bash is in bookworm-slim; no curl or nc needed). It assumes the default --listen port 8443.
+# A TCP connect to the listening port through bash's /dev/tcp (bash is in bookworm-slim; no curl
+# or nc needed). It assumes the default --listen port 8443. The hub's own health route
+# (/api/hub/v1/health) wants an HTTP client over TLS, for a load balancer in front.
 HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
   CMD ["bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/8443"]
 ENTRYPOINT ["tuohy", "hub"]

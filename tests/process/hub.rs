@@ -86,12 +86,19 @@ impl Postgres {
     }
 }
 
-impl Drop for Postgres {
-    fn drop(&mut self) {
+impl Postgres {
+    /// Stops the cluster (its folder stays until dropped).
+    fn stop(&self) {
         let _ = Command::new(script("postgres"))
             .arg("stop")
             .arg(&self.folder.0)
             .status();
+    }
+}
+
+impl Drop for Postgres {
+    fn drop(&mut self) {
+        self.stop();
     }
 }
 
@@ -789,6 +796,37 @@ fn twice_corrupt_skewed_and_killed_mid_upload_the_hub_keeps_each_attempt_once() 
             .unwrap()
             .get(0);
         assert_eq!(left, 0);
+        // Healthy, without a token; with its database gone, unhealthy and saying so (and still
+        // answering).
+        let health = |base: String| async move {
+            let r = http()
+                .get(format!("{base}/api/hub/v1/health"))
+                .send()
+                .await
+                .unwrap();
+            (
+                r.status().as_u16(),
+                r.json::<serde_json::Value>().await.unwrap(),
+            )
+        };
+        let ok = serde_json::json!("ok");
+        let (status, body) = health(hub.url()).await;
+        assert_eq!(
+            (status, &body["database"], &body["store"]),
+            (200, &ok, &ok),
+            "{body}"
+        );
+        drop(client);
+        pg.stop();
+        let (status, body) = health(hub.url()).await;
+        assert_eq!((status, &body["store"]), (503, &ok), "{body}");
+        assert!(
+            body["database"]
+                .as_str()
+                .unwrap()
+                .contains("the hub's database"),
+            "{body}"
+        );
     });
 }
 

@@ -54,12 +54,45 @@ impl Hub {
         })
     }
 
-    /// The routes stations call.
+    /// The routes stations call, and the hub's health.
     pub fn router(&self) -> axum::Router {
         ingest::routes()
             .merge(boards::routes())
+            .route("/api/hub/v1/health", axum::routing::get(health))
             .with_state(self.clone())
     }
+}
+
+/// `GET /api/hub/v1/health` (no token: for a load balancer or a container's check): 200 when
+/// the database answers and the object store can be read, else 503 saying which fails.
+async fn health(axum::extract::State(hub): axum::extract::State<Hub>) -> Response {
+    use object_store::ObjectStoreExt as _;
+    let database = match hub.db.get().await {
+        Ok(client) => match client.query_one("SELECT 1", &[]).await {
+            Ok(_) => "ok".to_owned(),
+            Err(e) => Failure::from(e).to_string(),
+        },
+        Err(e) => Failure::from(e).to_string(),
+    };
+    // A key that is never written: "not found" is an answer, so the store is there.
+    let store = match hub
+        .objects
+        .head(&object_store::path::Path::from("health/never-written"))
+        .await
+    {
+        Ok(_) | Err(object_store::Error::NotFound { .. }) => "ok".to_owned(),
+        Err(e) => Failure::from(e).to_string(),
+    };
+    let status = if database == "ok" && store == "ok" {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (
+        status,
+        axum::Json(serde_json::json!({ "database": database, "store": store })),
+    )
+        .into_response()
 }
 
 /// Why the hub cannot do what was asked: the status and body every route answers with.
