@@ -557,6 +557,21 @@ fn stations_send_their_attempts(objects: Objects) {
             "{across:?}"
         );
         assert!(across.rows[0].score >= across.rows[1].score);
+        // The station's health says so too.
+        let health: serde_json::Value = http()
+            .get(format!("http://127.0.0.1:{}/api/health", station.port))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(health["hub"]["url"], hub.url());
+        assert_eq!(
+            (&health["hub"]["sent"], &health["hub"]["waiting"]),
+            (&serde_json::json!(2), &serde_json::json!(0)),
+            "{health}"
+        );
         // The station's outbox says done for both.
         let db = rusqlite::Connection::open(station.data.0.join("tuohy.db")).unwrap();
         let done: i64 = db
@@ -611,6 +626,22 @@ fn the_hub_away_while_a_station_records_and_a_station_killed_lose_nothing() {
         station.restart();
         station.record("ben", 600).await;
         tokio::time::sleep(Duration::from_secs(3)).await;
+        // The station's health tells what waits, and why.
+        let health: serde_json::Value = http()
+            .get(format!("http://127.0.0.1:{}/api/health", station.port))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(health["hub"]["waiting"], 3, "{health}");
+        assert!(
+            health["hub"]["last_error"]
+                .as_str()
+                .is_some_and(|e| e.contains("unreachable")),
+            "{health}"
+        );
         hub.restart();
         // Backoff is at most a minute; the station catches up after its next try.
         let held = until_hub_has(&pg, &hub, 3, Duration::from_secs(90)).await;

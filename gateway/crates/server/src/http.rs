@@ -309,11 +309,45 @@ struct HealthBody {
     device: &'static str,
     uptime_s: f64,
     clients: usize,
+    /// The hub's outbox, when the station sends to a hub (`[hub] url`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hub: Option<HubOutbox>,
+}
+
+/// How the station's sending to its hub stands.
+#[derive(Serialize, utoipa::ToSchema)]
+struct HubOutbox {
+    /// The hub.
+    url: String,
+    /// Ended sessions not yet confirmed by the hub.
+    waiting: u64,
+    /// Of those, the ones whose recording is not closed yet.
+    unsealed: u64,
+    /// Sessions the hub has, recordings confirmed.
+    sent: u64,
+    /// The last failure or refusal of a waiting session, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    last_error: Option<String>,
 }
 
 /// The server is up.
 #[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = HealthBody)))]
 async fn health(State(app): State<App>) -> Json<HealthBody> {
+    let url = app.config().hub.url.clone();
+    let hub = if url.is_empty() {
+        None
+    } else {
+        app.on_store(|store| store.outbox_counts().map_err(ApiError::internal))
+            .await
+            .ok()
+            .map(|c| HubOutbox {
+                url,
+                waiting: c.waiting,
+                unsealed: c.unsealed,
+                sent: c.done,
+                last_error: c.last_error,
+            })
+    };
     let s = app.station();
     let problem = s.and_then(StationHandle::problem);
     Json(HealthBody {
@@ -325,6 +359,7 @@ async fn health(State(app): State<App>) -> Json<HealthBody> {
         device: s.map_or("none", |s| s.facts().backend),
         uptime_s: app.uptime_s(),
         clients: app.clients(),
+        hub,
     })
 }
 
