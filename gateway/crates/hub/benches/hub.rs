@@ -55,9 +55,9 @@ fn args() -> Args {
             live_attempts: 2,
             pace_s: 0.5,
             recording_s: 1.0,
-            board_attempts: 20_000,
+            board_attempts: 5_000,
             clients: 4,
-            seconds: 1.0,
+            seconds: 0.5,
         }
     };
     let mut it = std::env::args().skip(1);
