@@ -287,6 +287,18 @@ impl Station {
         .collect()
     }
 
+    /// The station's `/api/health`.
+    async fn health(&self) -> serde_json::Value {
+        http()
+            .get(format!("http://127.0.0.1:{}/api/health", self.port))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap()
+    }
+
     /// Records one attempt: starts it, pushes the needle in for `ms`, ends it.
     async fn record(&self, trainee: &str, ms: u64) {
         let url = format!("ws://127.0.0.1:{}/api/live", self.port);
@@ -558,14 +570,7 @@ fn stations_send_their_attempts(objects: Objects) {
         );
         assert!(across.rows[0].score >= across.rows[1].score);
         // The station's health says so too.
-        let health: serde_json::Value = http()
-            .get(format!("http://127.0.0.1:{}/api/health", station.port))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let health = station.health().await;
         assert_eq!(health["hub"]["url"], hub.url());
         assert_eq!(
             (&health["hub"]["sent"], &health["hub"]["waiting"]),
@@ -627,14 +632,7 @@ fn the_hub_away_while_a_station_records_and_a_station_killed_lose_nothing() {
         station.record("ben", 600).await;
         tokio::time::sleep(Duration::from_secs(3)).await;
         // The station's health tells what waits, and why.
-        let health: serde_json::Value = http()
-            .get(format!("http://127.0.0.1:{}/api/health", station.port))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let health = station.health().await;
         assert_eq!(health["hub"]["waiting"], 3, "{health}");
         assert!(
             health["hub"]["last_error"]
