@@ -411,7 +411,8 @@ pub struct Remote {
     pub tls: bool,
 }
 
-fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
+/// The value of cookie `name` among a request's cookies.
+pub fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
     headers
         .get_all(header::COOKIE)
         .iter()
@@ -422,7 +423,8 @@ fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
         .map(|(_, v)| v)
 }
 
-fn bearer(headers: &HeaderMap) -> Option<&str> {
+/// A request's `Authorization: Bearer` token.
+pub fn bearer(headers: &HeaderMap) -> Option<&str> {
     headers
         .get(header::AUTHORIZATION)?
         .to_str()
@@ -484,7 +486,9 @@ impl FromRequestParts<App> for Auth {
     }
 }
 
-fn set_cookie(name: &str, value: &str, max_age_s: u64, secure: bool) -> HeaderValue {
+/// A `Set-Cookie` of an HttpOnly, SameSite=Strict cookie for the whole site (`Secure` when
+/// `secure`); a `max_age_s` of 0 clears it.
+pub fn set_cookie(name: &str, value: &str, max_age_s: u64, secure: bool) -> HeaderValue {
     let secure = if secure { "; Secure" } else { "" };
     HeaderValue::from_str(&format!(
         "{name}={value}; HttpOnly; SameSite=Strict; Path=/; Max-Age={max_age_s}{secure}"

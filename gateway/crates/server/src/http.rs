@@ -33,7 +33,7 @@ pub struct ApiError {
 
 impl ApiError {
     /// An error with the status's usual code (`docs/review.md`).
-    pub(crate) fn new(status: StatusCode, message: impl Into<String>) -> Self {
+    pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
         let code = match status {
             StatusCode::BAD_REQUEST => "malformed",
             StatusCode::UNAUTHORIZED => "unauthenticated",
@@ -55,18 +55,18 @@ impl ApiError {
     }
 
     /// A failure of the server's own (500), with its sentence.
-    pub(crate) fn internal(e: impl std::fmt::Display) -> Self {
+    pub fn internal(e: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string())
     }
 
     /// Another code than the status's usual one.
-    pub(crate) fn code(mut self, code: &'static str) -> Self {
+    pub fn code(mut self, code: &'static str) -> Self {
         self.code = code;
         self
     }
 
     /// Says when to try again.
-    pub(crate) fn retry_after(mut self, s: u64) -> Self {
+    pub fn retry_after(mut self, s: u64) -> Self {
         self.retry_after_s = Some(s);
         self
     }
@@ -170,7 +170,7 @@ pub fn router(app: App) -> Router {
             put(crate::auth::station_sign_in).delete(crate::auth::station_sign_out),
         )
         .route("/api/station/trainees", get(crate::auth::station_trainees));
-    with_web(api, &app)
+    with_web(api, &app.config().server.web_dir)
         .layer(middleware::from_fn_with_state(app.clone(), check_host))
         .with_state(app)
 }
@@ -185,7 +185,7 @@ pub fn remote_router(app: App, tls: bool) -> Router {
             ApiError::new(StatusCode::NOT_FOUND, "/metrics is the station's own")
         }),
     );
-    with_web(api, &app)
+    with_web(api, &app.config().server.web_dir)
         .layer(axum::Extension(crate::auth::Remote { tls }))
         .layer(middleware::from_fn_with_state(
             app.clone(),
@@ -194,13 +194,16 @@ pub fn remote_router(app: App, tls: bool) -> Router {
         .with_state(app)
 }
 
-/// The web app's files behind `api` (its own routes get `index.html`).
-fn with_web(api: Router<App>, app: &App) -> Router<App> {
-    let web = app.config().server.web_dir.clone();
+/// The web app's files behind `api` (its own routes get `index.html`), from `web` (relative to
+/// the repository's root), else as built into the binary. The hub serves it the same way.
+pub fn with_web<S: Clone + Send + Sync + 'static>(
+    api: Router<S>,
+    web: &std::path::Path,
+) -> Router<S> {
     let web = if web.is_relative() {
         repo_root().join(web)
     } else {
-        web
+        web.to_owned()
     };
     let index = web.join("index.html");
     // An unknown API path is a 404 with a sentence, never the web app's page (on the remote

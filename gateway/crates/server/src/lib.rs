@@ -29,7 +29,8 @@ use tokio_util::sync::CancellationToken;
 use tuohy_model::Params;
 
 pub use config::Config;
-pub use http::{remote_router, router};
+pub use http::{ApiError, Body, remote_router, router, with_web};
+pub use params::Params as QueryParams;
 use station::StartError;
 pub use station::StationHandle;
 use store::SessionStore;
