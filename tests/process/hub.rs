@@ -1264,3 +1264,454 @@ fn a_station_killed_in_the_middle_of_an_upload_resumes_where_the_hub_stopped() {
         assert_all_once(&station.attempts(), &on_hub);
     });
 }
+
+/// `tuohy hub ARGS --database URL`, with `stdin` on its standard input: its exit code, stdout
+/// and stderr.
+fn hub_cli(pg: &Postgres, args: &[&str], stdin: &str) -> (Option<i32>, String, String) {
+    use std::io::Write as _;
+    let mut child = Command::new(TUOHY)
+        .arg("hub")
+        .args(args)
+        .args(["--database", &pg.url])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+/// An instructor on the hub, speaking to its review routes with their token.
+struct Reviewer {
+    http: reqwest::Client,
+    base: String,
+    token: String,
+}
+
+impl Reviewer {
+    async fn get(&self, path: &str) -> (u16, serde_json::Value) {
+        let r = self
+            .http
+            .get(format!("{}{path}", self.base))
+            .bearer_auth(&self.token)
+            .send()
+            .await
+            .unwrap();
+        let status = r.status().as_u16();
+        (status, r.json().await.unwrap_or(serde_json::Value::Null))
+    }
+
+    /// The trainees of the sessions listed, in the list's order.
+    async fn trainees(&self) -> Vec<String> {
+        let (status, list) = self.get("/api/sessions").await;
+        assert_eq!(status, 200, "{list}");
+        list.as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["trainee"].as_str().unwrap().to_owned())
+            .collect()
+    }
+}
+
+async fn sign_in(base: &str, name: &str, password: &str) -> reqwest::Response {
+    http()
+        .post(format!("{base}/api/auth/sign-in"))
+        .json(&serde_json::json!({ "name": name, "password": password }))
+        .send()
+        .await
+        .unwrap()
+}
+
+#[test]
+fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_look_is_audited() {
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let hub = Hub::start(&pg, &objects, free_port());
+    let elsewhere = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "St Elsewhere", "sim-1"),
+    };
+    let old_town = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "Old Town", "sim-2"),
+    };
+    let summary = serde_json::json!({
+        "score": 1500,
+        "completed": [{ "id": "skin", "name": "Skin puncture", "step": "needle_insertion", "points": 100, "t_s": 3.0, "reason": null }],
+        "failed": [{ "id": "slow", "name": "Steady advance", "step": "needle_insertion", "points": 50, "t_s": 9.0, "reason": "advanced too fast" }],
+        "missed": [],
+    });
+    let mut recordings = std::collections::HashMap::new();
+    rt().block_on(async {
+        for (n, (station, trainee, cohort)) in [
+            (&elsewhere, "cara", "Year 1"),
+            (&elsewhere, "dan", "Year 2"),
+            (&old_town, "eve", "Year 1"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let bytes: Vec<u8> = format!("{trainee} {cohort} ").repeat(4000).into_bytes();
+            let mut upload = upload_of(&bytes, now_s());
+            upload.trainee = trainee.into();
+            upload.cohort = cohort.into();
+            upload.started_at_s = 1.766e9 + 100.0 * n as f64;
+            upload.ended_at_s = upload.started_at_s + 90.0;
+            upload.summary = (trainee == "cara").then(|| summary.clone());
+            let uuid = uuid::Uuid::now_v7().to_string();
+            assert_eq!(station.put(&uuid, &upload).await.0, 201);
+            assert_eq!(station.patch(&uuid, 0, &bytes).await.0, 200);
+            recordings.insert(trainee, bytes);
+        }
+    });
+
+    // Instructors, from the command line: a short password and an unknown site are refused
+    // with a sentence; ines sees Year 1 at every site, olga all of Old Town.
+    let (code, _, err) = hub_cli(&pg, &["instructor", "--name", "ines"], "short\n");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("at least 10 characters"), "{err}");
+    for name in ["ines", "olga"] {
+        let (code, out, err) = hub_cli(
+            &pg,
+            &["instructor", "--name", name],
+            &format!("{name}'s long password\n"),
+        );
+        assert_eq!(code, Some(0), "{err}");
+        assert!(out.contains("tuohy hub grant"), "{out}");
+    }
+    let (code, _, err) = hub_cli(&pg, &["instructor", "--name", "ines"], "another password\n");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("exists already"), "{err}");
+    let (code, _, err) = hub_cli(
+        &pg,
+        &["grant", "--instructor", "olga", "--site", "Nowhere"],
+        "",
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("no site \"Nowhere\""), "{err}");
+    let (code, out, err) = hub_cli(
+        &pg,
+        &["grant", "--instructor", "ines", "--cohort", "Year 1"],
+        "",
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        out.trim(),
+        "granted \"ines\" cohort \"Year 1\" at every site"
+    );
+    let (code, _, err) = hub_cli(
+        &pg,
+        &[
+            "grant",
+            "--instructor",
+            "olga",
+            "--site",
+            "Old Town",
+            "--role",
+            "admin",
+        ],
+        "",
+    );
+    assert_eq!(code, Some(0), "{err}");
+
+    rt().block_on(async {
+        let base = hub.url();
+        // Nobody signed in: 401 with the station's error body.
+        let r = http()
+            .get(format!("{base}/api/sessions"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 401);
+        let e: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(e["code"], "unauthenticated", "{e}");
+        // A wrong password: 401, bad_credentials.
+        let r = sign_in(&base, "ines", "not her password").await;
+        assert_eq!(r.status().as_u16(), 401);
+        let e: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(e["code"], "bad_credentials", "{e}");
+
+        let r = sign_in(&base, "ines", "ines's long password").await;
+        assert_eq!(r.status().as_u16(), 200);
+        let cookie = r.headers()["set-cookie"].to_str().unwrap().to_owned();
+        assert!(
+            cookie.starts_with("tuohy_session=") && cookie.contains("HttpOnly"),
+            "{cookie}"
+        );
+        let signed: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(
+            signed["instructor"]["cohorts"],
+            serde_json::json!(["Year 1"])
+        );
+        let ines = Reviewer {
+            http: http(),
+            base: base.clone(),
+            token: signed["token"].as_str().unwrap().to_owned(),
+        };
+        let (status, me) = ines.get("/api/auth/me").await;
+        assert_eq!(
+            (status, &me["kind"], &me["instructor"]["name"]),
+            (200, &"instructor".into(), &"ines".into())
+        );
+
+        // Year 1 across both sites, newest start first; dan (Year 2) is not hers.
+        assert_eq!(ines.trainees().await, ["eve", "cara"]);
+        let (_, cohorts) = ines.get("/api/cohorts").await;
+        assert_eq!(cohorts, serde_json::json!(["Year 1"]));
+        let (_, list) = ines
+            .get("/api/sessions?mode=needle_insertion&outcome=success&limit=1")
+            .await;
+        let list = list.as_array().unwrap().clone();
+        assert_eq!(list.len(), 1);
+        assert_eq!(
+            (
+                &list[0]["trainee"],
+                &list[0]["difficulty"],
+                &list[0]["score"]
+            ),
+            (&"eve".into(), &"guided".into(), &1500.into())
+        );
+        let eve_id = list[0]["id"].as_i64().unwrap();
+        let (_, older) = ines.get(&format!("/api/sessions?before={eve_id}")).await;
+        assert_eq!(older.as_array().unwrap().len(), 1, "{older}");
+        assert_eq!(older[0]["trainee"], "cara");
+        let cara_id = older[0]["id"].as_i64().unwrap();
+        for bad in [
+            "/api/sessions?outcome=bogus",
+            "/api/sessions?limit=0",
+            "/api/sessions?limit=ten",
+        ] {
+            let (status, e) = ines.get(bad).await;
+            assert_eq!(status, 422, "{bad}: {e}");
+            assert!(e["error"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+        }
+
+        // cara's attempt: its challenges from the station's summary, and its recording as sent.
+        let (status, detail) = ines.get(&format!("/api/sessions/{cara_id}")).await;
+        assert_eq!(status, 200, "{detail}");
+        assert_eq!(detail["session"]["trainee"], "cara");
+        assert_eq!(detail["difficulty"], "guided");
+        let challenges: Vec<(String, String)> = detail["challenges"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                (
+                    c["challenge"].as_str().unwrap().to_owned(),
+                    c["status"].as_str().unwrap().to_owned(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            challenges,
+            [
+                ("skin".into(), "completed".into()),
+                ("slow".into(), "failed".into())
+            ]
+        );
+        assert_eq!(detail["challenges"][1]["detail"], "advanced too fast");
+        let r = ines
+            .http
+            .get(format!("{base}/api/sessions/{cara_id}/recording"))
+            .bearer_auth(&ines.token)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 200);
+        let sha = r.headers()["recording-sha256"].to_str().unwrap().to_owned();
+        let bytes = r.bytes().await.unwrap();
+        assert_eq!(bytes.as_ref(), recordings["cara"].as_slice());
+        assert_eq!(sha, hex(&Sha256::digest(&bytes)));
+
+        // dan's attempt is not within her grants: 404, as a session that does not exist.
+        let client = pg.client().await;
+        let dan_id: i64 = client
+            .query_one(
+                "SELECT seq FROM attempts WHERE metadata->>'trainee' = 'dan'",
+                &[],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        for path in [
+            format!("/api/sessions/{dan_id}"),
+            format!("/api/sessions/{dan_id}/recording"),
+            "/api/sessions/999999".into(),
+            "/api/sessions/x".into(),
+        ] {
+            let (status, e) = ines.get(&path).await;
+            assert_eq!(
+                (status, &e["code"]),
+                (404, &"not_found".into()),
+                "{path}: {e}"
+            );
+        }
+
+        // olga (all of Old Town) sees eve only.
+        let r = sign_in(&base, "olga", "olga's long password").await;
+        let signed: serde_json::Value = r.json().await.unwrap();
+        let olga = Reviewer {
+            http: http(),
+            base: base.clone(),
+            token: signed["token"].as_str().unwrap().to_owned(),
+        };
+        assert_eq!(olga.trainees().await, ["eve"]);
+
+        // Every look is audited, by whom; the grants too.
+        let audit: Vec<(String, String, String)> = client
+            .query(
+                "SELECT actor, action, target FROM audit_events \
+                    WHERE action LIKE 'instructor.%' OR action LIKE 'attempt%' ORDER BY id",
+                &[],
+            )
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| (r.get(0), r.get(1), r.get(2)))
+            .collect();
+        let cara_uuid: String = client
+            .query_one(
+                "SELECT uuid::text FROM attempts WHERE seq = $1",
+                &[&cara_id],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        let by_ines: Vec<(&str, &str)> = audit
+            .iter()
+            .filter(|(actor, _, _)| actor == "instructor:ines")
+            .map(|(_, a, t)| (a.as_str(), t.as_str()))
+            .collect();
+        let cara_target = format!("attempt:{cara_uuid}");
+        assert_eq!(
+            by_ines,
+            [
+                ("attempts.list", "attempts"),
+                ("attempts.list", "attempts"),
+                ("attempts.list", "attempts"),
+                ("attempt.view", cara_target.as_str()),
+                ("attempt.recording", cara_target.as_str()),
+            ]
+        );
+        let changes: Vec<&str> = audit
+            .iter()
+            .filter(|(actor, _, _)| actor.starts_with("cli:"))
+            .map(|(_, a, _)| a.as_str())
+            .collect();
+        assert_eq!(
+            changes,
+            [
+                "instructor.add",
+                "instructor.add",
+                "instructor.grant",
+                "instructor.grant"
+            ]
+        );
+
+        // ines (no admin) may not erase eve; nobody erases one out of reach.
+        let eve_trainee = list[0]["trainee_id"].as_i64().unwrap();
+        let erase = |who: &Reviewer, trainee: i64| {
+            let r = who
+                .http
+                .delete(format!("{}/api/trainees/{trainee}", who.base))
+                .bearer_auth(&who.token)
+                .send();
+            async move {
+                let r = r.await.unwrap();
+                (
+                    r.status().as_u16(),
+                    r.json::<serde_json::Value>().await.unwrap(),
+                )
+            }
+        };
+        let (status, e) = erase(&ines, eve_trainee).await;
+        assert_eq!(status, 403, "{e}");
+        assert!(
+            e["error"]
+                .as_str()
+                .unwrap()
+                .contains("outside your admin grants"),
+            "{e}"
+        );
+        let dan_trainee: i64 = client
+            .query_one("SELECT trainee_id FROM attempts WHERE seq = $1", &[&dan_id])
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(erase(&olga, dan_trainee).await.0, 404);
+
+        // Signed out, her token is refused; without her grant, she sees nothing.
+        let r = ines
+            .http
+            .post(format!("{base}/api/auth/sign-out"))
+            .bearer_auth(&ines.token)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 204);
+        assert_eq!(ines.get("/api/auth/me").await.0, 401);
+        let (code, _, err) = hub_cli(
+            &pg,
+            &["ungrant", "--instructor", "olga", "--site", "Old Town"],
+            "",
+        );
+        assert_eq!(code, Some(0), "{err}");
+        assert!(olga.trainees().await.is_empty());
+
+        // Granted again as Old Town's admin, olga erases eve: rows, recording, name; audited.
+        let (code, _, err) = hub_cli(
+            &pg,
+            &[
+                "grant",
+                "--instructor",
+                "olga",
+                "--site",
+                "Old Town",
+                "--role",
+                "admin",
+            ],
+            "",
+        );
+        assert_eq!(code, Some(0), "{err}");
+        let (status, d) = erase(&olga, eve_trainee).await;
+        assert_eq!(
+            (status, d),
+            (200, serde_json::json!({ "attempts": 1, "recordings": 1 }))
+        );
+        let names: Vec<String> = client
+            .query(
+                "SELECT metadata->>'trainee' FROM attempts ORDER BY seq",
+                &[],
+            )
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| r.get(0))
+            .collect();
+        assert_eq!(names, ["cara", "dan"]);
+        let erased: i64 = client
+            .query_one(
+                "SELECT count(*) FROM audit_events WHERE action = 'trainee.erase' \
+                    AND actor = 'instructor:olga' AND target = $1",
+                &[&format!("trainee {eve_trainee}")],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(erased, 1);
+        assert!(olga.trainees().await.is_empty());
+    });
+}

@@ -3,14 +3,17 @@
 //! PostgreSQL and an object store, and ranks them on boards across stations and sites.
 //!
 //! The pieces: [`db`] (the pool and the migrations), [`identity`] (sites, station tokens, the
-//! audit log), [`objects`] (where recordings go), [`ingest`] (the stations' routes), [`boards`].
+//! audit log), [`objects`] (where recordings go), [`ingest`] (the stations' routes), [`boards`],
+//! [`instructors`] and [`review`] (the review pages' routes, across stations and sites).
 
 pub mod boards;
 pub mod db;
 pub mod identity;
 pub mod ingest;
+pub mod instructors;
 pub mod objects;
 pub mod retention;
+pub mod review;
 
 use std::sync::Arc;
 
@@ -29,6 +32,13 @@ pub struct Hub {
     pub tokens: Arc<identity::TokenCache>,
     /// Boards answered lately.
     pub boards: Arc<boards::BoardCache>,
+    /// Failed sign-ins, per address and per name (the station's limiter).
+    pub limiter: Arc<tuohy_server::auth::Limiter>,
+    /// Where instructors' passwords are checked (the station's bounded pool).
+    pub verifier: Arc<tuohy_server::auth::Verifier>,
+    /// The web app's folder (relative to the repository's root; the app built into the binary
+    /// when it has no `index.html`).
+    pub web: std::path::PathBuf,
 }
 
 /// A hub's configuration (`tuohy hub`'s options).
@@ -51,15 +61,24 @@ impl Hub {
             objects,
             tokens: Arc::default(),
             boards: Arc::default(),
+            limiter: Arc::default(),
+            verifier: Arc::default(),
+            web: "web/dist".into(),
         })
     }
 
-    /// The routes stations call, and the hub's health.
+    /// The routes stations call, the hub's health, the review pages' routes and the web app.
     pub fn router(&self) -> axum::Router {
-        ingest::routes()
+        let api = ingest::routes()
             .merge(boards::routes())
+            .merge(review::routes())
             .route("/api/hub/v1/health", axum::routing::get(health))
-            .with_state(self.clone())
+            // The hub has no trainer: its web app starts at the review pages.
+            .route(
+                "/",
+                axum::routing::get(|| async { axum::response::Redirect::to("/review/sessions") }),
+            );
+        tuohy_server::with_web(api, &self.web).with_state(self.clone())
     }
 }
 
@@ -208,8 +227,11 @@ pub async fn serve(
     limits: tuohy_server::listener::Limits,
     stop: tokio_util::sync::CancellationToken,
 ) -> std::io::Result<()> {
+    let router = hub
+        .router()
+        .layer(axum::Extension(review::Tls(tls.is_some())));
     let acceptor = tls.map(|t| tokio_rustls::TlsAcceptor::from(t.get_inner()));
-    tuohy_server::listener::serve(listener, hub.router(), acceptor, limits, stop).await
+    tuohy_server::listener::serve(listener, router, acceptor, limits, stop).await
 }
 
 /// The hub's connection limits: the remote listener's, with room for many stations behind one

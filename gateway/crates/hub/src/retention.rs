@@ -222,6 +222,11 @@ pub async fn erase_trainee(
             .ok_or_else(|| Failure::NotFound(format!("no trainee {name:?} at site {site:?}")))?
             .get(0)
     };
+    erase_trainee_id(hub, trainee, actor).await
+}
+
+/// Erases trainee `trainee` (the hub's id), as [`erase_trainee`] does.
+pub async fn erase_trainee_id(hub: &Hub, trainee: i64, actor: &str) -> Result<Deleted, Failure> {
     let uuids: Vec<uuid::Uuid> = {
         let client = hub.db.get().await?;
         client

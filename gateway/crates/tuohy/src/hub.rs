@@ -57,6 +57,10 @@ struct ServeArgs {
     /// the start).
     #[arg(long, value_name = "S", default_value_t = 3600, value_parser = clap::value_parser!(u64).range(1..))]
     retention_every_s: u64,
+    /// The web app's folder for the review pages (relative to the repository's root; the app
+    /// built into the binary where the folder has no index.html).
+    #[arg(long, value_name = "DIR", default_value = "web/dist")]
+    web: PathBuf,
 }
 
 #[derive(Debug, Subcommand)]
@@ -74,6 +78,44 @@ enum HubCommand {
     Erase(EraseArgs),
     /// Run one pass of retention now and say what it deleted.
     Sweep(SweepArgs),
+    /// Add an instructor of the review pages; the password is read from stdin (one line, at
+    /// least 10 characters).
+    Instructor(InstructorArgs),
+    /// Let an instructor see the attempts of a site, of a cohort at every site, or of a cohort
+    /// at one site (a grant that exists takes the new role).
+    Grant(GrantArgs),
+    /// Take back the grant that names exactly this site and cohort.
+    Ungrant(GrantArgs),
+}
+
+#[derive(Debug, Args)]
+struct InstructorArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// The instructor's sign-in name.
+    #[arg(long, value_name = "NAME")]
+    name: String,
+    /// Read the password from stdin (always so; accepted for scripts that say it).
+    #[arg(long)]
+    password_stdin: bool,
+}
+
+#[derive(Debug, Args)]
+struct GrantArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// The instructor's sign-in name.
+    #[arg(long, value_name = "NAME")]
+    instructor: String,
+    /// The site (every cohort of it, or only --cohort's).
+    #[arg(long, value_name = "SITE", required_unless_present = "cohort")]
+    site: Option<String>,
+    /// The cohort (at every site, or only at --site).
+    #[arg(long, value_name = "COHORT")]
+    cohort: Option<String>,
+    /// instructor (sees, plays back, watches) or admin (also erases a trainee's attempts).
+    #[arg(long, value_name = "ROLE", default_value = "instructor", value_parser = ["instructor", "admin"])]
+    role: String,
 }
 
 #[derive(Debug, Args)]
@@ -172,7 +214,11 @@ fn failure(e: Failure) -> anyhow::Error {
 }
 
 /// Runs `tuohy hub`.
-pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> {
+pub fn run(
+    args: &HubArgs,
+    stdin: &mut dyn std::io::BufRead,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -250,6 +296,65 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
             )?;
             Ok(())
         }),
+        Some(HubCommand::Instructor(i)) => {
+            let mut line = String::new();
+            stdin.read_line(&mut line)?;
+            let password = line.trim_end_matches(['\n', '\r']);
+            if password.chars().count() < tuohy_server::auth::MIN_PASSWORD_CHARS {
+                return Err(UsageError(format!(
+                    "the password (one line on stdin) must have at least {} characters",
+                    tuohy_server::auth::MIN_PASSWORD_CHARS
+                ))
+                .into());
+            }
+            let phc = tuohy_server::auth::hash_password(password)?;
+            runtime.block_on(async {
+                let pool = i.database.pool().await?;
+                tuohy_hub::instructors::add(&pool, &i.name, &phc, &actor)
+                    .await
+                    .map_err(failure)
+            })?;
+            writeln!(
+                out,
+                "added instructor {:?}; grant them a site or a cohort with `tuohy hub grant`",
+                i.name
+            )?;
+            Ok(())
+        }
+        Some(HubCommand::Grant(g)) => runtime.block_on(async {
+            let role = if g.role == "admin" {
+                tuohy_hub::instructors::Role::Admin
+            } else {
+                tuohy_hub::instructors::Role::Instructor
+            };
+            let pool = g.database.pool().await?;
+            tuohy_hub::instructors::grant(
+                &pool,
+                &g.instructor,
+                g.site.as_deref(),
+                g.cohort.as_deref(),
+                role,
+                &actor,
+            )
+            .await
+            .map_err(failure)?;
+            writeln!(out, "granted {:?} {}", g.instructor, scope(g))?;
+            Ok(())
+        }),
+        Some(HubCommand::Ungrant(g)) => runtime.block_on(async {
+            let pool = g.database.pool().await?;
+            tuohy_hub::instructors::ungrant(
+                &pool,
+                &g.instructor,
+                g.site.as_deref(),
+                g.cohort.as_deref(),
+                &actor,
+            )
+            .await
+            .map_err(failure)?;
+            writeln!(out, "took {} from {:?}", scope(g), g.instructor)?;
+            Ok(())
+        }),
         Some(HubCommand::Revoke(s)) => runtime.block_on(async {
             let pool = s.database.pool().await?;
             tuohy_hub::identity::revoke(&pool, &s.site, &s.station, &actor)
@@ -258,6 +363,16 @@ pub fn run(args: &HubArgs, out: &mut impl std::io::Write) -> anyhow::Result<()> 
             writeln!(out, "station {:?} of site {:?} revoked", s.station, s.site)?;
             Ok(())
         }),
+    }
+}
+
+/// A grant's scope in words.
+fn scope(g: &GrantArgs) -> String {
+    match (&g.site, &g.cohort) {
+        (Some(s), Some(c)) => format!("cohort {c:?} at site {s:?}"),
+        (Some(s), None) => format!("site {s:?}"),
+        (None, Some(c)) => format!("cohort {c:?} at every site"),
+        (None, None) => "nothing".to_owned(),
     }
 }
 
@@ -299,7 +414,8 @@ async fn serve(args: &ServeArgs) -> anyhow::Result<()> {
         database: args.database.url()?,
         store: args.store.clone(),
     };
-    let hub = Hub::open(&config).await.map_err(failure)?;
+    let mut hub = Hub::open(&config).await.map_err(failure)?;
+    hub.web.clone_from(&args.web);
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {}", args.listen))?;

@@ -130,7 +130,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         return cohort::run(args, &mut std::io::stdout().lock());
     }
     if let Command::Hub(args) = &cli.command {
-        return hub::run(args, &mut std::io::stdout().lock());
+        return hub::run(
+            args,
+            &mut std::io::stdin().lock(),
+            &mut std::io::stdout().lock(),
+        );
     }
     let params = assets::load(cli.assets.as_deref())?;
     // The server logs to stderr and must not hold stdout's lock while it runs.
