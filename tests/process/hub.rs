@@ -1412,19 +1412,22 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         out.trim(),
         "granted \"ines\" cohort \"Year 1\" at every site"
     );
-    let (code, _, err) = hub_cli(
-        &pg,
-        &[
-            "grant",
-            "--instructor",
-            "olga",
-            "--site",
-            "Old Town",
-            "--role",
-            "admin",
-        ],
-        "",
-    );
+    let olga_admin = || {
+        hub_cli(
+            &pg,
+            &[
+                "grant",
+                "--instructor",
+                "olga",
+                "--site",
+                "Old Town",
+                "--role",
+                "admin",
+            ],
+            "",
+        )
+    };
+    let (code, _, err) = olga_admin();
     assert_eq!(code, Some(0), "{err}");
 
     rt().block_on(async {
@@ -1672,19 +1675,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         assert!(olga.trainees().await.is_empty());
 
         // Granted again as Old Town's admin, olga erases eve: rows, recording, name; audited.
-        let (code, _, err) = hub_cli(
-            &pg,
-            &[
-                "grant",
-                "--instructor",
-                "olga",
-                "--site",
-                "Old Town",
-                "--role",
-                "admin",
-            ],
-            "",
-        );
+        let (code, _, err) = olga_admin();
         assert_eq!(code, Some(0), "{err}");
         let (status, d) = erase(&olga, eve_trainee).await;
         assert_eq!(

@@ -15,12 +15,11 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{delete, get, post};
 use serde::Deserialize;
-use tokio::time::Instant;
 use tuohy_protocol::api::{
     ChallengeRow, Me, SessionDetail, SessionListed, SessionRow, SignIn, SignedIn,
 };
 use tuohy_server::auth::{
-    LimitKey, MAX_SIGN_IN_BYTES, SESSION_COOKIE, TOKEN_LIFETIME_S, bearer, cookie, new_token,
+    MAX_SIGN_IN_BYTES, SESSION_COOKIE, TOKEN_LIFETIME_S, bearer, check_password, cookie, new_token,
     set_cookie, token_sha256,
 };
 use tuohy_server::{ApiError, Body, QueryParams};
@@ -117,31 +116,20 @@ async fn sign_in(
             format!("the body is not the JSON this route takes: {e}"),
         )
     })?;
-    let keys = [LimitKey::address(peer.ip()), LimitKey::name(&name)];
-    let attempt = hub.limiter.reserve(&keys, Instant::now()).map_err(|wait| {
-        let secs = wait.as_secs().max(1);
-        ApiError::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            format!("too many failed sign-ins; try again in {secs} s"),
-        )
-        .retry_after(secs)
-    })?;
-    let found = instructors::credentials(&hub.db, &name).await?;
-    let ok = hub
-        .verifier
-        .verify(found.as_ref().map(|(_, phc)| phc.clone()), password)
-        .await?;
-    let id = match found {
-        Some((id, _)) if ok => id,
-        // The attempt stays counted: dropping it is the failure.
-        _ => {
-            return Err(
-                ApiError::new(StatusCode::UNAUTHORIZED, "wrong name or password")
-                    .code("bad_credentials"),
-            );
-        }
+    let find = async {
+        instructors::credentials(&hub.db, &name)
+            .await
+            .map_err(ApiError::from)
     };
-    attempt.succeeded();
+    let id = check_password(
+        &hub.limiter,
+        &hub.verifier,
+        peer.ip(),
+        &name,
+        password,
+        find,
+    )
+    .await?;
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = crate::now_s() + TOKEN_LIFETIME_S;
@@ -354,11 +342,46 @@ fn session_id(id: &str) -> Result<i64, ApiError> {
     })
 }
 
-fn not_within(id: i64) -> ApiError {
-    ApiError::new(
-        StatusCode::NOT_FOUND,
-        format!("no session {id} within your grants"),
+/// Reads `columns` of session `id` (as the route's path has it) where it is within the
+/// instructor's grants (404 otherwise, as for one that does not exist), and writes `action` on it
+/// to the audit log in the same transaction.
+async fn look(
+    hub: &Hub,
+    i: &Instructor,
+    id: &str,
+    columns: &str,
+    action: &str,
+) -> Result<tokio_postgres::Row, ApiError> {
+    let id = session_id(id)?;
+    let mut client = hub.db.get().await.map_err(db)?;
+    let tx = client.transaction().await.map_err(db)?;
+    let row = tx
+        .query_opt(
+            &format!(
+                "SELECT {columns} FROM attempts a WHERE a.seq = $2 AND {}",
+                within_grants("$1", false)
+            ),
+            &[&i.id, &id],
+        )
+        .await
+        .map_err(db)?
+        .ok_or_else(|| {
+            ApiError::new(
+                StatusCode::NOT_FOUND,
+                format!("no session {id} within your grants"),
+            )
+        })?;
+    let uuid: uuid::Uuid = row.get("uuid");
+    crate::identity::audit(
+        &tx,
+        &i.actor(),
+        action,
+        &format!("attempt:{uuid}"),
+        serde_json::json!({}),
     )
+    .await?;
+    tx.commit().await.map_err(db)?;
+    Ok(row)
 }
 
 /// The challenges of a summary as a station lists them: completed, failed, then missed.
@@ -396,31 +419,14 @@ async fn session(
     Signed(i): Signed,
     Path(id): Path<String>,
 ) -> Result<Json<SessionDetail>, ApiError> {
-    let id = session_id(&id)?;
-    let mut client = hub.db.get().await.map_err(db)?;
-    let tx = client.transaction().await.map_err(db)?;
-    let row = tx
-        .query_opt(
-            &format!(
-                "SELECT {COLUMNS}, a.metadata->'summary' AS summary FROM attempts a \
-                    WHERE a.seq = $2 AND {}",
-                within_grants("$1", false)
-            ),
-            &[&i.id, &id],
-        )
-        .await
-        .map_err(db)?
-        .ok_or_else(|| not_within(id))?;
-    let uuid: uuid::Uuid = row.get("uuid");
-    crate::identity::audit(
-        &tx,
-        &i.actor(),
+    let row = look(
+        &hub,
+        &i,
+        &id,
+        &format!("{COLUMNS}, a.metadata->'summary' AS summary"),
         "attempt.view",
-        &format!("attempt:{uuid}"),
-        serde_json::json!({}),
     )
     .await?;
-    tx.commit().await.map_err(db)?;
     let summary: Option<serde_json::Value> = row
         .get::<_, Option<serde_json::Value>>("summary")
         .filter(|s| !s.is_null());
@@ -442,44 +448,27 @@ async fn recording(
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     use object_store::ObjectStoreExt as _;
-    let id = session_id(&id)?;
-    let mut client = hub.db.get().await.map_err(db)?;
-    let tx = client.transaction().await.map_err(db)?;
-    let row = tx
-        .query_opt(
-            &format!(
-                "SELECT a.uuid, a.recording_key, a.recording_size, a.recording_sha256 \
-                    FROM attempts a WHERE a.seq = $2 AND {}",
-                within_grants("$1", false)
-            ),
-            &[&i.id, &id],
-        )
-        .await
-        .map_err(db)?
-        .ok_or_else(|| not_within(id))?;
-    let uuid: uuid::Uuid = row.get(0);
-    let Some(key) = row.get::<_, Option<String>>(1) else {
+    let row = look(
+        &hub,
+        &i,
+        &id,
+        "a.uuid, a.recording_key, a.recording_size, a.recording_sha256",
+        "attempt.recording",
+    )
+    .await?;
+    let Some(key) = row.get::<_, Option<String>>("recording_key") else {
         return Err(ApiError::new(
             StatusCode::NOT_FOUND,
             format!("session {id}'s recording is not on the hub yet (its station is sending it)"),
         ));
     };
-    crate::identity::audit(
-        &tx,
-        &i.actor(),
-        "attempt.recording",
-        &format!("attempt:{uuid}"),
-        serde_json::json!({}),
-    )
-    .await?;
-    tx.commit().await.map_err(db)?;
     let got = hub
         .objects
         .get(&object_store::path::Path::from(key))
         .await
         .map_err(db)?;
-    let size: i64 = row.get(2);
-    let sha: Vec<u8> = row.get(3);
+    let size: i64 = row.get("recording_size");
+    let sha: Vec<u8> = row.get("recording_sha256");
     Ok((
         [
             (header::CONTENT_TYPE, "application/octet-stream".to_owned()),

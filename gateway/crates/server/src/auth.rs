@@ -506,6 +506,44 @@ pub(crate) fn json_body<T: for<'de> Deserialize<'de>>(body: &[u8]) -> Result<T, 
     })
 }
 
+/// Checks an instructor's password, within the limiter: the attempt is reserved against the
+/// client's address and the name (429 with `Retry-After` where either has too many failures),
+/// `find` gives the name's owner and PHC string, and the password is verified on the bounded
+/// pool (an unknown name against the decoy, so it takes as long). The owner when it matches;
+/// 401 `bad_credentials` otherwise, the attempt counted. The station's and the hub's sign-ins.
+pub async fn check_password<T>(
+    limiter: &Limiter,
+    verifier: &Verifier,
+    peer: std::net::IpAddr,
+    name: &str,
+    password: String,
+    find: impl Future<Output = Result<Option<(T, String)>, ApiError>>,
+) -> Result<T, ApiError> {
+    let keys = [LimitKey::address(peer), LimitKey::name(name)];
+    let attempt = limiter.reserve(&keys, Instant::now()).map_err(|wait| {
+        let secs = wait.as_secs().max(1);
+        ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!("too many failed sign-ins; try again in {secs} s"),
+        )
+        .retry_after(secs)
+    })?;
+    let found = find.await?;
+    let phc = found.as_ref().map(|(_, h)| h.clone());
+    let ok = verifier.verify(phc, password).await?;
+    match found {
+        Some((owner, _)) if ok => {
+            attempt.succeeded();
+            Ok(owner)
+        }
+        // The attempt stays counted: dropping it is the failure.
+        _ => Err(
+            ApiError::new(StatusCode::UNAUTHORIZED, "wrong name or password")
+                .code("bad_credentials"),
+        ),
+    }
+}
+
 /// An instructor signs in.
 #[utoipa::path(
     post,
@@ -524,39 +562,21 @@ pub async fn sign_in(
     Body(body): Body<MAX_SIGN_IN_BYTES>,
 ) -> Result<Response, ApiError> {
     let SignIn { name, password } = json_body(&body)?;
-    let keys = [LimitKey::address(peer.ip()), LimitKey::name(&name)];
-    let attempt = app
-        .limiter()
-        .reserve(&keys, Instant::now())
-        .map_err(|wait| {
-            let secs = wait.as_secs().max(1);
-            ApiError::new(
-                StatusCode::TOO_MANY_REQUESTS,
-                format!("too many failed sign-ins; try again in {secs} s"),
-            )
-            .retry_after(secs)
-        })?;
     let asked = name.clone();
-    let found = app
-        .on_store(move |store| {
-            store
-                .instructor_credentials(&asked)
-                .map_err(ApiError::internal)
-        })
-        .await?;
-    let phc = found.as_ref().map(|(_, h)| h.clone());
-    let ok = app.verifier().verify(phc, password).await?;
-    let instructor = match found {
-        Some((instructor, _)) if ok => instructor,
-        // The attempt stays counted: dropping it is the failure.
-        _ => {
-            return Err(
-                ApiError::new(StatusCode::UNAUTHORIZED, "wrong name or password")
-                    .code("bad_credentials"),
-            );
-        }
-    };
-    attempt.succeeded();
+    let find = app.on_store(move |store| {
+        store
+            .instructor_credentials(&asked)
+            .map_err(ApiError::internal)
+    });
+    let instructor = check_password(
+        app.limiter(),
+        app.verifier(),
+        peer.ip(),
+        &name,
+        password,
+        find,
+    )
+    .await?;
     let token = new_token().map_err(ApiError::internal)?;
     let sha = token_sha256(&token);
     let expires_at_s = now_s() + TOKEN_LIFETIME_S;
