@@ -1538,6 +1538,59 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         let bytes = r.bytes().await.unwrap();
         assert_eq!(bytes.as_ref(), recordings["cara"].as_slice());
         assert_eq!(sha, hex(&Sha256::digest(&bytes)));
+        // As the player reads it: by ranges, 206 with the whole size; a range past the end is
+        // 416. Four requests, one reading in the audit log.
+        let whole = &recordings["cara"];
+        let ranged = |range: String| {
+            let r = ines
+                .http
+                .get(format!("{base}/api/sessions/{cara_id}/recording"))
+                .bearer_auth(&ines.token)
+                .header("range", range)
+                .send();
+            async move {
+                let r = r.await.unwrap();
+                let status = r.status().as_u16();
+                let content_range = r
+                    .headers()
+                    .get("content-range")
+                    .map(|v| v.to_str().unwrap().to_owned());
+                (status, content_range, r.bytes().await.unwrap())
+            }
+        };
+        let n = whole.len();
+        let (status, content_range, head) = ranged("bytes=0-99".into()).await;
+        assert_eq!(
+            (status, content_range.as_deref()),
+            (206, Some(format!("bytes 0-99/{n}").as_str()))
+        );
+        assert_eq!(head.as_ref(), &whole[..100]);
+        let (status, content_range, tail) = ranged("bytes=-50".into()).await;
+        assert_eq!(
+            (status, content_range),
+            (206, Some(format!("bytes {}-{}/{n}", n - 50, n - 1)))
+        );
+        assert_eq!(tail.as_ref(), &whole[n - 50..]);
+        let (status, content_range, _) = ranged(format!("bytes={n}-")).await;
+        assert_eq!((status, content_range), (416, Some(format!("bytes */{n}"))));
+
+        // What the hub does not serve yet says so, in words the review pages show.
+        for path in [
+            "/api/board?mode=needle_insertion",
+            "/api/trainees/1",
+            "/api/sessions/1/ratings",
+        ] {
+            let (status, e) = ines.get(path).await;
+            assert_eq!(
+                (status, &e["code"]),
+                (501, &"not_on_hub".into()),
+                "{path}: {e}"
+            );
+            assert!(
+                e["error"].as_str().unwrap().contains("not on the hub yet"),
+                "{e}"
+            );
+        }
 
         // dan's attempt is not within her grants: 404, as a session that does not exist.
         let client = pg.client().await;

@@ -31,3 +31,7 @@ CREATE TABLE instructor_tokens (
 CREATE INDEX instructor_tokens_by_instructor ON instructor_tokens (instructor_id);
 
 CREATE INDEX attempts_by_cohort_start ON attempts (cohort, started_at_s);
+
+-- A reading of a recording is audited once per instructor and attempt within ten minutes: the
+-- hub looks for the last one.
+CREATE INDEX audit_events_by_target ON audit_events (target, actor, at);

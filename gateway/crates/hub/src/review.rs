@@ -13,7 +13,7 @@ use axum::extract::{ConnectInfo, FromRequestParts, Path, State};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{delete, get, post};
+use axum::routing::{any, delete, get, post};
 use serde::Deserialize;
 use tuohy_protocol::api::{
     ChallengeRow, Me, SessionDetail, SessionListed, SessionRow, SignIn, SignedIn,
@@ -63,7 +63,34 @@ pub fn routes() -> Router<Hub> {
         .route("/api/sessions", get(sessions))
         .route("/api/sessions/{id}", get(session))
         .route("/api/sessions/{id}/recording", get(recording))
-        .route("/api/trainees/{id}", delete(erase))
+        .route("/api/trainees/{id}", delete(erase).get(not_on_hub))
+        .route("/api/board", any(not_on_hub))
+        .route("/api/references", any(not_on_hub))
+        .route("/api/exports", any(not_on_hub))
+        .route("/api/trainees/{id}/cohort", any(not_on_hub))
+        .route("/api/cohorts/{cohort}/agreement", any(not_on_hub))
+        .route("/api/sessions/{id}/comments", any(not_on_hub))
+        .route("/api/sessions/{id}/reference", any(not_on_hub))
+        .route("/api/sessions/{id}/ratings", any(not_on_hub))
+        .route("/api/sessions/{id}/rating", any(not_on_hub))
+}
+
+/// The station's review routes the hub does not serve yet: 501 with a sentence the review pages
+/// show in place of what they could not load.
+async fn not_on_hub(uri: axum::http::Uri) -> ApiError {
+    let what = match uri.path() {
+        "/api/board" => "boards in the station's form (titles and badges)",
+        p if p.starts_with("/api/trainees/") => "trainees' pages and rosters",
+        p if p.contains("agreement") || p.contains("rating") => "ratings and their agreement",
+        p if p.contains("comments") => "comments",
+        p if p.contains("reference") => "reference attempts",
+        _ => "exports",
+    };
+    ApiError::new(
+        StatusCode::NOT_IMPLEMENTED,
+        format!("{what} are not on the hub yet: each station shows its own"),
+    )
+    .code("not_on_hub")
 }
 
 /// The signed-in instructor of a request (a Bearer token or the `tuohy_session` cookie); 401
@@ -342,15 +369,29 @@ fn session_id(id: &str) -> Result<i64, ApiError> {
     })
 }
 
+/// What an instructor does with an attempt, as the audit log says it.
+#[derive(Debug, Clone, Copy)]
+enum Look {
+    /// Its page (`attempt.view`), audited each time.
+    View,
+    /// Its recording (`attempt.recording`). The player reads it in many ranges, so a reading is
+    /// audited once per instructor and attempt within [`READING_S`].
+    Reading,
+}
+
+/// How long one audited reading of a recording covers the same instructor's further ranges of
+/// it, s. Ours: a player reads a recording within seconds; a later reading is audited again.
+pub const READING_S: f64 = 600.0;
+
 /// Reads `columns` of session `id` (as the route's path has it) where it is within the
-/// instructor's grants (404 otherwise, as for one that does not exist), and writes `action` on it
-/// to the audit log in the same transaction.
+/// instructor's grants (404 otherwise, as for one that does not exist), and writes the look to
+/// the audit log in the same transaction.
 async fn look(
     hub: &Hub,
     i: &Instructor,
     id: &str,
     columns: &str,
-    action: &str,
+    what: Look,
 ) -> Result<tokio_postgres::Row, ApiError> {
     let id = session_id(id)?;
     let mut client = hub.db.get().await.map_err(db)?;
@@ -372,14 +413,25 @@ async fn look(
             )
         })?;
     let uuid: uuid::Uuid = row.get("uuid");
-    crate::identity::audit(
-        &tx,
-        &i.actor(),
-        action,
-        &format!("attempt:{uuid}"),
-        serde_json::json!({}),
-    )
-    .await?;
+    let (actor, target) = (i.actor(), format!("attempt:{uuid}"));
+    match what {
+        Look::View => {
+            crate::identity::audit(&tx, &actor, "attempt.view", &target, serde_json::json!({}))
+                .await?;
+        }
+        Look::Reading => {
+            tx.execute(
+                "INSERT INTO audit_events (actor, action, target) \
+                    SELECT $1, 'attempt.recording', $2 WHERE NOT EXISTS ( \
+                        SELECT 1 FROM audit_events WHERE target = $2 AND actor = $1 \
+                        AND action = 'attempt.recording' \
+                        AND at > now() - make_interval(secs => $3))",
+                &[&actor, &target, &READING_S],
+            )
+            .await
+            .map_err(db)?;
+        }
+    }
     tx.commit().await.map_err(db)?;
     Ok(row)
 }
@@ -424,7 +476,7 @@ async fn session(
         &i,
         &id,
         &format!("{COLUMNS}, a.metadata->'summary' AS summary"),
-        "attempt.view",
+        Look::View,
     )
     .await?;
     let summary: Option<serde_json::Value> = row
@@ -446,14 +498,14 @@ async fn recording(
     State(hub): State<Hub>,
     Signed(i): Signed,
     Path(id): Path<String>,
+    headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    use object_store::ObjectStoreExt as _;
     let row = look(
         &hub,
         &i,
         &id,
         "a.uuid, a.recording_key, a.recording_size, a.recording_sha256",
-        "attempt.recording",
+        Look::Reading,
     )
     .await?;
     let Some(key) = row.get::<_, Option<String>>("recording_key") else {
@@ -462,29 +514,112 @@ async fn recording(
             format!("session {id}'s recording is not on the hub yet (its station is sending it)"),
         ));
     };
+    let size = u64::try_from(row.get::<_, i64>("recording_size")).unwrap_or(0);
+    let sha: Vec<u8> = row.get("recording_sha256");
+    let range = match byte_range(headers.get(header::RANGE), size) {
+        Ok(r) => r,
+        Err(()) => {
+            let mut r = ApiError::new(
+                StatusCode::RANGE_NOT_SATISFIABLE,
+                format!("the range is not within the recording's {size} bytes"),
+            )
+            .code("invalid")
+            .into_response();
+            if let Ok(v) = header::HeaderValue::from_str(&format!("bytes */{size}")) {
+                r.headers_mut().insert(header::CONTENT_RANGE, v);
+            }
+            return Ok(r);
+        }
+    };
+    let options = object_store::GetOptions {
+        range: range.clone().map(object_store::GetRange::Bounded),
+        ..Default::default()
+    };
     let got = hub
         .objects
-        .get(&object_store::path::Path::from(key))
+        .get_opts(&object_store::path::Path::from(key), options)
         .await
         .map_err(db)?;
-    let size: i64 = row.get("recording_size");
-    let sha: Vec<u8> = row.get("recording_sha256");
-    Ok((
-        [
-            (header::CONTENT_TYPE, "application/octet-stream".to_owned()),
-            (header::CONTENT_LENGTH, size.to_string()),
-            (
-                header::HeaderName::from_static(tuohy_protocol::hub::RECORDING_SHA256),
-                crate::hex(&sha),
-            ),
-            (
-                header::HeaderName::from_static("x-tuohy-recording"),
-                "finished".to_owned(),
-            ),
-        ],
-        axum::body::Body::from_stream(got.into_stream()),
-    )
-        .into_response())
+    let mut headers = vec![
+        (header::CONTENT_TYPE, "application/octet-stream".to_owned()),
+        (header::ACCEPT_RANGES, "bytes".to_owned()),
+        (
+            header::HeaderName::from_static(tuohy_protocol::hub::RECORDING_SHA256),
+            crate::hex(&sha),
+        ),
+        (
+            header::HeaderName::from_static("x-tuohy-recording"),
+            "finished".to_owned(),
+        ),
+    ];
+    let status = match &range {
+        Some(r) => {
+            headers.push((header::CONTENT_LENGTH, (r.end - r.start).to_string()));
+            headers.push((
+                header::CONTENT_RANGE,
+                format!("bytes {}-{}/{size}", r.start, r.end - 1),
+            ));
+            StatusCode::PARTIAL_CONTENT
+        }
+        None => {
+            headers.push((header::CONTENT_LENGTH, size.to_string()));
+            StatusCode::OK
+        }
+    };
+    let mut response = (status, axum::body::Body::from_stream(got.into_stream())).into_response();
+    for (name, value) in headers {
+        if let Ok(v) = header::HeaderValue::from_str(&value) {
+            response.headers_mut().insert(name, v);
+        }
+    }
+    Ok(response)
+}
+
+/// The bytes a `Range` header asks for within `size` (one range: `a-b`, `a-` or `-n`), `None`
+/// for the whole (no header, or a form this route does not serve in part, such as several
+/// ranges: answered whole, as HTTP allows); `Err` when it is not within the recording (416).
+fn byte_range(
+    header: Option<&header::HeaderValue>,
+    size: u64,
+) -> Result<Option<std::ops::Range<u64>>, ()> {
+    let Some(spec) = header
+        .and_then(|h| h.to_str().ok())
+        .and_then(|h| h.trim().strip_prefix("bytes="))
+    else {
+        return Ok(None);
+    };
+    let Some((first, last)) = spec.trim().split_once('-') else {
+        return Ok(None);
+    };
+    if spec.contains(',') {
+        return Ok(None);
+    }
+    let number = |s: &str| s.trim().parse::<u64>().ok();
+    let range = match (first.trim().is_empty(), last.trim().is_empty()) {
+        // The last n bytes.
+        (true, false) => match number(last) {
+            Some(n) if n > 0 && size > 0 => size.saturating_sub(n)..size,
+            Some(_) => return Err(()),
+            None => return Ok(None),
+        },
+        (false, _) => {
+            let (Some(a), b) = (number(first), number(last)) else {
+                return Ok(None);
+            };
+            let end = match b {
+                Some(b) if b < a => return Ok(None),
+                Some(b) => b.saturating_add(1).min(size),
+                None if last.trim().is_empty() => size,
+                None => return Ok(None),
+            };
+            if a >= size {
+                return Err(());
+            }
+            a..end
+        }
+        (true, true) => return Ok(None),
+    };
+    Ok(Some(range))
 }
 
 /// An admin erases a trainee (the hub's id): every attempt, recording and name, as `tuohy hub
@@ -537,4 +672,35 @@ async fn erase(
     Ok(Json(serde_json::json!({
         "attempts": d.attempts, "recordings": d.recordings,
     })))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::byte_range;
+    use axum::http::HeaderValue;
+
+    fn range(h: &str, size: u64) -> Result<Option<std::ops::Range<u64>>, ()> {
+        byte_range(Some(&HeaderValue::from_str(h).unwrap()), size)
+    }
+
+    #[test]
+    fn a_range_header_is_read_as_the_player_sends_it() {
+        assert_eq!(byte_range(None, 100), Ok(None));
+        assert_eq!(range("bytes=0-0", 100), Ok(Some(0..1)));
+        assert_eq!(range("bytes=10-19", 100), Ok(Some(10..20)));
+        // Past the end: what there is.
+        assert_eq!(range("bytes=90-200", 100), Ok(Some(90..100)));
+        assert_eq!(range("bytes=90-", 100), Ok(Some(90..100)));
+        assert_eq!(range("bytes=-10", 100), Ok(Some(90..100)));
+        assert_eq!(range("bytes=-500", 100), Ok(Some(0..100)));
+        // Not within the recording: 416.
+        assert_eq!(range("bytes=100-", 100), Err(()));
+        assert_eq!(range("bytes=-0", 100), Err(()));
+        assert_eq!(range("bytes=0-0", 0), Err(()));
+        // Forms answered whole.
+        assert_eq!(range("bytes=0-1,5-9", 100), Ok(None));
+        assert_eq!(range("bytes=9-5", 100), Ok(None));
+        assert_eq!(range("lines=1-2", 100), Ok(None));
+        assert_eq!(range("bytes=x-2", 100), Ok(None));
+    }
 }
