@@ -121,3 +121,48 @@ pub fn hex(bytes: &[u8]) -> String {
     }
     s
 }
+
+/// Where a station's live relay connects (a WebSocket, the station's token as `Authorization:
+/// Bearer`): the station sends its live socket's own messages (`ServerMessage`, as to a watcher
+/// at [`LIVE_RATE_HZ`]) and [`LiveAttempt`]s; the hub sends nothing a station acts on.
+pub const LIVE_PATH: &str = "/api/hub/v1/live";
+/// The state frames a station relays to its hub, per second: lossy, apart from the recording.
+pub const LIVE_RATE_HZ: u32 = 30;
+
+/// What a station's relay says about its running attempt, beside its live messages, at the start
+/// of the relay and whenever an attempt starts or ends. The hub decides from it who may watch, and
+/// never forwards it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename = "hub_attempt")]
+pub struct LiveAttempt {
+    /// The running attempt, or none between attempts.
+    pub attempt: Option<LiveAttemptInfo>,
+}
+
+/// A running attempt, as the hub shows it to those who may watch it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LiveAttemptInfo {
+    /// The attempt's UUID.
+    pub uuid: String,
+    /// The trainee's name at the station.
+    pub trainee: String,
+    /// Their cohort.
+    pub cohort: String,
+    /// The mode.
+    pub mode: String,
+    /// Its start by the station's clock, Unix seconds.
+    pub started_at_s: f64,
+}
+
+/// A station the hub relays, as `GET /api/hub/v1/live/stations` lists it for an instructor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LiveStation {
+    /// The station's id on the hub (`/api/hub/v1/live/stations/{id}` watches it).
+    pub id: i64,
+    /// Its site.
+    pub site: String,
+    /// Its name.
+    pub station: String,
+    /// Its running attempt.
+    pub attempt: LiveAttemptInfo,
+}

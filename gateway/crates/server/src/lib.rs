@@ -12,6 +12,7 @@ pub mod export;
 mod export_route;
 mod http;
 pub mod hub_link;
+pub mod hub_live;
 pub mod listener;
 pub mod live;
 mod params;
@@ -74,6 +75,7 @@ impl App {
         if !app.config().hub.url.is_empty() {
             match tokio::runtime::Handle::try_current() {
                 Ok(runtime) => {
+                    runtime.spawn(hub_live::run(app.clone()));
                     runtime.spawn(hub_link::run(
                         Arc::clone(&app.0.store),
                         app.recordings_dir(),

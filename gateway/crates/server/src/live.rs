@@ -54,16 +54,24 @@ fn encode(msg: &ServerMessage) -> Message {
 }
 
 /// A [`ServerMessage::State`] around a sample encoded once by the pump.
-fn state_frame(
+fn state_message(
     sample_json: &str,
     recent: &proto::SampleColumns,
     health: &proto::Health,
 ) -> Message {
+    Message::Text(Utf8Bytes::from(state_frame(sample_json, recent, health)))
+}
+
+/// A `state` message's text around a sample encoded once by the pump (the hub's relay sends it
+/// too).
+pub(crate) fn state_frame(
+    sample_json: &str,
+    recent: &proto::SampleColumns,
+    health: &proto::Health,
+) -> String {
     let recent = serde_json::to_string(recent).unwrap_or_default();
     let health = serde_json::to_string(health).unwrap_or_default();
-    Message::Text(Utf8Bytes::from(format!(
-        r#"{{"type":"state","sample":{sample_json},"recent":{recent},"health":{health}}}"#
-    )))
+    format!(r#"{{"type":"state","sample":{sample_json},"recent":{recent},"health":{health}}}"#)
 }
 
 fn error(code: &str, message: impl Into<String>) -> Message {
@@ -353,7 +361,7 @@ pub(crate) async fn serve<Tx, Rx, E>(
                 last_sent = tokio::time::Instant::now();
                 let (recent, seq) = sample.recent_since(last_seq);
                 last_seq = seq;
-                ok = put(&mut tx, state_frame(&sample.json, &recent, &station.health(lagged))).await;
+                ok = put(&mut tx, state_message(&sample.json, &recent, &station.health(lagged))).await;
             }
             notice = notices.recv() => match notice {
                 Ok(json) => ok = put(&mut tx, Message::Text(json.as_ref().into())).await,

@@ -308,6 +308,11 @@ pub trait SessionStore: Send + Sync {
     ) -> Result<(), StoreError>;
     /// How the outbox stands.
     fn outbox_counts(&self) -> Result<OutboxCounts, StoreError>;
+    /// Session `session_id` as the hub's live relay names it, while it runs.
+    fn live_attempt(
+        &self,
+        session_id: i64,
+    ) -> Result<Option<tuohy_protocol::hub::LiveAttemptInfo>, StoreError>;
 }
 
 impl SqliteStore {
@@ -386,6 +391,12 @@ impl SessionStore for SqliteStore {
     }
     fn outbox_counts(&self) -> Result<OutboxCounts, StoreError> {
         SqliteStore::outbox_counts(self)
+    }
+    fn live_attempt(
+        &self,
+        session_id: i64,
+    ) -> Result<Option<tuohy_protocol::hub::LiveAttemptInfo>, StoreError> {
+        SqliteStore::live_attempt(self, session_id)
     }
     fn interrupt_running(&self) -> Result<Vec<(i64, String)>, StoreError> {
         SqliteStore::interrupt_running(self)

@@ -117,6 +117,30 @@ impl SqliteStore {
         })
     }
 
+    pub(super) fn live_attempt(
+        &self,
+        session_id: i64,
+    ) -> Result<Option<tuohy_protocol::hub::LiveAttemptInfo>, StoreError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT s.uuid, t.name, t.cohort, s.mode, s.started_at_s FROM sessions s \
+                    JOIN trainees t ON t.id = s.trainee_id \
+                    WHERE s.id = ?1 AND s.outcome = 'running'",
+                params![session_id],
+                |r| {
+                    Ok(tuohy_protocol::hub::LiveAttemptInfo {
+                        uuid: r.get(0)?,
+                        trainee: r.get(1)?,
+                        cohort: r.get(2)?,
+                        mode: r.get(3)?,
+                        started_at_s: r.get(4)?,
+                    })
+                },
+            )
+            .optional()
+        })
+    }
+
     pub(super) fn next_outbox_at(&self) -> Result<Option<f64>, StoreError> {
         self.with(|c| {
             c.query_row(
