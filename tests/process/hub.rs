@@ -1759,3 +1759,229 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         assert!(olga.trainees().await.is_empty());
     });
 }
+
+/// A WebSocket to the hub's live watching with an instructor's token (none: no header).
+async fn watch_socket(
+    base: &str,
+    path: &str,
+    token: Option<&str>,
+) -> Result<
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+    u16,
+> {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
+    let mut request = format!("{}{path}", base.replacen("http", "ws", 1))
+        .into_client_request()
+        .unwrap();
+    if let Some(t) = token {
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {t}").parse().unwrap());
+    }
+    match tokio_tungstenite::connect_async(request).await {
+        Ok((ws, _)) => Ok(ws),
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => Err(r.status().as_u16()),
+        Err(e) => panic!("the live socket: {e}"),
+    }
+}
+
+/// The next text message on `ws` within 10 s.
+async fn next_text<S>(ws: &mut S) -> String
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => return t.to_string(),
+            Ok(Some(Ok(_))) => {}
+            other => panic!("no message came: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn an_instructor_watches_a_running_attempt_live_from_the_hub_and_cannot_drive_the_station() {
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let hub = Hub::start(&pg, &objects, free_port());
+    let token = enrol(&pg, "St Elsewhere", "sim-1");
+    let mut station = Station::start(&hub.url(), &token);
+    for (name, cohort) in [("ines", "unassigned"), ("olga", "Year 2")] {
+        let pass = format!("{name}'s long password\n");
+        assert_eq!(
+            hub_cli(&pg, &["instructor", "--name", name], &pass).0,
+            Some(0)
+        );
+        let grant = ["grant", "--instructor", name, "--cohort", cohort];
+        assert_eq!(hub_cli(&pg, &grant, "").0, Some(0));
+    }
+    rt().block_on(async {
+        let base = hub.url();
+        let token_of = |name: &'static str| {
+            let base = base.clone();
+            async move {
+                let r = sign_in(&base, name, &format!("{name}'s long password")).await;
+                let v: serde_json::Value = r.json().await.unwrap();
+                v["token"].as_str().unwrap().to_owned()
+            }
+        };
+        let (ines, olga) = (token_of("ines").await, token_of("olga").await);
+        let list = |t: String| {
+            let base = base.clone();
+            async move {
+                http()
+                    .get(format!("{base}/api/hub/v1/live/stations"))
+                    .bearer_auth(t)
+                    .send()
+                    .await
+                    .unwrap()
+                    .json::<Vec<tuohy_protocol::hub::LiveStation>>()
+                    .await
+                    .unwrap()
+            }
+        };
+
+        // ana starts an attempt at the station, and keeps the needle moving.
+        let (mut control, _) =
+            tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{}/api/live", station.port))
+                .await
+                .unwrap();
+        let send = |m: ClientMessage| Message::Text(serde_json::to_string(&m).unwrap().into());
+        control
+            .send(send(ClientMessage::Hello {
+                version: tuohy_protocol::VERSION,
+                role: Role::Control,
+                rate_hz: Some(30),
+            }))
+            .await
+            .unwrap();
+        control
+            .send(send(ClientMessage::StartSession {
+                trainee: "ana".into(),
+                patient: PatientSpec {
+                    weight_kg: 70.0,
+                    height_m: 1.70,
+                    age_years: 30.0,
+                },
+                mode: "needle_insertion".into(),
+                options: SessionOptions::default(),
+            }))
+            .await
+            .unwrap();
+        wait_for(&mut control, EventKind::SessionStarted).await;
+
+        // On the hub within seconds, for ines (her cohort) and not for olga.
+        let until = Instant::now() + Duration::from_secs(15);
+        let live = loop {
+            let l = list(ines.clone()).await;
+            if !l.is_empty() {
+                break l;
+            }
+            assert!(Instant::now() < until, "the attempt is live on the hub");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        assert_eq!(live.len(), 1);
+        let (id, attempt) = (live[0].id, &live[0].attempt);
+        assert_eq!(
+            (
+                live[0].site.as_str(),
+                live[0].station.as_str(),
+                attempt.trainee.as_str(),
+                attempt.cohort.as_str()
+            ),
+            ("St Elsewhere", "sim-1", "ana", "unassigned")
+        );
+        assert!(list(olga.clone()).await.is_empty());
+        let path = format!("/api/hub/v1/live/stations/{id}");
+        assert_eq!(
+            watch_socket(&base, &path, Some(&olga)).await.err(),
+            Some(404)
+        );
+        assert_eq!(watch_socket(&base, &path, None).await.err(), Some(401));
+
+        // ines watches: the station's welcome, its snapshot with ana's attempt, then state
+        // frames at about 30 Hz.
+        let mut ws = watch_socket(&base, &path, Some(&ines)).await.unwrap();
+        match serde_json::from_str(&next_text(&mut ws).await).unwrap() {
+            ServerMessage::Welcome { role, rate_hz, .. } => {
+                assert_eq!((role, rate_hz), (Role::Watch, 30))
+            }
+            other => panic!("not a welcome first: {other:?}"),
+        }
+        let mut seen = match serde_json::from_str(&next_text(&mut ws).await).unwrap() {
+            ServerMessage::Snapshot { session, .. } => session.map(|s| s.trainee),
+            other => panic!("not the snapshot next: {other:?}"),
+        };
+        // The station snapshots again when an attempt starts: ana's, or its start just after.
+        for _ in 0..100 {
+            if seen.is_some() {
+                break;
+            }
+            if let Ok(ServerMessage::Session { session, .. }) =
+                serde_json::from_str(&next_text(&mut ws).await)
+            {
+                seen = Some(session.trainee);
+            }
+        }
+        assert_eq!(seen.as_deref(), Some("ana"));
+        let counted = Instant::now();
+        let mut states = 0;
+        while counted.elapsed() < Duration::from_secs(2) {
+            control
+                .send(send(ClientMessage::HandTarget {
+                    position_mm: [0.0, 0.0, 2.0],
+                    vertical_deg: 10.0,
+                    horizontal_deg: 0.0,
+                    buttons: 0,
+                }))
+                .await
+                .unwrap();
+            if next_text(&mut ws).await.starts_with(r#"{"type":"state""#) {
+                states += 1;
+            }
+        }
+        assert!((40..=75).contains(&states), "{states} state frames in 2 s");
+
+        // What she sends is refused by the hub; nothing reaches the station.
+        ws.send(send(ClientMessage::EndSession {})).await.unwrap();
+        let refused = loop {
+            let t = next_text(&mut ws).await;
+            if t.contains(r#""type":"error""#) {
+                break t;
+            }
+        };
+        assert!(refused.contains("not_controller"), "{refused}");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert_eq!(list(ines.clone()).await.len(), 1, "the attempt still runs");
+
+        // The station ends it: she sees the end, relayed; her watching is audited.
+        control
+            .send(send(ClientMessage::EndSession {}))
+            .await
+            .unwrap();
+        wait_for(&mut ws, EventKind::SessionEnded).await;
+        let client = pg.client().await;
+        let watched: i64 = client
+            .query_one(
+                "SELECT count(*) FROM audit_events WHERE action = 'attempt.watch' \
+                    AND actor = 'instructor:ines' AND target = $1",
+                &[&format!("attempt:{}", attempt.uuid)],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(watched, 1);
+
+        // The station goes away: her socket closes, saying why.
+        station.proc.kill_9();
+        let closed = loop {
+            match tokio::time::timeout(Duration::from_secs(15), ws.next()).await {
+                Ok(Some(Ok(Message::Close(frame)))) => break frame.map(|f| f.reason.to_string()),
+                Ok(Some(Ok(_))) => {}
+                other => panic!("no close came: {other:?}"),
+            }
+        };
+        assert_eq!(closed.as_deref(), Some("the station's relay stopped"));
+        assert!(list(ines.clone()).await.is_empty());
+    });
+}

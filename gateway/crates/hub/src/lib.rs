@@ -4,13 +4,15 @@
 //!
 //! The pieces: [`db`] (the pool and the migrations), [`identity`] (sites, station tokens, the
 //! audit log), [`objects`] (where recordings go), [`ingest`] (the stations' routes), [`boards`],
-//! [`instructors`] and [`review`] (the review pages' routes, across stations and sites).
+//! [`instructors`] and [`review`] (the review pages' routes, across stations and sites), [`live`]
+//! (watching a station's running attempt).
 
 pub mod boards;
 pub mod db;
 pub mod identity;
 pub mod ingest;
 pub mod instructors;
+pub mod live;
 pub mod objects;
 pub mod retention;
 pub mod review;
@@ -34,6 +36,8 @@ pub struct Hub {
     pub boards: Arc<boards::BoardCache>,
     /// Failed sign-ins, per address and per name (the station's limiter).
     pub limiter: Arc<tuohy_server::auth::Limiter>,
+    /// The stations' live feeds.
+    pub live: Arc<live::Feeds>,
     /// Where instructors' passwords are checked (the station's bounded pool).
     pub verifier: Arc<tuohy_server::auth::Verifier>,
     /// The web app's folder (relative to the repository's root; the app built into the binary
@@ -62,6 +66,7 @@ impl Hub {
             tokens: Arc::default(),
             boards: Arc::default(),
             limiter: Arc::default(),
+            live: Arc::default(),
             verifier: Arc::default(),
             web: "web/dist".into(),
         })
@@ -72,6 +77,7 @@ impl Hub {
         let api = ingest::routes()
             .merge(boards::routes())
             .merge(review::routes())
+            .merge(live::routes())
             .route("/api/hub/v1/health", axum::routing::get(health))
             // The hub has no trainer: its web app starts at the review pages.
             .route(
