@@ -13,7 +13,7 @@ import { PropertiesPanel } from "./hud/panels";
 import { showSummary } from "./hud/summary";
 import { Stylus } from "./input/stylus";
 import { fetchDevice } from "./net/api";
-import { LiveClient, liveUrl } from "./net/live";
+import { LiveClient, liveUrl, watchedStation } from "./net/live";
 import type { ClientMessage, PatientView, Tool, VisualAids } from "./net/protocol";
 import { ACTION_KEYS, TOOL_KEYS, action, type Act } from "./input/keys";
 import { expose } from "./hook";
@@ -84,6 +84,8 @@ export class LiveApp {
   // What is pending, for `dispose`: the clocks, the next frame (or the wait before it), the
   // trainer screen's first frame, the toasts' fades.
   private devicePoll: ReturnType<typeof setInterval> | null = null;
+  /** Whether this page watches a station through the hub (`/watch/{id}`): no station route is asked. */
+  private readonly throughHub: boolean;
   private stylusClock: ReturnType<typeof setInterval> | null = null;
   private scheduled = false;
   private nextFrame: number | null = null;
@@ -108,6 +110,7 @@ export class LiveApp {
   /** Builds the parts on the page's elements and binds their listeners; `start` sets them going. */
   constructor(opts: LiveAppOptions) {
     const params = opts.params;
+    this.throughHub = watchedStation(location) !== null;
     this.screens = opts.screens;
     const perf = new FramePerf(params.has("perf"));
     this.perf = perf;
@@ -122,7 +125,8 @@ export class LiveApp {
     this.plots = this.drawing.plots;
     const store = this.store;
     this.live = new LiveClient(
-      { url: opts.url, rateHz: 120, wantControl: !params.has("watch"), socket: opts.socket },
+      // `?watch`, or a station watched through the hub (`/watch/{id}`), only watches.
+      { url: opts.url, rateHz: 120, wantControl: !params.has("watch") && !this.throughHub, socket: opts.socket },
       {
         message: (m) =>
           perf.time(() => {
@@ -145,6 +149,7 @@ export class LiveApp {
       },
       (c: Choice) => this.choose(c),
       opts.storage,
+      this.throughHub,
     );
     this.bindInput();
   }
@@ -343,7 +348,8 @@ export class LiveApp {
   // ---- The status bar and the banner ---------------------------------------------------------
 
   private pollDevice(): void {
-    if (this.store.link.kind !== "open") return;
+    // Through the hub, the station's device is not there to ask; its faults come in the frames' health.
+    if (this.store.link.kind !== "open" || this.throughHub) return;
     fetchDevice()
       .then((d) => (this.deviceFaults = d.faults))
       .catch(() => (this.deviceFaults = null));

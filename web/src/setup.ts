@@ -60,6 +60,8 @@ export class Setup {
     private readonly onPreview: (p: PatientView, spans: LayerSpan[]) => void,
     private readonly onStart: (c: Choice) => void,
     private readonly storage: Storage | null,
+    /** Watching a station through the hub (`/watch/{id}`): the station's own routes are not there, so none is asked. */
+    private readonly throughHub = false,
   ) {
     const { signal } = this.listeners;
     this.trainee.value = storage?.getItem("tuohy.trainee") ?? "";
@@ -155,6 +157,7 @@ export class Setup {
   }
 
   async refreshPreview(): Promise<void> {
+    if (this.throughHub) return;
     this.abort?.abort();
     const ac = new AbortController();
     this.abort = ac;
@@ -189,6 +192,7 @@ export class Setup {
   }
 
   private async loadTrainees(): Promise<void> {
+    if (this.throughHub) return;
     try {
       // The station's trainees (docs/review.md).
       const trainees = await fetchStationTrainees();
@@ -201,6 +205,12 @@ export class Setup {
   }
 
   async refreshStation(): Promise<void> {
+    if (this.throughHub) {
+      setText(el("st-device"), "watched through the hub: the station's own page shows its device");
+      setText(el("st-loop"), "—");
+      this.showError("Watching through the hub: nothing here drives the station. Its next attempt shows here when it starts.");
+      return;
+    }
     try {
       const d = await fetchDevice();
       setText(el("st-device"), `${d.device.model} (${d.device.backend}, ${d.device.serial}), up to ${d.device.nominal_max_force_n} N`);

@@ -331,3 +331,15 @@ describe("the live app", () => {
     expect(named(bound())).toEqual([]);
   });
 });
+
+describe("the live socket's URL", () => {
+  const at = (href: string) => new URL(href) as unknown as Location;
+  it("is the station's own, or at /watch/{id} the hub's relay of that station", async () => {
+    const { liveUrl, watchedStation } = await import("../src/net/live");
+    expect(liveUrl(at("http://127.0.0.1:8080/"))).toBe("ws://127.0.0.1:8080/api/live");
+    expect(liveUrl(at("https://hub.example:8443/watch/7"))).toBe("wss://hub.example:8443/api/hub/v1/live/stations/7");
+    expect(watchedStation(at("https://hub.example/watch/7/"))).toBe(7);
+    expect(watchedStation(at("https://hub.example/watch/x"))).toBeNull();
+    expect(watchedStation(at("https://hub.example/review/sessions"))).toBeNull();
+  });
+});

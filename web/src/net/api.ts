@@ -133,6 +133,16 @@ export const fetchBoard = (q: Record<string, string>) => getJson<BoardBody>(`/ap
 
 export const fetchTrainee = (id: number, q: Record<string, string>) => getJson<TraineePage>(`/api/trainees/${id}?${new URLSearchParams(q)}`);
 
+/** A station's running attempt as the hub lists it (`tuohy_protocol::hub::LiveStation`). */
+export interface LiveStation {
+  id: number;
+  site: string;
+  station: string;
+  attempt: { uuid: string; trainee: string; cohort: string; mode: string; started_at_s: number };
+}
+/** The hub's stations with an attempt running within the instructor's grants. */
+export const fetchLiveStations = () => getJson<LiveStation[]>("/api/hub/v1/live/stations");
+
 export const fetchSessionList = (q: Record<string, string>) => getJson<SessionListed[]>(`/api/sessions?${new URLSearchParams(q)}`);
 export const addComment = (session: number, text: string) => sendJson<Comment>("POST", `/api/sessions/${session}/comments`, { text } satisfies NewComment);
 export const setReference = (session: number, reference: boolean) => sendJson<ReferenceMark>("PUT", `/api/sessions/${session}/reference`, { reference } satisfies ReferenceMark);

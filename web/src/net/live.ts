@@ -37,10 +37,17 @@ export interface LiveOptions {
   now?: () => number;
 }
 
-/** The socket URL of the page's own server. */
+/** The page's hub station at `/watch/{id}` (docs/hub.md, "Live watching"), if it is one. */
+export function watchedStation(loc: Location): number | null {
+  const m = /^\/watch\/(\d+)\/?$/.exec(loc.pathname);
+  return m ? Number(m[1]) : null;
+}
+
+/** The socket URL of the page's own server: the station's live socket, or at `/watch/{id}` the hub's relay of that station. */
 export function liveUrl(loc: Location): string {
   const proto = loc.protocol === "https:" ? "wss:" : "ws:";
-  return `${proto}//${loc.host}/api/live`;
+  const watched = watchedStation(loc);
+  return watched === null ? `${proto}//${loc.host}/api/live` : `${proto}//${loc.host}/api/hub/v1/live/stations/${watched}`;
 }
 
 export class LiveClient {

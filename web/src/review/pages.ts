@@ -6,7 +6,7 @@
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 import { el, h, setText } from "../hud/dom";
-import { ApiError, createCohort, fetchAgreement, fetchBoard, fetchCohorts, fetchMe, fetchSessionList, fetchTrainee, placeTrainee, signIn, type AttemptMetrics, type CohortChange, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
+import { ApiError, createCohort, fetchAgreement, fetchBoard, fetchCohorts, fetchLiveStations, fetchMe, fetchSessionList, fetchTrainee, placeTrainee, signIn, type AttemptMetrics, type CohortChange, type BoardBody, type BoardEntry, type Me, type TraineePage } from "../net/api";
 import { badgeLabel, MODES, modeLabel, outcomeLabel, standingRows } from "../trainer";
 import type { AttemptOutcome, Badge, Status } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
@@ -121,8 +121,48 @@ export function startPage(path: string, screens: Screens): void {
   else if (trainee) void traineePage(page, Number(trainee[1]));
   else if (path === "/review/sessions") void sessions(page);
   else if (path === "/review/agreement") void agreementPage(page);
+  else if (path === "/review/live") void livePage(page);
   else if (path === "/review/sign-in") signInPage(page);
   else page.append(h("p", {}, `There is no review page at ${path}.`));
+}
+
+// ---- Live (the hub's) -------------------------------------------------------------------------
+
+/** How often the live list is read again, ms. */
+const LIVE_REFRESH_MS = 3000;
+
+/** The attempts running now at the hub's stations within the instructor's grants, each with a link that watches it. */
+async function livePage(page: HTMLElement): Promise<void> {
+  page.append(h("h1", {}, "Live"), h("p", { class: "muted" }, "Attempts running now at the hub's stations, within your grants. Watching is read-only."));
+  const out = h("div", { id: "rv-live" });
+  page.append(out);
+  const draw = async (): Promise<boolean> => {
+    try {
+      const list = await fetchLiveStations();
+      if (!list.length) {
+        out.replaceChildren(h("p", { id: "rv-live-none" }, "No attempt is running within your grants."));
+        return true;
+      }
+      const t = h("table", { id: "rv-live-table" });
+      const head = h("tr");
+      for (const x of ["Site", "Station", "Trainee", "Cohort", "Mode", "Started", ""]) head.append(h("th", {}, x));
+      t.append(head);
+      for (const s of list) {
+        const tr = h("tr");
+        for (const x of [s.site, s.station, s.attempt.trainee, s.attempt.cohort, modeLabel(s.attempt.mode), when(s.attempt.started_at_s)]) tr.append(h("td", {}, x));
+        const watch = h("td");
+        watch.append(h("a", { href: `/watch/${s.id}`, "data-station": String(s.id) }, "Watch"));
+        tr.append(watch);
+        t.append(tr);
+      }
+      out.replaceChildren(t);
+      return true;
+    } catch (e) {
+      out.replaceChildren(h("p", { class: "error" }, e instanceof ApiError && e.status === 404 ? "Live watching is the hub's: a station has none." : problem(e)));
+      return false;
+    }
+  };
+  if (await draw()) setInterval(() => void draw(), LIVE_REFRESH_MS);
 }
 
 // ---- Boards ----------------------------------------------------------------------------------
