@@ -299,11 +299,14 @@ impl Station {
             .unwrap()
     }
 
-    /// Records one attempt: starts it, pushes the needle in for `ms`, ends it.
-    async fn record(&self, trainee: &str, ms: u64) {
+    /// Takes control of the station and starts an attempt of `trainee`: the controlling socket.
+    async fn start_attempt(
+        &self,
+        trainee: &str,
+    ) -> tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>
+    {
         let url = format!("ws://127.0.0.1:{}/api/live", self.port);
         let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
-        let send = |m: ClientMessage| Message::Text(serde_json::to_string(&m).unwrap().into());
         ws.send(send(ClientMessage::Hello {
             version: tuohy_protocol::VERSION,
             role: Role::Control,
@@ -324,6 +327,12 @@ impl Station {
         .await
         .unwrap();
         wait_for(&mut ws, EventKind::SessionStarted).await;
+        ws
+    }
+
+    /// Records one attempt: starts it, pushes the needle in for `ms`, ends it.
+    async fn record(&self, trainee: &str, ms: u64) {
+        let mut ws = self.start_attempt(trainee).await;
         let started = Instant::now();
         let mut i = 0.0;
         while started.elapsed() < Duration::from_millis(ms) {
@@ -354,6 +363,11 @@ impl Station {
         wait_for(&mut ws, EventKind::SessionEnded).await;
         let _ = ws.close(None).await;
     }
+}
+
+/// A message of the live protocol as a WebSocket frame.
+fn send(m: ClientMessage) -> Message {
+    Message::Text(serde_json::to_string(&m).unwrap().into())
 }
 
 async fn wait_for<S>(ws: &mut S, kind: EventKind)
@@ -1842,33 +1856,7 @@ fn an_instructor_watches_a_running_attempt_live_from_the_hub_and_cannot_drive_th
         };
 
         // ana starts an attempt at the station, and keeps the needle moving.
-        let (mut control, _) =
-            tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{}/api/live", station.port))
-                .await
-                .unwrap();
-        let send = |m: ClientMessage| Message::Text(serde_json::to_string(&m).unwrap().into());
-        control
-            .send(send(ClientMessage::Hello {
-                version: tuohy_protocol::VERSION,
-                role: Role::Control,
-                rate_hz: Some(30),
-            }))
-            .await
-            .unwrap();
-        control
-            .send(send(ClientMessage::StartSession {
-                trainee: "ana".into(),
-                patient: PatientSpec {
-                    weight_kg: 70.0,
-                    height_m: 1.70,
-                    age_years: 30.0,
-                },
-                mode: "needle_insertion".into(),
-                options: SessionOptions::default(),
-            }))
-            .await
-            .unwrap();
-        wait_for(&mut control, EventKind::SessionStarted).await;
+        let mut control = station.start_attempt("ana").await;
 
         // On the hub within seconds, for ines (her cohort) and not for olga.
         let until = Instant::now() + Duration::from_secs(15);
