@@ -223,10 +223,22 @@ pub fn run(
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
-    let actor = format!(
-        "cli:{}",
-        std::env::var("USER").unwrap_or_else(|_| "unknown".into())
-    );
+    // Who ran the command, for the audit log: the login's name, else the process's uid.
+    let user = ["USER", "LOGNAME"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok().filter(|u| !u.is_empty()))
+        .or_else(|| {
+            std::fs::read_to_string("/proc/self/status")
+                .ok()
+                .and_then(|s| {
+                    s.lines()
+                        .find_map(|l| l.strip_prefix("Uid:"))
+                        .and_then(|u| u.split_whitespace().next())
+                        .map(|uid| format!("uid {uid}"))
+                })
+        })
+        .unwrap_or_else(|| "unknown".into());
+    let actor = format!("cli:{user}");
     match &args.command {
         None => {
             crate::serve::init_logging();
