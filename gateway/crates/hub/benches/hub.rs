@@ -10,7 +10,12 @@
 //! - **boards**: a million attempts over 20,000 trainees, 4 sites and 8 cohorts, the best-score
 //!   table built from them, then concurrent clients asking `/api/hub/v1/boards` (every period,
 //!   level, cohort and site): `hub_board_p50_ms`, `hub_board_p99_ms`; the baseline, the same
-//!   top 20 ranked from the raw attempts in SQL: `hub_board_raw_p50_ms`, `hub_board_raw_p99_ms`.
+//!   top 20 ranked from the raw attempts in SQL: `hub_board_raw_p50_ms`, `hub_board_raw_p99_ms`;
+//! - **live**: 10 stations' relays (synthetic: the relay's messages, 2 kB state frames at 30 Hz
+//!   stamped with their send time) and 50 instructors watching them over the hub's WebSockets,
+//!   5 a station: `hub_live_latency_p50_ms`, `hub_live_latency_p99_ms` from a frame's send to
+//!   its arrival at a watcher; the baseline, the same frames through a bare broadcast relay of
+//!   WebSockets in this process (no tokens, grants or caches): `hub_live_bare_*`.
 //!
 //! Without `--bench` (cargo test's run of every target) it is a smoke run with small numbers.
 
@@ -33,6 +38,9 @@ struct Args {
     board_attempts: usize,
     clients: usize,
     seconds: f64,
+    live_stations: usize,
+    watchers: usize,
+    live_seconds: f64,
 }
 
 fn args() -> Args {
@@ -47,6 +55,9 @@ fn args() -> Args {
             board_attempts: 1_000_000,
             clients: 50,
             seconds: 10.0,
+            live_stations: 10,
+            watchers: 50,
+            live_seconds: 10.0,
         }
     } else {
         Args {
@@ -58,6 +69,9 @@ fn args() -> Args {
             board_attempts: 5_000,
             clients: 4,
             seconds: 0.5,
+            live_stations: 2,
+            watchers: 4,
+            live_seconds: 1.0,
         }
     };
     let mut it = std::env::args().skip(1);
@@ -76,10 +90,14 @@ fn args() -> Args {
             "--board-attempts" => a.board_attempts = number("--board-attempts") as usize,
             "--clients" => a.clients = number("--clients") as usize,
             "--seconds" => a.seconds = number("--seconds"),
+            "--live-stations" => a.live_stations = number("--live-stations") as usize,
+            "--watchers" => a.watchers = number("--watchers") as usize,
+            "--live-seconds" => a.live_seconds = number("--live-seconds"),
             "--bench" => {}
             other => panic!(
                 "unknown flag {other}: --stations N --attempts N --live-attempts N --pace S \
-                 --recording-seconds S --board-attempts N --clients N --seconds S"
+                 --recording-seconds S --board-attempts N --clients N --seconds S \
+                 --live-stations N --watchers N --live-seconds S"
             ),
         }
     }
@@ -442,7 +460,70 @@ fn main() {
         // The same with every answer from the database (as on a hub taking attempts all the
         // time, where every one changes some board).
         let fresh = board_clients(&base, &tokens[0], a.clients, a.seconds, Some(&hub.boards)).await;
+
+        // ---- Live: stations' relays and instructors watching through the hub. ----
+        let watch_token = "bench-watcher-token";
+        let phc = tuohy_server::auth::hash_password("the bench's password").unwrap();
+        tuohy_hub::instructors::add(&hub.db, "watcher", &phc, "bench").await.unwrap();
+        let id: i64 = client
+            .query_one("SELECT id FROM instructors WHERE name = 'watcher'", &[])
+            .await
+            .unwrap()
+            .get(0);
+        tuohy_hub::instructors::put_token(
+            &hub.db,
+            &tuohy_server::auth::token_sha256(watch_token),
+            id,
+            tuohy_hub::now_s() + 3600.0,
+        )
+        .await
+        .unwrap();
+        for site in 0..a.stations.min(4) {
+            tuohy_hub::instructors::grant(
+                &hub.db,
+                "watcher",
+                Some(&format!("site-{site}")),
+                None,
+                tuohy_hub::instructors::Role::Instructor,
+                "bench",
+            )
+            .await
+            .unwrap();
+        }
+        let live_stations = a.live_stations.min(tokens.len());
+        let mut ids = Vec::new();
+        for i in 0..live_stations {
+            ids.push(
+                client
+                    .query_one("SELECT id FROM stations WHERE name = $1", &[&format!("station-{i}")])
+                    .await
+                    .unwrap()
+                    .get::<_, i64>(0),
+            );
+        }
+        let ws_base = base.replacen("http", "ws", 1);
+        let stations_at: Vec<(String, Option<String>)> = tokens[..live_stations]
+            .iter()
+            .map(|t| (format!("{ws_base}{}", proto::hub::LIVE_PATH), Some(t.clone())))
+            .collect();
+        let watchers_at: Vec<(String, Option<String>)> = (0..a.watchers)
+            .map(|w| {
+                (
+                    format!("{ws_base}/api/hub/v1/live/stations/{}", ids[w % live_stations]),
+                    Some(watch_token.to_owned()),
+                )
+            })
+            .collect();
+        let live = live_latency(&stations_at, &watchers_at, a.live_seconds).await;
         stop.cancel();
+        let bare = bare_relay().await;
+        let stations_at: Vec<(String, Option<String>)> = (0..live_stations)
+            .map(|i| (format!("ws://{bare}/station/{i}"), None))
+            .collect();
+        let watchers_at: Vec<(String, Option<String>)> = (0..a.watchers)
+            .map(|w| (format!("ws://{bare}/watch/{}", w % live_stations), None))
+            .collect();
+        let base_live = live_latency(&stations_at, &watchers_at, a.live_seconds).await;
 
         println!("hub_ingest_attempts_per_s {:.1}", total as f64 / ingest_s);
         println!("hub_sync_lag_p50_s {:.3}", percentile(&lags, 0.5));
@@ -455,7 +536,176 @@ fn main() {
         println!("hub_board_uncached_p99_ms {:.2}", percentile(&fresh, 0.99));
         println!("hub_board_p50_ms {:.2}", percentile(&board, 0.5));
         println!("hub_board_p99_ms {:.2}", percentile(&board, 0.99));
+        let expected = a.watchers as f64 * a.live_seconds * f64::from(proto::hub::LIVE_RATE_HZ);
+        println!("hub_live_frames_received {} (of about {expected:.0} sent to watchers)", live.len());
+        println!("hub_live_bare_p50_ms {:.2}", percentile(&base_live, 0.5));
+        println!("hub_live_bare_p99_ms {:.2}", percentile(&base_live, 0.99));
+        println!("hub_live_latency_p50_ms {:.2}", percentile(&live, 0.5));
+        println!("hub_live_latency_p99_ms {:.2}", percentile(&live, 0.99));
     });
+}
+
+/// The size of a synthetic state frame, bytes (ours: a real one from an idle simulated station is
+/// 0.8 to 1.4 kB at 30 Hz).
+const FRAME_BYTES: usize = 2048;
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn ws_connect(url: &str, token: Option<&str>) -> Ws {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
+    let mut request = url.into_client_request().unwrap();
+    if let Some(t) = token {
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {t}").parse().unwrap());
+    }
+    let (ws, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    ws
+}
+
+/// Stations (each a WebSocket URL and token) relay for `seconds` while the watchers watch; every
+/// state frame's latency at a watcher, ms, sorted. A station's relay first says who trains (so
+/// the hub lets the watchers in) and sends a welcome and a snapshot, as a station's does.
+async fn live_latency(
+    stations: &[(String, Option<String>)],
+    watchers: &[(String, Option<String>)],
+    seconds: f64,
+) -> Vec<f64> {
+    use futures_util::{SinkExt as _, StreamExt as _};
+    use tokio_tungstenite::tungstenite::Message;
+    let origin = Instant::now();
+    let stop = tokio_util::sync::CancellationToken::new();
+    let mut relays = Vec::new();
+    for (i, (url, token)) in stations.iter().enumerate() {
+        let mut ws = ws_connect(url, token.as_deref()).await;
+        let attempt = proto::hub::LiveAttempt {
+            attempt: Some(proto::hub::LiveAttemptInfo {
+                uuid: uuid::Uuid::now_v7().to_string(),
+                trainee: format!("trainee-{i}"),
+                cohort: "bench".into(),
+                mode: "needle_insertion".into(),
+                started_at_s: tuohy_hub::now_s(),
+            }),
+        };
+        for m in [
+            serde_json::to_string(&attempt).unwrap(),
+            r#"{"type":"welcome"}"#.to_owned(),
+            r#"{"type":"snapshot","session":null,"events":[]}"#.to_owned(),
+        ] {
+            ws.send(Message::text(m)).await.unwrap();
+        }
+        let stop = stop.clone();
+        relays.push(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(
+                1.0 / f64::from(proto::hub::LIVE_RATE_HZ),
+            ));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            let pad = "x".repeat(FRAME_BYTES - 60);
+            while !stop.is_cancelled() {
+                tick.tick().await;
+                let sent_ns = origin.elapsed().as_nanos();
+                let frame = format!(r#"{{"type":"state","sent_ns":{sent_ns},"pad":"{pad}"}}"#);
+                if ws.send(Message::text(frame)).await.is_err() {
+                    break;
+                }
+            }
+            let _ = ws.close(None).await;
+        }));
+    }
+    // The hub has taken each relay's attempt before anyone watches.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut watching = Vec::new();
+    for (url, token) in watchers {
+        let mut ws = ws_connect(url, token.as_deref()).await;
+        let until = Instant::now() + Duration::from_secs_f64(seconds);
+        watching.push(tokio::spawn(async move {
+            let mut times = Vec::new();
+            while let Ok(Some(Ok(m))) = tokio::time::timeout_at(until.into(), ws.next()).await {
+                let Message::Text(t) = m else { continue };
+                let Some(rest) = t.strip_prefix(r#"{"type":"state","sent_ns":"#) else {
+                    continue;
+                };
+                let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+                let sent_ns: u128 = digits.parse().unwrap();
+                let at_ns = origin.elapsed().as_nanos();
+                times.push((at_ns.saturating_sub(sent_ns)) as f64 / 1e6);
+            }
+            times
+        }));
+    }
+    let mut all = Vec::new();
+    for w in watching {
+        all.extend(w.await.unwrap());
+    }
+    stop.cancel();
+    for r in relays {
+        let _ = r.await;
+    }
+    all.sort_by(f64::total_cmp);
+    all
+}
+
+/// The baseline: a bare relay of WebSockets on a loopback port (`/station/{i}` in,
+/// `/watch/{i}` out through a broadcast channel), no tokens, grants, caches or logs.
+async fn bare_relay() -> std::net::SocketAddr {
+    use futures_util::{SinkExt as _, StreamExt as _};
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let channels: Arc<
+        std::sync::Mutex<
+            std::collections::HashMap<
+                String,
+                tokio::sync::broadcast::Sender<tokio_tungstenite::tungstenite::Utf8Bytes>,
+            >,
+        >,
+    > = Arc::default();
+    tokio::spawn(async move {
+        while let Ok((tcp, _)) = listener.accept().await {
+            let _ = tcp.set_nodelay(true);
+            let channels = Arc::clone(&channels);
+            tokio::spawn(async move {
+                let mut path = String::new();
+                let callback =
+                    |req: &tokio_tungstenite::tungstenite::handshake::server::Request, resp| {
+                        path = req.uri().path().to_owned();
+                        Ok(resp)
+                    };
+                let Ok(mut ws) = tokio_tungstenite::accept_hdr_async(tcp, callback).await else {
+                    return;
+                };
+                let (kind, n) = path
+                    .trim_start_matches('/')
+                    .split_once('/')
+                    .unwrap_or_default();
+                let sender = channels
+                    .lock()
+                    .unwrap()
+                    .entry(n.to_owned())
+                    .or_insert_with(|| tokio::sync::broadcast::channel(256).0)
+                    .clone();
+                if kind == "station" {
+                    while let Some(Ok(m)) = ws.next().await {
+                        if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+                            let _ = sender.send(t);
+                        }
+                    }
+                } else {
+                    let mut rx = sender.subscribe();
+                    while let Ok(t) = rx.recv().await {
+                        if ws
+                            .send(tokio_tungstenite::tungstenite::Message::Text(t))
+                            .await
+                            .is_err()
+                        {
+                            break;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    addr
 }
 
 /// Fills the database with `n` generated attempts (20,000 trainees, 4 sites, 8 cohorts, two
