@@ -590,7 +590,20 @@ pub async fn comment(
 ) -> Result<(StatusCode, Json<Comment>), ApiError> {
     let instructor = instructor_only(&p, "comment")?;
     let session = visible_session(&app, &p, &raw).await?;
-    let NewComment { text } = serde_json::from_slice(&body).map_err(|e| {
+    let text = comment_text(&body)?;
+    app.on_store(move |store| {
+        store
+            .add_comment(session.session.id, instructor, &text)
+            .map(|c| (StatusCode::CREATED, Json(c)))
+            .map_err(ApiError::internal)
+    })
+    .await
+}
+
+/// A comment's body read and checked: its text trimmed, 1 to [`MAX_COMMENT_CHARS`] printable
+/// characters (400 for a body that is not `{"text": ...}`, 422 for the text).
+pub fn comment_text(body: &[u8]) -> Result<String, ApiError> {
+    let NewComment { text } = serde_json::from_slice(body).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,
             format!("the body must be {{\"text\": \"...\"}}: {e}"),
@@ -603,14 +616,7 @@ pub async fn comment(
         )));
     }
     printable("a comment", text)?;
-    let text = text.to_owned();
-    app.on_store(move |store| {
-        store
-            .add_comment(session.session.id, instructor, &text)
-            .map(|c| (StatusCode::CREATED, Json(c)))
-            .map_err(ApiError::internal)
-    })
-    .await
+    Ok(text.to_owned())
 }
 
 /// Refuses text with control characters other than line breaks and tabs (NUL, terminal
@@ -657,12 +663,7 @@ pub async fn reference(
 ) -> Result<Json<ReferenceMark>, ApiError> {
     instructor_only(&p, "mark references")?;
     let session = visible_session(&app, &p, &raw).await?;
-    let ReferenceMark { reference } = serde_json::from_slice(&body).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            format!("the body must be {{\"reference\": true|false}}: {e}"),
-        )
-    })?;
+    let reference = reference_mark(&body)?;
     app.on_store(move |store| {
         store
             .set_reference(session.session.id, reference)
@@ -672,6 +673,17 @@ pub async fn reference(
     Ok(Json(ReferenceMark { reference }))
 }
 
+/// A reference mark's body read: 400 for one that is not `{"reference": true|false}`.
+pub fn reference_mark(body: &[u8]) -> Result<bool, ApiError> {
+    let ReferenceMark { reference } = serde_json::from_slice(body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            format!("the body must be {{\"reference\": true|false}}: {e}"),
+        )
+    })?;
+    Ok(reference)
+}
+
 /// The most characters a rating's comment may have (ours: a comment's).
 pub const MAX_RATING_COMMENT_CHARS: usize = MAX_COMMENT_CHARS;
 /// The largest rating body, bytes: a comment's, and a checklist of a few dozen items.
@@ -679,7 +691,7 @@ pub const MAX_RATING_BYTES: usize = MAX_COMMENT_BYTES + 8 * 1024;
 
 /// The rating checklist of a session's mode (`tuohy_trainer::Catalogue::checklist`); empty for
 /// a mode the trainer does not have.
-fn checklist_of(mode: &str) -> Vec<ChecklistItem> {
+pub fn checklist_of(mode: &str) -> Vec<ChecklistItem> {
     static CATALOGUE: std::sync::OnceLock<tuohy_trainer::Catalogue> = std::sync::OnceLock::new();
     let catalogue = CATALOGUE.get_or_init(tuohy_trainer::Catalogue::builtin);
     let Ok(mode) = serde_json::from_value(serde_json::Value::String(mode.to_owned())) else {
@@ -747,6 +759,21 @@ fn checked_rating(mode: &str, body: NewRating) -> Result<crate::store::RatingMar
         global,
         comment,
     })
+}
+
+/// A rating's body read and checked against `mode`'s checklist: 400 for a body that is not a
+/// rating, 422 for marks [`checked_rating`] refuses.
+pub fn rating_marks(mode: &str, body: &[u8]) -> Result<crate::store::RatingMarks, ApiError> {
+    let body: NewRating = serde_json::from_slice(body).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            format!(
+                "the body must be {{\"checklist\": [{{\"item\": \"...\", \"done\": true}}, ...], \
+                 \"global\": 1-5, \"comment\": \"...\"}}: {e}"
+            ),
+        )
+    })?;
+    checked_rating(mode, body)
 }
 
 /// A session's rating checklist and its ratings: for the instructors of its trainee's cohort,
@@ -820,16 +847,7 @@ pub async fn rate(
 ) -> Result<(StatusCode, Json<Rating>), ApiError> {
     let instructor = instructor_only(&p, "rate attempts")?;
     let session = visible_session(&app, &p, &raw).await?;
-    let body: NewRating = serde_json::from_slice(&body).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            format!(
-                "the body must be {{\"checklist\": [{{\"item\": \"...\", \"done\": true}}, ...], \
-                 \"global\": 1-5, \"comment\": \"...\"}}: {e}"
-            ),
-        )
-    })?;
-    let marks = checked_rating(&session.session.mode, body)?;
+    let marks = rating_marks(&session.session.mode, &body)?;
     let id = session.session.id;
     app.on_store(move |store| {
         let (rating, created) = store
