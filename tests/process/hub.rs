@@ -1592,7 +1592,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         for path in [
             "/api/board?mode=needle_insertion",
             "/api/trainees/1",
-            "/api/sessions/1/ratings",
+            "/api/exports",
         ] {
             let (status, e) = ines.get(path).await;
             assert_eq!(
@@ -1771,6 +1771,396 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
             .get(0);
         assert_eq!(erased, 1);
         assert!(olga.trainees().await.is_empty());
+    });
+}
+
+impl Reviewer {
+    /// `method path` with a JSON body (a string is sent as it is): the status and the answer.
+    fn send(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        body: &serde_json::Value,
+    ) -> impl std::future::Future<Output = (u16, serde_json::Value)> + use<> {
+        let body = match body {
+            serde_json::Value::String(raw) => raw.clone(),
+            json => json.to_string(),
+        };
+        let sent = self
+            .http
+            .request(method, format!("{}{path}", self.base))
+            .bearer_auth(&self.token)
+            .header("content-type", "application/json")
+            .body(body)
+            .send();
+        async move {
+            let r = sent.await.unwrap();
+            let status = r.status().as_u16();
+            (status, r.json().await.unwrap_or(serde_json::Value::Null))
+        }
+    }
+
+    async fn signed_in(base: &str, name: &str) -> Self {
+        let r = sign_in(base, name, &format!("{name}'s long password")).await;
+        assert_eq!(r.status().as_u16(), 200);
+        let signed: serde_json::Value = r.json().await.unwrap();
+        Self {
+            http: http(),
+            base: base.to_owned(),
+            token: signed["token"].as_str().unwrap().to_owned(),
+        }
+    }
+}
+
+#[test]
+fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their_grants() {
+    use reqwest::Method;
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let hub = Hub::start(&pg, &objects, free_port());
+    let elsewhere = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "St Elsewhere", "sim-1"),
+    };
+    let old_town = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "Old Town", "sim-2"),
+    };
+    rt().block_on(async {
+        for (n, (station, trainee, cohort)) in [
+            (&elsewhere, "cara", "Year 1"),
+            (&elsewhere, "dan", "Year 2"),
+            (&old_town, "eve", "Year 1"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let bytes: Vec<u8> = format!("{trainee} ").repeat(1000).into_bytes();
+            let mut upload = upload_of(&bytes, now_s());
+            upload.trainee = trainee.into();
+            upload.cohort = cohort.into();
+            upload.started_at_s = 1.766e9 + 100.0 * n as f64;
+            upload.ended_at_s = upload.started_at_s + 90.0;
+            let uuid = uuid::Uuid::now_v7().to_string();
+            assert_eq!(station.put(&uuid, &upload).await.0, 201);
+            assert_eq!(station.patch(&uuid, 0, &bytes).await.0, 200);
+        }
+    });
+    // ines and ivan review Year 1 at every site; olga administers Old Town.
+    for name in ["ines", "ivan", "olga"] {
+        let (code, _, err) = hub_cli(
+            &pg,
+            &["instructor", "--name", name],
+            &format!("{name}'s long password\n"),
+        );
+        assert_eq!(code, Some(0), "{err}");
+    }
+    for grant in [
+        [
+            "--instructor",
+            "ines",
+            "--cohort",
+            "Year 1",
+            "--role",
+            "instructor",
+        ],
+        [
+            "--instructor",
+            "ivan",
+            "--cohort",
+            "Year 1",
+            "--role",
+            "instructor",
+        ],
+        [
+            "--instructor",
+            "olga",
+            "--site",
+            "Old Town",
+            "--role",
+            "admin",
+        ],
+    ] {
+        let (code, _, err) = hub_cli(&pg, &[&["grant"], grant.as_slice()].concat(), "");
+        assert_eq!(code, Some(0), "{err}");
+    }
+
+    rt().block_on(async {
+        let base = hub.url();
+        let ines = Reviewer::signed_in(&base, "ines").await;
+        let ivan = Reviewer::signed_in(&base, "ivan").await;
+        let olga = Reviewer::signed_in(&base, "olga").await;
+        let client = pg.client().await;
+        let seq_of = |trainee: &'static str| {
+            let client = &client;
+            async move {
+                let r = client
+                    .query_one(
+                        "SELECT seq, uuid::text FROM attempts WHERE metadata->>'trainee' = $1",
+                        &[&trainee],
+                    )
+                    .await
+                    .unwrap();
+                (r.get::<_, i64>(0), r.get::<_, String>(1))
+            }
+        };
+        let (cara, _) = seq_of("cara").await;
+        let (dan, _) = seq_of("dan").await;
+        let (eve, eve_uuid) = seq_of("eve").await;
+
+        // A comment, trimmed, on the attempt's page and counted in the list.
+        let (status, c) = ines
+            .send(
+                Method::POST,
+                &format!("/api/sessions/{cara}/comments"),
+                &serde_json::json!({ "text": "  Slow down past the ligament.\n" }),
+            )
+            .await;
+        assert_eq!(status, 201, "{c}");
+        assert_eq!(
+            (&c["instructor"], &c["text"]),
+            (&"ines".into(), &"Slow down past the ligament.".into())
+        );
+        let (_, detail) = ivan.get(&format!("/api/sessions/{cara}")).await;
+        assert_eq!(detail["comments"].as_array().unwrap().len(), 1, "{detail}");
+        assert_eq!(detail["comments"][0]["instructor"], "ines");
+        assert_eq!(detail["comments"][0]["id"], c["id"]);
+        let (_, list) = ivan.get("/api/sessions").await;
+        let counts: Vec<(&str, i64)> = list
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| (s["trainee"].as_str().unwrap(), s["comments"].as_i64().unwrap()))
+            .collect();
+        assert_eq!(counts, [("eve", 0), ("cara", 1)]);
+        // The station's rules and words: empty, control characters, not JSON.
+        for (body, want, says) in [
+            (serde_json::json!({ "text": "   " }), 422, "1 to 2000 characters"),
+            (serde_json::json!({ "text": "a\u{1b}[2J" }), 422, "U+001B"),
+            (serde_json::json!({ "text": "\u{202e}evil" }), 422, "U+202E"),
+            ("{\"text\": ".into(), 400, "the body must be"),
+        ] {
+            let (status, e) = ines
+                .send(Method::POST, &format!("/api/sessions/{cara}/comments"), &body)
+                .await;
+            assert_eq!(status, want, "{body}: {e}");
+            assert!(e["error"].as_str().unwrap().contains(says), "{e}");
+        }
+        // Out of the grants (dan is Year 2), or not there: 404, and nothing written.
+        for path in [format!("/api/sessions/{dan}/comments"), "/api/sessions/999999/comments".into()] {
+            let (status, e) = ines
+                .send(Method::POST, &path, &serde_json::json!({ "text": "hello" }))
+                .await;
+            assert_eq!((status, &e["code"]), (404, &"not_found".into()), "{e}");
+        }
+        let comments: i64 = client
+            .query_one("SELECT count(*) FROM comments", &[])
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(comments, 1);
+
+        // A reference: marked, listed, on its page; unmarked by another body.
+        let (status, m) = ines
+            .send(
+                Method::PUT,
+                &format!("/api/sessions/{eve}/reference"),
+                &serde_json::json!({ "reference": true }),
+            )
+            .await;
+        assert_eq!((status, m), (200, serde_json::json!({ "reference": true })));
+        let (status, e) = ines
+            .send(
+                Method::PUT,
+                &format!("/api/sessions/{eve}/reference"),
+                &serde_json::json!({ "reference": "yes" }),
+            )
+            .await;
+        assert_eq!(status, 400, "{e}");
+        let references = |who: &'static str, query: &'static str| {
+            let r = match who {
+                "ivan" => &ivan,
+                _ => &olga,
+            };
+            async move {
+                let (status, list) = r.get(&format!("/api/references{query}")).await;
+                assert_eq!(status, 200, "{list}");
+                list.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|s| (s["id"].as_i64().unwrap(), s["reference"].as_bool().unwrap()))
+                    .collect::<Vec<_>>()
+            }
+        };
+        assert_eq!(references("ivan", "").await, [(eve, true)]);
+        assert_eq!(references("olga", "?mode=needle_insertion").await, [(eve, true)]);
+        assert!(references("ivan", "?mode=tutorial").await.is_empty());
+        assert_eq!(ivan.get("/api/references?mode=bogus").await.0, 422);
+        let (_, detail) = olga.get(&format!("/api/sessions/{eve}")).await;
+        assert_eq!(detail["reference"], true);
+
+        // Ratings: the mode's checklist; each instructor's own, withheld from one who has not
+        // rated yet.
+        let (status, r) = ines.get(&format!("/api/sessions/{cara}/ratings")).await;
+        assert_eq!(status, 200, "{r}");
+        assert_eq!((&r["mode"], &r["withheld"]), (&"needle_insertion".into(), &0.into()));
+        let items: Vec<String> = r["checklist"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| i["id"].as_str().unwrap().to_owned())
+            .collect();
+        assert!(items.len() >= 3, "{r}");
+        let marks = |done_first: bool| -> Vec<serde_json::Value> {
+            items
+                .iter()
+                .enumerate()
+                .map(|(n, id)| serde_json::json!({ "item": id, "done": n > 0 || done_first }))
+                .collect()
+        };
+        let rate = |who: &Reviewer, session: i64, global: i64, done_first: bool| {
+            let body = serde_json::json!({
+                "checklist": marks(done_first), "global": global, "comment": "steady hands",
+            });
+            who.send(Method::PUT, &format!("/api/sessions/{session}/rating"), &body)
+        };
+        let (status, first) = rate(&ines, cara, 3, true).await;
+        assert_eq!(status, 201, "{first}");
+        let (status, again) = rate(&ines, cara, 4, false).await;
+        assert_eq!(status, 200, "{again}");
+        assert_eq!(
+            (&again["global"], &again["created_at_s"], &again["checklist"][0]["done"]),
+            (&4.into(), &first["created_at_s"], &false.into())
+        );
+        let (_, r) = ivan.get(&format!("/api/sessions/{cara}/ratings")).await;
+        assert_eq!((r["ratings"].as_array().unwrap().len(), &r["withheld"]), (0, &1.into()));
+        assert_eq!(rate(&ivan, cara, 4, true).await.0, 201);
+        let (_, r) = ivan.get(&format!("/api/sessions/{cara}/ratings")).await;
+        let by: Vec<(&str, i64)> = r["ratings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| (r["instructor"].as_str().unwrap(), r["global"].as_i64().unwrap()))
+            .collect();
+        assert_eq!(by, [("ines", 4), ("ivan", 4)]);
+        assert_eq!(r["ratings"][0]["session_id"], cara);
+        // A rating the station would refuse, refused with its words.
+        let mut missing = marks(true);
+        missing.pop();
+        let mut twice = marks(true);
+        twice.push(twice[0].clone());
+        for (body, want, says) in [
+            (serde_json::json!({ "checklist": marks(true), "global": 6 }), 422, "not 1 to 5"),
+            (serde_json::json!({ "checklist": missing, "global": 3 }), 422, "lacks"),
+            (serde_json::json!({ "checklist": twice, "global": 3 }), 422, "twice"),
+            (
+                serde_json::json!({ "checklist": [{ "item": "juggling", "done": true }], "global": 3 }),
+                422,
+                "`juggling` is not an item",
+            ),
+            (serde_json::json!({ "global": 3 }), 400, "the body must be"),
+        ] {
+            let (status, e) = ivan
+                .send(Method::PUT, &format!("/api/sessions/{cara}/rating"), &body)
+                .await;
+            assert_eq!(status, want, "{body}: {e}");
+            assert!(e["error"].as_str().unwrap().contains(says), "{e}");
+        }
+        assert_eq!(rate(&ines, dan, 4, true).await.0, 404);
+
+        // Agreement over Year 1 at both sites: cara 4 and 4, eve 3 and 5.
+        assert_eq!(rate(&ines, eve, 3, false).await.0, 201);
+        assert_eq!(rate(&ivan, eve, 5, false).await.0, 201);
+        let (status, a) = ines.get("/api/cohorts/Year%201/agreement").await;
+        assert_eq!(status, 200, "{a}");
+        let kappa = tuohy_server::agreement::quadratic_kappa(&[(4, 4), (3, 5)]);
+        assert_eq!(
+            (&a["cohort"], &a["n"], &a["exact"], &a["within_one"]),
+            (&"Year 1".into(), &2.into(), &0.5.into(), &0.5.into())
+        );
+        assert!(kappa.is_some());
+        assert_eq!(a["kappa_quadratic"].as_f64(), kappa);
+        let first_item = a["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|i| i["item"] == items[0])
+            .unwrap()
+            .clone();
+        // The first item: not done and done on cara, not done by either on eve.
+        assert_eq!((&first_item["n"], &first_item["agreement"]), (&2.into(), &0.5.into()));
+        // olga sees Old Town's attempts only: eve's two ratings, which she has not joined.
+        let (_, a) = olga.get("/api/cohorts/Year%201/agreement").await;
+        assert_eq!((&a["n"], &a["exact"]), (&1.into(), &0.0.into()), "{a}");
+        let (_, r) = olga.get(&format!("/api/sessions/{eve}/ratings")).await;
+        assert_eq!(r["withheld"], 2);
+        for path in ["/api/cohorts/Year%202/agreement", "/api/cohorts/Nobody/agreement"] {
+            let (status, e) = ines.get(path).await;
+            assert_eq!((status, &e["code"]), (404, &"not_found".into()), "{path}: {e}");
+        }
+
+        // Every mark and every reading of ratings is in the audit log, by whom.
+        let audit: Vec<(String, String, i64)> = client
+            .query(
+                "SELECT actor, action, count(*) FROM audit_events \
+                    WHERE action IN ('attempt.comment', 'attempt.reference', 'attempt.rate', \
+                        'attempt.ratings', 'cohort.agreement') \
+                    GROUP BY actor, action ORDER BY actor, action",
+                &[],
+            )
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| (r.get(0), r.get(1), r.get(2)))
+            .collect();
+        let audit: Vec<(&str, &str, i64)> = audit
+            .iter()
+            .map(|(who, what, n)| (who.as_str(), what.as_str(), *n))
+            .collect();
+        assert_eq!(
+            audit,
+            [
+                ("instructor:ines", "attempt.comment", 1),
+                ("instructor:ines", "attempt.rate", 3),
+                ("instructor:ines", "attempt.ratings", 1),
+                ("instructor:ines", "attempt.reference", 1),
+                ("instructor:ines", "cohort.agreement", 1),
+                ("instructor:ivan", "attempt.rate", 2),
+                ("instructor:ivan", "attempt.ratings", 2),
+                ("instructor:olga", "attempt.ratings", 1),
+                ("instructor:olga", "cohort.agreement", 1),
+            ]
+        );
+
+        // An erasure takes the trainee's comments and ratings with their attempts.
+        let eve_trainee: i64 = client
+            .query_one("SELECT trainee_id FROM attempts WHERE seq = $1", &[&eve])
+            .await
+            .unwrap()
+            .get(0);
+        let r = olga
+            .http
+            .delete(format!("{base}/api/trainees/{eve_trainee}"))
+            .bearer_auth(&olga.token)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 200);
+        let eve_uuid = uuid::Uuid::parse_str(&eve_uuid).unwrap();
+        let left: i64 = client
+            .query_one(
+                "SELECT count(*) FROM ratings WHERE attempt_uuid = $1",
+                &[&eve_uuid],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(left, 0);
+        assert!(references("ivan", "").await.is_empty());
+        let (_, a) = ines.get("/api/cohorts/Year%201/agreement").await;
+        assert_eq!((&a["n"], &a["exact"]), (&1.into(), &1.0.into()), "{a}");
     });
 }
 

@@ -13,6 +13,7 @@ pub mod identity;
 pub mod ingest;
 pub mod instructors;
 pub mod live;
+pub mod marks;
 pub mod objects;
 pub mod retention;
 pub mod review;

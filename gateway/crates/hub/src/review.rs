@@ -13,7 +13,7 @@ use axum::extract::{ConnectInfo, FromRequestParts, Path, State};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{any, delete, get, post};
+use axum::routing::{any, delete, get, post, put};
 use serde::Deserialize;
 use tuohy_protocol::api::{
     ChallengeRow, Me, SessionDetail, SessionListed, SessionRow, SignIn, SignedIn,
@@ -25,7 +25,7 @@ use tuohy_server::auth::{
 use tuohy_server::{ApiError, Body, QueryParams};
 
 use crate::instructors::{self, Instructor, within_grants};
-use crate::{Failure, Hub};
+use crate::{Failure, Hub, marks};
 
 /// Whether the hub's listener speaks TLS (its cookies are `Secure` then): an extension.
 #[derive(Debug, Clone, Copy)]
@@ -49,7 +49,7 @@ impl From<Failure> for ApiError {
     }
 }
 
-fn db(e: impl Into<Failure>) -> ApiError {
+pub(crate) fn db(e: impl Into<Failure>) -> ApiError {
     ApiError::from(e.into())
 }
 
@@ -63,16 +63,16 @@ pub fn routes() -> Router<Hub> {
         .route("/api/sessions", get(sessions))
         .route("/api/sessions/{id}", get(session))
         .route("/api/sessions/{id}/recording", get(recording))
+        .route("/api/sessions/{id}/comments", post(marks::comment))
+        .route("/api/sessions/{id}/reference", put(marks::reference))
+        .route("/api/references", get(marks::references))
+        .route("/api/sessions/{id}/ratings", get(marks::ratings))
+        .route("/api/sessions/{id}/rating", put(marks::rate))
+        .route("/api/cohorts/{cohort}/agreement", get(marks::agreement))
         .route("/api/trainees/{id}", delete(erase).get(not_on_hub))
         .route("/api/board", any(not_on_hub))
-        .route("/api/references", any(not_on_hub))
         .route("/api/exports", any(not_on_hub))
         .route("/api/trainees/{id}/cohort", any(not_on_hub))
-        .route("/api/cohorts/{cohort}/agreement", any(not_on_hub))
-        .route("/api/sessions/{id}/comments", any(not_on_hub))
-        .route("/api/sessions/{id}/reference", any(not_on_hub))
-        .route("/api/sessions/{id}/ratings", any(not_on_hub))
-        .route("/api/sessions/{id}/rating", any(not_on_hub))
 }
 
 /// The station's review routes the hub does not serve yet: 501 with a sentence the review pages
@@ -81,9 +81,6 @@ async fn not_on_hub(uri: axum::http::Uri) -> ApiError {
     let what = match uri.path() {
         "/api/board" => "boards in the station's form (titles and badges)",
         p if p.starts_with("/api/trainees/") => "trainees' pages and rosters",
-        p if p.contains("agreement") || p.contains("rating") => "ratings and their agreement",
-        p if p.contains("comments") => "comments",
-        p if p.contains("reference") => "reference attempts",
         _ => "exports",
     };
     ApiError::new(
@@ -226,7 +223,7 @@ async fn cohorts(State(hub): State<Hub>, Signed(i): Signed) -> Result<Json<Vec<S
 }
 
 /// `/api/sessions`' filters, as on a station.
-#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct SessionsParams {
     /// One trainee's (the hub's id)
@@ -243,15 +240,45 @@ pub struct SessionsParams {
     before: Option<i64>,
     /// At most this many (1-1000, default 100)
     limit: Option<u32>,
+    /// Only the attempts marked as references (`/api/references` asks for these)
+    #[serde(skip)]
+    #[param(ignore)]
+    reference_only: bool,
+}
+
+impl SessionsParams {
+    /// The references (of one mode), as many as a station lists.
+    pub(crate) fn references(mode: Option<String>) -> Self {
+        Self {
+            mode,
+            limit: Some(1000),
+            reference_only: true,
+            ..Self::default()
+        }
+    }
+}
+
+/// A mode the trainer has: 422 with the modes otherwise.
+fn known_mode(mode: &str) -> Result<(), ApiError> {
+    use tuohy_server::MODES;
+    if MODES.contains(&mode) {
+        Ok(())
+    } else {
+        Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("mode `{mode}` is not one of {}", MODES.join(", ")),
+        ))
+    }
 }
 
 const ATTEMPT_OUTCOMES: [&str; 3] = ["success", "failed", "dural_puncture"];
 const SESSION_OUTCOMES: [&str; 2] = ["ended", "interrupted"];
 
 /// The columns of an attempt as the review routes read it.
-const COLUMNS: &str = "a.seq, a.uuid, a.metadata->>'trainee' AS trainee, a.trainee_id, a.mode, \
-    a.level, a.outcome, a.attempt_outcome, a.score, a.started_at_s, a.ended_at_s, \
-    a.recording_confirmed_at IS NOT NULL AS confirmed";
+pub(crate) const COLUMNS: &str = "a.seq, a.uuid, a.metadata->>'trainee' AS trainee, a.trainee_id, \
+    a.mode, a.level, a.outcome, a.attempt_outcome, a.score, a.started_at_s, a.ended_at_s, \
+    a.recording_confirmed_at IS NOT NULL AS confirmed, a.reference, \
+    (SELECT count(*) FROM comments c WHERE c.attempt_uuid = a.uuid) AS comments";
 
 fn row_of(r: &tokio_postgres::Row) -> SessionRow {
     let uuid: uuid::Uuid = r.get("uuid");
@@ -278,8 +305,8 @@ fn listed(r: &tokio_postgres::Row) -> SessionListed {
         trainee_id: r.get("trainee_id"),
         display: session.trainee.clone(),
         difficulty: r.get("level"),
-        reference: false,
-        comments: 0,
+        reference: r.get("reference"),
+        comments: r.get("comments"),
         session,
     }
 }
@@ -290,12 +317,25 @@ async fn sessions(
     Signed(i): Signed,
     QueryParams(q): QueryParams<SessionsParams>,
 ) -> Result<Json<Vec<SessionListed>>, ApiError> {
+    find(&hub, &i, q).await
+}
+
+/// The attempts within the instructor's grants that `q` asks for, newest start first; the
+/// listing audited.
+pub(crate) async fn find(
+    hub: &Hub,
+    i: &Instructor,
+    q: SessionsParams,
+) -> Result<Json<Vec<SessionListed>>, ApiError> {
     let limit = i64::from(q.limit.unwrap_or(100));
     if !(1..=1000).contains(&limit) {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             "limit must be 1 to 1000",
         ));
+    }
+    if let Some(m) = &q.mode {
+        known_mode(m)?;
     }
     let (attempt_outcome, outcome) = match q.outcome.as_deref() {
         None => (None, None),
@@ -323,6 +363,7 @@ async fn sessions(
             AND ($7::float8 IS NULL OR a.started_at_s < $7) \
             AND ($8::bigint IS NULL OR (a.started_at_s, a.seq) < \
                 (SELECT b.started_at_s, b.seq FROM attempts b WHERE b.seq = $8)) \
+            AND (NOT $10 OR a.reference) \
             ORDER BY a.started_at_s DESC, a.seq DESC LIMIT $9",
         within_grants("$1", false)
     );
@@ -341,6 +382,7 @@ async fn sessions(
                 &q.to,
                 &q.before,
                 &limit,
+                &q.reference_only,
             ],
         )
         .await
@@ -352,7 +394,7 @@ async fn sessions(
         "attempts",
         serde_json::json!({
             "shown": rows.len(), "trainee": q.trainee, "mode": q.mode, "outcome": q.outcome,
-            "from": q.from, "to": q.to, "before": q.before,
+            "from": q.from, "to": q.to, "before": q.before, "references": q.reference_only,
         }),
     )
     .await?;
@@ -393,25 +435,9 @@ async fn look(
     columns: &str,
     what: Look,
 ) -> Result<tokio_postgres::Row, ApiError> {
-    let id = session_id(id)?;
     let mut client = hub.db.get().await.map_err(db)?;
     let tx = client.transaction().await.map_err(db)?;
-    let row = tx
-        .query_opt(
-            &format!(
-                "SELECT {columns} FROM attempts a WHERE a.seq = $2 AND {}",
-                within_grants("$1", false)
-            ),
-            &[&i.id, &id],
-        )
-        .await
-        .map_err(db)?
-        .ok_or_else(|| {
-            ApiError::new(
-                StatusCode::NOT_FOUND,
-                format!("no session {id} within your grants"),
-            )
-        })?;
+    let row = within(&tx, i, id, columns).await?;
     let uuid: uuid::Uuid = row.get("uuid");
     let (actor, target) = (i.actor(), format!("attempt:{uuid}"));
     match what {
@@ -434,6 +460,32 @@ async fn look(
     }
     tx.commit().await.map_err(db)?;
     Ok(row)
+}
+
+/// Reads `columns` (an `uuid` among them) of session `id`, as the route's path has it, in `tx`
+/// where it is within the instructor's grants: 404 otherwise, as for one that does not exist.
+pub(crate) async fn within(
+    tx: &tokio_postgres::Transaction<'_>,
+    i: &Instructor,
+    id: &str,
+    columns: &str,
+) -> Result<tokio_postgres::Row, ApiError> {
+    let id = session_id(id)?;
+    tx.query_opt(
+        &format!(
+            "SELECT {columns} FROM attempts a WHERE a.seq = $2 AND {}",
+            within_grants("$1", false)
+        ),
+        &[&i.id, &id],
+    )
+    .await
+    .map_err(db)?
+    .ok_or_else(|| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("no session {id} within your grants"),
+        )
+    })
 }
 
 /// The challenges of a summary as a station lists them: completed, failed, then missed.
@@ -482,13 +534,15 @@ async fn session(
     let summary: Option<serde_json::Value> = row
         .get::<_, Option<serde_json::Value>>("summary")
         .filter(|s| !s.is_null());
+    let client = hub.db.get().await.map_err(db)?;
+    let comments = marks::comments_of(&client, row.get("uuid")).await?;
     Ok(Json(SessionDetail {
         session: row_of(&row),
         events: Vec::new(),
         challenges: challenges(summary.as_ref()),
         summary,
-        comments: Vec::new(),
-        reference: false,
+        comments,
+        reference: row.get("reference"),
         difficulty: row.get("level"),
     }))
 }
