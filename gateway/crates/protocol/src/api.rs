@@ -91,6 +91,25 @@ pub struct AttemptMetrics {
     pub dural_puncture: Option<bool>,
 }
 
+impl AttemptMetrics {
+    /// The metrics of an attempt's summary; nulls without one.
+    pub fn of(summary: Option<&tuohy_trainer::Summary>) -> Self {
+        summary.map_or_else(Self::default, |s| {
+            let m = &s.metrics;
+            Self {
+                time_to_epidural_s: m.time_to_epidural_s,
+                overshoot_mm: m.overshoot_mm,
+                redirections: Some(m.redirections),
+                vertical_deviation_deg: m.vertical_deviation_deg,
+                horizontal_deviation_deg: m.horizontal_deviation_deg,
+                pressure_checks: Some(m.pressure_checks),
+                bone_contacts: Some(m.bone_contacts),
+                dural_puncture: Some(m.dural_puncture),
+            }
+        })
+    }
+}
+
 // ---- Sessions, as listed and as read one at a time. -----------------------------------------
 
 /// A session as listed.

@@ -330,19 +330,7 @@ impl SqliteStore {
                 let summary: Option<tuohy_trainer::Summary> = r
                     .get::<_, Option<String>>("metrics_json")?
                     .and_then(|j| serde_json::from_str(&j).ok());
-                let metrics = summary.map_or_else(AttemptMetrics::default, |s| {
-                    let m = s.metrics;
-                    AttemptMetrics {
-                        time_to_epidural_s: m.time_to_epidural_s,
-                        overshoot_mm: m.overshoot_mm,
-                        redirections: Some(m.redirections),
-                        vertical_deviation_deg: m.vertical_deviation_deg,
-                        horizontal_deviation_deg: m.horizontal_deviation_deg,
-                        pressure_checks: Some(m.pressure_checks),
-                        bone_contacts: Some(m.bone_contacts),
-                        dural_puncture: Some(m.dural_puncture),
-                    }
-                });
+                let metrics = AttemptMetrics::of(summary.as_ref());
                 Ok(Attempt {
                     session_id: r.get("id")?,
                     started_at_s: r.get("started_at_s")?,
