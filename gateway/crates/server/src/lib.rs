@@ -32,7 +32,7 @@ use tuohy_model::Params;
 pub use config::Config;
 pub use http::{ApiError, Body, remote_router, router, with_web};
 pub use params::Params as QueryParams;
-pub use review::{MODES, checklist_of, comment_text, rating_marks, reference_mark};
+pub use review::{CusumParams, MODES, checklist_of, comment_text, rating_marks, reference_mark};
 use station::StartError;
 pub use station::StationHandle;
 use store::SessionStore;

@@ -369,6 +369,21 @@ pub struct CusumParams {
     beta: Option<f64>,
 }
 
+impl CusumParams {
+    /// The CUSUM's parameters asked for, the defaults for the rest: 422 when out of range.
+    pub fn checked(self) -> Result<tuohy_trainer::CusumParams, ApiError> {
+        let d = tuohy_trainer::CusumParams::default();
+        let params = tuohy_trainer::CusumParams {
+            p0: self.p0.unwrap_or(d.p0),
+            p1: self.p1.unwrap_or(d.p1),
+            alpha: self.alpha.unwrap_or(d.alpha),
+            beta: self.beta.unwrap_or(d.beta),
+        };
+        params.check().map_err(|e| invalid(e.to_string()))?;
+        Ok(params)
+    }
+}
+
 /// A trainee's page: standing, attempts with metrics, and the learning curve's CUSUM.
 #[utoipa::path(
     get,
@@ -388,14 +403,7 @@ pub async fn trainee(
     Params(q): Params<CusumParams>,
 ) -> Result<Json<TraineePage>, ApiError> {
     let id = path_id(&raw, "trainee")?;
-    let d = tuohy_trainer::CusumParams::default();
-    let params = tuohy_trainer::CusumParams {
-        p0: q.p0.unwrap_or(d.p0),
-        p1: q.p1.unwrap_or(d.p1),
-        alpha: q.alpha.unwrap_or(d.alpha),
-        beta: q.beta.unwrap_or(d.beta),
-    };
-    params.check().map_err(|e| invalid(e.to_string()))?;
+    let params = q.checked()?;
     app.on_store(move |store| {
         let missing = || not_found(format!("no trainee {id}"));
         let trainee = store
