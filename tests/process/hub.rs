@@ -1589,11 +1589,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         assert_eq!((status, content_range), (416, Some(format!("bytes */{n}"))));
 
         // What the hub does not serve yet says so, in words the review pages show.
-        for path in [
-            "/api/board?mode=needle_insertion",
-            "/api/trainees/1",
-            "/api/exports",
-        ] {
+        for path in ["/api/board?mode=needle_insertion", "/api/exports"] {
             let (status, e) = ines.get(path).await;
             assert_eq!(
                 (status, &e["code"]),
@@ -2161,6 +2157,312 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
         assert!(references("ivan", "").await.is_empty());
         let (_, a) = ines.get("/api/cohorts/Year%201/agreement").await;
         assert_eq!((&a["n"], &a["exact"]), (&1.into(), &1.0.into()), "{a}");
+    });
+}
+
+/// The trainer's own summary of a clean needle insertion (`shared-schema/examples`), with the
+/// bone contacts and outcome an attempt had.
+fn summary_of(bone_contacts: u32, outcome: &str) -> serde_json::Value {
+    let example: serde_json::Value = serde_json::from_str(include_str!(
+        "../../shared-schema/examples/server-summary.json"
+    ))
+    .unwrap();
+    let mut summary = example["summary"].clone();
+    summary["metrics"]["bone_contacts"] = bone_contacts.into();
+    summary["outcome"] = outcome.into();
+    summary
+}
+
+#[test]
+fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_within_reach() {
+    use reqwest::Method;
+    let pg = Postgres::start();
+    let objects = Objects::Folder(Folder::new("objects"));
+    let hub = Hub::start(&pg, &objects, free_port());
+    let elsewhere = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "St Elsewhere", "sim-1"),
+    };
+    let old_town = RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(&pg, "Old Town", "sim-2"),
+    };
+    // cara's three attempts at St Elsewhere (a success, a failure, a practice), dan's one at Old
+    // Town in the same cohort, eve's in another.
+    let attempts = [
+        (
+            &elsewhere,
+            "cara",
+            "Year 1",
+            "guided",
+            Some("success"),
+            1900,
+            Some(summary_of(0, "success")),
+        ),
+        (
+            &elsewhere,
+            "cara",
+            "Year 1",
+            "reduced",
+            Some("failed"),
+            300,
+            Some(summary_of(2, "failed")),
+        ),
+        (
+            &elsewhere,
+            "cara",
+            "Year 1",
+            "practice",
+            Some("success"),
+            0,
+            Some(summary_of(0, "success")),
+        ),
+        (
+            &old_town,
+            "dan",
+            "Year 1",
+            "guided",
+            Some("success"),
+            1200,
+            None,
+        ),
+        (
+            &old_town,
+            "eve",
+            "Year 2",
+            "guided",
+            Some("failed"),
+            100,
+            Some(summary_of(1, "failed")),
+        ),
+    ];
+    rt().block_on(async {
+        for (n, (station, trainee, cohort, level, outcome, score, summary)) in
+            attempts.iter().enumerate()
+        {
+            let bytes: Vec<u8> = format!("{trainee} {n} ").repeat(500).into_bytes();
+            let mut upload = upload_of(&bytes, now_s());
+            upload.trainee = (*trainee).into();
+            upload.cohort = (*cohort).into();
+            upload.level = (*level).into();
+            upload.attempt_outcome = outcome.map(str::to_owned);
+            upload.score = Some(*score);
+            upload.summary = summary.clone();
+            upload.started_at_s = 1.766e9 + 100.0 * n as f64;
+            upload.ended_at_s = upload.started_at_s + 60.0;
+            let uuid = uuid::Uuid::now_v7().to_string();
+            assert_eq!(station.put(&uuid, &upload).await.0, 201);
+        }
+    });
+    for name in ["ines", "olga"] {
+        let (code, _, err) = hub_cli(
+            &pg,
+            &["instructor", "--name", name],
+            &format!("{name}'s long password\n"),
+        );
+        assert_eq!(code, Some(0), "{err}");
+    }
+    for grant in [
+        ["--instructor", "ines", "--cohort", "Year 1"],
+        ["--instructor", "olga", "--site", "Old Town"],
+    ] {
+        let (code, _, err) = hub_cli(&pg, &[&["grant"], grant.as_slice()].concat(), "");
+        assert_eq!(code, Some(0), "{err}");
+    }
+    // What the trainer makes of cara's summaries and outcomes, practice left out.
+    let summaries: Vec<tuohy_trainer::Summary> =
+        [summary_of(0, "success"), summary_of(2, "failed")]
+            .into_iter()
+            .map(|s| serde_json::from_value(s).unwrap())
+            .collect();
+    let mut status = tuohy_trainer::status(&summaries);
+    status.total_score = 1900 + 300;
+    let status = serde_json::to_value(&status).unwrap();
+    let cusum = |params: tuohy_trainer::CusumParams| {
+        serde_json::to_value(tuohy_trainer::cusum(params, &[true, false]).unwrap()).unwrap()
+    };
+
+    rt().block_on(async {
+        let base = hub.url();
+        let ines = Reviewer::signed_in(&base, "ines").await;
+        let olga = Reviewer::signed_in(&base, "olga").await;
+        let names = |list: &serde_json::Value| -> Vec<(String, i64)> {
+            list.as_array()
+                .unwrap()
+                .iter()
+                .map(|t| {
+                    (
+                        t["name"].as_str().unwrap().to_owned(),
+                        t["attempts"].as_i64().unwrap(),
+                    )
+                })
+                .collect()
+        };
+        // The list: by name, within the grants, by cohort.
+        let (status_code, list) = ines.get("/api/trainees").await;
+        assert_eq!(status_code, 200, "{list}");
+        assert_eq!(names(&list), [("cara".into(), 3), ("dan".into(), 1)]);
+        assert_eq!(list[0]["status"], status);
+        assert_eq!(list[0]["cohort"], "Year 1");
+        assert_eq!(list[0]["last_at_s"], 1.766e9 + 200.0);
+        assert!(names(&ines.get("/api/trainees?cohort=Year%202").await.1).is_empty());
+        assert_eq!(
+            names(&olga.get("/api/trainees").await.1),
+            [("dan".into(), 1), ("eve".into(), 1)]
+        );
+        assert_eq!(
+            names(&olga.get("/api/trainees?cohort=Year%202").await.1),
+            [("eve".into(), 1)]
+        );
+
+        // cara's page: every attempt oldest first with its summary's metrics, the standing
+        // and the CUSUM the trainer works out (practice not counted).
+        let cara = list[0]["id"].as_i64().unwrap();
+        let (status_code, page) = ines.get(&format!("/api/trainees/{cara}")).await;
+        assert_eq!(status_code, 200, "{page}");
+        assert_eq!(page["trainee"]["name"], "cara");
+        assert_eq!(page["status"], status);
+        assert_eq!(page["cusum"], cusum(tuohy_trainer::CusumParams::default()));
+        let rows: Vec<(String, bool, i64)> = page["attempts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| {
+                (
+                    a["difficulty"].as_str().unwrap().to_owned(),
+                    a["success"].as_bool().unwrap(),
+                    a["metrics"]["bone_contacts"].as_i64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            rows,
+            [
+                ("guided".into(), true, 0),
+                ("reduced".into(), false, 2),
+                ("practice".into(), true, 0)
+            ]
+        );
+        assert_eq!(page["attempts"][0]["metrics"]["time_to_epidural_s"], 7.091);
+        assert_eq!(page["cohort_changes"], serde_json::json!([]));
+        // The CUSUM's parameters, as on a station; out of range is 422.
+        let (_, tuned) = ines
+            .get(&format!("/api/trainees/{cara}?p0=0.1&p1=0.3"))
+            .await;
+        assert_eq!(
+            tuned["cusum"],
+            cusum(tuohy_trainer::CusumParams {
+                p0: 0.1,
+                p1: 0.3,
+                ..Default::default()
+            })
+        );
+        let (status_code, e) = ines
+            .get(&format!("/api/trainees/{cara}?p0=0.5&p1=0.4"))
+            .await;
+        assert_eq!(status_code, 422, "{e}");
+        // Her ratings are on the page once she rated; dan's attempt has no summary: nulls.
+        let first = page["attempts"][0]["session_id"].as_i64().unwrap();
+        let (_, r) = ines.get(&format!("/api/sessions/{first}/ratings")).await;
+        let marks: Vec<serde_json::Value> = r["checklist"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| serde_json::json!({ "item": i["id"], "done": true }))
+            .collect();
+        let (status_code, _) = ines
+            .send(
+                Method::PUT,
+                &format!("/api/sessions/{first}/rating"),
+                &serde_json::json!({ "checklist": marks, "global": 5 }),
+            )
+            .await;
+        assert_eq!(status_code, 201);
+        let (_, page) = ines.get(&format!("/api/trainees/{cara}")).await;
+        let rated: Vec<(i64, i64)> = page["ratings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                (
+                    r["session_id"].as_i64().unwrap(),
+                    r["global"].as_i64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(rated, [(first, 5)]);
+        let dan = list[1]["id"].as_i64().unwrap();
+        let (_, page) = olga.get(&format!("/api/trainees/{dan}")).await;
+        assert_eq!(
+            page["attempts"][0]["metrics"]["bone_contacts"],
+            serde_json::Value::Null
+        );
+
+        // Out of reach, or not an id: 404. Rosters are the stations': 501, saying where.
+        let eve = olga.get("/api/trainees?cohort=Year%202").await.1[0]["id"]
+            .as_i64()
+            .unwrap();
+        for path in [
+            format!("/api/trainees/{eve}"),
+            "/api/trainees/0".into(),
+            "/api/trainees/x".into(),
+        ] {
+            let (status_code, e) = ines.get(&path).await;
+            assert_eq!(
+                (status_code, &e["code"]),
+                (404, &"not_found".into()),
+                "{path}: {e}"
+            );
+        }
+        let (status_code, e) = ines
+            .send(
+                Method::PUT,
+                &format!("/api/trainees/{cara}/cohort"),
+                &serde_json::json!({ "cohort": "Year 2" }),
+            )
+            .await;
+        assert_eq!(
+            (status_code, &e["code"]),
+            (501, &"not_on_hub".into()),
+            "{e}"
+        );
+        assert!(
+            e["error"]
+                .as_str()
+                .unwrap()
+                .contains("kept by each station"),
+            "{e}"
+        );
+
+        // Each list and page is audited by whom.
+        let client = pg.client().await;
+        let audit: Vec<(String, String, String)> = client
+            .query(
+                "SELECT actor, action, target FROM audit_events \
+                    WHERE action IN ('trainees.list', 'trainee.view') ORDER BY id",
+                &[],
+            )
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| (r.get(0), r.get(1), r.get(2)))
+            .collect();
+        let ines_views = audit
+            .iter()
+            .filter(|(who, what, target)| {
+                who == "instructor:ines"
+                    && what == "trainee.view"
+                    && *target == format!("trainee {cara}")
+            })
+            .count();
+        assert_eq!(ines_views, 3);
+        let lists = audit
+            .iter()
+            .filter(|(_, what, _)| what == "trainees.list")
+            .count();
+        assert_eq!(lists, 5);
     });
 }
 

@@ -17,6 +17,7 @@ pub mod marks;
 pub mod objects;
 pub mod retention;
 pub mod review;
+pub mod trainees;
 
 use std::sync::Arc;
 

@@ -138,10 +138,10 @@ pub(crate) async fn references(
 }
 
 /// The columns [`rating_of`] reads, with the instructor's name joined in as `instructor`.
-const RATING: &str = "a.seq, r.instructor_id, ri.name AS instructor, r.checklist, r.global, \
+pub(crate) const RATING: &str = "a.seq, r.instructor_id, ri.name AS instructor, r.checklist, r.global, \
     r.comment, r.created_at_s, r.updated_at_s";
 
-fn rating_of(r: &tokio_postgres::Row) -> Result<Rating, ApiError> {
+pub(crate) fn rating_of(r: &tokio_postgres::Row) -> Result<Rating, ApiError> {
     let checklist: Vec<ChecklistMark> =
         serde_json::from_value(r.get("checklist")).map_err(ApiError::internal)?;
     Ok(Rating {

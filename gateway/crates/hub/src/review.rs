@@ -25,7 +25,7 @@ use tuohy_server::auth::{
 use tuohy_server::{ApiError, Body, QueryParams};
 
 use crate::instructors::{self, Instructor, within_grants};
-use crate::{Failure, Hub, marks};
+use crate::{Failure, Hub, marks, trainees};
 
 /// Whether the hub's listener speaks TLS (its cookies are `Secure` then): an extension.
 #[derive(Debug, Clone, Copy)]
@@ -69,7 +69,8 @@ pub fn routes() -> Router<Hub> {
         .route("/api/sessions/{id}/ratings", get(marks::ratings))
         .route("/api/sessions/{id}/rating", put(marks::rate))
         .route("/api/cohorts/{cohort}/agreement", get(marks::agreement))
-        .route("/api/trainees/{id}", delete(erase).get(not_on_hub))
+        .route("/api/trainees", get(trainees::list))
+        .route("/api/trainees/{id}", delete(erase).get(trainees::page))
         .route("/api/board", any(not_on_hub))
         .route("/api/exports", any(not_on_hub))
         .route("/api/trainees/{id}/cohort", any(not_on_hub))
@@ -80,7 +81,14 @@ pub fn routes() -> Router<Hub> {
 async fn not_on_hub(uri: axum::http::Uri) -> ApiError {
     let what = match uri.path() {
         "/api/board" => "boards in the station's form (titles and badges)",
-        p if p.starts_with("/api/trainees/") => "trainees' pages and rosters",
+        p if p.starts_with("/api/trainees/") => {
+            return ApiError::new(
+                StatusCode::NOT_IMPLEMENTED,
+                "rosters are kept by each station: place the trainee in a cohort there, and \
+                    their next attempts reach the hub in it",
+            )
+            .code("not_on_hub");
+        }
         _ => "exports",
     };
     ApiError::new(
