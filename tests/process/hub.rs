@@ -2173,6 +2173,30 @@ fn summary_of(bone_contacts: u32, outcome: &str) -> serde_json::Value {
     summary
 }
 
+/// A board as an instructor reads it: the body, and its top rows as (rank, name, best,
+/// attempts).
+async fn board_rows(
+    who: &Reviewer,
+    query: &str,
+) -> (serde_json::Value, Vec<(i64, String, i64, i64)>) {
+    let (status_code, b) = who.get(&format!("/api/board?{query}")).await;
+    assert_eq!(status_code, 200, "{b}");
+    let rows = b["top"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["rank"].as_i64().unwrap(),
+                r["display"].as_str().unwrap().to_owned(),
+                r["best_score"].as_i64().unwrap(),
+                r["attempts"].as_i64().unwrap(),
+            )
+        })
+        .collect();
+    (b, rows)
+}
+
 #[test]
 fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_within_reach() {
     use reqwest::Method;
@@ -2435,6 +2459,86 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
                 .contains("kept by each station"),
             "{e}"
         );
+
+        // Boards in the station's form: each trainee's best within reach, with their title and
+        // badges; ines's grant of Year 1 reaches every site, olga's of Old Town that site only.
+        let (b, rows) = board_rows(&ines, "mode=needle_insertion").await;
+        assert_eq!(
+            rows,
+            [(1, "cara".into(), 1900, 1), (1 + 1, "dan".into(), 1200, 1)]
+        );
+        assert_eq!(
+            (
+                &b["cohort"],
+                &b["difficulty"],
+                &b["period"],
+                &b["entries"],
+                &b["week_start_s"]
+            ),
+            (
+                &"Year 1".into(),
+                &"guided".into(),
+                &"all".into(),
+                &2.into(),
+                &serde_json::Value::Null
+            )
+        );
+        assert_eq!(b["top"][0]["title"], status["title"]);
+        let badges: Vec<serde_json::Value> = status["badges"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e["badge"].clone())
+            .collect();
+        assert_eq!(b["top"][0]["badges"], serde_json::Value::Array(badges));
+        assert_eq!(b["top"][0]["best_session_id"], first);
+        assert_eq!(
+            (&b["top"][0]["is_me"], &b["me"]),
+            (&false.into(), &serde_json::Value::Null)
+        );
+        assert_eq!(
+            board_rows(&ines, "mode=needle_insertion&difficulty=reduced")
+                .await
+                .1,
+            [(1, "cara".into(), 300, 1)]
+        );
+        assert_eq!(
+            board_rows(&ines, "mode=needle_insertion&limit=1").await.0["entries"],
+            2
+        );
+        assert_eq!(
+            board_rows(&olga, "mode=needle_insertion&cohort=Year%201")
+                .await
+                .1,
+            [(1, "dan".into(), 1200, 1)]
+        );
+        assert_eq!(
+            board_rows(&olga, "mode=needle_insertion").await.0["cohort"],
+            "Year 1"
+        );
+        // This week's board, and one of a week without attempts.
+        let (b, rows) =
+            board_rows(&ines, "mode=needle_insertion&period=week&week=1766000100").await;
+        assert_eq!(rows.len(), 2, "{b}");
+        assert_eq!(
+            b["week_start_s"],
+            tuohy_server::store::week_start_s(1_766_000_100)
+        );
+        let (b, rows) =
+            board_rows(&ines, "mode=needle_insertion&period=week&week=1760000000").await;
+        assert!(rows.is_empty(), "{b}");
+        assert_eq!(b["entries"], 0);
+        for (query, want) in [
+            ("mode=bogus", 422),
+            ("mode=needle_insertion&limit=0", 422),
+            ("mode=needle_insertion&period=month", 422),
+            ("mode=needle_insertion&difficulty=hard", 422),
+            ("mode=needle_insertion&cohort=Year%202", 404),
+        ] {
+            let (status_code, e) = ines.get(&format!("/api/board?{query}")).await;
+            assert_eq!(status_code, want, "{query}: {e}");
+            assert!(e["error"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+        }
 
         // Each list and page is audited by whom.
         let client = pg.client().await;

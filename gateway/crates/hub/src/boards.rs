@@ -234,3 +234,216 @@ async fn board(
         .put(key, generation, std::sync::Arc::new(board.clone()));
     Ok(axum::Json(board))
 }
+
+/// `/api/board`'s parameters, as on a station.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub(crate) struct ReviewBoardParams {
+    /// tutorial, local_anaesthesia, needle_insertion or full_procedure
+    mode: String,
+    /// guided (default), reduced or unaided
+    difficulty: Option<String>,
+    /// all (default) or week
+    period: Option<String>,
+    /// A time in the week, Unix seconds (default now)
+    week: Option<i64>,
+    /// A cohort within the instructor's grants (default the first by name)
+    cohort: Option<String>,
+    /// Top rows, 1-50 (default 10)
+    limit: Option<u32>,
+}
+
+fn unprocessable(message: String) -> tuohy_server::ApiError {
+    tuohy_server::ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, message)
+}
+
+/// A word parameter that must be one of `allowed`: 422 with its name otherwise.
+fn one_of(key: &str, value: String, allowed: &[&str]) -> Result<String, tuohy_server::ApiError> {
+    if allowed.contains(&value.as_str()) {
+        Ok(value)
+    } else {
+        Err(unprocessable(format!(
+            "{key} `{value}` is not one of {}",
+            allowed.join(", ")
+        )))
+    }
+}
+
+/// A cohort's board for an instructor, in the station's form (`/api/board`): each trainee's best
+/// at the sites the instructor's grants reach for that cohort (every site where a grant names the
+/// cohort alone), read from the best scores kept on ingest; the top rows with their titles and
+/// badges, worked out from the attempts within reach. An instructor is not on a board: no
+/// window, no `me`.
+pub(crate) async fn review_board(
+    State(hub): State<Hub>,
+    crate::review::Signed(i): crate::review::Signed,
+    tuohy_server::QueryParams(q): tuohy_server::QueryParams<ReviewBoardParams>,
+) -> Result<axum::Json<tuohy_protocol::api::BoardBody>, tuohy_server::ApiError> {
+    use crate::review::db;
+    use tuohy_protocol::api::{Board, BoardBody, BoardEntry};
+    use tuohy_server::ApiError;
+    let mode = one_of("mode", q.mode, &tuohy_server::MODES)?;
+    let difficulty = one_of(
+        "difficulty",
+        q.difficulty.unwrap_or_else(|| "guided".into()),
+        &["guided", "reduced", "unaided"],
+    )?;
+    let week = one_of(
+        "period",
+        q.period.unwrap_or_else(|| "all".into()),
+        &["all", "week"],
+    )? == "week";
+    let limit = q.limit.unwrap_or(10);
+    if !(1..=50).contains(&limit) {
+        return Err(unprocessable(format!("limit `{limit}` must be 1 to 50")));
+    }
+    let week_start_s = week.then(|| {
+        tuohy_server::store::week_start_s(q.week.unwrap_or(tuohy_server::store::now_s() as i64))
+    });
+    let mut client = hub.db.get().await.map_err(db)?;
+    let tx = client.transaction().await.map_err(db)?;
+    let cohort = match q.cohort {
+        Some(c) => c,
+        None => tx
+            .query_opt(
+                &format!(
+                    "SELECT DISTINCT a.cohort FROM attempts a WHERE {} ORDER BY 1 LIMIT 1",
+                    crate::instructors::within_grants("$1", false)
+                ),
+                &[&i.id],
+            )
+            .await
+            .map_err(db)?
+            .map(|r| r.get(0))
+            .ok_or_else(|| {
+                ApiError::new(
+                    axum::http::StatusCode::NOT_FOUND,
+                    "no attempt is within your grants yet: a board needs a cohort",
+                )
+            })?,
+    };
+    // The sites the grants reach for this cohort: every one (the boards across sites) when a
+    // grant names the cohort alone.
+    let sites: Option<Vec<i64>> = tx
+        .query_one(
+            "SELECT CASE WHEN bool_or(g.site_id IS NULL) THEN ARRAY[0::int8] \
+                ELSE array_agg(DISTINCT g.site_id) END FROM instructor_grants g \
+                WHERE g.instructor_id = $1 AND (g.cohort IS NULL OR g.cohort = $2)",
+            &[&i.id, &cohort],
+        )
+        .await
+        .map_err(db)?
+        .get(0);
+    let Some(sites) = sites else {
+        return Err(ApiError::new(
+            axum::http::StatusCode::NOT_FOUND,
+            format!("no cohort `{cohort}` within your grants"),
+        ));
+    };
+    let week_start = week_start_s.map(|s| s as f64);
+    let rows = tx
+        .query(
+            "WITH b AS (SELECT DISTINCT ON (trainee_id) trainee_id, score, attempt_uuid, \
+                    started_at_s FROM best_scores WHERE period = CASE WHEN $1::float8 IS NULL \
+                        THEN 'all' ELSE 'week:' || \
+                        to_char(to_timestamp($1::float8) AT TIME ZONE 'UTC', 'YYYY-MM-DD') END \
+                    AND mode = $2 AND level = $3 AND cohort = $4 AND site_id = ANY($5) \
+                    ORDER BY trainee_id, score DESC, started_at_s) \
+                SELECT b.trainee_id, b.score, b.started_at_s, a.seq FROM b \
+                JOIN attempts a ON a.uuid = b.attempt_uuid \
+                ORDER BY b.score DESC, b.started_at_s, b.trainee_id",
+            &[&week_start, &mode, &difficulty, &cohort, &sites],
+        )
+        .await
+        .map_err(db)?;
+    let top: Vec<&tokio_postgres::Row> = rows.iter().take(limit as usize).collect();
+    let ids: Vec<i64> = top.iter().map(|r| r.get("trainee_id")).collect();
+    let records = crate::trainees::records(&tx, &i, Some(&ids)).await?;
+    let counted = tx
+        .query(
+            &format!(
+                "SELECT a.trainee_id, count(*) FROM attempts a WHERE a.trainee_id = ANY($2) \
+                    AND a.mode = $3 AND a.level = $4 AND a.cohort = $5 AND a.outcome = 'ended' \
+                    AND a.score IS NOT NULL AND ($6 = ARRAY[0::int8] OR a.site_id = ANY($6)) \
+                    AND ($7::float8 IS NULL OR (a.started_at_s >= $7 \
+                        AND a.started_at_s < $7 + 604800)) AND {} GROUP BY a.trainee_id",
+                crate::instructors::within_grants("$1", false)
+            ),
+            &[
+                &i.id,
+                &ids,
+                &mode,
+                &difficulty,
+                &cohort,
+                &sites,
+                &week_start,
+            ],
+        )
+        .await
+        .map_err(db)?;
+    let attempts: std::collections::HashMap<i64, i64> =
+        counted.iter().map(|r| (r.get(0), r.get(1))).collect();
+    let mut entries = Vec::with_capacity(top.len());
+    for (n, r) in top.iter().enumerate() {
+        let trainee_id: i64 = r.get("trainee_id");
+        let best_score: i64 = r.get("score");
+        // Competition rank: equal bests share one, the next skips.
+        let rank = match entries.last() {
+            Some(BoardEntry {
+                rank,
+                best_score: above,
+                ..
+            }) if *above == best_score => *rank,
+            _ => n + 1,
+        };
+        let record = records.get(&trainee_id);
+        let status = record.map(crate::trainees::Record::status);
+        entries.push(BoardEntry {
+            rank,
+            trainee_id,
+            display: record.map_or_else(
+                || format!("trainee-{trainee_id}"),
+                |r| r.trainee.display.clone(),
+            ),
+            best_score,
+            attempts: attempts.get(&trainee_id).copied().unwrap_or(0),
+            title: status.as_ref().map_or_else(
+                || tuohy_trainer::status::FIRST_TITLE.into(),
+                |s| s.title.clone(),
+            ),
+            badges: status
+                .iter()
+                .flat_map(|s| &s.badges)
+                .filter_map(|e| serde_json::to_value(e.badge).ok())
+                .filter_map(|v| v.as_str().map(str::to_owned))
+                .collect(),
+            is_me: false,
+            best_session_id: r.get("seq"),
+        });
+    }
+    identity::audit(
+        &tx,
+        &i.actor(),
+        "board.view",
+        &format!("cohort:{cohort}"),
+        serde_json::json!({
+            "mode": mode, "difficulty": difficulty, "week_start_s": week_start_s,
+            "shown": entries.len(),
+        }),
+    )
+    .await?;
+    tx.commit().await.map_err(db)?;
+    Ok(axum::Json(BoardBody {
+        mode,
+        difficulty,
+        period: if week { "week" } else { "all" },
+        cohort,
+        week_start_s,
+        board: Board {
+            entries: rows.len(),
+            top: entries,
+            window: Vec::new(),
+            me: None,
+        },
+    }))
+}

@@ -71,7 +71,7 @@ pub fn routes() -> Router<Hub> {
         .route("/api/cohorts/{cohort}/agreement", get(marks::agreement))
         .route("/api/trainees", get(trainees::list))
         .route("/api/trainees/{id}", delete(erase).get(trainees::page))
-        .route("/api/board", any(not_on_hub))
+        .route("/api/board", get(crate::boards::review_board))
         .route("/api/exports", any(not_on_hub))
         .route("/api/trainees/{id}/cohort", any(not_on_hub))
 }
@@ -80,7 +80,6 @@ pub fn routes() -> Router<Hub> {
 /// show in place of what they could not load.
 async fn not_on_hub(uri: axum::http::Uri) -> ApiError {
     let what = match uri.path() {
-        "/api/board" => "boards in the station's form (titles and badges)",
         p if p.starts_with("/api/trainees/") => {
             return ApiError::new(
                 StatusCode::NOT_IMPLEMENTED,

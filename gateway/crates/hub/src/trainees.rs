@@ -19,8 +19,8 @@ use crate::instructors::{Instructor, within_grants};
 use crate::review::{Signed, db};
 
 /// A trainee's ended attempts within reach, oldest first, as this module reads them.
-struct Record {
-    trainee: Trainee,
+pub(crate) struct Record {
+    pub(crate) trainee: Trainee,
     attempts: Vec<Attempt>,
     summaries: Vec<tuohy_trainer::Summary>,
     total_score: i64,
@@ -30,19 +30,19 @@ struct Record {
 impl Record {
     /// Their title, badges and total, as a station keeps them: from the summaries of every
     /// attempt but practice, the total of their scores above zero.
-    fn status(&self) -> tuohy_trainer::Status {
+    pub(crate) fn status(&self) -> tuohy_trainer::Status {
         let mut status = tuohy_trainer::status(&self.summaries);
         status.total_score = self.total_score;
         status
     }
 }
 
-/// The ended attempts within the instructor's grants, of one trainee or of all, grouped by
+/// The ended attempts within the instructor's grants, of some trainees or of all, grouped by
 /// trainee: each named and placed as their latest attempt has them.
-async fn records(
+pub(crate) async fn records(
     client: &tokio_postgres::Transaction<'_>,
     i: &Instructor,
-    trainee: Option<i64>,
+    trainees: Option<&[i64]>,
 ) -> Result<BTreeMap<i64, Record>, ApiError> {
     let rows = client
         .query(
@@ -50,11 +50,11 @@ async fn records(
                 "SELECT a.trainee_id, a.seq, a.started_at_s, a.mode, a.level, a.score, \
                     a.attempt_outcome, a.metadata->'summary' AS summary, \
                     a.metadata->>'trainee' AS name, a.cohort FROM attempts a \
-                    WHERE a.outcome = 'ended' AND ($2::int8 IS NULL OR a.trainee_id = $2) AND {} \
+                    WHERE a.outcome = 'ended' AND ($2::int8[] IS NULL OR a.trainee_id = ANY($2)) AND {} \
                     ORDER BY a.trainee_id, a.started_at_s, a.seq",
                 within_grants("$1", false)
             ),
-            &[&i.id, &trainee],
+            &[&i.id, &trainees],
         )
         .await
         .map_err(db)?;
@@ -174,7 +174,7 @@ pub(crate) async fn page(
     let params = q.checked()?;
     let mut client = hub.db.get().await.map_err(db)?;
     let tx = client.transaction().await.map_err(db)?;
-    let record = records(&tx, &i, Some(id))
+    let record = records(&tx, &i, Some(&[id]))
         .await?
         .remove(&id)
         .ok_or_else(missing)?;
