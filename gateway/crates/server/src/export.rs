@@ -452,9 +452,17 @@ impl Query {
 
     /// The table of its attempts, read from the store.
     pub fn table(&self, store: &dyn SessionStore) -> Result<Table, StoreError> {
-        let from_s = self.from.map(|d| d.start_s() as f64);
-        let to_s = self.to.map(|d| d.start_s() as f64 + 86_400.0);
+        let (from_s, to_s) = self.bounds_s();
         Ok(table(&store.export_sessions(&self.cohort, from_s, to_s)?))
+    }
+
+    /// The starts it takes, Unix seconds: from the first day's 00:00 UTC, inclusive, to the day
+    /// after the last, exclusive; either open.
+    pub fn bounds_s(&self) -> (Option<f64>, Option<f64>) {
+        (
+            self.from.map(|d| d.start_s() as f64),
+            self.to.map(|d| d.start_s() as f64 + 86_400.0),
+        )
     }
 
     /// The file name a download gets: `tuohy-COHORT[-FROM][-TO].EXT`, the cohort's characters

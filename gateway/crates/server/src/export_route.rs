@@ -65,10 +65,7 @@ pub async fn export(
         }
         Principal::Instructor(_) => {}
     }
-    let date = |d: Option<String>| d.map(|d| Date::parse(&d)).transpose().map_err(bad);
-    let (from, to) = (date(q.from)?, date(q.to)?);
-    let format = Format::parse(q.format.as_deref().unwrap_or("csv")).map_err(bad)?;
-    let query = Query::new(q.cohort, from, to).map_err(|e| bad(e.to_string()))?;
+    let (query, format) = q.parsed()?;
     let name = query.file_name(format);
     let bytes = app
         .on_store(move |store| {
@@ -76,6 +73,23 @@ pub async fn export(
             table.encode(format).map_err(ApiError::internal)
         })
         .await?;
+    download(&name, format, bytes)
+}
+
+impl ExportParams {
+    /// What the parameters ask for: 400 for a bad date, `from` after `to`, or a format not csv
+    /// or parquet.
+    pub fn parsed(self) -> Result<(Query, Format), ApiError> {
+        let date = |d: Option<String>| d.map(|d| Date::parse(&d)).transpose().map_err(bad);
+        let (from, to) = (date(self.from)?, date(self.to)?);
+        let format = Format::parse(self.format.as_deref().unwrap_or("csv")).map_err(bad)?;
+        let query = Query::new(self.cohort, from, to).map_err(|e| bad(e.to_string()))?;
+        Ok((query, format))
+    }
+}
+
+/// An export's table as a download named `name`, never cached.
+pub fn download(name: &str, format: Format, bytes: Vec<u8>) -> Result<Response, ApiError> {
     let disposition = HeaderValue::from_str(&format!("attachment; filename=\"{name}\""))
         .map_err(ApiError::internal)?;
     Ok((

@@ -30,6 +30,7 @@ use tokio_util::sync::CancellationToken;
 use tuohy_model::Params;
 
 pub use config::Config;
+pub use export_route::{ExportParams, download};
 pub use http::{ApiError, Body, remote_router, router, with_web};
 pub use params::Params as QueryParams;
 pub use review::{CusumParams, MODES, checklist_of, comment_text, rating_marks, reference_mark};
