@@ -1588,20 +1588,6 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         let (status, content_range, _) = ranged(format!("bytes={n}-")).await;
         assert_eq!((status, content_range), (416, Some(format!("bytes */{n}"))));
 
-        // What the hub does not serve yet says so, in words the review pages show.
-        for path in ["/api/board?mode=needle_insertion", "/api/exports"] {
-            let (status, e) = ines.get(path).await;
-            assert_eq!(
-                (status, &e["code"]),
-                (501, &"not_on_hub".into()),
-                "{path}: {e}"
-            );
-            assert!(
-                e["error"].as_str().unwrap().contains("not on the hub yet"),
-                "{e}"
-            );
-        }
-
         // dan's attempt is not within her grants: 404, as a session that does not exist.
         let client = pg.client().await;
         let dan_id: i64 = client
@@ -2097,12 +2083,96 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
             assert_eq!((status, &e["code"]), (404, &"not_found".into()), "{path}: {e}");
         }
 
+        // The cohort's study export from the hub: the station's columns, its attempts at both
+        // sites within the grants with their marks and ratings; by the station's rules.
+        let download = |who: &Reviewer, query: &str| {
+            let sent = who
+                .http
+                .get(format!("{}/api/exports?{query}", who.base))
+                .bearer_auth(&who.token)
+                .send();
+            async move {
+                let r = sent.await.unwrap();
+                let status = r.status().as_u16();
+                let header = |name: &str| {
+                    r.headers()
+                        .get(name)
+                        .map(|v| v.to_str().unwrap().to_owned())
+                        .unwrap_or_default()
+                };
+                let (kind, disposition) = (header("content-type"), header("content-disposition"));
+                (status, kind, disposition, r.bytes().await.unwrap().to_vec())
+            }
+        };
+        let (status, kind, disposition, csv) = download(&ines, "cohort=Year%201").await;
+        assert_eq!(status, 200, "{}", String::from_utf8_lossy(&csv));
+        assert!(kind.starts_with("text/csv"), "{kind}");
+        assert_eq!(disposition, "attachment; filename=\"tuohy-Year_1.csv\"");
+        let table = csv_records(&String::from_utf8(csv).unwrap());
+        let header: Vec<&str> = table[0].iter().map(String::as_str).collect();
+        let names: Vec<&str> = tuohy_server::export::columns().iter().map(|c| c.name).collect();
+        assert_eq!(header, names);
+        let rows: Vec<std::collections::HashMap<&str, &str>> = table[1..]
+            .iter()
+            .map(|r| {
+                assert_eq!(r.len(), header.len());
+                header.iter().copied().zip(r.iter().map(String::as_str)).collect()
+            })
+            .collect();
+        let picked: Vec<[&str; 5]> = rows
+            .iter()
+            .map(|r| {
+                [
+                    r["trainee_name"],
+                    r["reference"],
+                    r["ratings"],
+                    r["rating_global_mean"],
+                    r["session_id"],
+                ]
+            })
+            .collect();
+        let (cara_id, eve_id) = (cara.to_string(), eve.to_string());
+        assert_eq!(
+            picked,
+            [
+                ["cara", "false", "2", "4", cara_id.as_str()],
+                ["eve", "true", "2", "4", eve_id.as_str()],
+            ]
+        );
+        assert_eq!(rows[1]["recording"], format!("{eve_uuid}.mcap"));
+        assert_eq!(rows[0]["rating_1_instructor"], "ines");
+        let ratings: serde_json::Value = serde_json::from_str(rows[1]["ratings_json"]).unwrap();
+        assert_eq!(ratings[1]["instructor"], "ivan");
+        // olga's share: Old Town's attempts only.
+        let (status, _, _, csv) = download(&olga, "cohort=Year%201").await;
+        assert_eq!(status, 200);
+        assert_eq!(csv_records(&String::from_utf8(csv).unwrap()).len(), 2);
+        // Parquet, a day without attempts, and what is refused.
+        let (status, kind, _, parquet) = download(&ines, "cohort=Year%201&format=parquet").await;
+        assert_eq!((status, kind.as_str()), (200, "application/vnd.apache.parquet"));
+        assert!(parquet.starts_with(b"PAR1") && parquet.ends_with(b"PAR1"));
+        let (_, _, disposition, csv) = download(&ines, "cohort=Year%201&from=2025-12-18").await;
+        assert_eq!(csv_records(&String::from_utf8(csv).unwrap()).len(), 1);
+        assert!(disposition.contains("tuohy-Year_1-2025-12-18.csv"), "{disposition}");
+        for (query, want) in [
+            ("cohort=Year%202", 403),
+            ("cohort=Year%201&from=2025-13-01", 400),
+            ("cohort=Year%201&from=2025-12-18&to=2025-12-17", 400),
+            ("cohort=Year%201&format=xls", 400),
+            ("from=2025-12-18", 422),
+        ] {
+            let (status, _, _, body) = download(&ines, query).await;
+            assert_eq!(status, want, "{query}: {}", String::from_utf8_lossy(&body));
+            let e: serde_json::Value = serde_json::from_slice(&body).unwrap();
+            assert!(e["error"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+        }
+
         // Every mark and every reading of ratings is in the audit log, by whom.
         let audit: Vec<(String, String, i64)> = client
             .query(
                 "SELECT actor, action, count(*) FROM audit_events \
                     WHERE action IN ('attempt.comment', 'attempt.reference', 'attempt.rate', \
-                        'attempt.ratings', 'cohort.agreement') \
+                        'attempt.ratings', 'cohort.agreement', 'cohort.export') \
                     GROUP BY actor, action ORDER BY actor, action",
                 &[],
             )
@@ -2123,10 +2193,12 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
                 ("instructor:ines", "attempt.ratings", 1),
                 ("instructor:ines", "attempt.reference", 1),
                 ("instructor:ines", "cohort.agreement", 1),
+                ("instructor:ines", "cohort.export", 3),
                 ("instructor:ivan", "attempt.rate", 2),
                 ("instructor:ivan", "attempt.ratings", 2),
                 ("instructor:olga", "attempt.ratings", 1),
                 ("instructor:olga", "cohort.agreement", 1),
+                ("instructor:olga", "cohort.export", 1),
             ]
         );
 
@@ -2158,6 +2230,32 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
         let (_, a) = ines.get("/api/cohorts/Year%201/agreement").await;
         assert_eq!((&a["n"], &a["exact"]), (&1.into(), &1.0.into()), "{a}");
     });
+}
+
+/// The records of RFC 4180 CSV text, as the export writes it: fields split by commas, quoted
+/// ones with their doubled quotes undone, records by CRLF.
+fn csv_records(text: &str) -> Vec<Vec<String>> {
+    let (mut records, mut record, mut field) = (Vec::new(), Vec::new(), String::new());
+    let (mut quoted, mut chars) = (false, text.chars().peekable());
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (true, '"') if chars.peek() == Some(&'"') => {
+                chars.next();
+                field.push('"');
+            }
+            (true, '"') => quoted = false,
+            (true, c) => field.push(c),
+            (false, '"') => quoted = true,
+            (false, ',') => record.push(std::mem::take(&mut field)),
+            (false, '\r') => {}
+            (false, '\n') => {
+                record.push(std::mem::take(&mut field));
+                records.push(std::mem::take(&mut record));
+            }
+            (false, c) => field.push(c),
+        }
+    }
+    records
 }
 
 /// The trainer's own summary of a clean needle insertion (`shared-schema/examples`), with the

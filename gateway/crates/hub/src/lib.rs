@@ -9,6 +9,7 @@
 
 pub mod boards;
 pub mod db;
+pub mod exports;
 pub mod identity;
 pub mod ingest;
 pub mod instructors;

@@ -59,7 +59,7 @@ pub fn routes() -> Router<Hub> {
         .route("/api/auth/sign-in", post(sign_in))
         .route("/api/auth/sign-out", post(sign_out))
         .route("/api/auth/me", get(me))
-        .route("/api/cohorts", get(cohorts))
+        .route("/api/cohorts", get(cohorts).post(rosters_at_stations))
         .route("/api/sessions", get(sessions))
         .route("/api/sessions/{id}", get(session))
         .route("/api/sessions/{id}/recording", get(recording))
@@ -72,27 +72,17 @@ pub fn routes() -> Router<Hub> {
         .route("/api/trainees", get(trainees::list))
         .route("/api/trainees/{id}", delete(erase).get(trainees::page))
         .route("/api/board", get(crate::boards::review_board))
-        .route("/api/exports", any(not_on_hub))
-        .route("/api/trainees/{id}/cohort", any(not_on_hub))
+        .route("/api/exports", get(crate::exports::export))
+        .route("/api/trainees/{id}/cohort", any(rosters_at_stations))
 }
 
-/// The station's review routes the hub does not serve yet: 501 with a sentence the review pages
-/// show in place of what they could not load.
-async fn not_on_hub(uri: axum::http::Uri) -> ApiError {
-    let what = match uri.path() {
-        p if p.starts_with("/api/trainees/") => {
-            return ApiError::new(
-                StatusCode::NOT_IMPLEMENTED,
-                "rosters are kept by each station: place the trainee in a cohort there, and \
-                    their next attempts reach the hub in it",
-            )
-            .code("not_on_hub");
-        }
-        _ => "exports",
-    };
+/// The roster's routes: rosters are the stations' (the hub takes each attempt's cohort as its
+/// station sent it), so 501 with a sentence saying where to place a trainee.
+async fn rosters_at_stations() -> ApiError {
     ApiError::new(
         StatusCode::NOT_IMPLEMENTED,
-        format!("{what} are not on the hub yet: each station shows its own"),
+        "rosters are kept by each station: add the cohort or place the trainee there, and \
+            their next attempts reach the hub in it",
     )
     .code("not_on_hub")
 }
