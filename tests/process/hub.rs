@@ -2665,6 +2665,59 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
             .filter(|(_, what, _)| what == "trainees.list")
             .count();
         assert_eq!(lists, 5);
+
+        // cara trains at Old Town too, where its station knows her by the same name: two
+        // trainees until the command line links the names; then one, with every attempt, on
+        // the board once with her best.
+        let bytes = b"cara at Old Town ".repeat(100);
+        let mut upload = upload_of(&bytes, now_s());
+        upload.cohort = "Year 1".into();
+        upload.score = Some(2500);
+        upload.summary = Some(summary_of(0, "success"));
+        upload.started_at_s = 1.766e9 + 1000.0;
+        upload.ended_at_s = upload.started_at_s + 60.0;
+        assert_eq!(old_town.put(&uuid::Uuid::now_v7().to_string(), &upload).await.0, 201);
+        let (_, list) = ines.get("/api/trainees").await;
+        assert_eq!(
+            names(&list),
+            [("cara".into(), 3), ("cara".into(), 1), ("dan".into(), 1)]
+        );
+        let link = |other: &str| {
+            hub_cli(
+                &pg,
+                &[
+                    "link", "--site", "St Elsewhere", "--trainee", "cara", "--with-site",
+                    "Old Town", "--with-trainee", other,
+                ],
+                "",
+            )
+        };
+        let (code, _, err) = link("carla");
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains("no trainee \"carla\" at site \"Old Town\""), "{err}");
+        let (code, out, err) = link("cara");
+        assert_eq!(code, Some(0), "{err}");
+        assert_eq!(
+            out.trim(),
+            "linked \"cara\" of site \"Old Town\" to \"cara\" of site \"St Elsewhere\": 1 attempts moved"
+        );
+        let (_, list) = ines.get("/api/trainees").await;
+        assert_eq!(names(&list), [("cara".into(), 4), ("dan".into(), 1)]);
+        assert_eq!(list[0]["id"], cara);
+        let (_, rows) = board_rows(&ines, "mode=needle_insertion").await;
+        assert_eq!(rows, [(1, "cara".into(), 2500, 2), (1 + 1, "dan".into(), 1200, 1)]);
+        let (code, out, _) = link("cara");
+        assert_eq!(code, Some(0));
+        assert!(out.contains("one trainee already"), "{out}");
+        let linked: i64 = client
+            .query_one(
+                "SELECT count(*) FROM audit_events WHERE action = 'trainee.link' AND target = $1",
+                &[&format!("trainee {cara}")],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(linked, 1);
     });
 }
 

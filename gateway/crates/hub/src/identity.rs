@@ -249,3 +249,86 @@ pub async fn station(hub: &crate::Hub, headers: &HeaderMap) -> Result<Station, F
     hub.tokens.put(sha, &station);
     Ok(station)
 }
+
+/// What linking two sites' names of one trainee did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Linked {
+    /// The trainee both names are of now (the first name's).
+    pub trainee_id: i64,
+    /// The trainee merged into it, gone now; none when both names were of one already.
+    pub merged: Option<i64>,
+    /// The attempts that moved to it.
+    pub attempts: u64,
+}
+
+/// The trainee site `site` knows as `name`, locked for the transaction.
+async fn alias_of(
+    tx: &tokio_postgres::Transaction<'_>,
+    site: &str,
+    name: &str,
+) -> Result<i64, Failure> {
+    let row = tx
+        .query_opt(
+            "SELECT t.id FROM trainee_aliases x JOIN sites s ON s.id = x.site_id \
+                JOIN trainees t ON t.id = x.trainee_id WHERE s.name = $1 AND x.name = $2 \
+                FOR UPDATE OF t",
+            &[&site, &name],
+        )
+        .await?
+        .ok_or_else(|| Failure::NotFound(format!("no trainee {name:?} at site {site:?}")))?;
+    Ok(row.get(0))
+}
+
+/// Records that `name` at site `site` and `other_name` at site `other_site` are one person: the
+/// second's trainee is merged into the first's (their attempts, names and boards), in one
+/// transaction, audited as `trainee.link`. Their attempts, pages and boards are one trainee's
+/// from then on. The trainees are locked first, so an attempt arriving for either meanwhile
+/// waits, and one that arrives for the merged trainee after is refused and sent again by its
+/// station under the first's name.
+pub async fn link_trainees(
+    pool: &deadpool_postgres::Pool,
+    (site, name): (&str, &str),
+    (other_site, other_name): (&str, &str),
+    actor: &str,
+) -> Result<Linked, Failure> {
+    let mut client = pool.get().await?;
+    let tx = client.transaction().await?;
+    let keep = alias_of(&tx, site, name).await?;
+    let gone = alias_of(&tx, other_site, other_name).await?;
+    if keep == gone {
+        return Ok(Linked {
+            trainee_id: keep,
+            merged: None,
+            attempts: 0,
+        });
+    }
+    let attempts = tx
+        .execute(
+            "UPDATE attempts SET trainee_id = $1 WHERE trainee_id = $2",
+            &[&keep, &gone],
+        )
+        .await?;
+    tx.execute(
+        "UPDATE trainee_aliases SET trainee_id = $1 WHERE trainee_id = $2",
+        &[&keep, &gone],
+    )
+    .await?;
+    crate::retention::rebuild_bests(&tx, &[keep, gone]).await?;
+    tx.execute("DELETE FROM trainees WHERE id = $1", &[&gone])
+        .await?;
+    // The names are not written to the log (an erasure would leave them there): the ids are.
+    audit(
+        &tx,
+        actor,
+        "trainee.link",
+        &format!("trainee {keep}"),
+        serde_json::json!({ "merged": gone, "attempts": attempts }),
+    )
+    .await?;
+    tx.commit().await?;
+    Ok(Linked {
+        trainee_id: keep,
+        merged: Some(gone),
+        attempts,
+    })
+}

@@ -76,6 +76,9 @@ enum HubCommand {
     Site(SiteArgs),
     /// Erase a trainee: every attempt of theirs at every site, their recordings, their names.
     Erase(EraseArgs),
+    /// Say that two sites' names are one trainee's: the second is merged into the first (their
+    /// attempts, names and boards).
+    Link(LinkArgs),
     /// Run one pass of retention now and say what it deleted.
     Sweep(SweepArgs),
     /// Add an instructor of the review pages; the password is read from stdin (one line, at
@@ -153,6 +156,24 @@ struct EraseArgs {
         default_value = "file:///var/lib/tuohy-hub/recordings"
     )]
     store: String,
+}
+
+#[derive(Debug, Args)]
+struct LinkArgs {
+    #[command(flatten)]
+    database: DatabaseArg,
+    /// The site of the name kept.
+    #[arg(long, value_name = "SITE")]
+    site: String,
+    /// The trainee's name at that site.
+    #[arg(long, value_name = "NAME")]
+    trainee: String,
+    /// The other site (the same site for two names there).
+    #[arg(long, value_name = "SITE")]
+    with_site: String,
+    /// The trainee's name at the other site, merged into the first.
+    #[arg(long, value_name = "NAME")]
+    with_trainee: String,
 }
 
 #[derive(Debug, Args)]
@@ -294,6 +315,30 @@ pub fn run(
                 "erased {:?} of site {:?}: {} attempts, {} recordings",
                 e.trainee, e.site, d.attempts, d.recordings
             )?;
+            Ok(())
+        }),
+        Some(HubCommand::Link(l)) => runtime.block_on(async {
+            let pool = l.database.pool().await?;
+            let linked = tuohy_hub::identity::link_trainees(
+                &pool,
+                (&l.site, &l.trainee),
+                (&l.with_site, &l.with_trainee),
+                &actor,
+            )
+            .await
+            .map_err(failure)?;
+            match linked.merged {
+                None => writeln!(
+                    out,
+                    "{:?} of site {:?} and {:?} of site {:?} are one trainee already",
+                    l.trainee, l.site, l.with_trainee, l.with_site
+                )?,
+                Some(_) => writeln!(
+                    out,
+                    "linked {:?} of site {:?} to {:?} of site {:?}: {} attempts moved",
+                    l.with_trainee, l.with_site, l.trainee, l.site, linked.attempts
+                )?,
+            }
             Ok(())
         }),
         Some(HubCommand::Sweep(w)) => runtime.block_on(async {
