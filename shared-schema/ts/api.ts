@@ -734,7 +734,12 @@ export type Me = { "kind": "instructor",
 /**
  * Who.
  */
-instructor: Instructor, } | { "kind": "trainee", 
+instructor: Instructor, 
+/**
+ * Whether they are signed in to the hub (docs/hub.md), not a station: the hub has no
+ * trainer, and its rosters are the stations'.
+ */
+hub: boolean, } | { "kind": "trainee", 
 /**
  * Who.
  */

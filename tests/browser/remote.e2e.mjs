@@ -114,6 +114,9 @@ describe("remote review", () => {
     const session = cookies.find((c) => c.name === "tuohy_session");
     assert.ok(session && session.httpOnly && session.secure && session.sameSite === "Strict", JSON.stringify(cookies));
 
+    // A station's bar: the trainer, boards and sessions; live watching is the hub's.
+    await until(() => p.$("#sign-out"), 5000, "the sign-out in the bar");
+    assert.deepEqual(await p.$$eval("#nav a", (a) => a.map((x) => x.getAttribute("href"))), ["/", "/review", "/review/sessions"]);
     // The board of Year 1: ann, scored; bob (Year 2) is not on it.
     await until(() => p.textContent("#rv-board").then((x) => /ann/.test(x)), 5000, "ann on the board");
     assert.doesNotMatch(await p.textContent("#rv-board"), /bob/);

@@ -73,6 +73,10 @@ async function rosterParts(id: number, current: string, changes: CohortChange[],
     return parts;
   }
   if (me.kind !== "instructor") return parts;
+  if (me.hub) {
+    parts.push(h("p", { id: "rv-place-said", class: "muted" }, "Rosters are kept at each station: place the trainee in a cohort there, and their next attempts reach the hub in it."));
+    return parts;
+  }
   const NEW = "\u0000new";
   const choice = select("rv-place-cohort", [...me.instructor.cohorts.map((c): [string, string] => [c, c]), [NEW, "A new cohort…"]], current);
   const name = h("input", { id: "rv-new-cohort", maxlength: "64", placeholder: "the new cohort's name", hidden: "" });

@@ -5,10 +5,19 @@
 import { el, h } from "../hud/dom";
 import type { Screens } from "../screens";
 
-/** For a signed-in instructor, their name and a sign-out in the bar. */
+/**
+ * The bar for who is signed in: the hub has no trainer and a station no live watching of other
+ * stations, so each loses the link it cannot serve; a signed-in instructor gets their name and a
+ * sign-out.
+ */
 async function signOutLink(): Promise<void> {
   const { fetchMe, signOut } = await import("../net/api");
   const me = await fetchMe().catch(() => null);
+  const onHub = me?.kind === "instructor" && me.hub;
+  for (const a of document.querySelectorAll<HTMLAnchorElement>("#nav a")) {
+    const href = a.getAttribute("href");
+    if ((onHub && href === "/") || (me && !onHub && href === "/review/live")) a.remove();
+  }
   if (!me || me.kind !== "instructor") return;
   const b = h("button", { type: "button", id: "sign-out" }, `Sign out (${me.instructor.name})`);
   b.addEventListener("click", () => {

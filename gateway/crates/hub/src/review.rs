@@ -200,6 +200,7 @@ async fn sign_out(
 async fn me(Signed(i): Signed) -> Json<Me> {
     Json(Me::Instructor {
         instructor: shown(&i),
+        hub: true,
     })
 }
 

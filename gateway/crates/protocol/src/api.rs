@@ -487,6 +487,9 @@ pub enum Me {
     Instructor {
         /// Who.
         instructor: Instructor,
+        /// Whether they are signed in to the hub (docs/hub.md), not a station: the hub has no
+        /// trainer, and its rosters are the stations'.
+        hub: bool,
     },
     /// The station trainee.
     Trainee {

@@ -645,7 +645,10 @@ pub async fn sign_out(
 )]
 pub async fn me(Auth(p): Auth) -> Json<Me> {
     Json(match p {
-        Principal::Instructor(instructor) => Me::Instructor { instructor },
+        Principal::Instructor(instructor) => Me::Instructor {
+            instructor,
+            hub: false,
+        },
         Principal::Trainee(trainee) => Me::Trainee { trainee },
     })
 }
