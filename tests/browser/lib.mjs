@@ -35,10 +35,16 @@ export function freePort() {
  * `instructors` are added first with `tuohy instructor add` (the password on stdin); `remote`
  * also opens the remote review listener over TLS, with a self-signed certificate made by openssl.
  */
-export async function startServer({ bin, config, webDir, instructors = [], remote = false }) {
+export async function startServer({ bin, config, webDir, instructors = [], remote = false, hub = null }) {
   const port = await freePort();
   const dir = mkdtempSync(join(tmpdir(), "tuohy-e2e-"));
-  const cfg = readFileSync(config, "utf8").replace(/^web_dir = .*$/m, `web_dir = "${webDir}"`);
+  let cfg = readFileSync(config, "utf8").replace(/^web_dir = .*$/m, `web_dir = "${webDir}"`);
+  if (hub) {
+    // The [hub] table's own url and token (the first `url = ""` after its header).
+    const before = cfg;
+    cfg = cfg.replace(/^(\[hub\][^[]*?)^url = ""$([^[]*?)^token = ""$/m, `$1url = "${hub.url}"$2token = "${hub.token}"`);
+    if (cfg === before) throw new Error("the configuration has no [hub] url and token to set");
+  }
   writeFileSync(join(dir, "tuohy.toml"), cfg);
   for (const i of instructors) {
     const r = spawnSync(bin, ["instructor", "add", i.name, ...i.cohorts.flatMap((c) => ["--cohort", c]), "--data", dir], { input: `${i.password}\n`, encoding: "utf8" });
@@ -76,6 +82,62 @@ export async function startServer({ bin, config, webDir, instructors = [], remot
   }
   await stopAndRemove(child, dir);
   throw new Error(`tuohy serve did not answer on ${url}: ${log}`);
+}
+
+/**
+ * A throwaway PostgreSQL cluster of its own (scripts/postgres, Debian's server) in a temp folder:
+ * its URL, and `stop` that stops it and removes the folder.
+ */
+export function startPostgres() {
+  const dir = mkdtempSync(join(tmpdir(), "tuohy-e2e-pg-"));
+  const script = new URL("../../scripts/postgres", import.meta.url).pathname;
+  const r = spawnSync(script, ["start", dir], { encoding: "utf8" });
+  if (r.status !== 0) {
+    rmSync(dir, { recursive: true, force: true });
+    throw new Error(`scripts/postgres start: ${r.stderr}`);
+  }
+  const url = r.stdout.trim().split("\n").pop();
+  return {
+    url,
+    stop: () => {
+      spawnSync(script, ["stop", dir], { encoding: "utf8" });
+      rmSync(dir, { recursive: true, force: true });
+    },
+  };
+}
+
+/**
+ * Starts `tuohy hub` on PostgreSQL at `database`, recordings in a temp folder, plain HTTP on a
+ * free port, serving `webDir`; resolves once healthy. `hub(args)` runs a `tuohy hub` command
+ * against the same database (its stdout; `input` on its stdin), throwing with its stderr when it
+ * fails.
+ */
+export async function startHub({ bin, webDir, database }) {
+  const port = await freePort();
+  const dir = mkdtempSync(join(tmpdir(), "tuohy-e2e-hub-"));
+  const child = spawn(bin, ["hub", "--database", database, "--store", `file://${dir}`, "--listen", `127.0.0.1:${port}`, "--plain", "--web", webDir], { stdio: ["ignore", "ignore", "pipe"] });
+  let log = "";
+  child.stderr.on("data", (d) => (log += d));
+  const url = `http://127.0.0.1:${port}`;
+  const command = (args, input = "") => {
+    const r = spawnSync(bin, ["hub", ...args, "--database", database], { input, encoding: "utf8" });
+    if (r.status !== 0) throw new Error(`tuohy hub ${args.join(" ")}: ${r.stderr}`);
+    return r.stdout;
+  };
+  for (let i = 0; i < 150; i++) {
+    if (child.exitCode !== null) {
+      rmSync(dir, { recursive: true, force: true });
+      throw new Error(`tuohy hub exited: ${log}`);
+    }
+    try {
+      if ((await fetch(`${url}/api/hub/v1/health`)).ok) return { url, command, stop: () => stopAndRemove(child, dir), log: () => log };
+    } catch {
+      /* not up yet */
+    }
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  await stopAndRemove(child, dir);
+  throw new Error(`tuohy hub did not answer on ${url}: ${log}`);
 }
 
 /** Stops the server, then removes its data folder (its database and recordings are the test's). */
