@@ -1306,6 +1306,36 @@ fn hub_cli(pg: &Postgres, args: &[&str], stdin: &str) -> (Option<i32>, String, S
     )
 }
 
+/// Two sites' stations speaking the hub's protocol themselves: St Elsewhere's sim-1 and Old
+/// Town's sim-2, enrolled.
+fn two_sites(pg: &Postgres, hub: &Hub) -> (RawStation, RawStation) {
+    let station = |site: &str, name: &str| RawStation {
+        http: http(),
+        base: hub.url(),
+        token: enrol(pg, site, name),
+    };
+    (
+        station("St Elsewhere", "sim-1"),
+        station("Old Town", "sim-2"),
+    )
+}
+
+/// Instructors added by the command line, each with the password "NAME's long password" and
+/// one grant: their name, then `tuohy hub grant`'s arguments after `--instructor NAME`.
+fn instructors(pg: &Postgres, grants: &[&[&str]]) {
+    for grant in grants {
+        let (name, what) = grant.split_first().unwrap();
+        let (code, _, err) = hub_cli(
+            pg,
+            &["instructor", "--name", name],
+            &format!("{name}'s long password\n"),
+        );
+        assert_eq!(code, Some(0), "{err}");
+        let (code, _, err) = hub_cli(pg, &[&["grant", "--instructor", name], what].concat(), "");
+        assert_eq!(code, Some(0), "{err}");
+    }
+}
+
 /// An instructor on the hub, speaking to its review routes with their token.
 struct Reviewer {
     http: reqwest::Client,
@@ -1352,16 +1382,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
     let pg = Postgres::start();
     let objects = Objects::Folder(Folder::new("objects"));
     let hub = Hub::start(&pg, &objects, free_port());
-    let elsewhere = RawStation {
-        http: http(),
-        base: hub.url(),
-        token: enrol(&pg, "St Elsewhere", "sim-1"),
-    };
-    let old_town = RawStation {
-        http: http(),
-        base: hub.url(),
-        token: enrol(&pg, "Old Town", "sim-2"),
-    };
+    let (elsewhere, old_town) = two_sites(&pg, &hub);
     let summary = serde_json::json!({
         "score": 1500,
         "completed": [{ "id": "skin", "name": "Skin puncture", "step": "needle_insertion", "points": 100, "t_s": 3.0, "reason": null }],
@@ -1800,16 +1821,7 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
     let pg = Postgres::start();
     let objects = Objects::Folder(Folder::new("objects"));
     let hub = Hub::start(&pg, &objects, free_port());
-    let elsewhere = RawStation {
-        http: http(),
-        base: hub.url(),
-        token: enrol(&pg, "St Elsewhere", "sim-1"),
-    };
-    let old_town = RawStation {
-        http: http(),
-        base: hub.url(),
-        token: enrol(&pg, "Old Town", "sim-2"),
-    };
+    let (elsewhere, old_town) = two_sites(&pg, &hub);
     rt().block_on(async {
         for (n, (station, trainee, cohort)) in [
             (&elsewhere, "cara", "Year 1"),
@@ -1831,43 +1843,14 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
         }
     });
     // ines and ivan review Year 1 at every site; olga administers Old Town.
-    for name in ["ines", "ivan", "olga"] {
-        let (code, _, err) = hub_cli(
-            &pg,
-            &["instructor", "--name", name],
-            &format!("{name}'s long password\n"),
-        );
-        assert_eq!(code, Some(0), "{err}");
-    }
-    for grant in [
-        [
-            "--instructor",
-            "ines",
-            "--cohort",
-            "Year 1",
-            "--role",
-            "instructor",
+    instructors(
+        &pg,
+        &[
+            &["ines", "--cohort", "Year 1"],
+            &["ivan", "--cohort", "Year 1"],
+            &["olga", "--site", "Old Town", "--role", "admin"],
         ],
-        [
-            "--instructor",
-            "ivan",
-            "--cohort",
-            "Year 1",
-            "--role",
-            "instructor",
-        ],
-        [
-            "--instructor",
-            "olga",
-            "--site",
-            "Old Town",
-            "--role",
-            "admin",
-        ],
-    ] {
-        let (code, _, err) = hub_cli(&pg, &[&["grant"], grant.as_slice()].concat(), "");
-        assert_eq!(code, Some(0), "{err}");
-    }
+    );
 
     rt().block_on(async {
         let base = hub.url();
@@ -2301,16 +2284,7 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
     let pg = Postgres::start();
     let objects = Objects::Folder(Folder::new("objects"));
     let hub = Hub::start(&pg, &objects, free_port());
-    let elsewhere = RawStation {
-        http: http(),
-        base: hub.url(),
-        token: enrol(&pg, "St Elsewhere", "sim-1"),
-    };
-    let old_town = RawStation {
-        http: http(),
-        base: hub.url(),
-        token: enrol(&pg, "Old Town", "sim-2"),
-    };
+    let (elsewhere, old_town) = two_sites(&pg, &hub);
     // cara's three attempts at St Elsewhere (a success, a failure, a practice), dan's one at Old
     // Town in the same cohort, eve's in another.
     let attempts = [
@@ -2378,21 +2352,13 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
             assert_eq!(station.put(&uuid, &upload).await.0, 201);
         }
     });
-    for name in ["ines", "olga"] {
-        let (code, _, err) = hub_cli(
-            &pg,
-            &["instructor", "--name", name],
-            &format!("{name}'s long password\n"),
-        );
-        assert_eq!(code, Some(0), "{err}");
-    }
-    for grant in [
-        ["--instructor", "ines", "--cohort", "Year 1"],
-        ["--instructor", "olga", "--site", "Old Town"],
-    ] {
-        let (code, _, err) = hub_cli(&pg, &[&["grant"], grant.as_slice()].concat(), "");
-        assert_eq!(code, Some(0), "{err}");
-    }
+    instructors(
+        &pg,
+        &[
+            &["ines", "--cohort", "Year 1"],
+            &["olga", "--site", "Old Town"],
+        ],
+    );
     // What the trainer makes of cara's summaries and outcomes, practice left out.
     let summaries: Vec<tuohy_trainer::Summary> =
         [summary_of(0, "success"), summary_of(2, "failed")]
