@@ -257,18 +257,6 @@ fn unprocessable(message: String) -> tuohy_server::ApiError {
     tuohy_server::ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, message)
 }
 
-/// A word parameter that must be one of `allowed`: 422 with its name otherwise.
-fn one_of(key: &str, value: String, allowed: &[&str]) -> Result<String, tuohy_server::ApiError> {
-    if allowed.contains(&value.as_str()) {
-        Ok(value)
-    } else {
-        Err(unprocessable(format!(
-            "{key} `{value}` is not one of {}",
-            allowed.join(", ")
-        )))
-    }
-}
-
 /// A cohort's board for an instructor, in the station's form (`/api/board`): each trainee's best
 /// at the sites the instructor's grants reach for that cohort (every site where a grant names the
 /// cohort alone), read from the best scores kept on ingest; the top rows with their titles and
@@ -281,12 +269,12 @@ pub(crate) async fn review_board(
 ) -> Result<axum::Json<tuohy_protocol::api::BoardBody>, tuohy_server::ApiError> {
     use crate::review::db;
     use tuohy_protocol::api::{Board, BoardBody, BoardEntry};
-    use tuohy_server::ApiError;
+    use tuohy_server::{ApiError, one_of};
     let mode = one_of("mode", q.mode, &tuohy_server::MODES)?;
     let difficulty = one_of(
         "difficulty",
         q.difficulty.unwrap_or_else(|| "guided".into()),
-        &["guided", "reduced", "unaided"],
+        &tuohy_server::DIFFICULTIES,
     )?;
     let week = one_of(
         "period",

@@ -33,7 +33,10 @@ pub use config::Config;
 pub use export_route::{ExportParams, download};
 pub use http::{ApiError, Body, remote_router, router, with_web};
 pub use params::Params as QueryParams;
-pub use review::{CusumParams, MODES, checklist_of, comment_text, rating_marks, reference_mark};
+pub use review::{
+    CusumParams, DIFFICULTIES, MODES, checklist_of, comment_text, one_of, rating_marks,
+    reference_mark,
+};
 use station::StartError;
 pub use station::StationHandle;
 use store::SessionStore;

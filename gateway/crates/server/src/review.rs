@@ -49,7 +49,7 @@ fn not_found(message: impl Into<String>) -> ApiError {
 }
 
 /// A word parameter that must be one of `allowed`: 422 with its name otherwise.
-fn one_of(key: &str, value: String, allowed: &[&str]) -> Result<String, ApiError> {
+pub fn one_of(key: &str, value: String, allowed: &[&str]) -> Result<String, ApiError> {
     if allowed.contains(&value.as_str()) {
         Ok(value)
     } else {
