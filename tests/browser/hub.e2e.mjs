@@ -11,7 +11,7 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { insertToLossOfResistance, launch, openPage, startHub, startPostgres, startServer, until } from "./lib.mjs";
+import { insertToLossOfResistance, launch, openPage, startAttempt, startHub, startPostgres, startServer, until } from "./lib.mjs";
 
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
 mkdirSync(SHOTS, { recursive: true });
@@ -41,13 +41,7 @@ before(async () => {
   const { p } = await openPage(context, station.url);
   try {
     await until(() => p.textContent("#link").then((t) => t === "Connected · controlling"), 8000, "the controlling connection");
-    const start = async (name, cohort) => {
-      await p.fill("#trainee", name);
-      await p.fill("#cohort", cohort);
-      await p.selectOption("#mode", "needle_insertion");
-      await p.click("#start");
-      await until(() => p.textContent("#session-label").then((x) => new RegExp(`Session \\d+ · ${name}`).test(x)), 8000, `${name}'s session`);
-    };
+    const start = (name, cohort) => startAttempt(p, name, cohort);
     for (const [name, cohort] of [
       ["bob", "Year 1"],
       ["cid", "Year 2"],

@@ -85,6 +85,19 @@ export async function startServer({ bin, config, webDir, instructors = [], remot
 }
 
 /**
+ * Starts a needle insertion for trainee `name` of `cohort` from the station's set-up page `p`
+ * (controlling): the session's number once the page names it.
+ */
+export async function startAttempt(p, name, cohort) {
+  await p.fill("#trainee", name);
+  await p.fill("#cohort", cohort);
+  await p.selectOption("#mode", "needle_insertion");
+  await p.click("#start");
+  await until(() => p.textContent("#session-label").then((x) => new RegExp(`Session \\d+ · ${name}`).test(x)), 8000, `${name}'s session`);
+  return Number(/Session (\d+)/.exec(await p.textContent("#session-label"))[1]);
+}
+
+/**
  * A throwaway PostgreSQL cluster of its own (scripts/postgres, Debian's server) in a temp folder:
  * its URL, and `stop` that stops it and removes the folder.
  */

@@ -12,7 +12,7 @@ import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { insertToLossOfResistance, launch, openPage, startServer, until } from "./lib.mjs";
+import { insertToLossOfResistance, launch, openPage, startAttempt, startServer, until } from "./lib.mjs";
 
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
 mkdirSync(SHOTS, { recursive: true });
@@ -47,14 +47,7 @@ before(async () => {
   const { p } = await openPage(station, server.url);
   try {
     await until(() => p.textContent("#link").then((t) => t === "Connected · controlling"), 8000, "the controlling connection");
-    const start = async (name, cohort) => {
-      await p.fill("#trainee", name);
-      await p.fill("#cohort", cohort);
-      await p.selectOption("#mode", "needle_insertion");
-      await p.click("#start");
-      await until(() => p.textContent("#session-label").then((x) => new RegExp(`Session \\d+ · ${name}`).test(x)), 8000, `${name}'s session`);
-      return Number(/Session (\d+)/.exec(await p.textContent("#session-label"))[1]);
-    };
+    const start = (name, cohort) => startAttempt(p, name, cohort);
     // bob, of Year 2: a short attempt, ended at once (failed, with its recording).
     bobSession = await start("bob", "Year 2");
     await p.waitForTimeout(500);
