@@ -1527,6 +1527,9 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         assert_eq!(older.as_array().unwrap().len(), 1, "{older}");
         assert_eq!(older[0]["trainee"], "cara");
         let cara_id = older[0]["id"].as_i64().unwrap();
+        // The station's outcomes, running among them: the hub holds no running attempt.
+        let (status, running) = ines.get("/api/sessions?outcome=running").await;
+        assert_eq!((status, running), (200, serde_json::json!([])));
         for bad in [
             "/api/sessions?outcome=bogus",
             "/api/sessions?limit=0",
@@ -1672,6 +1675,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         assert_eq!(
             by_ines,
             [
+                ("attempts.list", "attempts"),
                 ("attempts.list", "attempts"),
                 ("attempts.list", "attempts"),
                 ("attempts.list", "attempts"),

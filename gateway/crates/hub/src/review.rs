@@ -228,7 +228,7 @@ pub struct SessionsParams {
     trainee: Option<i64>,
     /// One mode's
     mode: Option<String>,
-    /// success, failed, dural_puncture, ended or interrupted
+    /// success, failed, dural_puncture, running, ended or interrupted
     outcome: Option<String>,
     /// Started at or after, Unix seconds
     from: Option<f64>,
@@ -270,7 +270,9 @@ fn known_mode(mode: &str) -> Result<(), ApiError> {
 }
 
 const ATTEMPT_OUTCOMES: [&str; 3] = ["success", "failed", "dural_puncture"];
-const SESSION_OUTCOMES: [&str; 2] = ["ended", "interrupted"];
+/// A session's outcomes, as a station's list filters them. `running` is one: the hub holds no
+/// running attempt (a station sends an attempt once it is over), so it lists none.
+const SESSION_OUTCOMES: [&str; 3] = ["ended", "interrupted", "running"];
 
 /// The columns of an attempt as the review routes read it.
 pub(crate) const COLUMNS: &str = "a.seq, a.uuid, a.metadata->>'trainee' AS trainee, a.trainee_id, \
