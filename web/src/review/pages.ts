@@ -10,6 +10,7 @@ import { ApiError, createCohort, fetchAgreement, fetchBoard, fetchCohorts, fetch
 import { badgeLabel, MODES, modeLabel, outcomeLabel, standingRows } from "../trainer";
 import type { AttemptOutcome, Badge, Status } from "../net/protocol";
 import { cusumLimits, safeNext } from "./cusum";
+import { latestOnly } from "./latest";
 import { agreementLines, bySession, percent, ratingLine } from "./rating";
 import type { Screens } from "../screens";
 
@@ -199,16 +200,19 @@ async function boards(page: HTMLElement): Promise<void> {
   } catch {
     /* the cohort is the server's default */
   }
+  const begin = latestOnly();
   const load = async () => {
+    const current = begin();
     const params: Record<string, string> = { mode: mode.value, difficulty: difficulty.value, period: period.value, limit: "10" };
     if (cohort.value) params.cohort = cohort.value;
     history.replaceState(null, "", `/review?${new URLSearchParams(params)}`);
     exportLinks(downloads, me, cohort.value);
     out.replaceChildren(h("p", { class: "muted" }, "Loading…"));
     try {
-      renderBoard(out, await fetchBoard(params));
+      const board = await fetchBoard(params);
+      if (current()) renderBoard(out, board);
     } catch (e) {
-      out.replaceChildren(h("p", { class: "error" }, problem(e)));
+      if (current()) out.replaceChildren(h("p", { class: "error" }, problem(e)));
     }
   };
   for (const s of [mode, difficulty, period, cohort]) s.addEventListener("change", () => void load());
@@ -352,7 +356,9 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
       ),
     );
   };
+  const begin = latestOnly();
   const load = async () => {
+    const current = begin();
     setText(err, "");
     const a = Number(p0.value);
     const b = Number(p1.value);
@@ -361,12 +367,15 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
       return;
     }
     history.replaceState(null, "", `/review/trainees/${id}?p0=${a}&p1=${b}`);
+    let answer: TraineePage;
     try {
-      data = await fetchTrainee(id, { p0: String(a), p1: String(b) });
+      answer = await fetchTrainee(id, { p0: String(a), p1: String(b) });
     } catch (e) {
-      setText(err, problem(e));
+      if (current()) setText(err, problem(e));
       return;
     }
+    if (!current()) return;
+    data = answer;
     const t = data.trainee;
     setText(title, t.display);
     setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}` : ""} · ${data.attempts.length} attempts`);
@@ -424,12 +433,15 @@ async function agreementPage(page: HTMLElement): Promise<void> {
     out.replaceChildren(h("p", { class: "error" }, problem(e)));
     return;
   }
+  const begin = latestOnly();
   const load = async () => {
+    const current = begin();
     if (!cohort.value) return out.replaceChildren(h("p", { class: "muted" }, "You have no cohorts."));
     history.replaceState(null, "", `/review/agreement?${new URLSearchParams({ cohort: cohort.value })}`);
     out.replaceChildren(h("p", { class: "muted" }, "Loading…"));
     try {
       const a = await fetchAgreement(cohort.value);
+      if (!current()) return;
       const parts: HTMLElement[] = agreementLines(a).map((line) => h("p", {}, line));
       if (a.items.length) {
         const t = h("table", { id: "rv-item-agreement" });
@@ -446,7 +458,7 @@ async function agreementPage(page: HTMLElement): Promise<void> {
       }
       out.replaceChildren(...parts);
     } catch (e) {
-      out.replaceChildren(h("p", { class: "error" }, e instanceof ApiError && e.status === 403 ? "Only instructors see their agreement." : problem(e)));
+      if (current()) out.replaceChildren(h("p", { class: "error" }, e instanceof ApiError && e.status === 403 ? "Only instructors see their agreement." : problem(e)));
     }
   };
   cohort.addEventListener("change", () => void load());
@@ -467,7 +479,9 @@ async function sessions(page: HTMLElement): Promise<void> {
   filters.append(field("Trainee id", trainee), field("Mode", mode), field("Outcome", outcome), field("From", from), field("To", to));
   const out = h("div", { id: "rv-sessions" });
   page.append(filters, out);
+  const begin = latestOnly();
   const load = async () => {
+    const current = begin();
     const params: Record<string, string> = { limit: "100" };
     if (trainee.value) params.trainee = trainee.value;
     if (mode.value) params.mode = mode.value;
@@ -477,6 +491,7 @@ async function sessions(page: HTMLElement): Promise<void> {
     out.replaceChildren(h("p", { class: "muted" }, "Loading…"));
     try {
       const rows = await fetchSessionList(params);
+      if (!current()) return;
       const t = h("table");
       const head = h("tr");
       for (const x of ["Session", "When", "Trainee", "Mode", "Difficulty", "Outcome", "Score", "Comments"]) head.append(h("th", {}, x));
@@ -493,7 +508,7 @@ async function sessions(page: HTMLElement): Promise<void> {
       }
       out.replaceChildren(rows.length ? t : h("p", { class: "muted" }, "No sessions match."));
     } catch (e) {
-      out.replaceChildren(h("p", { class: "error" }, problem(e)));
+      if (current()) out.replaceChildren(h("p", { class: "error" }, problem(e)));
     }
   };
   for (const i of [trainee, mode, outcome, from, to]) i.addEventListener("change", () => void load());
