@@ -161,6 +161,11 @@ export class LiveApp {
     // at the speed the keys say even when drawing is slow.
     this.lastStylus = performance.now();
     this.stylusClock = setInterval(() => this.tickStylus(), STYLUS_MS);
+    if (this.throughHub) {
+      // Read-only: no instrument, key or end to offer; after the attempt, back to the list.
+      el("trainer").setAttribute("data-watch-only", "");
+      setText(el("again"), "Back to the running attempts");
+    }
     this.show("setup");
     this.live.start();
     this.schedule();
@@ -178,6 +183,7 @@ export class LiveApp {
     for (const t of this.toastTimers) clearTimeout(t);
     this.toastTimers.clear();
     this.devicePoll = this.stylusClock = this.frameWait = this.nextFrame = this.shownFrame = null;
+    el("trainer").removeAttribute("data-watch-only");
     this.live.stop();
     this.setup.dispose();
     this.properties.dispose();
@@ -370,13 +376,22 @@ export class LiveApp {
       const wait = Math.max(0, Math.ceil((l.retryAt - Date.now()) / 1000));
       setText(link, "Not connected");
       setAttr(link, "data-state", "bad");
-      message = l.fatal ? `Disconnected: ${l.reason}. Reload the page after updating it.` : `Disconnected: ${l.reason}. Retrying${wait ? ` in ${wait} s` : "…"}`;
+      const retry = `Retrying${wait ? ` in ${wait} s` : "…"}`;
+      // Through the hub, a refused socket is a station with no attempt to relay (the hub's 404).
+      message = l.fatal
+        ? `Disconnected: ${l.reason}. Reload the page after updating it.`
+        : this.throughHub
+          ? `Not watching: the hub relays no attempt of this station now (it ended, or the station is away). ${retry}. The Live page lists the running attempts.`
+          : `Disconnected: ${l.reason}. ${retry}`;
     } else {
       const stale = store.staleFor();
-      setText(link, l.role === "control" ? "Connected · controlling" : "Connected · watching");
+      setText(link, l.role === "control" ? "Connected · controlling" : this.throughHub ? "Watching through the hub" : "Connected · watching");
       setAttr(link, "data-state", stale === null ? "ok" : "warn");
       if (stale !== null) {
         message = `No data from the station for ${stale.toFixed(1)} s: the servo loop or the device may have stopped.`;
+      } else if (l.role === "watch" && this.throughHub) {
+        tone = "warn";
+        message = "Watching through the hub, read-only: the trainee drives the needle at the station.";
       } else if (l.role === "watch") {
         tone = "warn";
         message = "Another client controls the station: this browser follows it and cannot drive the needle.";
@@ -486,7 +501,7 @@ export class LiveApp {
       },
       { signal },
     );
-    el("again").addEventListener("click", () => this.show("setup"), { signal });
+    el("again").addEventListener("click", () => (this.throughHub ? location.assign("/review/live") : this.show("setup")), { signal });
     window.addEventListener("resize", () => this.plots?.resize(), { signal });
   }
 

@@ -11,4 +11,6 @@ if (location.pathname.startsWith("/review")) {
   void import("./review/route").then((m) => m.start(screens));
 } else {
   void import("./live").then(({ LiveApp }) => LiveApp.forPage(location, screens).start());
+  // Watching through the hub: the hub's bar, with the instructor's sign-out.
+  if (location.pathname.startsWith("/watch/")) void import("./review/route").then((m) => m.bar());
 }

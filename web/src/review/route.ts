@@ -10,7 +10,7 @@ import type { Screens } from "../screens";
  * stations, so each loses the link it cannot serve; a signed-in instructor gets their name and a
  * sign-out.
  */
-async function signOutLink(): Promise<void> {
+export async function bar(): Promise<void> {
   const { fetchMe, signOut } = await import("../net/api");
   const me = await fetchMe().catch(() => null);
   const onHub = me?.kind === "instructor" && me.hub;
@@ -36,7 +36,7 @@ export function start(screens: Screens): void {
   }
   screens.go("blank");
   el("mute").hidden = true;
-  if (!path.startsWith("/review/sign-in")) void signOutLink();
+  if (!path.startsWith("/review/sign-in")) void bar();
   const player = /^\/review\/sessions\/(\d+)$/.exec(path);
   if (player) {
     // The recording and the session's details are fetched while the player's code (three.js)
