@@ -6,12 +6,13 @@
 // (`tuohy hub instructor`, `grant`) signs in, sees the board with ann and bob and not cid, ann's
 // page with her CUSUM, the cohort's export, the sessions list, ann's recording from the hub's
 // object store at the loss of resistance, comments and rates it; the roster says it is the
-// station's. Screenshots 30-34. Run by scripts/test-web (TUOHY_BIN, TUOHY_CONFIG, TUOHY_WEB_DIR).
+// station's. Then it watches a running attempt of ann's through the hub, read-only, as the
+// station relays it. Screenshots 30-35. Run by scripts/test-web (TUOHY_BIN, TUOHY_CONFIG, TUOHY_WEB_DIR).
 import assert from "node:assert/strict";
 import { mkdirSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, it } from "node:test";
-import { insertToLossOfResistance, launch, openPage, startAttempt, startHub, startPostgres, startServer, until } from "./lib.mjs";
+import { insertToLossOfResistance, launch, openPage, slideToTarget, startAttempt, startHub, startPostgres, startServer, until } from "./lib.mjs";
 
 const SHOTS = process.env.SHOTS_DIR ?? "/tmp/tuohy-shots";
 mkdirSync(SHOTS, { recursive: true });
@@ -168,5 +169,44 @@ describe("review on the hub", () => {
     assert.equal((await context.request.get(`${hub.url}/api/auth/me`)).status(), 401);
     // The one expected error: the page's first look at who is signed in, before the sign-in.
     assert.deepEqual(errors.filter((e) => !/status of 401/.test(e)), []);
+  });
+
+  it("lets an instructor watch a running attempt through the hub, read-only", async (t) => {
+    const watcher = await browser.newContext({ viewport: { width: 1280, height: 720 } });
+    const trainee = await browser.newContext({ viewport: { width: 1280, height: 720 } });
+    t.after(() => Promise.all([watcher.close(), trainee.close()]));
+    const signed = await watcher.request.post(`${hub.url}/api/auth/sign-in`, { data: { name: "ines", password: PASSWORD } });
+    assert.equal(signed.status(), 200, await signed.text());
+    // ann starts again at the station; the station relays it to the hub.
+    const { p: s } = await openPage(trainee, station.url);
+    await until(() => s.textContent("#link").then((x) => x === "Connected · controlling"), 8000, "the station's controlling connection");
+    await startAttempt(s, "ann", "Year 1");
+    const { p, errors } = await openPage(watcher, `${hub.url}/review/live`);
+    await until(() => p.$("#rv-live-table a[data-station]"), 10000, "ann's running attempt on the Live page");
+    assert.match(await p.textContent("#rv-live-table"), /ann/);
+    await p.click("#rv-live-table a[data-station]");
+    await until(() => p.textContent("#link").then((x) => x === "Watching through the hub"), 8000, "the watcher's socket through the hub");
+    assert.match(await p.textContent("#banner"), /read-only/);
+    for (const id of ["#tools", "#keys", "#end"]) assert.equal(await p.isVisible(id), false, `${id} is not offered to a watcher`);
+    await until(() => p.$("#sign-out"), 5000, "the hub's bar on the watch page");
+    assert.deepEqual(await p.$$eval("#nav a", (a) => a.map((x) => x.getAttribute("href"))), ["/review", "/review/sessions", "/review/live"]);
+    await until(() => p.textContent("#session-label").then((x) => /· ann ·/.test(x)), 8000, "ann's attempt on the watcher");
+    // The trainee goes in at the station: the watcher's HUD follows into the tissue.
+    await slideToTarget(s);
+    await s.keyboard.down("w");
+    await until(() => s.getAttribute("#hud", "data-layer").then((l) => l === "muscle" || l === "interspinous_ligament"), 20000, "the needle in the muscle at the station");
+    await s.keyboard.up("w");
+    const layer = await s.getAttribute("#hud", "data-layer");
+    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === layer), 8000, `the watcher's HUD in the ${layer}`).catch(async (e) => {
+      await p.screenshot({ path: join(SHOTS, "35-hub-watch-failed.png") });
+      const seen = await p.evaluate(() => [document.querySelector("#hud")?.getAttribute("data-layer"), document.querySelector("#link")?.textContent, document.querySelector("#banner")?.textContent, document.querySelector("#session-label")?.textContent]);
+      throw new Error(`${e.message}; the watcher shows ${JSON.stringify(seen)}`);
+    });
+    await p.screenshot({ path: join(SHOTS, "35-hub-watch.png") });
+    // The end at the station reaches the watcher, whose way on is back to the list.
+    await s.keyboard.press("Escape");
+    await until(() => p.isVisible("#summary"), 8000, "the summary on the watcher");
+    assert.equal((await p.textContent("#again")).trim(), "Back to the running attempts");
+    assert.deepEqual(errors.filter((e) => !/status of (401|404)/.test(e)), []);
   });
 });
