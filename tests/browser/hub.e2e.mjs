@@ -116,6 +116,10 @@ describe("review on the hub", () => {
     assert.ok(lines[0].startsWith("session_id,trainee_id,trainee_name,"), lines[0]);
     assert.ok(lines.some((l) => l.includes(",ann,")), csv.text);
     assert.ok(!lines.some((l) => l.includes(",cid,")), csv.text);
+    // With the patient and options the station sent: ann's preset, weight and gauge are there.
+    const header = lines[0].split(",");
+    const annRow = lines.find((l) => l.includes(",ann,")).split(",");
+    for (const column of ["patient_preset", "weight_kg", "gauge", "interspace"]) assert.notEqual(annRow[header.indexOf(column)], "", `${column} in ${lines[0]}`);
 
     // ann's page: her attempt and the CUSUM curve; the roster is the station's, in words.
     await p.click("#rv-board a[href^='/review/trainees/']:text('ann')");

@@ -528,6 +528,23 @@ fn stations_send_their_attempts(objects: Objects) {
         );
         // Both are on the site's board and on the board across sites.
         let client = pg.client().await;
+        // Each with the patient the station showed and the options it ran with.
+        let sent: Vec<(f64, Option<String>)> = client
+            .query(
+                "SELECT (metadata->'patient'->'patient'->>'weight_kg')::float8, \
+                    metadata->'options'->>'gauge' FROM attempts ORDER BY seq",
+                &[],
+            )
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| (r.get(0), r.get(1)))
+            .collect();
+        assert_eq!(sent.len(), 2);
+        for (weight_kg, gauge) in sent {
+            assert_eq!(weight_kg, 70.0);
+            assert!(gauge.is_some_and(|g| !g.is_empty()));
+        }
         for site in ["site_id = 0", "site_id <> 0"] {
             let n: i64 = client
                 .query_one(
@@ -729,6 +746,8 @@ fn upload_of(bytes: &[u8], sent_at_s: f64) -> AttemptUpload {
         started_at_s: 1.766e9,
         ended_at_s: 1.766e9 + 90.0,
         summary: None,
+        patient: None,
+        options: None,
         recording_sha256: hex(&Sha256::digest(bytes)),
         recording_size: bytes.len() as u64,
         sent_at_s,

@@ -2,8 +2,9 @@
 //! attempts within the signed-in instructor's grants, at every station and site, as CSV or
 //! Parquet. The table is the station's own (`tuohy_server::export::table`), so a file from the
 //! hub reads as one from a station: a session's id is the attempt's sequence number on the hub,
-//! its recording `UUID.mcap`, and the patient and options, which stations do not send, are
-//! empty. Every export is audited in the transaction that reads its rows.
+//! its recording `UUID.mcap`; the patient and options are those the station sent (empty for an
+//! attempt from a station older than that). Every export is audited in the transaction that
+//! reads its rows.
 
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -15,6 +16,12 @@ use tuohy_server::{ApiError, ExportParams, QueryParams};
 use crate::Hub;
 use crate::instructors::within_grants;
 use crate::review::{Signed, db};
+
+/// A JSON column as a `T`: none for NULL, JSON null, or JSON this version cannot read.
+fn json<T: serde::de::DeserializeOwned>(r: &tokio_postgres::Row, column: &str) -> Option<T> {
+    r.get::<_, Option<serde_json::Value>>(column)
+        .and_then(|v| serde_json::from_value(v).ok())
+}
 
 /// A cohort's attempts within the instructor's grants, oldest first, one row each; 403 for a
 /// cohort with none within them (as a station answers for a cohort not the instructor's).
@@ -49,7 +56,8 @@ pub(crate) async fn export(
             &format!(
                 "SELECT a.seq, a.uuid, a.trainee_id, a.metadata->>'trainee' AS trainee, a.cohort, \
                     a.mode, a.level, a.outcome, a.started_at_s, a.ended_at_s, a.attempt_outcome, \
-                    a.score, a.metadata->'summary' AS summary, a.reference FROM attempts a \
+                    a.score, a.metadata->'summary' AS summary, a.metadata->'patient' AS patient, \
+                    a.metadata->'options' AS options, a.reference FROM attempts a \
                     WHERE a.cohort = $2 AND ($3::float8 IS NULL OR a.started_at_s >= $3) \
                     AND ($4::float8 IS NULL OR a.started_at_s < $4) AND {} \
                     ORDER BY a.started_at_s, a.seq",
@@ -99,14 +107,13 @@ pub(crate) async fn export(
                 session_outcome: r.get("outcome"),
                 started_at_s: r.get("started_at_s"),
                 ended_at_s: Some(r.get("ended_at_s")),
-                patient: None,
-                options: None,
+                // What a station sent of its patient and options (older stations send neither).
+                patient: json(r, "patient"),
+                options: json(r, "options"),
                 attempt_outcome: r.get("attempt_outcome"),
                 score: r.get("score"),
                 // A summary this trainer cannot read is exported as none.
-                summary: r
-                    .get::<_, Option<serde_json::Value>>("summary")
-                    .and_then(|s| serde_json::from_value(s).ok()),
+                summary: json(r, "summary"),
                 recording: format!("{uuid}.mcap"),
                 dropped_samples: None,
                 reference: r.get("reference"),

@@ -278,7 +278,8 @@ const SESSION_OUTCOMES: [&str; 3] = ["ended", "interrupted", "running"];
 pub(crate) const COLUMNS: &str = "a.seq, a.uuid, a.metadata->>'trainee' AS trainee, a.trainee_id, \
     a.mode, a.level, a.outcome, a.attempt_outcome, a.score, a.started_at_s, a.ended_at_s, \
     a.recording_confirmed_at IS NOT NULL AS confirmed, a.reference, \
-    (SELECT count(*) FROM comments c WHERE c.attempt_uuid = a.uuid) AS comments";
+    (SELECT count(*) FROM comments c WHERE c.attempt_uuid = a.uuid) AS comments, \
+    a.metadata->'patient' AS patient, a.metadata->'options' AS options";
 
 fn row_of(r: &tokio_postgres::Row) -> SessionRow {
     let uuid: uuid::Uuid = r.get("uuid");
@@ -289,9 +290,14 @@ fn row_of(r: &tokio_postgres::Row) -> SessionRow {
         outcome: r.get("outcome"),
         started_at_s: r.get("started_at_s"),
         ended_at_s: Some(r.get("ended_at_s")),
-        // A station does not send the patient or the options: as for an imported session.
-        patient: serde_json::Value::Null,
-        options: serde_json::Value::Null,
+        // As the station sent them; null from a station older than that, as for an imported
+        // session.
+        patient: r
+            .get::<_, Option<serde_json::Value>>("patient")
+            .unwrap_or_default(),
+        options: r
+            .get::<_, Option<serde_json::Value>>("options")
+            .unwrap_or_default(),
         recording: format!("{uuid}.mcap"),
         score: r.get("score"),
         attempt_outcome: r.get("attempt_outcome"),

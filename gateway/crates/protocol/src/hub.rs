@@ -41,6 +41,13 @@ pub struct AttemptUpload {
     pub ended_at_s: f64,
     /// The trainer's summary, as the station keeps it (JSON), if it has one.
     pub summary: Option<serde_json::Value>,
+    /// The patient as the session showed it (`PatientView`, JSON), if the station kept it. Left
+    /// out when absent, so an attempt sent by an older station hashes as it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patient: Option<serde_json::Value>,
+    /// The session's options (`SessionOptions`, JSON), if the station kept them; as `patient`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub options: Option<serde_json::Value>,
     /// The recording's SHA-256, lowercase hex.
     pub recording_sha256: String,
     /// The recording's size, bytes.

@@ -80,6 +80,7 @@ impl SqliteStore {
                 "SELECT s.id, s.uuid, s.recording, t.name AS trainee, t.cohort, s.mode, \
                     s.difficulty, s.outcome, s.attempt_outcome, s.score, s.started_at_s, \
                     COALESCE(s.ended_at_s, s.started_at_s) AS ended_at_s, s.metrics_json, \
+                    s.patient_json, s.options_json, \
                     o.recording_sha256, o.recording_size, o.tries \
                     FROM hub_outbox o JOIN sessions s ON s.id = o.session_id \
                     JOIN trainees t ON t.id = s.trainee_id \
@@ -89,6 +90,11 @@ impl SqliteStore {
                 params![now_s],
                 |r| {
                     let summary: Option<String> = r.get("metrics_json")?;
+                    let json =
+                        |column: &str| -> Result<Option<serde_json::Value>, rusqlite::Error> {
+                            Ok(r.get::<_, Option<String>>(column)?
+                                .and_then(|s| serde_json::from_str(&s).ok()))
+                        };
                     let size: i64 = r.get("recording_size")?;
                     Ok(OutboxItem {
                         session_id: r.get("id")?,
@@ -106,6 +112,8 @@ impl SqliteStore {
                             started_at_s: r.get("started_at_s")?,
                             ended_at_s: r.get("ended_at_s")?,
                             summary: summary.and_then(|s| serde_json::from_str(&s).ok()),
+                            patient: json("patient_json")?,
+                            options: json("options_json")?,
                             recording_sha256: r.get("recording_sha256")?,
                             recording_size: u64::try_from(size).unwrap_or(0),
                             sent_at_s: 0.0,
