@@ -378,7 +378,7 @@ async function traineePage(page: HTMLElement, id: number): Promise<void> {
     data = answer;
     const t = data.trainee;
     setText(title, t.display);
-    setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}` : ""} · ${data.attempts.length} attempts`);
+    setText(facts, `${t.name !== t.display ? `${t.name} · ` : ""}${t.cohort}${data.status ? ` · ${data.status.title}` : ""} · ${data.attempts.length} ${data.attempts.length === 1 ? "attempt" : "attempts"}`);
     standing.replaceChildren(...(data.status ? standingParts(data.status) : []));
     void rosterParts(id, t.cohort, data.cohort_changes, rosterNote, (note) => {
       rosterNote = note;
