@@ -4,7 +4,14 @@
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export ROOT
 
-say() { printf '==> %s\n' "$*" >&2; }
+# Each line says how long since the first script started (scripts it runs count from the same
+# start), so a slow step shows in a log.
+TUOHY_T0="${TUOHY_T0:-$(date +%s)}"
+export TUOHY_T0
+say() {
+  local t=$(($(date +%s) - TUOHY_T0))
+  printf '==> [%dm%02ds] %s\n' "$((t / 60))" "$((t % 60))" "$*" >&2
+}
 die() { printf 'error: %s\n' "$*" >&2; exit 1; }
 
 ensure_rust() {
