@@ -816,6 +816,27 @@ fn twice_corrupt_skewed_and_killed_mid_upload_the_hub_keeps_each_attempt_once() 
         other.score = Some(9999);
         let (status, body) = raw.put(&uuid, &other).await;
         assert_eq!(status, 409, "{body}");
+        // Sent again by the station once upgraded, with the patient and options it now sends:
+        // the same attempt (200), whose fuller metadata the hub keeps; with other content still
+        // a conflict.
+        let mut fuller = upload_of(&recording, now_s());
+        fuller.patient = Some(serde_json::json!({ "patient": { "weight_kg": 70.0 } }));
+        fuller.options = Some(serde_json::json!({ "gauge": "18G" }));
+        let (status, body) = raw.put(&uuid, &fuller).await;
+        assert_eq!(status, 200, "{body}");
+        let gauge: Option<String> = client
+            .query_one(
+                "SELECT metadata->'options'->>'gauge' FROM attempts WHERE uuid = $1::text::uuid",
+                &[&uuid],
+            )
+            .await
+            .unwrap()
+            .get(0);
+        assert_eq!(gauge.as_deref(), Some("18G"));
+        assert_eq!(raw.put(&uuid, &fuller).await.0, 200);
+        let mut fuller_other = fuller.clone();
+        fuller_other.score = Some(9999);
+        assert_eq!(raw.put(&uuid, &fuller_other).await.0, 409);
 
         // A corrupt upload: the hash does not match, the hub drops it and says so.
         let mut corrupt = recording.clone();
@@ -844,7 +865,7 @@ fn twice_corrupt_skewed_and_killed_mid_upload_the_hub_keeps_each_attempt_once() 
         let receipt: AttemptReceipt = serde_json::from_str(&body).unwrap();
         assert!(receipt.recording_confirmed);
         // Delivered once more after all that: 200, and nothing changes.
-        let (status, _) = raw.put(&uuid, &upload_of(&recording, now_s())).await;
+        let (status, _) = raw.put(&uuid, &fuller).await;
         assert_eq!(status, 200);
         let held = hub_attempts(&pg, &hub).await;
         assert_eq!(

@@ -186,6 +186,30 @@ async fn put_attempt(
     let content = content_sha256(&upload);
     let mut client = hub.db.get().await?;
     if let Some(h) = held(&client, uuid).await? {
+        let before_views = content_sha256(&AttemptUpload {
+            patient: None,
+            options: None,
+            ..upload.clone()
+        });
+        if h.station_id == station.id
+            && h.content_sha256 != content
+            && h.content_sha256 == before_views
+        {
+            // Sent by this station before attempts carried their patient and options (it was
+            // upgraded with the attempt in its outbox): the same attempt, whose fuller metadata
+            // the hub keeps from now on.
+            let metadata = serde_json::to_value(&upload).unwrap_or_default();
+            client
+                .execute(
+                    "UPDATE attempts SET metadata = $2, content_sha256 = $3 WHERE uuid = $1",
+                    &[&uuid, &metadata, &content],
+                )
+                .await?;
+            let h = held(&client, uuid)
+                .await?
+                .ok_or_else(|| Failure::NotFound(format!("attempt {uuid} vanished")))?;
+            return Ok(answer(StatusCode::OK, uuid, &h));
+        }
         return same_or_conflict(uuid, &station, &content, &h);
     }
     let received = now_s();
