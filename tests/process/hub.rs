@@ -2439,7 +2439,8 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
         assert_eq!(list[0]["status"], status);
         assert_eq!(list[0]["cohort"], "Year 1");
         assert_eq!(list[0]["last_at_s"], 1.766e9 + 200.0);
-        assert!(names(&ines.get("/api/trainees?cohort=Year%202").await.1).is_empty());
+        // A cohort out of reach is not found, as on a station.
+        assert_eq!(ines.get("/api/trainees?cohort=Year%202").await.0, 404);
         assert_eq!(
             names(&olga.get("/api/trainees").await.1),
             [("dan".into(), 1), ("eve".into(), 1)]
@@ -2674,7 +2675,7 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
             .iter()
             .filter(|(_, what, _)| what == "trainees.list")
             .count();
-        assert_eq!(lists, 5);
+        assert_eq!(lists, 4);
 
         // cara trains at Old Town too, where its station knows her by the same name: two
         // trainees until the command line links the names; then one, with every attempt, on
@@ -2728,6 +2729,48 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
             .unwrap()
             .get(0);
         assert_eq!(linked, 1);
+
+        // fay's only attempt was interrupted: she is listed with no ended attempt and her page
+        // is there, empty, as on a station.
+        let bytes = b"fay ".repeat(100);
+        let mut upload = upload_of(&bytes, now_s());
+        upload.trainee = "fay".into();
+        upload.outcome = "interrupted".into();
+        upload.attempt_outcome = None;
+        upload.score = None;
+        upload.started_at_s = 1.766e9 + 2000.0;
+        upload.ended_at_s = upload.started_at_s + 5.0;
+        assert_eq!(old_town.put(&uuid::Uuid::now_v7().to_string(), &upload).await.0, 201);
+        let (_, list) = ines.get("/api/trainees").await;
+        assert_eq!(
+            names(&list),
+            [("cara".into(), 4), ("dan".into(), 1), ("fay".into(), 0)]
+        );
+        assert_eq!(list[2]["last_at_s"], 1.766e9 + 2000.0);
+        let (status_code, page) = ines.get(&format!("/api/trainees/{}", list[2]["id"])).await;
+        assert_eq!(status_code, 200, "{page}");
+        assert_eq!(page["attempts"], serde_json::json!([]));
+
+        // The week's bounds: dan's best of 5000 a second before this week's Monday counts on
+        // the board of all time and of the week before, not on this week's.
+        let monday = tuohy_server::store::week_start_s(1_766_000_100);
+        let bytes = b"dan late ".repeat(100);
+        let mut upload = upload_of(&bytes, now_s());
+        upload.trainee = "dan".into();
+        upload.score = Some(5000);
+        upload.started_at_s = monday as f64 - 1.0;
+        upload.ended_at_s = upload.started_at_s + 60.0;
+        assert_eq!(old_town.put(&uuid::Uuid::now_v7().to_string(), &upload).await.0, 201);
+        let (_, rows) = board_rows(&ines, "mode=needle_insertion").await;
+        assert_eq!(rows[0], (1, "dan".into(), 5000, 2));
+        let (_, rows) = board_rows(&ines, "mode=needle_insertion&period=week&week=1766000100").await;
+        assert_eq!(rows, [(1, "cara".into(), 2500, 2), (1 + 1, "dan".into(), 1200, 1)]);
+        let (_, rows) = board_rows(
+            &ines,
+            &format!("mode=needle_insertion&period=week&week={}", monday - 1),
+        )
+        .await;
+        assert_eq!(rows, [(1, "dan".into(), 5000, 1)]);
     });
 }
 

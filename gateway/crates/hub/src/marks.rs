@@ -322,7 +322,7 @@ pub(crate) async fn agreement(
 }
 
 /// Whether an attempt of `cohort` is within the instructor's grants.
-async fn cohort_within(
+pub(crate) async fn cohort_within(
     tx: &tokio_postgres::Transaction<'_>,
     i: &Instructor,
     cohort: &str,

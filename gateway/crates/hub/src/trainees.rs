@@ -37,8 +37,9 @@ impl Record {
     }
 }
 
-/// The ended attempts within the instructor's grants, of some trainees or of all, grouped by
-/// trainee: each named and placed as their latest attempt has them.
+/// The attempts within the instructor's grants, of some trainees or of all, grouped by trainee:
+/// each named and placed as their latest attempt has them, with their last start; their ended
+/// attempts listed, and counted for the standing (an interrupted one has no summary or score).
 pub(crate) async fn records(
     client: &tokio_postgres::Transaction<'_>,
     i: &Instructor,
@@ -48,9 +49,9 @@ pub(crate) async fn records(
         .query(
             &format!(
                 "SELECT a.trainee_id, a.seq, a.started_at_s, a.mode, a.level, a.score, \
-                    a.attempt_outcome, a.metadata->'summary' AS summary, \
+                    a.attempt_outcome, a.outcome, a.metadata->'summary' AS summary, \
                     a.metadata->>'trainee' AS name, a.cohort FROM attempts a \
-                    WHERE a.outcome = 'ended' AND ($2::int8[] IS NULL OR a.trainee_id = ANY($2)) AND {} \
+                    WHERE ($2::int8[] IS NULL OR a.trainee_id = ANY($2)) AND {} \
                     ORDER BY a.trainee_id, a.started_at_s, a.seq",
                 within_grants("$1", false)
             ),
@@ -82,6 +83,9 @@ pub(crate) async fn records(
         record.trainee.cohort = cohort;
         let started_at_s: f64 = r.get("started_at_s");
         record.last_at_s = Some(started_at_s);
+        if r.get::<_, String>("outcome") != "ended" {
+            continue;
+        }
         let level: String = r.get("level");
         let score: Option<i64> = r.get("score");
         // A summary a newer or older trainer wrote that this one cannot read counts as none.
@@ -124,6 +128,15 @@ pub(crate) async fn list(
 ) -> Result<Json<Vec<TraineeListed>>, ApiError> {
     let mut client = hub.db.get().await.map_err(db)?;
     let tx = client.transaction().await.map_err(db)?;
+    // A cohort out of reach is not found, as on a station.
+    if let Some(c) = &q.cohort
+        && !crate::marks::cohort_within(&tx, &i, c).await?
+    {
+        return Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("no cohort `{c}` within your grants"),
+        ));
+    }
     let records = records(&tx, &i, None).await?;
     let mut listed: Vec<TraineeListed> = records
         .into_values()
@@ -192,7 +205,8 @@ pub(crate) async fn page(
             &format!(
                 "SELECT {} FROM ratings r JOIN attempts a ON a.uuid = r.attempt_uuid \
                     JOIN instructors ri ON ri.id = r.instructor_id \
-                    WHERE a.trainee_id = $2 AND {} AND EXISTS (SELECT 1 FROM ratings mine \
+                    WHERE a.trainee_id = $2 AND a.outcome = 'ended' AND {} \
+                    AND EXISTS (SELECT 1 FROM ratings mine \
                         WHERE mine.attempt_uuid = a.uuid AND mine.instructor_id = $1) \
                     ORDER BY a.seq, r.created_at_s, r.instructor_id",
                 crate::marks::RATING,
