@@ -1662,6 +1662,9 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
             .await
             .unwrap()
             .get(0);
+        // Nor does paging from it say when it started.
+        let (status, paged) = ines.get(&format!("/api/sessions?before={dan_id}")).await;
+        assert_eq!((status, paged), (200, serde_json::json!([])));
         for path in [
             format!("/api/sessions/{dan_id}"),
             format!("/api/sessions/{dan_id}/recording"),
@@ -1721,6 +1724,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
                 ("attempts.list", "attempts"),
                 ("attempt.view", cara_target.as_str()),
                 ("attempt.recording", cara_target.as_str()),
+                ("attempts.list", "attempts"),
             ]
         );
         let changes: Vec<&str> = audit

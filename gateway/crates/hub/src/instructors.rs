@@ -66,6 +66,11 @@ impl Instructor {
 /// The SQL condition that attempt `a` is within the grants of the instructor whose id is the
 /// parameter `instructor` (`$1`); with `admin_only`, within their grants of the admin role.
 pub fn within_grants(instructor: &str, admin_only: bool) -> String {
+    within_grants_of("a", instructor, admin_only)
+}
+
+/// [`within_grants`] for the attempts row named `attempt` in the query.
+pub fn within_grants_of(attempt: &str, instructor: &str, admin_only: bool) -> String {
     let role = if admin_only {
         " AND g.role = 'admin'"
     } else {
@@ -73,8 +78,8 @@ pub fn within_grants(instructor: &str, admin_only: bool) -> String {
     };
     format!(
         "EXISTS (SELECT 1 FROM instructor_grants g WHERE g.instructor_id = {instructor}{role} \
-            AND (g.site_id IS NULL OR g.site_id = a.site_id) \
-            AND (g.cohort IS NULL OR g.cohort = a.cohort))"
+            AND (g.site_id IS NULL OR g.site_id = {attempt}.site_id) \
+            AND (g.cohort IS NULL OR g.cohort = {attempt}.cohort))"
     )
 }
 

@@ -368,10 +368,11 @@ pub(crate) async fn find(
             AND ($6::float8 IS NULL OR a.started_at_s >= $6) \
             AND ($7::float8 IS NULL OR a.started_at_s < $7) \
             AND ($8::bigint IS NULL OR (a.started_at_s, a.seq) < \
-                (SELECT b.started_at_s, b.seq FROM attempts b WHERE b.seq = $8)) \
+                (SELECT b.started_at_s, b.seq FROM attempts b WHERE b.seq = $8 AND {})) \
             AND (NOT $10 OR a.reference) \
             ORDER BY a.started_at_s DESC, a.seq DESC LIMIT $9",
-        within_grants("$1", false)
+        within_grants("$1", false),
+        crate::instructors::within_grants_of("b", "$1", false)
     );
     let mut client = hub.db.get().await.map_err(db)?;
     let tx = client.transaction().await.map_err(db)?;
