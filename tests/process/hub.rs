@@ -2724,6 +2724,14 @@ fn trainees_pages_on_the_hub_show_standing_and_learning_curve_over_the_attempts_
         let (code, out, _) = link("cara");
         assert_eq!(code, Some(0));
         assert!(out.contains("one trainee already"), "{out}");
+        // An instructor of St Elsewhere alone sees the linked trainee's attempts there only:
+        // her best there, and the count and page of that site.
+        instructors(&pg, &[&["sam", "--site", "St Elsewhere"]]);
+        let sam = Reviewer::signed_in(&base, "sam").await;
+        let (_, rows) = board_rows(&sam, "mode=needle_insertion&cohort=Year%201").await;
+        assert_eq!(rows, [(1, "cara".into(), 1900, 1)]);
+        let (_, page) = sam.get(&format!("/api/trainees/{cara}")).await;
+        assert_eq!(page["attempts"].as_array().unwrap().len(), 3);
         let linked: i64 = client
             .query_one(
                 "SELECT count(*) FROM audit_events WHERE action = 'trainee.link' AND target = $1",
