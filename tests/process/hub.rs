@@ -1346,6 +1346,37 @@ fn hub_cli(pg: &Postgres, args: &[&str], stdin: &str) -> (Option<i32>, String, S
     )
 }
 
+/// Three attempts with their recordings, 100 s apart: cara's (Year 1, with `cara_summary`) and
+/// dan's (Year 2) at St Elsewhere, then eve's (Year 1) at Old Town. Each trainee's recording.
+async fn three_attempts(
+    elsewhere: &RawStation,
+    old_town: &RawStation,
+    cara_summary: Option<&serde_json::Value>,
+) -> std::collections::HashMap<&'static str, Vec<u8>> {
+    let mut recordings = std::collections::HashMap::new();
+    for (n, (station, trainee, cohort)) in [
+        (elsewhere, "cara", "Year 1"),
+        (elsewhere, "dan", "Year 2"),
+        (old_town, "eve", "Year 1"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let bytes: Vec<u8> = format!("{trainee} {cohort} ").repeat(4000).into_bytes();
+        let mut upload = upload_of(&bytes, now_s());
+        upload.trainee = trainee.into();
+        upload.cohort = cohort.into();
+        upload.started_at_s = 1.766e9 + 100.0 * n as f64;
+        upload.ended_at_s = upload.started_at_s + 90.0;
+        upload.summary = (trainee == "cara").then(|| cara_summary.cloned()).flatten();
+        let uuid = uuid::Uuid::now_v7().to_string();
+        assert_eq!(station.put(&uuid, &upload).await.0, 201);
+        assert_eq!(station.patch(&uuid, 0, &bytes).await.0, 200);
+        recordings.insert(trainee, bytes);
+    }
+    recordings
+}
+
 /// Two sites' stations speaking the hub's protocol themselves: St Elsewhere's sim-1 and Old
 /// Town's sim-2, enrolled.
 fn two_sites(pg: &Postgres, hub: &Hub) -> (RawStation, RawStation) {
@@ -1429,29 +1460,7 @@ fn instructors_review_the_attempts_of_their_grants_across_stations_and_every_loo
         "failed": [{ "id": "slow", "name": "Steady advance", "step": "needle_insertion", "points": 50, "t_s": 9.0, "reason": "advanced too fast" }],
         "missed": [],
     });
-    let mut recordings = std::collections::HashMap::new();
-    rt().block_on(async {
-        for (n, (station, trainee, cohort)) in [
-            (&elsewhere, "cara", "Year 1"),
-            (&elsewhere, "dan", "Year 2"),
-            (&old_town, "eve", "Year 1"),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let bytes: Vec<u8> = format!("{trainee} {cohort} ").repeat(4000).into_bytes();
-            let mut upload = upload_of(&bytes, now_s());
-            upload.trainee = trainee.into();
-            upload.cohort = cohort.into();
-            upload.started_at_s = 1.766e9 + 100.0 * n as f64;
-            upload.ended_at_s = upload.started_at_s + 90.0;
-            upload.summary = (trainee == "cara").then(|| summary.clone());
-            let uuid = uuid::Uuid::now_v7().to_string();
-            assert_eq!(station.put(&uuid, &upload).await.0, 201);
-            assert_eq!(station.patch(&uuid, 0, &bytes).await.0, 200);
-            recordings.insert(trainee, bytes);
-        }
-    });
+    let recordings = rt().block_on(three_attempts(&elsewhere, &old_town, Some(&summary)));
 
     // Instructors, from the command line: a short password and an unknown site are refused
     // with a sentence; ines sees Year 1 at every site, olga all of Old Town.
@@ -1870,26 +1879,7 @@ fn instructors_comment_mark_references_and_rate_attempts_on_the_hub_within_their
     let objects = Objects::Folder(Folder::new("objects"));
     let hub = Hub::start(&pg, &objects, free_port());
     let (elsewhere, old_town) = two_sites(&pg, &hub);
-    rt().block_on(async {
-        for (n, (station, trainee, cohort)) in [
-            (&elsewhere, "cara", "Year 1"),
-            (&elsewhere, "dan", "Year 2"),
-            (&old_town, "eve", "Year 1"),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let bytes: Vec<u8> = format!("{trainee} ").repeat(1000).into_bytes();
-            let mut upload = upload_of(&bytes, now_s());
-            upload.trainee = trainee.into();
-            upload.cohort = cohort.into();
-            upload.started_at_s = 1.766e9 + 100.0 * n as f64;
-            upload.ended_at_s = upload.started_at_s + 90.0;
-            let uuid = uuid::Uuid::now_v7().to_string();
-            assert_eq!(station.put(&uuid, &upload).await.0, 201);
-            assert_eq!(station.patch(&uuid, 0, &bytes).await.0, 200);
-        }
-    });
+    rt().block_on(three_attempts(&elsewhere, &old_town, None));
     // ines and ivan review Year 1 at every site; olga administers Old Town.
     instructors(
         &pg,
