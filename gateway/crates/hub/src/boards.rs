@@ -235,24 +235,6 @@ async fn board(
     Ok(axum::Json(board))
 }
 
-/// `/api/board`'s parameters, as on a station.
-#[derive(Debug, Deserialize, utoipa::IntoParams)]
-#[into_params(parameter_in = Query)]
-pub(crate) struct ReviewBoardParams {
-    /// tutorial, local_anaesthesia, needle_insertion or full_procedure
-    mode: String,
-    /// guided (default), reduced or unaided
-    difficulty: Option<String>,
-    /// all (default) or week
-    period: Option<String>,
-    /// A time in the week, Unix seconds (default now)
-    week: Option<i64>,
-    /// A cohort within the instructor's grants (default the first by name)
-    cohort: Option<String>,
-    /// Top rows, 1-50 (default 10)
-    limit: Option<u32>,
-}
-
 fn unprocessable(message: String) -> tuohy_server::ApiError {
     tuohy_server::ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, message)
 }
@@ -265,7 +247,7 @@ fn unprocessable(message: String) -> tuohy_server::ApiError {
 pub(crate) async fn review_board(
     State(hub): State<Hub>,
     crate::review::Signed(i): crate::review::Signed,
-    tuohy_server::QueryParams(q): tuohy_server::QueryParams<ReviewBoardParams>,
+    tuohy_server::QueryParams(q): tuohy_server::QueryParams<tuohy_server::BoardParams>,
 ) -> Result<axum::Json<tuohy_protocol::api::BoardBody>, tuohy_server::ApiError> {
     use crate::review::db;
     use tuohy_protocol::api::{Board, BoardBody, BoardEntry};

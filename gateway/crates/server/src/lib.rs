@@ -34,8 +34,8 @@ pub use export_route::{ExportParams, download};
 pub use http::{ApiError, Body, remote_router, router, with_web};
 pub use params::Params as QueryParams;
 pub use review::{
-    CusumParams, DIFFICULTIES, MODES, checklist_of, comment_text, one_of, rating_marks,
-    reference_mark,
+    BoardParams, CusumParams, DIFFICULTIES, MODES, checklist_of, comment_text, one_of,
+    rating_marks, reference_mark,
 };
 use station::StartError;
 pub use station::StationHandle;

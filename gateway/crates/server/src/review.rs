@@ -235,17 +235,17 @@ pub async fn place_trainee(
 #[into_params(parameter_in = Query)]
 pub struct BoardParams {
     /// tutorial, local_anaesthesia, needle_insertion or full_procedure
-    mode: String,
+    pub mode: String,
     /// guided (default), reduced or unaided
-    difficulty: Option<String>,
+    pub difficulty: Option<String>,
     /// all (default) or week
-    period: Option<String>,
+    pub period: Option<String>,
     /// A time in the week, Unix seconds (default now)
-    week: Option<i64>,
+    pub week: Option<i64>,
     /// Default the trainee's, or the instructor's first
-    cohort: Option<String>,
+    pub cohort: Option<String>,
     /// Top rows, 1-50 (default 10)
-    limit: Option<u32>,
+    pub limit: Option<u32>,
 }
 
 /// A board: each trainee's best for a mode, difficulty and cohort, all time or one week.
