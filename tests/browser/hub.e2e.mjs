@@ -200,11 +200,18 @@ describe("review on the hub", () => {
     await s.keyboard.down("w");
     await until(() => s.getAttribute("#hud", "data-layer").then((l) => l === "muscle" || l === "interspinous_ligament"), 20000, "the needle in the muscle at the station");
     await s.keyboard.up("w");
-    const layer = await s.getAttribute("#hud", "data-layer");
-    await until(() => p.getAttribute("#hud", "data-layer").then((l) => l === layer), 8000, `the watcher's HUD in the ${layer}`).catch(async (e) => {
+    // Stopped, the needle settles where the hand left it (at a layer's edge it may settle back
+    // across it): the watcher shows what the station shows, layer and depth.
+    const both = () => Promise.all([s, p].map((x) => x.evaluate(() => [document.querySelector("#hud")?.getAttribute("data-layer"), document.querySelector("#h-depth")?.textContent])));
+    let seen = [];
+    await until(async () => {
+      seen = await both();
+      const [[layer, depth], [watched, watchedDepth]] = seen;
+      return !!layer && layer === watched && depth === watchedDepth;
+    }, 10000, "the watcher's HUD showing the station's layer and depth").catch(async (e) => {
       await p.screenshot({ path: join(SHOTS, "35-hub-watch-failed.png") });
-      const seen = await p.evaluate(() => [document.querySelector("#hud")?.getAttribute("data-layer"), document.querySelector("#link")?.textContent, document.querySelector("#banner")?.textContent, document.querySelector("#session-label")?.textContent]);
-      throw new Error(`${e.message}; the watcher shows ${JSON.stringify(seen)}`);
+      const shown = await p.evaluate(() => [document.querySelector("#link")?.textContent, document.querySelector("#banner")?.textContent, document.querySelector("#session-label")?.textContent]);
+      throw new Error(`${e.message}; the station and the watcher show ${JSON.stringify(seen)}, the watcher's bar ${JSON.stringify(shown)}`);
     });
     await p.screenshot({ path: join(SHOTS, "35-hub-watch.png") });
     // The end at the station reaches the watcher, whose way on is back to the list.
