@@ -9,7 +9,6 @@
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::Response;
-use tuohy_protocol::api::Rating;
 use tuohy_server::store::ExportSession;
 use tuohy_server::{ApiError, ExportParams, QueryParams};
 
@@ -34,18 +33,7 @@ pub(crate) async fn export(
     let (from_s, to_s) = query.bounds_s();
     let mut client = hub.db.get().await.map_err(db)?;
     let tx = client.transaction().await.map_err(db)?;
-    let reached: bool = tx
-        .query_one(
-            &format!(
-                "SELECT EXISTS (SELECT 1 FROM attempts a WHERE a.cohort = $2 AND {})",
-                within_grants("$1", false)
-            ),
-            &[&i.id, &query.cohort],
-        )
-        .await
-        .map_err(db)?
-        .get(0);
-    if !reached {
+    if !crate::marks::cohort_within(&tx, &i, &query.cohort).await? {
         return Err(ApiError::new(
             StatusCode::FORBIDDEN,
             format!("cohort `{}` is not within your grants", query.cohort),
@@ -70,27 +58,17 @@ pub(crate) async fn export(
     let ratings = tx
         .query(
             &format!(
-                "SELECT {} FROM ratings r JOIN attempts a ON a.uuid = r.attempt_uuid \
-                    JOIN instructors ri ON ri.id = r.instructor_id \
-                    WHERE a.cohort = $2 AND ($3::float8 IS NULL OR a.started_at_s >= $3) \
+                "{} WHERE a.cohort = $2 AND ($3::float8 IS NULL OR a.started_at_s >= $3) \
                     AND ($4::float8 IS NULL OR a.started_at_s < $4) AND {} \
                     ORDER BY a.seq, r.created_at_s, r.instructor_id",
-                crate::marks::RATING,
+                crate::marks::SELECT_RATINGS,
                 within_grants("$1", false)
             ),
             &[&i.id, &query.cohort, &from_s, &to_s],
         )
         .await
         .map_err(db)?;
-    let mut by_attempt: std::collections::HashMap<i64, Vec<Rating>> =
-        std::collections::HashMap::new();
-    for r in &ratings {
-        let rating = crate::marks::rating_of(r)?;
-        by_attempt
-            .entry(rating.session_id)
-            .or_default()
-            .push(rating);
-    }
+    let mut by_attempt = crate::marks::by_attempt(&ratings)?;
     let sessions: Vec<ExportSession> = rows
         .iter()
         .map(|r| {

@@ -137,9 +137,23 @@ pub(crate) async fn references(
     find(&hub, &i, SessionsParams::references(q.mode)).await
 }
 
-/// The columns [`rating_of`] reads, with the instructor's name joined in as `instructor`.
-pub(crate) const RATING: &str = "a.seq, r.instructor_id, ri.name AS instructor, r.checklist, r.global, \
-    r.comment, r.created_at_s, r.updated_at_s";
+/// The ratings with the columns [`rating_of`] reads: each joined to its attempt (`a`, for the
+/// caller's conditions) and its instructor's name.
+pub(crate) const SELECT_RATINGS: &str = "SELECT a.seq, r.instructor_id, ri.name AS instructor, \
+    r.checklist, r.global, r.comment, r.created_at_s, r.updated_at_s FROM ratings r \
+    JOIN attempts a ON a.uuid = r.attempt_uuid JOIN instructors ri ON ri.id = r.instructor_id";
+
+/// Ratings rows (of [`SELECT_RATINGS`]) grouped by attempt, in the rows' order within each.
+pub(crate) fn by_attempt(
+    rows: &[tokio_postgres::Row],
+) -> Result<BTreeMap<i64, Vec<Rating>>, ApiError> {
+    let mut out: BTreeMap<i64, Vec<Rating>> = BTreeMap::new();
+    for r in rows {
+        let rating = rating_of(r)?;
+        out.entry(rating.session_id).or_default().push(rating);
+    }
+    Ok(out)
+}
 
 pub(crate) fn rating_of(r: &tokio_postgres::Row) -> Result<Rating, ApiError> {
     let checklist: Vec<ChecklistMark> =
@@ -171,8 +185,7 @@ pub(crate) async fn ratings(
     let rows = tx
         .query(
             &format!(
-                "SELECT {RATING} FROM ratings r JOIN attempts a ON a.uuid = r.attempt_uuid \
-                    JOIN instructors ri ON ri.id = r.instructor_id WHERE r.attempt_uuid = $1 \
+                "{SELECT_RATINGS} WHERE r.attempt_uuid = $1 \
                     ORDER BY r.created_at_s, r.instructor_id"
             ),
             &[&uuid],
@@ -288,9 +301,7 @@ pub(crate) async fn agreement(
     let rows = tx
         .query(
             &format!(
-                "SELECT {RATING} FROM ratings r JOIN attempts a ON a.uuid = r.attempt_uuid \
-                    JOIN instructors ri ON ri.id = r.instructor_id \
-                    WHERE a.cohort = $2 AND {} \
+                "{SELECT_RATINGS} WHERE a.cohort = $2 AND {} \
                     ORDER BY a.seq, r.created_at_s, r.instructor_id",
                 within_grants("$1", false)
             ),
@@ -298,14 +309,7 @@ pub(crate) async fn agreement(
         )
         .await
         .map_err(db)?;
-    let mut by_attempt: BTreeMap<i64, Vec<Rating>> = BTreeMap::new();
-    for r in &rows {
-        let rating = rating_of(r)?;
-        by_attempt
-            .entry(rating.session_id)
-            .or_default()
-            .push(rating);
-    }
+    let by_attempt = by_attempt(&rows)?;
     crate::identity::audit(
         &tx,
         &i.actor(),

@@ -203,13 +203,11 @@ pub(crate) async fn page(
     let rows = tx
         .query(
             &format!(
-                "SELECT {} FROM ratings r JOIN attempts a ON a.uuid = r.attempt_uuid \
-                    JOIN instructors ri ON ri.id = r.instructor_id \
-                    WHERE a.trainee_id = $2 AND a.outcome = 'ended' AND {} \
+                "{} WHERE a.trainee_id = $2 AND a.outcome = 'ended' AND {} \
                     AND EXISTS (SELECT 1 FROM ratings mine \
                         WHERE mine.attempt_uuid = a.uuid AND mine.instructor_id = $1) \
                     ORDER BY a.seq, r.created_at_s, r.instructor_id",
-                crate::marks::RATING,
+                crate::marks::SELECT_RATINGS,
                 within_grants("$1", false)
             ),
             &[&i.id, &id],
